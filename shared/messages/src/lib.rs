@@ -1,0 +1,318 @@
+//! Message layouts and service names shared by every pitchcam process.
+//!
+//! Every type that crosses a process boundary is a fixed-size `#[repr(C)]` struct with an
+//! explicit, versioned iceoryx2 type name: a peer built with another layout is refused when it
+//! opens the service. Every service name and every service's settings are defined here once.
+
+mod camera_id;
+mod topic;
+
+pub use camera_id::{CameraId, CameraIdError};
+pub use topic::{
+    Topic, TopicError, TopicPublisher, TopicSubscriber, commands_service_name, commands_topic,
+    features_service_name, features_topic, frames_service_name, frames_topic,
+};
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Which frame a message was derived from: every message carries it so that any process can
+/// measure latency from capture.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("pitchcam::FrameStamp/v1")]
+pub struct FrameStamp {
+    /// Frame sequence number, starting at 0 for the first frame a grabber publishes.
+    pub sequence: u64,
+    /// When the frame was captured, in CLOCK_MONOTONIC nanoseconds.
+    pub capture_ns: u64,
+}
+
+/// Bit flags common to every message.
+pub mod flags {
+    /// The stream has ended: this message carries no data, and the receiver should pass the
+    /// flag on and stop.
+    pub const END_OF_STREAM: u32 = 1 << 0;
+    /// Features: the optical-flow estimate is valid (enough points were tracked).
+    pub const FLOW_VALID: u32 = 1 << 1;
+}
+
+/// Pixel layouts a frame may have.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelFormat {
+    /// 8-bit blue, green, red, interleaved (OpenCV's `CV_8UC3`).
+    Bgr8 = 1,
+}
+
+impl PixelFormat {
+    /// Bytes per pixel.
+    pub const fn bytes_per_pixel(self) -> usize {
+        match self {
+            PixelFormat::Bgr8 => 3,
+        }
+    }
+
+    /// Decodes the wire value.
+    pub const fn from_wire(value: u32) -> Option<Self> {
+        match value {
+            1 => Some(PixelFormat::Bgr8),
+            _ => None,
+        }
+    }
+}
+
+/// The user header of a frame sample; the payload is the pixel bytes.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("pitchcam::FrameHeader/v1")]
+pub struct FrameHeader {
+    pub stamp: FrameStamp,
+    pub width: u32,
+    pub height: u32,
+    /// Bytes from the start of one row to the next.
+    pub stride_bytes: u32,
+    /// A [`PixelFormat`] wire value.
+    pub pixel_format: u32,
+    /// Frames per second the source is paced at, in millihertz (0: not paced).
+    pub fps_millihertz: u32,
+    /// [`flags`] bits.
+    pub flags: u32,
+    pub camera: CameraId,
+}
+
+/// Why a received frame cannot be used as the image its header describes.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FrameLayoutError {
+    /// The pixel format value is not one this build knows.
+    #[error("frame {sequence}: unknown pixel format {value}")]
+    UnknownPixelFormat { sequence: u64, value: u32 },
+    /// The stride is shorter than a row.
+    #[error("frame {sequence}: stride {stride_bytes} B is shorter than a row of {row_bytes} B")]
+    StrideTooShort {
+        sequence: u64,
+        stride_bytes: u32,
+        row_bytes: usize,
+    },
+    /// The payload does not hold `height` rows of `stride_bytes`.
+    #[error(
+        "frame {sequence}: {width}x{height} with stride {stride_bytes} needs {expected} B, payload has {actual} B"
+    )]
+    WrongPayloadSize {
+        sequence: u64,
+        width: u32,
+        height: u32,
+        stride_bytes: u32,
+        expected: usize,
+        actual: usize,
+    },
+    /// A zero width or height.
+    #[error("frame {sequence}: empty frame {width}x{height}")]
+    Empty {
+        sequence: u64,
+        width: u32,
+        height: u32,
+    },
+}
+
+impl FrameHeader {
+    /// Whether this sample marks the end of the stream.
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & flags::END_OF_STREAM != 0
+    }
+
+    /// Checks that a payload of `payload_len` bytes holds the image this header describes.
+    pub fn validate(&self, payload_len: usize) -> Result<PixelFormat, FrameLayoutError> {
+        let sequence = self.stamp.sequence;
+        let format = PixelFormat::from_wire(self.pixel_format).ok_or(
+            FrameLayoutError::UnknownPixelFormat {
+                sequence,
+                value: self.pixel_format,
+            },
+        )?;
+        if self.width == 0 || self.height == 0 {
+            return Err(FrameLayoutError::Empty {
+                sequence,
+                width: self.width,
+                height: self.height,
+            });
+        }
+        let row_bytes = self.width as usize * format.bytes_per_pixel();
+        if (self.stride_bytes as usize) < row_bytes {
+            return Err(FrameLayoutError::StrideTooShort {
+                sequence,
+                stride_bytes: self.stride_bytes,
+                row_bytes,
+            });
+        }
+        let expected = self.stride_bytes as usize * self.height as usize;
+        if payload_len != expected {
+            return Err(FrameLayoutError::WrongPayloadSize {
+                sequence,
+                width: self.width,
+                height: self.height,
+                stride_bytes: self.stride_bytes,
+                expected,
+                actual: payload_len,
+            });
+        }
+        Ok(format)
+    }
+}
+
+/// What vision extracted from one frame.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("pitchcam::Features/v1")]
+pub struct Features {
+    pub stamp: FrameStamp,
+    /// When vision published this message (CLOCK_MONOTONIC ns).
+    pub features_ns: u64,
+    /// Frames vision never processed because a newer one had arrived, since it started.
+    pub skipped_total: u64,
+    /// Fraction of the image that is pitch, 0..1.
+    pub pitch_fraction: f32,
+    /// Mean image motion of tracked pitch points since the previous processed frame, in
+    /// full-resolution pixels per frame (x right, y down).
+    pub flow_dx_px: f32,
+    pub flow_dy_px: f32,
+    /// Pitch points that contributed to the flow estimate.
+    pub flow_points: u32,
+    /// Frames between the previous processed frame and this one (1 when none was skipped):
+    /// the flow spans this many frame intervals.
+    pub flow_span_frames: u32,
+    pub image_width: u32,
+    pub image_height: u32,
+    /// Frame rate the source is paced at, in millihertz (0: not paced), from the frame header.
+    pub fps_millihertz: u32,
+    /// [`flags`] bits.
+    pub flags: u32,
+}
+
+/// A velocity command for a PTZ head.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("pitchcam::PtzCommand/v1")]
+pub struct PtzCommand {
+    pub stamp: FrameStamp,
+    /// When the features this command came from were published.
+    pub features_ns: u64,
+    /// When control published this command.
+    pub command_ns: u64,
+    /// Pan velocity, degrees per second, positive to the right.
+    pub pan_dps: f32,
+    /// Tilt velocity, degrees per second, positive up.
+    pub tilt_dps: f32,
+    /// Rate of change of the horizontal field of view, degrees per second (negative zooms in).
+    pub fov_dps: f32,
+    /// [`flags`] bits.
+    pub flags: u32,
+}
+
+impl Features {
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & flags::END_OF_STREAM != 0
+    }
+}
+
+impl PtzCommand {
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & flags::END_OF_STREAM != 0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of};
+
+    // The layouts are a wire format: a change must come with a new type name, so pin them.
+    #[test]
+    fn message_layouts_are_pinned() {
+        assert_eq!(size_of::<FrameStamp>(), 16);
+        assert_eq!(size_of::<CameraId>(), 16);
+        assert_eq!(size_of::<FrameHeader>(), 16 + 6 * 4 + 16);
+        assert_eq!(offset_of!(FrameHeader, width), 16);
+        assert_eq!(offset_of!(FrameHeader, camera), 40);
+        assert_eq!(align_of::<FrameHeader>(), 8);
+        assert_eq!(size_of::<Features>(), 16 + 8 + 8 + 4 * 9 + 4);
+        assert_eq!(offset_of!(Features, pitch_fraction), 32);
+        assert_eq!(size_of::<PtzCommand>(), 16 + 8 + 8 + 4 * 4);
+        assert_eq!(offset_of!(PtzCommand, pan_dps), 32);
+    }
+
+    #[test]
+    fn type_names_carry_a_version() {
+        use iceoryx2::prelude::ZeroCopySend as _;
+        for name in unsafe {
+            [
+                FrameHeader::type_name(),
+                Features::type_name(),
+                PtzCommand::type_name(),
+                FrameStamp::type_name(),
+            ]
+        } {
+            assert!(name.starts_with("pitchcam::"), "{name}");
+            assert!(
+                name.rsplit_once("/v")
+                    .is_some_and(|(_, v)| v.parse::<u32>().is_ok()),
+                "{name}"
+            );
+        }
+    }
+
+    fn header(width: u32, height: u32, stride_bytes: u32) -> FrameHeader {
+        FrameHeader {
+            width,
+            height,
+            stride_bytes,
+            pixel_format: PixelFormat::Bgr8 as u32,
+            ..FrameHeader::default()
+        }
+    }
+
+    #[test]
+    fn frame_header_accepts_a_payload_of_exactly_its_size() {
+        assert_eq!(
+            header(640, 360, 1920).validate(1920 * 360),
+            Ok(PixelFormat::Bgr8)
+        );
+        assert_eq!(
+            header(640, 360, 2048).validate(2048 * 360),
+            Ok(PixelFormat::Bgr8)
+        );
+    }
+
+    #[test]
+    fn frame_header_rejects_wrong_sizes_and_formats() {
+        assert!(matches!(
+            header(640, 360, 1920).validate(1920 * 359),
+            Err(FrameLayoutError::WrongPayloadSize {
+                expected: 691200,
+                actual: 689280,
+                ..
+            })
+        ));
+        assert!(matches!(
+            header(640, 360, 1000).validate(1000 * 360),
+            Err(FrameLayoutError::StrideTooShort { .. })
+        ));
+        assert!(matches!(
+            header(0, 360, 0).validate(0),
+            Err(FrameLayoutError::Empty { .. })
+        ));
+        let mut unknown = header(640, 360, 1920);
+        unknown.pixel_format = 99;
+        assert!(matches!(
+            unknown.validate(1920 * 360),
+            Err(FrameLayoutError::UnknownPixelFormat { value: 99, .. })
+        ));
+    }
+
+    #[test]
+    fn end_of_stream_is_a_flag() {
+        let mut h = header(1, 1, 3);
+        assert!(!h.is_end_of_stream());
+        h.flags |= flags::END_OF_STREAM;
+        assert!(h.is_end_of_stream());
+    }
+}

@@ -1,0 +1,415 @@
+//! Topics: a publish-subscribe service paired with an event service of the same name, so that
+//! a subscriber can sleep until the publisher wakes it. Every topic's name and settings live
+//! here, so that whichever process creates a service creates it the same way.
+
+use core::fmt::Debug;
+
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::{Listener, ListenerCreateError};
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::{ReceiveError, SendError};
+use iceoryx2::prelude::{AllocationStrategy, IceoryxSend, ZeroCopySend, ipc};
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::service::service_name::ServiceName;
+
+use crate::{CameraId, Features, FrameHeader, PtzCommand};
+
+/// What can go wrong while opening a topic or one of its ports.
+#[derive(Debug, thiserror::Error)]
+pub enum TopicError {
+    #[error("{name:?} is not a valid service name")]
+    InvalidName { name: String },
+    #[error("cannot open or create publish-subscribe service {name}: {source:?}")]
+    PublishSubscribe {
+        name: String,
+        source: PublishSubscribeOpenOrCreateError,
+    },
+    #[error("cannot open or create event service {name}: {source:?}")]
+    Event {
+        name: String,
+        source: EventOpenOrCreateError,
+    },
+    #[error("cannot create a publisher on {name}: {source:?}")]
+    Publisher {
+        name: String,
+        source: PublisherCreateError,
+    },
+    #[error("cannot create a subscriber on {name}: {source:?}")]
+    Subscriber {
+        name: String,
+        source: SubscriberCreateError,
+    },
+    #[error("cannot create a notifier on {name}: {source:?}")]
+    Notifier {
+        name: String,
+        source: NotifierCreateError,
+    },
+    #[error("cannot create a listener on {name}: {source:?}")]
+    Listener {
+        name: String,
+        source: ListenerCreateError,
+    },
+    #[error("cannot send on {name}: {source:?}")]
+    Send { name: String, source: SendError },
+    #[error("cannot notify on {name}: {source:?}")]
+    Notify {
+        name: String,
+        source: NotifierNotifyError,
+    },
+    #[error("cannot receive on {name}: {source:?}")]
+    Receive { name: String, source: ReceiveError },
+}
+
+/// Settings of one topic's publish-subscribe service, fixed by whoever creates it.
+#[derive(Debug, Clone, Copy)]
+struct TopicSettings {
+    max_publishers: usize,
+    max_subscribers: usize,
+    /// Samples a subscriber holds before the oldest is overwritten.
+    subscriber_buffer: usize,
+    subscriber_max_borrowed: usize,
+}
+
+/// Frames are large: a subscriber holds one, the newest, and a slow subscriber loses the
+/// older ones instead of making the grabber wait. Two publishers let a restarted grabber
+/// come up while the dead one is being cleaned away.
+const FRAME_SETTINGS: TopicSettings = TopicSettings {
+    max_publishers: 2,
+    max_subscribers: 6,
+    subscriber_buffer: 1,
+    subscriber_max_borrowed: 1,
+};
+
+/// Features and commands are small and every one matters (a skipped flow sample is camera
+/// motion lost), so subscribers buffer many; the oldest still goes first when one falls behind.
+const SMALL_SETTINGS: TopicSettings = TopicSettings {
+    max_publishers: 2,
+    max_subscribers: 8,
+    subscriber_buffer: 64,
+    subscriber_max_borrowed: 2,
+};
+
+/// One publish-subscribe service and its wake-up event service.
+#[derive(Debug)]
+pub struct Topic<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> {
+    name: String,
+    pubsub: PubSubFactory<ipc::Service, P, H>,
+    event: EventFactory<ipc::Service>,
+}
+
+fn service_name(name: &str) -> Result<ServiceName, TopicError> {
+    ServiceName::new(name).map_err(|_| TopicError::InvalidName {
+        name: name.to_owned(),
+    })
+}
+
+fn open_event(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<EventFactory<ipc::Service>, TopicError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(8)
+        .max_listeners(16)
+        .open_or_create()
+        .map_err(|source| TopicError::Event {
+            name: name.to_owned(),
+            source,
+        })
+}
+
+/// Service name of a camera's frames.
+pub fn frames_service_name(camera: &CameraId) -> String {
+    format!("pitchcam/{camera}/frames")
+}
+
+/// Service name of a camera's vision features.
+pub fn features_service_name(camera: &CameraId) -> String {
+    format!("pitchcam/{camera}/features")
+}
+
+/// Service name of a camera's PTZ commands.
+pub fn commands_service_name(camera: &CameraId) -> String {
+    format!("pitchcam/{camera}/commands")
+}
+
+/// Opens (or creates) the topic a camera's frames travel on.
+pub fn frames_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Topic<[u8], FrameHeader>, TopicError> {
+    let name = frames_service_name(camera);
+    let s = FRAME_SETTINGS;
+    let pubsub = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<FrameHeader>()
+        .max_publishers(s.max_publishers)
+        .max_subscribers(s.max_subscribers)
+        .subscriber_max_buffer_size(s.subscriber_buffer)
+        .subscriber_max_borrowed_samples(s.subscriber_max_borrowed)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|source| TopicError::PublishSubscribe {
+            name: name.clone(),
+            source,
+        })?;
+    let event = open_event(node, &name)?;
+    Ok(Topic {
+        name,
+        pubsub,
+        event,
+    })
+}
+
+fn small_topic<P: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: String,
+) -> Result<Topic<P, ()>, TopicError> {
+    let s = SMALL_SETTINGS;
+    let pubsub = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<P>()
+        .max_publishers(s.max_publishers)
+        .max_subscribers(s.max_subscribers)
+        .subscriber_max_buffer_size(s.subscriber_buffer)
+        .subscriber_max_borrowed_samples(s.subscriber_max_borrowed)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|source| TopicError::PublishSubscribe {
+            name: name.clone(),
+            source,
+        })?;
+    let event = open_event(node, &name)?;
+    Ok(Topic {
+        name,
+        pubsub,
+        event,
+    })
+}
+
+/// Opens (or creates) the topic a camera's vision features travel on.
+pub fn features_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Topic<Features, ()>, TopicError> {
+    small_topic(node, features_service_name(camera))
+}
+
+/// Opens (or creates) the topic a camera's PTZ commands travel on.
+pub fn commands_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Topic<PtzCommand, ()>, TopicError> {
+    small_topic(node, commands_service_name(camera))
+}
+
+impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<P, H> {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn notifier(&self) -> Result<Notifier<ipc::Service>, TopicError> {
+        self.event
+            .notifier_builder()
+            .create()
+            .map_err(|source| TopicError::Notifier {
+                name: self.name.clone(),
+                source,
+            })
+    }
+
+    /// A subscriber and the listener that wakes it.
+    pub fn subscriber(&self) -> Result<TopicSubscriber<P, H>, TopicError> {
+        let subscriber = self
+            .pubsub
+            .subscriber_builder()
+            .create()
+            .map_err(|source| TopicError::Subscriber {
+                name: self.name.clone(),
+                source,
+            })?;
+        let listener =
+            self.event
+                .listener_builder()
+                .create()
+                .map_err(|source| TopicError::Listener {
+                    name: self.name.clone(),
+                    source,
+                })?;
+        Ok(TopicSubscriber {
+            name: self.name.clone(),
+            subscriber,
+            listener,
+        })
+    }
+}
+
+impl Topic<[u8], FrameHeader> {
+    /// A frame publisher whose loans hold up to `max_frame_bytes`. Its memory is fixed up
+    /// front: a larger loan fails instead of reallocating the segment under its readers.
+    pub fn publisher(
+        &self,
+        max_frame_bytes: usize,
+    ) -> Result<TopicPublisher<[u8], FrameHeader>, TopicError> {
+        let publisher = self
+            .pubsub
+            .publisher_builder()
+            .initial_max_slice_len(max_frame_bytes)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| TopicError::Publisher {
+                name: self.name.clone(),
+                source,
+            })?;
+        Ok(TopicPublisher {
+            name: self.name.clone(),
+            publisher,
+            notifier: self.notifier()?,
+        })
+    }
+}
+
+impl<P: Debug + ZeroCopySend + 'static> Topic<P, ()> {
+    /// A publisher of small fixed-size messages.
+    pub fn publisher(&self) -> Result<TopicPublisher<P, ()>, TopicError> {
+        let publisher = self
+            .pubsub
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|source| TopicError::Publisher {
+                name: self.name.clone(),
+                source,
+            })?;
+        Ok(TopicPublisher {
+            name: self.name.clone(),
+            publisher,
+            notifier: self.notifier()?,
+        })
+    }
+}
+
+/// Sends samples and wakes the topic's listeners.
+#[derive(Debug)]
+pub struct TopicPublisher<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> {
+    name: String,
+    publisher: Publisher<ipc::Service, P, H>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicPublisher<P, H> {
+    /// The port to loan samples from.
+    pub fn port(&self) -> &Publisher<ipc::Service, P, H> {
+        &self.publisher
+    }
+
+    /// Sends a sample written in place, then wakes the listeners. Returns how many
+    /// subscribers it reached.
+    pub fn send(&self, sample: SampleMut<ipc::Service, P, H>) -> Result<usize, TopicError> {
+        let reached = sample.send().map_err(|source| TopicError::Send {
+            name: self.name.clone(),
+            source,
+        })?;
+        self.notifier
+            .notify()
+            .map_err(|source| TopicError::Notify {
+                name: self.name.clone(),
+                source,
+            })?;
+        Ok(reached)
+    }
+}
+
+impl<P: Debug + ZeroCopySend + Copy + 'static> TopicPublisher<P, ()> {
+    /// Sends a small message by value and wakes the listeners.
+    pub fn send_value(&self, value: P) -> Result<usize, TopicError> {
+        let reached = self
+            .publisher
+            .send_copy(value)
+            .map_err(|source| TopicError::Send {
+                name: self.name.clone(),
+                source,
+            })?;
+        self.notifier
+            .notify()
+            .map_err(|source| TopicError::Notify {
+                name: self.name.clone(),
+                source,
+            })?;
+        Ok(reached)
+    }
+}
+
+/// Receives samples; its listener is what a worker waits on.
+#[derive(Debug)]
+pub struct TopicSubscriber<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> {
+    name: String,
+    subscriber: Subscriber<ipc::Service, P, H>,
+    listener: Listener<ipc::Service>,
+}
+
+impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicSubscriber<P, H> {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The listener to attach to a WaitSet.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes pending wake-ups, so that a WaitSet does not fire again for them.
+    pub fn drain_wakeups(&self) {
+        // A failed try_wait only means no wake-up could be read; the samples are what counts.
+        let _ = self.listener.try_wait(|_| {});
+    }
+}
+
+impl TopicSubscriber<[u8], FrameHeader> {
+    /// The newest frame waiting, if any, and how many older ones it replaced: a worker always
+    /// works on the newest frame.
+    pub fn receive_newest(
+        &self,
+    ) -> Result<Option<(Sample<ipc::Service, [u8], FrameHeader>, u64)>, TopicError> {
+        let mut newest = None;
+        let mut passed_over = 0u64;
+        while let Some(sample) =
+            self.subscriber
+                .receive()
+                .map_err(|source| TopicError::Receive {
+                    name: self.name.clone(),
+                    source,
+                })?
+        {
+            if newest.replace(sample).is_some() {
+                passed_over += 1;
+            }
+        }
+        Ok(newest.map(|s| (s, passed_over)))
+    }
+}
+
+impl<P: Debug + ZeroCopySend + Copy + 'static> TopicSubscriber<P, ()> {
+    /// The next message waiting, oldest first.
+    pub fn receive_value(&self) -> Result<Option<P>, TopicError> {
+        Ok(self
+            .subscriber
+            .receive()
+            .map_err(|source| TopicError::Receive {
+                name: self.name.clone(),
+                source,
+            })?
+            .map(|s| *s.payload()))
+    }
+}

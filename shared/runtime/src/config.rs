@@ -1,0 +1,523 @@
+//! The typed pipeline configuration: one TOML file configures every process of a pipeline,
+//! each reading its own section. Unknown keys and wrong types are errors that name the key.
+
+use std::path::{Path, PathBuf};
+
+use pitchcam_messages::CameraId;
+use serde::{Deserialize, Serialize};
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config file {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config value {key} = {value}: {reason}")]
+    Invalid {
+        key: &'static str,
+        value: String,
+        reason: String,
+    },
+}
+
+/// A whole pipeline: one camera's grabber, vision, control and camera processes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// The camera id; every service of the pipeline is named `pitchcam/<camera>/...`.
+    #[serde(default = "default_camera")]
+    pub camera: String,
+    /// A frame whose command arrives later than this after capture is over budget.
+    #[serde(default = "default_budget_us")]
+    pub budget_us: u64,
+    pub source: SourceConfig,
+    #[serde(default)]
+    pub vision: VisionConfig,
+    #[serde(default)]
+    pub control: ControlConfig,
+    #[serde(default)]
+    pub camera_head: CameraHeadConfig,
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
+}
+
+fn default_camera() -> String {
+    "main".into()
+}
+fn default_budget_us() -> u64 {
+    10_000
+}
+
+/// How the grabber paces frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pace {
+    /// One frame per frame interval: the source's own rate, or `fps` when set.
+    Realtime,
+    /// As fast as frames can be made (for benchmarks): slow workers skip frames.
+    Fast,
+}
+
+/// The grabber's source of frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceConfig {
+    /// `sim` (the built-in simulator), `file:PATH`, or any URL OpenCV's FFmpeg backend opens
+    /// (`rtsp://...`, `udp://...`, a path to an mp4/mkv/ts file).
+    pub uri: String,
+    /// Frame size. Required for `sim`; for video, frames are scaled to it when set, and keep
+    /// the video's own size when not.
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    /// Frames per second. Required for `sim`; for video, overrides the video's own rate.
+    pub fps: Option<f64>,
+    #[serde(default = "default_pace")]
+    pub pace: Pace,
+    /// Start a video again from the beginning when it ends.
+    #[serde(default, rename = "loop")]
+    pub loop_video: bool,
+    /// Stop after this many frames (unlimited when not set).
+    pub frames: Option<u64>,
+    /// Seed of the simulator's random processes.
+    #[serde(default)]
+    pub seed: u64,
+    /// OpenCV worker threads in the grabber (0: OpenCV decides).
+    #[serde(default = "one")]
+    pub opencv_threads: i32,
+}
+
+fn default_pace() -> Pace {
+    Pace::Realtime
+}
+fn one() -> i32 {
+    1
+}
+
+/// Vision: pitch mask and optical flow.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionConfig {
+    /// Frames are analysed at this width (height keeps the aspect ratio).
+    pub work_width: u32,
+    /// HSV range of pitch green (OpenCV ranges: hue 0..180, saturation and value 0..255).
+    pub pitch_hsv_low: [u8; 3],
+    pub pitch_hsv_high: [u8; 3],
+    /// Most points KLT tracks at once.
+    pub max_points: u32,
+    /// Re-seed new points when fewer than this many survive.
+    pub min_points: u32,
+    /// Re-seed at least every this many frames, so that points entering the view are used.
+    pub reseed_interval_frames: u32,
+    /// Fewer tracked points than this make the flow estimate invalid.
+    pub min_flow_points: u32,
+    pub opencv_threads: i32,
+}
+
+impl Default for VisionConfig {
+    fn default() -> Self {
+        Self {
+            work_width: 640,
+            pitch_hsv_low: [30, 60, 40],
+            pitch_hsv_high: [90, 255, 255],
+            max_points: 200,
+            min_points: 80,
+            reseed_interval_frames: 5,
+            min_flow_points: 8,
+            opencv_threads: 1,
+        }
+    }
+}
+
+/// Control: the inverse model that turns image motion into PTZ commands.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// Horizontal field of view of the camera whose motion is imitated (the demonstrator).
+    pub demonstrator_fov_deg: f64,
+    /// Commands are clamped to these speeds.
+    pub max_pan_dps: f64,
+    pub max_tilt_dps: f64,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            demonstrator_fov_deg: 30.0,
+            max_pan_dps: 90.0,
+            max_tilt_dps: 45.0,
+        }
+    }
+}
+
+/// The camera (controller) process and its PTZ backend.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraHeadConfig {
+    /// `sim`: a simulated PTZ head.
+    pub backend: String,
+    pub max_pan_dps: f64,
+    pub max_tilt_dps: f64,
+    pub max_fov_dps: f64,
+    /// Acceleration limits, degrees per second squared.
+    pub max_pan_dps2: f64,
+    pub max_tilt_dps2: f64,
+    pub pan_range_deg: [f64; 2],
+    pub tilt_range_deg: [f64; 2],
+    pub fov_range_deg: [f64; 2],
+    /// Where the head starts.
+    pub start_pan_deg: f64,
+    pub start_tilt_deg: f64,
+    pub start_fov_deg: f64,
+    /// Write one CSV line per command received (sequence and latencies) to this file.
+    pub latency_csv: Option<PathBuf>,
+    /// Log a latency line at INFO this often (0: never).
+    pub report_interval_secs: f64,
+}
+
+impl Default for CameraHeadConfig {
+    fn default() -> Self {
+        Self {
+            backend: "sim".into(),
+            max_pan_dps: 60.0,
+            max_tilt_dps: 30.0,
+            max_fov_dps: 20.0,
+            max_pan_dps2: 120.0,
+            max_tilt_dps2: 60.0,
+            pan_range_deg: [-170.0, 170.0],
+            tilt_range_deg: [-40.0, 30.0],
+            fov_range_deg: [3.0, 60.0],
+            start_pan_deg: 0.0,
+            start_tilt_deg: -12.0,
+            start_fov_deg: 30.0,
+            latency_csv: None,
+            report_interval_secs: 5.0,
+        }
+    }
+}
+
+/// How `pitchcam run` supervises its processes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// How long a process may take to announce it is ready.
+    pub ready_timeout_ms: u64,
+    /// After the source ends, how long the workers may take to finish the frames in flight.
+    pub drain_timeout_ms: u64,
+    /// After SIGTERM, how long a process may take to exit before it is killed.
+    pub stop_timeout_ms: u64,
+    /// Start a worker again when it crashes, at most this many times per worker.
+    pub max_restarts: u32,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            ready_timeout_ms: 15_000,
+            drain_timeout_ms: 5_000,
+            stop_timeout_ms: 3_000,
+            max_restarts: 3,
+        }
+    }
+}
+
+/// What the source URI names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SourceKind {
+    Sim,
+    /// A local video file.
+    File(PathBuf),
+    /// A URL handed to OpenCV's FFmpeg backend as it is.
+    Url(String),
+}
+
+impl SourceConfig {
+    pub fn kind(&self) -> Result<SourceKind, ConfigError> {
+        let uri = self.uri.trim();
+        if uri == "sim" {
+            Ok(SourceKind::Sim)
+        } else if let Some(path) = uri.strip_prefix("file:") {
+            Ok(SourceKind::File(PathBuf::from(path)))
+        } else if let Some((scheme, _)) = uri.split_once("://")
+            && [
+                "rtsp", "rtsps", "rtmp", "udp", "tcp", "http", "https", "srt", "rtp",
+            ]
+            .contains(&scheme)
+        {
+            Ok(SourceKind::Url(uri.to_owned()))
+        } else {
+            Err(ConfigError::Invalid {
+                key: "source.uri",
+                value: format!("{uri:?}"),
+                reason: "unknown source: expected \"sim\", \"file:PATH\" or a stream URL (rtsp://, udp://, http://, srt://...)".into(),
+            })
+        }
+    }
+}
+
+impl PipelineConfig {
+    /// Reads and checks a configuration file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and checks configuration text; `path` only names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_toml(&self) -> String {
+        // Every field is a plain value, table or option: serialisation cannot fail.
+        toml::to_string_pretty(self).unwrap_or_default()
+    }
+
+    pub fn camera_id(&self) -> Result<CameraId, ConfigError> {
+        CameraId::new(&self.camera).map_err(|e| ConfigError::Invalid {
+            key: "camera",
+            value: format!("{:?}", self.camera),
+            reason: e.to_string(),
+        })
+    }
+
+    /// Checks values that parse but cannot work.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        fn invalid(key: &'static str, value: impl std::fmt::Display, reason: &str) -> ConfigError {
+            ConfigError::Invalid {
+                key,
+                value: value.to_string(),
+                reason: reason.into(),
+            }
+        }
+        self.camera_id()?;
+        let kind = self.source.kind()?;
+        if self.budget_us == 0 {
+            return Err(invalid("budget_us", 0, "must be positive"));
+        }
+        match (self.source.width, self.source.height) {
+            (Some(w), Some(h)) => {
+                if !(16..=8192).contains(&w) || w % 2 != 0 {
+                    return Err(invalid(
+                        "source.width",
+                        w,
+                        "must be even and within 16..=8192",
+                    ));
+                }
+                if !(16..=8192).contains(&h) || h % 2 != 0 {
+                    return Err(invalid(
+                        "source.height",
+                        h,
+                        "must be even and within 16..=8192",
+                    ));
+                }
+            }
+            (None, None) if kind != SourceKind::Sim => {}
+            (None, None) => {
+                return Err(invalid(
+                    "source.width",
+                    "(unset)",
+                    "the sim source needs width and height",
+                ));
+            }
+            _ => {
+                return Err(invalid(
+                    "source.width",
+                    "(one of width, height)",
+                    "set both width and height, or neither",
+                ));
+            }
+        }
+        match self.source.fps {
+            Some(fps) if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) => {
+                return Err(invalid("source.fps", fps, "must be within (0, 1000]"));
+            }
+            None if kind == SourceKind::Sim => {
+                return Err(invalid(
+                    "source.fps",
+                    "(unset)",
+                    "the sim source needs a frame rate",
+                ));
+            }
+            _ => {}
+        }
+        if self.source.frames == Some(0) {
+            return Err(invalid(
+                "source.frames",
+                0,
+                "must be positive (leave it out for no limit)",
+            ));
+        }
+        let v = &self.vision;
+        if !(64..=3840).contains(&v.work_width) {
+            return Err(invalid(
+                "vision.work_width",
+                v.work_width,
+                "must be within 64..=3840",
+            ));
+        }
+        if v.min_points > v.max_points || v.max_points == 0 {
+            return Err(invalid(
+                "vision.min_points",
+                v.min_points,
+                "must be at most vision.max_points, which must be positive",
+            ));
+        }
+        if v.pitch_hsv_low
+            .iter()
+            .zip(&v.pitch_hsv_high)
+            .any(|(l, h)| l > h)
+        {
+            return Err(invalid(
+                "vision.pitch_hsv_low",
+                format!("{:?}", v.pitch_hsv_low),
+                "must not exceed vision.pitch_hsv_high",
+            ));
+        }
+        let c = &self.control;
+        if !(c.demonstrator_fov_deg > 0.0 && c.demonstrator_fov_deg < 180.0) {
+            return Err(invalid(
+                "control.demonstrator_fov_deg",
+                c.demonstrator_fov_deg,
+                "must be within (0, 180)",
+            ));
+        }
+        let h = &self.camera_head;
+        if h.backend != "sim" {
+            return Err(invalid(
+                "camera_head.backend",
+                format!("{:?}", h.backend),
+                "unknown backend: expected \"sim\"",
+            ));
+        }
+        for (key, [lo, hi]) in [
+            ("camera_head.pan_range_deg", h.pan_range_deg),
+            ("camera_head.tilt_range_deg", h.tilt_range_deg),
+            ("camera_head.fov_range_deg", h.fov_range_deg),
+        ] {
+            if !(lo < hi) {
+                return Err(invalid(
+                    key,
+                    format!("[{lo}, {hi}]"),
+                    "the low end must be below the high end",
+                ));
+            }
+        }
+        for (key, value) in [
+            ("camera_head.max_pan_dps", h.max_pan_dps),
+            ("camera_head.max_tilt_dps", h.max_tilt_dps),
+            ("camera_head.max_fov_dps", h.max_fov_dps),
+            ("camera_head.max_pan_dps2", h.max_pan_dps2),
+            ("camera_head.max_tilt_dps2", h.max_tilt_dps2),
+        ] {
+            if !(value > 0.0) {
+                return Err(invalid(key, value, "must be positive"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DEMO: &str = r#"
+camera = "main"
+budget_us = 10000
+[source]
+uri = "sim"
+width = 1280
+height = 720
+fps = 50
+"#;
+
+    fn parse(text: &str) -> Result<PipelineConfig, ConfigError> {
+        PipelineConfig::parse(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn demo_config_parses_with_defaults() {
+        let c = parse(DEMO).unwrap();
+        assert_eq!(c.source.kind().unwrap(), SourceKind::Sim);
+        assert_eq!(c.source.pace, Pace::Realtime);
+        assert_eq!(c.vision, VisionConfig::default());
+        assert_eq!(c.budget_us, 10_000);
+    }
+
+    #[test]
+    fn config_round_trips_through_toml() {
+        let c = parse(DEMO).unwrap();
+        assert_eq!(parse(&c.to_toml()).unwrap(), c);
+    }
+
+    #[test]
+    fn unknown_key_is_an_error_naming_it() {
+        let err = parse(&format!("{DEMO}\nframe_rate = 3\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("frame_rate"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_is_an_error_naming_the_key() {
+        let err = parse(&DEMO.replace("fps = 50", "fps = \"fifty\""))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("fps"), "{err}");
+    }
+
+    #[test]
+    fn unknown_source_is_an_error() {
+        let err = parse(&DEMO.replace("\"sim\"", "\"webcam\""))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("source.uri") && err.contains("webcam"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn source_kinds_are_recognised() {
+        let kind = |uri: &str| {
+            SourceConfig {
+                uri: uri.into(),
+                ..parse(DEMO).unwrap().source
+            }
+            .kind()
+        };
+        assert_eq!(
+            kind("file:/a/b.mp4").unwrap(),
+            SourceKind::File("/a/b.mp4".into())
+        );
+        assert_eq!(
+            kind("rtsp://cam/stream").unwrap(),
+            SourceKind::Url("rtsp://cam/stream".into())
+        );
+        assert!(kind("/a/b.mp4").is_err());
+    }
+
+    #[test]
+    fn values_that_cannot_work_are_refused() {
+        for (from, to, key) in [
+            ("width = 1280", "width = 1281", "source.width"),
+            ("fps = 50", "fps = -1", "source.fps"),
+            ("camera = \"main\"", "camera = \"Main Camera\"", "camera"),
+            ("budget_us = 10000", "budget_us = 0", "budget_us"),
+        ] {
+            let err = parse(&DEMO.replace(from, to)).unwrap_err().to_string();
+            assert!(err.contains(key), "{to}: {err}");
+        }
+    }
+}

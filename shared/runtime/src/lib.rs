@@ -1,0 +1,15 @@
+//! Runtime helpers shared by every pitchcam process: the monotonic clock every timestamp comes
+//! from, latency statistics, the typed pipeline configuration, iceoryx2 node setup and the
+//! common entry point of the service binaries.
+
+pub mod clock;
+pub mod config;
+pub mod ipc;
+pub mod latency;
+pub mod service;
+pub mod stats;
+
+pub use clock::monotonic_ns;
+pub use config::{ConfigError, PipelineConfig};
+pub use latency::{LatencyHistogram, LatencySummary};
+pub use stats::ServiceStats;
