@@ -1,1 +1,223 @@
+//! The camera controller process: PTZ commands in, a moving camera out. It is the end of the
+//! pipeline and where latency is measured: from the frame's capture to the command arriving
+//! here. It can attach to and detach from a running pipeline at any time.
 
+mod head;
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::time::Duration;
+
+use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
+use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
+use pitchcam_messages::{PtzCommand, TopicError, commands_topic};
+use pitchcam_runtime::config::CameraHeadConfig;
+use pitchcam_runtime::ipc::NodeSetupError;
+use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
+
+pub use head::SimHead;
+
+/// What can stop the camera process.
+#[derive(Debug, thiserror::Error)]
+pub enum CameraError {
+    #[error(transparent)]
+    Node(#[from] NodeSetupError),
+    #[error(transparent)]
+    Topic(#[from] TopicError),
+    #[error("cannot write the latency log {path}: {source}")]
+    LatencyLog {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("cannot create the WaitSet: {0:?}")]
+    WaitSetCreate(WaitSetCreateError),
+    #[error("cannot attach to the WaitSet: {0:?}")]
+    WaitSetAttach(WaitSetAttachmentError),
+    #[error("WaitSet failed: {0:?}")]
+    WaitSetRun(WaitSetRunError),
+}
+
+/// Runs the camera until the end of the stream or SIGINT/SIGTERM.
+pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
+    let config = &ctx.config.camera_head;
+    let node = pitchcam_runtime::ipc::node(ctx.name)?;
+    let commands = commands_topic(&node, &ctx.camera)?.subscriber()?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(CameraError::WaitSetCreate)?;
+    let guard = waitset
+        .attach_notification(commands.listener())
+        .map_err(CameraError::WaitSetAttach)?;
+    let report_tick = (config.report_interval_secs > 0.0)
+        .then(|| waitset.attach_interval(Duration::from_secs_f64(config.report_interval_secs)))
+        .transpose()
+        .map_err(CameraError::WaitSetAttach)?;
+
+    let mut camera = CameraLoop::new(ctx, config)?;
+    let mut failure = None;
+    ctx.announce_ready();
+    tracing::info!(commands = commands.name(), backend = %config.backend, "camera attached");
+
+    waitset
+        .wait_and_process(|id| {
+            if report_tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
+                camera.log_interval();
+                return CallbackProgression::Continue;
+            }
+            if !id.has_event_from(&guard) {
+                return CallbackProgression::Continue;
+            }
+            commands.drain_wakeups();
+            loop {
+                match commands.receive_value() {
+                    Ok(Some(command)) if command.is_end_of_stream() => {
+                        return CallbackProgression::Stop;
+                    }
+                    Ok(Some(command)) => {
+                        if let Err(e) = camera.apply(&command) {
+                            failure = Some(e);
+                            return CallbackProgression::Stop;
+                        }
+                    }
+                    Ok(None) => return CallbackProgression::Continue,
+                    Err(e) => {
+                        failure = Some(e.into());
+                        return CallbackProgression::Stop;
+                    }
+                }
+            }
+        })
+        .map_err(CameraError::WaitSetRun)?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    camera.finish()
+}
+
+/// The camera's state: the head, the latency histograms and the optional per-frame log.
+struct CameraLoop {
+    head: SimHead,
+    budget_ns: u64,
+    stats: ServiceStats,
+    capture_to_features: LatencyHistogram,
+    capture_to_command: LatencyHistogram,
+    interval: LatencyHistogram,
+    previous_capture_ns: Option<u64>,
+    csv: Option<(String, BufWriter<File>)>,
+}
+
+impl CameraLoop {
+    fn new(ctx: &ServiceContext, config: &CameraHeadConfig) -> Result<Self, CameraError> {
+        let csv = match &config.latency_csv {
+            Some(path) => {
+                let name = path.display().to_string();
+                let file = File::create(path).map_err(|source| CameraError::LatencyLog {
+                    path: name.clone(),
+                    source,
+                })?;
+                let mut w = BufWriter::new(file);
+                writeln!(w, "sequence,capture_ns,capture_to_features_us,capture_to_command_us,pan_deg,tilt_deg,fov_deg")
+                    .map_err(|source| CameraError::LatencyLog { path: name.clone(), source })?;
+                Some((name, w))
+            }
+            None => None,
+        };
+        Ok(Self {
+            head: SimHead::new(config),
+            budget_ns: ctx.config.budget_us * 1000,
+            stats: ServiceStats::new(ctx.name),
+            capture_to_features: LatencyHistogram::new(),
+            capture_to_command: LatencyHistogram::new(),
+            interval: LatencyHistogram::new(),
+            previous_capture_ns: None,
+            csv,
+        })
+    }
+
+    fn apply(&mut self, command: &PtzCommand) -> Result<(), CameraError> {
+        let received_ns = monotonic_ns();
+        let capture_ns = command.stamp.capture_ns;
+        self.capture_to_features
+            .record_between(capture_ns, command.features_ns);
+        self.capture_to_command
+            .record_between(capture_ns, received_ns);
+        let latency_ns = received_ns.saturating_sub(capture_ns);
+        if latency_ns > self.budget_ns {
+            self.stats.over_budget += 1;
+        }
+        self.stats.received += 1;
+        self.stats.note_sequence(command.stamp.sequence);
+        // The head moves in stream time: from one frame's capture to the next.
+        if let Some(previous) = self.previous_capture_ns {
+            self.head.step(
+                command.pan_dps as f64,
+                command.tilt_dps as f64,
+                command.fov_dps as f64,
+                capture_ns.saturating_sub(previous) as f64 / 1e9,
+            );
+        }
+        self.previous_capture_ns = Some(capture_ns);
+        self.interval.record_between(capture_ns, received_ns);
+        tracing::trace!(
+            sequence = command.stamp.sequence,
+            latency_us = latency_ns / 1000,
+            "command applied"
+        );
+        if let Some((path, w)) = &mut self.csv {
+            writeln!(
+                w,
+                "{},{},{:.1},{:.1},{:.4},{:.4},{:.4}",
+                command.stamp.sequence,
+                capture_ns,
+                command.features_ns.saturating_sub(capture_ns) as f64 / 1000.0,
+                latency_ns as f64 / 1000.0,
+                self.head.pan_deg(),
+                self.head.tilt_deg(),
+                self.head.fov_deg()
+            )
+            .map_err(|source| CameraError::LatencyLog {
+                path: path.clone(),
+                source,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The live readout: latency since the last report.
+    fn log_interval(&mut self) {
+        if self.interval.is_empty() {
+            return;
+        }
+        let s = self.interval.summary();
+        tracing::info!(
+            frames = s.count,
+            p50_us = s.p50,
+            p99_us = s.p99,
+            max_us = s.max,
+            pan_deg = format!("{:.2}", self.head.pan_deg()),
+            "capture to command"
+        );
+        self.interval = LatencyHistogram::new();
+    }
+
+    fn finish(mut self) -> Result<ServiceStats, CameraError> {
+        if let Some((path, mut w)) = self.csv.take() {
+            w.flush()
+                .map_err(|source| CameraError::LatencyLog { path, source })?;
+        }
+        let mut stats = self.stats;
+        stats.latency_us.insert(
+            "capture_to_features".into(),
+            self.capture_to_features.summary(),
+        );
+        stats.latency_us.insert(
+            "capture_to_command".into(),
+            self.capture_to_command.summary(),
+        );
+        stats.extra.insert("pan_deg".into(), self.head.pan_deg());
+        stats.extra.insert("tilt_deg".into(), self.head.tilt_deg());
+        stats.extra.insert("fov_deg".into(), self.head.fov_deg());
+        Ok(stats)
+    }
+}

@@ -9,7 +9,9 @@ use std::ffi::c_void;
 use std::time::Duration;
 
 use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
-use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError, WaitSetRunResult};
+use iceoryx2::waitset::{
+    WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError, WaitSetRunResult,
+};
 use opencv::core::{CV_8UC3, Mat};
 use pitchcam_messages::{FrameHeader, FrameStamp, PixelFormat, TopicError, flags, frames_topic};
 use pitchcam_runtime::config::{ConfigError, Pace};
@@ -69,14 +71,25 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
 
     match source_config.pace {
         Pace::Realtime => {
-            let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(GrabberError::WaitSetCreate)?;
+            let waitset = WaitSetBuilder::new()
+                .create::<ipc::Service>()
+                .map_err(GrabberError::WaitSetCreate)?;
             let _tick = waitset
                 .attach_interval(Duration::from_secs_f64(1.0 / fps))
                 .map_err(GrabberError::WaitSetAttach)?;
             let result = waitset
-                .wait_and_process(|_| if grabber.grab_one() { CallbackProgression::Continue } else { CallbackProgression::Stop })
+                .wait_and_process(|_| {
+                    if grabber.grab_one() {
+                        CallbackProgression::Continue
+                    } else {
+                        CallbackProgression::Stop
+                    }
+                })
                 .map_err(GrabberError::WaitSetRun)?;
-            if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            if matches!(
+                result,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
                 tracing::info!("termination requested");
             }
         }
@@ -110,7 +123,10 @@ struct Grabber<'a> {
 impl Grabber<'_> {
     /// Grabs and publishes one frame; false when the grabber should stop.
     fn grab_one(&mut self) -> bool {
-        if self.limit.is_some_and(|limit| self.stats.published >= limit) {
+        if self
+            .limit
+            .is_some_and(|limit| self.stats.published >= limit)
+        {
             return false;
         }
         match self.publish_frame() {
@@ -129,7 +145,10 @@ impl Grabber<'_> {
             .publisher
             .port()
             .loan_slice_uninit(self.frame_bytes)
-            .map_err(|e| GrabberError::Loan { bytes: self.frame_bytes, reason: format!("{e:?}") })?;
+            .map_err(|e| GrabberError::Loan {
+                bytes: self.frame_bytes,
+                reason: format!("{e:?}"),
+            })?;
         let (w, h) = (self.source.width(), self.source.height());
         let produced = {
             let payload = sample.payload_mut();
@@ -153,7 +172,10 @@ impl Grabber<'_> {
         // SAFETY: `produce` returned true, so every byte of the frame was written.
         let mut sample = unsafe { sample.assume_init() };
         *sample.user_header_mut() = FrameHeader {
-            stamp: FrameStamp { sequence, capture_ns },
+            stamp: FrameStamp {
+                sequence,
+                capture_ns,
+            },
             width: w,
             height: h,
             stride_bytes: w * 3,
@@ -171,15 +193,21 @@ impl Grabber<'_> {
 
     /// Tells the subscribers that no frame will follow, so that they finish and stop.
     fn send_end_of_stream(&mut self) -> Result<(), GrabberError> {
-        let sample = self
-            .publisher
-            .port()
-            .loan_slice_uninit(0)
-            .map_err(|e| GrabberError::Loan { bytes: 0, reason: format!("{e:?}") })?;
+        let sample =
+            self.publisher
+                .port()
+                .loan_slice_uninit(0)
+                .map_err(|e| GrabberError::Loan {
+                    bytes: 0,
+                    reason: format!("{e:?}"),
+                })?;
         // SAFETY: an empty slice has nothing to initialise.
         let mut sample = unsafe { sample.assume_init() };
         *sample.user_header_mut() = FrameHeader {
-            stamp: FrameStamp { sequence: self.stats.published, capture_ns: monotonic_ns() },
+            stamp: FrameStamp {
+                sequence: self.stats.published,
+                capture_ns: monotonic_ns(),
+            },
             pixel_format: PixelFormat::Bgr8 as u32,
             fps_millihertz: self.fps_millihertz,
             flags: flags::END_OF_STREAM,

@@ -16,14 +16,29 @@ pub enum SourceError {
     Config(#[from] pitchcam_runtime::ConfigError),
     #[error("video file not found: {0}")]
     NotFound(PathBuf),
-    #[error("cannot open video {uri}: OpenCV's FFmpeg backend refused it (not a video, or a codec it lacks)")]
+    #[error(
+        "cannot open video {uri}: OpenCV's FFmpeg backend refused it (not a video, or a codec it lacks)"
+    )]
     CannotOpen { uri: String },
     #[error("video {uri}: no frame could be decoded (corrupt or empty file?)")]
     NoFrame { uri: String },
     #[error("video {uri} reports no usable frame size ({width}x{height})")]
-    NoSize { uri: String, width: f64, height: f64 },
-    #[error("video {uri}: frame {sequence} is {got_width}x{got_height}, the stream started at {width}x{height}")]
-    SizeChanged { uri: String, sequence: u64, width: i32, height: i32, got_width: i32, got_height: i32 },
+    NoSize {
+        uri: String,
+        width: f64,
+        height: f64,
+    },
+    #[error(
+        "video {uri}: frame {sequence} is {got_width}x{got_height}, the stream started at {width}x{height}"
+    )]
+    SizeChanged {
+        uri: String,
+        sequence: u64,
+        width: i32,
+        height: i32,
+        got_width: i32,
+        got_height: i32,
+    },
     #[error("video {uri}: the decoder wrote frame {sequence} outside the shared-memory sample")]
     Reallocated { uri: String, sequence: u64 },
     #[error("simulator: {0}")]
@@ -35,7 +50,12 @@ pub enum SourceError {
 /// Where frames come from.
 #[derive(Debug)]
 pub enum FrameSource {
-    Sim { feed: Box<SimFeed>, width: u32, height: u32, fps: f64 },
+    Sim {
+        feed: Box<SimFeed>,
+        width: u32,
+        height: u32,
+        fps: f64,
+    },
     Video(Box<Video>),
 }
 
@@ -62,16 +82,27 @@ impl FrameSource {
         match config.kind()? {
             SourceKind::Sim => {
                 // validate() guarantees these for the sim source.
-                let (width, height, fps) =
-                    (config.width.unwrap_or(1280), config.height.unwrap_or(720), config.fps.unwrap_or(50.0));
+                let (width, height, fps) = (
+                    config.width.unwrap_or(1280),
+                    config.height.unwrap_or(720),
+                    config.fps.unwrap_or(50.0),
+                );
                 let feed = SimFeed::new(width, height, fps, config.seed)?;
-                Ok(Self::Sim { feed: Box::new(feed), width, height, fps })
+                Ok(Self::Sim {
+                    feed: Box::new(feed),
+                    width,
+                    height,
+                    fps,
+                })
             }
             SourceKind::File(path) => {
                 if !path.is_file() {
                     return Err(SourceError::NotFound(path));
                 }
-                Ok(Self::Video(Box::new(Video::open(&path.to_string_lossy(), config)?)))
+                Ok(Self::Video(Box::new(Video::open(
+                    &path.to_string_lossy(),
+                    config,
+                )?)))
             }
             SourceKind::Url(url) => Ok(Self::Video(Box::new(Video::open(&url, config)?))),
         }
@@ -112,19 +143,30 @@ impl FrameSource {
 
 impl Video {
     fn open(uri: &str, config: &SourceConfig) -> Result<Self, SourceError> {
-        let cv = |source| SourceError::OpenCv { uri: uri.to_owned(), source };
+        let cv = |source| SourceError::OpenCv {
+            uri: uri.to_owned(),
+            source,
+        };
         let mut capture = VideoCapture::from_file(uri, videoio::CAP_FFMPEG).map_err(cv)?;
         if !capture.is_opened().map_err(cv)? {
-            return Err(SourceError::CannotOpen { uri: uri.to_owned() });
+            return Err(SourceError::CannotOpen {
+                uri: uri.to_owned(),
+            });
         }
         // Decode one frame now: a corrupt file should fail at start, with its name, not later.
         let mut scratch = Mat::default();
         if !capture.read(&mut scratch).map_err(cv)? || scratch.empty() {
-            return Err(SourceError::NoFrame { uri: uri.to_owned() });
+            return Err(SourceError::NoFrame {
+                uri: uri.to_owned(),
+            });
         }
         let native = scratch.size().map_err(cv)?;
         if native.width <= 0 || native.height <= 0 || scratch.typ() != opencv::core::CV_8UC3 {
-            return Err(SourceError::NoSize { uri: uri.to_owned(), width: native.width as f64, height: native.height as f64 });
+            return Err(SourceError::NoSize {
+                uri: uri.to_owned(),
+                width: native.width as f64,
+                height: native.height as f64,
+            });
         }
         let (width, height) = match (config.width, config.height) {
             (Some(w), Some(h)) => (w, h),
@@ -133,7 +175,10 @@ impl Video {
         let reported_fps = capture.get(videoio::CAP_PROP_FPS).map_err(cv)?;
         let fps = config
             .fps
-            .or_else(|| (reported_fps.is_finite() && reported_fps > 0.0 && reported_fps <= 1000.0).then_some(reported_fps))
+            .or_else(|| {
+                (reported_fps.is_finite() && reported_fps > 0.0 && reported_fps <= 1000.0)
+                    .then_some(reported_fps)
+            })
             .unwrap_or(25.0);
         Ok(Self {
             uri: uri.to_owned(),
@@ -154,7 +199,10 @@ impl Video {
 
     fn produce(&mut self, sequence: u64, dst: &mut Mat) -> Result<bool, SourceError> {
         let uri = self.uri.clone();
-        let cv = |source| SourceError::OpenCv { uri: uri.clone(), source };
+        let cv = |source| SourceError::OpenCv {
+            uri: uri.clone(),
+            source,
+        };
         if self.pending_first {
             // The first frame was decoded while opening; this one copy is its only one.
             self.pending_first = false;
@@ -165,9 +213,13 @@ impl Video {
             self.read_scratch()?
         } else {
             let ok = self.capture.read(dst).map_err(cv)?;
-            let ok = ok || (self.loop_video && self.rewind()? && self.capture.read(dst).map_err(cv)?);
+            let ok =
+                ok || (self.loop_video && self.rewind()? && self.capture.read(dst).map_err(cv)?);
             if ok && dst.data() != dst_data {
-                return Err(SourceError::Reallocated { uri: self.uri.clone(), sequence });
+                return Err(SourceError::Reallocated {
+                    uri: self.uri.clone(),
+                    sequence,
+                });
             }
             ok
         };
@@ -191,23 +243,36 @@ impl Video {
 
     fn read_scratch(&mut self) -> Result<bool, SourceError> {
         let uri = self.uri.clone();
-        let cv = |source| SourceError::OpenCv { uri: uri.clone(), source };
+        let cv = |source| SourceError::OpenCv {
+            uri: uri.clone(),
+            source,
+        };
         if self.capture.read(&mut self.scratch).map_err(cv)? {
             return Ok(true);
         }
-        Ok(self.loop_video && self.rewind()? && self.capture.read(&mut self.scratch).map_err(cv)?)
+        Ok(
+            self.loop_video
+                && self.rewind()?
+                && self.capture.read(&mut self.scratch).map_err(cv)?,
+        )
     }
 
     fn rewind(&mut self) -> Result<bool, SourceError> {
         tracing::debug!(uri = %self.uri, "looping to the start");
         self.capture
             .set(videoio::CAP_PROP_POS_FRAMES, 0.0)
-            .map_err(|source| SourceError::OpenCv { uri: self.uri.clone(), source })
+            .map_err(|source| SourceError::OpenCv {
+                uri: self.uri.clone(),
+                source,
+            })
     }
 
     /// Puts the scratch frame into `dst`, scaling it when sizes differ.
     fn write_scratch(&mut self, dst: &mut Mat) -> Result<(), SourceError> {
-        let cv = |source| SourceError::OpenCv { uri: self.uri.clone(), source };
+        let cv = |source| SourceError::OpenCv {
+            uri: self.uri.clone(),
+            source,
+        };
         let size = self.scratch.size().map_err(cv)?;
         if size != self.native {
             return Err(SourceError::SizeChanged {
@@ -221,13 +286,23 @@ impl Video {
         }
         let before = dst.data();
         if self.scaled() {
-            imgproc::resize(&self.scratch, dst, Size::new(self.width as i32, self.height as i32), 0.0, 0.0, imgproc::INTER_AREA)
-                .map_err(cv)?;
+            imgproc::resize(
+                &self.scratch,
+                dst,
+                Size::new(self.width as i32, self.height as i32),
+                0.0,
+                0.0,
+                imgproc::INTER_AREA,
+            )
+            .map_err(cv)?;
         } else {
             self.scratch.copy_to(dst).map_err(cv)?;
         }
         if dst.data() != before {
-            return Err(SourceError::Reallocated { uri: self.uri.clone(), sequence: 0 });
+            return Err(SourceError::Reallocated {
+                uri: self.uri.clone(),
+                sequence: 0,
+            });
         }
         Ok(())
     }

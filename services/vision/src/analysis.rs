@@ -61,8 +61,12 @@ impl Vision {
             new_points: Vector::new(),
             status: Vector::new(),
             errors: Vector::new(),
-            erode_kernel: imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(7, 7), Point::new(-1, -1))
-                .unwrap_or_default(),
+            erode_kernel: imgproc::get_structuring_element(
+                imgproc::MORPH_RECT,
+                Size::new(7, 7),
+                Point::new(-1, -1),
+            )
+            .unwrap_or_default(),
             frames_since_seed: u32::MAX,
             dx: Vec::new(),
             dy: Vec::new(),
@@ -73,21 +77,37 @@ impl Vision {
     pub fn process(&mut self, frame: &Mat) -> opencv::Result<FrameAnalysis> {
         let full = frame.size()?;
         let work_w = (self.config.work_width as i32).min(full.width);
-        let work_h = ((full.height as f64 * work_w as f64 / full.width as f64).round() as i32).max(1);
+        let work_h =
+            ((full.height as f64 * work_w as f64 / full.width as f64).round() as i32).max(1);
         let scale = full.width as f32 / work_w as f32;
         if work_w == full.width {
             frame.copy_to(&mut self.small)?;
         } else {
-            imgproc::resize(frame, &mut self.small, Size::new(work_w, work_h), 0.0, 0.0, imgproc::INTER_AREA)?;
+            imgproc::resize(
+                frame,
+                &mut self.small,
+                Size::new(work_w, work_h),
+                0.0,
+                0.0,
+                imgproc::INTER_AREA,
+            )?;
         }
         imgproc::cvt_color(&self.small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
         let [hl, sl, vl] = self.config.pitch_hsv_low.map(f64::from);
         let [hh, sh, vh] = self.config.pitch_hsv_high.map(f64::from);
-        core::in_range(&self.hsv, &Scalar::new(hl, sl, vl, 0.0), &Scalar::new(hh, sh, vh, 0.0), &mut self.mask)?;
+        core::in_range(
+            &self.hsv,
+            &Scalar::new(hl, sl, vl, 0.0),
+            &Scalar::new(hh, sh, vh, 0.0),
+            &mut self.mask,
+        )?;
         let pitch_fraction = core::count_non_zero(&self.mask)? as f32 / (work_w * work_h) as f32;
         imgproc::cvt_color(&self.small, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
 
-        let mut analysis = FrameAnalysis { pitch_fraction, ..FrameAnalysis::default() };
+        let mut analysis = FrameAnalysis {
+            pitch_fraction,
+            ..FrameAnalysis::default()
+        };
         let same_size = self.prev_gray.size()? == self.gray.size()?;
         if same_size && !self.points.is_empty() {
             self.track(scale, &mut analysis)?;
@@ -95,7 +115,9 @@ impl Vision {
             self.points.clear();
         }
         self.frames_since_seed = self.frames_since_seed.saturating_add(1);
-        if (self.points.len() as u32) < self.config.min_points || self.frames_since_seed >= self.config.reseed_interval_frames {
+        if (self.points.len() as u32) < self.config.min_points
+            || self.frames_since_seed >= self.config.reseed_interval_frames
+        {
             self.reseed()?;
         }
         core::swap(&mut self.prev_gray, &mut self.gray)?;
@@ -164,9 +186,27 @@ impl Vision {
             imgproc::morphology_default_border_value()?,
         )?;
         for p in &self.points {
-            imgproc::circle(&mut self.seed_mask, Point::new(p.x as i32, p.y as i32), 8, Scalar::all(0.0), -1, imgproc::LINE_8, 0)?;
+            imgproc::circle(
+                &mut self.seed_mask,
+                Point::new(p.x as i32, p.y as i32),
+                8,
+                Scalar::all(0.0),
+                -1,
+                imgproc::LINE_8,
+                0,
+            )?;
         }
-        imgproc::good_features_to_track(&self.gray, &mut self.new_points, wanted, 0.01, 8.0, &self.seed_mask, 3, false, 0.04)?;
+        imgproc::good_features_to_track(
+            &self.gray,
+            &mut self.new_points,
+            wanted,
+            0.01,
+            8.0,
+            &self.seed_mask,
+            3,
+            false,
+            0.04,
+        )?;
         for p in &self.new_points {
             self.points.push(p);
         }
@@ -182,7 +222,11 @@ fn robust_mean(dx: &mut [f32], dy: &mut [f32]) -> Option<(f32, f32, u32)> {
     }
     let mx = median(&mut dx.to_vec());
     let my = median(&mut dy.to_vec());
-    let mut dev: Vec<f32> = dx.iter().zip(dy.iter()).map(|(x, y)| ((x - mx).powi(2) + (y - my).powi(2)).sqrt()).collect();
+    let mut dev: Vec<f32> = dx
+        .iter()
+        .zip(dy.iter())
+        .map(|(x, y)| ((x - mx).powi(2) + (y - my).powi(2)).sqrt())
+        .collect();
     let limit = (3.0 * median(&mut dev.clone())).max(0.5);
     let (mut sx, mut sy, mut n) = (0.0f64, 0.0f64, 0u32);
     for ((x, y), d) in dx.iter().zip(dy.iter()).zip(dev.iter_mut()) {
@@ -208,7 +252,13 @@ mod tests {
     use pitchcam_sim::{PtzCamera, PtzState, Renderer};
 
     fn render(camera: &PtzCamera, renderer: &Renderer) -> Mat {
-        let mut img = Mat::new_rows_cols_with_default(camera.height as i32, camera.width as i32, CV_8UC3, Scalar::all(0.0)).unwrap();
+        let mut img = Mat::new_rows_cols_with_default(
+            camera.height as i32,
+            camera.width as i32,
+            CV_8UC3,
+            Scalar::all(0.0),
+        )
+        .unwrap();
         renderer.render(camera, &mut img).unwrap();
         img
     }
@@ -228,7 +278,11 @@ mod tests {
     fn flow_of_a_known_pan_matches_the_camera_model() {
         let renderer = Renderer::new(&pitchcam_sim::PitchLook::default(), 3).unwrap();
         let mut camera = PtzCamera::main_broadcast(1280, 720);
-        camera.ptz = PtzState { pan_deg: -10.0, tilt_deg: -12.0, fov_deg: 30.0 };
+        camera.ptz = PtzState {
+            pan_deg: -10.0,
+            tilt_deg: -12.0,
+            fov_deg: 30.0,
+        };
         let mut vision = Vision::new(&VisionConfig::default());
         let step_deg = 0.3;
         let mut measured = Vec::new();
@@ -240,11 +294,18 @@ mod tests {
             }
             camera.ptz.pan_deg += step_deg;
         }
-        assert!(measured.len() >= 10, "flow valid on {} frames", measured.len());
+        assert!(
+            measured.len() >= 10,
+            "flow valid on {} frames",
+            measured.len()
+        );
         let expected_dx = -(camera.focal_px() * step_deg.to_radians().tan()) as f32;
         for a in &measured {
             assert!(a.pitch_fraction > 0.6, "{a:?}");
-            assert!((a.flow_dx_px - expected_dx).abs() < 0.15 * expected_dx.abs(), "expected {expected_dx}, got {a:?}");
+            assert!(
+                (a.flow_dx_px - expected_dx).abs() < 0.15 * expected_dx.abs(),
+                "expected {expected_dx}, got {a:?}"
+            );
             assert!(a.flow_dy_px.abs() < 2.0, "{a:?}");
         }
     }
@@ -257,7 +318,10 @@ mod tests {
         let mut vision = Vision::new(&VisionConfig::default());
         vision.process(&img).unwrap();
         let a = vision.process(&img).unwrap();
-        assert!(a.flow_valid && a.flow_dx_px.abs() < 0.05 && a.flow_dy_px.abs() < 0.05, "{a:?}");
+        assert!(
+            a.flow_valid && a.flow_dx_px.abs() < 0.05 && a.flow_dy_px.abs() < 0.05,
+            "{a:?}"
+        );
         let grey = Mat::new_rows_cols_with_default(360, 640, CV_8UC3, Scalar::all(128.0)).unwrap();
         let g = vision.process(&grey).unwrap();
         assert!(g.pitch_fraction < 0.01 && !g.flow_valid, "{g:?}");

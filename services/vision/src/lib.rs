@@ -39,8 +39,12 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, VisionError> {
     let node = pitchcam_runtime::ipc::node(ctx.name)?;
     let frames = frames_topic(&node, &ctx.camera)?.subscriber()?;
     let features = features_topic(&node, &ctx.camera)?.publisher()?;
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(VisionError::WaitSetCreate)?;
-    let guard = waitset.attach_notification(frames.listener()).map_err(VisionError::WaitSetAttach)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(VisionError::WaitSetCreate)?;
+    let guard = waitset
+        .attach_notification(frames.listener())
+        .map_err(VisionError::WaitSetAttach)?;
 
     let mut vision = Vision::new(&ctx.config.vision);
     let mut stats = ServiceStats::new(ctx.name);
@@ -131,9 +135,18 @@ fn step(
         image_width: header.width,
         image_height: header.height,
         fps_millihertz: header.fps_millihertz,
-        flags: if analysis.flow_valid { flags::FLOW_VALID } else { 0 },
+        flags: if analysis.flow_valid {
+            flags::FLOW_VALID
+        } else {
+            0
+        },
     })?;
     stats.published += 1;
-    tracing::trace!(sequence = header.stamp.sequence, pitch = analysis.pitch_fraction, dx = analysis.flow_dx_px, "features");
+    tracing::trace!(
+        sequence = header.stamp.sequence,
+        pitch = analysis.pitch_fraction,
+        dx = analysis.flow_dx_px,
+        "features"
+    );
     Ok(Step::Continue)
 }
