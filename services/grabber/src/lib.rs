@@ -140,7 +140,10 @@ impl Grabber<'_> {
 
     fn publish_frame(&mut self) -> Result<bool, GrabberError> {
         let sequence = self.stats.published;
-        let capture_ns = monotonic_ns();
+        // A decoded stream's capture is when the grabber starts decoding (decode is on the
+        // latency path, as it would be for a real feed); a simulated frame's is when its
+        // rendering is done, like a sensor read-out: the simulation itself is not pipeline work.
+        let mut capture_ns = monotonic_ns();
         let mut sample = self
             .publisher
             .port()
@@ -168,6 +171,9 @@ impl Grabber<'_> {
         };
         if !produced {
             return Ok(false);
+        }
+        if self.source.is_simulated() {
+            capture_ns = monotonic_ns();
         }
         // SAFETY: `produce` returned true, so every byte of the frame was written.
         let mut sample = unsafe { sample.assume_init() };

@@ -108,6 +108,10 @@ impl FrameSource {
         }
     }
 
+    pub fn is_simulated(&self) -> bool {
+        matches!(self, Self::Sim { .. })
+    }
+
     pub fn width(&self) -> u32 {
         match self {
             Self::Sim { width, .. } => *width,

@@ -33,21 +33,19 @@ pub fn prefix() -> String {
         .unwrap_or_else(|| DEFAULT_PREFIX.to_owned())
 }
 
-/// The iceoryx2 configuration every pitchcam process uses.
-pub fn config() -> Result<Config, NodeSetupError> {
-    let prefix = prefix();
+/// Creates this process's node under the prefix in force. iceoryx2 then handles SIGINT and
+/// SIGTERM: waits return a termination request instead of the process dying mid-sample.
+pub fn node(name: &str) -> Result<Node<ipc::Service>, NodeSetupError> {
+    node_with_prefix(name, &prefix())
+}
+
+/// Creates a node under an explicit prefix (benchmarks and tests that isolate themselves).
+pub fn node_with_prefix(name: &str, prefix: &str) -> Result<Node<ipc::Service>, NodeSetupError> {
     let mut config = Config::default();
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|_| NodeSetupError::InvalidPrefix {
-            prefix: prefix.clone(),
+            prefix: prefix.to_owned(),
         })?;
-    Ok(config)
-}
-
-/// Creates this process's node. iceoryx2 then handles SIGINT and SIGTERM: waits return a
-/// termination request instead of the process dying mid-sample.
-pub fn node(name: &str) -> Result<Node<ipc::Service>, NodeSetupError> {
-    let config = config()?;
     let node_name = NodeName::new(name).map_err(|_| NodeSetupError::InvalidNodeName {
         name: name.to_owned(),
     })?;

@@ -1,0 +1,343 @@
+//! Transport benchmark: frames from one process to another through iceoryx2 (loaned sample,
+//! event wake-up, the receiver reads the frame where it lies) and through a Unix stream
+//! socket (written in, read out into the receiver's buffer), paced identically, in one run.
+//! Latency is from just before the send to the moment the receiver holds the whole frame.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
+use pitchcam_messages::{CameraId, FrameHeader, FrameStamp, PixelFormat, flags, frames_topic};
+use pitchcam_runtime::{LatencyHistogram, LatencySummary, monotonic_ns};
+use serde::{Deserialize, Serialize};
+
+/// Frames sent before measuring, so that page faults and first wake-ups do not count.
+const WARMUP_FRAMES: u64 = 50;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct TransportArgs {
+    #[arg(long, default_value_t = 1920)]
+    pub width: u32,
+    #[arg(long, default_value_t = 1080)]
+    pub height: u32,
+    /// Frames measured per transport (after 50 warm-up frames).
+    #[arg(long, default_value_t = 2000)]
+    pub frames: u64,
+    /// Send rate, frames per second.
+    #[arg(long, default_value_t = 100.0)]
+    pub fps: f64,
+    /// Write the results as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PeerMode {
+    Iceoryx2,
+    UnixSocket,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct PeerArgs {
+    #[arg(long, value_enum)]
+    pub mode: PeerMode,
+    #[arg(long)]
+    pub width: u32,
+    #[arg(long)]
+    pub height: u32,
+    #[arg(long)]
+    pub frames: u64,
+    /// iceoryx2 prefix (iceoryx2 mode).
+    #[arg(long, default_value = "")]
+    pub prefix: String,
+    /// Socket path (unix-socket mode).
+    #[arg(long)]
+    pub socket: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TransportResult {
+    pub width: u32,
+    pub height: u32,
+    pub frame_bytes: usize,
+    pub frames: u64,
+    pub fps: f64,
+    pub iceoryx2: LatencySummary,
+    pub unix_socket: LatencySummary,
+    /// Unix socket latency divided by iceoryx2 latency, per percentile.
+    pub ratio_unix_socket_over_iceoryx2: Ratios,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Ratios {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+const CAMERA: &str = "bench";
+
+pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
+    if args.width == 0 || args.height == 0 || args.frames == 0 || !(args.fps > 0.0) {
+        bail!("width, height, frames and fps must be positive");
+    }
+    let frame_bytes = args.width as usize * args.height as usize * 3;
+    let total = WARMUP_FRAMES + args.frames;
+    let interval = Duration::from_secs_f64(1.0 / args.fps);
+
+    let iceoryx2 = run_iceoryx2(args, frame_bytes, total, interval)?;
+    let unix_socket = run_unix_socket(args, frame_bytes, total, interval)?;
+    let ratio = |a: f64, b: f64| {
+        if b > 0.0 {
+            (a / b * 100.0).round() / 100.0
+        } else {
+            0.0
+        }
+    };
+    let result = TransportResult {
+        width: args.width,
+        height: args.height,
+        frame_bytes,
+        frames: args.frames,
+        fps: args.fps,
+        ratio_unix_socket_over_iceoryx2: Ratios {
+            p50: ratio(unix_socket.p50, iceoryx2.p50),
+            p99: ratio(unix_socket.p99, iceoryx2.p99),
+            p999: ratio(unix_socket.p999, iceoryx2.p999),
+            max: ratio(unix_socket.max, iceoryx2.max),
+        },
+        iceoryx2,
+        unix_socket,
+    };
+    let text = serde_json::to_string_pretty(&result)?;
+    println!("{text}");
+    if let Some(path) = &args.json {
+        std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn spawn_peer(
+    args: &TransportArgs,
+    mode: &str,
+    extra: &[&str],
+) -> anyhow::Result<(Child, BufReader<std::process::ChildStdout>)> {
+    let exe = std::env::current_exe().context("cannot find this executable")?;
+    let mut child = Command::new(exe)
+        .args(["bench", "transport-peer", "--mode", mode])
+        .args([
+            "--width",
+            &args.width.to_string(),
+            "--height",
+            &args.height.to_string(),
+        ])
+        .args(["--frames", &(WARMUP_FRAMES + args.frames).to_string()])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .spawn()
+        .context("cannot start the benchmark peer")?;
+    let stdout = child.stdout.take().context("peer has no stdout")?;
+    Ok((child, BufReader::new(stdout)))
+}
+
+fn read_line(reader: &mut BufReader<std::process::ChildStdout>) -> anyhow::Result<String> {
+    let mut line = String::new();
+    if reader.read_line(&mut line)? == 0 {
+        bail!("benchmark peer ended without answering");
+    }
+    Ok(line.trim().to_owned())
+}
+
+/// Paces `total` sends with an iceoryx2 interval: the same event-driven timer for both.
+fn paced(
+    total: u64,
+    interval: Duration,
+    mut send: impl FnMut(u64) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
+    let _tick = waitset
+        .attach_interval(interval)
+        .map_err(|e| anyhow::anyhow!("interval: {e:?}"))?;
+    let mut sent = 0;
+    let mut failure = None;
+    waitset
+        .wait_and_process(|_| {
+            if let Err(e) = send(sent) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            sent += 1;
+            if sent == total {
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        })
+        .map_err(|e| anyhow::anyhow!("WaitSet run: {e:?}"))?;
+    match failure {
+        Some(e) => Err(e),
+        None if sent < total => bail!("interrupted after {sent} frames"),
+        None => Ok(()),
+    }
+}
+
+fn finish_peer(
+    mut child: Child,
+    mut reader: BufReader<std::process::ChildStdout>,
+) -> anyhow::Result<LatencySummary> {
+    let line = read_line(&mut reader)?;
+    let status = child.wait()?;
+    if !status.success() {
+        bail!("benchmark peer failed: {status}");
+    }
+    serde_json::from_str(&line).with_context(|| format!("peer answered {line:?}"))
+}
+
+fn run_iceoryx2(
+    args: &TransportArgs,
+    frame_bytes: usize,
+    total: u64,
+    interval: Duration,
+) -> anyhow::Result<LatencySummary> {
+    let prefix = format!("pcbench_{}_", std::process::id());
+    let camera = CameraId::new(CAMERA)?;
+    let node = pitchcam_runtime::ipc::node_with_prefix("pitchcam-bench", &prefix)?;
+    let publisher = frames_topic(&node, &camera)?.publisher(frame_bytes)?;
+    let (child, mut reader) = spawn_peer(args, "iceoryx2", &["--prefix", &prefix])?;
+    if read_line(&mut reader)? != "ready" {
+        bail!("benchmark peer did not become ready");
+    }
+    let header = |sequence, capture_ns, flags| FrameHeader {
+        stamp: FrameStamp {
+            sequence,
+            capture_ns,
+        },
+        width: args.width,
+        height: args.height,
+        stride_bytes: args.width * 3,
+        pixel_format: PixelFormat::Bgr8 as u32,
+        flags,
+        camera,
+        ..FrameHeader::default()
+    };
+    paced(total, interval, |sequence| {
+        let mut sample = publisher
+            .port()
+            .loan_slice_uninit(frame_bytes)
+            .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+        let payload = sample.payload_mut();
+        // SAFETY: writes every byte of the loaned slice before assume_init.
+        unsafe { std::ptr::write_bytes(payload.as_mut_ptr(), sequence as u8, payload.len()) };
+        let mut sample = unsafe { sample.assume_init() };
+        *sample.user_header_mut() = header(sequence, monotonic_ns(), 0);
+        publisher.send(sample)?;
+        Ok(())
+    })?;
+    let end = publisher
+        .port()
+        .loan_slice_uninit(0)
+        .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+    let mut end = unsafe { end.assume_init() };
+    *end.user_header_mut() = header(total, monotonic_ns(), flags::END_OF_STREAM);
+    publisher.send(end)?;
+    finish_peer(child, reader)
+}
+
+fn run_unix_socket(
+    args: &TransportArgs,
+    frame_bytes: usize,
+    total: u64,
+    interval: Duration,
+) -> anyhow::Result<LatencySummary> {
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("frames.sock");
+    let listener = UnixListener::bind(&path)?;
+    let socket = path.to_string_lossy().into_owned();
+    let (child, reader) = spawn_peer(args, "unix-socket", &["--socket", &socket])?;
+    let (mut stream, _) = listener.accept()?;
+    let mut frame = vec![0u8; frame_bytes];
+    paced(total, interval, |sequence| {
+        frame.fill(sequence as u8);
+        let mut head = [0u8; 16];
+        head[..8].copy_from_slice(&sequence.to_le_bytes());
+        head[8..].copy_from_slice(&monotonic_ns().to_le_bytes());
+        stream.write_all(&head)?;
+        stream.write_all(&frame)?;
+        Ok(())
+    })?;
+    drop(stream);
+    finish_peer(child, reader)
+}
+
+/// The receiving process: records latency per frame and prints the summary as JSON.
+pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
+    let frame_bytes = args.width as usize * args.height as usize * 3;
+    let mut histogram = LatencyHistogram::new();
+    let mut checksum = 0u64;
+    match args.mode {
+        PeerMode::Iceoryx2 => {
+            let node =
+                pitchcam_runtime::ipc::node_with_prefix("pitchcam-bench-peer", &args.prefix)?;
+            let frames = frames_topic(&node, &CameraId::new(CAMERA)?)?.subscriber()?;
+            let waitset = WaitSetBuilder::new()
+                .create::<ipc::Service>()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let guard = waitset
+                .attach_notification(frames.listener())
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            println!("ready");
+            std::io::stdout().flush()?;
+            waitset
+                .wait_and_process(|id| {
+                    if !id.has_event_from(&guard) {
+                        return CallbackProgression::Continue;
+                    }
+                    frames.drain_wakeups();
+                    let Ok(Some((sample, _))) = frames.receive_newest() else {
+                        return CallbackProgression::Continue;
+                    };
+                    let now = monotonic_ns();
+                    let header = sample.user_header();
+                    if header.flags & flags::END_OF_STREAM != 0 {
+                        return CallbackProgression::Stop;
+                    }
+                    // Touch the frame so that the receiver holds it, as a worker would.
+                    let payload = sample.payload();
+                    checksum = checksum
+                        .wrapping_add(payload[0] as u64 + payload[payload.len() - 1] as u64);
+                    if header.stamp.sequence >= WARMUP_FRAMES {
+                        histogram.record_between(header.stamp.capture_ns, now);
+                    }
+                    CallbackProgression::Continue
+                })
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        }
+        PeerMode::UnixSocket => {
+            let path = args.socket.as_ref().context("--socket is required")?;
+            let mut stream = UnixStream::connect(path)?;
+            let mut frame = vec![0u8; frame_bytes];
+            let mut head = [0u8; 16];
+            for _ in 0..args.frames {
+                stream.read_exact(&mut head)?;
+                stream.read_exact(&mut frame)?;
+                let now = monotonic_ns();
+                let sequence = u64::from_le_bytes(head[..8].try_into()?);
+                let capture_ns = u64::from_le_bytes(head[8..].try_into()?);
+                checksum = checksum.wrapping_add(frame[0] as u64 + frame[frame_bytes - 1] as u64);
+                if sequence >= WARMUP_FRAMES {
+                    histogram.record_between(capture_ns, now);
+                }
+            }
+        }
+    }
+    tracing::debug!(checksum, "peer done");
+    println!("{}", serde_json::to_string(&histogram.summary())?);
+    Ok(())
+}

@@ -1,0 +1,174 @@
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use pitchcam::{RunOptions, Supervisor};
+use pitchcam_runtime::PipelineConfig;
+use pitchcam_runtime::config::Pace;
+
+/// pitchcam: a robotic PTZ camera that films football the way a trained cameraman does.
+#[derive(Debug, Parser)]
+#[command(name = "pitchcam", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Commands,
+}
+
+#[derive(Debug, Subcommand)]
+enum Commands {
+    /// Start a pipeline (grabber, vision, control, camera: one process each), supervise it,
+    /// and print a latency table when it stops (Ctrl-C, SIGTERM, the source's end, or --frames).
+    Run(RunArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommands),
+}
+
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// Pipeline configuration (TOML); see config/demo.toml.
+    #[arg(long, default_value = "config/demo.toml")]
+    config: PathBuf,
+    /// Stop after this many frames (overrides source.frames).
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Write the run report as JSON to this file.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Frame source (overrides source.uri): "sim", "file:PATH" or a stream URL (rtsp://...).
+    #[arg(long)]
+    source: Option<String>,
+    /// Frame size WIDTHxHEIGHT (overrides source.width and source.height).
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
+    /// Frames per second (overrides source.fps).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Pacing: "realtime" (one frame per frame interval) or "fast" (as fast as possible).
+    #[arg(long, value_parser = parse_pace)]
+    pace: Option<Pace>,
+    /// Start the video again when it ends (sets source.loop).
+    #[arg(long = "loop")]
+    loop_video: bool,
+    /// Camera id (overrides camera); services are named pitchcam/<camera>/...
+    #[arg(long)]
+    camera: Option<String>,
+    /// Per-frame latency budget in microseconds (overrides budget_us).
+    #[arg(long)]
+    budget_us: Option<u64>,
+    /// Write one CSV line per frame (sequence, latencies, head position) to this file.
+    #[arg(long)]
+    latency_csv: Option<PathBuf>,
+    /// Directory holding the service binaries (default: beside this executable).
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommands {
+    /// Frame latency between two processes: iceoryx2 zero-copy with event wake-up, and a Unix
+    /// domain socket (copying) as the baseline, in the same run.
+    Transport(pitchcam_bench::transport::TransportArgs),
+    /// The receiving side of `bench transport` (started by it).
+    #[command(hide = true)]
+    TransportPeer(pitchcam_bench::transport::PeerArgs),
+}
+
+fn parse_size(text: &str) -> Result<(u32, u32), String> {
+    let (w, h) = text
+        .split_once('x')
+        .ok_or_else(|| format!("{text:?}: expected WIDTHxHEIGHT, e.g. 1280x720"))?;
+    let n = |s: &str| s.parse::<u32>().map_err(|e| format!("{text:?}: {e}"));
+    Ok((n(w)?, n(h)?))
+}
+
+fn parse_pace(text: &str) -> Result<Pace, String> {
+    match text {
+        "realtime" => Ok(Pace::Realtime),
+        "fast" => Ok(Pace::Fast),
+        _ => Err(format!("{text:?}: expected \"realtime\" or \"fast\"")),
+    }
+}
+
+fn main() -> ExitCode {
+    pitchcam_runtime::service::init_tracing();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Commands::Run(args) => run(args),
+        Commands::Bench(BenchCommands::Transport(args)) => {
+            pitchcam_bench::transport::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::TransportPeer(args)) => {
+            pitchcam_bench::transport::run_peer(&args).map(|()| ExitCode::SUCCESS)
+        }
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("pitchcam: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let mut config = match PipelineConfig::load(&args.config) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("pitchcam: error: {e}");
+            return Ok(ExitCode::from(2));
+        }
+    };
+    if let Some(frames) = args.frames {
+        config.source.frames = Some(frames);
+    }
+    if let Some(source) = args.source {
+        config.source.uri = source;
+    }
+    if let Some((w, h)) = args.size {
+        (config.source.width, config.source.height) = (Some(w), Some(h));
+    }
+    if let Some(fps) = args.fps {
+        config.source.fps = Some(fps);
+    }
+    if let Some(pace) = args.pace {
+        config.source.pace = pace;
+    }
+    if args.loop_video {
+        config.source.loop_video = true;
+    }
+    if let Some(camera) = args.camera {
+        config.camera = camera;
+    }
+    if let Some(budget) = args.budget_us {
+        config.budget_us = budget;
+    }
+    if let Some(csv) = args.latency_csv {
+        config.camera_head.latency_csv = Some(std::path::absolute(&csv).unwrap_or(csv));
+    }
+    if let Err(e) = config.validate() {
+        eprintln!("pitchcam: error: {e}");
+        return Ok(ExitCode::from(2));
+    }
+    let bin_dir = match args.bin_dir {
+        Some(d) => d,
+        None => std::env::current_exe()
+            .context("cannot find this executable")?
+            .parent()
+            .map(PathBuf::from)
+            .context("executable has no directory")?,
+    };
+    let report = Supervisor::new(config, RunOptions { bin_dir })?.run()?;
+    print!("{}", report.table());
+    if let Some(path) = &args.report {
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, text)
+            .with_context(|| format!("cannot write report {}", path.display()))?;
+    }
+    Ok(if report.all_ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}

@@ -1,0 +1,153 @@
+//! The run report: counters and latency percentiles of a pipeline run, as JSON and as the
+//! table `pitchcam run` prints.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::time::Duration;
+
+use pitchcam_runtime::{LatencySummary, PipelineConfig, ServiceStats};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProcessRecord {
+    pub name: String,
+    pub pid: u32,
+    /// `ok`, or `error: ...` naming what went wrong.
+    pub exit: String,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameCounts {
+    pub published: u64,
+    pub features: u64,
+    pub commands: u64,
+    /// Frames a worker never processed because a newer one had arrived.
+    pub skipped: u64,
+    /// Frames whose command came later than the budget after capture.
+    pub over_budget: u64,
+    /// Commands the camera process received.
+    pub commands_received: u64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageLatencies {
+    pub capture_to_features: LatencySummary,
+    pub capture_to_command: LatencySummary,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub frames: FrameCounts,
+    pub budget_us: u64,
+    pub latency_us: StageLatencies,
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    pub camera: String,
+    pub source: String,
+    pub duration_secs: f64,
+    /// Where the simulated head ended, when the camera process reported it.
+    pub final_head: BTreeMap<String, f64>,
+    pub processes: Vec<ProcessRecord>,
+}
+
+fn sum(stats: Option<&Vec<ServiceStats>>, field: impl Fn(&ServiceStats) -> u64) -> u64 {
+    stats.map_or(0, |v| v.iter().map(field).sum())
+}
+
+impl Report {
+    pub fn build(
+        config: &PipelineConfig,
+        by_service: &BTreeMap<String, Vec<ServiceStats>>,
+        processes: Vec<ProcessRecord>,
+        elapsed: Duration,
+    ) -> Self {
+        let grabber = by_service.get("pitchcam-grabber");
+        let vision = by_service.get("pitchcam-vision");
+        let control = by_service.get("pitchcam-control");
+        let camera = by_service.get("pitchcam-camera");
+        // The camera incarnation that saw most frames speaks for the latency.
+        let camera_main = camera.and_then(|v| v.iter().max_by_key(|s| s.received));
+        let latency = |key: &str| {
+            camera_main
+                .and_then(|s| s.latency_us.get(key).copied())
+                .unwrap_or_default()
+        };
+        let extra = |key: &str| {
+            grabber
+                .and_then(|v| v.first())
+                .and_then(|s| s.extra.get(key).copied())
+        };
+        Self {
+            frames: FrameCounts {
+                published: sum(grabber, |s| s.published),
+                features: sum(vision, |s| s.published),
+                commands: sum(control, |s| s.published),
+                skipped: sum(vision, |s| s.skipped)
+                    + sum(control, |s| s.skipped)
+                    + sum(camera, |s| s.skipped),
+                over_budget: sum(camera, |s| s.over_budget),
+                commands_received: sum(camera, |s| s.received),
+            },
+            budget_us: config.budget_us,
+            latency_us: StageLatencies {
+                capture_to_features: latency("capture_to_features"),
+                capture_to_command: latency("capture_to_command"),
+            },
+            width: extra("width").map_or(config.source.width.unwrap_or(0), |w| w as u32),
+            height: extra("height").map_or(config.source.height.unwrap_or(0), |h| h as u32),
+            fps: extra("fps").or(config.source.fps).unwrap_or(0.0),
+            camera: config.camera.clone(),
+            source: config.source.uri.clone(),
+            duration_secs: (elapsed.as_secs_f64() * 1000.0).round() / 1000.0,
+            final_head: camera_main.map(|s| s.extra.clone()).unwrap_or_default(),
+            processes,
+        }
+    }
+
+    /// Whether every process exited cleanly.
+    pub fn all_ok(&self) -> bool {
+        self.processes.iter().all(|p| p.exit == "ok")
+    }
+
+    pub fn table(&self) -> String {
+        let mut out = String::new();
+        let f = &self.frames;
+        let _ = writeln!(
+            out,
+            "pitchcam run: camera {} from {}, {}x{} at {} fps, {:.1} s, budget {} us",
+            self.camera,
+            self.source,
+            self.width,
+            self.height,
+            self.fps,
+            self.duration_secs,
+            self.budget_us
+        );
+        let _ = writeln!(
+            out,
+            "frames: {} published, {} features, {} commands ({} received), {} skipped, {} over budget",
+            f.published, f.features, f.commands, f.commands_received, f.skipped, f.over_budget
+        );
+        let _ = writeln!(
+            out,
+            "{:<20} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "latency (us)", "p50", "p90", "p99", "p99.9", "max"
+        );
+        for (name, s) in [
+            ("capture -> features", &self.latency_us.capture_to_features),
+            ("capture -> command", &self.latency_us.capture_to_command),
+        ] {
+            let _ = writeln!(
+                out,
+                "{name:<20} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                s.p50, s.p90, s.p99, s.p999, s.max
+            );
+        }
+        let _ = writeln!(out, "{:<20} {:>9}  exit", "process", "pid");
+        for p in &self.processes {
+            let _ = writeln!(out, "{:<20} {:>9}  {}", p.name, p.pid, p.exit);
+        }
+        out
+    }
+}
