@@ -1,1 +1,125 @@
+//! Helpers for the multi-process tests: find the built binaries, isolate each test's iceoryx2
+//! files under its own prefix, write configurations, and check nothing is left behind.
 
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// A built binary of the workspace, beside the test executable's `deps/` folder (Cargo only
+/// sets `CARGO_BIN_EXE_*` inside the package that owns a binary).
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let path = profile_dir.join(name);
+    assert!(
+        path.is_file(),
+        "{} is not built: run `cargo build --release` first",
+        path.display()
+    );
+    path
+}
+
+/// Pipelines of one test binary run one at a time: "no frame lost" holds only when nothing
+/// is slow, and two pipelines on a 2-core machine make each other slow.
+pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// One test's isolation: its own iceoryx2 prefix and a scratch directory.
+#[derive(Debug)]
+pub struct Isolation {
+    pub prefix: String,
+    pub dir: tempfile::TempDir,
+}
+
+impl Isolation {
+    pub fn new(test: &str) -> Self {
+        let prefix = format!("pct_{}_{}_", std::process::id(), test);
+        let dir = tempfile::Builder::new()
+            .prefix(&format!("pitchcam-{test}-"))
+            .tempdir()
+            .unwrap_or_else(|e| panic!("tempdir: {e}"));
+        Self { prefix, dir }
+    }
+
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    /// A command with this test's prefix in its environment.
+    pub fn command(&self, program: &Path) -> Command {
+        let mut c = Command::new(program);
+        c.env("PITCHCAM_IPC_PREFIX", &self.prefix)
+            .env("PITCHCAM_LOG", "info");
+        c
+    }
+
+    /// Writes a pipeline configuration and returns its path.
+    pub fn config(&self, name: &str, text: &str) -> PathBuf {
+        let path = self.path(name);
+        std::fs::write(&path, text).unwrap_or_else(|e| panic!("write {}: {e}", path.display()));
+        path
+    }
+
+    /// iceoryx2 files of this prefix still present. The 16-byte node-id counter
+    /// (`*.global_mgmt`) is kept by iceoryx2 by design and is not a leak.
+    pub fn leftovers(&self) -> Vec<PathBuf> {
+        let mut found = Vec::new();
+        for root in ["/dev/shm", "/tmp/iceoryx2"] {
+            collect(Path::new(root), &self.prefix, &mut found);
+        }
+        found.retain(|p| !p.to_string_lossy().ends_with(".global_mgmt"));
+        found
+    }
+}
+
+fn collect(dir: &Path, prefix: &str, found: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            collect(&path, prefix, found);
+        } else if entry.file_name().to_string_lossy().starts_with(prefix) {
+            found.push(path);
+        }
+    }
+}
+
+/// A simulator pipeline configuration at a small size.
+pub fn sim_config(camera: &str, width: u32, height: u32, fps: f64, frames: u64) -> String {
+    format!(
+        "camera = \"{camera}\"\nbudget_us = 20000\n[source]\nuri = \"sim\"\nwidth = {width}\nheight = {height}\nfps = {fps}\nframes = {frames}\nseed = 7\n[camera_head]\nreport_interval_secs = 0.0\n"
+    )
+}
+
+pub fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+pub fn stdout(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+/// Reads a JSON file.
+pub fn json(path: &Path) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
+}
+
+/// The sequence numbers in a camera latency CSV, in file order.
+pub fn csv_sequences(path: &Path) -> Vec<u64> {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    text.lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next()?.parse().ok())
+        .collect()
+}

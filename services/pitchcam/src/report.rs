@@ -27,6 +27,8 @@ pub struct FrameCounts {
     pub over_budget: u64,
     /// Commands the camera process received.
     pub commands_received: u64,
+    /// Sequence gaps the camera process saw (frames skipped upstream, or commands lost).
+    pub camera_gaps: u64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -83,11 +85,12 @@ impl Report {
                 published: sum(grabber, |s| s.published),
                 features: sum(vision, |s| s.published),
                 commands: sum(control, |s| s.published),
-                skipped: sum(vision, |s| s.skipped)
-                    + sum(control, |s| s.skipped)
-                    + sum(camera, |s| s.skipped),
+                // Vision is the one worker that takes the newest frame and drops older ones; a
+                // gap downstream of it is the same frame again, not a second skip.
+                skipped: sum(vision, |s| s.skipped),
                 over_budget: sum(camera, |s| s.over_budget),
                 commands_received: sum(camera, |s| s.received),
+                camera_gaps: sum(camera, |s| s.skipped),
             },
             budget_us: config.budget_us,
             latency_us: StageLatencies {

@@ -1,0 +1,249 @@
+//! The real binaries as processes, over real iceoryx2 services, on the simulator and on a
+//! video file made by ffmpeg.
+
+use std::process::Stdio;
+use std::time::Duration;
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pitchcam_tests::{Isolation, bin, csv_sequences, json, sim_config, stderr, stdout};
+
+const REPORT_KEYS: [&str; 7] = [
+    "frames",
+    "budget_us",
+    "latency_us",
+    "width",
+    "height",
+    "fps",
+    "processes",
+];
+const FRAME_KEYS: [&str; 5] = [
+    "published",
+    "features",
+    "commands",
+    "skipped",
+    "over_budget",
+];
+const PERCENTILES: [&str; 5] = ["p50", "p90", "p99", "p999", "max"];
+
+fn assert_report_shape(report: &serde_json::Value) {
+    for key in REPORT_KEYS {
+        assert!(report.get(key).is_some(), "report lacks {key}: {report}");
+    }
+    for key in FRAME_KEYS {
+        assert!(
+            report["frames"][key].is_u64(),
+            "report.frames lacks {key}: {report}"
+        );
+    }
+    for stage in ["capture_to_features", "capture_to_command"] {
+        for p in PERCENTILES {
+            assert!(
+                report["latency_us"][stage][p].is_number(),
+                "report.latency_us.{stage} lacks {p}: {report}"
+            );
+        }
+    }
+    let processes = report["processes"].as_array().unwrap();
+    let mut names: Vec<&str> = processes
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    names.sort_unstable();
+    assert_eq!(
+        names,
+        [
+            "pitchcam-camera",
+            "pitchcam-control",
+            "pitchcam-grabber",
+            "pitchcam-vision"
+        ]
+    );
+    for p in processes {
+        assert!(p["pid"].as_u64().unwrap() > 0);
+        assert_eq!(p["exit"], "ok", "{p}");
+    }
+}
+
+/// No frame is lost: every published frame either produced features and a command, in
+/// order, or was skipped by vision for a newer one and counted. Downstream of vision nothing
+/// may be lost at all. These shared 2-core machines stall a process for 100 ms now and then,
+/// so a few counted skips are allowed (at most 3 %); a lost frame is not.
+fn assert_every_frame_reached_the_camera(
+    report: &serde_json::Value,
+    csv: &std::path::Path,
+    frames: u64,
+) {
+    let f = &report["frames"];
+    assert_eq!(f["published"], frames, "{report}");
+    let features = f["features"].as_u64().unwrap();
+    let skipped = f["skipped"].as_u64().unwrap();
+    assert_eq!(
+        features + skipped,
+        frames,
+        "every frame processed or counted as skipped: {report}"
+    );
+    assert!(
+        skipped * 100 <= frames * 3,
+        "too many frames skipped: {report}"
+    );
+    assert_eq!(f["commands"], features, "{report}");
+    assert_eq!(f["commands_received"], features, "{report}");
+    let sequences = csv_sequences(csv);
+    assert_eq!(sequences.len() as u64, features);
+    assert!(
+        sequences.windows(2).all(|w| w[0] < w[1]),
+        "commands arrive in frame order"
+    );
+    assert!(sequences.iter().all(|&s| s < frames));
+    let p50 = report["latency_us"]["capture_to_command"]["p50"]
+        .as_f64()
+        .unwrap();
+    let max = report["latency_us"]["capture_to_command"]["max"]
+        .as_f64()
+        .unwrap();
+    assert!(p50 > 0.0 && max >= p50, "{report}");
+}
+
+#[test]
+fn sim_pipeline_turns_every_frame_into_a_command() {
+    let _one_at_a_time = pitchcam_tests::exclusive();
+    let iso = Isolation::new("sim");
+    let config = iso.config("sim.toml", &sim_config("simtest", 640, 360, 25.0, 300));
+    let (report_path, csv) = (iso.path("report.json"), iso.path("latency.csv"));
+    let output = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .arg("--config")
+        .arg(&config)
+        .arg("--report")
+        .arg(&report_path)
+        .arg("--latency-csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        stdout(&output).contains("capture -> command"),
+        "prints the latency table: {}",
+        stdout(&output)
+    );
+    let report = json(&report_path);
+    assert_report_shape(&report);
+    assert_eq!(
+        (report["width"].as_u64(), report["height"].as_u64()),
+        (Some(640), Some(360))
+    );
+    assert_every_frame_reached_the_camera(&report, &csv, 300);
+    assert_eq!(
+        iso.leftovers(),
+        Vec::<std::path::PathBuf>::new(),
+        "shared-memory files left behind"
+    );
+}
+
+#[test]
+fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
+    let _one_at_a_time = pitchcam_tests::exclusive();
+    let iso = Isolation::new("file");
+    let clip = iso.path("clip.mp4");
+    // 4 s at 25 fps: exactly 100 frames.
+    let ffmpeg = std::process::Command::new("ffmpeg")
+        .args([
+            "-loglevel",
+            "error",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc2=size=640x360:rate=25",
+            "-t",
+            "4",
+        ])
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-y"])
+        .arg(&clip)
+        .output()
+        .unwrap();
+    assert!(ffmpeg.status.success(), "ffmpeg: {}", stderr(&ffmpeg));
+    let config = iso.config(
+        "file.toml",
+        &format!("camera = \"filetest\"\nbudget_us = 20000\n[source]\nuri = \"file:{}\"\n[camera_head]\nreport_interval_secs = 0.0\n", clip.display()),
+    );
+    let (report_path, csv) = (iso.path("report.json"), iso.path("latency.csv"));
+    let output = iso
+        .command(&bin("pitchcam"))
+        .args(["run", "--config"])
+        .arg(&config)
+        .arg("--report")
+        .arg(&report_path)
+        .arg("--latency-csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = json(&report_path);
+    assert_report_shape(&report);
+    assert_eq!(report["fps"], 25.0);
+    assert_every_frame_reached_the_camera(&report, &csv, 100);
+    assert_eq!(
+        iso.leftovers(),
+        Vec::<std::path::PathBuf>::new(),
+        "shared-memory files left behind"
+    );
+}
+
+#[test]
+fn a_camera_attached_mid_run_gets_commands_and_detaching_it_leaves_the_pipeline_running() {
+    let _one_at_a_time = pitchcam_tests::exclusive();
+    let iso = Isolation::new("attach");
+    // 12 s of frames at 25 fps: the second camera comes and goes in the middle.
+    let config = iso.config(
+        "attach.toml",
+        &sim_config("attachtest", 640, 360, 25.0, 300),
+    );
+    let (report_path, csv) = (iso.path("report.json"), iso.path("latency.csv"));
+    let pipeline = iso
+        .command(&bin("pitchcam"))
+        .args(["run", "--config"])
+        .arg(&config)
+        .arg("--report")
+        .arg(&report_path)
+        .arg("--latency-csv")
+        .arg(&csv)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    let attached_stats = iso.path("attached.json");
+    let attached = iso
+        .command(&bin("pitchcam-camera"))
+        .arg("--config")
+        .arg(&config)
+        .arg("--stats")
+        .arg(&attached_stats)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    kill(Pid::from_raw(attached.id() as i32), Signal::SIGTERM).unwrap();
+    let detached = attached.wait_with_output().unwrap();
+    assert!(detached.status.success(), "{}", stderr(&detached));
+    let stats = json(&attached_stats);
+    let received = stats["received"].as_u64().unwrap();
+    // About 75 commands in 3 s at 25 fps; allow for a slow start.
+    assert!(
+        received >= 30,
+        "attached camera received {received}: {stats}"
+    );
+
+    let output = pipeline.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = json(&report_path);
+    assert_report_shape(&report);
+    assert_every_frame_reached_the_camera(&report, &csv, 300);
+    assert_eq!(
+        iso.leftovers(),
+        Vec::<std::path::PathBuf>::new(),
+        "shared-memory files left behind"
+    );
+}
