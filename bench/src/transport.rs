@@ -10,8 +10,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
 use pitchcam_messages::{CameraId, FrameHeader, FrameStamp, PixelFormat, flags, frames_topic};
+use pitchcam_runtime::worker::{self, Flow, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, LatencySummary, monotonic_ns};
 use serde::{Deserialize, Serialize};
 
@@ -159,33 +159,20 @@ fn paced(
     interval: Duration,
     mut send: impl FnMut(u64) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
-    let _tick = waitset
-        .attach_interval(interval)
-        .map_err(|e| anyhow::anyhow!("interval: {e:?}"))?;
     let mut sent = 0;
-    let mut failure = None;
-    waitset
-        .wait_and_process(|_| {
-            if let Err(e) = send(sent) {
-                failure = Some(e);
-                return CallbackProgression::Stop;
-            }
-            sent += 1;
-            if sent == total {
-                CallbackProgression::Stop
-            } else {
-                CallbackProgression::Continue
-            }
+    worker::paced(interval, || -> anyhow::Result<Flow> {
+        send(sent)?;
+        sent += 1;
+        Ok(if sent == total {
+            Flow::Stop
+        } else {
+            Flow::Continue
         })
-        .map_err(|e| anyhow::anyhow!("WaitSet run: {e:?}"))?;
-    match failure {
-        Some(e) => Err(e),
-        None if sent < total => bail!("interrupted after {sent} frames"),
-        None => Ok(()),
+    })?;
+    if sent < total {
+        bail!("interrupted after {sent} frames");
     }
+    Ok(())
 }
 
 fn finish_peer(
@@ -286,38 +273,26 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
             let node =
                 pitchcam_runtime::ipc::node_with_prefix("pitchcam-bench-peer", &args.prefix)?;
             let frames = frames_topic(&node, &CameraId::new(CAMERA)?)?.subscriber()?;
-            let waitset = WaitSetBuilder::new()
-                .create::<ipc::Service>()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let guard = waitset
-                .attach_notification(frames.listener())
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             println!("ready");
             std::io::stdout().flush()?;
-            waitset
-                .wait_and_process(|id| {
-                    if !id.has_event_from(&guard) {
-                        return CallbackProgression::Continue;
-                    }
-                    frames.drain_wakeups();
-                    let Ok(Some((sample, _))) = frames.receive_newest() else {
-                        return CallbackProgression::Continue;
-                    };
-                    let now = monotonic_ns();
-                    let header = sample.user_header();
-                    if header.flags & flags::END_OF_STREAM != 0 {
-                        return CallbackProgression::Stop;
-                    }
-                    // Touch the frame so that the receiver holds it, as a worker would.
-                    let payload = sample.payload();
-                    checksum = checksum
-                        .wrapping_add(payload[0] as u64 + payload[payload.len() - 1] as u64);
-                    if header.stamp.sequence >= WARMUP_FRAMES {
-                        histogram.record_between(header.stamp.capture_ns, now);
-                    }
-                    CallbackProgression::Continue
-                })
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            on_wakeups(frames.listener(), None, |_| -> anyhow::Result<Flow> {
+                let Some(sample) = frames.receive_newest()? else {
+                    return Ok(Flow::Continue);
+                };
+                let now = monotonic_ns();
+                let header = sample.user_header();
+                if header.flags & flags::END_OF_STREAM != 0 {
+                    return Ok(Flow::Stop);
+                }
+                // Touch the frame so that the receiver holds it, as a worker would.
+                let payload = sample.payload();
+                checksum =
+                    checksum.wrapping_add(payload[0] as u64 + payload[payload.len() - 1] as u64);
+                if header.stamp.sequence >= WARMUP_FRAMES {
+                    histogram.record_between(header.stamp.capture_ns, now);
+                }
+                Ok(Flow::Continue)
+            })?;
         }
         PeerMode::UnixSocket => {
             let path = args.socket.as_ref().context("--socket is required")?;

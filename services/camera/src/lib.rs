@@ -8,12 +8,11 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::time::Duration;
 
-use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
-use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 use pitchcam_messages::{PtzCommand, TopicError, commands_topic};
 use pitchcam_runtime::config::CameraHeadConfig;
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
 
 pub use head::SimHead;
@@ -30,12 +29,8 @@ pub enum CameraError {
         path: String,
         source: std::io::Error,
     },
-    #[error("cannot create the WaitSet: {0:?}")]
-    WaitSetCreate(WaitSetCreateError),
-    #[error("cannot attach to the WaitSet: {0:?}")]
-    WaitSetAttach(WaitSetAttachmentError),
-    #[error("WaitSet failed: {0:?}")]
-    WaitSetRun(WaitSetRunError),
+    #[error(transparent)]
+    Wait(#[from] WaitError),
 }
 
 /// Runs the camera until the end of the stream or SIGINT/SIGTERM.
@@ -43,55 +38,28 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     let config = &ctx.config.camera_head;
     let node = pitchcam_runtime::ipc::node(ctx.name)?;
     let commands = commands_topic(&node, &ctx.camera)?.subscriber()?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(CameraError::WaitSetCreate)?;
-    let guard = waitset
-        .attach_notification(commands.listener())
-        .map_err(CameraError::WaitSetAttach)?;
-    let report_tick = (config.report_interval_secs > 0.0)
-        .then(|| waitset.attach_interval(Duration::from_secs_f64(config.report_interval_secs)))
-        .transpose()
-        .map_err(CameraError::WaitSetAttach)?;
-
+    let report_interval = (config.report_interval_secs > 0.0)
+        .then(|| Duration::from_secs_f64(config.report_interval_secs));
     let mut camera = CameraLoop::new(ctx, config)?;
-    let mut failure = None;
     ctx.announce_ready();
     tracing::info!(commands = commands.name(), backend = %config.backend, "camera attached");
-
-    waitset
-        .wait_and_process(|id| {
-            if report_tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
+    on_wakeups(
+        commands.listener(),
+        report_interval,
+        |wake| -> Result<Flow, CameraError> {
+            if wake == Wake::Interval {
                 camera.log_interval();
-                return CallbackProgression::Continue;
+                return Ok(Flow::Continue);
             }
-            if !id.has_event_from(&guard) {
-                return CallbackProgression::Continue;
-            }
-            commands.drain_wakeups();
-            loop {
-                match commands.receive_value() {
-                    Ok(Some(command)) if command.is_end_of_stream() => {
-                        return CallbackProgression::Stop;
-                    }
-                    Ok(Some(command)) => {
-                        if let Err(e) = camera.apply(&command) {
-                            failure = Some(e);
-                            return CallbackProgression::Stop;
-                        }
-                    }
-                    Ok(None) => return CallbackProgression::Continue,
-                    Err(e) => {
-                        failure = Some(e.into());
-                        return CallbackProgression::Stop;
-                    }
+            while let Some(command) = commands.receive_value()? {
+                if command.is_end_of_stream() {
+                    return Ok(Flow::Stop);
                 }
+                camera.apply(&command)?;
             }
-        })
-        .map_err(CameraError::WaitSetRun)?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
+            Ok(Flow::Continue)
+        },
+    )?;
     camera.finish()
 }
 

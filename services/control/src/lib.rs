@@ -5,11 +5,10 @@
 
 mod inverse;
 
-use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
-use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 use pitchcam_messages::{Features, PtzCommand, TopicError, commands_topic, features_topic, flags};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::worker::{Flow, WaitError, on_wakeups};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
 pub use inverse::HandInverseModel;
@@ -21,12 +20,8 @@ pub enum ControlError {
     Node(#[from] NodeSetupError),
     #[error(transparent)]
     Topic(#[from] TopicError),
-    #[error("cannot create the WaitSet: {0:?}")]
-    WaitSetCreate(WaitSetCreateError),
-    #[error("cannot attach the features listener: {0:?}")]
-    WaitSetAttach(WaitSetAttachmentError),
-    #[error("WaitSet failed: {0:?}")]
-    WaitSetRun(WaitSetRunError),
+    #[error(transparent)]
+    Wait(#[from] WaitError),
 }
 
 /// Runs control until the end of the stream or SIGINT/SIGTERM.
@@ -34,39 +29,18 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
     let node = pitchcam_runtime::ipc::node(ctx.name)?;
     let features = features_topic(&node, &ctx.camera)?.subscriber()?;
     let commands = commands_topic(&node, &ctx.camera)?.publisher()?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(ControlError::WaitSetCreate)?;
-    let guard = waitset
-        .attach_notification(features.listener())
-        .map_err(ControlError::WaitSetAttach)?;
     let mut controller = Controller::new(HandInverseModel::new(&ctx.config.control));
     let mut stats = ServiceStats::new(ctx.name);
-    let mut failure = None;
     ctx.announce_ready();
-
-    waitset
-        .wait_and_process(|id| {
-            if !id.has_event_from(&guard) {
-                return CallbackProgression::Continue;
-            }
-            features.drain_wakeups();
-            loop {
-                let message = match features.receive_value() {
-                    Ok(Some(m)) => m,
-                    Ok(None) => return CallbackProgression::Continue,
-                    Err(e) => {
-                        failure = Some(ControlError::from(e));
-                        return CallbackProgression::Stop;
-                    }
-                };
+    on_wakeups(
+        features.listener(),
+        None,
+        |_| -> Result<Flow, ControlError> {
+            while let Some(message) = features.receive_value()? {
                 let command = controller.command(&message);
-                if let Err(e) = commands.send_value(command) {
-                    failure = Some(e.into());
-                    return CallbackProgression::Stop;
-                }
+                commands.send_value(command)?;
                 if message.is_end_of_stream() {
-                    return CallbackProgression::Stop;
+                    return Ok(Flow::Stop);
                 }
                 stats.received += 1;
                 stats.published += 1;
@@ -78,12 +52,10 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
                     "command"
                 );
             }
-        })
-        .map_err(ControlError::WaitSetRun)?;
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(stats),
-    }
+            Ok(Flow::Continue)
+        },
+    )?;
+    Ok(stats)
 }
 
 /// Turns each features message into a command, remembering the previous capture time for

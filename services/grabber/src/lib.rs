@@ -8,15 +8,12 @@ mod source;
 use std::ffi::c_void;
 use std::time::Duration;
 
-use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
-use iceoryx2::waitset::{
-    WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError, WaitSetRunResult,
-};
 use opencv::core::{CV_8UC3, Mat};
 use pitchcam_messages::{FrameHeader, FrameStamp, PixelFormat, TopicError, flags, frames_topic};
 use pitchcam_runtime::config::{ConfigError, Pace};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::worker::{Ended, Flow, WaitError, paced};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
 pub use source::{FrameSource, SourceError};
@@ -36,12 +33,8 @@ pub enum GrabberError {
     Loan { bytes: usize, reason: String },
     #[error("OpenCV error: {0}")]
     OpenCv(#[from] opencv::Error),
-    #[error("cannot create the pacing WaitSet: {0:?}")]
-    WaitSetCreate(WaitSetCreateError),
-    #[error("cannot attach the pacing interval: {0:?}")]
-    WaitSetAttach(WaitSetAttachmentError),
-    #[error("pacing WaitSet failed: {0:?}")]
-    WaitSetRun(WaitSetRunError),
+    #[error(transparent)]
+    Wait(#[from] WaitError),
 }
 
 /// Runs the grabber until the source ends, the frame limit is reached, or SIGINT/SIGTERM.
@@ -65,41 +58,20 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         fps_millihertz: (fps * 1000.0).round() as u32,
         limit: source_config.frames,
         stats: ServiceStats::new(ctx.name),
-        failure: None,
     };
     ctx.announce_ready();
 
     match source_config.pace {
         Pace::Realtime => {
-            let waitset = WaitSetBuilder::new()
-                .create::<ipc::Service>()
-                .map_err(GrabberError::WaitSetCreate)?;
-            let _tick = waitset
-                .attach_interval(Duration::from_secs_f64(1.0 / fps))
-                .map_err(GrabberError::WaitSetAttach)?;
-            let result = waitset
-                .wait_and_process(|_| {
-                    if grabber.grab_one() {
-                        CallbackProgression::Continue
-                    } else {
-                        CallbackProgression::Stop
-                    }
-                })
-                .map_err(GrabberError::WaitSetRun)?;
-            if matches!(
-                result,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
+            let interval = Duration::from_secs_f64(1.0 / fps);
+            if paced(interval, || grabber.grab_one())? == Ended::Terminated {
                 tracing::info!("termination requested");
             }
         }
         Pace::Fast => {
             // Unpaced: the only wait is the check for a termination request.
-            while node.wait(Duration::ZERO).is_ok() && grabber.grab_one() {}
+            while node.wait(Duration::ZERO).is_ok() && grabber.grab_one()? == Flow::Continue {}
         }
-    }
-    if let Some(e) = grabber.failure.take() {
-        return Err(e);
     }
     grabber.send_end_of_stream()?;
     let mut stats = grabber.stats;
@@ -117,25 +89,18 @@ struct Grabber<'a> {
     fps_millihertz: u32,
     limit: Option<u64>,
     stats: ServiceStats,
-    failure: Option<GrabberError>,
 }
 
 impl Grabber<'_> {
-    /// Grabs and publishes one frame; false when the grabber should stop.
-    fn grab_one(&mut self) -> bool {
-        if self
+    /// Grabs and publishes one frame, unless the source or the frame limit has ended.
+    fn grab_one(&mut self) -> Result<Flow, GrabberError> {
+        let limit_reached = self
             .limit
-            .is_some_and(|limit| self.stats.published >= limit)
-        {
-            return false;
+            .is_some_and(|limit| self.stats.published >= limit);
+        if limit_reached || !self.publish_frame()? {
+            return Ok(Flow::Stop);
         }
-        match self.publish_frame() {
-            Ok(more) => more,
-            Err(e) => {
-                self.failure = Some(e);
-                false
-            }
-        }
+        Ok(Flow::Continue)
     }
 
     fn publish_frame(&mut self) -> Result<bool, GrabberError> {

@@ -6,12 +6,11 @@ mod analysis;
 
 use std::ffi::c_void;
 
-use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
-use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 use opencv::core::{CV_8UC3, Mat};
 use pitchcam_messages::{Features, FrameHeader, TopicError, features_topic, flags, frames_topic};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::worker::{Flow, WaitError, on_wakeups};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
 pub use analysis::{FrameAnalysis, Vision};
@@ -25,12 +24,8 @@ pub enum VisionError {
     Topic(#[from] TopicError),
     #[error("OpenCV error: {0}")]
     OpenCv(#[from] opencv::Error),
-    #[error("cannot create the WaitSet: {0:?}")]
-    WaitSetCreate(WaitSetCreateError),
-    #[error("cannot attach the frames listener: {0:?}")]
-    WaitSetAttach(WaitSetAttachmentError),
-    #[error("WaitSet failed: {0:?}")]
-    WaitSetRun(WaitSetRunError),
+    #[error(transparent)]
+    Wait(#[from] WaitError),
 }
 
 /// Runs vision until the end of the stream or SIGINT/SIGTERM.
@@ -39,44 +34,14 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, VisionError> {
     let node = pitchcam_runtime::ipc::node(ctx.name)?;
     let frames = frames_topic(&node, &ctx.camera)?.subscriber()?;
     let features = features_topic(&node, &ctx.camera)?.publisher()?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(VisionError::WaitSetCreate)?;
-    let guard = waitset
-        .attach_notification(frames.listener())
-        .map_err(VisionError::WaitSetAttach)?;
-
     let mut vision = Vision::new(&ctx.config.vision);
     let mut stats = ServiceStats::new(ctx.name);
-    let mut failure = None;
     ctx.announce_ready();
     tracing::info!(frames = frames.name(), "waiting for frames");
-
-    waitset
-        .wait_and_process(|id| {
-            if !id.has_event_from(&guard) {
-                return CallbackProgression::Continue;
-            }
-            frames.drain_wakeups();
-            match step(&frames, &features, &mut vision, &mut stats) {
-                Ok(Step::Continue) => CallbackProgression::Continue,
-                Ok(Step::EndOfStream) => CallbackProgression::Stop,
-                Err(e) => {
-                    failure = Some(e);
-                    CallbackProgression::Stop
-                }
-            }
-        })
-        .map_err(VisionError::WaitSetRun)?;
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(stats),
-    }
-}
-
-enum Step {
-    Continue,
-    EndOfStream,
+    on_wakeups(frames.listener(), None, |_| {
+        step(&frames, &features, &mut vision, &mut stats)
+    })?;
+    Ok(stats)
 }
 
 fn step(
@@ -84,9 +49,9 @@ fn step(
     features: &pitchcam_messages::TopicPublisher<Features, ()>,
     vision: &mut Vision,
     stats: &mut ServiceStats,
-) -> Result<Step, VisionError> {
-    let Some((sample, _passed_over)) = frames.receive_newest()? else {
-        return Ok(Step::Continue);
+) -> Result<Flow, VisionError> {
+    let Some(sample) = frames.receive_newest()? else {
+        return Ok(Flow::Continue);
     };
     let header = *sample.user_header();
     if header.is_end_of_stream() {
@@ -97,14 +62,14 @@ fn step(
             flags: flags::END_OF_STREAM,
             ..Features::default()
         })?;
-        return Ok(Step::EndOfStream);
+        return Ok(Flow::Stop);
     }
     let payload = sample.payload();
     if let Err(e) = header.validate(payload.len()) {
         // A malformed frame is refused and counted; the stream goes on.
         stats.rejected += 1;
         tracing::warn!(error = %e, "frame refused");
-        return Ok(Step::Continue);
+        return Ok(Flow::Continue);
     }
     stats.received += 1;
     let previous = stats.last_sequence;
@@ -148,5 +113,5 @@ fn step(
         dx = analysis.flow_dx_px,
         "features"
     );
-    Ok(Step::Continue)
+    Ok(Flow::Continue)
 }

@@ -368,22 +368,15 @@ impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicSu
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
     }
-
-    /// Consumes pending wake-ups, so that a WaitSet does not fire again for them.
-    pub fn drain_wakeups(&self) {
-        // A failed try_wait only means no wake-up could be read; the samples are what counts.
-        let _ = self.listener.try_wait(|_| {});
-    }
 }
 
 impl TopicSubscriber<[u8], FrameHeader> {
-    /// The newest frame waiting, if any, and how many older ones it replaced: a worker always
-    /// works on the newest frame.
+    /// The newest frame waiting, if any: a worker always works on the newest frame (the
+    /// sequence numbers tell how many it skipped).
     pub fn receive_newest(
         &self,
-    ) -> Result<Option<(Sample<ipc::Service, [u8], FrameHeader>, u64)>, TopicError> {
+    ) -> Result<Option<Sample<ipc::Service, [u8], FrameHeader>>, TopicError> {
         let mut newest = None;
-        let mut passed_over = 0u64;
         while let Some(sample) =
             self.subscriber
                 .receive()
@@ -392,11 +385,9 @@ impl TopicSubscriber<[u8], FrameHeader> {
                     source,
                 })?
         {
-            if newest.replace(sample).is_some() {
-                passed_over += 1;
-            }
+            newest = Some(sample);
         }
-        Ok(newest.map(|s| (s, passed_over)))
+        Ok(newest)
     }
 }
 

@@ -8,6 +8,7 @@ pub mod ipc;
 pub mod latency;
 pub mod service;
 pub mod stats;
+pub mod worker;
 
 pub use clock::monotonic_ns;
 pub use config::{ConfigError, PipelineConfig};

@@ -1,0 +1,129 @@
+//! The event loops every stage runs: sleep in an iceoryx2 WaitSet until a publisher wakes the
+//! stage (or a pacing interval fires), handle it, and repeat until the handler says stop or
+//! the process gets SIGINT/SIGTERM. Nothing here polls or sleeps.
+
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
+use iceoryx2::waitset::{
+    WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError, WaitSetRunResult,
+};
+
+/// What a handler wants next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    Stop,
+}
+
+/// Why a handler was called.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The listener was notified: samples are waiting.
+    Notified,
+    /// The interval passed.
+    Interval,
+}
+
+/// How a loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// The handler returned [`Flow::Stop`].
+    Stopped,
+    /// SIGINT or SIGTERM.
+    Terminated,
+}
+
+/// What can go wrong in the WaitSet itself.
+#[derive(Debug, thiserror::Error)]
+pub enum WaitError {
+    #[error("cannot create the WaitSet: {0:?}")]
+    Create(WaitSetCreateError),
+    #[error("cannot attach to the WaitSet: {0:?}")]
+    Attach(WaitSetAttachmentError),
+    #[error("WaitSet failed: {0:?}")]
+    Run(WaitSetRunError),
+}
+
+fn ended(result: WaitSetRunResult) -> Ended {
+    match result {
+        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Ended::Terminated,
+        WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => Ended::Stopped,
+    }
+}
+
+/// Calls `handler` with [`Wake::Notified`] each time `listener` is notified (its pending
+/// wake-ups consumed first), and with [`Wake::Interval`] every `interval` when one is given.
+/// The first error stops the loop and is returned.
+pub fn on_wakeups<E: From<WaitError>>(
+    listener: &Listener<ipc::Service>,
+    interval: Option<Duration>,
+    mut handler: impl FnMut(Wake) -> Result<Flow, E>,
+) -> Result<Ended, E> {
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(WaitError::Create)?;
+    let wakeup = waitset
+        .attach_notification(listener)
+        .map_err(WaitError::Attach)?;
+    let tick = interval
+        .map(|i| waitset.attach_interval(i))
+        .transpose()
+        .map_err(WaitError::Attach)?;
+    let mut failure = None;
+    let result = waitset
+        .wait_and_process(|id| {
+            let wake = if tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
+                Wake::Interval
+            } else if id.has_event_from(&wakeup) {
+                // A failed try_wait only means no wake-up could be read; the samples are what
+                // counts.
+                let _ = listener.try_wait(|_| {});
+                Wake::Notified
+            } else {
+                return CallbackProgression::Continue;
+            };
+            match handler(wake) {
+                Ok(Flow::Continue) => CallbackProgression::Continue,
+                Ok(Flow::Stop) => CallbackProgression::Stop,
+                Err(e) => {
+                    failure = Some(e);
+                    CallbackProgression::Stop
+                }
+            }
+        })
+        .map_err(WaitError::Run)?;
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(ended(result)),
+    }
+}
+
+/// Calls `on_tick` every `interval` (the grabber's and the benchmarks' pacing).
+pub fn paced<E: From<WaitError>>(
+    interval: Duration,
+    mut on_tick: impl FnMut() -> Result<Flow, E>,
+) -> Result<Ended, E> {
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(WaitError::Create)?;
+    let _tick = waitset
+        .attach_interval(interval)
+        .map_err(WaitError::Attach)?;
+    let mut failure = None;
+    let result = waitset
+        .wait_and_process(|_| match on_tick() {
+            Ok(Flow::Continue) => CallbackProgression::Continue,
+            Ok(Flow::Stop) => CallbackProgression::Stop,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        })
+        .map_err(WaitError::Run)?;
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(ended(result)),
+    }
+}
