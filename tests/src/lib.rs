@@ -59,6 +59,22 @@ impl Isolation {
         c
     }
 
+    /// `pitchcam run` on a configuration, writing its report and latency CSV into this test's
+    /// directory; returns the command and those two paths.
+    pub fn pipeline(&self, config: &Path) -> (Command, PathBuf, PathBuf) {
+        let (report, csv) = (self.path("report.json"), self.path("latency.csv"));
+        let mut command = self.command(&bin("pitchcam"));
+        command
+            .arg("run")
+            .arg("--config")
+            .arg(config)
+            .arg("--report")
+            .arg(&report)
+            .arg("--latency-csv")
+            .arg(&csv);
+        (command, report, csv)
+    }
+
     /// Writes a pipeline configuration and returns its path.
     pub fn config(&self, name: &str, text: &str) -> PathBuf {
         let path = self.path(name);

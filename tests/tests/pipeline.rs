@@ -110,18 +110,8 @@ fn sim_pipeline_turns_every_frame_into_a_command() {
     let _one_at_a_time = pitchcam_tests::exclusive();
     let iso = Isolation::new("sim");
     let config = iso.config("sim.toml", &sim_config("simtest", 640, 360, 25.0, 300));
-    let (report_path, csv) = (iso.path("report.json"), iso.path("latency.csv"));
-    let output = iso
-        .command(&bin("pitchcam"))
-        .arg("run")
-        .arg("--config")
-        .arg(&config)
-        .arg("--report")
-        .arg(&report_path)
-        .arg("--latency-csv")
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let (mut command, report_path, csv) = iso.pipeline(&config);
+    let output = command.output().unwrap();
     assert!(output.status.success(), "{}", stderr(&output));
     assert!(
         stdout(&output).contains("capture -> command"),
@@ -168,17 +158,8 @@ fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
         "file.toml",
         &format!("camera = \"filetest\"\nbudget_us = 20000\n[source]\nuri = \"file:{}\"\n[camera_head]\nreport_interval_secs = 0.0\n", clip.display()),
     );
-    let (report_path, csv) = (iso.path("report.json"), iso.path("latency.csv"));
-    let output = iso
-        .command(&bin("pitchcam"))
-        .args(["run", "--config"])
-        .arg(&config)
-        .arg("--report")
-        .arg(&report_path)
-        .arg("--latency-csv")
-        .arg(&csv)
-        .output()
-        .unwrap();
+    let (mut command, report_path, csv) = iso.pipeline(&config);
+    let output = command.output().unwrap();
     assert!(output.status.success(), "{}", stderr(&output));
     let report = json(&report_path);
     assert_report_shape(&report);
@@ -200,15 +181,8 @@ fn a_camera_attached_mid_run_gets_commands_and_detaching_it_leaves_the_pipeline_
         "attach.toml",
         &sim_config("attachtest", 640, 360, 25.0, 300),
     );
-    let (report_path, csv) = (iso.path("report.json"), iso.path("latency.csv"));
-    let pipeline = iso
-        .command(&bin("pitchcam"))
-        .args(["run", "--config"])
-        .arg(&config)
-        .arg("--report")
-        .arg(&report_path)
-        .arg("--latency-csv")
-        .arg(&csv)
+    let (mut command, report_path, csv) = iso.pipeline(&config);
+    let pipeline = command
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

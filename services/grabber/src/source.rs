@@ -39,8 +39,6 @@ pub enum SourceError {
         got_width: i32,
         got_height: i32,
     },
-    #[error("video {uri}: the decoder wrote frame {sequence} outside the shared-memory sample")]
-    Reallocated { uri: String, sequence: u64 },
     #[error("simulator: {0}")]
     Sim(#[from] RenderError),
     #[error("OpenCV error on {uri}: {source}")]
@@ -202,42 +200,34 @@ impl Video {
     }
 
     fn produce(&mut self, sequence: u64, dst: &mut Mat) -> Result<bool, SourceError> {
-        let uri = self.uri.clone();
-        let cv = |source| SourceError::OpenCv {
-            uri: uri.clone(),
-            source,
-        };
-        if self.pending_first {
-            // The first frame was decoded while opening; this one copy is its only one.
-            self.pending_first = false;
-            return self.write_scratch(dst).map(|()| true);
-        }
-        let dst_data = dst.data();
-        let decoded = if self.scaled() {
-            self.read_scratch()?
-        } else {
-            let ok = self.capture.read(dst).map_err(cv)?;
-            let ok =
-                ok || (self.loop_video && self.rewind()? && self.capture.read(dst).map_err(cv)?);
-            if ok && dst.data() != dst_data {
-                return Err(SourceError::Reallocated {
-                    uri: self.uri.clone(),
-                    sequence,
-                });
+        let into_sample = dst.data();
+        if std::mem::take(&mut self.pending_first) {
+            // Decoded while opening; this one copy (or scaling) into the sample is its only one.
+            self.write_scratch(sequence, dst)?;
+        } else if self.scaled() {
+            if !read_next(
+                &mut self.capture,
+                &self.uri,
+                self.loop_video,
+                &mut self.scratch,
+            )? {
+                return Ok(false);
             }
-            ok
-        };
-        if !decoded {
+            self.write_scratch(sequence, dst)?;
+        } else if !read_next(&mut self.capture, &self.uri, self.loop_video, dst)? {
             return Ok(false);
         }
-        if self.scaled() {
-            self.write_scratch(dst)?;
-        } else if dst.cols() != self.native.width || dst.rows() != self.native.height {
+        // OpenCV reallocates an output of the wrong size: the frame would then not be in the
+        // sample. That happens when a stream changes its frame size.
+        if dst.data() != into_sample
+            || dst.cols() != self.width as i32
+            || dst.rows() != self.height as i32
+        {
             return Err(SourceError::SizeChanged {
                 uri: self.uri.clone(),
                 sequence,
-                width: self.native.width,
-                height: self.native.height,
+                width: self.width as i32,
+                height: self.height as i32,
                 got_width: dst.cols(),
                 got_height: dst.rows(),
             });
@@ -245,34 +235,8 @@ impl Video {
         Ok(true)
     }
 
-    fn read_scratch(&mut self) -> Result<bool, SourceError> {
-        let uri = self.uri.clone();
-        let cv = |source| SourceError::OpenCv {
-            uri: uri.clone(),
-            source,
-        };
-        if self.capture.read(&mut self.scratch).map_err(cv)? {
-            return Ok(true);
-        }
-        Ok(
-            self.loop_video
-                && self.rewind()?
-                && self.capture.read(&mut self.scratch).map_err(cv)?,
-        )
-    }
-
-    fn rewind(&mut self) -> Result<bool, SourceError> {
-        tracing::debug!(uri = %self.uri, "looping to the start");
-        self.capture
-            .set(videoio::CAP_PROP_POS_FRAMES, 0.0)
-            .map_err(|source| SourceError::OpenCv {
-                uri: self.uri.clone(),
-                source,
-            })
-    }
-
     /// Puts the scratch frame into `dst`, scaling it when sizes differ.
-    fn write_scratch(&mut self, dst: &mut Mat) -> Result<(), SourceError> {
+    fn write_scratch(&mut self, sequence: u64, dst: &mut Mat) -> Result<(), SourceError> {
         let cv = |source| SourceError::OpenCv {
             uri: self.uri.clone(),
             source,
@@ -281,33 +245,40 @@ impl Video {
         if size != self.native {
             return Err(SourceError::SizeChanged {
                 uri: self.uri.clone(),
-                sequence: 0,
+                sequence,
                 width: self.native.width,
                 height: self.native.height,
                 got_width: size.width,
                 got_height: size.height,
             });
         }
-        let before = dst.data();
         if self.scaled() {
-            imgproc::resize(
-                &self.scratch,
-                dst,
-                Size::new(self.width as i32, self.height as i32),
-                0.0,
-                0.0,
-                imgproc::INTER_AREA,
-            )
-            .map_err(cv)?;
+            let size = Size::new(self.width as i32, self.height as i32);
+            imgproc::resize(&self.scratch, dst, size, 0.0, 0.0, imgproc::INTER_AREA).map_err(cv)
         } else {
-            self.scratch.copy_to(dst).map_err(cv)?;
+            self.scratch.copy_to(dst).map_err(cv)
         }
-        if dst.data() != before {
-            return Err(SourceError::Reallocated {
-                uri: self.uri.clone(),
-                sequence: 0,
-            });
-        }
-        Ok(())
     }
+}
+
+/// Reads the next frame into `into`, starting the video again when it ended and loops.
+fn read_next(
+    capture: &mut VideoCapture,
+    uri: &str,
+    loop_video: bool,
+    into: &mut Mat,
+) -> Result<bool, SourceError> {
+    let cv = |source| SourceError::OpenCv {
+        uri: uri.to_owned(),
+        source,
+    };
+    if capture.read(into).map_err(cv)? {
+        return Ok(true);
+    }
+    if !loop_video {
+        return Ok(false);
+    }
+    tracing::debug!(uri, "looping to the start");
+    capture.set(videoio::CAP_PROP_POS_FRAMES, 0.0).map_err(cv)?;
+    capture.read(into).map_err(cv)
 }

@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -410,10 +410,6 @@ impl Supervisor {
             }
         }
         Report::build(&self.config, &by_service, self.records.clone(), elapsed)
-    }
-
-    pub fn run_dir(&self) -> &Path {
-        self.run_dir.path()
     }
 }
 

@@ -36,6 +36,8 @@ pub struct Vision {
     gray: Mat,
     prev_gray: Mat,
     points: Vector<Point2f>,
+    /// Points that survived tracking, swapped with `points` after each frame.
+    kept: Vector<Point2f>,
     next_points: Vector<Point2f>,
     new_points: Vector<Point2f>,
     status: Vector<u8>,
@@ -44,6 +46,7 @@ pub struct Vision {
     frames_since_seed: u32,
     dx: Vec<f32>,
     dy: Vec<f32>,
+    scratch: Vec<f32>,
 }
 
 impl Vision {
@@ -57,6 +60,7 @@ impl Vision {
             gray: Mat::default(),
             prev_gray: Mat::default(),
             points: Vector::new(),
+            kept: Vector::new(),
             next_points: Vector::new(),
             new_points: Vector::new(),
             status: Vector::new(),
@@ -70,6 +74,7 @@ impl Vision {
             frames_since_seed: u32::MAX,
             dx: Vec::new(),
             dy: Vec::new(),
+            scratch: Vec::new(),
         }
     }
 
@@ -141,7 +146,7 @@ impl Vision {
         let (cols, rows) = (self.gray.cols() as f32, self.gray.rows() as f32);
         self.dx.clear();
         self.dy.clear();
-        let mut kept = Vector::<Point2f>::with_capacity(self.points.len());
+        self.kept.clear();
         for i in 0..self.points.len() {
             if self.status.get(i)? == 0 {
                 continue;
@@ -156,10 +161,10 @@ impl Vision {
             }
             self.dx.push(q.x - p.x);
             self.dy.push(q.y - p.y);
-            kept.push(q);
+            self.kept.push(q);
         }
-        self.points = kept;
-        if let Some((dx, dy, n)) = robust_mean(&mut self.dx, &mut self.dy) {
+        std::mem::swap(&mut self.points, &mut self.kept);
+        if let Some((dx, dy, n)) = robust_mean(&self.dx, &self.dy, &mut self.scratch) {
             analysis.flow_dx_px = dx * scale;
             analysis.flow_dy_px = dy * scale;
             analysis.flow_points = n;
@@ -216,33 +221,30 @@ impl Vision {
 
 /// Mean of the displacements within three median absolute deviations of the median (at least
 /// half a pixel): the camera's motion, without points that slid along a line or onto a player.
-fn robust_mean(dx: &mut [f32], dy: &mut [f32]) -> Option<(f32, f32, u32)> {
+/// `scratch` is reused between frames, so that this allocates nothing once it has grown.
+fn robust_mean(dx: &[f32], dy: &[f32], scratch: &mut Vec<f32>) -> Option<(f32, f32, u32)> {
     if dx.is_empty() {
         return None;
     }
-    let mx = median(&mut dx.to_vec());
-    let my = median(&mut dy.to_vec());
-    let mut dev: Vec<f32> = dx
-        .iter()
-        .zip(dy.iter())
-        .map(|(x, y)| ((x - mx).powi(2) + (y - my).powi(2)).sqrt())
-        .collect();
-    let limit = (3.0 * median(&mut dev.clone())).max(0.5);
+    let mut median_of = |values: &mut dyn Iterator<Item = f32>| {
+        scratch.clear();
+        scratch.extend(values);
+        let mid = scratch.len() / 2;
+        *scratch.select_nth_unstable_by(mid, f32::total_cmp).1
+    };
+    let mx = median_of(&mut dx.iter().copied());
+    let my = median_of(&mut dy.iter().copied());
+    let deviation = |x: f32, y: f32| ((x - mx).powi(2) + (y - my).powi(2)).sqrt();
+    let limit = (3.0 * median_of(&mut dx.iter().zip(dy).map(|(&x, &y)| deviation(x, y)))).max(0.5);
     let (mut sx, mut sy, mut n) = (0.0f64, 0.0f64, 0u32);
-    for ((x, y), d) in dx.iter().zip(dy.iter()).zip(dev.iter_mut()) {
-        if *d <= limit {
-            sx += *x as f64;
-            sy += *y as f64;
+    for (&x, &y) in dx.iter().zip(dy) {
+        if deviation(x, y) <= limit {
+            sx += x as f64;
+            sy += y as f64;
             n += 1;
         }
     }
     (n > 0).then(|| ((sx / n as f64) as f32, (sy / n as f64) as f32, n))
-}
-
-fn median(values: &mut [f32]) -> f32 {
-    let mid = values.len() / 2;
-    let (_, m, _) = values.select_nth_unstable_by(mid, f32::total_cmp);
-    *m
 }
 
 #[cfg(test)]
@@ -265,9 +267,9 @@ mod tests {
 
     #[test]
     fn robust_mean_ignores_outliers() {
-        let mut dx = vec![1.0, 1.1, 0.9, 1.0, 25.0];
-        let mut dy = vec![0.0, 0.1, -0.1, 0.0, -30.0];
-        let (x, y, n) = robust_mean(&mut dx, &mut dy).unwrap();
+        let dx = [1.0, 1.1, 0.9, 1.0, 25.0];
+        let dy = [0.0, 0.1, -0.1, 0.0, -30.0];
+        let (x, y, n) = robust_mean(&dx, &dy, &mut Vec::new()).unwrap();
         assert_eq!(n, 4);
         assert!((x - 1.0).abs() < 0.01 && y.abs() < 0.01);
     }

@@ -170,27 +170,14 @@ impl PitchTexture {
             SHIFT,
         )?;
         let spot = self.fixed_len(0.11);
-        imgproc::circle(
-            &mut self.image,
-            centre,
-            spot,
-            white,
-            -1,
-            imgproc::LINE_AA,
-            SHIFT,
-        )?;
+        let fill_spot = |image: &mut Mat, at: Point| {
+            imgproc::circle(image, at, spot, white, -1, imgproc::LINE_AA, SHIFT)
+        };
+        fill_spot(&mut self.image, centre)?;
         for side in [-1.0f64, 1.0] {
             let spot_x = side * (hl - PENALTY_SPOT_DISTANCE_M);
             let spot_centre = self.fixed(spot_x, 0.0);
-            imgproc::circle(
-                &mut self.image,
-                spot_centre,
-                spot,
-                white,
-                -1,
-                imgproc::LINE_AA,
-                SHIFT,
-            )?;
+            fill_spot(&mut self.image, spot_centre)?;
             // The arc is the part of the 9.15 m circle round the spot outside the penalty area.
             let inside = PENALTY_AREA_DEPTH_M - PENALTY_SPOT_DISTANCE_M;
             let half_angle = (inside / CENTRE_CIRCLE_RADIUS_M).acos().to_degrees();
