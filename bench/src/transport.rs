@@ -83,7 +83,12 @@ pub struct Ratios {
 const CAMERA: &str = "bench";
 
 pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
-    if args.width == 0 || args.height == 0 || args.frames == 0 || !(args.fps > 0.0) {
+    if args.width == 0
+        || args.height == 0
+        || args.frames == 0
+        || args.fps.is_nan()
+        || args.fps <= 0.0
+    {
         bail!("width, height, frames and fps must be positive");
     }
     let frame_bytes = args.width as usize * args.height as usize * 3;

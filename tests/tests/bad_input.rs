@@ -1,5 +1,7 @@
 //! Bad input exits non-zero with a message naming the problem.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot read its own output should fail loudly
+
 use pitchcam_tests::{Isolation, bin, sim_config, stderr};
 
 fn run_with(iso: &Isolation, config_text: &str, extra: &[&str]) -> (Option<i32>, String) {

@@ -1,6 +1,8 @@
 //! The real binaries as processes, over real iceoryx2 services, on the simulator and on a
 //! video file made by ffmpeg.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot read its own output should fail loudly
+
 use std::process::Stdio;
 use std::time::Duration;
 

@@ -139,10 +139,7 @@ impl Supervisor {
         });
 
         let started = Instant::now();
-        let outcome = self.start_all().and_then(|()| {
-            self.supervise();
-            Ok(())
-        });
+        let outcome = self.start_all().map(|()| self.supervise());
         if outcome.is_err() {
             self.stop_all();
         }
@@ -438,14 +435,15 @@ fn forward_output(
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
                 eprintln!("{line}");
-                if let Some(pos) = line.find("error: ") {
-                    if let Ok(mut e) = last_error.lock() {
-                        *e = Some(line[pos + "error: ".len()..].to_owned());
+                let error = match line.find("error: ") {
+                    Some(pos) => Some(&line[pos + "error: ".len()..]),
+                    None if line.contains(" ERROR ") || line.contains("panicked") => {
+                        Some(line.trim())
                     }
-                } else if line.contains(" ERROR ") || line.contains("panicked") {
-                    if let Ok(mut e) = last_error.lock() {
-                        *e = Some(line.trim().to_owned());
-                    }
+                    None => None,
+                };
+                if let (Some(error), Ok(mut last)) = (error, last_error.lock()) {
+                    *last = Some(error.to_owned());
                 }
             }
             tracing::trace!(name, "stderr closed");

@@ -405,7 +405,7 @@ impl PipelineConfig {
             ("camera_head.tilt_range_deg", h.tilt_range_deg),
             ("camera_head.fov_range_deg", h.fov_range_deg),
         ] {
-            if !(lo < hi) {
+            if lo.is_nan() || hi.is_nan() || lo >= hi {
                 return Err(invalid(
                     key,
                     format!("[{lo}, {hi}]"),
@@ -420,7 +420,7 @@ impl PipelineConfig {
             ("camera_head.max_pan_dps2", h.max_pan_dps2),
             ("camera_head.max_tilt_dps2", h.max_tilt_dps2),
         ] {
-            if !(value > 0.0) {
+            if value.is_nan() || value <= 0.0 {
                 return Err(invalid(key, value, "must be positive"));
             }
         }
