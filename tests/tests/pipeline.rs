@@ -134,12 +134,9 @@ fn sim_pipeline_turns_every_frame_into_a_command() {
     );
 }
 
-#[test]
-fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
-    let _one_at_a_time = pitchcam_tests::exclusive();
-    let iso = Isolation::new("file");
+/// A 640x360, 25 fps H.264 clip of `seconds`, made by ffmpeg.
+fn ffmpeg_clip(iso: &Isolation, seconds: u32) -> std::path::PathBuf {
     let clip = iso.path("clip.mp4");
-    // 4 s at 25 fps: exactly 100 frames.
     let ffmpeg = std::process::Command::new("ffmpeg")
         .args([
             "-loglevel",
@@ -148,14 +145,29 @@ fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
             "lavfi",
             "-i",
             "testsrc2=size=640x360:rate=25",
-            "-t",
-            "4",
         ])
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-y"])
+        .args([
+            "-t",
+            &seconds.to_string(),
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-y",
+        ])
         .arg(&clip)
         .output()
         .unwrap();
     assert!(ffmpeg.status.success(), "ffmpeg: {}", stderr(&ffmpeg));
+    clip
+}
+
+#[test]
+fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
+    let _one_at_a_time = pitchcam_tests::exclusive();
+    let iso = Isolation::new("file");
+    // 4 s at 25 fps: exactly 100 frames.
+    let clip = ffmpeg_clip(&iso, 4);
     let config = iso.config(
         "file.toml",
         &format!("camera = \"filetest\"\nbudget_us = 20000\n[source]\nuri = \"file:{}\"\n[camera_head]\nreport_interval_secs = 0.0\n", clip.display()),
@@ -172,6 +184,33 @@ fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
         Vec::<std::path::PathBuf>::new(),
         "shared-memory files left behind"
     );
+}
+
+#[test]
+fn a_video_named_on_the_command_line_keeps_its_own_size_and_rate() {
+    let _one_at_a_time = pitchcam_tests::exclusive();
+    let iso = Isolation::new("override");
+    let clip = ffmpeg_clip(&iso, 2);
+    // The configuration is the simulator's, at 1280x720 and 50 fps.
+    let config = iso.config(
+        "sim.toml",
+        &sim_config("overridetest", 1280, 720, 50.0, 1000),
+    );
+    let (mut command, report_path, _) = iso.pipeline(&config);
+    let output = command
+        .arg("--source")
+        .arg(format!("file:{}", clip.display()))
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = json(&report_path);
+    assert_eq!(
+        (report["width"].as_u64(), report["height"].as_u64()),
+        (Some(640), Some(360)),
+        "{report}"
+    );
+    assert_eq!(report["fps"], 25.0, "{report}");
+    assert_eq!(report["frames"]["published"], 50, "{report}");
 }
 
 #[test]

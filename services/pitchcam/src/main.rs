@@ -37,6 +37,8 @@ struct RunArgs {
     #[arg(long)]
     report: Option<PathBuf>,
     /// Frame source (overrides source.uri): "sim", "file:PATH" or a stream URL (rtsp://...).
+    /// A video or stream named here keeps its own frame size and rate (the configuration's
+    /// are for the simulator) unless --size or --fps is given too.
     #[arg(long)]
     source: Option<String>,
     /// Frame size WIDTHxHEIGHT (overrides source.width and source.height).
@@ -124,6 +126,9 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         config.source.frames = Some(frames);
     }
     if let Some(source) = args.source {
+        if source != "sim" {
+            (config.source.width, config.source.height, config.source.fps) = (None, None, None);
+        }
         config.source.uri = source;
     }
     if let Some((w, h)) = args.size {
