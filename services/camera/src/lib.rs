@@ -2,8 +2,6 @@
 //! pipeline and where latency is measured: from the frame's capture to the command arriving
 //! here. It can attach to and detach from a running pipeline at any time.
 
-mod head;
-
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::time::Duration;
@@ -15,7 +13,7 @@ use pitchcam_runtime::service::ServiceContext;
 use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
 
-pub use head::SimHead;
+use pitchcam_sim::{AxisLimits, MotorLimits, PtzHead, PtzState};
 
 /// What can stop the camera process.
 #[derive(Debug, thiserror::Error)]
@@ -63,9 +61,39 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     camera.finish()
 }
 
+/// The simulated head's limits, from the configuration.
+pub fn motor_limits(config: &CameraHeadConfig) -> MotorLimits {
+    MotorLimits {
+        pan: AxisLimits {
+            max_speed_dps: config.max_pan_dps,
+            max_accel_dps2: config.max_pan_dps2,
+            range_deg: config.pan_range_deg,
+        },
+        tilt: AxisLimits {
+            max_speed_dps: config.max_tilt_dps,
+            max_accel_dps2: config.max_tilt_dps2,
+            range_deg: config.tilt_range_deg,
+        },
+        fov: AxisLimits {
+            max_speed_dps: config.max_fov_dps,
+            max_accel_dps2: config.max_fov_dps * 4.0,
+            range_deg: config.fov_range_deg,
+        },
+        lag_secs: config.lag_secs,
+    }
+}
+
+fn start(config: &CameraHeadConfig) -> PtzState {
+    PtzState {
+        pan_deg: config.start_pan_deg,
+        tilt_deg: config.start_tilt_deg,
+        fov_deg: config.start_fov_deg,
+    }
+}
+
 /// The camera's state: the head, the latency histograms and the optional per-frame log.
 struct CameraLoop {
-    head: SimHead,
+    head: PtzHead,
     budget_ns: u64,
     stats: ServiceStats,
     capture_to_features: LatencyHistogram,
@@ -92,7 +120,7 @@ impl CameraLoop {
             None => None,
         };
         Ok(Self {
-            head: SimHead::new(config),
+            head: PtzHead::new(&motor_limits(config), start(config)),
             budget_ns: ctx.config.budget_us * 1000,
             stats: ServiceStats::new(ctx.name),
             capture_to_features: LatencyHistogram::new(),
@@ -140,9 +168,9 @@ impl CameraLoop {
                 capture_ns,
                 command.features_ns.saturating_sub(capture_ns) as f64 / 1000.0,
                 latency_ns as f64 / 1000.0,
-                self.head.pan_deg(),
-                self.head.tilt_deg(),
-                self.head.fov_deg()
+                self.head.state().pan_deg,
+                self.head.state().tilt_deg,
+                self.head.state().fov_deg
             )
             .map_err(|source| CameraError::LatencyLog {
                 path: path.clone(),
@@ -163,7 +191,7 @@ impl CameraLoop {
             p50_us = s.p50,
             p99_us = s.p99,
             max_us = s.max,
-            pan_deg = format!("{:.2}", self.head.pan_deg()),
+            pan_deg = format!("{:.2}", self.head.state().pan_deg),
             "capture to command"
         );
         self.interval = LatencyHistogram::new();
@@ -183,9 +211,15 @@ impl CameraLoop {
             "capture_to_command".into(),
             self.capture_to_command.summary(),
         );
-        stats.extra.insert("pan_deg".into(), self.head.pan_deg());
-        stats.extra.insert("tilt_deg".into(), self.head.tilt_deg());
-        stats.extra.insert("fov_deg".into(), self.head.fov_deg());
+        stats
+            .extra
+            .insert("pan_deg".into(), self.head.state().pan_deg);
+        stats
+            .extra
+            .insert("tilt_deg".into(), self.head.state().tilt_deg);
+        stats
+            .extra
+            .insert("fov_deg".into(), self.head.state().fov_deg);
         Ok(stats)
     }
 }

@@ -168,6 +168,8 @@ pub struct CameraHeadConfig {
     pub pan_range_deg: [f64; 2],
     pub tilt_range_deg: [f64; 2],
     pub fov_range_deg: [f64; 2],
+    /// Time constant of the motors' response to a command, seconds.
+    pub lag_secs: f64,
     /// Where the head starts.
     pub start_pan_deg: f64,
     pub start_tilt_deg: f64,
@@ -190,6 +192,7 @@ impl Default for CameraHeadConfig {
             pan_range_deg: [-170.0, 170.0],
             tilt_range_deg: [-40.0, 30.0],
             fov_range_deg: [3.0, 60.0],
+            lag_secs: 0.05,
             start_pan_deg: 0.0,
             start_tilt_deg: -12.0,
             start_fov_deg: 30.0,
@@ -412,6 +415,13 @@ impl PipelineConfig {
                     "the low end must be below the high end",
                 ));
             }
+        }
+        if h.lag_secs.is_nan() || !(0.0..=2.0).contains(&h.lag_secs) {
+            return Err(invalid(
+                "camera_head.lag_secs",
+                h.lag_secs,
+                "must be within 0..=2 seconds",
+            ));
         }
         for (key, value) in [
             ("camera_head.max_pan_dps", h.max_pan_dps),

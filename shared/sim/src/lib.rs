@@ -2,11 +2,13 @@
 //! into a destination image (in the pipeline, a frame's shared-memory sample).
 
 pub mod camera;
+pub mod motor;
 pub mod pitch;
 pub mod render;
 pub mod trajectory;
 
 pub use camera::{PtzCamera, PtzState, focal_px};
+pub use motor::{AxisLimits, MotorLimits, PtzHead};
 pub use pitch::{PitchLook, PitchTexture};
 pub use render::{RenderError, Renderer};
 pub use trajectory::SweepTrajectory;
