@@ -2,9 +2,11 @@
 //! into a destination image (in the pipeline, a frame's shared-memory sample).
 
 pub mod camera;
+pub mod football;
 pub mod motor;
 pub mod pitch;
 pub mod render;
+pub mod replay;
 pub mod trajectory;
 
 pub use camera::{PtzCamera, PtzState, focal_px};
