@@ -7,7 +7,7 @@ use opencv::imgproc;
 use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
 use opencv::videoio::{self, VideoCapture};
 use pitchcam_runtime::config::{SourceConfig, SourceKind};
-use pitchcam_sim::{RenderError, SimFeed};
+use pitchcam_sim::{SimConfig, SimError, SimFeed};
 
 /// Why a source cannot give frames.
 #[derive(Debug, thiserror::Error)]
@@ -40,7 +40,7 @@ pub enum SourceError {
         got_height: i32,
     },
     #[error("simulator: {0}")]
-    Sim(#[from] RenderError),
+    Sim(#[from] SimError),
     #[error("OpenCV error on {uri}: {source}")]
     OpenCv { uri: String, source: opencv::Error },
 }
@@ -85,7 +85,10 @@ impl FrameSource {
                     config.height.unwrap_or(720),
                     config.fps.unwrap_or(50.0),
                 );
-                let feed = SimFeed::new(width, height, fps, config.seed)?;
+                let mut sim = SimConfig::new(width, height, fps, config.seed);
+                sim.feed = config.feed.parse()?;
+                sim.match_spec = config.match_spec.clone();
+                let feed = SimFeed::new(&sim)?;
                 Ok(Self::Sim {
                     feed: Box::new(feed),
                     width,

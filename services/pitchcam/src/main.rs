@@ -3,7 +3,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
-use pitchcam::{RunOptions, Supervisor};
+use pitchcam::{RunOptions, Supervisor, parse_size};
 use pitchcam_runtime::PipelineConfig;
 use pitchcam_runtime::config::Pace;
 
@@ -23,6 +23,17 @@ enum Commands {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommands),
+    /// The football simulator: render clips with ground truth, or stills.
+    #[command(subcommand)]
+    Sim(SimCommands),
+}
+
+#[derive(Debug, Subcommand)]
+enum SimCommands {
+    /// Render a clip (H.264 MP4) and its ground truth (one JSON line per frame).
+    Render(pitchcam::sim::RenderArgs),
+    /// Render one still (PNG) for a quick look.
+    Frame(pitchcam::sim::FrameArgs),
 }
 
 #[derive(Debug, Args)]
@@ -77,14 +88,6 @@ enum BenchCommands {
     TransportPeer(pitchcam_bench::transport::PeerArgs),
 }
 
-fn parse_size(text: &str) -> Result<(u32, u32), String> {
-    let (w, h) = text
-        .split_once('x')
-        .ok_or_else(|| format!("{text:?}: expected WIDTHxHEIGHT, e.g. 1280x720"))?;
-    let n = |s: &str| s.parse::<u32>().map_err(|e| format!("{text:?}: {e}"));
-    Ok((n(w)?, n(h)?))
-}
-
 fn parse_pace(text: &str) -> Result<Pace, String> {
     match text {
         "realtime" => Ok(Pace::Realtime),
@@ -100,6 +103,12 @@ fn main() -> ExitCode {
         Commands::Run(args) => run(args),
         Commands::Bench(BenchCommands::Transport(args)) => {
             pitchcam_bench::transport::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Sim(SimCommands::Render(args)) => {
+            pitchcam::sim::render(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Sim(SimCommands::Frame(args)) => {
+            pitchcam::sim::frame(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Bench(BenchCommands::TransportPeer(args)) => {
             pitchcam_bench::transport::run_peer(&args).map(|()| ExitCode::SUCCESS)

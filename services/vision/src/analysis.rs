@@ -253,7 +253,7 @@ mod tests {
     use opencv::core::CV_8UC3;
     use pitchcam_sim::{PtzCamera, PtzState, Renderer};
 
-    fn render(camera: &PtzCamera, renderer: &Renderer) -> Mat {
+    fn render(camera: &PtzCamera, renderer: &mut Renderer) -> Mat {
         let mut img = Mat::new_rows_cols_with_default(
             camera.height as i32,
             camera.width as i32,
@@ -261,7 +261,7 @@ mod tests {
             Scalar::all(0.0),
         )
         .unwrap();
-        renderer.render(camera, &mut img).unwrap();
+        renderer.render(camera, None, &mut img).unwrap();
         img
     }
 
@@ -278,7 +278,7 @@ mod tests {
     /// number of pixels, and the flow estimate must find it.
     #[test]
     fn flow_of_a_known_pan_matches_the_camera_model() {
-        let renderer = Renderer::new(&pitchcam_sim::PitchLook::default(), 3).unwrap();
+        let mut renderer = Renderer::new(&pitchcam_sim::SceneLook::default(), 3).unwrap();
         let mut camera = PtzCamera::main_broadcast(1280, 720);
         camera.ptz = PtzState {
             pan_deg: -10.0,
@@ -289,7 +289,7 @@ mod tests {
         let step_deg = 0.3;
         let mut measured = Vec::new();
         for _ in 0..12 {
-            let img = render(&camera, &renderer);
+            let img = render(&camera, &mut renderer);
             let a = vision.process(&img).unwrap();
             if a.flow_valid {
                 measured.push(a);
@@ -314,9 +314,9 @@ mod tests {
 
     #[test]
     fn a_still_camera_has_no_flow_and_a_grey_frame_has_no_pitch() {
-        let renderer = Renderer::new(&pitchcam_sim::PitchLook::default(), 3).unwrap();
+        let mut renderer = Renderer::new(&pitchcam_sim::SceneLook::default(), 3).unwrap();
         let camera = PtzCamera::main_broadcast(640, 360);
-        let img = render(&camera, &renderer);
+        let img = render(&camera, &mut renderer);
         let mut vision = Vision::new(&VisionConfig::default());
         vision.process(&img).unwrap();
         let a = vision.process(&img).unwrap();

@@ -85,11 +85,24 @@ pub struct SourceConfig {
     /// Seed of the simulator's random processes.
     #[serde(default)]
     pub seed: u64,
+    /// Simulator: `main` (the main camera, no cuts) or `broadcast` (the director's cut).
+    #[serde(default = "default_feed")]
+    pub feed: String,
+    /// Simulator: `synthetic` (a seeded game) or `hawkeye:PATH` (replay a Hawk-Eye
+    /// `.centroids` file and its `.ball` companion).
+    #[serde(default = "default_match", rename = "match")]
+    pub match_spec: String,
     /// OpenCV worker threads in the grabber (0: OpenCV decides).
     #[serde(default = "one")]
     pub opencv_threads: i32,
 }
 
+fn default_feed() -> String {
+    "main".into()
+}
+fn default_match() -> String {
+    "synthetic".into()
+}
 fn default_pace() -> Pace {
     Pace::Realtime
 }
@@ -353,6 +366,21 @@ impl PipelineConfig {
                 ));
             }
             _ => {}
+        }
+        if !["main", "broadcast"].contains(&self.source.feed.as_str()) {
+            return Err(invalid(
+                "source.feed",
+                format!("{:?}", self.source.feed),
+                "expected \"main\" or \"broadcast\"",
+            ));
+        }
+        if self.source.match_spec != "synthetic" && !self.source.match_spec.starts_with("hawkeye:")
+        {
+            return Err(invalid(
+                "source.match",
+                format!("{:?}", self.source.match_spec),
+                "expected \"synthetic\" or \"hawkeye:PATH\"",
+            ));
         }
         if self.source.frames == Some(0) {
             return Err(invalid(

@@ -1,62 +1,391 @@
-//! The football simulator: the pitch and its markings, PTZ cameras, and rendering straight
-//! into a destination image (in the pipeline, a frame's shared-memory sample).
+//! The football simulator: a match (synthetic or replayed), a stadium, broadcast cameras
+//! driven by camera operators through a motor model, a director who cuts between them, and
+//! ground truth for every frame. Frames are rendered straight into a destination image (in
+//! the pipeline, a frame's shared-memory sample).
 
 pub mod camera;
+pub mod cameraman;
+pub mod director;
 pub mod football;
 pub mod motor;
 pub mod pitch;
 pub mod render;
 pub mod replay;
-pub mod trajectory;
+
+use std::path::PathBuf;
+use std::str::FromStr;
 
 pub use camera::{PtzCamera, PtzState, focal_px};
+pub use cameraman::{Operator, Style, Subject};
+pub use director::{CameraRole, Director};
+pub use football::{MatchState, Person, Side, SyntheticMatch};
 pub use motor::{AxisLimits, MotorLimits, PtzHead};
 pub use pitch::{PitchLook, PitchTexture};
-pub use render::{RenderError, Renderer};
-pub use trajectory::SweepTrajectory;
+pub use render::{ImageBox, RenderError, RenderedScene, Renderer, SceneLook};
+pub use replay::{Replay, ReplayError};
 
+use nalgebra::{Point2, Point3};
 use opencv::core::Mat;
+use serde::Serialize;
 
-/// Ground truth of one simulated frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameTruth {
-    pub frame: u64,
-    pub time_secs: f64,
-    pub ptz: PtzState,
+/// Why the simulator cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error("unknown match {0:?}: expected \"synthetic\" or \"hawkeye:PATH\" (a .centroids file)")]
+    UnknownMatch(String),
+    #[error("unknown feed {0:?}: expected \"main\" or \"broadcast\"")]
+    UnknownFeed(String),
+    #[error("frame {asked} was asked after frame {current}: the simulation only goes forward")]
+    Backwards { asked: u64, current: u64 },
 }
 
-/// The simulated broadcast feed: a camera following the demonstrator trajectory.
+/// Where the players come from.
+#[derive(Debug, Clone)]
+pub enum MatchSource {
+    Synthetic(Box<SyntheticMatch>),
+    Replay(Box<Replay>),
+}
+
+impl MatchSource {
+    /// `synthetic` (seeded) or `hawkeye:PATH` (a Hawk-Eye `.centroids` file, with its `.ball`).
+    pub fn open(spec: &str, seed: u64) -> Result<Self, SimError> {
+        if spec == "synthetic" {
+            Ok(Self::Synthetic(Box::new(SyntheticMatch::new(seed))))
+        } else if let Some(path) = spec.strip_prefix("hawkeye:") {
+            Ok(Self::Replay(Box::new(Replay::hawkeye(&PathBuf::from(
+                path,
+            ))?)))
+        } else {
+            Err(SimError::UnknownMatch(spec.to_owned()))
+        }
+    }
+
+    pub fn advance_to(&mut self, t_secs: f64) -> &MatchState {
+        match self {
+            Self::Synthetic(m) => m.advance_to(t_secs),
+            Self::Replay(r) => r.advance_to(t_secs),
+        }
+    }
+}
+
+/// Which picture the feed shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeedKind {
+    /// The main camera only: the cameraman's picture, no cuts.
+    Main,
+    /// The director's cut between all cameras.
+    Broadcast,
+}
+
+impl FromStr for FeedKind {
+    type Err = SimError;
+    fn from_str(s: &str) -> Result<Self, SimError> {
+        match s {
+            "main" => Ok(Self::Main),
+            "broadcast" => Ok(Self::Broadcast),
+            _ => Err(SimError::UnknownFeed(s.to_owned())),
+        }
+    }
+}
+
+/// A simulated feed's settings.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    pub seed: u64,
+    pub feed: FeedKind,
+    /// `synthetic` or `hawkeye:PATH`.
+    pub match_spec: String,
+    pub look: SceneLook,
+}
+
+impl SimConfig {
+    pub fn new(width: u32, height: u32, fps: f64, seed: u64) -> Self {
+        Self {
+            width,
+            height,
+            fps,
+            seed,
+            feed: FeedKind::Main,
+            match_spec: "synthetic".into(),
+            look: SceneLook::default(),
+        }
+    }
+}
+
+/// How a shot frames the game.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShotType {
+    Wide,
+    Medium,
+    CloseUp,
+    OutOfField,
+}
+
+/// Ground truth of one person in one frame.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PersonTruth {
+    pub id: u32,
+    pub team: Side,
+    pub number: u32,
+    pub x_m: f64,
+    pub y_m: f64,
+    /// `[x0, y0, x1, y1]` in pixels, clipped to the image.
+    pub bbox: ImageBox,
+    pub visible: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BallTruth {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub bbox: ImageBox,
+    pub visible: bool,
+}
+
+/// Ground truth of one frame, one JSON line in a `.truth.jsonl` file.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FrameTruth {
+    pub frame: u64,
+    pub time: f64,
+    pub camera: &'static str,
+    pub pan_deg: f64,
+    pub tilt_deg: f64,
+    pub fov_deg: f64,
+    /// The director cut to this camera at this frame.
+    pub cut: bool,
+    pub shot: ShotType,
+    pub players: Vec<PersonTruth>,
+    pub ball: BallTruth,
+}
+
+impl FrameTruth {
+    pub fn ptz(&self) -> PtzState {
+        PtzState {
+            pan_deg: self.pan_deg,
+            tilt_deg: self.tilt_deg,
+            fov_deg: self.fov_deg,
+        }
+    }
+}
+
+fn round(v: f64, digits: i32) -> f64 {
+    let k = 10f64.powi(digits);
+    (v * k).round() / k
+}
+
+/// The simulated broadcast: match, operators, director and renderer.
 #[derive(Debug)]
 pub struct SimFeed {
+    config: SimConfig,
     renderer: Renderer,
-    camera: PtzCamera,
-    trajectory: SweepTrajectory,
-    fps: f64,
+    game: MatchSource,
+    operators: Vec<(CameraRole, Operator)>,
+    director: Director,
+    /// The frame the operators and director have reached.
+    frame: u64,
+    cut: bool,
+}
+
+fn broadcast_cameras(width: u32, height: u32, seed: u64) -> Vec<(CameraRole, Operator)> {
+    let limits = MotorLimits::default();
+    let at = |x: f64, y: f64, z: f64, pan_deg: f64, tilt_deg: f64, fov_deg: f64| PtzCamera {
+        position_m: Point3::new(x, y, z),
+        ptz: PtzState {
+            pan_deg,
+            tilt_deg,
+            fov_deg,
+        },
+        width,
+        height,
+    };
+    let behind_goal_style = Style {
+        fov_range_deg: [22.0, 55.0],
+        reframe_every_secs: 0.0,
+        ..Style::WIDE
+    };
+    vec![
+        (
+            CameraRole::Main,
+            Operator::new(
+                PtzCamera::main_broadcast(width, height),
+                &limits,
+                Style::WIDE,
+                Subject::Play,
+                seed,
+            ),
+        ),
+        (
+            CameraRole::Tight,
+            Operator::new(
+                at(-6.0, -58.0, 9.0, 0.0, -10.0, 6.0),
+                &limits,
+                Style::TIGHT,
+                Subject::Carrier,
+                seed + 1,
+            ),
+        ),
+        (
+            CameraRole::BehindGoal,
+            Operator::new(
+                at(-64.0, 0.0, 6.0, 90.0, -8.0, 40.0),
+                &limits,
+                behind_goal_style,
+                Subject::Play,
+                seed + 2,
+            ),
+        ),
+        (
+            CameraRole::Crowd,
+            Operator::new(
+                at(30.0, -37.0, 1.5, 0.0, 5.0, 10.0),
+                &limits,
+                Style::WIDE,
+                Subject::Fixed(PtzState {
+                    pan_deg: 0.0,
+                    tilt_deg: 5.0,
+                    fov_deg: 10.0,
+                }),
+                seed + 3,
+            ),
+        ),
+    ]
 }
 
 impl SimFeed {
-    pub fn new(width: u32, height: u32, fps: f64, seed: u64) -> Result<Self, RenderError> {
-        Ok(Self {
-            renderer: Renderer::new(&PitchLook::default(), seed)?,
-            camera: PtzCamera::main_broadcast(width, height),
-            trajectory: SweepTrajectory::new(seed),
-            fps,
-        })
+    pub fn new(config: &SimConfig) -> Result<Self, SimError> {
+        let mut feed = Self {
+            renderer: Renderer::new(&config.look, config.seed)?,
+            game: MatchSource::open(&config.match_spec, config.seed)?,
+            operators: broadcast_cameras(config.width, config.height, config.seed),
+            director: Director::new(config.seed),
+            config: config.clone(),
+            frame: 0,
+            cut: false,
+        };
+        let state = feed.game.advance_to(0.0).clone();
+        for (_, op) in &mut feed.operators {
+            op.step(&state, 0.0, 0.0);
+        }
+        Ok(feed)
     }
 
-    pub fn camera(&self) -> &PtzCamera {
-        &self.camera
+    /// The camera of `role`.
+    pub fn camera(&self, role: CameraRole) -> &PtzCamera {
+        let i = CameraRole::ALL.iter().position(|r| *r == role).unwrap_or(0);
+        &self.operators[i].1.camera
     }
 
-    /// Renders frame `frame` into `dst` and returns its ground truth.
-    pub fn render(&mut self, frame: u64, dst: &mut Mat) -> Result<FrameTruth, RenderError> {
-        let time_secs = frame as f64 / self.fps;
-        self.camera.ptz = self.trajectory.at(time_secs);
-        self.renderer.render(&self.camera, dst)?;
-        Ok(FrameTruth {
+    /// Runs the match, the operators and the director forward to `frame`, without rendering.
+    pub fn advance_to(&mut self, frame: u64) -> Result<(), SimError> {
+        if frame < self.frame {
+            return Err(SimError::Backwards {
+                asked: frame,
+                current: self.frame,
+            });
+        }
+        let dt = 1.0 / self.config.fps;
+        while self.frame < frame {
+            self.frame += 1;
+            let t = self.frame as f64 * dt;
+            let state = self.game.advance_to(t);
+            for (_, op) in &mut self.operators {
+                op.step(state, t, dt);
+            }
+            self.cut = match self.config.feed {
+                FeedKind::Main => false,
+                FeedKind::Broadcast => self.director.step(state, t).1,
+            };
+        }
+        Ok(())
+    }
+
+    fn on_air(&self) -> CameraRole {
+        match self.config.feed {
+            FeedKind::Main => CameraRole::Main,
+            FeedKind::Broadcast => self.director.on_air(),
+        }
+    }
+
+    /// Renders frame `frame` (frames go forward) into `dst` and returns its ground truth.
+    pub fn render(&mut self, frame: u64, dst: &mut Mat) -> Result<FrameTruth, SimError> {
+        self.advance_to(frame)?;
+        let t = frame as f64 / self.config.fps;
+        let role = self.on_air();
+        let camera = self.camera(role).clone();
+        let state = self.game.advance_to(t).clone();
+        let rendered = self.renderer.render(&camera, Some(&state), dst)?;
+        Ok(self.truth(frame, t, role, &camera, &state, &rendered))
+    }
+
+    fn truth(
+        &self,
+        frame: u64,
+        t: f64,
+        role: CameraRole,
+        camera: &PtzCamera,
+        state: &MatchState,
+        rendered: &RenderedScene,
+    ) -> FrameTruth {
+        let players = state
+            .people
+            .iter()
+            .zip(&rendered.people)
+            .map(|(p, bbox)| PersonTruth {
+                id: p.id,
+                team: p.side,
+                number: p.number,
+                x_m: round(p.position_m[0], 3),
+                y_m: round(p.position_m[1], 3),
+                bbox: bbox.map(|b| b.map(|v| round(v, 2))),
+                visible: bbox.is_some(),
+            })
+            .collect();
+        let [bx, by, bz] = state.ball_m;
+        let ptz = camera.ptz;
+        FrameTruth {
             frame,
-            time_secs,
-            ptz: self.camera.ptz,
-        })
+            time: round(t, 6),
+            camera: role.name(),
+            pan_deg: round(ptz.pan_deg, 4),
+            tilt_deg: round(ptz.tilt_deg, 4),
+            fov_deg: round(ptz.fov_deg, 4),
+            cut: self.cut && frame == self.frame,
+            shot: shot_type(role, camera),
+            players,
+            ball: BallTruth {
+                x_m: round(bx, 3),
+                y_m: round(by, 3),
+                z_m: round(bz, 3),
+                bbox: rendered.ball.map(|b| b.map(|v| round(v, 2))),
+                visible: rendered.ball.is_some(),
+            },
+        }
+    }
+}
+
+/// The shot type: out of field when the image centre does not look at the pitch, otherwise
+/// by field of view.
+pub fn shot_type(role: CameraRole, camera: &PtzCamera) -> ShotType {
+    let centre = Point2::new(camera.width as f64 / 2.0, camera.height as f64 / 2.0);
+    let on_pitch = camera.back_project_to_ground(&centre).is_some_and(|g| {
+        g.x.abs() <= pitch::LENGTH_M / 2.0 + 2.0 && g.y.abs() <= pitch::WIDTH_M / 2.0 + 2.0
+    });
+    if role == CameraRole::Crowd || !on_pitch {
+        ShotType::OutOfField
+    } else if camera.ptz.fov_deg > 18.0 {
+        ShotType::Wide
+    } else if camera.ptz.fov_deg > 7.0 {
+        ShotType::Medium
+    } else {
+        ShotType::CloseUp
     }
 }

@@ -1,7 +1,7 @@
 //! The pitch as a top-down texture: grass with mowing stripes and fine noise (which gives
 //! optical flow something to hold on to), and every FIFA line marking.
 
-use opencv::core::{CV_8UC3, Mat, MatTraitManual, Point, Scalar, Size};
+use opencv::core::{CV_8UC3, Mat, MatTraitConst, MatTraitManual, Point, Scalar, Size};
 use opencv::imgproc;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -54,6 +54,9 @@ pub struct PitchTexture {
     pub image: Mat,
     pub px_per_m: f64,
     pub margin_m: f64,
+    /// The texture at half and quarter resolution (area-filtered), for distant rows: sampling
+    /// the full texture there skips texels and breaks thin lines into dashes.
+    pub coarser: Vec<Mat>,
 }
 
 /// Errors from building the pitch.
@@ -103,8 +106,23 @@ impl PitchTexture {
             image,
             px_per_m,
             margin_m,
+            coarser: Vec::new(),
         };
         texture.draw_markings()?;
+        for _ in 0..2 {
+            let finer = texture.coarser.last().unwrap_or(&texture.image);
+            let size = opencv::core::Size::new(finer.cols() / 2, finer.rows() / 2);
+            let mut half = Mat::default();
+            opencv::imgproc::resize(
+                finer,
+                &mut half,
+                size,
+                0.0,
+                0.0,
+                opencv::imgproc::INTER_AREA,
+            )?;
+            texture.coarser.push(half);
+        }
         Ok(texture)
     }
 
@@ -227,7 +245,25 @@ impl PitchTexture {
 
     /// The affine map from texture pixels to pitch metres, as a 3x3 matrix.
     pub fn pitch_from_texture(&self) -> nalgebra::Matrix3<f64> {
-        let s = 1.0 / self.px_per_m;
+        self.pitch_from_level(0)
+    }
+
+    /// Texture of mip level `level` (0: full resolution), if there is one.
+    pub fn level(&self, level: usize) -> &Mat {
+        if level == 0 {
+            &self.image
+        } else {
+            &self.coarser[(level - 1).min(self.coarser.len() - 1)]
+        }
+    }
+
+    pub fn levels(&self) -> usize {
+        1 + self.coarser.len()
+    }
+
+    /// The map from level `level`'s texture pixels to pitch metres.
+    pub fn pitch_from_level(&self, level: usize) -> nalgebra::Matrix3<f64> {
+        let s = (1u32 << level.min(self.coarser.len())) as f64 / self.px_per_m;
         nalgebra::Matrix3::new(
             s,
             0.0,

@@ -1,0 +1,151 @@
+//! `pitchcam sim`: renders the simulator to a video file with its ground truth, or one still.
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use opencv::core::{CV_8UC3, Mat, Scalar, Size, Vector};
+use opencv::prelude::{VideoWriterTrait, VideoWriterTraitConst};
+use opencv::videoio::VideoWriter;
+use pitchcam_sim::{SimConfig, SimFeed};
+
+/// Options common to `sim render` and `sim frame`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SceneArgs {
+    /// Frame size WIDTHxHEIGHT.
+    #[arg(long, default_value = "1280x720", value_parser = crate::parse_size)]
+    pub size: (u32, u32),
+    /// Frames per second.
+    #[arg(long, default_value_t = 25.0)]
+    pub fps: f64,
+    /// Seed of every random process (match, operators, director, textures).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// "main" (the main camera, no cuts) or "broadcast" (the director's cut).
+    #[arg(long, default_value = "main")]
+    pub feed: String,
+    /// "synthetic" (a seeded game) or "hawkeye:PATH" (replay a Hawk-Eye .centroids file and the
+    /// .ball file beside it; scripts/fetch-data puts samples in data/kloppy/).
+    #[arg(long = "match", default_value = "synthetic")]
+    pub match_spec: String,
+    /// Per-pixel sensor noise, standard deviation in grey levels.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Length of the clip, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// The video file to write (H.264 in MP4).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The ground truth, one JSON line per frame (default: beside --out, as NAME.truth.jsonl).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct FrameArgs {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Time of the still, seconds into the match.
+    #[arg(long, default_value_t = 0.0)]
+    pub at: f64,
+    /// The image to write (PNG or JPEG, by extension).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn feed(scene: &SceneArgs) -> anyhow::Result<SimFeed> {
+    if !(scene.fps.is_finite() && scene.fps > 0.0 && scene.fps <= 1000.0) {
+        bail!("--fps {} must be within (0, 1000]", scene.fps);
+    }
+    let (width, height) = scene.size;
+    if width < 16 || height < 16 || width % 2 != 0 || height % 2 != 0 {
+        bail!("--size {width}x{height}: width and height must be even and at least 16");
+    }
+    let mut config = SimConfig::new(width, height, scene.fps, scene.seed);
+    config.feed = scene.feed.parse()?;
+    config.match_spec = scene.match_spec.clone();
+    config.look.noise_sigma = scene.noise;
+    Ok(SimFeed::new(&config)?)
+}
+
+fn frame_mat(scene: &SceneArgs) -> opencv::Result<Mat> {
+    Mat::new_rows_cols_with_default(
+        scene.size.1 as i32,
+        scene.size.0 as i32,
+        CV_8UC3,
+        Scalar::all(0.0),
+    )
+}
+
+fn default_truth_path(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "clip".into());
+    out.with_file_name(format!("{stem}.truth.jsonl"))
+}
+
+pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds {} must be positive", args.seconds);
+    }
+    let mut sim = feed(&args.scene)?;
+    let (width, height) = args.scene.size;
+    let fourcc = VideoWriter::fourcc('a', 'v', 'c', '1')?;
+    let out = args.out.to_string_lossy().into_owned();
+    let mut writer = VideoWriter::new(
+        &out,
+        fourcc,
+        args.scene.fps,
+        Size::new(width as i32, height as i32),
+        true,
+    )?;
+    if !writer.is_opened()? {
+        bail!("cannot write {out}: OpenCV's FFmpeg backend has no H.264 encoder for it");
+    }
+    let truth_path = args
+        .truth
+        .clone()
+        .unwrap_or_else(|| default_truth_path(&args.out));
+    let file = std::fs::File::create(&truth_path)
+        .with_context(|| format!("cannot write {}", truth_path.display()))?;
+    let mut truth = BufWriter::new(file);
+    let mut image = frame_mat(&args.scene)?;
+    let frames = (args.seconds * args.scene.fps).round() as u64;
+    for frame in 0..frames {
+        let t = sim.render(frame, &mut image)?;
+        writer.write(&image)?;
+        serde_json::to_writer(&mut truth, &t)?;
+        truth.write_all(b"\n")?;
+    }
+    writer.release()?;
+    truth.flush()?;
+    println!(
+        "wrote {frames} frames to {out} and their ground truth to {}",
+        truth_path.display()
+    );
+    Ok(())
+}
+
+pub fn frame(args: &FrameArgs) -> anyhow::Result<()> {
+    let mut sim = feed(&args.scene)?;
+    let mut image = frame_mat(&args.scene)?;
+    let index = (args.at.max(0.0) * args.scene.fps).round() as u64;
+    let truth = sim.render(index, &mut image)?;
+    let out = args.out.to_string_lossy().into_owned();
+    if !opencv::imgcodecs::imwrite(&out, &image, &Vector::new())? {
+        bail!("cannot write image {out}");
+    }
+    println!(
+        "frame {index} ({:.2} s), camera {}, shot {:?}, pan {:.2} tilt {:.2} fov {:.2} -> {out}",
+        truth.time, truth.camera, truth.shot, truth.pan_deg, truth.tilt_deg, truth.fov_deg
+    );
+    Ok(())
+}
