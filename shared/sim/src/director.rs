@@ -86,11 +86,12 @@ impl Director {
         } else {
             let near_left_goal = state.ball_m[0] < -LENGTH_M / 2.0 + 30.0;
             let roll: f64 = self.rng.r#gen();
+            // The tight camera follows the player on the ball, or the ball in flight.
             if near_left_goal && roll < 0.45 {
                 CameraRole::BehindGoal
-            } else if state.carrier.is_some() && roll < 0.6 {
+            } else if roll < 0.55 {
                 CameraRole::Tight
-            } else if roll < 0.72 {
+            } else if roll < 0.67 {
                 CameraRole::Crowd
             } else {
                 CameraRole::Main

@@ -263,14 +263,17 @@ impl PitchTexture {
 
     /// The map from level `level`'s texture pixels to pitch metres.
     pub fn pitch_from_level(&self, level: usize) -> nalgebra::Matrix3<f64> {
-        let s = (1u32 << level.min(self.coarser.len())) as f64 / self.px_per_m;
+        let factor = (1u32 << level.min(self.coarser.len())) as f64;
+        let s = factor / self.px_per_m;
+        // An area-halved texel k covers fine texels 2k and 2k + 1: its centre is at 2k + 0.5.
+        let centre_shift_m = (factor - 1.0) / 2.0 / self.px_per_m;
         nalgebra::Matrix3::new(
             s,
             0.0,
-            -(LENGTH_M / 2.0 + self.margin_m),
+            centre_shift_m - (LENGTH_M / 2.0 + self.margin_m),
             0.0,
             s,
-            -(WIDTH_M / 2.0 + self.margin_m),
+            centre_shift_m - (WIDTH_M / 2.0 + self.margin_m),
             0.0,
             0.0,
             1.0,
