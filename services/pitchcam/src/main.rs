@@ -83,6 +83,9 @@ enum BenchCommands {
     /// Frame latency between two processes: iceoryx2 zero-copy with event wake-up, and a Unix
     /// domain socket (copying) as the baseline, in the same run.
     Transport(pitchcam_bench::transport::TransportArgs),
+    /// Simulator render time per frame on one core, with a pitch-only render and a frame copy
+    /// measured in the same run.
+    Render(pitchcam_bench::render::RenderArgs),
     /// The receiving side of `bench transport` (started by it).
     #[command(hide = true)]
     TransportPeer(pitchcam_bench::transport::PeerArgs),
@@ -103,6 +106,9 @@ fn main() -> ExitCode {
         Commands::Run(args) => run(args),
         Commands::Bench(BenchCommands::Transport(args)) => {
             pitchcam_bench::transport::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::Render(args)) => {
+            pitchcam_bench::render::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Sim(SimCommands::Render(args)) => {
             pitchcam::sim::render(&args).map(|()| ExitCode::SUCCESS)
