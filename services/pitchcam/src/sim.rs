@@ -31,6 +31,10 @@ pub struct SceneArgs {
     /// Per-pixel sensor noise, standard deviation in grey levels.
     #[arg(long, default_value_t = 0.0)]
     pub noise: f64,
+    /// Motion blur: exposure time in seconds (e.g. 0.02); the picture smears along the
+    /// camera's pan and tilt during it.
+    #[arg(long, default_value_t = 0.0)]
+    pub exposure: f64,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -71,7 +75,11 @@ fn feed(scene: &SceneArgs) -> anyhow::Result<SimFeed> {
     let mut config = SimConfig::new(width, height, scene.fps, scene.seed);
     config.feed = scene.feed.parse()?;
     config.match_spec = scene.match_spec.clone();
+    if !(scene.noise >= 0.0 && scene.exposure >= 0.0 && scene.exposure < 1.0) {
+        bail!("--noise must be at least 0 and --exposure within [0, 1) s");
+    }
     config.look.noise_sigma = scene.noise;
+    config.look.exposure_secs = scene.exposure;
     Ok(SimFeed::new(&config)?)
 }
 

@@ -173,6 +173,11 @@ impl Operator {
         }
     }
 
+    /// The head's current pan, tilt and zoom velocities, degrees per second.
+    pub fn velocity_dps(&self) -> (f64, f64, f64) {
+        self.head.velocity_dps()
+    }
+
     /// Advances the operator and his camera by `dt_secs` to time `t_secs`.
     pub fn step(&mut self, state: &MatchState, t_secs: f64, dt_secs: f64) {
         let want = self.desired(state);

@@ -163,6 +163,8 @@ pub struct FrameTruth {
     /// The director cut to this camera at this frame.
     pub cut: bool,
     pub shot: ShotType,
+    /// The ground-plane homography of this frame: pixels (homogeneous) from pitch metres.
+    pub image_from_pitch: [[f64; 3]; 3],
     pub players: Vec<PersonTruth>,
     pub ball: BallTruth,
 }
@@ -278,10 +280,14 @@ impl SimFeed {
         Ok(feed)
     }
 
+    fn operator(&self, role: CameraRole) -> &Operator {
+        let i = CameraRole::ALL.iter().position(|r| *r == role).unwrap_or(0);
+        &self.operators[i].1
+    }
+
     /// The camera of `role`.
     pub fn camera(&self, role: CameraRole) -> &PtzCamera {
-        let i = CameraRole::ALL.iter().position(|r| *r == role).unwrap_or(0);
-        &self.operators[i].1.camera
+        &self.operator(role).camera
     }
 
     /// Runs the match, the operators and the director forward to `frame`, without rendering.
@@ -323,6 +329,10 @@ impl SimFeed {
         let camera = self.camera(role).clone();
         let state = self.game.advance_to(t).clone();
         let rendered = self.renderer.render(&camera, Some(&state), dst)?;
+        if self.config.look.exposure_secs > 0.0 {
+            let (pan_dps, tilt_dps, _) = self.operator(role).velocity_dps();
+            self.renderer.blur_motion(&camera, pan_dps, tilt_dps, dst)?;
+        }
         Ok(self.truth(frame, t, role, &camera, &state, &rendered))
     }
 
@@ -360,6 +370,10 @@ impl SimFeed {
             fov_deg: round(ptz.fov_deg, 4),
             cut: self.cut && frame == self.frame,
             shot: shot_type(role, camera),
+            image_from_pitch: {
+                let h = camera.image_from_pitch();
+                [0, 1, 2].map(|r| [0, 1, 2].map(|c| round(h[(r, c)], 6)))
+            },
             players,
             ball: BallTruth {
                 x_m: round(bx, 3),

@@ -38,6 +38,8 @@ pub enum RenderError {
     },
 }
 
+/// Colour of the ground beyond the pitch texture, BGR.
+const SURROUND: Scalar = Scalar::new(45.0, 95.0, 55.0, 0.0);
 /// Height of a rendered person, metres.
 pub const PERSON_HEIGHT_M: f64 = 1.8;
 pub const BALL_RADIUS_M: f64 = 0.11;
@@ -72,6 +74,8 @@ pub struct SceneLook {
     pub sky: Scalar,
     /// Standard deviation of per-pixel sensor noise, grey levels (0: none).
     pub noise_sigma: f64,
+    /// Exposure time for motion blur along the camera's movement, seconds (0: none).
+    pub exposure_secs: f64,
 }
 
 impl Default for SceneLook {
@@ -103,6 +107,7 @@ impl Default for SceneLook {
             skin: Scalar::new(140.0, 175.0, 220.0, 0.0),
             sky: Scalar::new(215.0, 185.0, 150.0, 0.0),
             noise_sigma: 0.0,
+            exposure_secs: 0.0,
         }
     }
 }
@@ -150,6 +155,8 @@ pub struct Renderer {
     crowd: Mat,
     stands: Vec<TexturedPlane>,
     noise: Mat,
+    /// Reused for noise and blur, which OpenCV cannot apply in place.
+    scratch: Mat,
 }
 
 fn crowd_texture(cols: i32, rows: i32, seed: u64) -> Result<Mat, RenderError> {
@@ -225,6 +232,7 @@ impl Renderer {
             crowd: crowd_texture(max_cols, max_rows, seed)?,
             stands,
             noise: Mat::default(),
+            scratch: Mat::default(),
         })
     }
 
@@ -253,7 +261,18 @@ impl Renderer {
                 got_height: dst.rows(),
             });
         }
-        dst.set_to_def(&self.look.sky)?;
+        // Sky above the horizon; below it, ground beyond the pitch texture is the surround.
+        // (Warping the pitch with the surround as a constant border instead was slower: a
+        // transparent border skips writing outside the texture.)
+        let horizon = (camera.horizon_row().floor() as i32 + 1).clamp(0, h);
+        if horizon > 0 {
+            dst.roi_mut(Rect::new(0, 0, w, horizon))?
+                .set_to_def(&self.look.sky)?;
+        }
+        if horizon < h {
+            dst.roi_mut(Rect::new(0, horizon, w, h - horizon))?
+                .set_to_def(&SURROUND)?;
+        }
         // The crowd is magnified in close-ups: smooth it there; nearest is enough (and cheaper)
         // in wide shots.
         let crowd_interpolation = if camera.ptz.fov_deg < 15.0 {
@@ -281,11 +300,45 @@ impl Renderer {
                 &Scalar::all(0.0),
                 &Scalar::all(self.look.noise_sigma),
             )?;
-            let mut noisy = Mat::default();
-            core::add(&*dst, &self.noise, &mut noisy, &core::no_array(), CV_8UC3)?;
-            noisy.copy_to(dst)?;
+            core::add(
+                &*dst,
+                &self.noise,
+                &mut self.scratch,
+                &core::no_array(),
+                CV_8UC3,
+            )?;
+            self.scratch.copy_to(dst)?;
         }
         Ok(rendered)
+    }
+
+    /// Smears `dst` along the image motion a camera turning at `pan_dps` and `tilt_dps` makes
+    /// during the exposure time (nothing when it is 0 or the smear is under two pixels).
+    pub fn blur_motion(
+        &mut self,
+        camera: &PtzCamera,
+        pan_dps: f64,
+        tilt_dps: f64,
+        dst: &mut Mat,
+    ) -> Result<(), RenderError> {
+        let smear = |dps: f64| {
+            (camera.focal_px() * (dps * self.look.exposure_secs).to_radians().tan())
+                .abs()
+                .round() as i32
+        };
+        for ksize in [Size::new(smear(pan_dps), 1), Size::new(1, smear(tilt_dps))] {
+            if ksize.width.max(ksize.height) >= 2 {
+                imgproc::blur(
+                    &*dst,
+                    &mut self.scratch,
+                    ksize,
+                    Point::new(-1, -1),
+                    core::BORDER_REFLECT,
+                )?;
+                self.scratch.copy_to(dst)?;
+            }
+        }
+        Ok(())
     }
 
     fn render_pitch(&self, camera: &PtzCamera, dst: &mut Mat) -> Result<(), RenderError> {
@@ -334,6 +387,7 @@ impl Renderer {
                 roi,
                 dst,
                 imgproc::INTER_LINEAR,
+                None,
             )?;
             band_start = band_end;
         }
@@ -348,6 +402,7 @@ fn warp_into(
     roi: Rect,
     dst: &mut Mat,
     interpolation: i32,
+    border: Option<Scalar>,
 ) -> Result<(), RenderError> {
     let offset = Matrix3::new(
         1.0,
@@ -374,8 +429,8 @@ fn warp_into(
         &m,
         Size::new(roi.width, roi.height),
         interpolation | imgproc::WARP_INVERSE_MAP,
-        BORDER_TRANSPARENT,
-        Scalar::all(0.0),
+        border.map_or(BORDER_TRANSPARENT, |_| core::BORDER_CONSTANT),
+        border.unwrap_or_default(),
     )?;
     Ok(())
 }
@@ -431,7 +486,7 @@ fn warp_plane(
         return Ok(());
     };
     let texture = Mat::roi(texture, Rect::new(0, 0, plane.cols, plane.rows))?;
-    warp_into(&texture, &plane_from_image, roi, dst, interpolation)
+    warp_into(&texture, &plane_from_image, roi, dst, interpolation, None)
 }
 
 /// Projects points to integer pixels (1/16 px fixed point), or `None` if any is behind.

@@ -227,3 +227,41 @@ fn the_director_cuts_between_cameras_and_flags_each_cut() {
     assert!(cuts >= 4, "{cuts} cuts in 90 s");
     assert!(cameras.len() >= 3, "{cameras:?}");
 }
+
+#[test]
+fn motion_blur_smears_along_the_pan_only() {
+    let mut look = SceneLook::default();
+    look.exposure_secs = 0.04;
+    let mut renderer = Renderer::new(&look, 2).unwrap();
+    let camera = PtzCamera::main_broadcast(640, 360);
+    let mut sharp = blank(640, 360);
+    renderer.render(&camera, None, &mut sharp).unwrap();
+    let mut blurred = sharp.clone();
+    renderer
+        .blur_motion(&camera, 40.0, 0.0, &mut blurred)
+        .unwrap();
+    // Sum of absolute differences between neighbours, across and down the image.
+    let energy = |img: &Mat, dx: i32, dy: i32| {
+        let mut sum = 0.0;
+        for y in 0..359 {
+            for x in 0..639 {
+                sum += (brightness(img, x, y) - brightness(img, x + dx, y + dy)).abs();
+            }
+        }
+        sum
+    };
+    let across = energy(&blurred, 1, 0) / energy(&sharp, 1, 0);
+    let down = energy(&blurred, 0, 1) / energy(&sharp, 0, 1);
+    assert!(across < 0.5, "horizontal detail kept {across:.2}");
+    assert!(
+        down > across + 0.2,
+        "vertical detail kept {down:.2}, horizontal {across:.2}"
+    );
+    let mut still = sharp.clone();
+    renderer.blur_motion(&camera, 0.0, 0.0, &mut still).unwrap();
+    assert_eq!(
+        still.data_bytes().unwrap(),
+        sharp.data_bytes().unwrap(),
+        "a still camera is not blurred"
+    );
+}
