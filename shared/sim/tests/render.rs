@@ -230,8 +230,10 @@ fn the_director_cuts_between_cameras_and_flags_each_cut() {
 
 #[test]
 fn motion_blur_smears_along_the_pan_only() {
-    let mut look = SceneLook::default();
-    look.exposure_secs = 0.04;
+    let look = SceneLook {
+        exposure_secs: 0.04,
+        ..SceneLook::default()
+    };
     let mut renderer = Renderer::new(&look, 2).unwrap();
     let camera = PtzCamera::main_broadcast(640, 360);
     let mut sharp = blank(640, 360);
