@@ -262,3 +262,27 @@ fn a_camera_attached_mid_run_gets_commands_and_detaching_it_leaves_the_pipeline_
         "shared-memory files left behind"
     );
 }
+
+#[test]
+fn the_camera_process_renders_the_robots_view_for_every_command() {
+    let _one_at_a_time = pitchcam_tests::exclusive();
+    let iso = Isolation::new("view");
+    let text = sim_config("viewrun", 320, 180, 25.0, 100).replace(
+        "[camera_head]",
+        "[camera_head]\nrender_view = true\nview_camera = \"viewrun-robot\"",
+    );
+    let config = iso.config("view.toml", &text);
+    let (mut command, report_path, _) = iso.pipeline(&config);
+    let output = command.output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = json(&report_path);
+    assert_report_shape(&report);
+    let received = report["frames"]["commands_received"].as_u64().unwrap();
+    assert!(received > 90, "{report}");
+    assert_eq!(report["frames"]["robot_views"], received, "{report}");
+    assert_eq!(
+        iso.leftovers(),
+        Vec::<std::path::PathBuf>::new(),
+        "shared-memory files left behind"
+    );
+}

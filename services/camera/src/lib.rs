@@ -13,7 +13,10 @@ use pitchcam_runtime::service::ServiceContext;
 use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
 
+mod view;
+
 use pitchcam_sim::{AxisLimits, MotorLimits, PtzHead, PtzState};
+pub use view::RobotView;
 
 /// What can stop the camera process.
 #[derive(Debug, thiserror::Error)]
@@ -29,6 +32,12 @@ pub enum CameraError {
     },
     #[error(transparent)]
     Wait(#[from] WaitError),
+    #[error("robot view: {0}")]
+    Sim(#[from] pitchcam_sim::SimError),
+    #[error("robot view camera id: {0}")]
+    ViewCamera(#[from] pitchcam_messages::CameraIdError),
+    #[error("cannot loan a robot view frame: {0}")]
+    ViewLoan(String),
 }
 
 /// Runs the camera until the end of the stream or SIGINT/SIGTERM.
@@ -39,6 +48,10 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     let report_interval = (config.report_interval_secs > 0.0)
         .then(|| Duration::from_secs_f64(config.report_interval_secs));
     let mut camera = CameraLoop::new(ctx, config)?;
+    if config.render_view {
+        camera.view = Some(RobotView::new(&node, &ctx.config)?);
+        tracing::info!(view = %config.view_camera, "rendering the robot's view");
+    }
     ctx.announce_ready();
     tracing::info!(commands = commands.name(), backend = %config.backend, "camera attached");
     on_wakeups(
@@ -101,6 +114,8 @@ struct CameraLoop {
     interval: LatencyHistogram,
     previous_capture_ns: Option<u64>,
     csv: Option<(String, BufWriter<File>)>,
+    view: Option<RobotView>,
+    views_published: u64,
 }
 
 impl CameraLoop {
@@ -128,6 +143,8 @@ impl CameraLoop {
             interval: LatencyHistogram::new(),
             previous_capture_ns: None,
             csv,
+            view: None,
+            views_published: 0,
         })
     }
 
@@ -154,6 +171,11 @@ impl CameraLoop {
             );
         }
         self.previous_capture_ns = Some(capture_ns);
+        if let Some(view) = &mut self.view
+            && view.publish(command.stamp, self.head.state())?
+        {
+            self.views_published += 1;
+        }
         self.interval.record_between(capture_ns, received_ns);
         tracing::trace!(
             sequence = command.stamp.sequence,
@@ -203,6 +225,8 @@ impl CameraLoop {
                 .map_err(|source| CameraError::LatencyLog { path, source })?;
         }
         let mut stats = self.stats;
+        // What this process publishes: the robot's view frames, when it renders them.
+        stats.published = self.views_published;
         stats.latency_us.insert(
             "capture_to_features".into(),
             self.capture_to_features.summary(),

@@ -29,6 +29,8 @@ pub struct FrameCounts {
     pub commands_received: u64,
     /// Sequence gaps the camera process saw (frames skipped upstream, or commands lost).
     pub camera_gaps: u64,
+    /// Frames of the robot's own view the camera process rendered (`camera_head.render_view`).
+    pub robot_views: u64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -91,6 +93,7 @@ impl Report {
                 over_budget: sum(camera, |s| s.over_budget),
                 commands_received: sum(camera, |s| s.received),
                 camera_gaps: sum(camera, |s| s.skipped),
+                robot_views: sum(camera, |s| s.published),
             },
             budget_us: config.budget_us,
             latency_us: StageLatencies {

@@ -191,6 +191,12 @@ pub struct CameraHeadConfig {
     pub latency_csv: Option<PathBuf>,
     /// Log a latency line at INFO this often (0: never).
     pub report_interval_secs: f64,
+    /// Render what the simulated head sees, in the simulator's world (the match of
+    /// `source.seed` and `source.match`, seen from the main camera's position), and publish it
+    /// as frames of camera `view_camera`, one per command.
+    pub render_view: bool,
+    /// The camera id the robot's view is published under (`pitchcam/<view_camera>/frames`).
+    pub view_camera: String,
 }
 
 impl Default for CameraHeadConfig {
@@ -211,6 +217,8 @@ impl Default for CameraHeadConfig {
             start_fov_deg: 30.0,
             latency_csv: None,
             report_interval_secs: 5.0,
+            render_view: false,
+            view_camera: "robot".into(),
         }
     }
 }
@@ -441,6 +449,22 @@ impl PipelineConfig {
                     key,
                     format!("[{lo}, {hi}]"),
                     "the low end must be below the high end",
+                ));
+            }
+        }
+        if h.render_view {
+            CameraId::new(&h.view_camera).map_err(|e| {
+                invalid(
+                    "camera_head.view_camera",
+                    format!("{:?}", h.view_camera),
+                    &e.to_string(),
+                )
+            })?;
+            if h.view_camera == self.camera {
+                return Err(invalid(
+                    "camera_head.view_camera",
+                    format!("{:?}", h.view_camera),
+                    "must differ from camera",
                 ));
             }
         }

@@ -184,12 +184,47 @@ fn round(v: f64, digits: i32) -> f64 {
     (v * k).round() / k
 }
 
+/// The simulated world seen through any camera: the match and the renderer. The broadcast
+/// feed looks at it through its operators' cameras, the robot camera through its own head.
+#[derive(Debug)]
+pub struct SceneView {
+    renderer: Renderer,
+    game: MatchSource,
+    fps: f64,
+}
+
+impl SceneView {
+    pub fn new(config: &SimConfig) -> Result<Self, SimError> {
+        Ok(Self {
+            renderer: Renderer::new(&config.look, config.seed)?,
+            game: MatchSource::open(&config.match_spec, config.seed)?,
+            fps: config.fps,
+        })
+    }
+
+    /// The match at frame `frame` (frames go forward).
+    pub fn state_at(&mut self, frame: u64) -> &MatchState {
+        self.game.advance_to(frame as f64 / self.fps)
+    }
+
+    /// Renders frame `frame` of the match as `camera` sees it into `dst`.
+    pub fn render(
+        &mut self,
+        frame: u64,
+        camera: &PtzCamera,
+        dst: &mut Mat,
+    ) -> Result<(MatchState, RenderedScene), SimError> {
+        let state = self.state_at(frame).clone();
+        let rendered = self.renderer.render(camera, Some(&state), dst)?;
+        Ok((state, rendered))
+    }
+}
+
 /// The simulated broadcast: match, operators, director and renderer.
 #[derive(Debug)]
 pub struct SimFeed {
     config: SimConfig,
-    renderer: Renderer,
-    game: MatchSource,
+    view: SceneView,
     operators: Vec<(CameraRole, Operator)>,
     director: Director,
     /// The frame the operators and director have reached.
@@ -265,15 +300,14 @@ fn broadcast_cameras(width: u32, height: u32, seed: u64) -> Vec<(CameraRole, Ope
 impl SimFeed {
     pub fn new(config: &SimConfig) -> Result<Self, SimError> {
         let mut feed = Self {
-            renderer: Renderer::new(&config.look, config.seed)?,
-            game: MatchSource::open(&config.match_spec, config.seed)?,
+            view: SceneView::new(config)?,
             operators: broadcast_cameras(config.width, config.height, config.seed),
             director: Director::new(config.seed),
             config: config.clone(),
             frame: 0,
             cut: false,
         };
-        let state = feed.game.advance_to(0.0).clone();
+        let state = feed.view.state_at(0).clone();
         for (_, op) in &mut feed.operators {
             op.step(&state, 0.0, 0.0);
         }
@@ -302,7 +336,7 @@ impl SimFeed {
         while self.frame < frame {
             self.frame += 1;
             let t = self.frame as f64 * dt;
-            let state = self.game.advance_to(t);
+            let state = self.view.state_at(self.frame);
             for (_, op) in &mut self.operators {
                 op.step(state, t, dt);
             }
@@ -327,11 +361,12 @@ impl SimFeed {
         let t = frame as f64 / self.config.fps;
         let role = self.on_air();
         let camera = self.camera(role).clone();
-        let state = self.game.advance_to(t).clone();
-        let rendered = self.renderer.render(&camera, Some(&state), dst)?;
+        let (state, rendered) = self.view.render(frame, &camera, dst)?;
         if self.config.look.exposure_secs > 0.0 {
             let (pan_dps, tilt_dps, _) = self.operator(role).velocity_dps();
-            self.renderer.blur_motion(&camera, pan_dps, tilt_dps, dst)?;
+            self.view
+                .renderer
+                .blur_motion(&camera, pan_dps, tilt_dps, dst)?;
         }
         Ok(self.truth(frame, t, role, &camera, &state, &rendered))
     }

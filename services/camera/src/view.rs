@@ -1,0 +1,186 @@
+//! The robot camera's own picture: the simulated world as the simulated head sees it,
+//! rendered straight into a loaned frame sample and published like any grabber's frames, with
+//! the stamp of the command that moved the head there.
+
+use std::ffi::c_void;
+
+use opencv::core::{CV_8UC3, Mat};
+use pitchcam_messages::{
+    CameraId, FrameHeader, FrameStamp, PixelFormat, TopicPublisher, frames_topic,
+};
+use pitchcam_runtime::PipelineConfig;
+use pitchcam_sim::{PtzCamera, PtzState, SceneView, SimConfig};
+
+use crate::CameraError;
+
+/// Renders and publishes the head's view.
+#[derive(Debug)]
+pub struct RobotView {
+    scene: SceneView,
+    camera: PtzCamera,
+    camera_id: CameraId,
+    publisher: TopicPublisher<[u8], FrameHeader>,
+    fps_millihertz: u32,
+    frame_bytes: usize,
+    /// Frames go forward: a command for an older frame than the last is not rendered.
+    last_sequence: Option<u64>,
+}
+
+impl RobotView {
+    pub fn new(
+        node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+        config: &PipelineConfig,
+    ) -> Result<Self, CameraError> {
+        let source = &config.source;
+        let (width, height) = (source.width.unwrap_or(1280), source.height.unwrap_or(720));
+        let fps = source.fps.unwrap_or(25.0);
+        let mut sim = SimConfig::new(width, height, fps, source.seed);
+        sim.match_spec = source.match_spec.clone();
+        let scene = SceneView::new(&sim)?;
+        let camera_id: CameraId = config.camera_head.view_camera.parse()?;
+        let frame_bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+        let publisher = frames_topic(node, &camera_id)?.publisher(frame_bytes)?;
+        Ok(Self {
+            scene,
+            camera: PtzCamera::main_broadcast(width, height),
+            camera_id,
+            publisher,
+            fps_millihertz: (fps * 1000.0).round() as u32,
+            frame_bytes,
+            last_sequence: None,
+        })
+    }
+
+    /// Renders the world at `stamp`'s frame as the head at `ptz` sees it, and publishes it.
+    pub fn publish(&mut self, stamp: FrameStamp, ptz: PtzState) -> Result<bool, CameraError> {
+        if self
+            .last_sequence
+            .is_some_and(|last| stamp.sequence <= last)
+        {
+            return Ok(false);
+        }
+        self.last_sequence = Some(stamp.sequence);
+        self.camera.ptz = ptz;
+        let (w, h) = (self.camera.width, self.camera.height);
+        let mut sample = self
+            .publisher
+            .port()
+            .loan_slice_uninit(self.frame_bytes)
+            .map_err(|e| CameraError::ViewLoan(format!("{e:?}")))?;
+        {
+            let payload = sample.payload_mut();
+            // SAFETY: the Mat header borrows the loaned sample for this block only, and the
+            // renderer writes every pixel of it before anything reads it.
+            let mut image = unsafe {
+                Mat::new_rows_cols_with_data_unsafe(
+                    h as i32,
+                    w as i32,
+                    CV_8UC3,
+                    payload.as_mut_ptr().cast::<c_void>(),
+                    w as usize * 3,
+                )
+            }
+            .map_err(pitchcam_sim::RenderError::from)
+            .map_err(pitchcam_sim::SimError::from)?;
+            self.scene
+                .render(stamp.sequence, &self.camera, &mut image)?;
+        }
+        // SAFETY: rendered above, every byte.
+        let mut sample = unsafe { sample.assume_init() };
+        *sample.user_header_mut() = FrameHeader {
+            stamp,
+            width: w,
+            height: h,
+            stride_bytes: w * 3,
+            pixel_format: PixelFormat::Bgr8 as u32,
+            fps_millihertz: self.fps_millihertz,
+            flags: 0,
+            camera: self.camera_id,
+        };
+        self.publisher.send(sample)?;
+        Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+    use opencv::core::{MatTraitConstManual, Scalar};
+    use pitchcam_sim::SimFeed;
+
+    const CONFIG: &str = "camera = \"viewtest\"\n[source]\nuri = \"sim\"\nwidth = 320\nheight = 180\nfps = 25\nseed = 9\n[camera_head]\nrender_view = true\nview_camera = \"viewtest-robot\"\n";
+
+    #[test]
+    fn the_robot_sees_the_demonstrators_world_from_where_its_head_points() {
+        let config = PipelineConfig::parse(CONFIG, std::path::Path::new("test.toml")).unwrap();
+        let prefix = format!("pct_view_{}_", std::process::id());
+        let node = pitchcam_runtime::ipc::node_with_prefix("view-test", &prefix).unwrap();
+        let camera_id = CameraId::new("viewtest-robot").unwrap();
+        let subscriber = frames_topic(&node, &camera_id)
+            .unwrap()
+            .subscriber()
+            .unwrap();
+        let mut view = RobotView::new(&node, &config).unwrap();
+
+        // The head starts where the cameraman starts: frame 0 must be the demonstrator's frame 0.
+        let start = PtzState {
+            pan_deg: 0.0,
+            tilt_deg: -12.0,
+            fov_deg: 30.0,
+        };
+        let stamp = FrameStamp {
+            sequence: 0,
+            capture_ns: 42,
+        };
+        assert!(view.publish(stamp, start).unwrap());
+        let sample = subscriber.receive_newest().unwrap().expect("a view frame");
+        assert_eq!(sample.user_header().stamp, stamp);
+        assert_eq!(sample.user_header().camera, camera_id);
+        let mut sim = SimConfig::new(320, 180, 25.0, 9);
+        sim.match_spec = "synthetic".into();
+        let mut feed = SimFeed::new(&sim).unwrap();
+        let mut demonstrator =
+            Mat::new_rows_cols_with_default(180, 320, CV_8UC3, Scalar::all(0.0)).unwrap();
+        let truth = feed.render(0, &mut demonstrator).unwrap();
+        assert_eq!(
+            (truth.pan_deg, truth.tilt_deg, truth.fov_deg),
+            (0.0, -12.0, 30.0)
+        );
+        assert!(
+            sample.payload() == demonstrator.data_bytes().unwrap(),
+            "same world, same view"
+        );
+        drop(sample);
+
+        // Turned 5 degrees, it sees something else; an older frame is not rendered again.
+        let turned = PtzState {
+            pan_deg: 5.0,
+            ..start
+        };
+        assert!(
+            view.publish(
+                FrameStamp {
+                    sequence: 1,
+                    capture_ns: 43
+                },
+                turned
+            )
+            .unwrap()
+        );
+        let sample = subscriber.receive_newest().unwrap().expect("a view frame");
+        assert!(sample.payload() != demonstrator.data_bytes().unwrap());
+        assert!(
+            !view
+                .publish(
+                    FrameStamp {
+                        sequence: 1,
+                        capture_ns: 44
+                    },
+                    turned
+                )
+                .unwrap()
+        );
+    }
+}
