@@ -10,7 +10,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use pitchcam_messages::{CameraId, FrameHeader, FrameStamp, PixelFormat, flags, frames_topic};
+use opencv::core::{MatTrait, Scalar};
+use pitchcam_messages::{CameraId, FrameHeader, FrameStamp, flags, frames_topic};
 use pitchcam_runtime::worker::{self, Flow, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, LatencySummary, monotonic_ns};
 use serde::{Deserialize, Serialize};
@@ -206,39 +207,33 @@ fn run_iceoryx2(
     if read_line(&mut reader)? != "ready" {
         bail!("benchmark peer did not become ready");
     }
-    let header = |sequence, capture_ns, flags| FrameHeader {
-        stamp: FrameStamp {
-            sequence,
-            capture_ns,
-        },
-        width: args.width,
-        height: args.height,
-        stride_bytes: args.width * 3,
-        pixel_format: PixelFormat::Bgr8 as u32,
-        flags,
-        camera,
-        ..FrameHeader::default()
-    };
+    // The grabber's own path: loan, write in place through a Mat, stamp, send, wake.
     paced(total, interval, |sequence| {
-        let mut sample = publisher
-            .port()
-            .loan_slice_uninit(frame_bytes)
-            .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
-        let payload = sample.payload_mut();
-        // SAFETY: writes every byte of the loaned slice before assume_init.
-        unsafe { std::ptr::write_bytes(payload.as_mut_ptr(), sequence as u8, payload.len()) };
-        let mut sample = unsafe { sample.assume_init() };
-        *sample.user_header_mut() = header(sequence, monotonic_ns(), 0);
-        publisher.send(sample)?;
+        publisher.publish_bgr(
+            args.width,
+            args.height,
+            |image| -> anyhow::Result<bool> {
+                image.set_to_def(&Scalar::all((sequence % 256) as f64))?;
+                Ok(true)
+            },
+            || FrameHeader {
+                stamp: FrameStamp {
+                    sequence,
+                    capture_ns: monotonic_ns(),
+                },
+                camera,
+                ..FrameHeader::default()
+            },
+        )?;
         Ok(())
     })?;
-    let end = publisher
-        .port()
-        .loan_slice_uninit(0)
-        .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
-    let mut end = unsafe { end.assume_init() };
-    *end.user_header_mut() = header(total, monotonic_ns(), flags::END_OF_STREAM);
-    publisher.send(end)?;
+    publisher.send_end_of_stream(
+        FrameStamp {
+            sequence: total,
+            capture_ns: monotonic_ns(),
+        },
+        camera,
+    )?;
     finish_peer(child, reader)
 }
 

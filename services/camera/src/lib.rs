@@ -36,8 +36,8 @@ pub enum CameraError {
     Sim(#[from] pitchcam_sim::SimError),
     #[error("robot view camera id: {0}")]
     ViewCamera(#[from] pitchcam_messages::CameraIdError),
-    #[error("cannot loan a robot view frame: {0}")]
-    ViewLoan(String),
+    #[error("robot view: OpenCV error: {0}")]
+    OpenCv(#[from] opencv::Error),
 }
 
 /// Runs the camera until the end of the stream or SIGINT/SIGTERM.

@@ -2,9 +2,6 @@
 //! rendered straight into a loaned frame sample and published like any grabber's frames, with
 //! the stamp of the command that moved the head there.
 
-use std::ffi::c_void;
-
-use opencv::core::{CV_8UC3, Mat};
 use pitchcam_messages::{
     CameraId, FrameHeader, FrameStamp, PixelFormat, TopicPublisher, frames_topic,
 };
@@ -21,7 +18,6 @@ pub struct RobotView {
     camera_id: CameraId,
     publisher: TopicPublisher<[u8], FrameHeader>,
     fps_millihertz: u32,
-    frame_bytes: usize,
     /// Frames go forward: a command for an older frame than the last is not rendered.
     last_sequence: Option<u64>,
 }
@@ -46,7 +42,6 @@ impl RobotView {
             camera_id,
             publisher,
             fps_millihertz: (fps * 1000.0).round() as u32,
-            frame_bytes,
             last_sequence: None,
         })
     }
@@ -61,43 +56,26 @@ impl RobotView {
         }
         self.last_sequence = Some(stamp.sequence);
         self.camera.ptz = ptz;
-        let (w, h) = (self.camera.width, self.camera.height);
-        let mut sample = self
-            .publisher
-            .port()
-            .loan_slice_uninit(self.frame_bytes)
-            .map_err(|e| CameraError::ViewLoan(format!("{e:?}")))?;
-        {
-            let payload = sample.payload_mut();
-            // SAFETY: the Mat header borrows the loaned sample for this block only, and the
-            // renderer writes every pixel of it before anything reads it.
-            let mut image = unsafe {
-                Mat::new_rows_cols_with_data_unsafe(
-                    h as i32,
-                    w as i32,
-                    CV_8UC3,
-                    payload.as_mut_ptr().cast::<c_void>(),
-                    w as usize * 3,
-                )
-            }
-            .map_err(pitchcam_sim::RenderError::from)
-            .map_err(pitchcam_sim::SimError::from)?;
-            self.scene
-                .render(stamp.sequence, &self.camera, &mut image)?;
-        }
-        // SAFETY: rendered above, every byte.
-        let mut sample = unsafe { sample.assume_init() };
-        *sample.user_header_mut() = FrameHeader {
-            stamp,
-            width: w,
-            height: h,
-            stride_bytes: w * 3,
-            pixel_format: PixelFormat::Bgr8 as u32,
-            fps_millihertz: self.fps_millihertz,
-            flags: 0,
-            camera: self.camera_id,
-        };
-        self.publisher.send(sample)?;
+        let (camera, scene, camera_id, fps_millihertz) = (
+            &self.camera,
+            &mut self.scene,
+            self.camera_id,
+            self.fps_millihertz,
+        );
+        self.publisher.publish_bgr(
+            camera.width,
+            camera.height,
+            |image| -> Result<bool, CameraError> {
+                scene.render(stamp.sequence, camera, image)?;
+                Ok(true)
+            },
+            || FrameHeader {
+                stamp,
+                fps_millihertz,
+                camera: camera_id,
+                ..FrameHeader::default()
+            },
+        )?;
         Ok(true)
     }
 }
@@ -107,7 +85,7 @@ mod tests {
     #![allow(clippy::unwrap_used)]
 
     use super::*;
-    use opencv::core::{MatTraitConstManual, Scalar};
+    use opencv::core::{CV_8UC3, Mat, MatTraitConstManual, Scalar};
     use pitchcam_sim::SimFeed;
 
     const CONFIG: &str = "camera = \"viewtest\"\n[source]\nuri = \"sim\"\nwidth = 320\nheight = 180\nfps = 25\nseed = 9\n[camera_head]\nrender_view = true\nview_camera = \"viewtest-robot\"\n";

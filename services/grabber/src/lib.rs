@@ -5,11 +5,9 @@
 
 mod source;
 
-use std::ffi::c_void;
 use std::time::Duration;
 
-use opencv::core::{CV_8UC3, Mat};
-use pitchcam_messages::{FrameHeader, FrameStamp, PixelFormat, TopicError, flags, frames_topic};
+use pitchcam_messages::{FrameHeader, FrameStamp, PixelFormat, TopicError, frames_topic};
 use pitchcam_runtime::config::{ConfigError, Pace};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
@@ -29,8 +27,6 @@ pub enum GrabberError {
     Node(#[from] NodeSetupError),
     #[error(transparent)]
     Topic(#[from] TopicError),
-    #[error("cannot loan a {bytes} B frame sample: {reason}")]
-    Loan { bytes: usize, reason: String },
     #[error("OpenCV error: {0}")]
     OpenCv(#[from] opencv::Error),
     #[error(transparent)]
@@ -54,7 +50,6 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         source: &mut source,
         publisher: &publisher,
         camera: ctx.camera,
-        frame_bytes,
         fps_millihertz: (fps * 1000.0).round() as u32,
         limit: source_config.frames,
         stats: ServiceStats::new(ctx.name),
@@ -85,7 +80,6 @@ struct Grabber<'a> {
     source: &'a mut FrameSource,
     publisher: &'a pitchcam_messages::TopicPublisher<[u8], FrameHeader>,
     camera: pitchcam_messages::CameraId,
-    frame_bytes: usize,
     fps_millihertz: u32,
     limit: Option<u64>,
     stats: ServiceStats,
@@ -108,54 +102,32 @@ impl Grabber<'_> {
         // A decoded stream's capture is when the grabber starts decoding (decode is on the
         // latency path, as it would be for a real feed); a simulated frame's is when its
         // rendering is done, like a sensor read-out: the simulation itself is not pipeline work.
-        let mut capture_ns = monotonic_ns();
-        let mut sample = self
-            .publisher
-            .port()
-            .loan_slice_uninit(self.frame_bytes)
-            .map_err(|e| GrabberError::Loan {
-                bytes: self.frame_bytes,
-                reason: format!("{e:?}"),
-            })?;
+        let decode_start_ns = monotonic_ns();
         let (w, h) = (self.source.width(), self.source.height());
-        let produced = {
-            let payload = sample.payload_mut();
-            debug_assert_eq!(payload.len(), self.frame_bytes);
-            // SAFETY: the Mat header borrows the loaned sample's `frame_bytes` bytes for this
-            // block only; OpenCV writes every pixel of it (render or decode) before it is read.
-            let mut image = unsafe {
-                Mat::new_rows_cols_with_data_unsafe(
-                    h as i32,
-                    w as i32,
-                    CV_8UC3,
-                    payload.as_mut_ptr().cast::<c_void>(),
-                    w as usize * 3,
-                )
-            }?;
-            self.source.produce(sequence, &mut image)?
-        };
-        if !produced {
+        let source = &mut *self.source;
+        let simulated = source.is_simulated();
+        let (camera, fps_millihertz) = (self.camera, self.fps_millihertz);
+        let sent = self.publisher.publish_bgr(
+            w,
+            h,
+            |image| -> Result<bool, GrabberError> { Ok(source.produce(sequence, image)?) },
+            || FrameHeader {
+                stamp: FrameStamp {
+                    sequence,
+                    capture_ns: if simulated {
+                        monotonic_ns()
+                    } else {
+                        decode_start_ns
+                    },
+                },
+                fps_millihertz,
+                camera,
+                ..FrameHeader::default()
+            },
+        )?;
+        if !sent {
             return Ok(false);
         }
-        if self.source.is_simulated() {
-            capture_ns = monotonic_ns();
-        }
-        // SAFETY: `produce` returned true, so every byte of the frame was written.
-        let mut sample = unsafe { sample.assume_init() };
-        *sample.user_header_mut() = FrameHeader {
-            stamp: FrameStamp {
-                sequence,
-                capture_ns,
-            },
-            width: w,
-            height: h,
-            stride_bytes: w * 3,
-            pixel_format: PixelFormat::Bgr8 as u32,
-            fps_millihertz: self.fps_millihertz,
-            flags: 0,
-            camera: self.camera,
-        };
-        self.publisher.send(sample)?;
         self.stats.published += 1;
         self.stats.note_sequence(sequence);
         tracing::trace!(sequence, "frame published");
@@ -164,28 +136,10 @@ impl Grabber<'_> {
 
     /// Tells the subscribers that no frame will follow, so that they finish and stop.
     fn send_end_of_stream(&mut self) -> Result<(), GrabberError> {
-        let sample =
-            self.publisher
-                .port()
-                .loan_slice_uninit(0)
-                .map_err(|e| GrabberError::Loan {
-                    bytes: 0,
-                    reason: format!("{e:?}"),
-                })?;
-        // SAFETY: an empty slice has nothing to initialise.
-        let mut sample = unsafe { sample.assume_init() };
-        *sample.user_header_mut() = FrameHeader {
-            stamp: FrameStamp {
-                sequence: self.stats.published,
-                capture_ns: monotonic_ns(),
-            },
-            pixel_format: PixelFormat::Bgr8 as u32,
-            fps_millihertz: self.fps_millihertz,
-            flags: flags::END_OF_STREAM,
-            camera: self.camera,
-            ..FrameHeader::default()
+        let stamp = FrameStamp {
+            sequence: self.stats.published,
+            capture_ns: monotonic_ns(),
         };
-        self.publisher.send(sample)?;
-        Ok(())
+        Ok(self.publisher.send_end_of_stream(stamp, self.camera)?)
     }
 }

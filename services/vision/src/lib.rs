@@ -55,6 +55,7 @@ fn step(
     };
     let header = *sample.user_header();
     if header.is_end_of_stream() {
+        stats.note_end(header.stamp.sequence);
         features.send_value(Features {
             stamp: header.stamp,
             features_ns: monotonic_ns(),

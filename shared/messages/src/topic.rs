@@ -56,6 +56,12 @@ pub enum TopicError {
         name: String,
         source: ListenerCreateError,
     },
+    #[error("cannot loan a {bytes} B sample on {name}: {source:?}")]
+    Loan {
+        name: String,
+        bytes: usize,
+        source: iceoryx2::port::LoanError,
+    },
     #[error("cannot send on {name}: {source:?}")]
     Send { name: String, source: SendError },
     #[error("cannot notify on {name}: {source:?}")]
@@ -280,6 +286,36 @@ impl Topic<[u8], FrameHeader> {
     }
 }
 
+impl TopicPublisher<[u8], FrameHeader> {
+    /// Sends an empty sample flagged end of stream: no frame follows, subscribers finish and
+    /// pass the flag on.
+    pub fn send_end_of_stream(
+        &self,
+        stamp: crate::FrameStamp,
+        camera: CameraId,
+    ) -> Result<(), TopicError> {
+        let sample = self
+            .publisher
+            .loan_slice_uninit(0)
+            .map_err(|source| TopicError::Loan {
+                name: self.name.clone(),
+                bytes: 0,
+                source,
+            })?;
+        // SAFETY: an empty slice has nothing to initialise.
+        let mut sample = unsafe { sample.assume_init() };
+        *sample.user_header_mut() = FrameHeader {
+            stamp,
+            pixel_format: crate::PixelFormat::Bgr8 as u32,
+            flags: crate::flags::END_OF_STREAM,
+            camera,
+            ..FrameHeader::default()
+        };
+        self.send(sample)?;
+        Ok(())
+    }
+}
+
 impl<P: Debug + ZeroCopySend + 'static> Topic<P, ()> {
     /// A publisher of small fixed-size messages.
     pub fn publisher(&self) -> Result<TopicPublisher<P, ()>, TopicError> {
@@ -402,5 +438,71 @@ impl<P: Debug + ZeroCopySend + Copy + 'static> TopicSubscriber<P, ()> {
                 source,
             })?
             .map(|s| *s.payload()))
+    }
+}
+
+/// Frames written in place through OpenCV: the one way a frame gets into shared memory.
+#[cfg(feature = "opencv")]
+mod bgr {
+    use std::ffi::c_void;
+
+    use opencv::core::{CV_8UC3, Mat};
+
+    use super::{TopicError, TopicPublisher};
+    use crate::{FrameHeader, PixelFormat};
+
+    impl TopicPublisher<[u8], FrameHeader> {
+        /// Loans a `width` x `height` BGR frame, lets `write` fill it through an OpenCV `Mat`
+        /// over the shared memory itself (no copy), then sends it with the header `header`
+        /// gives (stride and pixel format are set here). `header` is called after `write`, so
+        /// a capture time can be taken once the frame exists. When `write` returns false
+        /// nothing is sent and the loan is returned.
+        pub fn publish_bgr<E: From<TopicError> + From<opencv::Error>>(
+            &self,
+            width: u32,
+            height: u32,
+            write: impl FnOnce(&mut Mat) -> Result<bool, E>,
+            header: impl FnOnce() -> FrameHeader,
+        ) -> Result<bool, E> {
+            let bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+            let mut sample =
+                self.publisher
+                    .loan_slice_uninit(bytes)
+                    .map_err(|source| TopicError::Loan {
+                        name: self.name.clone(),
+                        bytes,
+                        source,
+                    })?;
+            let written = {
+                let payload = sample.payload_mut();
+                // SAFETY: the Mat header borrows the loaned sample's `bytes` bytes for this block
+                // only, and the sample is sent (assumed initialised) only if `write` says it wrote
+                // the frame; OpenCV's renderers and decoders write every pixel of their output.
+                let mut image = unsafe {
+                    Mat::new_rows_cols_with_data_unsafe(
+                        height as i32,
+                        width as i32,
+                        CV_8UC3,
+                        payload.as_mut_ptr().cast::<c_void>(),
+                        width as usize * 3,
+                    )
+                }?;
+                write(&mut image)?
+            };
+            if !written {
+                return Ok(false);
+            }
+            // SAFETY: `write` returned true: every byte of the frame was written.
+            let mut sample = unsafe { sample.assume_init() };
+            *sample.user_header_mut() = FrameHeader {
+                width,
+                height,
+                stride_bytes: width * 3,
+                pixel_format: PixelFormat::Bgr8 as u32,
+                ..header()
+            };
+            self.send(sample)?;
+            Ok(true)
+        }
     }
 }

@@ -49,6 +49,15 @@ impl ServiceStats {
         self.last_sequence = Some(sequence);
     }
 
+    /// Notes that the stream ended before `end_sequence` (the first sequence that will never
+    /// come): frames after the last one processed were skipped. Without this, a last frame
+    /// overwritten by the end-of-stream marker would be lost without being counted.
+    pub fn note_end(&mut self, end_sequence: u64) {
+        if let Some(last) = self.last_sequence {
+            self.skipped += end_sequence.saturating_sub(last).saturating_sub(1);
+        }
+    }
+
     pub fn write_json(&self, path: &Path) -> std::io::Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
         // Write then rename, so that a reader never sees half a file.
@@ -76,6 +85,21 @@ mod tests {
         assert_eq!(s.first_sequence, Some(3));
         assert_eq!(s.last_sequence, Some(12));
         assert_eq!(s.skipped, 2 + 3);
+    }
+
+    #[test]
+    fn frames_lost_to_the_end_of_stream_count_as_skipped() {
+        let mut s = ServiceStats::new("x");
+        for seq in 0..=97 {
+            s.note_sequence(seq);
+        }
+        // Frames 98 and 99 were published, then the end of stream (sequence 100) overwrote them.
+        s.note_end(100);
+        assert_eq!(s.skipped, 2);
+        let mut t = ServiceStats::new("y");
+        t.note_sequence(99);
+        t.note_end(100);
+        assert_eq!(t.skipped, 0);
     }
 
     #[test]
