@@ -27,11 +27,8 @@ impl RobotView {
         node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
         config: &PipelineConfig,
     ) -> Result<Self, CameraError> {
-        let source = &config.source;
-        let (width, height) = (source.width.unwrap_or(1280), source.height.unwrap_or(720));
-        let fps = source.fps.unwrap_or(25.0);
-        let mut sim = SimConfig::new(width, height, fps, source.seed);
-        sim.match_spec = source.match_spec.clone();
+        let sim = SimConfig::from_source(&config.source)?;
+        let (width, height, fps) = (sim.width, sim.height, sim.fps);
         let scene = SceneView::new(&sim)?;
         let camera_id: CameraId = config.camera_head.view_camera.parse()?;
         let frame_bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();

@@ -79,15 +79,8 @@ impl FrameSource {
     pub fn open(config: &SourceConfig) -> Result<Self, SourceError> {
         match config.kind()? {
             SourceKind::Sim => {
-                // validate() guarantees these for the sim source.
-                let (width, height, fps) = (
-                    config.width.unwrap_or(1280),
-                    config.height.unwrap_or(720),
-                    config.fps.unwrap_or(50.0),
-                );
-                let mut sim = SimConfig::new(width, height, fps, config.seed);
-                sim.feed = config.feed.parse()?;
-                sim.match_spec = config.match_spec.clone();
+                let sim = SimConfig::from_source(config)?;
+                let (width, height, fps) = (sim.width, sim.height, sim.fps);
                 let feed = SimFeed::new(&sim)?;
                 Ok(Self::Sim {
                     feed: Box::new(feed),

@@ -7,7 +7,8 @@ use anyhow::{Context, bail};
 use opencv::core::{CV_8UC3, Mat, Scalar, Size, Vector};
 use opencv::prelude::{VideoWriterTrait, VideoWriterTraitConst};
 use opencv::videoio::VideoWriter;
-use pitchcam_sim::{SimConfig, SimFeed};
+use pitchcam_runtime::config::LookConfig;
+use pitchcam_sim::{SceneLook, SimConfig, SimFeed};
 
 /// Options common to `sim render` and `sim frame`.
 #[derive(Debug, Clone, clap::Args)]
@@ -35,6 +36,38 @@ pub struct SceneArgs {
     /// camera's pan and tilt during it.
     #[arg(long, default_value_t = 0.0)]
     pub exposure: f64,
+    /// Grass hue, degrees on a 0-360 scale (the standard grass, BGR 40,130,50, is at 113).
+    #[arg(long, default_value_t = LookConfig::default().grass_hue_deg)]
+    pub grass_hue: f64,
+    /// Grass saturation, 0-1.
+    #[arg(long, default_value_t = LookConfig::default().grass_saturation)]
+    pub grass_saturation: f64,
+    /// Grass value (brightness), 0-1.
+    #[arg(long, default_value_t = LookConfig::default().grass_value)]
+    pub grass_value: f64,
+    /// Contrast of the mowing stripes, 0-1.
+    #[arg(long, default_value_t = LookConfig::default().stripes)]
+    pub stripes: f64,
+    /// Overall lighting, a multiplier of every pixel, 0.3-1.5.
+    #[arg(long, default_value_t = 1.0)]
+    pub light: f64,
+    /// Change of the lighting from the clip's start to its end, as when clouds pass or
+    /// floodlights come up: -0.3 ends 30 % darker (-0.9 to 2).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub light_drift: f64,
+}
+
+impl SceneArgs {
+    pub fn look(&self) -> LookConfig {
+        LookConfig {
+            grass_hue_deg: self.grass_hue,
+            grass_saturation: self.grass_saturation,
+            grass_value: self.grass_value,
+            stripes: self.stripes,
+            light: self.light,
+            light_drift: self.light_drift,
+        }
+    }
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -64,7 +97,8 @@ pub struct FrameArgs {
     pub out: PathBuf,
 }
 
-fn feed(scene: &SceneArgs) -> anyhow::Result<SimFeed> {
+/// The feed `scene` describes; a lighting drift spreads over `clip_secs`.
+fn feed(scene: &SceneArgs, clip_secs: f64) -> anyhow::Result<SimFeed> {
     if !(scene.fps.is_finite() && scene.fps > 0.0 && scene.fps <= 1000.0) {
         bail!("--fps {} must be within (0, 1000]", scene.fps);
     }
@@ -78,6 +112,7 @@ fn feed(scene: &SceneArgs) -> anyhow::Result<SimFeed> {
     if !(scene.noise >= 0.0 && scene.exposure >= 0.0 && scene.exposure < 1.0) {
         bail!("--noise must be at least 0 and --exposure within [0, 1) s");
     }
+    config.look = SceneLook::from_config(&scene.look(), clip_secs)?;
     config.look.noise_sigma = scene.noise;
     config.look.exposure_secs = scene.exposure;
     Ok(SimFeed::new(&config)?)
@@ -104,7 +139,7 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--seconds {} must be positive", args.seconds);
     }
-    let mut sim = feed(&args.scene)?;
+    let mut sim = feed(&args.scene, args.seconds)?;
     let (width, height) = args.scene.size;
     let fourcc = VideoWriter::fourcc('a', 'v', 'c', '1')?;
     let out = args.out.to_string_lossy().into_owned();
@@ -143,7 +178,8 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
 }
 
 pub fn frame(args: &FrameArgs) -> anyhow::Result<()> {
-    let mut sim = feed(&args.scene)?;
+    // A still shows the lighting of its moment in a clip that ends at --at.
+    let mut sim = feed(&args.scene, args.at)?;
     let mut image = frame_mat(&args.scene)?;
     let index = (args.at.max(0.0) * args.scene.fps).round() as u64;
     let truth = sim.render(index, &mut image)?;

@@ -95,6 +95,80 @@ pub struct SourceConfig {
     /// OpenCV worker threads in the grabber (0: OpenCV decides).
     #[serde(default = "one")]
     pub opencv_threads: i32,
+    /// Simulator: how the pitch and the light look (`[source.look]`).
+    #[serde(default)]
+    pub look: LookConfig,
+}
+
+/// How the simulated pitch and its lighting look, as an operator describes them. The
+/// defaults are the simulator's standard grass, BGR (40, 130, 50).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LookConfig {
+    /// Grass hue, degrees on a 0..=360 scale.
+    pub grass_hue_deg: f64,
+    /// Grass saturation and value, 0..=1.
+    pub grass_saturation: f64,
+    pub grass_value: f64,
+    /// Contrast of the mowing stripes, 0..=1.
+    pub stripes: f64,
+    /// Overall lighting, a multiplier of every pixel, 0.3..=1.5.
+    pub light: f64,
+    /// Change of the lighting from the start of the clip to its end, -0.9..=2 (-0.3: ends
+    /// 30 % darker). In a pipeline the clip is `source.frames` long.
+    pub light_drift: f64,
+}
+
+impl Default for LookConfig {
+    fn default() -> Self {
+        Self {
+            grass_hue_deg: 113.333_333,
+            grass_saturation: 0.692_308,
+            grass_value: 0.509_804,
+            stripes: 0.12,
+            light: 1.0,
+            light_drift: 0.0,
+        }
+    }
+}
+
+impl LookConfig {
+    /// Checks every value; `source.look.` names them in errors.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check_range("source.look.grass_hue_deg", self.grass_hue_deg, 0.0..=360.0)?;
+        check_range(
+            "source.look.grass_saturation",
+            self.grass_saturation,
+            0.0..=1.0,
+        )?;
+        check_range("source.look.grass_value", self.grass_value, 0.0..=1.0)?;
+        check_range("source.look.stripes", self.stripes, 0.0..=1.0)?;
+        check_range("source.look.light", self.light, 0.3..=1.5)?;
+        check_range("source.look.light_drift", self.light_drift, -0.9..=2.0)?;
+        Ok(())
+    }
+}
+
+/// The one check of a numeric value: finite and within `range` (NaN and infinities are
+/// refused by name, never passed on to a `clamp` or a `Duration` that would panic).
+pub fn check_range(
+    key: &'static str,
+    value: f64,
+    range: std::ops::RangeInclusive<f64>,
+) -> Result<f64, ConfigError> {
+    if value.is_finite() && range.contains(&value) {
+        Ok(value)
+    } else {
+        Err(ConfigError::Invalid {
+            key,
+            value: value.to_string(),
+            reason: format!(
+                "must be a finite number within {}..={}",
+                range.start(),
+                range.end()
+            ),
+        })
+    }
 }
 
 fn default_feed() -> String {
@@ -110,23 +184,34 @@ fn one() -> i32 {
     1
 }
 
-/// Vision: pitch mask and optical flow.
+/// Vision: the pitch model, players, skin, camera motion and shots. The pitch colour is
+/// learnt from the picture, not configured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VisionConfig {
-    /// Frames are analysed at this width (height keeps the aspect ratio).
+    /// Frames are analysed at this width (height keeps the aspect ratio), decimated in place;
+    /// everything is reported in full-resolution pixels.
     pub work_width: u32,
-    /// HSV range of pitch green (OpenCV ranges: hue 0..180, saturation and value 0..255).
-    pub pitch_hsv_low: [u8; 3],
-    pub pitch_hsv_high: [u8; 3],
     /// Most points KLT tracks at once.
     pub max_points: u32,
-    /// Re-seed new points when fewer than this many survive.
+    /// Below this many tracked points, the whole image is seeded at once.
     pub min_points: u32,
-    /// Re-seed at least every this many frames, so that points entering the view are used.
-    pub reseed_interval_frames: u32,
+    /// New points are sought in one of this many horizontal bands per frame, in turn.
+    pub seed_bands: u32,
     /// Fewer tracked points than this make the flow estimate invalid.
     pub min_flow_points: u32,
+    /// Regions shorter than this (working pixels) are never players.
+    pub min_player_height_px: f64,
+    /// Weight of each frame's pitch histogram in the recursively updated model, 0..1.
+    pub pitch_update_rate: f64,
+    /// A colour-histogram (Bhattacharyya) distance between consecutive frames above this is a
+    /// cut, 0..1.
+    pub cut_histogram_distance: f64,
+    /// A change of the visible pitch fraction above this between consecutive frames, with a
+    /// colour change, is a cut, 0..1.
+    pub cut_pitch_jump: f64,
+    /// A skin fraction above this makes a close-up, 0..1.
+    pub close_up_skin_fraction: f64,
     pub opencv_threads: i32,
 }
 
@@ -134,12 +219,15 @@ impl Default for VisionConfig {
     fn default() -> Self {
         Self {
             work_width: 640,
-            pitch_hsv_low: [30, 60, 40],
-            pitch_hsv_high: [90, 255, 255],
-            max_points: 200,
-            min_points: 80,
-            reseed_interval_frames: 5,
+            max_points: 150,
+            min_points: 60,
+            seed_bands: 6,
             min_flow_points: 8,
+            min_player_height_px: 6.0,
+            pitch_update_rate: 0.03,
+            cut_histogram_distance: 0.3,
+            cut_pitch_jump: 0.15,
+            close_up_skin_fraction: 0.012,
             opencv_threads: 1,
         }
     }
@@ -390,6 +478,7 @@ impl PipelineConfig {
                 "expected \"synthetic\" or \"hawkeye:PATH\"",
             ));
         }
+        self.source.look.validate()?;
         if self.source.frames == Some(0) {
             return Err(invalid(
                 "source.frames",
@@ -412,15 +501,35 @@ impl PipelineConfig {
                 "must be at most vision.max_points, which must be positive",
             ));
         }
-        if v.pitch_hsv_low
-            .iter()
-            .zip(&v.pitch_hsv_high)
-            .any(|(l, h)| l > h)
-        {
+        if v.seed_bands == 0 || v.seed_bands > 64 {
             return Err(invalid(
-                "vision.pitch_hsv_low",
-                format!("{:?}", v.pitch_hsv_low),
-                "must not exceed vision.pitch_hsv_high",
+                "vision.seed_bands",
+                v.seed_bands,
+                "must be within 1..=64",
+            ));
+        }
+        check_range(
+            "vision.min_player_height_px",
+            v.min_player_height_px,
+            2.0..=500.0,
+        )?;
+        check_range("vision.pitch_update_rate", v.pitch_update_rate, 0.0..=1.0)?;
+        check_range(
+            "vision.cut_histogram_distance",
+            v.cut_histogram_distance,
+            0.01..=1.0,
+        )?;
+        check_range("vision.cut_pitch_jump", v.cut_pitch_jump, 0.01..=1.0)?;
+        check_range(
+            "vision.close_up_skin_fraction",
+            v.close_up_skin_fraction,
+            0.0..=1.0,
+        )?;
+        if !(0..=64).contains(&v.opencv_threads) {
+            return Err(invalid(
+                "vision.opencv_threads",
+                v.opencv_threads,
+                "must be within 0..=64",
             ));
         }
         let c = &self.control;

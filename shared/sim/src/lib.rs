@@ -21,7 +21,10 @@ pub use director::{CameraRole, Director};
 pub use football::{MatchState, Person, Side, SyntheticMatch};
 pub use motor::{AxisLimits, MotorLimits, PtzHead};
 pub use pitch::{PitchLook, PitchTexture};
-pub use render::{ImageBox, RenderError, RenderedScene, Renderer, SceneLook};
+pub use render::{
+    BALL_RADIUS_M, ImageBox, Kit, PERSON_HEIGHT_M, RenderError, RenderedScene, Renderer, SceneLook,
+    bgr_to_hsv, hsv_to_bgr,
+};
 pub use replay::{Replay, ReplayError};
 
 use nalgebra::{Point2, Point3};
@@ -41,6 +44,8 @@ pub enum SimError {
     UnknownFeed(String),
     #[error("frame {asked} was asked after frame {current}: the simulation only goes forward")]
     Backwards { asked: u64, current: u64 },
+    #[error(transparent)]
+    Config(#[from] pitchcam_runtime::ConfigError),
 }
 
 /// Where the players come from.
@@ -106,6 +111,26 @@ pub struct SimConfig {
 }
 
 impl SimConfig {
+    /// The simulator a pipeline's `[source]` describes: the one place the source configuration
+    /// becomes a simulation, for the grabber's feed and the robot camera's view alike. A
+    /// lighting drift spreads over `source.frames` (no drift without a frame count).
+    pub fn from_source(source: &pitchcam_runtime::config::SourceConfig) -> Result<Self, SimError> {
+        // PipelineConfig::validate() requires size and rate for the sim source; these
+        // defaults serve only callers that skipped it.
+        let (width, height) = (source.width.unwrap_or(1280), source.height.unwrap_or(720));
+        let fps = source.fps.unwrap_or(25.0);
+        let clip_secs = source.frames.map_or(0.0, |n| n as f64 / fps);
+        Ok(Self {
+            width,
+            height,
+            fps,
+            seed: source.seed,
+            feed: source.feed.parse()?,
+            match_spec: source.match_spec.clone(),
+            look: SceneLook::from_config(&source.look, clip_secs)?,
+        })
+    }
+
     pub fn new(width: u32, height: u32, fps: f64, seed: u64) -> Self {
         Self {
             width,
@@ -140,6 +165,8 @@ pub struct PersonTruth {
     /// `[x0, y0, x1, y1]` in pixels, clipped to the image.
     pub bbox: ImageBox,
     pub visible: bool,
+    /// Fraction of the box hidden behind people nearer the camera, 0..1.
+    pub occluded: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -163,6 +190,9 @@ pub struct FrameTruth {
     /// The director cut to this camera at this frame.
     pub cut: bool,
     pub shot: ShotType,
+    /// Width of ground the frame spans at the image centre, metres (0 when the centre ray
+    /// does not meet the ground): the shot's framing.
+    pub framed_width_m: f64,
     /// The ground-plane homography of this frame: pixels (homogeneous) from pitch metres.
     pub image_from_pitch: [[f64; 3]; 3],
     pub players: Vec<PersonTruth>,
@@ -216,6 +246,7 @@ impl SceneView {
     ) -> Result<(MatchState, RenderedScene), SimError> {
         let state = self.state_at(frame).clone();
         let rendered = self.renderer.render(camera, Some(&state), dst)?;
+        self.renderer.apply_light(frame as f64 / self.fps, dst)?;
         Ok((state, rendered))
     }
 }
@@ -380,11 +411,13 @@ impl SimFeed {
         state: &MatchState,
         rendered: &RenderedScene,
     ) -> FrameTruth {
+        let occluded = occlusion(camera, state, &rendered.people);
         let players = state
             .people
             .iter()
             .zip(&rendered.people)
-            .map(|(p, bbox)| PersonTruth {
+            .zip(occluded)
+            .map(|((p, bbox), occluded)| PersonTruth {
                 id: p.id,
                 team: p.side,
                 number: p.number,
@@ -392,6 +425,7 @@ impl SimFeed {
                 y_m: round(p.position_m[1], 3),
                 bbox: bbox.map(|b| b.map(|v| round(v, 2))),
                 visible: bbox.is_some(),
+                occluded: round(occluded, 3),
             })
             .collect();
         let [bx, by, bz] = state.ball_m;
@@ -405,6 +439,7 @@ impl SimFeed {
             fov_deg: round(ptz.fov_deg, 4),
             cut: self.cut && frame == self.frame,
             shot: shot_type(role, camera),
+            framed_width_m: round(framed_width_m(camera).unwrap_or(0.0), 3),
             image_from_pitch: {
                 let h = camera.image_from_pitch();
                 [0, 1, 2].map(|r| [0, 1, 2].map(|c| round(h[(r, c)], 6)))
@@ -421,20 +456,69 @@ impl SimFeed {
     }
 }
 
-/// The shot type: out of field when the image centre does not look at the pitch, otherwise
-/// by field of view.
+/// Width of ground the image spans at its centre, metres: the distance to the ground point
+/// the centre ray meets, times the width of the view at unit distance. `None` when the centre
+/// ray does not meet the ground.
+pub fn framed_width_m(camera: &PtzCamera) -> Option<f64> {
+    let centre = Point2::new(camera.width as f64 / 2.0, camera.height as f64 / 2.0);
+    let ground = camera.back_project_to_ground(&centre)?;
+    let distance = (Point3::new(ground.x, ground.y, 0.0) - camera.position_m).norm();
+    Some(distance * camera.width as f64 / camera.focal_px())
+}
+
+/// Framing thresholds of the shot types, metres of ground across the image centre: a wide
+/// shot shows play (25 m and more), a medium shot a group of players, a close-up one or two.
+pub const WIDE_SHOT_MIN_WIDTH_M: f64 = 25.0;
+pub const MEDIUM_SHOT_MIN_WIDTH_M: f64 = 12.0;
+
+/// The shot type: out of field when the camera is the crowd camera or the image centre does
+/// not look at the pitch, otherwise by the framing (the width of ground across the image
+/// centre), as a broadcaster names shots by how large people appear in them.
 pub fn shot_type(role: CameraRole, camera: &PtzCamera) -> ShotType {
     let centre = Point2::new(camera.width as f64 / 2.0, camera.height as f64 / 2.0);
     let on_pitch = camera.back_project_to_ground(&centre).is_some_and(|g| {
         g.x.abs() <= pitch::LENGTH_M / 2.0 + 2.0 && g.y.abs() <= pitch::WIDTH_M / 2.0 + 2.0
     });
-    if role == CameraRole::Crowd || !on_pitch {
-        ShotType::OutOfField
-    } else if camera.ptz.fov_deg > 18.0 {
-        ShotType::Wide
-    } else if camera.ptz.fov_deg > 7.0 {
-        ShotType::Medium
-    } else {
-        ShotType::CloseUp
+    match framed_width_m(camera) {
+        _ if role == CameraRole::Crowd || !on_pitch => ShotType::OutOfField,
+        Some(w) if w >= WIDE_SHOT_MIN_WIDTH_M => ShotType::Wide,
+        Some(w) if w >= MEDIUM_SHOT_MIN_WIDTH_M => ShotType::Medium,
+        _ => ShotType::CloseUp,
     }
+}
+
+/// For each person, the fraction of its image box covered by the boxes of people nearer the
+/// camera (sampled on an 8 x 8 grid inside the box).
+fn occlusion(camera: &PtzCamera, state: &MatchState, boxes: &[ImageBox]) -> Vec<f64> {
+    let distance = |i: usize| {
+        let [x, y] = state.people[i].position_m;
+        (Point3::new(x, y, 0.0) - camera.position_m).norm()
+    };
+    (0..boxes.len())
+        .map(|i| {
+            let Some(b) = boxes[i] else { return 0.0 };
+            let nearer: Vec<[f64; 4]> = (0..boxes.len())
+                .filter(|&j| j != i && distance(j) < distance(i))
+                .filter_map(|j| boxes[j])
+                .filter(|o| o[0] < b[2] && o[2] > b[0] && o[1] < b[3] && o[3] > b[1])
+                .collect();
+            if nearer.is_empty() {
+                return 0.0;
+            }
+            let mut covered = 0;
+            for gy in 0..8 {
+                for gx in 0..8 {
+                    let x = b[0] + (gx as f64 + 0.5) / 8.0 * (b[2] - b[0]);
+                    let y = b[1] + (gy as f64 + 0.5) / 8.0 * (b[3] - b[1]);
+                    if nearer
+                        .iter()
+                        .any(|o| x >= o[0] && x < o[2] && y >= o[1] && y < o[3])
+                    {
+                        covered += 1;
+                    }
+                }
+            }
+            covered as f64 / 64.0
+        })
+        .collect()
 }

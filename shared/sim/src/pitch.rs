@@ -32,8 +32,6 @@ pub struct PitchLook {
     pub stripes: u32,
     /// Amplitude of the per-texel grass noise, in grey levels.
     pub noise_amplitude: u8,
-    /// Overall brightness multiplier (lighting).
-    pub lighting: f64,
 }
 
 impl Default for PitchLook {
@@ -43,7 +41,6 @@ impl Default for PitchLook {
             stripe_contrast: 0.12,
             stripes: 20,
             noise_amplitude: 22,
-            lighting: 1.0,
         }
     }
 }
@@ -86,12 +83,11 @@ impl PitchTexture {
             for (u, px) in row.chunks_exact_mut(3).enumerate() {
                 let x_m = u as f64 / px_per_m - margin_m;
                 let stripe = ((x_m / stripe_m).floor() as i64).rem_euclid(2);
-                let gain = look.lighting
-                    * if stripe == 0 {
-                        1.0 + look.stripe_contrast / 2.0
-                    } else {
-                        1.0 - look.stripe_contrast / 2.0
-                    };
+                let gain = if stripe == 0 {
+                    1.0 + look.stripe_contrast / 2.0
+                } else {
+                    1.0 - look.stripe_contrast / 2.0
+                };
                 let noise = if look.noise_amplitude > 0 {
                     rng.gen_range(-(look.noise_amplitude as i32)..=look.noise_amplitude as i32)
                 } else {
