@@ -111,18 +111,22 @@ impl Grabber<'_> {
             w,
             h,
             |image| -> Result<bool, GrabberError> { Ok(source.produce(sequence, image)?) },
-            || FrameHeader {
-                stamp: FrameStamp {
-                    sequence,
-                    capture_ns: if simulated {
-                        monotonic_ns()
-                    } else {
-                        decode_start_ns
+            || {
+                let produced_ns = monotonic_ns();
+                FrameHeader {
+                    stamp: FrameStamp {
+                        sequence,
+                        capture_ns: if simulated {
+                            produced_ns
+                        } else {
+                            decode_start_ns
+                        },
                     },
-                },
-                fps_millihertz,
-                camera,
-                ..FrameHeader::default()
+                    produce_us: (produced_ns.saturating_sub(decode_start_ns) / 1000) as u32,
+                    fps_millihertz,
+                    camera,
+                    ..FrameHeader::default()
+                }
             },
         )?;
         if !sent {

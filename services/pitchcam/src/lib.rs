@@ -4,6 +4,7 @@
 pub mod report;
 pub mod sim;
 pub mod supervise;
+pub mod vision_eval;
 
 pub use report::Report;
 pub use supervise::{RunOptions, Supervisor};
@@ -15,4 +16,20 @@ pub fn parse_size(text: &str) -> Result<(u32, u32), String> {
         .ok_or_else(|| format!("{text:?}: expected WIDTHxHEIGHT, e.g. 1280x720"))?;
     let n = |s: &str| s.parse::<u32>().map_err(|e| format!("{text:?}: {e}"));
     Ok((n(w)?, n(h)?))
+}
+
+/// A progress bar on a terminal (hidden when stderr is not one, as in CI and scripts).
+pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        indicatif::ProgressBar::new(len)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{prefix} [{bar:40}] {pos}/{len} frames ({per_sec}, {eta} left)",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_prefix(what.to_owned());
+    bar
 }

@@ -26,6 +26,16 @@ enum Commands {
     /// The football simulator: render clips with ground truth, or stills.
     #[command(subcommand)]
     Sim(SimCommands),
+    /// Vision offline: score the feature extractor against the simulator's ground truth.
+    #[command(subcommand)]
+    Vision(VisionCommands),
+}
+
+#[derive(Debug, Subcommand)]
+enum VisionCommands {
+    /// Run vision over a video and score pitch IoU, players, camera motion, cuts and shot
+    /// types against its ground truth; print and optionally write the scores as JSON.
+    Eval(pitchcam::vision_eval::EvalArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -116,6 +126,7 @@ fn main() -> ExitCode {
         Commands::Sim(SimCommands::Frame(args)) => {
             pitchcam::sim::frame(&args).map(|()| ExitCode::SUCCESS)
         }
+        Commands::Vision(VisionCommands::Eval(args)) => vision_eval(&args),
         Commands::Bench(BenchCommands::TransportPeer(args)) => {
             pitchcam_bench::transport::run_peer(&args).map(|()| ExitCode::SUCCESS)
         }
@@ -127,6 +138,17 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn vision_eval(args: &pitchcam::vision_eval::EvalArgs) -> anyhow::Result<ExitCode> {
+    let report = pitchcam::vision_eval::run(args)?;
+    let text = serde_json::to_string_pretty(&report)?;
+    println!("{text}");
+    if let Some(path) = &args.report {
+        std::fs::write(path, &text)
+            .with_context(|| format!("cannot write report {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run(args: RunArgs) -> anyhow::Result<ExitCode> {

@@ -1,28 +1,106 @@
-//! The per-frame analysis: the pitch mask from an HSV range, and the camera's image motion
-//! from KLT optical flow on points that lie on the pitch (never on players, which move on
-//! their own). Points are re-seeded continuously as the view moves.
+//! The per-frame feature extractor of section 2 of the paper, in one call per frame:
+//! 1. the frame is read in place at a reduced working resolution (nearest-neighbour
+//!    decimation reads only the pixels it keeps);
+//! 2. the pitch: a hue-saturation histogram learnt from the lower image at start, back-
+//!    projected and thresholded; the convex hull of the largest regions is the pitch region;
+//!    the histogram is updated from the pitch region without the players;
+//! 3. players: regions inside the pitch region that are not pitch colour ([`players`]);
+//! 4. skin: the same back-projection with a skin-colour prior;
+//! 5. camera motion: KLT on pitch corners off the players ([`motion`]);
+//! 6. shots: cuts from sudden changes of the visible pitch and of the colour histogram, and
+//!    the shot type. A cut resets the motion estimate: no flow is reported across it.
 //!
-//! Buffers are allocated on the first frame and reused: the per-frame path does not allocate
-//! once their sizes are known.
+//! Buffers are allocated on the first frame and reused (OpenCV's own functions may still
+//! allocate inside).
 
 use opencv::core::{
-    self, BORDER_CONSTANT, Mat, MatTraitConst, Point, Point2f, Scalar, Size, TermCriteria, Vector,
+    self, Mat, MatTrait, MatTraitConst, MatTraitConstManual, Point, Rect, Scalar, Size, Vector,
 };
 use opencv::imgproc;
-use opencv::video;
 use pitchcam_runtime::config::VisionConfig;
 
-/// What one frame yields.
+use crate::colour::ColourModel;
+use crate::motion::{MotionSettings, MotionTracker};
+use crate::players::{Blob, PlayerFinder};
+
+/// Most player boxes one frame reports.
+pub const MAX_PLAYERS: usize = pitchcam_messages::MAX_PLAYERS;
+/// Most corners of the pitch hull one frame reports.
+pub const MAX_HULL_POINTS: usize = pitchcam_messages::MAX_HULL_POINTS;
+
+/// How a shot frames the game, as vision sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Shot {
+    #[default]
+    Wide,
+    Medium,
+    CloseUp,
+    OutOfField,
+}
+
+impl Shot {
+    pub const ALL: [Shot; 4] = [Shot::Wide, Shot::Medium, Shot::CloseUp, Shot::OutOfField];
+
+    /// The wire value of the features message.
+    pub fn code(self) -> u32 {
+        match self {
+            Shot::Wide => pitchcam_messages::shot::WIDE,
+            Shot::Medium => pitchcam_messages::shot::MEDIUM,
+            Shot::CloseUp => pitchcam_messages::shot::CLOSE_UP,
+            Shot::OutOfField => pitchcam_messages::shot::OUT_OF_FIELD,
+        }
+    }
+
+    /// The name the simulator's ground truth uses.
+    pub fn name(self) -> &'static str {
+        match self {
+            Shot::Wide => "wide",
+            Shot::Medium => "medium",
+            Shot::CloseUp => "close-up",
+            Shot::OutOfField => "out-of-field",
+        }
+    }
+}
+
+/// The similarity transform of the camera's motion, in full-resolution pixels:
+/// `x' = scale R(rotation) (x - c) + c + (centre_dx, centre_dy)` about the image centre `c`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CameraMotion {
+    pub scale: f32,
+    pub rotation_rad: f32,
+    pub centre_dx_px: f32,
+    pub centre_dy_px: f32,
+    pub inliers: u32,
+}
+
+/// What one frame yields, in full-resolution pixels.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct FrameAnalysis {
-    /// Fraction of the image that is pitch.
+    /// Fraction of the image inside the pitch region (the hull).
     pub pitch_fraction: f32,
-    /// Robust mean motion of tracked pitch points since the previous frame, in
-    /// full-resolution pixels.
+    /// Fraction of the image that is pitch colour.
+    pub pitch_colour_fraction: f32,
+    /// Mean motion of the tracked pitch points since the previous frame (the paper's flow).
     pub flow_dx_px: f32,
     pub flow_dy_px: f32,
     pub flow_points: u32,
     pub flow_valid: bool,
+    pub motion: Option<CameraMotion>,
+    /// Fraction of the image that is skin colour (off the pitch colour).
+    pub skin_fraction: f32,
+    /// A cut to another camera happened at this frame.
+    pub cut: bool,
+    pub shot: Shot,
+    /// Width of ground across the image centre, metres, estimated from the players' size
+    /// (`None` without players).
+    pub framed_width_m: Option<f32>,
+    /// Player boxes `[x0, y0, x1, y1]`, at most [`MAX_PLAYERS`] (nearest the camera first
+    /// when there are more).
+    pub players: Vec<[f32; 4]>,
+    /// Player regions found before the cap.
+    pub players_found: u32,
+    /// Corners of the pitch region's hull, at most [`MAX_HULL_POINTS`].
+    pub hull: Vec<[f32; 2]>,
 }
 
 /// The vision stage's state between frames.
@@ -31,301 +109,364 @@ pub struct Vision {
     config: VisionConfig,
     small: Mat,
     hsv: Mat,
-    mask: Mat,
-    seed_mask: Mat,
+    likelihood: Mat,
+    pitch_mask: Mat,
+    region: Mat,
+    track_mask: Mat,
+    skin_mask: Mat,
     gray: Mat,
-    prev_gray: Mat,
-    points: Vector<Point2f>,
-    /// Points that survived tracking, swapped with `points` after each frame.
-    kept: Vector<Point2f>,
-    next_points: Vector<Point2f>,
-    new_points: Vector<Point2f>,
-    status: Vector<u8>,
-    errors: Vector<f32>,
-    erode_kernel: Mat,
-    frames_since_seed: u32,
-    dx: Vec<f32>,
-    dy: Vec<f32>,
-    scratch: Vec<f32>,
+    labels: Mat,
+    stats: Mat,
+    centroids: Mat,
+    learn_mask: Mat,
+    frame_hist: Mat,
+    prev_hist: Mat,
+    pitch: ColourModel,
+    skin: ColourModel,
+    players: PlayerFinder,
+    motion: MotionTracker,
+    blobs: Vec<Blob>,
+    large: Vec<bool>,
+    edge_points: Vector<Point>,
+    hull_points: Vector<Point>,
+    hull_poly: Vector<Point>,
+    prev_pitch_fraction: Option<f32>,
+    /// Frames since the last cut (or the start).
+    shot_frames: u32,
 }
 
+/// Back-projection likelihood (of 255) above which a pixel is pitch colour.
+const PITCH_THRESHOLD: f64 = 40.0;
+const SKIN_THRESHOLD: f64 = 120.0;
+/// A region of pitch colour this large (fraction of the image) belongs to the pitch.
+const PITCH_REGION_MIN: f64 = 0.01;
+
 impl Vision {
-    pub fn new(config: &VisionConfig) -> Self {
-        Self {
+    pub fn new(config: &VisionConfig) -> opencv::Result<Self> {
+        Ok(Self {
             config: config.clone(),
             small: Mat::default(),
             hsv: Mat::default(),
-            mask: Mat::default(),
-            seed_mask: Mat::default(),
+            likelihood: Mat::default(),
+            pitch_mask: Mat::default(),
+            region: Mat::default(),
+            track_mask: Mat::default(),
+            skin_mask: Mat::default(),
             gray: Mat::default(),
-            prev_gray: Mat::default(),
-            points: Vector::new(),
-            kept: Vector::new(),
-            next_points: Vector::new(),
-            new_points: Vector::new(),
-            status: Vector::new(),
-            errors: Vector::new(),
-            erode_kernel: imgproc::get_structuring_element(
-                imgproc::MORPH_RECT,
-                Size::new(7, 7),
-                Point::new(-1, -1),
-            )
-            .unwrap_or_default(),
-            frames_since_seed: u32::MAX,
-            dx: Vec::new(),
-            dy: Vec::new(),
-            scratch: Vec::new(),
-        }
+            labels: Mat::default(),
+            stats: Mat::default(),
+            centroids: Mat::default(),
+            learn_mask: Mat::default(),
+            frame_hist: Mat::default(),
+            prev_hist: Mat::default(),
+            pitch: ColourModel::new(),
+            skin: ColourModel::skin_prior()?,
+            players: PlayerFinder::new(config.min_player_height_px as f32)?,
+            motion: MotionTracker::new(MotionSettings {
+                max_points: config.max_points,
+                min_points: config.min_points,
+                seed_bands: config.seed_bands,
+                inlier_px: 0.75,
+            }),
+            blobs: Vec::with_capacity(64),
+            large: Vec::with_capacity(256),
+            edge_points: Vector::new(),
+            hull_points: Vector::new(),
+            hull_poly: Vector::new(),
+            prev_pitch_fraction: None,
+            shot_frames: 0,
+        })
+    }
+
+    /// The last frame's pitch region (the filled hull) at the working size.
+    pub fn pitch_region(&self) -> &Mat {
+        &self.region
+    }
+
+    /// The working size for a frame of `full` size: `work_width` wide at most, same aspect.
+    fn work_size(&self, full: Size) -> Size {
+        let w = (self.config.work_width as i32).min(full.width).max(16);
+        let h = ((full.height as f64 * w as f64 / full.width as f64).round() as i32).max(1);
+        Size::new(w, h)
     }
 
     /// Analyses one full-resolution BGR frame.
     pub fn process(&mut self, frame: &Mat) -> opencv::Result<FrameAnalysis> {
         let full = frame.size()?;
-        let work_w = (self.config.work_width as i32).min(full.width);
-        let work_h =
-            ((full.height as f64 * work_w as f64 / full.width as f64).round() as i32).max(1);
-        let scale = full.width as f32 / work_w as f32;
-        if work_w == full.width {
-            frame.copy_to(&mut self.small)?;
+        let work = self.work_size(full);
+        let scale = full.width as f32 / work.width as f32;
+        // A frame already at the working size is read where it lies.
+        let small = if work == full {
+            frame
         } else {
             imgproc::resize(
                 frame,
                 &mut self.small,
-                Size::new(work_w, work_h),
+                work,
                 0.0,
                 0.0,
-                imgproc::INTER_AREA,
+                imgproc::INTER_NEAREST,
             )?;
-        }
-        imgproc::cvt_color(&self.small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
-        let [hl, sl, vl] = self.config.pitch_hsv_low.map(f64::from);
-        let [hh, sh, vh] = self.config.pitch_hsv_high.map(f64::from);
-        core::in_range(
-            &self.hsv,
-            &Scalar::new(hl, sl, vl, 0.0),
-            &Scalar::new(hh, sh, vh, 0.0),
-            &mut self.mask,
-        )?;
-        let pitch_fraction = core::count_non_zero(&self.mask)? as f32 / (work_w * work_h) as f32;
-        imgproc::cvt_color(&self.small, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
-
-        let mut analysis = FrameAnalysis {
-            pitch_fraction,
-            ..FrameAnalysis::default()
+            &self.small
         };
-        let same_size = self.prev_gray.size()? == self.gray.size()?;
-        if same_size && !self.points.is_empty() {
-            self.track(scale, &mut analysis)?;
-        } else {
-            self.points.clear();
-        }
-        self.frames_since_seed = self.frames_since_seed.saturating_add(1);
-        if (self.points.len() as u32) < self.config.min_points
-            || self.frames_since_seed >= self.config.reseed_interval_frames
-        {
-            self.reseed()?;
-        }
-        core::swap(&mut self.prev_gray, &mut self.gray)?;
-        Ok(analysis)
-    }
+        imgproc::cvt_color(small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        imgproc::cvt_color(small, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
+        let pixels = (work.width * work.height) as f32;
 
-    fn track(&mut self, scale: f32, analysis: &mut FrameAnalysis) -> opencv::Result<()> {
-        video::calc_optical_flow_pyr_lk(
-            &self.prev_gray,
-            &self.gray,
-            &self.points,
-            &mut self.next_points,
-            &mut self.status,
-            &mut self.errors,
-            Size::new(21, 21),
-            3,
-            TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.01)?,
-            0,
-            1e-4,
+        if !self.pitch.is_learnt() {
+            self.learn_pitch(work)?;
+        }
+        let mut out = FrameAnalysis::default();
+        self.pitch.back_project(&self.hsv, &mut self.likelihood)?;
+        imgproc::threshold(
+            &self.likelihood,
+            &mut self.pitch_mask,
+            PITCH_THRESHOLD,
+            255.0,
+            imgproc::THRESH_BINARY,
         )?;
-        let (cols, rows) = (self.gray.cols() as f32, self.gray.rows() as f32);
-        self.dx.clear();
-        self.dy.clear();
-        self.kept.clear();
-        for i in 0..self.points.len() {
-            if self.status.get(i)? == 0 {
-                continue;
-            }
-            let (p, q) = (self.points.get(i)?, self.next_points.get(i)?);
-            if !(q.x >= 0.0 && q.y >= 0.0 && q.x < cols - 1.0 && q.y < rows - 1.0) {
-                continue;
-            }
-            // A point that moved off the pitch is on a player or beyond the touchline now.
-            if *self.mask.at_2d::<u8>(q.y as i32, q.x as i32)? == 0 {
-                continue;
-            }
-            self.dx.push(q.x - p.x);
-            self.dy.push(q.y - p.y);
-            self.kept.push(q);
-        }
-        std::mem::swap(&mut self.points, &mut self.kept);
-        if let Some((dx, dy, n)) = robust_mean(&self.dx, &self.dy, &mut self.scratch) {
-            analysis.flow_dx_px = dx * scale;
-            analysis.flow_dy_px = dy * scale;
-            analysis.flow_points = n;
-            analysis.flow_valid = n >= self.config.min_flow_points;
-        }
-        Ok(())
-    }
+        out.pitch_colour_fraction = core::count_non_zero(&self.pitch_mask)? as f32 / pixels;
+        self.find_pitch_region(work)?;
+        out.pitch_fraction = core::count_non_zero(&self.region)? as f32 / pixels;
 
-    /// Adds new corners on the pitch, away from the points already tracked.
-    fn reseed(&mut self) -> opencv::Result<()> {
-        self.frames_since_seed = 0;
-        let wanted = self.config.max_points as i32 - self.points.len() as i32;
-        if wanted <= 0 {
-            return Ok(());
-        }
-        // Eroding keeps seeds off the edges of players and of the pitch.
-        imgproc::erode(
-            &self.mask,
-            &mut self.seed_mask,
-            &self.erode_kernel,
-            Point::new(-1, -1),
-            1,
-            BORDER_CONSTANT,
-            imgproc::morphology_default_border_value()?,
-        )?;
-        for p in &self.points {
-            imgproc::circle(
-                &mut self.seed_mask,
-                Point::new(p.x as i32, p.y as i32),
-                8,
+        // Players, and the track mask: the pitch region without them.
+        let mut blobs = std::mem::take(&mut self.blobs);
+        self.players
+            .find(&self.region, &self.pitch_mask, &mut blobs)?;
+        self.region.copy_to(&mut self.track_mask)?;
+        for b in &blobs {
+            imgproc::rectangle(
+                &mut self.track_mask,
+                Rect::new(
+                    b.x0 as i32 - 2,
+                    b.y0 as i32 - 2,
+                    b.width() as i32 + 4,
+                    b.height() as i32 + 4,
+                ),
                 Scalar::all(0.0),
                 -1,
                 imgproc::LINE_8,
                 0,
             )?;
         }
-        imgproc::good_features_to_track(
-            &self.gray,
-            &mut self.new_points,
-            wanted,
-            0.01,
-            8.0,
-            &self.seed_mask,
-            3,
-            false,
-            0.04,
+
+        // Skin, off the pitch colour.
+        self.skin.back_project(&self.hsv, &mut self.likelihood)?;
+        imgproc::threshold(
+            &self.likelihood,
+            &mut self.skin_mask,
+            SKIN_THRESHOLD,
+            255.0,
+            imgproc::THRESH_BINARY,
         )?;
-        for p in &self.new_points {
-            self.points.push(p);
+        core::bitwise_not(&self.pitch_mask, &mut self.learn_mask, &core::no_array())?;
+        core::bitwise_and(
+            &self.skin_mask,
+            &self.learn_mask,
+            &mut self.likelihood,
+            &core::no_array(),
+        )?;
+        out.skin_fraction = core::count_non_zero(&self.likelihood)? as f32 / pixels;
+
+        // Motion.
+        let motion = self.motion.step(&self.gray, &self.track_mask)?;
+
+        // Cuts: the colour histogram and the visible pitch change at once, and the tracked
+        // points stop agreeing on a motion.
+        let hist_distance = self.frame_histogram_distance()?;
+        let pitch_jump = self
+            .prev_pitch_fraction
+            .map_or(0.0, |p| (out.pitch_fraction - p).abs());
+        let inliers_lost = motion.is_some_and(|m| m.points < 8 || m.inlier_ratio < 0.5);
+        out.cut = self.prev_pitch_fraction.is_some()
+            && (hist_distance > self.config.cut_histogram_distance
+                || (pitch_jump as f64 > self.config.cut_pitch_jump && hist_distance > 0.1)
+                || (inliers_lost && hist_distance > 0.5 * self.config.cut_histogram_distance));
+        self.prev_pitch_fraction = Some(out.pitch_fraction);
+        if out.cut {
+            self.motion.reset();
+            self.players.reset();
+            self.shot_frames = 0;
+        } else {
+            self.shot_frames = self.shot_frames.saturating_add(1);
+            if let Some(m) = motion {
+                out.flow_dx_px = m.mean_dx * scale;
+                out.flow_dy_px = m.mean_dy * scale;
+                out.flow_points = m.points;
+                out.flow_valid = m.points >= self.config.min_flow_points;
+                out.motion = m.similarity.map(|s| CameraMotion {
+                    scale: s.scale,
+                    rotation_rad: s.rotation_rad,
+                    centre_dx_px: s.centre_dx * scale,
+                    centre_dy_px: s.centre_dy * scale,
+                    inliers: s.inliers,
+                });
+            }
+            // The pitch model follows the light: the pitch region without the players.
+            if out.pitch_fraction > 0.15 {
+                self.pitch
+                    .update(&self.hsv, &self.track_mask, self.config.pitch_update_rate)?;
+            }
+        }
+
+        // Shot type.
+        out.framed_width_m = self.framed_width_m(&blobs, work);
+        out.shot = self.classify(&out, work)?;
+
+        out.players_found = blobs.len() as u32;
+        // Nearest first (lowest feet) when there are more than the message holds.
+        blobs.sort_by(|a, b| b.y1.total_cmp(&a.y1));
+        out.players = blobs
+            .iter()
+            .take(MAX_PLAYERS)
+            .map(|b| [b.x0 * scale, b.y0 * scale, b.x1 * scale, b.y1 * scale])
+            .collect();
+        self.blobs = blobs;
+        out.hull = self
+            .hull_poly
+            .iter()
+            .take(MAX_HULL_POINTS)
+            .map(|p| [p.x as f32 * scale, p.y as f32 * scale])
+            .collect();
+        Ok(out)
+    }
+
+    /// Learns the pitch colour from the lower half of the image: its dominant hue and
+    /// saturation.
+    fn learn_pitch(&mut self, work: Size) -> opencv::Result<()> {
+        self.learn_mask = Mat::new_rows_cols_with_default(
+            work.height,
+            work.width,
+            core::CV_8UC1,
+            Scalar::all(0.0),
+        )?;
+        let lower = Rect::new(
+            0,
+            work.height / 2,
+            work.width,
+            work.height - work.height / 2,
+        );
+        Mat::roi_mut(&mut self.learn_mask, lower)?.set_to_def(&Scalar::all(255.0))?;
+        self.pitch.learn(&self.hsv, &self.learn_mask)?;
+        Ok(())
+    }
+
+    /// The convex hull of the large pitch-colour regions, filled into `self.region`.
+    fn find_pitch_region(&mut self, work: Size) -> opencv::Result<()> {
+        if self.region.size()? != work {
+            self.region = Mat::new_rows_cols_with_default(
+                work.height,
+                work.width,
+                core::CV_8UC1,
+                Scalar::all(0.0),
+            )?;
+        } else {
+            self.region.set_to_def(&Scalar::all(0.0))?;
+        }
+        self.hull_poly.clear();
+        let n = imgproc::connected_components_with_stats(
+            &self.pitch_mask,
+            &mut self.labels,
+            &mut self.stats,
+            &mut self.centroids,
+            8,
+            core::CV_32S,
+        )?;
+        let min_area = (PITCH_REGION_MIN * (work.width * work.height) as f64) as i32;
+        self.large.clear();
+        self.large.push(false);
+        let mut any = false;
+        for label in 1..n {
+            let big = *self.stats.at_2d::<i32>(label, imgproc::CC_STAT_AREA)? >= min_area;
+            any |= big;
+            self.large.push(big);
+        }
+        if !any {
+            return Ok(());
+        }
+        // Each row's outermost pixels of large regions are enough for the hull.
+        self.edge_points.clear();
+        for row in 0..work.height {
+            let labels = self.labels.at_row::<i32>(row)?;
+            let first = labels.iter().position(|&l| self.large[l as usize]);
+            let last = labels.iter().rposition(|&l| self.large[l as usize]);
+            if let (Some(a), Some(b)) = (first, last) {
+                self.edge_points.push(Point::new(a as i32, row));
+                self.edge_points.push(Point::new(b as i32, row));
+            }
+        }
+        imgproc::convex_hull(&self.edge_points, &mut self.hull_points, true, true)?;
+        imgproc::fill_convex_poly(
+            &mut self.region,
+            &self.hull_points,
+            Scalar::all(255.0),
+            imgproc::LINE_8,
+            0,
+        )?;
+        // A simpler outline for the message: within a pixel of the hull.
+        imgproc::approx_poly_dp(&self.hull_points, &mut self.hull_poly, 1.5, true)?;
+        if self.hull_poly.len() > MAX_HULL_POINTS {
+            let eps = 1.5 * (self.hull_poly.len() as f64 / MAX_HULL_POINTS as f64).powi(2);
+            let points = self.hull_points.clone();
+            imgproc::approx_poly_dp(&points, &mut self.hull_poly, eps, true)?;
         }
         Ok(())
     }
-}
 
-/// Mean of the displacements within three median absolute deviations of the median (at least
-/// half a pixel): the camera's motion, without points that slid along a line or onto a player.
-/// `scratch` is reused between frames, so that this allocates nothing once it has grown.
-fn robust_mean(dx: &[f32], dy: &[f32], scratch: &mut Vec<f32>) -> Option<(f32, f32, u32)> {
-    if dx.is_empty() {
-        return None;
-    }
-    let mut median_of = |values: &mut dyn Iterator<Item = f32>| {
-        scratch.clear();
-        scratch.extend(values);
-        let mid = scratch.len() / 2;
-        *scratch.select_nth_unstable_by(mid, f32::total_cmp).1
-    };
-    let mx = median_of(&mut dx.iter().copied());
-    let my = median_of(&mut dy.iter().copied());
-    let deviation = |x: f32, y: f32| ((x - mx).powi(2) + (y - my).powi(2)).sqrt();
-    let limit = (3.0 * median_of(&mut dx.iter().zip(dy).map(|(&x, &y)| deviation(x, y)))).max(0.5);
-    let (mut sx, mut sy, mut n) = (0.0f64, 0.0f64, 0u32);
-    for (&x, &y) in dx.iter().zip(dy) {
-        if deviation(x, y) <= limit {
-            sx += x as f64;
-            sy += y as f64;
-            n += 1;
-        }
-    }
-    (n > 0).then(|| ((sx / n as f64) as f32, (sy / n as f64) as f32, n))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use opencv::core::CV_8UC3;
-    use pitchcam_sim::{PtzCamera, PtzState, Renderer};
-
-    fn render(camera: &PtzCamera, renderer: &mut Renderer) -> Mat {
-        let mut img = Mat::new_rows_cols_with_default(
-            camera.height as i32,
-            camera.width as i32,
-            CV_8UC3,
-            Scalar::all(0.0),
-        )
-        .unwrap();
-        renderer.render(camera, None, &mut img).unwrap();
-        img
-    }
-
-    #[test]
-    fn robust_mean_ignores_outliers() {
-        let dx = [1.0, 1.1, 0.9, 1.0, 25.0];
-        let dy = [0.0, 0.1, -0.1, 0.0, -30.0];
-        let (x, y, n) = robust_mean(&dx, &dy, &mut Vec::new()).unwrap();
-        assert_eq!(n, 4);
-        assert!((x - 1.0).abs() < 0.01 && y.abs() < 0.01);
-    }
-
-    /// Against the simulator's ground truth: a known pan step moves the image centre by a known
-    /// number of pixels, and the flow estimate must find it.
-    #[test]
-    fn flow_of_a_known_pan_matches_the_camera_model() {
-        let mut renderer = Renderer::new(&pitchcam_sim::SceneLook::default(), 3).unwrap();
-        let mut camera = PtzCamera::main_broadcast(1280, 720);
-        camera.ptz = PtzState {
-            pan_deg: -10.0,
-            tilt_deg: -12.0,
-            fov_deg: 30.0,
+    /// Bhattacharyya distance between this frame's and the previous frame's coarse
+    /// hue-saturation histograms (0 the same, 1 disjoint).
+    fn frame_histogram_distance(&mut self) -> opencv::Result<f64> {
+        imgproc::calc_hist(
+            &self.hsv,
+            &Vector::from_slice(&[0, 1]),
+            &core::no_array(),
+            &mut self.frame_hist,
+            &Vector::from_slice(&[16, 8]),
+            &Vector::from_slice(&[0.0f32, 180.0, 0.0, 256.0]),
+            false,
+        )?;
+        let distance = if self.prev_hist.empty() {
+            0.0
+        } else {
+            imgproc::compare_hist(
+                &self.frame_hist,
+                &self.prev_hist,
+                imgproc::HISTCMP_BHATTACHARYYA,
+            )?
         };
-        let mut vision = Vision::new(&VisionConfig::default());
-        let step_deg = 0.3;
-        let mut measured = Vec::new();
-        for _ in 0..12 {
-            let img = render(&camera, &mut renderer);
-            let a = vision.process(&img).unwrap();
-            if a.flow_valid {
-                measured.push(a);
-            }
-            camera.ptz.pan_deg += step_deg;
-        }
-        assert!(
-            measured.len() >= 10,
-            "flow valid on {} frames",
-            measured.len()
-        );
-        let expected_dx = -(camera.focal_px() * step_deg.to_radians().tan()) as f32;
-        for a in &measured {
-            assert!(a.pitch_fraction > 0.6, "{a:?}");
-            assert!(
-                (a.flow_dx_px - expected_dx).abs() < 0.15 * expected_dx.abs(),
-                "expected {expected_dx}, got {a:?}"
-            );
-            assert!(a.flow_dy_px.abs() < 2.0, "{a:?}");
-        }
+        core::swap(&mut self.frame_hist, &mut self.prev_hist)?;
+        Ok(distance)
     }
 
-    #[test]
-    fn a_still_camera_has_no_flow_and_a_grey_frame_has_no_pitch() {
-        let mut renderer = Renderer::new(&pitchcam_sim::SceneLook::default(), 3).unwrap();
-        let camera = PtzCamera::main_broadcast(640, 360);
-        let img = render(&camera, &mut renderer);
-        let mut vision = Vision::new(&VisionConfig::default());
-        vision.process(&img).unwrap();
-        let a = vision.process(&img).unwrap();
-        assert!(
-            a.flow_valid && a.flow_dx_px.abs() < 0.05 && a.flow_dy_px.abs() < 0.05,
-            "{a:?}"
-        );
-        let grey = Mat::new_rows_cols_with_default(360, 640, CV_8UC3, Scalar::all(128.0)).unwrap();
-        let g = vision.process(&grey).unwrap();
-        assert!(g.pitch_fraction < 0.01 && !g.flow_valid, "{g:?}");
+    /// Ground width across the image centre from the players' size: a player is 1.8 m tall.
+    fn framed_width_m(&self, blobs: &[Blob], work: Size) -> Option<f32> {
+        let height_px = match self.players.scale {
+            Some(s) if blobs.len() >= 3 => s.height_at(work.height as f32 / 2.0),
+            _ => {
+                // Few players (a close-up): the tallest one.
+                blobs
+                    .iter()
+                    .map(|b| b.height())
+                    .fold(None, |m: Option<f32>, h| Some(m.map_or(h, |m| m.max(h))))?
+            }
+        };
+        (height_px > 1.0).then(|| 1.8 * work.width as f32 / height_px)
+    }
+
+    fn classify(&self, out: &FrameAnalysis, work: Size) -> opencv::Result<Shot> {
+        let centre = core::Point2f::new(work.width as f32 / 2.0, work.height as f32 / 2.0);
+        let centre_on_pitch = !self.hull_poly.is_empty()
+            && imgproc::point_polygon_test(&self.hull_poly, centre, false)? >= 0.0;
+        Ok(if out.pitch_fraction < 0.2 || !centre_on_pitch {
+            Shot::OutOfField
+        } else if out.skin_fraction as f64 > self.config.close_up_skin_fraction {
+            Shot::CloseUp
+        } else {
+            match out.framed_width_m {
+                Some(w) if w < 12.0 => Shot::CloseUp,
+                Some(w) if w < 25.0 => Shot::Medium,
+                _ => Shot::Wide,
+            }
+        })
     }
 }

@@ -3,17 +3,26 @@
 //! there is counted.
 
 mod analysis;
+mod colour;
+pub mod eval;
+mod motion;
+mod players;
 
 use std::ffi::c_void;
 
 use opencv::core::{CV_8UC3, Mat};
-use pitchcam_messages::{Features, FrameHeader, TopicError, features_topic, flags, frames_topic};
+use pitchcam_messages::{
+    Features, FrameHeader, PlayerBox, TopicError, features_topic, flags, frames_topic,
+};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
 use pitchcam_runtime::worker::{Flow, WaitError, on_wakeups};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
-pub use analysis::{FrameAnalysis, Vision};
+pub use analysis::{CameraMotion, FrameAnalysis, MAX_HULL_POINTS, MAX_PLAYERS, Shot, Vision};
+
+/// Frames smaller than this in either direction cannot be analysed (refused and counted).
+pub const MIN_FRAME_SIDE_PX: u32 = 32;
 
 /// What can stop vision.
 #[derive(Debug, thiserror::Error)]
@@ -34,7 +43,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, VisionError> {
     let node = pitchcam_runtime::ipc::node(ctx.name)?;
     let frames = frames_topic(&node, &ctx.camera)?.subscriber()?;
     let features = features_topic(&node, &ctx.camera)?.publisher()?;
-    let mut vision = Vision::new(&ctx.config.vision);
+    let mut vision = Vision::new(&ctx.config.vision)?;
     let mut stats = ServiceStats::new(ctx.name);
     ctx.announce_ready();
     tracing::info!(frames = frames.name(), "waiting for frames");
@@ -65,11 +74,23 @@ fn step(
         })?;
         return Ok(Flow::Stop);
     }
+    let received_ns = monotonic_ns();
     let payload = sample.payload();
     if let Err(e) = header.validate(payload.len()) {
         // A malformed frame is refused and counted; the stream goes on.
         stats.rejected += 1;
         tracing::warn!(error = %e, "frame refused");
+        return Ok(Flow::Continue);
+    }
+    if header.width < MIN_FRAME_SIDE_PX || header.height < MIN_FRAME_SIDE_PX {
+        stats.rejected += 1;
+        tracing::warn!(
+            sequence = header.stamp.sequence,
+            width = header.width,
+            height = header.height,
+            min = MIN_FRAME_SIDE_PX,
+            "frame refused: too small to analyse"
+        );
         return Ok(Flow::Continue);
     }
     stats.received += 1;
@@ -88,31 +109,89 @@ fn step(
     }?;
     let analysis = vision.process(&image)?;
     drop(image);
+    drop(sample);
     let span = previous.map_or(1, |p| header.stamp.sequence.saturating_sub(p).max(1));
-    features.send_value(Features {
-        stamp: header.stamp,
-        features_ns: monotonic_ns(),
-        skipped_total: stats.skipped,
-        pitch_fraction: analysis.pitch_fraction,
-        flow_dx_px: analysis.flow_dx_px,
-        flow_dy_px: analysis.flow_dy_px,
-        flow_points: analysis.flow_points,
-        flow_span_frames: span as u32,
-        image_width: header.width,
-        image_height: header.height,
-        fps_millihertz: header.fps_millihertz,
-        flags: if analysis.flow_valid {
-            flags::FLOW_VALID
-        } else {
-            0
+    features.send_value(features_message(
+        &header,
+        &analysis,
+        FeaturesTiming {
+            received_ns,
+            skipped_total: stats.skipped,
+            span_frames: span as u32,
         },
-    })?;
+    ))?;
     stats.published += 1;
     tracing::trace!(
         sequence = header.stamp.sequence,
         pitch = analysis.pitch_fraction,
         dx = analysis.flow_dx_px,
+        players = analysis.players.len(),
+        cut = analysis.cut,
         "features"
     );
     Ok(Flow::Continue)
+}
+
+/// What the worker adds to an analysis besides the frame itself.
+#[derive(Debug, Clone, Copy)]
+pub struct FeaturesTiming {
+    pub received_ns: u64,
+    pub skipped_total: u64,
+    pub span_frames: u32,
+}
+
+/// The features message of one analysed frame.
+pub fn features_message(
+    header: &FrameHeader,
+    analysis: &FrameAnalysis,
+    timing: FeaturesTiming,
+) -> Features {
+    let mut message = Features {
+        stamp: header.stamp,
+        received_ns: timing.received_ns,
+        frame_published_ns: header.published_ns,
+        skipped_total: timing.skipped_total,
+        pitch_fraction: analysis.pitch_fraction,
+        flow_dx_px: analysis.flow_dx_px,
+        flow_dy_px: analysis.flow_dy_px,
+        flow_points: analysis.flow_points,
+        flow_span_frames: timing.span_frames,
+        skin_fraction: analysis.skin_fraction,
+        shot: analysis.shot.code(),
+        framed_width_m: analysis.framed_width_m.unwrap_or(0.0),
+        image_width: header.width,
+        image_height: header.height,
+        fps_millihertz: header.fps_millihertz,
+        players_found: analysis.players_found,
+        ..Features::default()
+    };
+    if analysis.flow_valid {
+        message.flags |= flags::FLOW_VALID;
+    }
+    if analysis.cut {
+        message.flags |= flags::CUT;
+    }
+    if let Some(m) = analysis.motion {
+        message.flags |= flags::MOTION_VALID;
+        message.motion_scale = m.scale;
+        message.motion_rotation_rad = m.rotation_rad;
+        message.motion_centre_dx_px = m.centre_dx_px;
+        message.motion_centre_dy_px = m.centre_dy_px;
+        message.motion_inliers = m.inliers;
+    }
+    for (slot, b) in message.players.iter_mut().zip(&analysis.players) {
+        *slot = PlayerBox {
+            x0: b[0],
+            y0: b[1],
+            x1: b[2],
+            y1: b[3],
+        };
+    }
+    message.player_count = analysis.players.len().min(MAX_PLAYERS) as u32;
+    for (slot, p) in message.hull.iter_mut().zip(&analysis.hull) {
+        *slot = *p;
+    }
+    message.hull_count = analysis.hull.len().min(MAX_HULL_POINTS) as u32;
+    message.features_ns = monotonic_ns();
+    message
 }

@@ -5,6 +5,7 @@
 //! opens the service. Every service name and every service's settings are defined here once.
 
 mod camera_id;
+pub mod clock;
 mod topic;
 
 pub use camera_id::{CameraId, CameraIdError};
@@ -34,6 +35,10 @@ pub mod flags {
     pub const END_OF_STREAM: u32 = 1 << 0;
     /// Features: the optical-flow estimate is valid (enough points were tracked).
     pub const FLOW_VALID: u32 = 1 << 1;
+    /// Features: the similarity transform (`motion_*`) is valid.
+    pub const MOTION_VALID: u32 = 1 << 2;
+    /// Features: a cut to another camera happened at this frame (no flow crosses it).
+    pub const CUT: u32 = 1 << 3;
 }
 
 /// Pixel layouts a frame may have.
@@ -64,7 +69,7 @@ impl PixelFormat {
 /// The user header of a frame sample; the payload is the pixel bytes.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("pitchcam::FrameHeader/v1")]
+#[type_name("pitchcam::FrameHeader/v2")]
 pub struct FrameHeader {
     pub stamp: FrameStamp,
     pub width: u32,
@@ -78,6 +83,11 @@ pub struct FrameHeader {
     /// [`flags`] bits.
     pub flags: u32,
     pub camera: CameraId,
+    /// When the frame was sent (CLOCK_MONOTONIC ns): capture to here is the grabber's work.
+    pub published_ns: u64,
+    /// How long the source took to make the frame (decode, or the simulator's render), us.
+    pub produce_us: u32,
+    pub reserved: u32,
 }
 
 /// Why a received frame cannot be used as the image its header describes.
@@ -159,20 +169,54 @@ impl FrameHeader {
     }
 }
 
-/// What vision extracted from one frame.
+/// Most player boxes a [`Features`] message carries.
+pub const MAX_PLAYERS: usize = 32;
+/// Most corners of the pitch region's outline a [`Features`] message carries.
+pub const MAX_HULL_POINTS: usize = 16;
+
+/// Shot types, the wire values of [`Features::shot`].
+pub mod shot {
+    /// Play from afar: 25 m of ground and more across the image centre.
+    pub const WIDE: u32 = 0;
+    /// A group of players: 12 to 25 m.
+    pub const MEDIUM: u32 = 1;
+    /// One or two players: under 12 m.
+    pub const CLOSE_UP: u32 = 2;
+    /// The crowd, the bench, the sky: the image centre is not on the pitch.
+    pub const OUT_OF_FIELD: u32 = 3;
+}
+
+/// A player region in full-resolution pixels; the feet are at the bottom centre.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::Features/v1")]
+#[type_name("pitchcam::PlayerBox/v1")]
+pub struct PlayerBox {
+    pub x0: f32,
+    pub y0: f32,
+    pub x1: f32,
+    pub y1: f32,
+}
+
+/// What vision extracted from one frame: the pitch, the camera's motion, skin, the shot, and
+/// the players. Version 2 adds the similarity transform (zoom), skin, cuts, shot types,
+/// player boxes, the pitch outline, and vision's own timing.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("pitchcam::Features/v2")]
 pub struct Features {
     pub stamp: FrameStamp,
+    /// When vision received the frame (CLOCK_MONOTONIC ns).
+    pub received_ns: u64,
     /// When vision published this message (CLOCK_MONOTONIC ns).
     pub features_ns: u64,
+    /// When the grabber published the frame (CLOCK_MONOTONIC ns), from the frame header.
+    pub frame_published_ns: u64,
     /// Frames vision never processed because a newer one had arrived, since it started.
     pub skipped_total: u64,
-    /// Fraction of the image that is pitch, 0..1.
+    /// Fraction of the image inside the pitch region (the convex hull), 0..1.
     pub pitch_fraction: f32,
     /// Mean image motion of tracked pitch points since the previous processed frame, in
-    /// full-resolution pixels per frame (x right, y down).
+    /// full-resolution pixels per frame (x right, y down): the paper's flow vector.
     pub flow_dx_px: f32,
     pub flow_dy_px: f32,
     /// Pitch points that contributed to the flow estimate.
@@ -180,12 +224,75 @@ pub struct Features {
     /// Frames between the previous processed frame and this one (1 when none was skipped):
     /// the flow spans this many frame intervals.
     pub flow_span_frames: u32,
+    /// The camera's motion as a similarity about the image centre:
+    /// `x' = scale R(rotation) (x - c) + c + (centre_dx, centre_dy)`, full-resolution pixels.
+    /// Valid with [`flags::MOTION_VALID`]. A scale above 1 is a zoom in.
+    pub motion_scale: f32,
+    pub motion_rotation_rad: f32,
+    pub motion_centre_dx_px: f32,
+    pub motion_centre_dy_px: f32,
+    pub motion_inliers: u32,
+    /// Fraction of the image of skin colour, 0..1 (close-ups).
+    pub skin_fraction: f32,
+    /// A [`shot`] value.
+    pub shot: u32,
+    /// Ground width across the image centre estimated from the players' size, metres
+    /// (0: unknown).
+    pub framed_width_m: f32,
     pub image_width: u32,
     pub image_height: u32,
     /// Frame rate the source is paced at, in millihertz (0: not paced), from the frame header.
     pub fps_millihertz: u32,
     /// [`flags`] bits.
     pub flags: u32,
+    /// Player regions found, which may exceed the `MAX_PLAYERS` carried in `players`.
+    pub players_found: u32,
+    pub player_count: u32,
+    pub players: [PlayerBox; MAX_PLAYERS],
+    pub hull_count: u32,
+    /// The pitch region's outline, `[x, y]` full-resolution pixels, `hull_count` of them.
+    pub hull: [[f32; 2]; MAX_HULL_POINTS],
+}
+
+impl Default for Features {
+    fn default() -> Self {
+        Self {
+            stamp: FrameStamp::default(),
+            received_ns: 0,
+            features_ns: 0,
+            frame_published_ns: 0,
+            skipped_total: 0,
+            pitch_fraction: 0.0,
+            flow_dx_px: 0.0,
+            flow_dy_px: 0.0,
+            flow_points: 0,
+            flow_span_frames: 0,
+            motion_scale: 1.0,
+            motion_rotation_rad: 0.0,
+            motion_centre_dx_px: 0.0,
+            motion_centre_dy_px: 0.0,
+            motion_inliers: 0,
+            skin_fraction: 0.0,
+            shot: shot::WIDE,
+            framed_width_m: 0.0,
+            image_width: 0,
+            image_height: 0,
+            fps_millihertz: 0,
+            flags: 0,
+            players_found: 0,
+            player_count: 0,
+            players: [PlayerBox::default(); MAX_PLAYERS],
+            hull_count: 0,
+            hull: [[0.0; 2]; MAX_HULL_POINTS],
+        }
+    }
+}
+
+impl Features {
+    /// The players carried, `player_count` of them.
+    pub fn players(&self) -> &[PlayerBox] {
+        &self.players[..(self.player_count as usize).min(MAX_PLAYERS)]
+    }
 }
 
 /// A velocity command for a PTZ head.
@@ -230,12 +337,18 @@ mod tests {
     fn message_layouts_are_pinned() {
         assert_eq!(size_of::<FrameStamp>(), 16);
         assert_eq!(size_of::<CameraId>(), 16);
-        assert_eq!(size_of::<FrameHeader>(), 16 + 6 * 4 + 16);
+        assert_eq!(size_of::<FrameHeader>(), 16 + 6 * 4 + 16 + 8 + 4 + 4);
+        assert_eq!(offset_of!(FrameHeader, published_ns), 56);
         assert_eq!(offset_of!(FrameHeader, width), 16);
         assert_eq!(offset_of!(FrameHeader, camera), 40);
         assert_eq!(align_of::<FrameHeader>(), 8);
-        assert_eq!(size_of::<Features>(), 16 + 8 + 8 + 4 * 9 + 4);
-        assert_eq!(offset_of!(Features, pitch_fraction), 32);
+        assert_eq!(size_of::<PlayerBox>(), 16);
+        assert_eq!(
+            size_of::<Features>(),
+            16 + 4 * 8 + 4 * 19 + 4 + MAX_PLAYERS * 16 + 4 + MAX_HULL_POINTS * 8
+        );
+        assert_eq!(offset_of!(Features, pitch_fraction), 48);
+        assert_eq!(offset_of!(Features, players), 48 + 4 * 19);
         assert_eq!(size_of::<PtzCommand>(), 16 + 8 + 8 + 4 * 4);
         assert_eq!(offset_of!(PtzCommand, pan_dps), 32);
     }
@@ -247,6 +360,7 @@ mod tests {
             [
                 FrameHeader::type_name(),
                 Features::type_name(),
+                PlayerBox::type_name(),
                 PtzCommand::type_name(),
                 FrameStamp::type_name(),
             ]

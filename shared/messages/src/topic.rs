@@ -499,6 +499,7 @@ mod bgr {
                 height,
                 stride_bytes: width * 3,
                 pixel_format: PixelFormat::Bgr8 as u32,
+                published_ns: crate::clock::monotonic_ns(),
                 ..header()
             };
             self.send(sample)?;

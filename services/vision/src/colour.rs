@@ -1,0 +1,228 @@
+//! Colour models as hue-saturation histograms, back-projected onto the frame: the pitch
+//! model, learnt from the lower image at start and recursively updated from the pitch region
+//! without players (so it follows lighting drift and a cut to another camera), and a fixed
+//! skin-colour prior.
+
+use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Scalar, Size, Vector};
+use opencv::imgproc;
+
+/// Histogram bins: hue (OpenCV's 0..180) and saturation (0..256).
+pub const HUE_BINS: i32 = 30;
+pub const SAT_BINS: i32 = 32;
+
+/// A hue-saturation histogram, kept normalised to a peak of 255 so that back-projection
+/// gives a likelihood in grey levels.
+#[derive(Debug)]
+pub struct ColourModel {
+    hist: Mat,
+    fresh: Mat,
+    scratch: Mat,
+    learnt: bool,
+    /// The mode's bins and the flood fill's stack, reused.
+    keep: Vec<bool>,
+    stack: Vec<(usize, usize)>,
+}
+
+fn channels() -> Vector<i32> {
+    Vector::from_slice(&[0, 1])
+}
+fn hist_size() -> Vector<i32> {
+    Vector::from_slice(&[HUE_BINS, SAT_BINS])
+}
+fn ranges() -> Vector<f32> {
+    Vector::from_slice(&[0.0, 180.0, 0.0, 256.0])
+}
+
+impl ColourModel {
+    pub fn new() -> Self {
+        Self {
+            hist: Mat::default(),
+            fresh: Mat::default(),
+            scratch: Mat::default(),
+            learnt: false,
+            keep: Vec::with_capacity((HUE_BINS * SAT_BINS) as usize),
+            stack: Vec::with_capacity(8 * (HUE_BINS * SAT_BINS) as usize),
+        }
+    }
+
+    /// A skin-colour prior: hue 0-25 degrees, saturation 0.2-0.68, a Gaussian bump (typical
+    /// skin tones under daylight), independent of the clip.
+    pub fn skin_prior() -> opencv::Result<Self> {
+        let mut model = Self::new();
+        let mut hist =
+            Mat::new_rows_cols_with_default(HUE_BINS, SAT_BINS, core::CV_32FC1, Scalar::all(0.0))?;
+        for h in 0..HUE_BINS {
+            // Bin centre in degrees (OpenCV hue is degrees / 2).
+            let hue_deg = (h as f32 + 0.5) * 360.0 / HUE_BINS as f32;
+            for s in 0..SAT_BINS {
+                let sat = (s as f32 + 0.5) / SAT_BINS as f32;
+                let dh = (hue_deg - 14.0) / 9.0;
+                let ds = (sat - 0.42) / 0.13;
+                *hist.at_2d_mut::<f32>(h, s)? = 255.0 * (-(dh * dh + ds * ds) / 2.0).exp();
+            }
+        }
+        model.hist = hist;
+        model.learnt = true;
+        Ok(model)
+    }
+
+    pub fn is_learnt(&self) -> bool {
+        self.learnt
+    }
+
+    /// Forgets the model: the next `learn` starts from scratch.
+    pub fn reset(&mut self) {
+        self.learnt = false;
+    }
+
+    /// Histogram of `hsv` where `mask` is set, reduced to its dominant mode: the bins connected
+    /// to the peak that hold at least `floor` of it. What is not connected to the peak (line
+    /// markings, players, boards) is dropped. Leaves the result in `self.fresh`, peak 1.
+    fn dominant_mode(&mut self, hsv: &Mat, mask: &Mat, floor: f32) -> opencv::Result<bool> {
+        // A single Mat is an array of one image to OpenCV: no copy.
+        imgproc::calc_hist(
+            hsv,
+            &channels(),
+            mask,
+            &mut self.scratch,
+            &hist_size(),
+            &ranges(),
+            false,
+        )?;
+        let mut peak = 0.0;
+        let mut at = Point::default();
+        core::min_max_loc(
+            &self.scratch,
+            None,
+            Some(&mut peak),
+            None,
+            Some(&mut at),
+            &core::no_array(),
+        )?;
+        if peak <= 0.0 {
+            return Ok(false);
+        }
+        // Flood fill from the peak over bins above the floor.
+        let (rows, cols) = (HUE_BINS as usize, SAT_BINS as usize);
+        let keep = &mut self.keep;
+        keep.clear();
+        keep.resize(rows * cols, false);
+        let stack = &mut self.stack;
+        stack.clear();
+        stack.push((at.y as usize, at.x as usize));
+        let limit = peak as f32 * floor;
+        while let Some((r, c)) = stack.pop() {
+            if keep[r * cols + c] || *self.scratch.at_2d::<f32>(r as i32, c as i32)? < limit {
+                continue;
+            }
+            keep[r * cols + c] = true;
+            for (dr, dc) in [
+                (-1i32, 0i32),
+                (1, 0),
+                (0, -1),
+                (0, 1),
+                (-1, -1),
+                (1, 1),
+                (-1, 1),
+                (1, -1),
+            ] {
+                // Hue wraps around; saturation does not.
+                let rr = (r as i32 + dr).rem_euclid(rows as i32) as usize;
+                let cc = c as i32 + dc;
+                if (0..cols as i32).contains(&cc) {
+                    stack.push((rr, cc as usize));
+                }
+            }
+        }
+        if self.fresh.size()? != self.scratch.size()? {
+            self.fresh = Mat::new_rows_cols_with_default(
+                HUE_BINS,
+                SAT_BINS,
+                core::CV_32FC1,
+                Scalar::all(0.0),
+            )?;
+        }
+        let inv = 1.0 / peak as f32;
+        for r in 0..rows {
+            for c in 0..cols {
+                let v = if keep[r * cols + c] {
+                    *self.scratch.at_2d::<f32>(r as i32, c as i32)? * inv
+                } else {
+                    0.0
+                };
+                *self.fresh.at_2d_mut::<f32>(r as i32, c as i32)? = v;
+            }
+        }
+        // A little blur lets the model accept neighbouring shades the sample did not show.
+        imgproc::gaussian_blur(
+            &self.fresh,
+            &mut self.scratch,
+            Size::new(3, 3),
+            0.6,
+            0.0,
+            core::BORDER_CONSTANT,
+        )?;
+        core::normalize(
+            &self.scratch,
+            &mut self.fresh,
+            0.0,
+            1.0,
+            core::NORM_INF,
+            -1,
+            &core::no_array(),
+        )?;
+        Ok(true)
+    }
+
+    /// Learns the model from scratch from the masked pixels.
+    pub fn learn(&mut self, hsv: &Mat, mask: &Mat) -> opencv::Result<bool> {
+        if !self.dominant_mode(hsv, mask, 0.03)? {
+            return Ok(false);
+        }
+        self.fresh
+            .convert_to(&mut self.hist, core::CV_32FC1, 255.0, 0.0)?;
+        self.learnt = true;
+        Ok(true)
+    }
+
+    /// Blends in the masked pixels' histogram with weight `rate` (0..1).
+    pub fn update(&mut self, hsv: &Mat, mask: &Mat, rate: f64) -> opencv::Result<()> {
+        if !self.learnt {
+            self.learn(hsv, mask)?;
+            return Ok(());
+        }
+        if !self.dominant_mode(hsv, mask, 0.03)? {
+            return Ok(());
+        }
+        core::add_weighted(
+            &self.hist,
+            1.0 - rate,
+            &self.fresh,
+            255.0 * rate,
+            0.0,
+            &mut self.scratch,
+            core::CV_32F,
+        )?;
+        core::normalize(
+            &self.scratch,
+            &mut self.hist,
+            0.0,
+            255.0,
+            core::NORM_INF,
+            -1,
+            &core::no_array(),
+        )?;
+        Ok(())
+    }
+
+    /// Back-projects the model: each pixel's likelihood, 0..255.
+    pub fn back_project(&self, hsv: &Mat, out: &mut Mat) -> opencv::Result<()> {
+        imgproc::calc_back_project(hsv, &channels(), &self.hist, out, &ranges(), 1.0)
+    }
+}
+
+impl Default for ColourModel {
+    fn default() -> Self {
+        Self::new()
+    }
+}

@@ -1,0 +1,342 @@
+//! Scoring vision against the simulator's ground truth (a `.truth.jsonl` line per frame):
+//! pitch IoU, player precision and recall on wide shots, camera-motion error, cuts and shot
+//! types. `pitchcam vision eval` feeds it a video and its truth; tests feed it rendered frames.
+
+use nalgebra::{Matrix3, Vector3};
+use opencv::core::{Mat, MatTraitConst, MatTraitConstManual};
+use serde::{Deserialize, Serialize};
+
+use crate::FrameAnalysis;
+
+/// What the scorer reads of a truth line (the simulator writes more).
+#[derive(Debug, Clone, Deserialize)]
+pub struct TruthFrame {
+    pub frame: u64,
+    pub camera: String,
+    pub fov_deg: f64,
+    pub cut: bool,
+    pub shot: String,
+    pub image_from_pitch: [[f64; 3]; 3],
+    pub players: Vec<TruthPerson>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+pub struct TruthPerson {
+    pub bbox: Option<[f64; 4]>,
+    pub visible: bool,
+    #[serde(default)]
+    pub occluded: f64,
+}
+
+/// The grass that counts as pitch: inside the advertising boards (4 m beyond the lines) on
+/// the far side and the ends, and to the edge of the mown grass (6 m) on the near side, where
+/// there are no boards.
+pub const GRASS_X_M: f64 = 52.5 + 4.0;
+pub const GRASS_Y_MIN_M: f64 = -34.0 - 6.0;
+pub const GRASS_Y_MAX_M: f64 = 34.0 + 4.0;
+
+/// A person hidden more than this behind nearer people is not expected to be found.
+pub const MAX_OCCLUSION: f64 = 0.5;
+
+/// Precision and recall, and what they were counted from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Detection {
+    pub precision: f64,
+    pub recall: f64,
+    pub f1: f64,
+    pub true_positives: u64,
+    pub false_positives: u64,
+    pub false_negatives: u64,
+}
+
+impl Detection {
+    fn from_counts(tp: u64, fp: u64, fn_: u64) -> Self {
+        let ratio = |a: u64, b: u64| if b == 0 { 1.0 } else { a as f64 / b as f64 };
+        let precision = ratio(tp, tp + fp);
+        let recall = ratio(tp, tp + fn_);
+        let f1 = if precision + recall > 0.0 {
+            2.0 * precision * recall / (precision + recall)
+        } else {
+            0.0
+        };
+        Self {
+            precision,
+            recall,
+            f1,
+            true_positives: tp,
+            false_positives: fp,
+            false_negatives: fn_,
+        }
+    }
+}
+
+/// Median and 90th percentile.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Spread {
+    pub median: f64,
+    pub p90: f64,
+    pub count: usize,
+}
+
+fn spread(values: &mut [f64]) -> Spread {
+    if values.is_empty() {
+        return Spread::default();
+    }
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    Spread {
+        median: at(0.5),
+        p90: at(0.9),
+        count: values.len(),
+    }
+}
+
+/// Accumulates scores frame by frame.
+#[derive(Debug, Default)]
+pub struct Scorer {
+    ious: Vec<f64>,
+    players: [u64; 3],
+    motion_errors: Vec<f64>,
+    scale_errors: Vec<f64>,
+    cuts_true: Vec<u64>,
+    cuts_found: Vec<u64>,
+    shots_right: u64,
+    shots: u64,
+    confusion: std::collections::BTreeMap<(String, String), u64>,
+    previous: Option<TruthFrame>,
+    truth_mask: Vec<u8>,
+}
+
+/// The scores of a clip.
+#[derive(Debug, Clone, Serialize)]
+pub struct Scores {
+    pub pitch_iou: f64,
+    pub players: Detection,
+    pub motion_error_px: Spread,
+    /// Error of the zoom (the similarity's scale) against the truth's field of view, relative.
+    pub zoom_scale_error: Spread,
+    pub cuts: Detection,
+    pub shot_type_accuracy: f64,
+    /// `[truth, found, frames]`.
+    pub shot_confusion: Vec<(String, String, u64)>,
+    pub frames: u64,
+}
+
+impl Scorer {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Scores one frame. `region` is vision's pitch region at the working size, `width` and
+    /// `height` the full frame size.
+    pub fn add(
+        &mut self,
+        truth: &TruthFrame,
+        analysis: &FrameAnalysis,
+        region: &Mat,
+        width: u32,
+        height: u32,
+    ) -> opencv::Result<()> {
+        let h = Matrix3::from_fn(|r, c| truth.image_from_pitch[r][c]);
+        self.score_pitch(&h, region, width)?;
+        if truth.shot == "wide" {
+            self.score_players(truth, analysis, width, height);
+        }
+        if truth.cut {
+            self.cuts_true.push(truth.frame);
+        }
+        if analysis.cut {
+            self.cuts_found.push(truth.frame);
+        }
+        self.shots += 1;
+        let found = analysis.shot.name().to_owned();
+        if found == truth.shot {
+            self.shots_right += 1;
+        }
+        *self
+            .confusion
+            .entry((truth.shot.clone(), found))
+            .or_default() += 1;
+        if let Some(prev) = &self.previous
+            && !truth.cut
+            && prev.camera == truth.camera
+            && prev.frame + 1 == truth.frame
+            && let Some(m) = analysis.motion
+        {
+            let h_prev = Matrix3::from_fn(|r, c| prev.image_from_pitch[r][c]);
+            let centre = Vector3::new(width as f64 / 2.0, height as f64 / 2.0, 1.0);
+            if let Some(inv) = h_prev.try_inverse() {
+                let ground = inv * centre;
+                // In front of the camera: the ground point has a positive depth.
+                if ground.z > 0.0 {
+                    let moved = h * (ground / ground.z);
+                    if moved.z > 0.0 {
+                        let dx = moved.x / moved.z - centre.x;
+                        let dy = moved.y / moved.z - centre.y;
+                        let e = ((m.centre_dx_px as f64 - dx).powi(2)
+                            + (m.centre_dy_px as f64 - dy).powi(2))
+                        .sqrt();
+                        self.motion_errors.push(e);
+                    }
+                }
+            }
+            let true_scale =
+                (prev.fov_deg.to_radians() / 2.0).tan() / (truth.fov_deg.to_radians() / 2.0).tan();
+            self.scale_errors
+                .push(((m.scale as f64 - true_scale) / true_scale).abs());
+        }
+        self.previous = Some(truth.clone());
+        Ok(())
+    }
+
+    fn score_pitch(&mut self, h: &Matrix3<f64>, region: &Mat, width: u32) -> opencv::Result<()> {
+        let (cols, rows) = (region.cols(), region.rows());
+        let scale = width as f64 / cols as f64;
+        let Some(inv) = h.try_inverse() else {
+            return Ok(());
+        };
+        self.truth_mask.clear();
+        let (mut inter, mut union) = (0u64, 0u64);
+        for r in 0..rows {
+            let found = region.at_row::<u8>(r)?;
+            for (c, &f) in found.iter().enumerate() {
+                let p = inv * Vector3::new((c as f64 + 0.5) * scale, (r as f64 + 0.5) * scale, 1.0);
+                let grass = p.z > 0.0 && {
+                    let (x, y) = (p.x / p.z, p.y / p.z);
+                    x.abs() <= GRASS_X_M && (GRASS_Y_MIN_M..=GRASS_Y_MAX_M).contains(&y)
+                };
+                let found = f != 0;
+                inter += (grass && found) as u64;
+                union += (grass || found) as u64;
+            }
+        }
+        if union > 0 {
+            self.ious.push(inter as f64 / union as f64);
+        }
+        Ok(())
+    }
+
+    fn score_players(
+        &mut self,
+        truth: &TruthFrame,
+        analysis: &FrameAnalysis,
+        width: u32,
+        height: u32,
+    ) {
+        // Truth players: foot point and half height; `expected` when fully in the image and
+        // not hidden behind others.
+        let mut people: Vec<([f64; 2], f64, bool)> = Vec::new();
+        for p in truth.players.iter().filter(|p| p.visible) {
+            let Some(b) = p.bbox else { continue };
+            let inside =
+                b[0] > 0.5 && b[1] > 0.5 && b[2] < width as f64 - 0.5 && b[3] < height as f64 - 0.5;
+            people.push((
+                [(b[0] + b[2]) / 2.0, b[3]],
+                (b[3] - b[1]) / 2.0,
+                inside && p.occluded < MAX_OCCLUSION,
+            ));
+        }
+        let found: Vec<[f64; 2]> = analysis
+            .players
+            .iter()
+            .map(|b| [(b[0] + b[2]) as f64 / 2.0, b[3] as f64])
+            .collect();
+        // Greedy one-to-one matching, nearest pairs first.
+        let mut pairs = Vec::new();
+        for (i, (foot, half, _)) in people.iter().enumerate() {
+            for (j, f) in found.iter().enumerate() {
+                let d = ((foot[0] - f[0]).powi(2) + (foot[1] - f[1]).powi(2)).sqrt();
+                if d <= *half {
+                    pairs.push((d, i, j));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut person_taken = vec![false; people.len()];
+        let mut found_taken = vec![false; found.len()];
+        let (mut tp, mut ignored) = (0u64, 0u64);
+        for (_, i, j) in pairs {
+            if person_taken[i] || found_taken[j] {
+                continue;
+            }
+            person_taken[i] = true;
+            found_taken[j] = true;
+            if people[i].2 {
+                tp += 1;
+            } else {
+                // Found a player we did not require (hidden or cut by the frame): neither a
+                // hit nor a false alarm.
+                ignored += 1;
+            }
+        }
+        let expected = people.iter().filter(|p| p.2).count() as u64;
+        let fp = found.len() as u64 - tp - ignored;
+        self.players[0] += tp;
+        self.players[1] += fp;
+        self.players[2] += expected - tp;
+    }
+
+    pub fn finish(&self) -> Scores {
+        let pitch_iou = if self.ious.is_empty() {
+            0.0
+        } else {
+            self.ious.iter().sum::<f64>() / self.ious.len() as f64
+        };
+        // A found cut within one frame of a true one is a hit (each true cut once).
+        let mut taken = vec![false; self.cuts_found.len()];
+        let mut hits = 0;
+        for &t in &self.cuts_true {
+            if let Some(j) = self
+                .cuts_found
+                .iter()
+                .enumerate()
+                .position(|(j, &f)| !taken[j] && f.abs_diff(t) <= 1)
+            {
+                taken[j] = true;
+                hits += 1;
+            }
+        }
+        let cuts = Detection::from_counts(
+            hits,
+            self.cuts_found.len() as u64 - hits,
+            self.cuts_true.len() as u64 - hits,
+        );
+        Scores {
+            pitch_iou,
+            players: Detection::from_counts(self.players[0], self.players[1], self.players[2]),
+            motion_error_px: spread(&mut self.motion_errors.clone()),
+            zoom_scale_error: spread(&mut self.scale_errors.clone()),
+            cuts,
+            shot_type_accuracy: if self.shots == 0 {
+                0.0
+            } else {
+                self.shots_right as f64 / self.shots as f64
+            },
+            shot_confusion: self
+                .confusion
+                .iter()
+                .map(|((t, f), n)| (t.clone(), f.clone(), *n))
+                .collect(),
+            frames: self.shots,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn detection_counts_give_precision_recall_and_f1() {
+        let d = Detection::from_counts(8, 2, 0);
+        assert!((d.precision - 0.8).abs() < 1e-12 && d.recall == 1.0);
+        assert!((d.f1 - 2.0 * 0.8 / 1.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn spread_takes_the_median_and_p90() {
+        let mut v: Vec<f64> = (1..=11).map(f64::from).collect();
+        let s = spread(&mut v);
+        assert_eq!((s.median, s.p90, s.count), (6.0, 10.0, 11));
+    }
+}

@@ -1,0 +1,415 @@
+//! Camera motion from KLT optical flow on corners of the pitch (never on players, which move
+//! on their own), re-seeded continuously as points leave: the paper's mean flow vector, and a
+//! similarity transform (translation, rotation, and scale for zoom) fitted with RANSAC.
+//!
+//! Seeding runs on one horizontal band of the image per frame, in turn, so that corner
+//! detection (the costliest step at full size) is spread over frames. The previous frame's
+//! pyramid is kept, so each frame's pyramid is built once.
+
+use opencv::core::{
+    self, Mat, MatTraitConst, Point, Point2f, Rect, Scalar, Size, TermCriteria, Vector,
+};
+use opencv::{imgproc, video};
+
+/// Similarity `x' = s R(theta) (x - c) + c + t` about the image centre `c`, in the pixels it
+/// was fitted in.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Similarity {
+    pub scale: f32,
+    pub rotation_rad: f32,
+    /// Where the image centre moved: the camera's pan and tilt seen in the image.
+    pub centre_dx: f32,
+    pub centre_dy: f32,
+    pub inliers: u32,
+}
+
+/// One frame's motion estimate, in the working resolution's pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Motion {
+    pub mean_dx: f32,
+    pub mean_dy: f32,
+    pub points: u32,
+    pub similarity: Option<Similarity>,
+    /// Fraction of the tracked points that fit the similarity: low across a cut.
+    pub inlier_ratio: f32,
+}
+
+/// Settings of the tracker.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionSettings {
+    pub max_points: u32,
+    pub min_points: u32,
+    /// Horizontal bands the image is split into for seeding (one band per frame).
+    pub seed_bands: u32,
+    /// RANSAC inlier distance, working pixels.
+    pub inlier_px: f32,
+}
+
+#[derive(Debug)]
+pub struct MotionTracker {
+    settings: MotionSettings,
+    prev_pyramid: Vector<Mat>,
+    pyramid: Vector<Mat>,
+    points: Vector<Point2f>,
+    next_points: Vector<Point2f>,
+    kept: Vector<Point2f>,
+    new_points: Vector<Point2f>,
+    status: Vector<u8>,
+    errors: Vector<f32>,
+    seed_mask: Mat,
+    band: u32,
+    /// Matched pairs of this frame (previous, next), working pixels.
+    pairs: Vec<([f32; 2], [f32; 2])>,
+    inlier_flags: Vec<bool>,
+    best_flags: Vec<bool>,
+    scratch: Vec<f32>,
+    rng: u64,
+}
+
+const WINDOW: i32 = 15;
+const LEVELS: i32 = 3;
+
+impl MotionTracker {
+    pub fn new(settings: MotionSettings) -> Self {
+        Self {
+            settings,
+            prev_pyramid: Vector::new(),
+            pyramid: Vector::new(),
+            points: Vector::new(),
+            next_points: Vector::new(),
+            kept: Vector::new(),
+            new_points: Vector::new(),
+            status: Vector::new(),
+            errors: Vector::new(),
+            seed_mask: Mat::default(),
+            band: 0,
+            pairs: Vec::new(),
+            inlier_flags: Vec::new(),
+            best_flags: Vec::new(),
+            scratch: Vec::new(),
+            rng: 0x9e37_79b9_7f4a_7c15,
+        }
+    }
+
+    /// Forgets every point and the previous frame: no motion is measured across a cut.
+    pub fn reset(&mut self) {
+        self.points.clear();
+        self.prev_pyramid.clear();
+    }
+
+    pub fn tracked_points(&self) -> &Vector<Point2f> {
+        &self.points
+    }
+
+    /// Tracks the points from the previous frame into `gray`, keeps those still on the pitch
+    /// and off the players (`track_mask` nonzero), estimates the motion, and seeds new points
+    /// where `track_mask` allows. `None` when there was no previous frame to compare with.
+    pub fn step(&mut self, gray: &Mat, track_mask: &Mat) -> opencv::Result<Option<Motion>> {
+        video::build_optical_flow_pyramid(
+            gray,
+            &mut self.pyramid,
+            Size::new(WINDOW, WINDOW),
+            LEVELS,
+            true,
+            core::BORDER_REFLECT_101,
+            core::BORDER_CONSTANT,
+            true,
+        )?;
+        let comparable =
+            !self.prev_pyramid.is_empty() && self.prev_pyramid.get(0)?.size()? == gray.size()?;
+        let mut motion = None;
+        if comparable && !self.points.is_empty() {
+            motion = Some(self.track(gray, track_mask)?);
+        } else {
+            self.points.clear();
+        }
+        self.seed(gray, track_mask)?;
+        std::mem::swap(&mut self.prev_pyramid, &mut self.pyramid);
+        Ok(motion)
+    }
+
+    fn track(&mut self, gray: &Mat, track_mask: &Mat) -> opencv::Result<Motion> {
+        video::calc_optical_flow_pyr_lk(
+            &self.prev_pyramid,
+            &self.pyramid,
+            &self.points,
+            &mut self.next_points,
+            &mut self.status,
+            &mut self.errors,
+            Size::new(WINDOW, WINDOW),
+            LEVELS,
+            TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 20, 0.01)?,
+            0,
+            1e-4,
+        )?;
+        let (cols, rows) = (gray.cols() as f32, gray.rows() as f32);
+        self.pairs.clear();
+        self.kept.clear();
+        for i in 0..self.points.len() {
+            if self.status.get(i)? == 0 {
+                continue;
+            }
+            let (p, q) = (self.points.get(i)?, self.next_points.get(i)?);
+            if !(q.x >= 0.0 && q.y >= 0.0 && q.x < cols - 1.0 && q.y < rows - 1.0) {
+                continue;
+            }
+            self.pairs.push(([p.x, p.y], [q.x, q.y]));
+            // A point that moved onto a player or off the pitch is not tracked further (it
+            // still counts this once: it was on the pitch in the previous frame).
+            if *track_mask.at_2d::<u8>(q.y as i32, q.x as i32)? != 0 {
+                self.kept.push(q);
+            }
+        }
+        std::mem::swap(&mut self.points, &mut self.kept);
+        let centre = [cols / 2.0, rows / 2.0];
+        let similarity = self.fit_similarity(centre);
+        // The mean flow of the points that agree with the camera's motion (all points when no
+        // similarity could be fitted), the paper's overall metric of the camera's movement.
+        let (mut sx, mut sy, mut n) = (0.0f64, 0.0f64, 0u32);
+        for (i, (p, q)) in self.pairs.iter().enumerate() {
+            if similarity.is_none() || self.best_flags.get(i).copied().unwrap_or(false) {
+                sx += (q[0] - p[0]) as f64;
+                sy += (q[1] - p[1]) as f64;
+                n += 1;
+            }
+        }
+        let inlier_ratio = match similarity {
+            Some(s) if !self.pairs.is_empty() => s.inliers as f32 / self.pairs.len() as f32,
+            _ => 0.0,
+        };
+        Ok(Motion {
+            mean_dx: if n > 0 { (sx / n as f64) as f32 } else { 0.0 },
+            mean_dy: if n > 0 { (sy / n as f64) as f32 } else { 0.0 },
+            points: n,
+            similarity,
+            inlier_ratio,
+        })
+    }
+
+    fn next_random(&mut self, below: usize) -> usize {
+        // xorshift64*: a fixed seed, so the same frames give the same estimate.
+        self.rng ^= self.rng >> 12;
+        self.rng ^= self.rng << 25;
+        self.rng ^= self.rng >> 27;
+        (self.rng.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 33) as usize % below.max(1)
+    }
+
+    /// RANSAC over pairs of matches, then a least-squares refit on the inliers.
+    fn fit_similarity(&mut self, c: [f32; 2]) -> Option<Similarity> {
+        let n = self.pairs.len();
+        if n < 4 {
+            return None;
+        }
+        let threshold2 = self.settings.inlier_px * self.settings.inlier_px;
+        let mut best = 0usize;
+        self.best_flags.clear();
+        self.best_flags.resize(n, false);
+        for _ in 0..64 {
+            let i = self.next_random(n);
+            let j = self.next_random(n);
+            if i == j {
+                continue;
+            }
+            let Some(model) = solve_similarity(&[self.pairs[i], self.pairs[j]], c) else {
+                continue;
+            };
+            self.inlier_flags.clear();
+            let mut count = 0;
+            for (p, q) in &self.pairs {
+                let r = model.apply(*p, c);
+                let inlier = (r[0] - q[0]).powi(2) + (r[1] - q[1]).powi(2) <= threshold2;
+                count += inlier as usize;
+                self.inlier_flags.push(inlier);
+            }
+            if count > best {
+                best = count;
+                std::mem::swap(&mut self.best_flags, &mut self.inlier_flags);
+                if count == n {
+                    break;
+                }
+            }
+        }
+        if best < 4 {
+            return None;
+        }
+        // Refit on the inliers, twice: the second pass re-selects inliers under the refit.
+        let mut model = None;
+        for _ in 0..2 {
+            let inliers = self
+                .pairs
+                .iter()
+                .zip(&self.best_flags)
+                .filter_map(|(pair, &ok)| ok.then_some(*pair));
+            model = solve_similarity_iter(inliers, c);
+            let m = model?;
+            for (flag, (p, q)) in self.best_flags.iter_mut().zip(&self.pairs) {
+                let r = m.apply(*p, c);
+                *flag = (r[0] - q[0]).powi(2) + (r[1] - q[1]).powi(2) <= threshold2;
+            }
+        }
+        let m = model?;
+        let inliers = self.best_flags.iter().filter(|&&f| f).count() as u32;
+        let _ = &self.scratch;
+        Some(Similarity {
+            scale: (m.a * m.a + m.b * m.b).sqrt(),
+            rotation_rad: m.b.atan2(m.a),
+            centre_dx: m.tx,
+            centre_dy: m.ty,
+            inliers,
+        })
+    }
+
+    /// Adds corners in this frame's seeding band, away from the points already tracked.
+    fn seed(&mut self, gray: &Mat, track_mask: &Mat) -> opencv::Result<()> {
+        let s = self.settings;
+        let wanted = s.max_points as i32 - self.points.len() as i32;
+        let bands = s.seed_bands.max(1) as i32;
+        // With few points left (a start, a cut), seed the whole image at once.
+        let whole = (self.points.len() as u32) < s.min_points / 2;
+        if wanted <= 0 {
+            return Ok(());
+        }
+        let (w, h) = (gray.cols(), gray.rows());
+        let band_h = (h + bands - 1) / bands;
+        let roi = if whole {
+            Rect::new(0, 0, w, h)
+        } else {
+            let y0 = (self.band as i32 % bands) * band_h;
+            Rect::new(0, y0, w, band_h.min(h - y0))
+        };
+        self.band = self.band.wrapping_add(1);
+        if roi.height <= 0 {
+            return Ok(());
+        }
+        track_mask.copy_to(&mut self.seed_mask)?;
+        for p in &self.points {
+            imgproc::circle(
+                &mut self.seed_mask,
+                Point::new(p.x as i32, p.y as i32),
+                6,
+                Scalar::all(0.0),
+                -1,
+                imgproc::LINE_8,
+                0,
+            )?;
+        }
+        let gray_roi = Mat::roi(gray, roi)?;
+        let mask_roi = Mat::roi(&self.seed_mask, roi)?;
+        let per_band = if whole {
+            wanted
+        } else {
+            (wanted / 2).max(8).min(wanted)
+        };
+        imgproc::good_features_to_track(
+            &gray_roi,
+            &mut self.new_points,
+            per_band,
+            0.01,
+            6.0,
+            &mask_roi,
+            3,
+            false,
+            0.04,
+        )?;
+        for p in &self.new_points {
+            self.points
+                .push(Point2f::new(p.x + roi.x as f32, p.y + roi.y as f32));
+        }
+        Ok(())
+    }
+}
+
+/// `x' = [a -b; b a](x - c) + c + t`.
+#[derive(Debug, Clone, Copy)]
+struct SimilarityModel {
+    a: f32,
+    b: f32,
+    tx: f32,
+    ty: f32,
+}
+
+impl SimilarityModel {
+    fn apply(&self, p: [f32; 2], c: [f32; 2]) -> [f32; 2] {
+        let (x, y) = (p[0] - c[0], p[1] - c[1]);
+        [
+            self.a * x - self.b * y + c[0] + self.tx,
+            self.b * x + self.a * y + c[1] + self.ty,
+        ]
+    }
+}
+
+fn solve_similarity(pairs: &[([f32; 2], [f32; 2])], c: [f32; 2]) -> Option<SimilarityModel> {
+    solve_similarity_iter(pairs.iter().copied(), c)
+}
+
+/// Least-squares similarity (Umeyama without reflection) in coordinates about `c`.
+fn solve_similarity_iter(
+    pairs: impl Iterator<Item = ([f32; 2], [f32; 2])> + Clone,
+    c: [f32; 2],
+) -> Option<SimilarityModel> {
+    let (mut n, mut mp, mut mq) = (0.0f64, [0.0f64; 2], [0.0f64; 2]);
+    for (p, q) in pairs.clone() {
+        n += 1.0;
+        for k in 0..2 {
+            mp[k] += (p[k] - c[k]) as f64;
+            mq[k] += (q[k] - c[k]) as f64;
+        }
+    }
+    if n < 2.0 {
+        return None;
+    }
+    mp = mp.map(|v| v / n);
+    mq = mq.map(|v| v / n);
+    let (mut sxx, mut sab, mut sba) = (0.0f64, 0.0f64, 0.0f64);
+    for (p, q) in pairs {
+        let (px, py) = ((p[0] - c[0]) as f64 - mp[0], (p[1] - c[1]) as f64 - mp[1]);
+        let (qx, qy) = ((q[0] - c[0]) as f64 - mq[0], (q[1] - c[1]) as f64 - mq[1]);
+        sxx += px * px + py * py;
+        sab += px * qx + py * qy;
+        sba += px * qy - py * qx;
+    }
+    if sxx <= 1e-9 {
+        return None;
+    }
+    let (a, b) = (sab / sxx, sba / sxx);
+    // t = mean(q) - [a -b; b a] mean(p)
+    let tx = mq[0] - (a * mp[0] - b * mp[1]);
+    let ty = mq[1] - (b * mp[0] + a * mp[1]);
+    Some(SimilarityModel {
+        a: a as f32,
+        b: b as f32,
+        tx: tx as f32,
+        ty: ty as f32,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn similarity_is_recovered_exactly_from_clean_pairs() {
+        let c = [320.0, 180.0];
+        let truth = SimilarityModel {
+            a: 1.02 * 0.01f32.cos(),
+            b: 1.02 * 0.01f32.sin(),
+            tx: 3.5,
+            ty: -1.25,
+        };
+        let pairs: Vec<_> = (0..20)
+            .map(|i| {
+                let p = [50.0 + 27.0 * i as f32, 40.0 + 13.0 * (i % 7) as f32];
+                (p, truth.apply(p, c))
+            })
+            .collect();
+        let m = solve_similarity(&pairs, c).unwrap();
+        for (got, want) in [
+            (m.a, truth.a),
+            (m.b, truth.b),
+            (m.tx, truth.tx),
+            (m.ty, truth.ty),
+        ] {
+            assert!((got - want).abs() < 1e-4, "{m:?} vs {truth:?}");
+        }
+    }
+}

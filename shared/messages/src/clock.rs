@@ -1,0 +1,26 @@
+//! The one clock every pitchcam timestamp is taken from: CLOCK_MONOTONIC, which all processes
+//! on a machine share, so a latency is one subtraction between two processes' readings.
+
+use nix::time::{ClockId, clock_gettime};
+
+/// Now, in CLOCK_MONOTONIC nanoseconds.
+pub fn monotonic_ns() -> u64 {
+    // CLOCK_MONOTONIC cannot fail on Linux for a valid clock id; 0 would only make a latency
+    // look huge, never hide one.
+    clock_gettime(ClockId::CLOCK_MONOTONIC)
+        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_clock_never_goes_back() {
+        let a = monotonic_ns();
+        let b = monotonic_ns();
+        assert!(a > 0);
+        assert!(b >= a);
+    }
+}
