@@ -100,7 +100,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             use std::io::Write;
             writeln!(
                 w,
-                "frame,pitch_fraction,skin_fraction,cut,shot,players,flow_dx_px,flow_dy_px,zoom_scale"
+                "frame,pitch_fraction,skin_fraction,cut,shot,players,flow_dx_px,flow_dy_px,zoom_scale,truth_shot,pitch_iou,tp,fp,fn,motion_error_px"
             )?;
             Some(w)
         }
@@ -132,12 +132,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         let start = Instant::now();
         let analysis = vision.process(&frame)?;
         timing.record_ns(start.elapsed().as_nanos() as u64);
-        scorer.add(&truth, &analysis, vision.pitch_region(), width, height)?;
+        let score = scorer.add(&truth, &analysis, vision.pitch_region(), width, height)?;
         if let Some(w) = &mut series {
             use std::io::Write;
             writeln!(
                 w,
-                "{},{:.4},{:.5},{},{},{},{:.3},{:.3},{:.5}",
+                "{},{:.4},{:.5},{},{},{},{:.3},{:.3},{:.5},{},{},{},{}",
                 truth.frame,
                 analysis.pitch_fraction,
                 analysis.skin_fraction,
@@ -146,7 +146,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 analysis.players.len(),
                 analysis.flow_dx_px,
                 analysis.flow_dy_px,
-                analysis.motion.map_or(1.0, |m| m.scale)
+                analysis.motion.map_or(1.0, |m| m.scale),
+                truth.shot,
+                score.pitch_iou.map_or(String::new(), |v| format!("{v:.4}")),
+                score.players.map_or(",,".into(), |[tp, fp, fn_]| format!("{tp},{fp},{fn_}")),
+                score.motion_error_px.map_or(String::new(), |v| format!("{v:.3}")),
             )?;
         }
         bar.inc(1);

@@ -14,12 +14,12 @@
 //! allocate inside).
 
 use opencv::core::{
-    self, Mat, MatTrait, MatTraitConst, MatTraitConstManual, Point, Rect, Scalar, Size, Vector,
+    self, Mat, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector,
 };
 use opencv::imgproc;
 use pitchcam_runtime::config::VisionConfig;
 
-use crate::colour::ColourModel;
+use crate::colour::{ColourModel, HsvImage};
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
 
@@ -108,16 +108,15 @@ pub struct FrameAnalysis {
 pub struct Vision {
     config: VisionConfig,
     small: Mat,
-    hsv: Mat,
+    hsv: HsvImage,
     likelihood: Mat,
     pitch_mask: Mat,
     region: Mat,
     track_mask: Mat,
     skin_mask: Mat,
+    white_mask: Mat,
     gray: Mat,
-    labels: Mat,
-    stats: Mat,
-    centroids: Mat,
+    contours: Vector<Vector<Point>>,
     learn_mask: Mat,
     frame_hist: Mat,
     prev_hist: Mat,
@@ -126,18 +125,26 @@ pub struct Vision {
     players: PlayerFinder,
     motion: MotionTracker,
     blobs: Vec<Blob>,
-    large: Vec<bool>,
     edge_points: Vector<Point>,
     hull_points: Vector<Point>,
     hull_poly: Vector<Point>,
     prev_pitch_fraction: Option<f32>,
     /// Frames since the last cut (or the start).
     shot_frames: u32,
+    /// Nanoseconds each step took on the last frame, in [`STEPS`] order.
+    step_ns: [u64; STEPS.len()],
 }
+
+/// The steps of [`Vision::process`], for the timing breakdown.
+pub const STEPS: [&str; 7] = ["decimate+convert", "pitch", "players", "skin", "motion", "shots", "update"];
 
 /// Back-projection likelihood (of 255) above which a pixel is pitch colour.
 const PITCH_THRESHOLD: f64 = 40.0;
 const SKIN_THRESHOLD: f64 = 120.0;
+/// Line markings are white: saturation below this (of 255), or of the grass's hue within
+/// this (OpenCV hue units, degrees / 2) where they blend into it.
+const WHITE_MAX_SATURATION: f64 = 40.0;
+const LINE_HUE_SPREAD: f64 = 10.0;
 /// A region of pitch colour this large (fraction of the image) belongs to the pitch.
 const PITCH_REGION_MIN: f64 = 0.01;
 
@@ -146,16 +153,15 @@ impl Vision {
         Ok(Self {
             config: config.clone(),
             small: Mat::default(),
-            hsv: Mat::default(),
+            hsv: HsvImage::new(),
             likelihood: Mat::default(),
             pitch_mask: Mat::default(),
             region: Mat::default(),
             track_mask: Mat::default(),
             skin_mask: Mat::default(),
+            white_mask: Mat::default(),
             gray: Mat::default(),
-            labels: Mat::default(),
-            stats: Mat::default(),
-            centroids: Mat::default(),
+            contours: Vector::new(),
             learn_mask: Mat::default(),
             frame_hist: Mat::default(),
             prev_hist: Mat::default(),
@@ -169,13 +175,18 @@ impl Vision {
                 inlier_px: 0.75,
             }),
             blobs: Vec::with_capacity(64),
-            large: Vec::with_capacity(256),
             edge_points: Vector::new(),
             hull_points: Vector::new(),
             hull_poly: Vector::new(),
             prev_pitch_fraction: None,
             shot_frames: 0,
+            step_ns: [0; STEPS.len()],
         })
+    }
+
+    /// How long each of [`STEPS`] took on the last frame, nanoseconds.
+    pub fn step_ns(&self) -> &[u64; STEPS.len()] {
+        &self.step_ns
     }
 
     /// The last frame's pitch region (the filled hull) at the working size.
@@ -192,6 +203,8 @@ impl Vision {
 
     /// Analyses one full-resolution BGR frame.
     pub fn process(&mut self, frame: &Mat) -> opencv::Result<FrameAnalysis> {
+        let mut clock = StepClock::start();
+        self.step_ns = [0; STEPS.len()];
         let full = frame.size()?;
         let work = self.work_size(full);
         let scale = full.width as f32 / work.width as f32;
@@ -209,15 +222,16 @@ impl Vision {
             )?;
             &self.small
         };
-        imgproc::cvt_color(small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        self.hsv.convert(small)?;
         imgproc::cvt_color(small, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
         let pixels = (work.width * work.height) as f32;
+        clock.mark(&mut self.step_ns, 0);
 
         if !self.pitch.is_learnt() {
             self.learn_pitch(work)?;
         }
         let mut out = FrameAnalysis::default();
-        self.pitch.back_project(&self.hsv, &mut self.likelihood)?;
+        self.pitch.back_project(&self.hsv.images, &mut self.likelihood)?;
         imgproc::threshold(
             &self.likelihood,
             &mut self.pitch_mask,
@@ -228,11 +242,32 @@ impl Vision {
         out.pitch_colour_fraction = core::count_non_zero(&self.pitch_mask)? as f32 / pixels;
         self.find_pitch_region(work)?;
         out.pitch_fraction = core::count_non_zero(&self.region)? as f32 / pixels;
+        clock.mark(&mut self.step_ns, 1);
 
         // Players, and the track mask: the pitch region without them.
         let mut blobs = std::mem::take(&mut self.blobs);
+        // Line-marking colour, relative to the grass: of the grass's hue (a thin line blends
+        // into the grass around it: not pitch, yet grass-hued), or grey and brighter than the
+        // grass. Players always show colours far from the grass's hue: shirt, skin, kit.
+        let grass = core::mean(&self.hsv.mat, &self.pitch_mask)?;
+        let (hue, value) = (grass[0], grass[2]);
+        let bright = (value + 20.0).min(250.0);
+        core::in_range(
+            &self.hsv.mat,
+            &Scalar::new((hue - LINE_HUE_SPREAD).max(0.0), 0.0, 0.0, 0.0),
+            &Scalar::new((hue + LINE_HUE_SPREAD).min(180.0), 255.0, 255.0, 0.0),
+            &mut self.white_mask,
+        )?;
+        core::in_range(
+            &self.hsv.mat,
+            &Scalar::new(0.0, 0.0, bright, 0.0),
+            &Scalar::new(180.0, WHITE_MAX_SATURATION, 255.0, 0.0),
+            &mut self.likelihood,
+        )?;
+        core::bitwise_or(&self.likelihood, &self.white_mask, &mut self.learn_mask, &core::no_array())?;
+        core::swap(&mut self.learn_mask, &mut self.white_mask)?;
         self.players
-            .find(&self.region, &self.pitch_mask, &mut blobs)?;
+            .find(&self.region, &self.pitch_mask, &self.white_mask, &mut blobs)?;
         self.region.copy_to(&mut self.track_mask)?;
         for b in &blobs {
             imgproc::rectangle(
@@ -250,8 +285,9 @@ impl Vision {
             )?;
         }
 
+        clock.mark(&mut self.step_ns, 2);
         // Skin, off the pitch colour.
-        self.skin.back_project(&self.hsv, &mut self.likelihood)?;
+        self.skin.back_project(&self.hsv.images, &mut self.likelihood)?;
         imgproc::threshold(
             &self.likelihood,
             &mut self.skin_mask,
@@ -259,18 +295,23 @@ impl Vision {
             255.0,
             imgproc::THRESH_BINARY,
         )?;
+        // Inside the pitch region (the crowd's faces are not a close-up), off the grass.
         core::bitwise_not(&self.pitch_mask, &mut self.learn_mask, &core::no_array())?;
+        core::bitwise_and(&self.learn_mask, &self.region, &mut self.likelihood, &core::no_array())?;
         core::bitwise_and(
             &self.skin_mask,
-            &self.learn_mask,
-            &mut self.likelihood,
+            &self.likelihood,
+            &mut self.learn_mask,
             &core::no_array(),
         )?;
+        core::swap(&mut self.learn_mask, &mut self.likelihood)?;
         out.skin_fraction = core::count_non_zero(&self.likelihood)? as f32 / pixels;
 
+        clock.mark(&mut self.step_ns, 3);
         // Motion.
         let motion = self.motion.step(&self.gray, &self.track_mask)?;
 
+        clock.mark(&mut self.step_ns, 4);
         // Cuts: the colour histogram and the visible pitch change at once, and the tracked
         // points stop agreeing on a motion.
         let hist_distance = self.frame_histogram_distance()?;
@@ -302,13 +343,15 @@ impl Vision {
                     inliers: s.inliers,
                 });
             }
+            clock.mark(&mut self.step_ns, 5);
             // The pitch model follows the light: the pitch region without the players.
             if out.pitch_fraction > 0.15 {
                 self.pitch
-                    .update(&self.hsv, &self.track_mask, self.config.pitch_update_rate)?;
+                    .update(&self.hsv.images, &self.track_mask, self.config.pitch_update_rate)?;
             }
         }
 
+        clock.mark(&mut self.step_ns, 6);
         // Shot type.
         out.framed_width_m = self.framed_width_m(&blobs, work);
         out.shot = self.classify(&out, work)?;
@@ -347,53 +390,37 @@ impl Vision {
             work.height - work.height / 2,
         );
         Mat::roi_mut(&mut self.learn_mask, lower)?.set_to_def(&Scalar::all(255.0))?;
-        self.pitch.learn(&self.hsv, &self.learn_mask)?;
+        self.pitch.learn(&self.hsv.images, &self.learn_mask)?;
         Ok(())
     }
 
     /// The convex hull of the large pitch-colour regions, filled into `self.region`.
     fn find_pitch_region(&mut self, work: Size) -> opencv::Result<()> {
         if self.region.size()? != work {
-            self.region = Mat::new_rows_cols_with_default(
-                work.height,
-                work.width,
-                core::CV_8UC1,
-                Scalar::all(0.0),
-            )?;
+            self.region =
+                Mat::new_rows_cols_with_default(work.height, work.width, core::CV_8UC1, Scalar::all(0.0))?;
         } else {
-            self.region.set_to_def(&Scalar::all(0.0))?;
+            self.region.set_to(&Scalar::all(0.0), &core::no_array())?;
         }
         self.hull_poly.clear();
-        let n = imgproc::connected_components_with_stats(
+        imgproc::find_contours(
             &self.pitch_mask,
-            &mut self.labels,
-            &mut self.stats,
-            &mut self.centroids,
-            8,
-            core::CV_32S,
+            &mut self.contours,
+            imgproc::RETR_EXTERNAL,
+            imgproc::CHAIN_APPROX_SIMPLE,
+            Point::new(0, 0),
         )?;
-        let min_area = (PITCH_REGION_MIN * (work.width * work.height) as f64) as i32;
-        self.large.clear();
-        self.large.push(false);
-        let mut any = false;
-        for label in 1..n {
-            let big = *self.stats.at_2d::<i32>(label, imgproc::CC_STAT_AREA)? >= min_area;
-            any |= big;
-            self.large.push(big);
-        }
-        if !any {
-            return Ok(());
-        }
-        // Each row's outermost pixels of large regions are enough for the hull.
+        let min_area = PITCH_REGION_MIN * (work.width * work.height) as f64;
         self.edge_points.clear();
-        for row in 0..work.height {
-            let labels = self.labels.at_row::<i32>(row)?;
-            let first = labels.iter().position(|&l| self.large[l as usize]);
-            let last = labels.iter().rposition(|&l| self.large[l as usize]);
-            if let (Some(a), Some(b)) = (first, last) {
-                self.edge_points.push(Point::new(a as i32, row));
-                self.edge_points.push(Point::new(b as i32, row));
+        for contour in &self.contours {
+            if imgproc::contour_area(&contour, false)? >= min_area {
+                for p in &contour {
+                    self.edge_points.push(p);
+                }
             }
+        }
+        if self.edge_points.len() < 3 {
+            return Ok(());
         }
         imgproc::convex_hull(&self.edge_points, &mut self.hull_points, true, true)?;
         imgproc::fill_convex_poly(
@@ -403,12 +430,12 @@ impl Vision {
             imgproc::LINE_8,
             0,
         )?;
-        // A simpler outline for the message: within a pixel of the hull.
-        imgproc::approx_poly_dp(&self.hull_points, &mut self.hull_poly, 1.5, true)?;
-        if self.hull_poly.len() > MAX_HULL_POINTS {
-            let eps = 1.5 * (self.hull_poly.len() as f64 / MAX_HULL_POINTS as f64).powi(2);
-            let points = self.hull_points.clone();
-            imgproc::approx_poly_dp(&points, &mut self.hull_poly, eps, true)?;
+        // A simpler outline for the message: within a pixel or two of the hull.
+        let mut eps = 1.5;
+        imgproc::approx_poly_dp(&self.hull_points, &mut self.hull_poly, eps, true)?;
+        while self.hull_poly.len() > MAX_HULL_POINTS {
+            eps *= 1.5;
+            imgproc::approx_poly_dp(&self.hull_points, &mut self.hull_poly, eps, true)?;
         }
         Ok(())
     }
@@ -417,7 +444,7 @@ impl Vision {
     /// hue-saturation histograms (0 the same, 1 disjoint).
     fn frame_histogram_distance(&mut self) -> opencv::Result<f64> {
         imgproc::calc_hist(
-            &self.hsv,
+            &self.hsv.images,
             &Vector::from_slice(&[0, 1]),
             &core::no_array(),
             &mut self.frame_hist,
@@ -468,5 +495,20 @@ impl Vision {
                 _ => Shot::Wide,
             }
         })
+    }
+}
+
+/// Times consecutive steps: each mark adds the time since the previous mark to a step.
+struct StepClock(std::time::Instant);
+
+impl StepClock {
+    fn start() -> Self {
+        Self(std::time::Instant::now())
+    }
+
+    fn mark(&mut self, steps: &mut [u64], step: usize) {
+        let now = std::time::Instant::now();
+        steps[step] += (now - self.0).as_nanos() as u64;
+        self.0 = now;
     }
 }

@@ -70,16 +70,10 @@ impl ColourModel {
         self.learnt
     }
 
-    /// Forgets the model: the next `learn` starts from scratch.
-    pub fn reset(&mut self) {
-        self.learnt = false;
-    }
-
     /// Histogram of `hsv` where `mask` is set, reduced to its dominant mode: the bins connected
     /// to the peak that hold at least `floor` of it. What is not connected to the peak (line
     /// markings, players, boards) is dropped. Leaves the result in `self.fresh`, peak 1.
-    fn dominant_mode(&mut self, hsv: &Mat, mask: &Mat, floor: f32) -> opencv::Result<bool> {
-        // A single Mat is an array of one image to OpenCV: no copy.
+    fn dominant_mode(&mut self, hsv: &Vector<Mat>, mask: &Mat, floor: f32) -> opencv::Result<bool> {
         imgproc::calc_hist(
             hsv,
             &channels(),
@@ -165,8 +159,9 @@ impl ColourModel {
         core::normalize(
             &self.scratch,
             &mut self.fresh,
-            0.0,
+            // For NORM_INF, alpha is the norm to scale to (beta is unused).
             1.0,
+            0.0,
             core::NORM_INF,
             -1,
             &core::no_array(),
@@ -175,7 +170,7 @@ impl ColourModel {
     }
 
     /// Learns the model from scratch from the masked pixels.
-    pub fn learn(&mut self, hsv: &Mat, mask: &Mat) -> opencv::Result<bool> {
+    pub fn learn(&mut self, hsv: &Vector<Mat>, mask: &Mat) -> opencv::Result<bool> {
         if !self.dominant_mode(hsv, mask, 0.03)? {
             return Ok(false);
         }
@@ -186,7 +181,7 @@ impl ColourModel {
     }
 
     /// Blends in the masked pixels' histogram with weight `rate` (0..1).
-    pub fn update(&mut self, hsv: &Mat, mask: &Mat, rate: f64) -> opencv::Result<()> {
+    pub fn update(&mut self, hsv: &Vector<Mat>, mask: &Mat, rate: f64) -> opencv::Result<()> {
         if !self.learnt {
             self.learn(hsv, mask)?;
             return Ok(());
@@ -206,8 +201,8 @@ impl ColourModel {
         core::normalize(
             &self.scratch,
             &mut self.hist,
-            0.0,
             255.0,
+            0.0,
             core::NORM_INF,
             -1,
             &core::no_array(),
@@ -216,12 +211,52 @@ impl ColourModel {
     }
 
     /// Back-projects the model: each pixel's likelihood, 0..255.
-    pub fn back_project(&self, hsv: &Mat, out: &mut Mat) -> opencv::Result<()> {
+    pub fn back_project(&self, hsv: &Vector<Mat>, out: &mut Mat) -> opencv::Result<()> {
         imgproc::calc_back_project(hsv, &channels(), &self.hist, out, &ranges(), 1.0)
     }
 }
 
 impl Default for ColourModel {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// An HSV image kept as the one element of a `Vector<Mat>`, the form OpenCV's histogram
+/// functions take (a lone `Mat` would be read as a list of rows). `mat` is a second header
+/// over the same pixels: converting into it writes in place, with no copy.
+#[derive(Debug)]
+pub struct HsvImage {
+    pub images: Vector<Mat>,
+    pub mat: Mat,
+}
+
+impl HsvImage {
+    pub fn new() -> Self {
+        Self {
+            images: Vector::new(),
+            mat: Mat::default(),
+        }
+    }
+
+    /// Converts `bgr` into the HSV image, allocating only when the size changes.
+    pub fn convert(&mut self, bgr: &Mat) -> opencv::Result<()> {
+        if self.mat.size()? != bgr.size()? || self.images.is_empty() {
+            self.images.clear();
+            self.images.push(Mat::new_rows_cols_with_default(
+                bgr.rows(),
+                bgr.cols(),
+                core::CV_8UC3,
+                Scalar::all(0.0),
+            )?);
+            // A header sharing the vector's pixels (Mat's C++ copy is shallow).
+            self.mat = self.images.get(0)?;
+        }
+        imgproc::cvt_color(bgr, &mut self.mat, imgproc::COLOR_BGR2HSV, 0)
+    }
+}
+
+impl Default for HsvImage {
     fn default() -> Self {
         Self::new()
     }

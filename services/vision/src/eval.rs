@@ -104,7 +104,15 @@ pub struct Scorer {
     shots: u64,
     confusion: std::collections::BTreeMap<(String, String), u64>,
     previous: Option<TruthFrame>,
-    truth_mask: Vec<u8>,
+}
+
+/// One frame's scores, where they apply.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FrameScore {
+    pub pitch_iou: Option<f64>,
+    /// True positives, false positives, false negatives (wide shots only).
+    pub players: Option<[u64; 3]>,
+    pub motion_error_px: Option<f64>,
 }
 
 /// The scores of a clip.
@@ -136,11 +144,14 @@ impl Scorer {
         region: &Mat,
         width: u32,
         height: u32,
-    ) -> opencv::Result<()> {
+    ) -> opencv::Result<FrameScore> {
         let h = Matrix3::from_fn(|r, c| truth.image_from_pitch[r][c]);
-        self.score_pitch(&h, region, width)?;
+        let mut score = FrameScore {
+            pitch_iou: self.score_pitch(&h, region, width)?,
+            ..FrameScore::default()
+        };
         if truth.shot == "wide" {
-            self.score_players(truth, analysis, width, height);
+            score.players = Some(self.score_players(truth, analysis, width, height));
         }
         if truth.cut {
             self.cuts_true.push(truth.frame);
@@ -177,6 +188,7 @@ impl Scorer {
                             + (m.centre_dy_px as f64 - dy).powi(2))
                         .sqrt();
                         self.motion_errors.push(e);
+                        score.motion_error_px = Some(e);
                     }
                 }
             }
@@ -186,16 +198,20 @@ impl Scorer {
                 .push(((m.scale as f64 - true_scale) / true_scale).abs());
         }
         self.previous = Some(truth.clone());
-        Ok(())
+        Ok(score)
     }
 
-    fn score_pitch(&mut self, h: &Matrix3<f64>, region: &Mat, width: u32) -> opencv::Result<()> {
+    fn score_pitch(
+        &mut self,
+        h: &Matrix3<f64>,
+        region: &Mat,
+        width: u32,
+    ) -> opencv::Result<Option<f64>> {
         let (cols, rows) = (region.cols(), region.rows());
         let scale = width as f64 / cols as f64;
         let Some(inv) = h.try_inverse() else {
-            return Ok(());
+            return Ok(None);
         };
-        self.truth_mask.clear();
         let (mut inter, mut union) = (0u64, 0u64);
         for r in 0..rows {
             let found = region.at_row::<u8>(r)?;
@@ -210,10 +226,12 @@ impl Scorer {
                 union += (grass || found) as u64;
             }
         }
-        if union > 0 {
-            self.ious.push(inter as f64 / union as f64);
+        if union == 0 {
+            return Ok(None);
         }
-        Ok(())
+        let iou = inter as f64 / union as f64;
+        self.ious.push(iou);
+        Ok(Some(iou))
     }
 
     fn score_players(
@@ -222,7 +240,7 @@ impl Scorer {
         analysis: &FrameAnalysis,
         width: u32,
         height: u32,
-    ) {
+    ) -> [u64; 3] {
         // Truth players: foot point and half height; `expected` when fully in the image and
         // not hidden behind others.
         let mut people: Vec<([f64; 2], f64, bool)> = Vec::new();
@@ -274,6 +292,7 @@ impl Scorer {
         self.players[0] += tp;
         self.players[1] += fp;
         self.players[2] += expected - tp;
+        [tp, fp, expected - tp]
     }
 
     pub fn finish(&self) -> Scores {

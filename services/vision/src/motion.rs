@@ -62,11 +62,14 @@ pub struct MotionTracker {
     pairs: Vec<([f32; 2], [f32; 2])>,
     inlier_flags: Vec<bool>,
     best_flags: Vec<bool>,
-    scratch: Vec<f32>,
+    /// The last frame's motion: where tracked points are first looked for.
+    guess: [f32; 2],
     rng: u64,
 }
 
-const WINDOW: i32 = 15;
+/// An 11 px window over 4 pyramid levels follows some 40 working pixels a frame; the
+/// previous frame's motion is each point's first guess, so a steady pan costs no range.
+const WINDOW: i32 = 11;
 const LEVELS: i32 = 3;
 
 impl MotionTracker {
@@ -86,7 +89,7 @@ impl MotionTracker {
             pairs: Vec::new(),
             inlier_flags: Vec::new(),
             best_flags: Vec::new(),
-            scratch: Vec::new(),
+            guess: [0.0, 0.0],
             rng: 0x9e37_79b9_7f4a_7c15,
         }
     }
@@ -95,10 +98,7 @@ impl MotionTracker {
     pub fn reset(&mut self) {
         self.points.clear();
         self.prev_pyramid.clear();
-    }
-
-    pub fn tracked_points(&self) -> &Vector<Point2f> {
-        &self.points
+        self.guess = [0.0, 0.0];
     }
 
     /// Tracks the points from the previous frame into `gray`, keeps those still on the pitch
@@ -129,6 +129,11 @@ impl MotionTracker {
     }
 
     fn track(&mut self, gray: &Mat, track_mask: &Mat) -> opencv::Result<Motion> {
+        self.next_points.clear();
+        for p in &self.points {
+            self.next_points
+                .push(Point2f::new(p.x + self.guess[0], p.y + self.guess[1]));
+        }
         video::calc_optical_flow_pyr_lk(
             &self.prev_pyramid,
             &self.pyramid,
@@ -139,7 +144,7 @@ impl MotionTracker {
             Size::new(WINDOW, WINDOW),
             LEVELS,
             TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 20, 0.01)?,
-            0,
+            video::OPTFLOW_USE_INITIAL_FLOW,
             1e-4,
         )?;
         let (cols, rows) = (gray.cols() as f32, gray.rows() as f32);
@@ -176,6 +181,10 @@ impl MotionTracker {
         let inlier_ratio = match similarity {
             Some(s) if !self.pairs.is_empty() => s.inliers as f32 / self.pairs.len() as f32,
             _ => 0.0,
+        };
+        self.guess = match similarity {
+            Some(s) => [s.centre_dx, s.centre_dy],
+            None => [0.0, 0.0],
         };
         Ok(Motion {
             mean_dx: if n > 0 { (sx / n as f64) as f32 } else { 0.0 },
@@ -249,7 +258,6 @@ impl MotionTracker {
         }
         let m = model?;
         let inliers = self.best_flags.iter().filter(|&&f| f).count() as u32;
-        let _ = &self.scratch;
         Some(Similarity {
             scale: (m.a * m.a + m.b * m.b).sqrt(),
             rotation_rad: m.b.atan2(m.a),

@@ -7,7 +7,7 @@
 //! (foot row, height) of the confident blobs, smoothed over frames, says how tall a player at
 //! any row should be.
 
-use opencv::core::{self, Mat, MatTraitConst, Point, Rect, Scalar, Size};
+use opencv::core::{self, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector};
 use opencv::imgproc;
 
 /// A player region, in working pixels: `[x0, y0, x1, y1]`, feet at the bottom centre.
@@ -26,9 +26,6 @@ impl Blob {
     pub fn width(&self) -> f32 {
         self.x1 - self.x0
     }
-    pub fn foot(&self) -> [f32; 2] {
-        [(self.x0 + self.x1) / 2.0, self.y1]
-    }
 }
 
 /// Expected player height at a foot row: `height = slope * row + offset`.
@@ -46,19 +43,18 @@ impl Scale {
 
 #[derive(Debug)]
 pub struct PlayerFinder {
+    inverse: Mat,
     candidates: Mat,
     opened: Mat,
-    labels: Mat,
-    stats: Mat,
-    centroids: Mat,
-    part: Mat,
     eroded: Mat,
-    part_labels: Mat,
-    part_stats: Mat,
-    part_centroids: Mat,
+    contours: Vector<Vector<Point>>,
+    parts: Vector<Vector<Point>>,
+    part: Mat,
+    own: Mat,
+    blob: Mat,
+    pieces: Vec<Blob>,
+    accepted: Vec<Blob>,
     kernel: Mat,
-    /// Blobs that passed the shape test, before the scale test.
-    shaped: Vec<Blob>,
     pub scale: Option<Scale>,
     /// Minimum player height in working pixels, whatever the scale.
     min_height_px: f32,
@@ -70,22 +66,22 @@ const SINGLE_MAX_ASPECT: f32 = 0.75;
 impl PlayerFinder {
     pub fn new(min_height_px: f32) -> opencv::Result<Self> {
         Ok(Self {
+            inverse: Mat::default(),
             candidates: Mat::default(),
             opened: Mat::default(),
-            labels: Mat::default(),
-            stats: Mat::default(),
-            centroids: Mat::default(),
-            part: Mat::default(),
             eroded: Mat::default(),
-            part_labels: Mat::default(),
-            part_stats: Mat::default(),
-            part_centroids: Mat::default(),
+            contours: Vector::new(),
+            parts: Vector::new(),
+            part: Mat::default(),
+            own: Mat::default(),
+            blob: Mat::default(),
+            pieces: Vec::new(),
+            accepted: Vec::new(),
             kernel: imgproc::get_structuring_element(
                 imgproc::MORPH_RECT,
                 Size::new(3, 3),
                 Point::new(-1, -1),
             )?,
-            shaped: Vec::new(),
             scale: None,
             min_height_px,
         })
@@ -97,17 +93,21 @@ impl PlayerFinder {
     }
 
     /// Finds the players in `region` (the pitch region) where `pitch` (pitch colour) is not
-    /// set, into `out` (cleared first). Returns the candidate mask, for the caller to keep
-    /// optical flow off players.
-    pub fn find(&mut self, region: &Mat, pitch: &Mat, out: &mut Vec<Blob>) -> opencv::Result<&Mat> {
+    /// set, into `out` (cleared first).
+    ///
+    /// `white` marks pixels of line-marking colour (unsaturated and brighter than the grass):
+    /// a region mostly of it is a line, not a player (players' white shorts are a small part
+    /// of them).
+    pub fn find(
+        &mut self,
+        region: &Mat,
+        pitch: &Mat,
+        white: &Mat,
+        out: &mut Vec<Blob>,
+    ) -> opencv::Result<()> {
         out.clear();
-        core::bitwise_not(pitch, &mut self.opened, &core::no_array())?;
-        core::bitwise_and(
-            region,
-            &self.opened,
-            &mut self.candidates,
-            &core::no_array(),
-        )?;
+        core::bitwise_not(pitch, &mut self.inverse, &core::no_array())?;
+        core::bitwise_and(region, &self.inverse, &mut self.candidates, &core::no_array())?;
         // An opening removes line markings a pixel or two wide and speckle.
         imgproc::morphology_ex(
             &self.candidates,
@@ -119,94 +119,119 @@ impl PlayerFinder {
             core::BORDER_CONSTANT,
             imgproc::morphology_default_border_value()?,
         )?;
-        let n = imgproc::connected_components_with_stats(
+        if self.own.size()? != self.opened.size()? {
+            self.own = Mat::zeros_size(self.opened.size()?, core::CV_8UC1)?.to_mat()?;
+        }
+        imgproc::find_contours(
             &self.opened,
-            &mut self.labels,
-            &mut self.stats,
-            &mut self.centroids,
-            8,
-            core::CV_32S,
+            &mut self.contours,
+            imgproc::RETR_EXTERNAL,
+            imgproc::CHAIN_APPROX_SIMPLE,
+            Point::new(0, 0),
         )?;
-        self.shaped.clear();
-        for label in 1..n {
-            let rect = stat_rect(&self.stats, label)?;
-            let area = *self.stats.at_2d::<i32>(label, imgproc::CC_STAT_AREA)? as f32;
+        self.accepted.clear();
+        for i in 0..self.contours.len() {
+            let rect = imgproc::bounding_rect(&self.contours.get(i)?)?;
             let (w, h) = (rect.width as f32, rect.height as f32);
-            if h < self.min_height_px || area < 0.25 * w * h {
+            if h < self.min_height_px {
                 continue;
             }
-            if w / h > SINGLE_MAX_ASPECT {
-                self.split(label, rect, &mut |b| out.push(b))?;
-            } else if h / w <= 8.0 {
-                out.push(to_blob(rect));
+            // This region's own pixels: its bounding box may hold a neighbour's too.
+            imgproc::draw_contours(
+                &mut self.own,
+                &self.contours,
+                i as i32,
+                Scalar::all(255.0),
+                imgproc::FILLED,
+                imgproc::LINE_8,
+                &core::no_array(),
+                0,
+                Point::new(0, 0),
+            )?;
+            {
+                let mut own = Mat::roi_mut(&mut self.own, rect)?;
+                core::bitwise_and(&Mat::roi(&self.opened, rect)?, &own, &mut self.blob, &core::no_array())?;
+                // Cleared again for the next region.
+                own.set_to(&Scalar::all(0.0), &core::no_array())?;
+            }
+            let filled = core::count_non_zero(&self.blob)? as f32;
+            core::bitwise_and(&self.blob, &Mat::roi(white, rect)?, &mut self.eroded, &core::no_array())?;
+            let line_like = core::count_non_zero(&self.eroded)? as f32 > 0.6 * filled;
+            let too_tall = self
+                .scale
+                .is_some_and(|s| h > 1.6 * s.height_at(rect.y as f32 + h).max(self.min_height_px));
+            if filled >= 0.25 * w * h && !line_like && !too_tall && w / h <= SINGLE_MAX_ASPECT && h / w <= 8.0 {
+                self.accepted.push(to_blob(rect));
+            } else {
+                self.resolve(rect, white)?;
             }
         }
-        self.shaped.extend_from_slice(out);
+        out.extend_from_slice(&self.accepted);
         self.apply_scale(out);
-        Ok(&self.opened)
+        Ok(())
     }
 
-    /// Splits a wide region by eroding it until it falls apart into parts of a player's
-    /// shape, each grown back by the erosion; a region that does not fall apart is kept whole
-    /// when it could be one player with arms out, and dropped otherwise (a line fragment).
-    fn split(&mut self, label: i32, rect: Rect, push: &mut dyn FnMut(Blob)) -> opencv::Result<()> {
-        let labels_roi = Mat::roi(&self.labels, rect)?;
-        core::compare(
-            &labels_roi,
-            &Scalar::all(label as f64),
-            &mut self.part,
-            core::CMP_EQ,
-        )?;
-        for iterations in 1..=4 {
-            imgproc::erode(
-                &self.part,
-                &mut self.eroded,
-                &self.kernel,
-                Point::new(-1, -1),
-                iterations,
-                core::BORDER_CONSTANT,
-                imgproc::morphology_default_border_value()?,
-            )?;
-            let parts = imgproc::connected_components_with_stats(
-                &self.eroded,
-                &mut self.part_labels,
-                &mut self.part_stats,
-                &mut self.part_centroids,
-                8,
-                core::CV_32S,
-            )?;
-            let mut big = 0;
-            for p in 1..parts {
-                let r = stat_rect(&self.part_stats, p)?;
-                if r.height as f32 >= self.min_height_px * 0.6 {
-                    big += 1;
-                }
+    /// Takes apart a region that is not one player: line-marking pixels out, then eroded
+    /// until it falls apart; pieces stacked one above the other (a player cut in two by his
+    /// white shorts) are joined again, and each piece of a player's shape is grown back by
+    /// the erosion.
+    fn resolve(&mut self, rect: Rect, white: &Mat) -> opencv::Result<()> {
+        core::bitwise_not(&Mat::roi(white, rect)?, &mut self.eroded, &core::no_array())?;
+        core::bitwise_and(&self.blob, &self.eroded, &mut self.part, &core::no_array())?;
+        let min_part = self.min_height_px * 0.6;
+        for iterations in 0..=3 {
+            if iterations == 0 {
+                self.part.copy_to(&mut self.eroded)?;
+            } else {
+                imgproc::erode(
+                    &self.part,
+                    &mut self.eroded,
+                    &self.kernel,
+                    Point::new(-1, -1),
+                    iterations,
+                    core::BORDER_CONSTANT,
+                    imgproc::morphology_default_border_value()?,
+                )?;
             }
-            if big >= 2 {
-                let grow = iterations as f32;
-                for p in 1..parts {
-                    let r = stat_rect(&self.part_stats, p)?;
-                    if (r.height as f32) < self.min_height_px * 0.6 {
-                        continue;
-                    }
-                    let b = Blob {
-                        x0: (rect.x as f32 + r.x as f32 - grow).max(rect.x as f32),
-                        y0: (rect.y as f32 + r.y as f32 - grow).max(rect.y as f32),
-                        x1: (rect.x as f32 + (r.x + r.width) as f32 + grow)
-                            .min((rect.x + rect.width) as f32),
-                        y1: (rect.y as f32 + (r.y + r.height) as f32 + grow)
-                            .min((rect.y + rect.height) as f32),
-                    };
-                    push(b);
-                }
+            imgproc::find_contours(
+                &self.eroded,
+                &mut self.parts,
+                imgproc::RETR_EXTERNAL,
+                imgproc::CHAIN_APPROX_SIMPLE,
+                Point::new(0, 0),
+            )?;
+            if self.parts.is_empty() {
                 return Ok(());
             }
-            if parts <= 1 {
-                break;
+            let grow = iterations as f32;
+            self.pieces.clear();
+            for p in &self.parts {
+                let r = imgproc::bounding_rect(&p)?;
+                self.pieces.push(Blob {
+                    x0: (rect.x as f32 + r.x as f32 - grow).max(rect.x as f32),
+                    y0: (rect.y as f32 + r.y as f32 - grow).max(rect.y as f32),
+                    x1: (rect.x as f32 + (r.x + r.width) as f32 + grow)
+                        .min((rect.x + rect.width) as f32),
+                    y1: (rect.y as f32 + (r.y + r.height) as f32 + grow)
+                        .min((rect.y + rect.height) as f32),
+                });
+            }
+            join_stacked(&mut self.pieces);
+            let min_height = self.min_height_px;
+            self.pieces.retain(|b| b.height() >= min_part.max(min_height));
+            let scale = self.scale;
+            if !self.pieces.is_empty() && self.pieces.iter().all(|b| fits(b, scale, min_height, true)) {
+                self.accepted.extend_from_slice(&self.pieces);
+                return Ok(());
             }
         }
-        if (rect.width as f32) <= 1.6 * rect.height as f32 {
-            push(to_blob(rect));
+        // Nothing but pieces of a player's shape came out: a line, a board's edge, or
+        // players we cannot tell apart; of these only pieces that fit a known scale are kept.
+        let (scale, min_height) = (self.scale, self.min_height_px);
+        for b in &self.pieces {
+            if fits(b, scale, min_height, false) {
+                self.accepted.push(*b);
+            }
         }
         Ok(())
     }
@@ -268,13 +293,53 @@ impl PlayerFinder {
     }
 }
 
-fn stat_rect(stats: &Mat, label: i32) -> opencv::Result<Rect> {
-    Ok(Rect::new(
-        *stats.at_2d::<i32>(label, imgproc::CC_STAT_LEFT)?,
-        *stats.at_2d::<i32>(label, imgproc::CC_STAT_TOP)?,
-        *stats.at_2d::<i32>(label, imgproc::CC_STAT_WIDTH)?,
-        *stats.at_2d::<i32>(label, imgproc::CC_STAT_HEIGHT)?,
-    ))
+/// Whether a piece has a single player's shape, and his height at its row when the scale is
+/// known (`unknown_ok`: whether an unknown scale lets it pass).
+fn fits(b: &Blob, scale: Option<Scale>, min_height: f32, unknown_ok: bool) -> bool {
+    let aspect_ok = b.width() / b.height() <= SINGLE_MAX_ASPECT && b.height() / b.width() <= 8.0;
+    let size_ok = match scale {
+        Some(s) => {
+            let e = s.height_at(b.y1).max(min_height);
+            (0.5 * e..=1.6 * e).contains(&b.height())
+        }
+        None => unknown_ok,
+    };
+    aspect_ok && size_ok
+}
+
+/// Joins pieces that stand one above the other with a small gap: the two halves of a player
+/// his shorts (line-coloured, so taken out) cut apart.
+fn join_stacked(pieces: &mut Vec<Blob>) {
+    let mut i = 0;
+    while i < pieces.len() {
+        let mut joined = false;
+        for j in 0..pieces.len() {
+            if i == j {
+                continue;
+            }
+            let (a, b) = (pieces[i], pieces[j]);
+            let overlap = a.x1.min(b.x1) - a.x0.max(b.x0);
+            let narrower = a.width().min(b.width());
+            let gap = a.y0.max(b.y0) - a.y1.min(b.y1);
+            let taller = a.height().max(b.height());
+            if overlap > 0.5 * narrower && gap < 0.35 * taller {
+                pieces[i] = Blob {
+                    x0: a.x0.min(b.x0),
+                    y0: a.y0.min(b.y0),
+                    x1: a.x1.max(b.x1),
+                    y1: a.y1.max(b.y1),
+                };
+                pieces.swap_remove(j);
+                joined = true;
+                break;
+            }
+        }
+        if joined {
+            i = 0;
+        } else {
+            i += 1;
+        }
+    }
 }
 
 fn to_blob(r: Rect) -> Blob {
