@@ -13,9 +13,7 @@
 //! Buffers are allocated on the first frame and reused (OpenCV's own functions may still
 //! allocate inside).
 
-use opencv::core::{
-    self, Mat, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector,
-};
+use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector};
 use opencv::imgproc;
 use pitchcam_runtime::config::VisionConfig;
 
@@ -116,6 +114,8 @@ pub struct Vision {
     skin_mask: Mat,
     white_mask: Mat,
     gray: Mat,
+    gray_full: Mat,
+    flow_mask: Mat,
     contours: Vector<Vector<Point>>,
     learn_mask: Mat,
     frame_hist: Mat,
@@ -136,7 +136,15 @@ pub struct Vision {
 }
 
 /// The steps of [`Vision::process`], for the timing breakdown.
-pub const STEPS: [&str; 7] = ["decimate+convert", "pitch", "players", "skin", "motion", "shots", "update"];
+pub const STEPS: [&str; 7] = [
+    "decimate+convert",
+    "pitch",
+    "players",
+    "skin",
+    "motion",
+    "shots",
+    "update",
+];
 
 /// Back-projection likelihood (of 255) above which a pixel is pitch colour.
 const PITCH_THRESHOLD: f64 = 40.0;
@@ -161,6 +169,8 @@ impl Vision {
             skin_mask: Mat::default(),
             white_mask: Mat::default(),
             gray: Mat::default(),
+            gray_full: Mat::default(),
+            flow_mask: Mat::default(),
             contours: Vector::new(),
             learn_mask: Mat::default(),
             frame_hist: Mat::default(),
@@ -173,6 +183,10 @@ impl Vision {
                 min_points: config.min_points,
                 seed_bands: config.seed_bands,
                 inlier_px: 0.75,
+                // Off: weighting towards the centre removes the perspective bias but costs more
+                // in noise than it gains (measured: median centre error 0.144 px weighted,
+                // 0.115 px not, at 1280x720).
+                centre_sigma_px: 0.0,
             }),
             blobs: Vec::with_capacity(64),
             edge_points: Vector::new(),
@@ -223,7 +237,25 @@ impl Vision {
             &self.small
         };
         self.hsv.convert(small)?;
-        imgproc::cvt_color(small, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
+        // Optical flow wants averaged pixels: a decimated pixel keeps the full compression
+        // and sensor noise of the one it was taken from, which moved the estimate by 0.15 px
+        // on a still camera. The gray image is area-reduced by a power of two instead
+        // (OpenCV's fast path), to the working width or above.
+        let flow_factor = flow_factor(full, work);
+        let flow_size = Size::new(full.width / flow_factor, full.height / flow_factor);
+        if flow_factor == 1 {
+            imgproc::cvt_color(frame, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
+        } else {
+            imgproc::cvt_color(frame, &mut self.gray_full, imgproc::COLOR_BGR2GRAY, 0)?;
+            imgproc::resize(
+                &self.gray_full,
+                &mut self.gray,
+                flow_size,
+                0.0,
+                0.0,
+                imgproc::INTER_AREA,
+            )?;
+        }
         let pixels = (work.width * work.height) as f32;
         clock.mark(&mut self.step_ns, 0);
 
@@ -231,7 +263,8 @@ impl Vision {
             self.learn_pitch(work)?;
         }
         let mut out = FrameAnalysis::default();
-        self.pitch.back_project(&self.hsv.images, &mut self.likelihood)?;
+        self.pitch
+            .back_project(&self.hsv.images, &mut self.likelihood)?;
         imgproc::threshold(
             &self.likelihood,
             &mut self.pitch_mask,
@@ -264,7 +297,12 @@ impl Vision {
             &Scalar::new(180.0, WHITE_MAX_SATURATION, 255.0, 0.0),
             &mut self.likelihood,
         )?;
-        core::bitwise_or(&self.likelihood, &self.white_mask, &mut self.learn_mask, &core::no_array())?;
+        core::bitwise_or(
+            &self.likelihood,
+            &self.white_mask,
+            &mut self.learn_mask,
+            &core::no_array(),
+        )?;
         core::swap(&mut self.learn_mask, &mut self.white_mask)?;
         self.players
             .find(&self.region, &self.pitch_mask, &self.white_mask, &mut blobs)?;
@@ -287,7 +325,8 @@ impl Vision {
 
         clock.mark(&mut self.step_ns, 2);
         // Skin, off the pitch colour.
-        self.skin.back_project(&self.hsv.images, &mut self.likelihood)?;
+        self.skin
+            .back_project(&self.hsv.images, &mut self.likelihood)?;
         imgproc::threshold(
             &self.likelihood,
             &mut self.skin_mask,
@@ -297,7 +336,12 @@ impl Vision {
         )?;
         // Inside the pitch region (the crowd's faces are not a close-up), off the grass.
         core::bitwise_not(&self.pitch_mask, &mut self.learn_mask, &core::no_array())?;
-        core::bitwise_and(&self.learn_mask, &self.region, &mut self.likelihood, &core::no_array())?;
+        core::bitwise_and(
+            &self.learn_mask,
+            &self.region,
+            &mut self.likelihood,
+            &core::no_array(),
+        )?;
         core::bitwise_and(
             &self.skin_mask,
             &self.likelihood,
@@ -309,7 +353,20 @@ impl Vision {
 
         clock.mark(&mut self.step_ns, 3);
         // Motion.
-        let motion = self.motion.step(&self.gray, &self.track_mask)?;
+        let motion = if flow_size == work {
+            self.motion.step(&self.gray, &self.track_mask)?
+        } else {
+            imgproc::resize(
+                &self.track_mask,
+                &mut self.flow_mask,
+                flow_size,
+                0.0,
+                0.0,
+                imgproc::INTER_NEAREST,
+            )?;
+            self.motion.step(&self.gray, &self.flow_mask)?
+        };
+        let flow_scale = flow_factor as f32;
 
         clock.mark(&mut self.step_ns, 4);
         // Cuts: the colour histogram and the visible pitch change at once, and the tracked
@@ -331,23 +388,26 @@ impl Vision {
         } else {
             self.shot_frames = self.shot_frames.saturating_add(1);
             if let Some(m) = motion {
-                out.flow_dx_px = m.mean_dx * scale;
-                out.flow_dy_px = m.mean_dy * scale;
+                out.flow_dx_px = m.mean_dx * flow_scale;
+                out.flow_dy_px = m.mean_dy * flow_scale;
                 out.flow_points = m.points;
                 out.flow_valid = m.points >= self.config.min_flow_points;
                 out.motion = m.similarity.map(|s| CameraMotion {
                     scale: s.scale,
                     rotation_rad: s.rotation_rad,
-                    centre_dx_px: s.centre_dx * scale,
-                    centre_dy_px: s.centre_dy * scale,
+                    centre_dx_px: s.centre_dx * flow_scale,
+                    centre_dy_px: s.centre_dy * flow_scale,
                     inliers: s.inliers,
                 });
             }
             clock.mark(&mut self.step_ns, 5);
             // The pitch model follows the light: the pitch region without the players.
             if out.pitch_fraction > 0.15 {
-                self.pitch
-                    .update(&self.hsv.images, &self.track_mask, self.config.pitch_update_rate)?;
+                self.pitch.update(
+                    &self.hsv.images,
+                    &self.track_mask,
+                    self.config.pitch_update_rate,
+                )?;
             }
         }
 
@@ -397,8 +457,12 @@ impl Vision {
     /// The convex hull of the large pitch-colour regions, filled into `self.region`.
     fn find_pitch_region(&mut self, work: Size) -> opencv::Result<()> {
         if self.region.size()? != work {
-            self.region =
-                Mat::new_rows_cols_with_default(work.height, work.width, core::CV_8UC1, Scalar::all(0.0))?;
+            self.region = Mat::new_rows_cols_with_default(
+                work.height,
+                work.width,
+                core::CV_8UC1,
+                Scalar::all(0.0),
+            )?;
         } else {
             self.region.set_to(&Scalar::all(0.0), &core::no_array())?;
         }
@@ -511,4 +575,14 @@ impl StepClock {
         steps[step] += (now - self.0).as_nanos() as u64;
         self.0 = now;
     }
+}
+
+/// The power of two by which the frame is area-reduced for optical flow: the largest that
+/// keeps the flow image at least as wide as the working width.
+fn flow_factor(full: Size, work: Size) -> i32 {
+    let mut factor = 1;
+    while full.width / (factor * 2) >= work.width && full.height / (factor * 2) >= 16 {
+        factor *= 2;
+    }
+    factor
 }

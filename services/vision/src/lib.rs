@@ -19,7 +19,9 @@ use pitchcam_runtime::service::ServiceContext;
 use pitchcam_runtime::worker::{Flow, WaitError, on_wakeups};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
-pub use analysis::{CameraMotion, FrameAnalysis, MAX_HULL_POINTS, MAX_PLAYERS, STEPS, Shot, Vision};
+pub use analysis::{
+    CameraMotion, FrameAnalysis, MAX_HULL_POINTS, MAX_PLAYERS, STEPS, Shot, Vision,
+};
 
 /// Frames smaller than this in either direction cannot be analysed (refused and counted).
 pub const MIN_FRAME_SIDE_PX: u32 = 32;

@@ -43,6 +43,9 @@ pub struct MotionSettings {
     pub seed_bands: u32,
     /// RANSAC inlier distance, working pixels.
     pub inlier_px: f32,
+    /// Width of the Gaussian weighting of the final fit about the image centre, working
+    /// pixels.
+    pub centre_sigma_px: f32,
 }
 
 #[derive(Debug)]
@@ -209,7 +212,10 @@ impl MotionTracker {
         if n < 4 {
             return None;
         }
-        let threshold2 = self.settings.inlier_px * self.settings.inlier_px;
+        // The inlier distance grows with the motion: perspective spreads a fast pan's flow
+        // over the image by a few per cent.
+        let threshold = self.settings.inlier_px + 0.05 * self.guess[0].hypot(self.guess[1]);
+        let threshold2 = threshold * threshold;
         let mut best = 0usize;
         self.best_flags.clear();
         self.best_flags.resize(n, false);
@@ -249,7 +255,8 @@ impl MotionTracker {
                 .iter()
                 .zip(&self.best_flags)
                 .filter_map(|(pair, &ok)| ok.then_some(*pair));
-            model = solve_similarity_iter(inliers, c);
+            let sigma = self.settings.centre_sigma_px;
+            model = solve_similarity_iter(inliers, c, (sigma > 0.0).then_some(sigma));
             let m = model?;
             for (flag, (p, q)) in self.best_flags.iter_mut().zip(&self.pairs) {
                 let r = m.apply(*p, c);
@@ -347,34 +354,48 @@ impl SimilarityModel {
 }
 
 fn solve_similarity(pairs: &[([f32; 2], [f32; 2])], c: [f32; 2]) -> Option<SimilarityModel> {
-    solve_similarity_iter(pairs.iter().copied(), c)
+    solve_similarity_iter(pairs.iter().copied(), c, None)
 }
 
-/// Least-squares similarity (Umeyama without reflection) in coordinates about `c`.
+/// Weighted least-squares similarity (Umeyama without reflection) in coordinates about `c`.
+/// With `sigma`, each pair weighs `exp(-r^2 / sigma^2)` by its distance `r` from `c`: a
+/// camera's image motion is not quite a similarity (perspective), and the weighting makes the
+/// fit exact where it matters, at the image centre.
 fn solve_similarity_iter(
     pairs: impl Iterator<Item = ([f32; 2], [f32; 2])> + Clone,
     c: [f32; 2],
+    sigma: Option<f32>,
 ) -> Option<SimilarityModel> {
-    let (mut n, mut mp, mut mq) = (0.0f64, [0.0f64; 2], [0.0f64; 2]);
+    let weight = |p: [f32; 2]| match sigma {
+        Some(s) => {
+            let r2 = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)) as f64;
+            (-r2 / (s as f64 * s as f64)).exp()
+        }
+        None => 1.0,
+    };
+    let (mut n, mut wsum, mut mp, mut mq) = (0usize, 0.0f64, [0.0f64; 2], [0.0f64; 2]);
     for (p, q) in pairs.clone() {
-        n += 1.0;
+        let w = weight(p);
+        n += 1;
+        wsum += w;
         for k in 0..2 {
-            mp[k] += (p[k] - c[k]) as f64;
-            mq[k] += (q[k] - c[k]) as f64;
+            mp[k] += w * (p[k] - c[k]) as f64;
+            mq[k] += w * (q[k] - c[k]) as f64;
         }
     }
-    if n < 2.0 {
+    if n < 2 || wsum <= 1e-12 {
         return None;
     }
-    mp = mp.map(|v| v / n);
-    mq = mq.map(|v| v / n);
+    mp = mp.map(|v| v / wsum);
+    mq = mq.map(|v| v / wsum);
     let (mut sxx, mut sab, mut sba) = (0.0f64, 0.0f64, 0.0f64);
     for (p, q) in pairs {
+        let w = weight(p);
         let (px, py) = ((p[0] - c[0]) as f64 - mp[0], (p[1] - c[1]) as f64 - mp[1]);
         let (qx, qy) = ((q[0] - c[0]) as f64 - mq[0], (q[1] - c[1]) as f64 - mq[1]);
-        sxx += px * px + py * py;
-        sab += px * qx + py * qy;
-        sba += px * qy - py * qx;
+        sxx += w * (px * px + py * py);
+        sab += w * (px * qx + py * qy);
+        sba += w * (px * qy - py * qx);
     }
     if sxx <= 1e-9 {
         return None;

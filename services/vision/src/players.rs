@@ -7,7 +7,9 @@
 //! (foot row, height) of the confident blobs, smoothed over frames, says how tall a player at
 //! any row should be.
 
-use opencv::core::{self, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector};
+use opencv::core::{
+    self, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector,
+};
 use opencv::imgproc;
 
 /// A player region, in working pixels: `[x0, y0, x1, y1]`, feet at the bottom centre.
@@ -107,7 +109,12 @@ impl PlayerFinder {
     ) -> opencv::Result<()> {
         out.clear();
         core::bitwise_not(pitch, &mut self.inverse, &core::no_array())?;
-        core::bitwise_and(region, &self.inverse, &mut self.candidates, &core::no_array())?;
+        core::bitwise_and(
+            region,
+            &self.inverse,
+            &mut self.candidates,
+            &core::no_array(),
+        )?;
         // An opening removes line markings a pixel or two wide and speckle.
         imgproc::morphology_ex(
             &self.candidates,
@@ -150,17 +157,32 @@ impl PlayerFinder {
             )?;
             {
                 let mut own = Mat::roi_mut(&mut self.own, rect)?;
-                core::bitwise_and(&Mat::roi(&self.opened, rect)?, &own, &mut self.blob, &core::no_array())?;
+                core::bitwise_and(
+                    &Mat::roi(&self.opened, rect)?,
+                    &own,
+                    &mut self.blob,
+                    &core::no_array(),
+                )?;
                 // Cleared again for the next region.
                 own.set_to(&Scalar::all(0.0), &core::no_array())?;
             }
             let filled = core::count_non_zero(&self.blob)? as f32;
-            core::bitwise_and(&self.blob, &Mat::roi(white, rect)?, &mut self.eroded, &core::no_array())?;
+            core::bitwise_and(
+                &self.blob,
+                &Mat::roi(white, rect)?,
+                &mut self.eroded,
+                &core::no_array(),
+            )?;
             let line_like = core::count_non_zero(&self.eroded)? as f32 > 0.6 * filled;
             let too_tall = self
                 .scale
                 .is_some_and(|s| h > 1.6 * s.height_at(rect.y as f32 + h).max(self.min_height_px));
-            if filled >= 0.25 * w * h && !line_like && !too_tall && w / h <= SINGLE_MAX_ASPECT && h / w <= 8.0 {
+            if filled >= 0.25 * w * h
+                && !line_like
+                && !too_tall
+                && w / h <= SINGLE_MAX_ASPECT
+                && h / w <= 8.0
+            {
                 self.accepted.push(to_blob(rect));
             } else {
                 self.resolve(rect, white)?;
@@ -218,9 +240,12 @@ impl PlayerFinder {
             }
             join_stacked(&mut self.pieces);
             let min_height = self.min_height_px;
-            self.pieces.retain(|b| b.height() >= min_part.max(min_height));
+            self.pieces
+                .retain(|b| b.height() >= min_part.max(min_height));
             let scale = self.scale;
-            if !self.pieces.is_empty() && self.pieces.iter().all(|b| fits(b, scale, min_height, true)) {
+            if !self.pieces.is_empty()
+                && self.pieces.iter().all(|b| fits(b, scale, min_height, true))
+            {
                 self.accepted.extend_from_slice(&self.pieces);
                 return Ok(());
             }
