@@ -55,6 +55,7 @@ pub struct PlayerFinder {
     own: Mat,
     blob: Mat,
     pieces: Vec<Blob>,
+    best: Vec<Blob>,
     accepted: Vec<Blob>,
     kernel: Mat,
     pub scale: Option<Scale>,
@@ -78,6 +79,7 @@ impl PlayerFinder {
             own: Mat::default(),
             blob: Mat::default(),
             pieces: Vec::new(),
+            best: Vec::new(),
             accepted: Vec::new(),
             kernel: imgproc::get_structuring_element(
                 imgproc::MORPH_RECT,
@@ -177,6 +179,22 @@ impl PlayerFinder {
             let too_tall = self
                 .scale
                 .is_some_and(|s| h > 1.6 * s.height_at(rect.y as f32 + h).max(self.min_height_px));
+            // A person at the far edge of the pitch region (an assistant referee on the
+            // touchline) stands against the boards: only his legs are inside the region. A
+            // short region touching the edge above it is grown to a player's height.
+            let cx = rect.x + rect.width / 2;
+            let at_edge = rect.y < 2 || *region.at_2d::<u8>(rect.y - 2, cx)? == 0;
+            if at_edge
+                && let Some(s) = self.scale
+            {
+                let expected = s.height_at(rect.y as f32 + h).max(self.min_height_px);
+                if (0.2 * expected..0.6 * expected).contains(&h) && w <= 0.6 * expected && filled >= 0.25 * w * h {
+                    let mut b = to_blob(rect);
+                    b.y0 = b.y1 - expected;
+                    self.accepted.push(b);
+                    continue;
+                }
+            }
             if filled >= 0.25 * w * h
                 && !line_like
                 && !too_tall
@@ -201,6 +219,9 @@ impl PlayerFinder {
         core::bitwise_not(&Mat::roi(white, rect)?, &mut self.eroded, &core::no_array())?;
         core::bitwise_and(&self.blob, &self.eroded, &mut self.part, &core::no_array())?;
         let min_part = self.min_height_px * 0.6;
+        let mut best_count = 0;
+        self.best.clear();
+        self.pieces.clear();
         for iterations in 0..=3 {
             if iterations == 0 {
                 self.part.copy_to(&mut self.eroded)?;
@@ -223,7 +244,7 @@ impl PlayerFinder {
                 Point::new(0, 0),
             )?;
             if self.parts.is_empty() {
-                return Ok(());
+                break;
             }
             let grow = iterations as f32;
             self.pieces.clear();
@@ -238,25 +259,26 @@ impl PlayerFinder {
                         .min((rect.y + rect.height) as f32),
                 });
             }
-            join_stacked(&mut self.pieces);
-            let min_height = self.min_height_px;
+            let (scale, min_height) = (self.scale, self.min_height_px);
+            join_stacked(&mut self.pieces, |row| scale.map(|s| s.height_at(row).max(min_height)));
+            // Fragments well under a player's height (an arm, a bit of line) are dropped; a
+            // large piece that does not fit means the region is not taken apart yet.
+            let expected = |b: &Blob| scale.map_or(min_height, |s| s.height_at(b.y1).max(min_height));
             self.pieces
-                .retain(|b| b.height() >= min_part.max(min_height));
-            let scale = self.scale;
-            if !self.pieces.is_empty()
-                && self.pieces.iter().all(|b| fits(b, scale, min_height, true))
-            {
-                self.accepted.extend_from_slice(&self.pieces);
-                return Ok(());
+                .retain(|b| b.height() >= min_part.max(min_height) && b.height() >= 0.5 * expected(b));
+            let fitting = self.pieces.iter().filter(|b| fits(b, scale, min_height, true)).count();
+            if fitting > best_count {
+                best_count = fitting;
+                self.best.clear();
+                self.best.extend(self.pieces.iter().filter(|b| fits(b, scale, min_height, true)));
+            }
+            if fitting == self.pieces.len() {
+                break;
             }
         }
-        // Nothing but pieces of a player's shape came out: a line, a board's edge, or
-        // players we cannot tell apart; of these only pieces that fit a known scale are kept.
-        let (scale, min_height) = (self.scale, self.min_height_px);
-        for b in &self.pieces {
-            if fits(b, scale, min_height, false) {
-                self.accepted.push(*b);
-            }
+        // Without a scale, only a region that came apart cleanly counts.
+        if best_count > 0 && (self.scale.is_some() || self.pieces.len() == best_count) {
+            self.accepted.extend_from_slice(&self.best);
         }
         Ok(())
     }
@@ -333,8 +355,10 @@ fn fits(b: &Blob, scale: Option<Scale>, min_height: f32, unknown_ok: bool) -> bo
 }
 
 /// Joins pieces that stand one above the other with a small gap: the two halves of a player
-/// his shorts (line-coloured, so taken out) cut apart.
-fn join_stacked(pieces: &mut Vec<Blob>) {
+/// his shorts (line-coloured, so taken out) cut apart. Two players, one's head at the
+/// other's feet, are not joined: the join may not be taller than a player at its row
+/// (`expected`).
+fn join_stacked(pieces: &mut Vec<Blob>, expected: impl Fn(f32) -> Option<f32>) {
     let mut i = 0;
     while i < pieces.len() {
         let mut joined = false;
@@ -347,7 +371,9 @@ fn join_stacked(pieces: &mut Vec<Blob>) {
             let narrower = a.width().min(b.width());
             let gap = a.y0.max(b.y0) - a.y1.min(b.y1);
             let taller = a.height().max(b.height());
-            if overlap > 0.5 * narrower && gap < 0.35 * taller {
+            let joined_height = a.y1.max(b.y1) - a.y0.min(b.y0);
+            let short_enough = expected(a.y1.max(b.y1)).is_none_or(|e| joined_height <= 1.3 * e);
+            if overlap > 0.5 * narrower && gap < 0.35 * taller && short_enough {
                 pieces[i] = Blob {
                     x0: a.x0.min(b.x0),
                     y0: a.y0.min(b.y0),
