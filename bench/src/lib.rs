@@ -3,3 +3,4 @@
 
 pub mod render;
 pub mod transport;
+pub mod vision;

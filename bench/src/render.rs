@@ -43,19 +43,6 @@ pub struct SizeResult {
     pub ratio_full_over_copy_p50: f64,
 }
 
-fn ms(h: &LatencyHistogram) -> LatencySummary {
-    let s = h.summary();
-    let f = |us: f64| (us / 10.0).round() / 100.0;
-    LatencySummary {
-        count: s.count,
-        p50: f(s.p50),
-        p90: f(s.p90),
-        p99: f(s.p99),
-        p999: f(s.p999),
-        max: f(s.max),
-    }
-}
-
 fn parse_list<T: std::str::FromStr>(text: &str, what: &str) -> anyhow::Result<Vec<T>> {
     text.split(',')
         .map(|s| {
@@ -127,7 +114,7 @@ fn measure(width: u32, height: u32, target_ms: f64, frames: u64) -> anyhow::Resu
             }
         }
     }
-    let (full, pitch, copy) = (ms(&full), ms(&pitch), ms(&copy));
+    let (full, pitch, copy) = (full.summary_ms(), pitch.summary_ms(), copy.summary_ms());
     Ok(SizeResult {
         width,
         height,

@@ -96,6 +96,9 @@ enum BenchCommands {
     /// Simulator render time per frame on one core, with a pitch-only render and a frame copy
     /// measured in the same run.
     Render(pitchcam_bench::render::RenderArgs),
+    /// Vision's time per frame on one core (with each step's), against a frame copy and a
+    /// full-resolution HSV conversion measured in the same run.
+    Vision(pitchcam_bench::vision::VisionArgs),
     /// The receiving side of `bench transport` (started by it).
     #[command(hide = true)]
     TransportPeer(pitchcam_bench::transport::PeerArgs),
@@ -119,6 +122,9 @@ fn main() -> ExitCode {
         }
         Commands::Bench(BenchCommands::Render(args)) => {
             pitchcam_bench::render::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::Vision(args)) => {
+            pitchcam_bench::vision::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Sim(SimCommands::Render(args)) => {
             pitchcam::sim::render(&args).map(|()| ExitCode::SUCCESS)

@@ -54,19 +54,6 @@ fn truth_path(video: &Path) -> PathBuf {
     video.with_file_name(format!("{stem}.truth.jsonl"))
 }
 
-fn ms(h: &LatencyHistogram) -> LatencySummary {
-    let s = h.summary();
-    let f = |us: f64| (us / 10.0).round() / 100.0;
-    LatencySummary {
-        count: s.count,
-        p50: f(s.p50),
-        p90: f(s.p90),
-        p99: f(s.p99),
-        p999: f(s.p999),
-        max: f(s.max),
-    }
-}
-
 pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let config = match &args.config {
         Some(path) => pitchcam_runtime::PipelineConfig::load(path)?.vision,
@@ -149,8 +136,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 analysis.motion.map_or(1.0, |m| m.scale),
                 truth.shot,
                 score.pitch_iou.map_or(String::new(), |v| format!("{v:.4}")),
-                score.players.map_or(",,".into(), |[tp, fp, fn_]| format!("{tp},{fp},{fn_}")),
-                score.motion_error_px.map_or(String::new(), |v| format!("{v:.3}")),
+                score
+                    .players
+                    .map_or(",,".into(), |[tp, fp, fn_]| format!("{tp},{fp},{fn_}")),
+                score
+                    .motion_error_px
+                    .map_or(String::new(), |v| format!("{v:.3}")),
             )?;
         }
         bar.inc(1);
@@ -166,7 +157,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     }
     Ok(EvalReport {
         scores,
-        ms_per_frame: ms(&timing),
+        ms_per_frame: timing.summary_ms(),
         width,
         height,
         video: uri,

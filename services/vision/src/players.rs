@@ -184,11 +184,12 @@ impl PlayerFinder {
             // short region touching the edge above it is grown to a player's height.
             let cx = rect.x + rect.width / 2;
             let at_edge = rect.y < 2 || *region.at_2d::<u8>(rect.y - 2, cx)? == 0;
-            if at_edge
-                && let Some(s) = self.scale
-            {
+            if at_edge && let Some(s) = self.scale {
                 let expected = s.height_at(rect.y as f32 + h).max(self.min_height_px);
-                if (0.2 * expected..0.6 * expected).contains(&h) && w <= 0.6 * expected && filled >= 0.25 * w * h {
+                if (0.2 * expected..0.6 * expected).contains(&h)
+                    && w <= 0.6 * expected
+                    && filled >= 0.25 * w * h
+                {
                     let mut b = to_blob(rect);
                     b.y0 = b.y1 - expected;
                     self.accepted.push(b);
@@ -260,17 +261,29 @@ impl PlayerFinder {
                 });
             }
             let (scale, min_height) = (self.scale, self.min_height_px);
-            join_stacked(&mut self.pieces, |row| scale.map(|s| s.height_at(row).max(min_height)));
+            join_stacked(&mut self.pieces, |row| {
+                scale.map(|s| s.height_at(row).max(min_height))
+            });
             // Fragments well under a player's height (an arm, a bit of line) are dropped; a
             // large piece that does not fit means the region is not taken apart yet.
-            let expected = |b: &Blob| scale.map_or(min_height, |s| s.height_at(b.y1).max(min_height));
-            self.pieces
-                .retain(|b| b.height() >= min_part.max(min_height) && b.height() >= 0.5 * expected(b));
-            let fitting = self.pieces.iter().filter(|b| fits(b, scale, min_height, true)).count();
+            let expected =
+                |b: &Blob| scale.map_or(min_height, |s| s.height_at(b.y1).max(min_height));
+            self.pieces.retain(|b| {
+                b.height() >= min_part.max(min_height) && b.height() >= 0.5 * expected(b)
+            });
+            let fitting = self
+                .pieces
+                .iter()
+                .filter(|b| fits(b, scale, min_height, true))
+                .count();
             if fitting > best_count {
                 best_count = fitting;
                 self.best.clear();
-                self.best.extend(self.pieces.iter().filter(|b| fits(b, scale, min_height, true)));
+                self.best.extend(
+                    self.pieces
+                        .iter()
+                        .filter(|b| fits(b, scale, min_height, true)),
+                );
             }
             if fitting == self.pieces.len() {
                 break;

@@ -62,6 +62,20 @@ impl LatencyHistogram {
         let _ = self.histogram.add(&other.histogram);
     }
 
+    /// The summary in milliseconds (two decimals) instead of microseconds.
+    pub fn summary_ms(&self) -> LatencySummary {
+        let s = self.summary();
+        let ms = |us: f64| (us / 10.0).round() / 100.0;
+        LatencySummary {
+            count: s.count,
+            p50: ms(s.p50),
+            p90: ms(s.p90),
+            p99: ms(s.p99),
+            p999: ms(s.p999),
+            max: ms(s.max),
+        }
+    }
+
     pub fn summary(&self) -> LatencySummary {
         let us = |ns: u64| (ns as f64 / 100.0).round() / 10.0;
         if self.histogram.is_empty() {

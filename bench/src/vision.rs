@@ -1,0 +1,133 @@
+//! Vision benchmark: `Vision::process` per frame on one OpenCV thread, on simulated frames of
+//! a given size (the main camera following play), with the time of each of its steps, and, in
+//! the same run, two baselines on the same frames: a plain frame copy and a BGR to HSV
+//! conversion at full resolution (the first step of a naive full-resolution pass).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use opencv::core::{CV_8UC3, Mat, MatTraitConst, Scalar};
+use opencv::imgproc;
+use pitchcam_runtime::config::VisionConfig;
+use pitchcam_runtime::{LatencyHistogram, LatencySummary};
+use pitchcam_sim::{SimConfig, SimFeed};
+use pitchcam_vision::{STEPS, Vision};
+use serde::Serialize;
+
+const WARMUP_FRAMES: u64 = 25;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct VisionArgs {
+    /// Frame size WIDTHxHEIGHT.
+    #[arg(long, default_value = "1920x1080", value_parser = parse_size)]
+    pub size: (u32, u32),
+    /// Frames measured (after 25 warm-up frames).
+    #[arg(long, default_value_t = 500)]
+    pub frames: u64,
+    /// Per-frame target, milliseconds.
+    #[arg(long, default_value_t = 3.0)]
+    pub target_ms: f64,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the results as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn parse_size(text: &str) -> Result<(u32, u32), String> {
+    let (w, h) = text
+        .split_once('x')
+        .ok_or_else(|| format!("{text:?}: expected WIDTHxHEIGHT"))?;
+    let n = |s: &str| s.parse::<u32>().map_err(|e| format!("{text:?}: {e}"));
+    Ok((n(w)?, n(h)?))
+}
+
+#[derive(Debug, Serialize)]
+pub struct StepResult {
+    pub step: &'static str,
+    pub ms: LatencySummary,
+}
+
+#[derive(Debug, Serialize)]
+pub struct VisionResult {
+    pub width: u32,
+    pub height: u32,
+    pub target_ms: f64,
+    pub vision_ms: LatencySummary,
+    pub over_target: u64,
+    pub steps: Vec<StepResult>,
+    pub frame_copy_ms: LatencySummary,
+    pub full_resolution_hsv_ms: LatencySummary,
+    /// Vision p50 over the full-resolution HSV conversion's p50.
+    pub ratio_vision_over_full_hsv_p50: f64,
+}
+
+pub fn run(args: &VisionArgs) -> anyhow::Result<()> {
+    opencv::core::set_num_threads(1)?;
+    let (width, height) = args.size;
+    let mut feed = SimFeed::new(&SimConfig::new(width, height, 50.0, args.seed))?;
+    let mut frame =
+        Mat::new_rows_cols_with_default(height as i32, width as i32, CV_8UC3, Scalar::all(0.0))?;
+    let mut vision = Vision::new(&VisionConfig::default())?;
+    let mut total = LatencyHistogram::new();
+    let mut steps: Vec<LatencyHistogram> = STEPS.iter().map(|_| LatencyHistogram::new()).collect();
+    let (mut copy, mut hsv) = (LatencyHistogram::new(), LatencyHistogram::new());
+    let (mut copy_dst, mut hsv_dst) = (Mat::default(), Mat::default());
+    let mut over_target = 0;
+    for index in 0..WARMUP_FRAMES + args.frames {
+        feed.render(index, &mut frame)?;
+        let start = Instant::now();
+        vision.process(&frame)?;
+        let vision_ns = start.elapsed().as_nanos() as u64;
+        let start = Instant::now();
+        frame.copy_to(&mut copy_dst)?;
+        let copy_ns = start.elapsed().as_nanos() as u64;
+        let start = Instant::now();
+        imgproc::cvt_color(&frame, &mut hsv_dst, imgproc::COLOR_BGR2HSV, 0)?;
+        let hsv_ns = start.elapsed().as_nanos() as u64;
+        if index < WARMUP_FRAMES {
+            continue;
+        }
+        total.record_ns(vision_ns);
+        copy.record_ns(copy_ns);
+        hsv.record_ns(hsv_ns);
+        for (h, ns) in steps.iter_mut().zip(vision.step_ns()) {
+            h.record_ns(*ns);
+        }
+        if vision_ns as f64 > args.target_ms * 1e6 {
+            over_target += 1;
+        }
+    }
+    let vision_ms = total.summary_ms();
+    let full_resolution_hsv_ms = hsv.summary_ms();
+    let result = VisionResult {
+        width,
+        height,
+        target_ms: args.target_ms,
+        vision_ms,
+        over_target,
+        steps: STEPS
+            .iter()
+            .zip(&steps)
+            .map(|(step, h)| StepResult {
+                step,
+                ms: h.summary_ms(),
+            })
+            .collect(),
+        frame_copy_ms: copy.summary_ms(),
+        ratio_vision_over_full_hsv_p50: if full_resolution_hsv_ms.p50 > 0.0 {
+            (vision_ms.p50 / full_resolution_hsv_ms.p50 * 100.0).round() / 100.0
+        } else {
+            0.0
+        },
+        full_resolution_hsv_ms,
+    };
+    let text = serde_json::to_string_pretty(&result)?;
+    println!("{text}");
+    if let Some(path) = &args.json {
+        std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
