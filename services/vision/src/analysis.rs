@@ -13,7 +13,9 @@
 //! Buffers are allocated on the first frame and reused (OpenCV's own functions may still
 //! allocate inside).
 
-use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector};
+use opencv::core::{
+    self, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector,
+};
 use opencv::imgproc;
 use pitchcam_runtime::config::VisionConfig;
 
@@ -153,6 +155,11 @@ const SKIN_THRESHOLD: f64 = 120.0;
 /// this (OpenCV hue units, degrees / 2) where they blend into it.
 const WHITE_MAX_SATURATION: f64 = 40.0;
 const LINE_HUE_SPREAD: f64 = 10.0;
+/// The pitch colour learnt at start must be at least this saturated (0..1) and cover this
+/// much of the lower image.
+const MIN_GRASS_SATURATION: f64 = 0.2;
+const MIN_GRASS_COVER: f64 = 0.5;
+const MAX_GRASS_SPREAD: f64 = 0.1;
 /// A region of pitch colour this large (fraction of the image) belongs to the pitch.
 const PITCH_REGION_MIN: f64 = 0.01;
 
@@ -263,8 +270,13 @@ impl Vision {
             self.learn_pitch(work)?;
         }
         let mut out = FrameAnalysis::default();
-        self.pitch
-            .back_project(&self.hsv.images, &mut self.likelihood)?;
+        if self.pitch.is_learnt() {
+            self.pitch
+                .back_project(&self.hsv.images, &mut self.likelihood)?;
+        } else {
+            // No pitch colour known yet: nothing is pitch.
+            self.likelihood = Mat::zeros_size(work, core::CV_8UC1)?.to_mat()?;
+        }
         imgproc::threshold(
             &self.likelihood,
             &mut self.pitch_mask,
@@ -450,7 +462,36 @@ impl Vision {
             work.height - work.height / 2,
         );
         Mat::roi_mut(&mut self.learn_mask, lower)?.set_to_def(&Scalar::all(255.0))?;
-        self.pitch.learn(&self.hsv.images, &self.learn_mask)?;
+        if !self.pitch.learn(&self.hsv.images, &self.learn_mask)? {
+            return Ok(());
+        }
+        // Grass is a saturated colour covering most of the lower image. A picture whose
+        // dominant colour is not (a crowd shot, a studio) teaches nothing: the next frame is
+        // tried.
+        self.pitch
+            .back_project(&self.hsv.images, &mut self.likelihood)?;
+        imgproc::threshold(
+            &self.likelihood,
+            &mut self.pitch_mask,
+            PITCH_THRESHOLD,
+            255.0,
+            imgproc::THRESH_BINARY,
+        )?;
+        let lower_pixels = (lower.width * lower.height) as f64;
+        let covered =
+            core::count_non_zero(&Mat::roi(&self.pitch_mask, lower)?)? as f64 / lower_pixels;
+        let spread = self.pitch.spread()?;
+        let saturation = self.pitch.mean_saturation()?;
+        if saturation < MIN_GRASS_SATURATION
+            || covered < MIN_GRASS_COVER
+            || spread > MAX_GRASS_SPREAD
+        {
+            tracing::debug!(
+                covered,
+                "no pitch colour in this frame; learning again on the next"
+            );
+            self.pitch.forget();
+        }
         Ok(())
     }
 

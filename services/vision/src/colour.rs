@@ -70,6 +70,36 @@ impl ColourModel {
         self.learnt
     }
 
+    /// Forgets what was learnt.
+    pub fn forget(&mut self) {
+        self.learnt = false;
+    }
+
+    /// The fraction of the histogram's bins above a tenth of its peak: small for one colour
+    /// (grass, even striped and noisy), large for a picture of many (a crowd).
+    pub fn spread(&self) -> opencv::Result<f64> {
+        let mut above = 0;
+        for h in 0..HUE_BINS {
+            for s in 0..SAT_BINS {
+                above += (*self.hist.at_2d::<f32>(h, s)? > 25.5) as u32;
+            }
+        }
+        Ok(above as f64 / (HUE_BINS * SAT_BINS) as f64)
+    }
+
+    /// The model's mean saturation, 0..1 (weighted by the histogram).
+    pub fn mean_saturation(&self) -> opencv::Result<f64> {
+        let (mut sum, mut weight) = (0.0f64, 0.0f64);
+        for h in 0..HUE_BINS {
+            for s in 0..SAT_BINS {
+                let w = *self.hist.at_2d::<f32>(h, s)? as f64;
+                sum += w * (s as f64 + 0.5) / SAT_BINS as f64;
+                weight += w;
+            }
+        }
+        Ok(if weight > 0.0 { sum / weight } else { 0.0 })
+    }
+
     /// Histogram of `hsv` where `mask` is set, reduced to its dominant mode: the bins connected
     /// to the peak that hold at least `floor` of it. What is not connected to the peak (line
     /// markings, players, boards) is dropped. Leaves the result in `self.fresh`, peak 1.

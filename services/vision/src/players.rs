@@ -56,6 +56,9 @@ pub struct PlayerFinder {
     blob: Mat,
     pieces: Vec<Blob>,
     best: Vec<Blob>,
+    fit_rows: Vec<(f32, f32)>,
+    columns: Vec<f32>,
+    slopes: Vec<f32>,
     accepted: Vec<Blob>,
     kernel: Mat,
     pub scale: Option<Scale>,
@@ -65,6 +68,11 @@ pub struct PlayerFinder {
 
 /// A region this much wider than a player of its height is several players side by side.
 const SINGLE_MAX_ASPECT: f32 = 0.75;
+/// A standing player's width over his height, arms in.
+const SINGLE_WIDTH: f32 = 0.42;
+/// A standing player's box is some 2.4 times as tall as wide; a region far taller than that
+/// is a player with a line through him, or several in a file.
+const SINGLE_MAX_TALLNESS: f32 = 4.5;
 
 impl PlayerFinder {
     pub fn new(min_height_px: f32) -> opencv::Result<Self> {
@@ -80,6 +88,9 @@ impl PlayerFinder {
             blob: Mat::default(),
             pieces: Vec::new(),
             best: Vec::new(),
+            fit_rows: Vec::new(),
+            columns: Vec::new(),
+            slopes: Vec::new(),
             accepted: Vec::new(),
             kernel: imgproc::get_structuring_element(
                 imgproc::MORPH_RECT,
@@ -200,7 +211,7 @@ impl PlayerFinder {
                 && !line_like
                 && !too_tall
                 && w / h <= SINGLE_MAX_ASPECT
-                && h / w <= 8.0
+                && h / w <= SINGLE_MAX_TALLNESS
             {
                 self.accepted.push(to_blob(rect));
             } else {
@@ -264,6 +275,9 @@ impl PlayerFinder {
             join_stacked(&mut self.pieces, |row| {
                 scale.map(|s| s.height_at(row).max(min_height))
             });
+            if iterations > 0 {
+                self.recover_extents(rect)?;
+            }
             // Fragments well under a player's height (an arm, a bit of line) are dropped; a
             // large piece that does not fit means the region is not taken apart yet.
             let expected =
@@ -289,9 +303,118 @@ impl PlayerFinder {
                 break;
             }
         }
+        // Players shoulder to shoulder (arms over each other) do not erode apart: their
+        // bodies still leave a valley in the count of pixels per column.
+        if best_count == 0 && self.scale.is_some() {
+            self.split_columns(rect)?;
+            let (scale, min_height) = (self.scale, self.min_height_px);
+            let fitting = self
+                .pieces
+                .iter()
+                .filter(|b| fits(b, scale, min_height, true))
+                .count();
+            if fitting > 0 {
+                best_count = fitting;
+                self.best.clear();
+                self.best.extend(
+                    self.pieces
+                        .iter()
+                        .filter(|b| fits(b, scale, min_height, true)),
+                );
+            }
+        }
         // Without a scale, only a region that came apart cleanly counts.
         if best_count > 0 && (self.scale.is_some() || self.pieces.len() == best_count) {
             self.accepted.extend_from_slice(&self.best);
+        }
+        Ok(())
+    }
+
+    /// Splits the region's pixels (`self.part`) at the deepest valley of its column counts,
+    /// once, and again in each half: up to four players side by side. The pieces land in
+    /// `self.pieces`, with their full extent.
+    fn split_columns(&mut self, rect: Rect) -> opencv::Result<()> {
+        self.pieces.clear();
+        // Only where the pixels left are at least one and a half players wide.
+        let inner = imgproc::bounding_rect(&self.part)?;
+        let Some(scale) = self.scale else {
+            return Ok(());
+        };
+        let expected = scale
+            .height_at((rect.y + inner.y + inner.height) as f32)
+            .max(self.min_height_px);
+        if (inner.width as f32) < 1.5 * SINGLE_WIDTH * expected
+            || inner.height as f32 > 1.6 * expected
+        {
+            return Ok(());
+        }
+        self.columns.clear();
+        for c in 0..rect.width {
+            let column = Mat::roi(&self.part, Rect::new(c, 0, 1, rect.height))?;
+            self.columns.push(core::count_non_zero(&column)? as f32);
+        }
+        let mut cuts = vec![0usize, self.columns.len()];
+        for _ in 0..2 {
+            let mut next = cuts.clone();
+            for span in cuts.windows(2) {
+                if let Some(c) = valley(&self.columns[span[0]..span[1]]) {
+                    next.push(span[0] + c);
+                }
+            }
+            next.sort_unstable();
+            next.dedup();
+            cuts = next;
+        }
+        self.pieces.clear();
+        for span in cuts.windows(2) {
+            if span[1] > span[0] {
+                self.pieces.push(Blob {
+                    x0: (rect.x + span[0] as i32) as f32,
+                    x1: (rect.x + span[1] as i32) as f32,
+                    y0: rect.y as f32,
+                    y1: (rect.y + rect.height) as f32,
+                });
+            }
+        }
+        self.recover_extents(rect)
+    }
+
+    /// Erosion that parts two players also eats their thin legs: each piece takes back the
+    /// region's full extent in its own columns, between the pieces above and below it.
+    fn recover_extents(&mut self, rect: Rect) -> opencv::Result<()> {
+        for i in 0..self.pieces.len() {
+            let p = self.pieces[i];
+            let (mut top, mut bottom) = (rect.y as f32, (rect.y + rect.height) as f32);
+            for (j, q) in self.pieces.iter().enumerate() {
+                let overlap = p.x1.min(q.x1) - p.x0.max(q.x0);
+                if j == i || overlap <= 0.0 {
+                    continue;
+                }
+                if q.y0 >= p.y1 {
+                    bottom = bottom.min(q.y0);
+                } else if q.y1 <= p.y0 {
+                    top = top.max(q.y1);
+                }
+            }
+            let roi = Rect::new(
+                p.x0 as i32 - rect.x,
+                top as i32 - rect.y,
+                (p.x1 - p.x0) as i32,
+                (bottom - top) as i32,
+            );
+            if roi.width <= 0 || roi.height <= 0 {
+                continue;
+            }
+            // The bounding box of a binary image's set pixels.
+            let found = imgproc::bounding_rect(&Mat::roi(&self.part, roi)?)?;
+            if found.width > 0 && found.height > 0 {
+                self.pieces[i] = Blob {
+                    x0: p.x0,
+                    x1: p.x1,
+                    y0: (top as i32 + found.y) as f32,
+                    y1: (top as i32 + found.y + found.height) as f32,
+                };
+            }
         }
         Ok(())
     }
@@ -304,45 +427,37 @@ impl PlayerFinder {
                 (0.5 * expected..=1.8 * expected).contains(&b.height())
             });
         }
-        // Refit on the blobs that look most like single players.
-        let singles = out.iter().filter(|b| {
-            b.width() / b.height() <= SINGLE_MAX_ASPECT && b.width() / b.height() >= 0.2
-        });
-        let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        for b in singles {
-            let (x, y) = (b.y1 as f64, b.height() as f64);
-            n += 1.0;
-            sx += x;
-            sy += y;
-            sxx += x * x;
-            sxy += x * y;
-        }
-        if n < 3.0 {
+        // Refit on the blobs that look most like single players, robustly (Theil-Sen: the
+        // median of the pairwise slopes), so that a line or two players taken for one do not
+        // pull the line away.
+        self.fit_rows.clear();
+        self.fit_rows.extend(
+            out.iter()
+                .filter(|b| {
+                    b.width() / b.height() <= SINGLE_MAX_ASPECT && b.width() / b.height() >= 0.2
+                })
+                .map(|b| (b.y1, b.height())),
+        );
+        if self.fit_rows.len() < 3 {
             return;
         }
-        let var = sxx - sx * sx / n;
-        let fitted = if var > 1.0 * n {
-            let slope = (sxy - sx * sy / n) / var;
-            Scale {
-                slope: slope as f32,
-                offset: ((sy - slope * sx) / n) as f32,
+        self.slopes.clear();
+        for (i, &(xi, yi)) in self.fit_rows.iter().enumerate() {
+            for &(xj, yj) in &self.fit_rows[i + 1..] {
+                if (xj - xi).abs() >= 2.0 {
+                    self.slopes.push((yj - yi) / (xj - xi));
+                }
             }
-        } else {
-            // All at one row: a constant height.
-            Scale {
-                slope: 0.0,
-                offset: (sy / n) as f32,
-            }
+        }
+        // A negative slope (taller far away) is not a flat pitch: a constant height then.
+        let slope = median(&mut self.slopes).unwrap_or(0.0).max(0.0);
+        self.slopes.clear();
+        self.slopes
+            .extend(self.fit_rows.iter().map(|&(x, y)| y - slope * x));
+        let Some(offset) = median(&mut self.slopes) else {
+            return;
         };
-        // A negative slope (taller far away) is not a flat pitch: keep a constant height.
-        let fitted = if fitted.slope < 0.0 {
-            Scale {
-                slope: 0.0,
-                offset: (sy / n) as f32,
-            }
-        } else {
-            fitted
-        };
+        let fitted = Scale { slope, offset };
         self.scale = Some(match self.scale {
             None => fitted,
             Some(old) => Scale {
@@ -356,7 +471,8 @@ impl PlayerFinder {
 /// Whether a piece has a single player's shape, and his height at its row when the scale is
 /// known (`unknown_ok`: whether an unknown scale lets it pass).
 fn fits(b: &Blob, scale: Option<Scale>, min_height: f32, unknown_ok: bool) -> bool {
-    let aspect_ok = b.width() / b.height() <= SINGLE_MAX_ASPECT && b.height() / b.width() <= 8.0;
+    let aspect_ok = b.width() / b.height() <= SINGLE_MAX_ASPECT
+        && b.height() / b.width() <= SINGLE_MAX_TALLNESS;
     let size_ok = match scale {
         Some(s) => {
             let e = s.height_at(b.y1).max(min_height);
@@ -404,6 +520,30 @@ fn join_stacked(pieces: &mut Vec<Blob>, expected: impl Fn(f32) -> Option<f32>) {
             i += 1;
         }
     }
+}
+
+/// The column of the deepest valley in the middle half of `counts` when it is well below the
+/// peaks on either side (under 60 % of the lower one): where two bodies meet.
+fn valley(counts: &[f32]) -> Option<usize> {
+    let n = counts.len();
+    if n < 6 {
+        return None;
+    }
+    let (lo, hi) = (n / 4, n - n / 4);
+    let (at, depth) = (lo..hi)
+        .map(|i| (i, counts[i]))
+        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    let left = counts[..at].iter().copied().fold(0.0, f32::max);
+    let right = counts[at + 1..].iter().copied().fold(0.0, f32::max);
+    (depth < 0.6 * left.min(right)).then_some(at)
+}
+
+fn median(values: &mut [f32]) -> Option<f32> {
+    if values.is_empty() {
+        return None;
+    }
+    let mid = values.len() / 2;
+    Some(*values.select_nth_unstable_by(mid, f32::total_cmp).1)
 }
 
 fn to_blob(r: Rect) -> Blob {
