@@ -104,6 +104,16 @@ fn start(config: &CameraHeadConfig) -> PtzState {
     }
 }
 
+/// The stages of a frame's way to a command, as the report names them.
+pub const STAGES: [&str; 6] = [
+    "produce",
+    "grab",
+    "frame_transport",
+    "vision",
+    "control",
+    "command_transport",
+];
+
 /// The camera's state: the head, the latency histograms and the optional per-frame log.
 struct CameraLoop {
     head: PtzHead,
@@ -111,6 +121,8 @@ struct CameraLoop {
     stats: ServiceStats,
     capture_to_features: LatencyHistogram,
     capture_to_command: LatencyHistogram,
+    /// Each stage's share, in [`STAGES`] order.
+    stages: [LatencyHistogram; STAGES.len()],
     interval: LatencyHistogram,
     previous_capture_ns: Option<u64>,
     csv: Option<(String, BufWriter<File>)>,
@@ -140,6 +152,7 @@ impl CameraLoop {
             stats: ServiceStats::new(ctx.name),
             capture_to_features: LatencyHistogram::new(),
             capture_to_command: LatencyHistogram::new(),
+            stages: std::array::from_fn(|_| LatencyHistogram::new()),
             interval: LatencyHistogram::new(),
             previous_capture_ns: None,
             csv,
@@ -155,6 +168,24 @@ impl CameraLoop {
             .record_between(capture_ns, command.features_ns);
         self.capture_to_command
             .record_between(capture_ns, received_ns);
+        // Stage by stage: what made the frame (decode or render; before capture for the
+        // simulator, whose capture is its read-out), the grabber's write and send (a video's
+        // decode too: its capture is the start of decoding), the frame's transport, vision,
+        // control (with the features' transport), and the command's transport.
+        let [
+            produce,
+            grab,
+            frame_transport,
+            vision,
+            control,
+            command_transport,
+        ] = &mut self.stages;
+        produce.record_ns(command.frame_produce_us as u64 * 1000);
+        grab.record_between(capture_ns, command.frame_published_ns);
+        frame_transport.record_between(command.frame_published_ns, command.vision_received_ns);
+        vision.record_between(command.vision_received_ns, command.features_ns);
+        control.record_between(command.features_ns, command.command_ns);
+        command_transport.record_between(command.command_ns, received_ns);
         let latency_ns = received_ns.saturating_sub(capture_ns);
         if latency_ns > self.budget_ns {
             self.stats.over_budget += 1;
@@ -235,6 +266,11 @@ impl CameraLoop {
             "capture_to_command".into(),
             self.capture_to_command.summary(),
         );
+        for (name, histogram) in STAGES.iter().zip(&self.stages) {
+            stats
+                .latency_us
+                .insert(format!("stage_{name}"), histogram.summary());
+        }
         stats
             .extra
             .insert("pan_deg".into(), self.head.state().pan_deg);

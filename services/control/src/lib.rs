@@ -77,6 +77,9 @@ impl Controller {
     pub fn command(&mut self, features: &Features) -> PtzCommand {
         let mut command = PtzCommand {
             stamp: features.stamp,
+            frame_published_ns: features.frame_published_ns,
+            vision_received_ns: features.received_ns,
+            frame_produce_us: features.frame_produce_us,
             features_ns: features.features_ns,
             ..PtzCommand::default()
         };

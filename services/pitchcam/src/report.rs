@@ -37,6 +37,10 @@ pub struct FrameCounts {
 pub struct StageLatencies {
     pub capture_to_features: LatencySummary,
     pub capture_to_command: LatencySummary,
+    /// Where the time goes, stage by stage: `produce` (decode or render), `grab` (the
+    /// grabber's write and send; for a video, its decode too), `frame_transport`, `vision`,
+    /// `control` (with the features' transport) and `command_transport`.
+    pub stages: BTreeMap<String, LatencySummary>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -99,6 +103,16 @@ impl Report {
             latency_us: StageLatencies {
                 capture_to_features: latency("capture_to_features"),
                 capture_to_command: latency("capture_to_command"),
+                stages: camera_main
+                    .map(|s| {
+                        s.latency_us
+                            .iter()
+                            .filter_map(|(k, v)| {
+                                k.strip_prefix("stage_").map(|name| (name.to_owned(), *v))
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default(),
             },
             width: extra("width").map_or(config.source.width.unwrap_or(0), |w| w as u32),
             height: extra("height").map_or(config.source.height.unwrap_or(0), |h| h as u32),
@@ -149,6 +163,23 @@ impl Report {
                 "{name:<20} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
                 s.p50, s.p90, s.p99, s.p999, s.max
             );
+        }
+        let stage_order = [
+            ("produce", "  decode/render"),
+            ("grab", "  grab and send"),
+            ("frame_transport", "  frame transport"),
+            ("vision", "  vision"),
+            ("control", "  control"),
+            ("command_transport", "  command transport"),
+        ];
+        for (key, label) in stage_order {
+            if let Some(s) = self.latency_us.stages.get(key) {
+                let _ = writeln!(
+                    out,
+                    "{label:<20} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                    s.p50, s.p90, s.p99, s.p999, s.max
+                );
+            }
         }
         let _ = writeln!(out, "{:<20} {:>9}  exit", "process", "pid");
         for p in &self.processes {

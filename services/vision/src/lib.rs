@@ -79,13 +79,16 @@ fn step(
     let received_ns = monotonic_ns();
     let payload = sample.payload();
     if let Err(e) = header.validate(payload.len()) {
-        // A malformed frame is refused and counted; the stream goes on.
+        // A malformed frame is refused and counted (once: as rejected, not also as skipped by
+        // the next frame's sequence gap); the stream goes on.
         stats.rejected += 1;
+        stats.note_sequence(header.stamp.sequence);
         tracing::warn!(error = %e, "frame refused");
         return Ok(Flow::Continue);
     }
     if header.width < MIN_FRAME_SIDE_PX || header.height < MIN_FRAME_SIDE_PX {
         stats.rejected += 1;
+        stats.note_sequence(header.stamp.sequence);
         tracing::warn!(
             sequence = header.stamp.sequence,
             width = header.width,
@@ -165,6 +168,7 @@ pub fn features_message(
         image_height: header.height,
         fps_millihertz: header.fps_millihertz,
         players_found: analysis.players_found,
+        frame_produce_us: header.produce_us,
         ..Features::default()
     };
     if analysis.flow_valid {

@@ -252,6 +252,9 @@ pub struct Features {
     pub hull_count: u32,
     /// The pitch region's outline, `[x, y]` full-resolution pixels, `hull_count` of them.
     pub hull: [[f32; 2]; MAX_HULL_POINTS],
+    /// How long the source took to make the frame (decode or render), us, from its header.
+    pub frame_produce_us: u32,
+    pub reserved: u32,
 }
 
 impl Default for Features {
@@ -284,6 +287,8 @@ impl Default for Features {
             players: [PlayerBox::default(); MAX_PLAYERS],
             hull_count: 0,
             hull: [[0.0; 2]; MAX_HULL_POINTS],
+            frame_produce_us: 0,
+            reserved: 0,
         }
     }
 }
@@ -298,9 +303,16 @@ impl Features {
 /// A velocity command for a PTZ head.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::PtzCommand/v1")]
+#[type_name("pitchcam::PtzCommand/v2")]
 pub struct PtzCommand {
     pub stamp: FrameStamp,
+    /// When the grabber published the frame, and when vision received it (CLOCK_MONOTONIC
+    /// ns): with `features_ns` and `command_ns`, each stage's share of the latency.
+    pub frame_published_ns: u64,
+    pub vision_received_ns: u64,
+    /// How long the source took to make the frame (decode or render), us.
+    pub frame_produce_us: u32,
+    pub reserved: u32,
     /// When the features this command came from were published.
     pub features_ns: u64,
     /// When control published this command.
@@ -345,12 +357,12 @@ mod tests {
         assert_eq!(size_of::<PlayerBox>(), 16);
         assert_eq!(
             size_of::<Features>(),
-            16 + 4 * 8 + 4 * 19 + 4 + MAX_PLAYERS * 16 + 4 + MAX_HULL_POINTS * 8
+            16 + 4 * 8 + 4 * 19 + MAX_PLAYERS * 16 + 4 + MAX_HULL_POINTS * 8 + 8
         );
         assert_eq!(offset_of!(Features, pitch_fraction), 48);
         assert_eq!(offset_of!(Features, players), 48 + 4 * 19);
-        assert_eq!(size_of::<PtzCommand>(), 16 + 8 + 8 + 4 * 4);
-        assert_eq!(offset_of!(PtzCommand, pan_dps), 32);
+        assert_eq!(size_of::<PtzCommand>(), 16 + 8 + 8 + 4 + 4 + 8 + 8 + 4 * 4);
+        assert_eq!(offset_of!(PtzCommand, pan_dps), 56);
     }
 
     #[test]

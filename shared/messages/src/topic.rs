@@ -494,13 +494,15 @@ mod bgr {
             }
             // SAFETY: `write` returned true: every byte of the frame was written.
             let mut sample = unsafe { sample.assume_init() };
+            // The caller's header first: it takes the capture time, before the send.
+            let base = header();
             *sample.user_header_mut() = FrameHeader {
                 width,
                 height,
                 stride_bytes: width * 3,
                 pixel_format: PixelFormat::Bgr8 as u32,
                 published_ns: crate::clock::monotonic_ns(),
-                ..header()
+                ..base
             };
             self.send(sample)?;
             Ok(true)
