@@ -8,7 +8,7 @@ use std::io::{BufRead, BufReader};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use opencv::core::{CV_8UC3, Mat, Scalar};
+use opencv::core::Mat;
 use pitchcam_messages::{
     CameraId, Features, FrameHeader, FrameStamp, PixelFormat, features_topic, flags, frames_topic,
     shot,
