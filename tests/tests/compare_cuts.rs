@@ -11,7 +11,16 @@ fn compare_cuts_scores_ours_beside_pyscenedetects_two_detectors() {
     let clip = iso.path("cuts.mp4");
     let render = iso
         .command(&bin("pitchcam"))
-        .args(["sim", "render", "--seconds", "40", "--size", "480x270", "--fps", "25"])
+        .args([
+            "sim",
+            "render",
+            "--seconds",
+            "40",
+            "--size",
+            "480x270",
+            "--fps",
+            "25",
+        ])
         .args(["--seed", "2", "--feed", "broadcast", "--out"])
         .arg(&clip)
         .output()
@@ -46,7 +55,14 @@ fn compare_cuts_scores_ours_beside_pyscenedetects_two_detectors() {
         assert!((0.0..=1.0).contains(&f1), "{r}");
     }
     // Ours finds every cut of the clip and nothing else.
-    let ours = rows.iter().find(|r| r["clip"] == "all" && r["method"] == "pitchcam").unwrap();
+    let ours = rows
+        .iter()
+        .find(|r| r["clip"] == "all" && r["method"] == "pitchcam")
+        .unwrap();
     assert_eq!(ours["f1"].as_f64().unwrap(), 1.0, "{ours}");
-    assert!(stdout(&out).contains("AdaptiveDetector"), "{}", stdout(&out));
+    assert!(
+        stdout(&out).contains("AdaptiveDetector"),
+        "{}",
+        stdout(&out)
+    );
 }

@@ -382,7 +382,9 @@ impl Vision {
 
         clock.mark(&mut self.step_ns, 4);
         // Cuts: the colour histogram and the visible pitch change at once, and the tracked
-        // points stop agreeing on a motion.
+        // points stop agreeing on a motion. (The points' disagreement needs a colour change of
+        // 0.62 of the threshold with it: at half, a dark, noisy picture gave false cuts; at
+        // three quarters, a real cut was missed. Measured on 4-minute clips of four looks.)
         let hist_distance = self.frame_histogram_distance()?;
         let pitch_jump = self
             .prev_pitch_fraction
@@ -391,7 +393,7 @@ impl Vision {
         out.cut = self.prev_pitch_fraction.is_some()
             && (hist_distance > self.config.cut_histogram_distance
                 || (pitch_jump as f64 > self.config.cut_pitch_jump && hist_distance > 0.1)
-                || (inliers_lost && hist_distance > 0.5 * self.config.cut_histogram_distance));
+                || (inliers_lost && hist_distance > 0.62 * self.config.cut_histogram_distance));
         self.prev_pitch_fraction = Some(out.pitch_fraction);
         if out.cut {
             self.motion.reset();
