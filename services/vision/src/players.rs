@@ -285,20 +285,7 @@ impl PlayerFinder {
             self.pieces.retain(|b| {
                 b.height() >= min_part.max(min_height) && b.height() >= 0.5 * expected(b)
             });
-            let fitting = self
-                .pieces
-                .iter()
-                .filter(|b| fits(b, scale, min_height, true))
-                .count();
-            if fitting > best_count {
-                best_count = fitting;
-                self.best.clear();
-                self.best.extend(
-                    self.pieces
-                        .iter()
-                        .filter(|b| fits(b, scale, min_height, true)),
-                );
-            }
+            let fitting = self.keep_if_best(&mut best_count);
             if fitting == self.pieces.len() {
                 break;
             }
@@ -307,27 +294,34 @@ impl PlayerFinder {
         // bodies still leave a valley in the count of pixels per column.
         if best_count == 0 && self.scale.is_some() {
             self.split_columns(rect)?;
-            let (scale, min_height) = (self.scale, self.min_height_px);
-            let fitting = self
-                .pieces
-                .iter()
-                .filter(|b| fits(b, scale, min_height, true))
-                .count();
-            if fitting > 0 {
-                best_count = fitting;
-                self.best.clear();
-                self.best.extend(
-                    self.pieces
-                        .iter()
-                        .filter(|b| fits(b, scale, min_height, true)),
-                );
-            }
+            self.keep_if_best(&mut best_count);
         }
         // Without a scale, only a region that came apart cleanly counts.
         if best_count > 0 && (self.scale.is_some() || self.pieces.len() == best_count) {
             self.accepted.extend_from_slice(&self.best);
         }
         Ok(())
+    }
+
+    /// Counts the pieces that fit a player; when more than `best_count`, they become the best
+    /// pieces so far. Returns the count.
+    fn keep_if_best(&mut self, best_count: &mut usize) -> usize {
+        let (scale, min_height) = (self.scale, self.min_height_px);
+        let fitting = self
+            .pieces
+            .iter()
+            .filter(|b| fits(b, scale, min_height, true))
+            .count();
+        if fitting > *best_count {
+            *best_count = fitting;
+            self.best.clear();
+            self.best.extend(
+                self.pieces
+                    .iter()
+                    .filter(|b| fits(b, scale, min_height, true)),
+            );
+        }
+        fitting
     }
 
     /// Splits the region's pixels (`self.part`) at the deepest valley of its column counts,
