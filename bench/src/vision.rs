@@ -20,7 +20,7 @@ const WARMUP_FRAMES: u64 = 25;
 #[derive(Debug, Clone, clap::Args)]
 pub struct VisionArgs {
     /// Frame size WIDTHxHEIGHT.
-    #[arg(long, default_value = "1920x1080", value_parser = parse_size)]
+    #[arg(long, default_value = "1920x1080", value_parser = pitchcam_runtime::parse_size)]
     pub size: (u32, u32),
     /// Frames measured (after 25 warm-up frames).
     #[arg(long, default_value_t = 500)]
@@ -34,14 +34,6 @@ pub struct VisionArgs {
     /// Write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
-}
-
-fn parse_size(text: &str) -> Result<(u32, u32), String> {
-    let (w, h) = text
-        .split_once('x')
-        .ok_or_else(|| format!("{text:?}: expected WIDTHxHEIGHT"))?;
-    let n = |s: &str| s.parse::<u32>().map_err(|e| format!("{text:?}: {e}"));
-    Ok((n(w)?, n(h)?))
 }
 
 #[derive(Debug, Serialize)]

@@ -89,8 +89,25 @@ fn assert_every_frame_reached_the_camera(
         skipped * 100 <= frames * 3,
         "too many frames skipped: {report}"
     );
+    assert_eq!(
+        f["rejected"], 0,
+        "no frame of the source is malformed: {report}"
+    );
     assert_eq!(f["commands"], features, "{report}");
     assert_eq!(f["commands_received"], features, "{report}");
+    for stage in [
+        "produce",
+        "grab",
+        "frame_transport",
+        "vision",
+        "control",
+        "command_transport",
+    ] {
+        assert_eq!(
+            report["latency_us"]["stages"][stage]["count"], features,
+            "one {stage} sample per command: {report}"
+        );
+    }
     let sequences = csv_sequences(csv);
     assert_eq!(sequences.len() as u64, features);
     assert!(

@@ -9,14 +9,7 @@ pub mod vision_eval;
 pub use report::Report;
 pub use supervise::{RunOptions, Supervisor};
 
-/// Parses `WIDTHxHEIGHT`.
-pub fn parse_size(text: &str) -> Result<(u32, u32), String> {
-    let (w, h) = text
-        .split_once('x')
-        .ok_or_else(|| format!("{text:?}: expected WIDTHxHEIGHT, e.g. 1280x720"))?;
-    let n = |s: &str| s.parse::<u32>().map_err(|e| format!("{text:?}: {e}"));
-    Ok((n(w)?, n(h)?))
-}
+pub use pitchcam_runtime::parse_size;
 
 /// A progress bar on a terminal (hidden when stderr is not one, as in CI and scripts).
 pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {

@@ -23,6 +23,9 @@ pub struct FrameCounts {
     pub commands: u64,
     /// Frames a worker never processed because a newer one had arrived.
     pub skipped: u64,
+    /// Frames vision refused as malformed (wrong size, unknown pixel format): with `features`
+    /// and `skipped`, every frame vision saw.
+    pub rejected: u64,
     /// Frames whose command came later than the budget after capture.
     pub over_budget: u64,
     /// Commands the camera process received.
@@ -94,6 +97,7 @@ impl Report {
                 // Vision is the one worker that takes the newest frame and drops older ones; a
                 // gap downstream of it is the same frame again, not a second skip.
                 skipped: sum(vision, |s| s.skipped),
+                rejected: sum(vision, |s| s.rejected),
                 over_budget: sum(camera, |s| s.over_budget),
                 commands_received: sum(camera, |s| s.received),
                 camera_gaps: sum(camera, |s| s.skipped),
@@ -146,8 +150,14 @@ impl Report {
         );
         let _ = writeln!(
             out,
-            "frames: {} published, {} features, {} commands ({} received), {} skipped, {} over budget",
-            f.published, f.features, f.commands, f.commands_received, f.skipped, f.over_budget
+            "frames: {} published, {} features, {} commands ({} received), {} skipped, {} rejected, {} over budget",
+            f.published,
+            f.features,
+            f.commands,
+            f.commands_received,
+            f.skipped,
+            f.rejected,
+            f.over_budget
         );
         let _ = writeln!(
             out,

@@ -131,8 +131,6 @@ pub struct Vision {
     hull_points: Vector<Point>,
     hull_poly: Vector<Point>,
     prev_pitch_fraction: Option<f32>,
-    /// Frames since the last cut (or the start).
-    shot_frames: u32,
     /// Nanoseconds each step took on the last frame, in [`STEPS`] order.
     step_ns: [u64; STEPS.len()],
 }
@@ -190,17 +188,12 @@ impl Vision {
                 min_points: config.min_points,
                 seed_bands: config.seed_bands,
                 inlier_px: 0.75,
-                // Off: weighting towards the centre removes the perspective bias but costs more
-                // in noise than it gains (measured: median centre error 0.144 px weighted,
-                // 0.115 px not, at 1280x720).
-                centre_sigma_px: 0.0,
             }),
             blobs: Vec::with_capacity(64),
             edge_points: Vector::new(),
             hull_points: Vector::new(),
             hull_poly: Vector::new(),
             prev_pitch_fraction: None,
-            shot_frames: 0,
             step_ns: [0; STEPS.len()],
         })
     }
@@ -352,21 +345,14 @@ impl Vision {
             255.0,
             imgproc::THRESH_BINARY,
         )?;
-        // Inside the pitch region (the crowd's faces are not a close-up), off the grass.
-        core::bitwise_not(&self.pitch_mask, &mut self.learn_mask, &core::no_array())?;
+        // Inside the pitch region (the crowd's faces are not a close-up), off the grass: the
+        // player finder's candidates.
         core::bitwise_and(
-            &self.learn_mask,
-            &self.region,
+            &self.skin_mask,
+            self.players.candidates(),
             &mut self.likelihood,
             &core::no_array(),
         )?;
-        core::bitwise_and(
-            &self.skin_mask,
-            &self.likelihood,
-            &mut self.learn_mask,
-            &core::no_array(),
-        )?;
-        core::swap(&mut self.learn_mask, &mut self.likelihood)?;
         out.skin_fraction = core::count_non_zero(&self.likelihood)? as f32 / pixels;
 
         clock.mark(&mut self.step_ns, 3);
@@ -405,9 +391,7 @@ impl Vision {
         if out.cut {
             self.motion.reset();
             self.players.reset();
-            self.shot_frames = 0;
         } else {
-            self.shot_frames = self.shot_frames.saturating_add(1);
             if let Some(m) = motion {
                 out.flow_dx_px = m.mean_dx * flow_scale;
                 out.flow_dy_px = m.mean_dy * flow_scale;

@@ -102,6 +102,11 @@ impl PlayerFinder {
         })
     }
 
+    /// The last frame's candidates: pitch region pixels that are not pitch colour.
+    pub fn candidates(&self) -> &Mat {
+        &self.candidates
+    }
+
     /// Forgets the scale (a cut to another camera).
     pub fn reset(&mut self) {
         self.scale = None;

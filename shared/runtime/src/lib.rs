@@ -14,3 +14,12 @@ pub use clock::monotonic_ns;
 pub use config::{ConfigError, PipelineConfig};
 pub use latency::{LatencyHistogram, LatencySummary};
 pub use stats::ServiceStats;
+
+/// Parses `WIDTHxHEIGHT`.
+pub fn parse_size(text: &str) -> Result<(u32, u32), String> {
+    let (w, h) = text
+        .split_once('x')
+        .ok_or_else(|| format!("{text:?}: expected WIDTHxHEIGHT, e.g. 1280x720"))?;
+    let n = |s: &str| s.parse::<u32>().map_err(|e| format!("{text:?}: {e}"));
+    Ok((n(w)?, n(h)?))
+}
