@@ -87,7 +87,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             use std::io::Write;
             writeln!(
                 w,
-                "frame,pitch_fraction,skin_fraction,cut,shot,players,flow_dx_px,flow_dy_px,zoom_scale,truth_shot,pitch_iou,tp,fp,fn,motion_error_px"
+                "frame,pitch_fraction,skin_fraction,cut,shot,players,flow_dx_px,flow_dy_px,zoom_scale,truth_shot,pitch_iou,tp,fp,fn,motion_error_px,histogram_distance,inlier_ratio,truth_cut"
             )?;
             Some(w)
         }
@@ -124,7 +124,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             use std::io::Write;
             writeln!(
                 w,
-                "{},{:.4},{:.5},{},{},{},{:.3},{:.3},{:.5},{},{},{},{}",
+                "{},{:.4},{:.5},{},{},{},{:.3},{:.3},{:.5},{},{},{},{},{:.4},{},{}",
                 truth.frame,
                 analysis.pitch_fraction,
                 analysis.skin_fraction,
@@ -142,6 +142,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 score
                     .motion_error_px
                     .map_or(String::new(), |v| format!("{v:.3}")),
+                analysis.histogram_distance,
+                analysis
+                    .inlier_ratio
+                    .map_or(String::new(), |v| format!("{v:.3}")),
+                truth.cut as u8,
             )?;
         }
         bar.inc(1);

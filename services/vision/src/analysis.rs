@@ -94,6 +94,10 @@ pub struct FrameAnalysis {
     /// Width of ground across the image centre, metres, estimated from the players' size
     /// (`None` without players).
     pub framed_width_m: Option<f32>,
+    /// The cut cues: the colour-histogram (Bhattacharyya) distance to the previous frame, and
+    /// the share of tracked points that agreed on one motion (`None` without tracking).
+    pub histogram_distance: f32,
+    pub inlier_ratio: Option<f32>,
     /// Player boxes `[x0, y0, x1, y1]`, at most [`MAX_PLAYERS`] (nearest the camera first
     /// when there are more).
     pub players: Vec<[f32; 4]>,
@@ -146,6 +150,10 @@ pub const STEPS: [&str; 7] = [
     "update",
 ];
 
+/// Across a cut the tracked points agree on no motion: on four 4-minute clips of four looks,
+/// the share of them fitting one similarity was 0.00-0.05 at every real cut, and down to 0.40
+/// in the steady shots of a dark, noisy one.
+const MAX_CUT_INLIER_RATIO: f32 = 0.2;
 /// Back-projection likelihood (of 255) above which a pixel is pitch colour.
 const PITCH_THRESHOLD: f64 = 40.0;
 const SKIN_THRESHOLD: f64 = 120.0;
@@ -374,15 +382,15 @@ impl Vision {
 
         clock.mark(&mut self.step_ns, 4);
         // Cuts: the colour histogram and the visible pitch change at once, and the tracked
-        // points stop agreeing on a motion. (The points' disagreement needs a colour change of
-        // half the threshold with it. Measured on 4-minute clips of four looks: at half, a
-        // dark, noisy clip had 3 false cuts in 28; at 0.62 and 0.75 a real cut was missed, and
-        // the cut between two empty-pitch cameras in the tests went unseen.)
+        // points stop agreeing on a motion (with half the colour change).
         let hist_distance = self.frame_histogram_distance()?;
         let pitch_jump = self
             .prev_pitch_fraction
             .map_or(0.0, |p| (out.pitch_fraction - p).abs());
-        let inliers_lost = motion.is_some_and(|m| m.points < 8 || m.inlier_ratio < 0.5);
+        let inliers_lost =
+            motion.is_some_and(|m| m.points < 8 || m.inlier_ratio < MAX_CUT_INLIER_RATIO);
+        out.histogram_distance = hist_distance as f32;
+        out.inlier_ratio = motion.map(|m| m.inlier_ratio);
         out.cut = self.prev_pitch_fraction.is_some()
             && (hist_distance > self.config.cut_histogram_distance
                 || (pitch_jump as f64 > self.config.cut_pitch_jump && hist_distance > 0.1)
