@@ -31,6 +31,9 @@ pub struct VisionArgs {
     /// Simulator seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Pipeline configuration whose [vision] section to use (default: the built-in one).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -62,7 +65,11 @@ pub fn run(args: &VisionArgs) -> anyhow::Result<()> {
     let mut feed = SimFeed::new(&SimConfig::new(width, height, 50.0, args.seed))?;
     let mut frame =
         Mat::new_rows_cols_with_default(height as i32, width as i32, CV_8UC3, Scalar::all(0.0))?;
-    let mut vision = Vision::new(&VisionConfig::default())?;
+    let vision_config = match &args.config {
+        Some(path) => pitchcam_runtime::PipelineConfig::load(path)?.vision,
+        None => VisionConfig::default(),
+    };
+    let mut vision = Vision::new(&vision_config)?;
     let mut total = LatencyHistogram::new();
     let mut steps: Vec<LatencyHistogram> = STEPS.iter().map(|_| LatencyHistogram::new()).collect();
     let (mut copy, mut hsv) = (LatencyHistogram::new(), LatencyHistogram::new());
