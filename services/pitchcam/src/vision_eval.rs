@@ -29,8 +29,9 @@ pub struct EvalArgs {
     /// Pipeline configuration whose [vision] section to use (default: the built-in defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Write the per-frame features (pitch fraction, skin, cut, shot, players) as CSV here:
-    /// the pitch fraction over time is the paper's figure 6.
+    /// Write one CSV line per frame here: the features (pitch fraction, skin, cut, shot,
+    /// players, flow, zoom), the frame's scores, the cut cues (histogram distance, inlier
+    /// share) and the true cut. The pitch fraction over time is the paper's figure 6.
     #[arg(long)]
     pub series: Option<PathBuf>,
 }
