@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::time::Duration;
 
-use pitchcam_messages::{PtzCommand, TopicError, commands_topic};
+use pitchcam_messages::{HeadPose, PtzCommand, TopicError, TopicPublisher, commands_topic, pose_topic};
 use pitchcam_runtime::config::CameraHeadConfig;
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
@@ -48,6 +48,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     let report_interval = (config.report_interval_secs > 0.0)
         .then(|| Duration::from_secs_f64(config.report_interval_secs));
     let mut camera = CameraLoop::new(ctx, config)?;
+    camera.pose = Some(pose_topic(&node, &ctx.camera)?.publisher()?);
     if config.render_view {
         camera.view = Some(RobotView::new(&node, &ctx.config)?);
         tracing::info!(view = %config.view_camera, "rendering the robot's view");
@@ -64,6 +65,9 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
             }
             while let Some(command) = commands.receive_value()? {
                 if command.is_end_of_stream() {
+                    if let Some(view) = &camera.view {
+                        view.send_end_of_stream()?;
+                    }
                     return Ok(Flow::Stop);
                 }
                 camera.apply(&command)?;
@@ -128,6 +132,8 @@ struct CameraLoop {
     csv: Option<(String, BufWriter<File>)>,
     view: Option<RobotView>,
     views_published: u64,
+    /// Where the head reports its pose after each command.
+    pose: Option<TopicPublisher<HeadPose, ()>>,
 }
 
 impl CameraLoop {
@@ -158,6 +164,7 @@ impl CameraLoop {
             csv,
             view: None,
             views_published: 0,
+            pose: None,
         })
     }
 
@@ -202,6 +209,16 @@ impl CameraLoop {
             );
         }
         self.previous_capture_ns = Some(capture_ns);
+        if let Some(publisher) = &self.pose {
+            let state = self.head.state();
+            publisher.send_value(HeadPose {
+                stamp: command.stamp,
+                pan_deg: state.pan_deg as f32,
+                tilt_deg: state.tilt_deg as f32,
+                fov_deg: state.fov_deg as f32,
+                flags: 0,
+            })?;
+        }
         if let Some(view) = &mut self.view
             && view.publish(command.stamp, self.head.state())?
         {

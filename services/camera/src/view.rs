@@ -43,6 +43,16 @@ impl RobotView {
         })
     }
 
+    /// Tells the robot's vision that no more frames come.
+    pub fn send_end_of_stream(&self) -> Result<(), CameraError> {
+        let stamp = FrameStamp {
+            sequence: self.last_sequence.map_or(0, |s| s + 1),
+            capture_ns: pitchcam_runtime::monotonic_ns(),
+        };
+        self.publisher.send_end_of_stream(stamp, self.camera_id)?;
+        Ok(())
+    }
+
     /// Renders the world at `stamp`'s frame as the head at `ptz` sees it, and publishes it.
     pub fn publish(&mut self, stamp: FrameStamp, ptz: PtzState) -> Result<bool, CameraError> {
         if self

@@ -69,6 +69,7 @@ mod tests {
             demonstrator_fov_deg: 30.0,
             max_pan_dps: 90.0,
             max_tilt_dps: 45.0,
+            ..ControlConfig::default()
         })
     }
 

@@ -1,17 +1,34 @@
-//! Control: features in, PTZ commands out. The first inverse model is written by hand from
-//! the pinhole camera (the paper notes one can be); it maps the demonstrator's image motion to
-//! the pan and tilt velocities that would reproduce it. Every features message is used, in
-//! order: a skipped one would be camera motion lost.
+//! Control: features in, PTZ commands out.
+//!
+//! The demonstrator's camera motion (vision's features of his frames) goes through an inverse
+//! model to become the robot's velocity command. The model is the robot's own, learnt from
+//! motor babbling ([`model`]: K nearest neighbours or an RBF network, queried at the robot's
+//! zoom state, which the head reports on `pitchcam/<camera>/pose`), or the hand-written
+//! pinhole model as a fallback.
+//!
+//! In `anchored` mode the robot's view, processed by a second vision worker, is registered to
+//! the demonstrator's frame of the same capture time ([`anchor`]); the smoothed pointing error
+//! adds a bounded correction to the command, so that error cannot accumulate. Every features
+//! message of the demonstrator is used, in order: a skipped one would be camera motion lost.
 
+pub mod anchor;
 mod inverse;
+pub mod model;
 
-use pitchcam_messages::{Features, PtzCommand, TopicError, commands_topic, features_topic, flags};
+use std::collections::VecDeque;
+
+use pitchcam_messages::{
+    CameraId, CameraIdError, Features, HeadPose, PtzCommand, TopicError, commands_topic,
+    features_topic, flags, pose_topic,
+};
+use pitchcam_runtime::config::{ControlConfig, Fallback, ImitationMode, InverseModelKind};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;
-use pitchcam_runtime::worker::{Flow, WaitError, on_wakeups};
+use pitchcam_runtime::worker::{Flow, WaitError, on_any_wakeup};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
 pub use inverse::HandInverseModel;
+use model::{InternalModels, Method, ModelError, ModelFile, Motion};
 
 /// What can stop control.
 #[derive(Debug, thiserror::Error)]
@@ -22,6 +39,59 @@ pub enum ControlError {
     Topic(#[from] TopicError),
     #[error(transparent)]
     Wait(#[from] WaitError),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("camera_head.view_camera: {0}")]
+    ViewCamera(#[from] CameraIdError),
+}
+
+/// The inverse model in use.
+#[derive(Debug, Clone)]
+pub enum Inverse {
+    Hand(HandInverseModel),
+    Learnt {
+        method: Method,
+        models: Box<InternalModels>,
+    },
+}
+
+impl Inverse {
+    /// The configured model: the learnt one from its file, or the hand-written one.
+    pub fn from_config(config: &ControlConfig) -> Result<Self, ModelError> {
+        let method = match config.inverse_model {
+            InverseModelKind::Hand => return Ok(Inverse::Hand(HandInverseModel::new(config))),
+            InverseModelKind::Knn => Method::Knn,
+            InverseModelKind::Rbf => Method::Rbf,
+        };
+        let Some(path) = &config.model_path else {
+            return Ok(Inverse::Hand(HandInverseModel::new(config)));
+        };
+        if !path.exists() && config.fallback == Fallback::Hand {
+            tracing::warn!(
+                model = %path.display(),
+                "no learnt model file (make one with `pitchcam learn`); using the hand-written inverse model, as control.fallback says"
+            );
+            return Ok(Inverse::Hand(HandInverseModel::new(config)));
+        }
+        let file = ModelFile::load(path)?;
+        tracing::info!(
+            model = %path.display(),
+            %method,
+            samples = file.samples.len(),
+            "learnt inverse model"
+        );
+        Ok(Inverse::Learnt {
+            method,
+            models: Box::new(file.models(method)),
+        })
+    }
+
+    pub fn name(&self) -> String {
+        match self {
+            Inverse::Hand(_) => "hand".into(),
+            Inverse::Learnt { method, .. } => method.to_string(),
+        }
+    }
 }
 
 /// Runs control until the end of the stream or SIGINT/SIGTERM.
@@ -29,48 +99,172 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
     let node = pitchcam_runtime::ipc::node(ctx.name)?;
     let features = features_topic(&node, &ctx.camera)?.subscriber()?;
     let commands = commands_topic(&node, &ctx.camera)?.publisher()?;
-    let mut controller = Controller::new(HandInverseModel::new(&ctx.config.control));
+    let poses = pose_topic(&node, &ctx.camera)?.subscriber()?;
+    let anchored = ctx.config.control.mode == ImitationMode::Anchored;
+    let view_camera: CameraId = ctx.config.camera_head.view_camera.parse()?;
+    let robot = if anchored {
+        Some(features_topic(&node, &view_camera)?.subscriber()?)
+    } else {
+        None
+    };
+    let inverse = Inverse::from_config(&ctx.config.control)?;
+    let mut controller = Controller::new(
+        inverse,
+        &ctx.config.control,
+        ctx.config.camera_head.start_fov_deg,
+    );
     let mut stats = ServiceStats::new(ctx.name);
     ctx.announce_ready();
-    on_wakeups(
-        features.listener(),
-        None,
-        |_| -> Result<Flow, ControlError> {
-            while let Some(message) = features.receive_value()? {
-                let command = controller.command(&message);
-                commands.send_value(command)?;
-                if message.is_end_of_stream() {
-                    return Ok(Flow::Stop);
+    tracing::info!(
+        model = controller.inverse.name(),
+        mode = ?ctx.config.control.mode,
+        "control attached"
+    );
+    let mut listeners = vec![features.listener(), poses.listener()];
+    if let Some(r) = &robot {
+        listeners.push(r.listener());
+    }
+    on_any_wakeup(&listeners, None, |_| -> Result<Flow, ControlError> {
+        while let Some(pose) = poses.receive_value()? {
+            controller.note_pose(pose);
+        }
+        if let Some(r) = &robot {
+            while let Some(view) = r.receive_value()? {
+                if !view.is_end_of_stream() {
+                    controller.note_robot_view(&view);
                 }
-                stats.received += 1;
-                stats.published += 1;
-                stats.note_sequence(message.stamp.sequence);
-                tracing::trace!(
-                    sequence = message.stamp.sequence,
-                    pan_dps = command.pan_dps,
-                    tilt_dps = command.tilt_dps,
-                    "command"
-                );
             }
-            Ok(Flow::Continue)
-        },
-    )?;
+        }
+        while let Some(message) = features.receive_value()? {
+            let command = controller.command(&message);
+            commands.send_value(command)?;
+            if message.is_end_of_stream() {
+                return Ok(Flow::Stop);
+            }
+            stats.received += 1;
+            stats.published += 1;
+            stats.note_sequence(message.stamp.sequence);
+            tracing::trace!(
+                sequence = message.stamp.sequence,
+                pan_dps = command.pan_dps,
+                tilt_dps = command.tilt_dps,
+                fov_dps = command.fov_dps,
+                "command"
+            );
+        }
+        Ok(Flow::Continue)
+    })?;
+    stats
+        .extra
+        .insert("anchors".into(), controller.anchors as f64);
+    stats
+        .extra
+        .insert("robot_views".into(), controller.robot_views as f64);
     Ok(stats)
 }
 
-/// Turns each features message into a command, remembering the previous capture time for
-/// unpaced sources.
+/// Frames of the demonstrator kept for registration with the robot's view, which comes a few
+/// frames later.
+const KEEP: usize = 64;
+
+/// Turns each features message into a command.
 #[derive(Debug)]
 pub struct Controller {
-    model: HandInverseModel,
+    inverse: Inverse,
+    mode: ImitationMode,
+    max: [f64; 3],
+    gain_per_sec: f64,
+    smoothing_secs: f64,
+    anchor_max_dps: f64,
     previous_capture_ns: Option<u64>,
+    /// The head's latest reported pose, and its recent ones by frame.
+    pose: Option<HeadPose>,
+    poses: VecDeque<HeadPose>,
+    start_fov_deg: f64,
+    /// The demonstrator's recent features, for registration.
+    demo: VecDeque<Features>,
+    /// The smoothed pointing error (demonstrator minus robot): pan, tilt, fov.
+    error: [f64; 3],
+    last_anchor_sequence: Option<u64>,
+    /// Registrations made, and robot views seen.
+    pub anchors: u64,
+    pub robot_views: u64,
 }
 
 impl Controller {
-    pub fn new(model: HandInverseModel) -> Self {
+    pub fn new(inverse: Inverse, config: &ControlConfig, start_fov_deg: f64) -> Self {
         Self {
-            model,
+            inverse,
+            mode: config.mode,
+            max: [config.max_pan_dps, config.max_tilt_dps, config.max_fov_dps],
+            gain_per_sec: config.anchor_gain_per_sec,
+            smoothing_secs: config.anchor_smoothing_secs,
+            anchor_max_dps: config.anchor_max_dps,
             previous_capture_ns: None,
+            pose: None,
+            poses: VecDeque::with_capacity(KEEP),
+            start_fov_deg,
+            demo: VecDeque::with_capacity(KEEP),
+            error: [0.0; 3],
+            last_anchor_sequence: None,
+            anchors: 0,
+            robot_views: 0,
+        }
+    }
+
+    /// The head's reported pose after a command.
+    pub fn note_pose(&mut self, pose: HeadPose) {
+        if self.poses.len() == KEEP {
+            self.poses.pop_front();
+        }
+        self.poses.push_back(pose);
+        self.pose = Some(pose);
+    }
+
+    /// The robot's view of a frame, as its vision saw it: registered to the demonstrator's
+    /// frame of the same capture, it updates the pointing error.
+    pub fn note_robot_view(&mut self, view: &Features) {
+        self.robot_views += 1;
+        let sequence = view.stamp.sequence;
+        if self.last_anchor_sequence.is_some_and(|s| sequence <= s) {
+            return;
+        }
+        let Some(demo) = self.demo.iter().find(|d| d.stamp.sequence == sequence) else {
+            return;
+        };
+        let Some(pose) = self.poses.iter().find(|p| p.stamp.sequence == sequence) else {
+            return;
+        };
+        let Some(registration) = anchor::register(demo, view) else {
+            return;
+        };
+        let e = registration.pose_error(view.image_width, pose.fov_deg as f64, pose.tilt_deg as f64);
+        let dt = self.frame_interval(demo);
+        let keep = if self.smoothing_secs > 0.0 {
+            (-dt / self.smoothing_secs).exp()
+        } else {
+            0.0
+        };
+        for (s, m) in self.error.iter_mut().zip([e.pan_deg, e.tilt_deg, e.fov_deg]) {
+            *s = m + (*s - m) * keep;
+        }
+        self.last_anchor_sequence = Some(sequence);
+        self.anchors += 1;
+        tracing::trace!(
+            sequence,
+            pan_err_deg = e.pan_deg,
+            tilt_err_deg = e.tilt_deg,
+            fov_err_deg = e.fov_deg,
+            matched = registration.matched,
+            "anchor"
+        );
+    }
+
+    fn frame_interval(&self, features: &Features) -> f64 {
+        if features.fps_millihertz > 0 {
+            1000.0 / features.fps_millihertz as f64
+        } else {
+            0.04
         }
     }
 
@@ -99,16 +293,43 @@ impl Controller {
                 .unwrap_or(0.02)
         };
         self.previous_capture_ns = Some(features.stamp.capture_ns);
-        if features.flags & flags::FLOW_VALID != 0 {
-            let (pan_dps, tilt_dps) = self.model.velocity_for_flow(
-                features.flow_dx_px as f64 / span,
-                features.flow_dy_px as f64 / span,
-                features.image_width,
-                interval_secs,
-            );
-            command.pan_dps = pan_dps as f32;
-            command.tilt_dps = tilt_dps as f32;
+        if self.mode == ImitationMode::Anchored {
+            if self.demo.len() == KEEP {
+                self.demo.pop_front();
+            }
+            self.demo.push_back(*features);
         }
+        let mut velocity = [0.0; 3];
+        match &self.inverse {
+            Inverse::Hand(hand) => {
+                if features.flags & flags::FLOW_VALID != 0 {
+                    let (pan, tilt) = hand.velocity_for_flow(
+                        features.flow_dx_px as f64 / span,
+                        features.flow_dy_px as f64 / span,
+                        features.image_width,
+                        interval_secs,
+                    );
+                    velocity = [pan, tilt, 0.0];
+                }
+            }
+            Inverse::Learnt { models, .. } => {
+                if let Some(motion) = Motion::from_features(features, span * interval_secs) {
+                    let fov = self
+                        .pose
+                        .map_or(self.start_fov_deg, |p| p.fov_deg as f64);
+                    velocity = models.command_for(fov, motion).as_array();
+                }
+            }
+        }
+        if self.mode == ImitationMode::Anchored {
+            for (v, e) in velocity.iter_mut().zip(self.error) {
+                *v += (self.gain_per_sec * e).clamp(-self.anchor_max_dps, self.anchor_max_dps);
+            }
+        }
+        let [pan, tilt, fov] = velocity;
+        command.pan_dps = pan.clamp(-self.max[0], self.max[0]) as f32;
+        command.tilt_dps = tilt.clamp(-self.max[1], self.max[1]) as f32;
+        command.fov_dps = fov.clamp(-self.max[2], self.max[2]) as f32;
         command.command_ns = monotonic_ns();
         command
     }

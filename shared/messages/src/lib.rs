@@ -11,7 +11,8 @@ mod topic;
 pub use camera_id::{CameraId, CameraIdError};
 pub use topic::{
     Topic, TopicError, TopicPublisher, TopicSubscriber, commands_service_name, commands_topic,
-    features_service_name, features_topic, frames_service_name, frames_topic,
+    features_service_name, features_topic, frames_service_name, frames_topic, pose_service_name,
+    pose_topic,
 };
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -327,6 +328,23 @@ pub struct PtzCommand {
     pub flags: u32,
 }
 
+/// Where a PTZ head is, as it reports itself after applying the command of a frame: the
+/// robot's proprioception. The camera process publishes one per command applied, on
+/// `pitchcam/<camera>/pose`.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("pitchcam::HeadPose/v1")]
+pub struct HeadPose {
+    /// The frame whose command moved the head here.
+    pub stamp: FrameStamp,
+    pub pan_deg: f32,
+    pub tilt_deg: f32,
+    /// Horizontal field of view.
+    pub fov_deg: f32,
+    /// [`flags`] bits.
+    pub flags: u32,
+}
+
 impl Features {
     pub fn is_end_of_stream(&self) -> bool {
         self.flags & flags::END_OF_STREAM != 0
@@ -363,6 +381,7 @@ mod tests {
         assert_eq!(offset_of!(Features, players), 48 + 4 * 19);
         assert_eq!(size_of::<PtzCommand>(), 16 + 8 + 8 + 4 + 4 + 8 + 8 + 4 * 4);
         assert_eq!(offset_of!(PtzCommand, pan_dps), 56);
+        assert_eq!(size_of::<HeadPose>(), 16 + 4 * 4);
     }
 
     #[test]
@@ -374,6 +393,7 @@ mod tests {
                 Features::type_name(),
                 PlayerBox::type_name(),
                 PtzCommand::type_name(),
+                HeadPose::type_name(),
                 FrameStamp::type_name(),
             ]
         } {

@@ -19,7 +19,7 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::service_name::ServiceName;
 
-use crate::{CameraId, Features, FrameHeader, PtzCommand};
+use crate::{CameraId, Features, FrameHeader, HeadPose, PtzCommand};
 
 /// What can go wrong while opening a topic or one of its ports.
 #[derive(Debug, thiserror::Error)]
@@ -146,6 +146,11 @@ pub fn commands_service_name(camera: &CameraId) -> String {
     format!("pitchcam/{camera}/commands")
 }
 
+/// Service name of a PTZ head's reported pose.
+pub fn pose_service_name(camera: &CameraId) -> String {
+    format!("pitchcam/{camera}/pose")
+}
+
 /// Opens (or creates) the topic a camera's frames travel on.
 pub fn frames_topic(
     node: &Node<ipc::Service>,
@@ -217,6 +222,14 @@ pub fn commands_topic(
     camera: &CameraId,
 ) -> Result<Topic<PtzCommand, ()>, TopicError> {
     small_topic(node, commands_service_name(camera))
+}
+
+/// Opens (or creates) the topic a PTZ head reports its pose on.
+pub fn pose_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Topic<HeadPose, ()>, TopicError> {
+    small_topic(node, pose_service_name(camera))
 }
 
 impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<P, H> {

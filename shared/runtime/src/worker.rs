@@ -59,13 +59,25 @@ fn ended(result: WaitSetRunResult) -> Ended {
 pub fn on_wakeups<E: From<WaitError>>(
     listener: &Listener<ipc::Service>,
     interval: Option<Duration>,
+    handler: impl FnMut(Wake) -> Result<Flow, E>,
+) -> Result<Ended, E> {
+    on_any_wakeup(&[listener], interval, handler)
+}
+
+/// [`on_wakeups`] for a stage that listens to several topics: `handler` is called with
+/// [`Wake::Notified`] when any of `listeners` is notified, and reads every topic.
+pub fn on_any_wakeup<E: From<WaitError>>(
+    listeners: &[&Listener<ipc::Service>],
+    interval: Option<Duration>,
     mut handler: impl FnMut(Wake) -> Result<Flow, E>,
 ) -> Result<Ended, E> {
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(WaitError::Create)?;
-    let wakeup = waitset
-        .attach_notification(listener)
+    let wakeups = listeners
+        .iter()
+        .map(|l| waitset.attach_notification(*l))
+        .collect::<Result<Vec<_>, _>>()
         .map_err(WaitError::Attach)?;
     let tick = interval
         .map(|i| waitset.attach_interval(i))
@@ -76,10 +88,10 @@ pub fn on_wakeups<E: From<WaitError>>(
         .wait_and_process(|id| {
             let wake = if tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
                 Wake::Interval
-            } else if id.has_event_from(&wakeup) {
+            } else if let Some(i) = wakeups.iter().position(|w| id.has_event_from(w)) {
                 // A failed try_wait only means no wake-up could be read; the samples are what
                 // counts.
-                let _ = listener.try_wait(|_| {});
+                let _ = listeners[i].try_wait(|_| {});
                 Wake::Notified
             } else {
                 return CallbackProgression::Continue;
