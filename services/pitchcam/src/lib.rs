@@ -1,6 +1,9 @@
 //! The `pitchcam` command line: `run` starts and supervises a pipeline and reports its
 //! latency; `bench` measures the transport.
 
+pub mod imitate;
+pub mod learn;
+pub mod plot;
 pub mod report;
 pub mod sim;
 pub mod supervise;
@@ -10,6 +13,19 @@ pub use report::Report;
 pub use supervise::{RunOptions, Supervisor};
 
 pub use pitchcam_runtime::parse_size;
+
+/// Where the service binaries are: `--bin-dir`, or beside this executable.
+pub fn bin_dir(given: Option<std::path::PathBuf>) -> anyhow::Result<std::path::PathBuf> {
+    use anyhow::Context as _;
+    match given {
+        Some(d) => Ok(d),
+        None => std::env::current_exe()
+            .context("cannot find this executable")?
+            .parent()
+            .map(std::path::PathBuf::from)
+            .context("executable has no directory"),
+    }
+}
 
 /// A progress bar on a terminal (hidden when stderr is not one, as in CI and scripts).
 pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {

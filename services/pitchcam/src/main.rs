@@ -20,6 +20,15 @@ enum Commands {
     /// Start a pipeline (grabber, vision, control, camera: one process each), supervise it,
     /// and print a latency table when it stops (Ctrl-C, SIGTERM, the source's end, or --frames).
     Run(RunArgs),
+    /// Motor babbling: drive the robot camera (through its real camera and vision processes)
+    /// with random pan, tilt and zoom commands, learn its forward and inverse models (KNN and
+    /// RBF) from what its vision sees, write them to a model file, and report their held-out
+    /// error and query time.
+    Learn(pitchcam::learn::LearnArgs),
+    /// Imitate a cameraman from his video with the learnt inverse model, in the paper's `flow`
+    /// mode and the drift-free `anchored` mode, through the real pipeline; score both against
+    /// his ground truth, and plot and picture them.
+    Imitate(pitchcam::imitate::ImitateArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommands),
@@ -133,6 +142,11 @@ fn main() -> ExitCode {
             pitchcam::sim::frame(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Vision(VisionCommands::Eval(args)) => vision_eval(&args),
+        Commands::Learn(args) => learn(&args),
+        Commands::Imitate(args) => pitchcam::imitate::run(&args).map(|r| {
+            print!("{}", r.table());
+            ExitCode::SUCCESS
+        }),
         Commands::Bench(BenchCommands::TransportPeer(args)) => {
             pitchcam_bench::transport::run_peer(&args).map(|()| ExitCode::SUCCESS)
         }
@@ -152,6 +166,16 @@ fn vision_eval(args: &pitchcam::vision_eval::EvalArgs) -> anyhow::Result<ExitCod
     println!("{text}");
     if let Some(path) = &args.report {
         std::fs::write(path, &text)
+            .with_context(|| format!("cannot write report {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn learn(args: &pitchcam::learn::LearnArgs) -> anyhow::Result<ExitCode> {
+    let report = pitchcam::learn::run(args)?;
+    print!("{}", report.table());
+    if let Some(path) = &args.report {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("cannot write report {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
@@ -199,14 +223,7 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         eprintln!("pitchcam: error: {e}");
         return Ok(ExitCode::from(2));
     }
-    let bin_dir = match args.bin_dir {
-        Some(d) => d,
-        None => std::env::current_exe()
-            .context("cannot find this executable")?
-            .parent()
-            .map(PathBuf::from)
-            .context("executable has no directory")?,
-    };
+    let bin_dir = pitchcam::bin_dir(args.bin_dir)?;
     let report = Supervisor::new(config, RunOptions { bin_dir })?.run()?;
     print!("{}", report.table());
     if let Some(path) = &args.report {

@@ -34,6 +34,11 @@ pub struct FrameCounts {
     pub camera_gaps: u64,
     /// Frames of the robot's own view the camera process rendered (`camera_head.render_view`).
     pub robot_views: u64,
+    /// The robot's view frames its vision worker processed, and skipped for a newer one.
+    #[serde(default)]
+    pub robot_features: u64,
+    #[serde(default)]
+    pub robot_skipped: u64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -77,6 +82,7 @@ impl Report {
         let vision = by_service.get("pitchcam-vision");
         let control = by_service.get("pitchcam-control");
         let camera = by_service.get("pitchcam-camera");
+        let robot_vision = by_service.get(crate::supervise::ROBOT_VISION);
         // The camera incarnation that saw most frames speaks for the latency.
         let camera_main = camera.and_then(|v| v.iter().max_by_key(|s| s.received));
         let latency = |key: &str| {
@@ -102,6 +108,8 @@ impl Report {
                 commands_received: sum(camera, |s| s.received),
                 camera_gaps: sum(camera, |s| s.skipped),
                 robot_views: sum(camera, |s| s.published),
+                robot_features: sum(robot_vision, |s| s.published),
+                robot_skipped: sum(robot_vision, |s| s.skipped),
             },
             budget_us: config.budget_us,
             latency_us: StageLatencies {
@@ -159,6 +167,13 @@ impl Report {
             f.rejected,
             f.over_budget
         );
+        if f.robot_views > 0 {
+            let _ = writeln!(
+                out,
+                "robot view: {} rendered, {} features, {} skipped",
+                f.robot_views, f.robot_features, f.robot_skipped
+            );
+        }
         let _ = writeln!(
             out,
             "{:<20} {:>9} {:>9} {:>9} {:>9} {:>9}",
@@ -191,9 +206,9 @@ impl Report {
                 );
             }
         }
-        let _ = writeln!(out, "{:<20} {:>9}  exit", "process", "pid");
+        let _ = writeln!(out, "{:<22} {:>9}  exit", "process", "pid");
         for p in &self.processes {
-            let _ = writeln!(out, "{:<20} {:>9}  {}", p.name, p.pid, p.exit);
+            let _ = writeln!(out, "{:<22} {:>9}  {}", p.name, p.pid, p.exit);
         }
         out
     }

@@ -55,6 +55,29 @@ pub struct SceneArgs {
     /// floodlights come up: -0.3 ends 30 % darker (-0.9 to 2).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub light_drift: f64,
+    /// Drive the main camera at a constant velocity PAN,TILT,FOV (degrees per second, e.g.
+    /// "8,0,0" or "0,0,-3") from its start pose, instead of by its operator: known motion to
+    /// test imitation on.
+    #[arg(long, value_parser = parse_motion, allow_hyphen_values = true)]
+    pub main_motion: Option<[f64; 3]>,
+}
+
+fn parse_motion(text: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = text.split(',').collect();
+    let [a, b, c] = parts.as_slice() else {
+        return Err(format!("{text:?}: expected PAN,TILT,FOV in degrees per second"));
+    };
+    let mut out = [0.0; 3];
+    for (o, p) in out.iter_mut().zip([a, b, c]) {
+        *o = p
+            .trim()
+            .parse::<f64>()
+            .map_err(|e| format!("{text:?}: {p:?}: {e}"))?;
+        if !(o.is_finite() && o.abs() <= 60.0) {
+            return Err(format!("{text:?}: each speed must be within -60..=60 deg/s"));
+        }
+    }
+    Ok(out)
 }
 
 impl SceneArgs {
@@ -115,7 +138,44 @@ fn feed(scene: &SceneArgs, clip_secs: f64) -> anyhow::Result<SimFeed> {
     config.look = SceneLook::from_config(&scene.look(), clip_secs)?;
     config.look.noise_sigma = scene.noise;
     config.look.exposure_secs = scene.exposure;
+    config.main_motion = scene.main_motion;
     Ok(SimFeed::new(&config)?)
+}
+
+/// The world file beside a clip: `clip.world.toml`.
+pub fn world_path(clip: &Path) -> PathBuf {
+    let stem = clip
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "clip".into());
+    clip.with_file_name(format!("{stem}.world.toml"))
+}
+
+/// Writes the clip's simulated world as a pipeline configuration's `[source]`: what a robot
+/// camera beside the clip's cameraman needs to see the same match (`pitchcam imitate` reads
+/// it).
+fn write_world(scene: &SceneArgs, frames: u64, clip: &Path) -> anyhow::Result<PathBuf> {
+    let minimal = format!(
+        "[source]\nuri = \"sim\"\nwidth = {}\nheight = {}\nfps = {}\n",
+        scene.size.0, scene.size.1, scene.fps
+    );
+    let mut config = pitchcam_runtime::PipelineConfig::parse(&minimal, clip)?;
+    let source = &mut config.source;
+    (source.width, source.height, source.fps) =
+        (Some(scene.size.0), Some(scene.size.1), Some(scene.fps));
+    source.seed = scene.seed;
+    source.feed = scene.feed.clone();
+    source.match_spec = scene.match_spec.clone();
+    source.look = scene.look();
+    source.frames = Some(frames);
+    let path = world_path(clip);
+    let text = format!(
+        "# The simulated world of {}: its [source] is what a robot camera beside the clip's\n# cameraman needs to see the same match (read by `pitchcam imitate`).\n{}",
+        clip.display(),
+        config.to_toml()
+    );
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(path)
 }
 
 fn frame_mat(scene: &SceneArgs) -> opencv::Result<Mat> {
@@ -170,9 +230,11 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<()> {
     }
     writer.release()?;
     truth.flush()?;
+    let world = write_world(&args.scene, frames, &args.out)?;
     println!(
-        "wrote {frames} frames to {out} and their ground truth to {}",
-        truth_path.display()
+        "wrote {frames} frames to {out}, their ground truth to {} and the world to {}",
+        truth_path.display(),
+        world.display()
     );
     Ok(())
 }

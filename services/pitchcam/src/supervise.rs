@@ -18,14 +18,53 @@ use pitchcam_runtime::{PipelineConfig, ServiceStats};
 
 use crate::report::{ProcessRecord, Report};
 
-/// The services of a pipeline, in start order: consumers before producers.
-pub const SERVICES: [&str; 4] = [
-    "pitchcam-camera",
-    "pitchcam-control",
-    "pitchcam-vision",
-    "pitchcam-grabber",
-];
 const GRABBER: &str = "pitchcam-grabber";
+
+/// The name the robot's vision worker is reported under: `pitchcam-vision` on the camera
+/// `camera_head.view_camera`.
+pub const ROBOT_VISION: &str = "pitchcam-vision@robot";
+
+/// One process to start: its report name, its binary, and its extra arguments.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceSpec {
+    pub label: String,
+    pub binary: &'static str,
+    pub args: Vec<String>,
+}
+
+impl ServiceSpec {
+    pub fn new(binary: &'static str) -> Self {
+        Self {
+            label: binary.into(),
+            binary,
+            args: Vec::new(),
+        }
+    }
+
+    /// The vision worker of the robot's own view.
+    pub fn robot_vision(config: &PipelineConfig) -> Self {
+        Self {
+            label: ROBOT_VISION.into(),
+            binary: "pitchcam-vision",
+            args: vec!["--camera".into(), config.camera_head.view_camera.clone()],
+        }
+    }
+
+    /// A pipeline's services in start order: the camera, control, vision of the robot's view
+    /// when the head renders it, vision, and the grabber.
+    pub fn pipeline(config: &PipelineConfig) -> Vec<Self> {
+        let mut services = vec![
+            Self::new("pitchcam-camera"),
+            Self::new("pitchcam-control"),
+        ];
+        if config.camera_head.render_view {
+            services.push(Self::robot_vision(config));
+        }
+        services.push(Self::new("pitchcam-vision"));
+        services.push(Self::new(GRABBER));
+        services
+    }
+}
 
 /// Why a pipeline could not run.
 #[derive(Debug, thiserror::Error)]
@@ -61,12 +100,16 @@ enum Event {
         status: std::io::Result<ExitStatus>,
     },
     Signal(i32),
+    /// `run_driven`'s driver has finished.
+    DriverDone,
 }
 
 /// One service and its current process.
 #[derive(Debug)]
 struct Slot {
-    name: &'static str,
+    name: String,
+    binary: &'static str,
+    args: Vec<String>,
     pid: u32,
     generation: u32,
     running: bool,
@@ -91,12 +134,24 @@ pub struct Supervisor {
     slots: Vec<Slot>,
     records: Vec<ProcessRecord>,
     stats_files: Vec<(String, PathBuf)>,
+    services: Vec<ServiceSpec>,
 }
 
 impl Supervisor {
+    /// A supervisor of the whole pipeline the configuration describes.
     pub fn new(config: PipelineConfig, options: RunOptions) -> Result<Self, SuperviseError> {
-        for name in SERVICES {
-            let path = options.bin_dir.join(name);
+        let services = ServiceSpec::pipeline(&config);
+        Self::with_services(config, options, services)
+    }
+
+    /// A supervisor of the given services (started in this order).
+    pub fn with_services(
+        config: PipelineConfig,
+        options: RunOptions,
+        services: Vec<ServiceSpec>,
+    ) -> Result<Self, SuperviseError> {
+        for spec in &services {
+            let path = options.bin_dir.join(spec.binary);
             if !path.is_file() {
                 return Err(SuperviseError::MissingBinary { path });
             }
@@ -118,6 +173,7 @@ impl Supervisor {
             slots: Vec::new(),
             records: Vec::new(),
             stats_files: Vec::new(),
+            services,
         })
     }
 
@@ -148,12 +204,45 @@ impl Supervisor {
         Ok(self.report(started.elapsed()))
     }
 
+    /// Starts the services, then runs `driver` on its own thread while supervising them
+    /// (the driver is the pipeline's source, as `pitchcam learn`'s babbling is); returns the
+    /// report when every process has exited, with the driver's result. A driver that fails
+    /// stops the services.
+    pub fn run_driven<T: Send>(
+        mut self,
+        driver: impl FnOnce() -> T + Send,
+    ) -> Result<(Report, T), SuperviseError> {
+        let started = Instant::now();
+        if let Err(e) = self.start_all() {
+            self.stop_all();
+            return Err(e);
+        }
+        let events = self.events_tx.clone();
+        let result = std::thread::scope(|scope| {
+            let handle = scope.spawn(move || {
+                let result = driver();
+                // Whatever the driver did, the services must end: a stop request (like
+                // Ctrl-C) if they have not ended on their own.
+                let _ = events.send(Event::DriverDone);
+                result
+            });
+            self.supervise();
+            handle.join()
+        });
+        match result {
+            Ok(value) => Ok((self.report(started.elapsed()), value)),
+            Err(panic) => std::panic::resume_unwind(panic),
+        }
+    }
+
     fn start_all(&mut self) -> Result<(), SuperviseError> {
         let timeout = Duration::from_millis(self.config.supervisor.ready_timeout_ms);
-        for name in SERVICES {
+        for spec in self.services.clone() {
             let slot = self.slots.len();
             self.slots.push(Slot {
-                name,
+                name: spec.label,
+                binary: spec.binary,
+                args: spec.args,
                 pid: 0,
                 generation: 0,
                 running: false,
@@ -168,14 +257,15 @@ impl Supervisor {
     }
 
     fn spawn(&mut self, slot: usize) -> Result<(), SuperviseError> {
-        let name = self.slots[slot].name;
+        let name = self.slots[slot].name.clone();
         let generation = self.slots[slot].generation;
         let stats_path = self
             .run_dir
             .path()
             .join(format!("{name}-{generation}.json"));
-        let mut command = Command::new(self.options.bin_dir.join(name));
+        let mut command = Command::new(self.options.bin_dir.join(self.slots[slot].binary));
         command
+            .args(&self.slots[slot].args)
             .arg("--config")
             .arg(&self.config_path)
             .arg("--stats")
@@ -185,10 +275,10 @@ impl Supervisor {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
         let mut child = command.spawn().map_err(|source| SuperviseError::Spawn {
-            name: name.into(),
+            name: name.clone(),
             source,
         })?;
-        self.stats_files.push((name.to_owned(), stats_path));
+        self.stats_files.push((name.clone(), stats_path));
         let pid = child.id();
         tracing::debug!(name, pid, generation, "started");
         self.slots[slot].pid = pid;
@@ -216,7 +306,7 @@ impl Supervisor {
 
     fn wait_ready(&mut self, slot: usize, timeout: Duration) -> Result<(), SuperviseError> {
         let deadline = Instant::now() + timeout;
-        let name = self.slots[slot].name;
+        let name = self.slots[slot].name.clone();
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.events.recv_timeout(left) {
@@ -246,7 +336,7 @@ impl Supervisor {
                         reason: format!("interrupted by signal {signal}"),
                     });
                 }
-                Ok(Event::Ready { .. }) => {}
+                Ok(Event::Ready { .. } | Event::DriverDone) => {}
                 Err(_) => {
                     return Err(SuperviseError::NotReady {
                         name: name.into(),
@@ -307,11 +397,10 @@ impl Supervisor {
                     let ok = status.as_ref().is_ok_and(|s| s.success());
                     let current = generation == self.slots[slot].generation;
                     let exit = self.on_exit(slot, generation, pid, status);
-                    let name = self.slots[slot].name;
                     if !current {
                         continue;
                     }
-                    if name == GRABBER {
+                    if self.slots[slot].name == GRABBER {
                         tracing::debug!(exit, "source finished; draining");
                         draining.get_or_insert_with(Instant::now);
                     } else if !ok && stopping.is_none() && draining.is_none() {
@@ -326,6 +415,10 @@ impl Supervisor {
                     }
                 }
                 Some(Event::Ready { .. }) => {}
+                Some(Event::DriverDone) => {
+                    tracing::debug!("driver finished; draining");
+                    draining.get_or_insert_with(Instant::now);
+                }
                 None if stopping.is_none() => {
                     // Drain time is over: whoever still runs did not get the end of stream.
                     stopping = Some(Instant::now());
@@ -349,7 +442,7 @@ impl Supervisor {
         let s = &mut self.slots[slot];
         if s.restarts >= max {
             tracing::error!(
-                name = s.name,
+                name = %s.name,
                 exit,
                 "worker failed; restart limit {max} reached, the others go on"
             );
@@ -358,7 +451,7 @@ impl Supervisor {
         s.restarts += 1;
         s.generation += 1;
         tracing::warn!(
-            name = s.name,
+            name = %s.name,
             exit,
             restart = s.restarts,
             "worker failed; starting it again"
@@ -417,7 +510,7 @@ fn forward_output(
     slot: usize,
     generation: u32,
     last_error: &Arc<Mutex<Option<String>>>,
-    name: &'static str,
+    name: String,
     tx: &Sender<Event>,
 ) {
     if let Some(stdout) = child.stdout.take() {

@@ -23,6 +23,9 @@ pub enum Subject {
     Carrier,
     /// A fixed framing (crowd, bench).
     Fixed(PtzState),
+    /// No subject: the head is driven at a constant pan, tilt and zoom velocity (degrees per
+    /// second), through its motor model. For tests of imitation on known motion.
+    Constant([f64; 3]),
 }
 
 /// How an operator works.
@@ -123,6 +126,7 @@ impl Operator {
         let ball = Point3::new(state.ball_m[0], state.ball_m[1], 0.0);
         match self.subject {
             Subject::Fixed(ptz) => ptz,
+            Subject::Constant(_) => self.head.state(),
             Subject::Carrier => {
                 let p = state.carrier.map_or(ball, |i| {
                     let q = state.people[i].position_m;
@@ -180,6 +184,13 @@ impl Operator {
 
     /// Advances the operator and his camera by `dt_secs` to time `t_secs`.
     pub fn step(&mut self, state: &MatchState, t_secs: f64, dt_secs: f64) {
+        if let Subject::Constant(velocity) = self.subject {
+            self.command = velocity;
+            self.head
+                .step(velocity[0], velocity[1], velocity[2], dt_secs);
+            self.camera.ptz = self.head.state();
+            return;
+        }
         let want = self.desired(state);
         self.seen.push_back((t_secs, want));
         while self.seen.len() > 1 && self.seen[1].0 <= t_secs - self.style.reaction_secs {

@@ -108,6 +108,9 @@ pub struct SimConfig {
     /// `synthetic` or `hawkeye:PATH`.
     pub match_spec: String,
     pub look: SceneLook,
+    /// Drive the main camera at this constant pan, tilt and zoom velocity (degrees per second)
+    /// instead of by its operator; `None`: the operator films the play.
+    pub main_motion: Option<[f64; 3]>,
 }
 
 impl SimConfig {
@@ -128,6 +131,7 @@ impl SimConfig {
             feed: source.feed.parse()?,
             match_spec: source.match_spec.clone(),
             look: SceneLook::from_config(&source.look, clip_secs)?,
+            main_motion: None,
         })
     }
 
@@ -140,6 +144,7 @@ impl SimConfig {
             feed: FeedKind::Main,
             match_spec: "synthetic".into(),
             look: SceneLook::default(),
+            main_motion: None,
         }
     }
 }
@@ -330,9 +335,21 @@ fn broadcast_cameras(width: u32, height: u32, seed: u64) -> Vec<(CameraRole, Ope
 
 impl SimFeed {
     pub fn new(config: &SimConfig) -> Result<Self, SimError> {
+        let mut operators = broadcast_cameras(config.width, config.height, config.seed);
+        if let Some(velocity) = config.main_motion {
+            let (role, main) = &mut operators[0];
+            debug_assert_eq!(*role, CameraRole::Main);
+            *main = Operator::new(
+                main.camera.clone(),
+                &MotorLimits::default(),
+                Style::WIDE,
+                Subject::Constant(velocity),
+                config.seed,
+            );
+        }
         let mut feed = Self {
             view: SceneView::new(config)?,
-            operators: broadcast_cameras(config.width, config.height, config.seed),
+            operators,
             director: Director::new(config.seed),
             config: config.clone(),
             frame: 0,

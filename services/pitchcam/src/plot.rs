@@ -1,0 +1,109 @@
+//! Plots with `plotters`: the imitation's pan, tilt and field of view against time, for the
+//! cameraman and each mode of the robot.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::OnceLock;
+
+use anyhow::{Context, anyhow};
+use plotters::prelude::*;
+
+use crate::imitate::Pose;
+
+/// Where the plot's font is read from (Debian's fonts-dejavu-core, which `scripts/setup`
+/// installs).
+pub const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+
+fn font() -> anyhow::Result<()> {
+    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            let bytes = std::fs::read(FONT)
+                .map_err(|e| format!("cannot read the plot font {FONT} ({e}): install fonts-dejavu-core"))?;
+            plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
+                .map_err(|_| format!("{FONT} is not a font plotters can use"))
+        })
+        .clone()
+        .map_err(|e| anyhow!(e))
+}
+
+/// Writes a PNG of pan, tilt and field of view against time: the cameraman (black, when
+/// there is truth) and each mode's robot.
+pub fn trajectories(
+    path: &Path,
+    truth: Option<&[Pose]>,
+    modes: &BTreeMap<String, Vec<Pose>>,
+    frames: usize,
+    fps: f64,
+) -> anyhow::Result<()> {
+    font()?;
+    let root = BitMapBackend::new(path, (1400, 1050)).into_drawing_area();
+    let draw = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
+    root.fill(&WHITE).map_err(|e| draw(&e))?;
+    let panels = root.split_evenly((3, 1));
+    let colours = [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44)];
+    let axes: [(&str, fn(&Pose) -> f64); 3] = [
+        ("pan (deg)", |p| p.pan_deg),
+        ("tilt (deg)", |p| p.tilt_deg),
+        ("field of view (deg)", |p| p.fov_deg),
+    ];
+    let t_end = (frames.max(2) as f64 - 1.0) / fps;
+    for (panel, (label, value)) in panels.iter().zip(axes) {
+        let mut all = modes.values().flatten().map(value).collect::<Vec<_>>();
+        if let Some(t) = truth {
+            all.extend(t.iter().take(frames).map(value));
+        }
+        let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (lo, hi) = if lo.is_finite() && hi > lo {
+            let pad = (hi - lo) * 0.05;
+            (lo - pad, hi + pad)
+        } else {
+            (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0)
+        };
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(|e| draw(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc(label)
+            .label_style(("sans-serif", 15))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        if let Some(t) = truth {
+            chart
+                .draw_series(LineSeries::new(
+                    t.iter().take(frames).map(|p| (p.frame as f64 / fps, value(p))),
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(|e| draw(&e))?
+                .label("cameraman")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        }
+        for ((name, poses), colour) in modes.iter().zip(colours) {
+            chart
+                .draw_series(LineSeries::new(
+                    poses.iter().map(|p| (p.frame as f64 / fps, value(p))),
+                    colour.stroke_width(1),
+                ))
+                .map_err(|e| draw(&e))?
+                .label(format!("robot, {name}"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()
+            .map_err(|e| draw(&e))?;
+    }
+    root.present()
+        .map_err(|e| draw(&e))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
