@@ -128,7 +128,8 @@ struct CameraLoop {
     /// Each stage's share, in [`STAGES`] order.
     stages: [LatencyHistogram; STAGES.len()],
     interval: LatencyHistogram,
-    previous_capture_ns: Option<u64>,
+    /// The previous frame's sequence and capture time.
+    previous: Option<(u64, u64)>,
     csv: Option<(String, BufWriter<File>)>,
     view: Option<RobotView>,
     views_published: u64,
@@ -160,7 +161,7 @@ impl CameraLoop {
             capture_to_command: LatencyHistogram::new(),
             stages: std::array::from_fn(|_| LatencyHistogram::new()),
             interval: LatencyHistogram::new(),
-            previous_capture_ns: None,
+            previous: None,
             csv,
             view: None,
             views_published: 0,
@@ -199,16 +200,24 @@ impl CameraLoop {
         }
         self.stats.received += 1;
         self.stats.note_sequence(command.stamp.sequence);
-        // The head moves in stream time: from one frame's capture to the next.
-        if let Some(previous) = self.previous_capture_ns {
+        // The head moves in stream time, as the world it films does: one frame interval per
+        // frame of a paced source (the robot's view renders the world at the frame's
+        // sequence), else from one frame's capture to the next.
+        if let Some((previous_sequence, previous_capture)) = self.previous {
+            let dt = if command.fps_millihertz > 0 {
+                command.stamp.sequence.saturating_sub(previous_sequence) as f64 * 1000.0
+                    / command.fps_millihertz as f64
+            } else {
+                capture_ns.saturating_sub(previous_capture) as f64 / 1e9
+            };
             self.head.step(
                 command.pan_dps as f64,
                 command.tilt_dps as f64,
                 command.fov_dps as f64,
-                capture_ns.saturating_sub(previous) as f64 / 1e9,
+                dt,
             );
         }
-        self.previous_capture_ns = Some(capture_ns);
+        self.previous = Some((command.stamp.sequence, capture_ns));
         if let Some(publisher) = &self.pose {
             let state = self.head.state();
             publisher.send_value(HeadPose {

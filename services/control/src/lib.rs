@@ -175,6 +175,11 @@ pub struct Controller {
     max: [f64; 3],
     gain_per_sec: f64,
     smoothing_secs: f64,
+    command_smoothing_secs: f64,
+    /// The smoothed command (pan, tilt, fov) and its rate of change.
+    smoothed: [f64; 3],
+    smoothed_rate: [f64; 3],
+    smoothing_started: bool,
     anchor_max_dps: f64,
     previous_capture_ns: Option<u64>,
     /// The head's latest reported pose, and its recent ones by frame.
@@ -199,6 +204,10 @@ impl Controller {
             max: [config.max_pan_dps, config.max_tilt_dps, config.max_fov_dps],
             gain_per_sec: config.anchor_gain_per_sec,
             smoothing_secs: config.anchor_smoothing_secs,
+            command_smoothing_secs: config.command_smoothing_secs,
+            smoothed: [0.0; 3],
+            smoothed_rate: [0.0; 3],
+            smoothing_started: false,
             anchor_max_dps: config.anchor_max_dps,
             previous_capture_ns: None,
             pose: None,
@@ -268,12 +277,40 @@ impl Controller {
         }
     }
 
+    /// Smooths the command with an alpha-beta tracker (a critically damped second-order
+    /// filter of natural frequency 1 / `command_smoothing_secs`): it tracks the command and
+    /// its rate of change, so a steadily accelerating pan comes through without lag while
+    /// frame-to-frame noise is damped.
+    fn smooth(&mut self, velocity: &mut [f64; 3], dt: f64) {
+        if !self.smoothing_started {
+            self.smoothed = *velocity;
+            self.smoothed_rate = [0.0; 3];
+            self.smoothing_started = true;
+            return;
+        }
+        let w = (dt / self.command_smoothing_secs).min(1.0);
+        let beta = w * w;
+        let alpha = (2.0 * w - beta / 2.0).min(1.0);
+        for ((v, s), r) in velocity
+            .iter_mut()
+            .zip(&mut self.smoothed)
+            .zip(&mut self.smoothed_rate)
+        {
+            let predicted = *s + *r * dt;
+            let residual = *v - predicted;
+            *s = predicted + alpha * residual;
+            *r += beta / dt * residual;
+            *v = *s;
+        }
+    }
+
     pub fn command(&mut self, features: &Features) -> PtzCommand {
         let mut command = PtzCommand {
             stamp: features.stamp,
             frame_published_ns: features.frame_published_ns,
             vision_received_ns: features.received_ns,
             frame_produce_us: features.frame_produce_us,
+            fps_millihertz: features.fps_millihertz,
             features_ns: features.features_ns,
             ..PtzCommand::default()
         };
@@ -325,6 +362,9 @@ impl Controller {
             for (v, e) in velocity.iter_mut().zip(self.error) {
                 *v += (self.gain_per_sec * e).clamp(-self.anchor_max_dps, self.anchor_max_dps);
             }
+        }
+        if self.command_smoothing_secs > 0.0 {
+            self.smooth(&mut velocity, span * interval_secs);
         }
         let [pan, tilt, fov] = velocity;
         command.pan_dps = pan.clamp(-self.max[0], self.max[0]) as f32;

@@ -372,6 +372,11 @@ pub fn run(args: &ImitateArgs) -> anyhow::Result<ImitateReport> {
         .map(|(name, t)| (name.clone(), score(t, truth.as_deref(), clip_frames, fps)))
         .collect();
     let mut pictures = Vec::new();
+    for (name, t) in &trajectories {
+        let path = out_dir.join(format!("imitation-{name}.csv"));
+        write_series(&path, t, truth.as_deref())?;
+        pictures.push(path.display().to_string());
+    }
     let plot = out_dir.join("imitation.png");
     crate::plot::trajectories(&plot, truth.as_deref(), &trajectories, clip_frames, fps)?;
     pictures.push(plot.display().to_string());
@@ -411,6 +416,27 @@ pub fn run(args: &ImitateArgs) -> anyhow::Result<ImitateReport> {
     std::fs::write(&args.report, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("cannot write {}", args.report.display()))?;
     Ok(report)
+}
+
+/// Writes a mode's trajectory, frame by frame, beside the cameraman's.
+fn write_series(path: &Path, robot: &[Pose], truth: Option<&[Pose]>) -> anyhow::Result<()> {
+    use std::fmt::Write as _;
+    let by_frame: BTreeMap<u64, &Pose> = truth
+        .unwrap_or_default()
+        .iter()
+        .map(|p| (p.frame, p))
+        .collect();
+    let mut text = String::from("frame,pan_deg,tilt_deg,fov_deg,truth_pan_deg,truth_tilt_deg,truth_fov_deg\n");
+    for p in robot {
+        let _ = write!(text, "{},{:.4},{:.4},{:.4}", p.frame, p.pan_deg, p.tilt_deg, p.fov_deg);
+        match by_frame.get(&p.frame) {
+            Some(t) => {
+                let _ = writeln!(text, ",{:.4},{:.4},{:.4}", t.pan_deg, t.tilt_deg, t.fov_deg);
+            }
+            None => text.push_str(",,,\n"),
+        }
+    }
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// The strip of frames 0, 100, 200 and 300 (cameraman above, each mode's robot below) and

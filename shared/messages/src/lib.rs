@@ -304,7 +304,7 @@ impl Features {
 /// A velocity command for a PTZ head.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::PtzCommand/v2")]
+#[type_name("pitchcam::PtzCommand/v3")]
 pub struct PtzCommand {
     pub stamp: FrameStamp,
     /// When the grabber published the frame, and when vision received it (CLOCK_MONOTONIC
@@ -313,7 +313,9 @@ pub struct PtzCommand {
     pub vision_received_ns: u64,
     /// How long the source took to make the frame (decode or render), us.
     pub frame_produce_us: u32,
-    pub reserved: u32,
+    /// The source's frame rate, millihertz (0: not paced): a simulated head moves in stream
+    /// time, `1 / rate` per frame, as the world it films does. Version 3 adds it.
+    pub fps_millihertz: u32,
     /// When the features this command came from were published.
     pub features_ns: u64,
     /// When control published this command.

@@ -277,6 +277,9 @@ pub struct ControlConfig {
     pub max_pan_dps: f64,
     pub max_tilt_dps: f64,
     pub max_fov_dps: f64,
+    /// Time constant of a first-order smoothing of the commands, seconds (0: none): the
+    /// frame-to-frame noise of measured motion would otherwise shake the head.
+    pub command_smoothing_secs: f64,
     /// Anchored mode: correction speed per degree of measured error, per second.
     pub anchor_gain_per_sec: f64,
     /// Anchored mode: time constant smoothing the measured error, seconds.
@@ -304,6 +307,7 @@ impl Default for ControlConfig {
             max_pan_dps: 90.0,
             max_tilt_dps: 45.0,
             max_fov_dps: 20.0,
+            command_smoothing_secs: 0.0,
             anchor_gain_per_sec: 2.0,
             anchor_smoothing_secs: 0.2,
             anchor_max_dps: 10.0,
@@ -594,6 +598,11 @@ impl PipelineConfig {
         check_range("control.max_pan_dps", c.max_pan_dps, 0.01..=1000.0)?;
         check_range("control.max_tilt_dps", c.max_tilt_dps, 0.01..=1000.0)?;
         check_range("control.max_fov_dps", c.max_fov_dps, 0.01..=1000.0)?;
+        check_range(
+            "control.command_smoothing_secs",
+            c.command_smoothing_secs,
+            0.0..=10.0,
+        )?;
         check_range("control.anchor_gain_per_sec", c.anchor_gain_per_sec, 0.0..=50.0)?;
         check_range(
             "control.anchor_smoothing_secs",
