@@ -6,7 +6,9 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::time::Duration;
 
-use pitchcam_messages::{HeadPose, PtzCommand, TopicError, TopicPublisher, commands_topic, pose_topic};
+use pitchcam_messages::{
+    HeadPose, PtzCommand, TopicError, TopicPublisher, commands_topic, pose_topic,
+};
 use pitchcam_runtime::config::CameraHeadConfig;
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::ServiceContext;

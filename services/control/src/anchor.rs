@@ -33,7 +33,12 @@ pub struct PoseError {
 
 impl Registration {
     /// The pose error, given the robot's field of view and tilt when it took its frame.
-    pub fn pose_error(&self, image_width: u32, robot_fov_deg: f64, robot_tilt_deg: f64) -> PoseError {
+    pub fn pose_error(
+        &self,
+        image_width: u32,
+        robot_fov_deg: f64,
+        robot_tilt_deg: f64,
+    ) -> PoseError {
         let half = (robot_fov_deg.to_radians() / 2.0).tan();
         let demo_half = half / self.scale;
         let demo_focal_px = image_width as f64 / 2.0 / demo_half;
@@ -49,7 +54,10 @@ impl Registration {
 
 /// A box whole in the image: one cut by the image edge has neither its height nor its feet.
 fn whole(b: &PlayerBox, width: f64, height: f64) -> bool {
-    b.x0 > 2.0 && b.y0 > 2.0 && (b.x1 as f64) < width - 2.0 && (b.y1 as f64) < height - 2.0
+    b.x0 > 2.0
+        && b.y0 > 2.0
+        && (b.x1 as f64) < width - 2.0
+        && (b.y1 as f64) < height - 2.0
         && b.y1 - b.y0 > 4.0
 }
 
@@ -146,7 +154,10 @@ pub fn register(demo: &Features, robot: &Features) -> Option<Registration> {
         });
         let (num, den) = points.iter().fold((0.0, 0.0), |a, p| {
             let (rx, ry) = (p.0 - mrx, p.1 - mry);
-            (a.0 + rx * (p.2 - mdx) + ry * (p.3 - mdy), a.1 + rx * rx + ry * ry)
+            (
+                a.0 + rx * (p.2 - mdx) + ry * (p.3 - mdy),
+                a.1 + rx * rx + ry * ry,
+            )
         });
         if den <= 0.0 {
             return None;
@@ -231,7 +242,10 @@ mod tests {
         });
         let reg = register(&features(&demo), &features(&robot)).unwrap();
         assert!((reg.scale - 1.08).abs() < 1e-3, "{reg:?}");
-        assert!((reg.dx_px + 31.0).abs() < 0.1 && (reg.dy_px - 12.5).abs() < 0.1, "{reg:?}");
+        assert!(
+            (reg.dx_px + 31.0).abs() < 0.1 && (reg.dy_px - 12.5).abs() < 0.1,
+            "{reg:?}"
+        );
         assert_eq!(reg.matched, 11);
         assert!(robot.len() <= MAX_PLAYERS);
     }
@@ -257,7 +271,10 @@ mod tests {
         };
         let e = zoomed.pose_error(1280, 30.0, -12.0);
         assert!(e.fov_deg < -2.0 && e.fov_deg > -3.5, "zoomed in: {e:?}");
-        assert!(e.tilt_deg > 0.0, "scene lower in his image: he tilts up: {e:?}");
+        assert!(
+            e.tilt_deg > 0.0,
+            "scene lower in his image: he tilts up: {e:?}"
+        );
     }
 
     #[test]

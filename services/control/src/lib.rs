@@ -247,14 +247,19 @@ impl Controller {
         let Some(registration) = anchor::register(demo, view) else {
             return;
         };
-        let e = registration.pose_error(view.image_width, pose.fov_deg as f64, pose.tilt_deg as f64);
+        let e =
+            registration.pose_error(view.image_width, pose.fov_deg as f64, pose.tilt_deg as f64);
         let dt = self.frame_interval(demo);
         let keep = if self.smoothing_secs > 0.0 {
             (-dt / self.smoothing_secs).exp()
         } else {
             0.0
         };
-        for (s, m) in self.error.iter_mut().zip([e.pan_deg, e.tilt_deg, e.fov_deg]) {
+        for (s, m) in self
+            .error
+            .iter_mut()
+            .zip([e.pan_deg, e.tilt_deg, e.fov_deg])
+        {
             *s = m + (*s - m) * keep;
         }
         self.last_anchor_sequence = Some(sequence);
@@ -351,9 +356,7 @@ impl Controller {
             }
             Inverse::Learnt { models, .. } => {
                 if let Some(motion) = Motion::from_features(features, span * interval_secs) {
-                    let fov = self
-                        .pose
-                        .map_or(self.start_fov_deg, |p| p.fov_deg as f64);
+                    let fov = self.pose.map_or(self.start_fov_deg, |p| p.fov_deg as f64);
                     velocity = models.command_for(fov, motion).as_array();
                 }
             }

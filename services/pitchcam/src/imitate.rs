@@ -222,8 +222,9 @@ fn round(v: f64, digits: i32) -> f64 {
 /// Scores a robot trajectory against the cameraman's (when there is truth).
 pub fn score(robot: &[Pose], truth: Option<&[Pose]>, clip_frames: usize, fps: f64) -> ModeScores {
     let by_frame: BTreeMap<u64, &Pose> = robot.iter().map(|p| (p.frame, p)).collect();
+    let robot_jerk = jerk(robot, fps);
     let mut s = ModeScores {
-        robot_jerk_dps3: round(jerk(robot, fps), 2),
+        robot_jerk_dps3: round(robot_jerk, 2),
         frames_missing: clip_frames.saturating_sub(by_frame.len()),
         ..ModeScores::default()
     };
@@ -279,8 +280,9 @@ pub fn score(robot: &[Pose], truth: Option<&[Pose]>, clip_frames: usize, fps: f6
     }
     let truth_scored: Vec<Pose> = pairs.iter().map(|(_, t)| **t).collect();
     let cameraman = jerk(&truth_scored, fps);
-    if cameraman > 0.0 {
-        s.jerk_ratio = Some(round(s.robot_jerk_dps3 / cameraman, 4));
+    // A camera that never changes its acceleration has no jerk to compare with.
+    if cameraman > 1e-6 {
+        s.jerk_ratio = Some(round(robot_jerk / cameraman, 4));
     }
     s
 }
@@ -344,9 +346,12 @@ pub fn run(args: &ImitateArgs) -> anyhow::Result<ImitateReport> {
         config.control.mode = mode;
         config.validate()?;
         tracing::info!(mode = mode_name(mode), demo = %args.demo.display(), "imitating");
-        let report = Supervisor::new(config, RunOptions {
-            bin_dir: bin_dir.clone(),
-        })?
+        let report = Supervisor::new(
+            config,
+            RunOptions {
+                bin_dir: bin_dir.clone(),
+            },
+        )?
         .run()?;
         if !report.all_ok() {
             bail!(
@@ -365,7 +370,11 @@ pub fn run(args: &ImitateArgs) -> anyhow::Result<ImitateReport> {
         trajectories.insert(mode_name(mode).to_owned(), read_trajectory(&csv)?);
         runs.insert(mode_name(mode).to_owned(), report);
     }
-    let clip_frames = runs.values().map(|r| r.frames.published as usize).max().unwrap_or(0);
+    let clip_frames = runs
+        .values()
+        .map(|r| r.frames.published as usize)
+        .max()
+        .unwrap_or(0);
     let fps = if fps > 0.0 { fps } else { 25.0 };
     let modes = trajectories
         .iter()
@@ -390,12 +399,9 @@ pub fn run(args: &ImitateArgs) -> anyhow::Result<ImitateReport> {
             pictures.push(v.display().to_string());
         }
     }
-    let cameraman_jerk = truth.as_ref().map(|t| {
-        round(
-            jerk(&t[..t.len().min(clip_frames)], fps),
-            2,
-        )
-    });
+    let cameraman_jerk = truth
+        .as_ref()
+        .map(|t| round(jerk(&t[..t.len().min(clip_frames)], fps), 2));
     let report = ImitateReport {
         demo: args.demo.display().to_string(),
         model: args.model.display().to_string(),
@@ -426,9 +432,14 @@ fn write_series(path: &Path, robot: &[Pose], truth: Option<&[Pose]>) -> anyhow::
         .iter()
         .map(|p| (p.frame, p))
         .collect();
-    let mut text = String::from("frame,pan_deg,tilt_deg,fov_deg,truth_pan_deg,truth_tilt_deg,truth_fov_deg\n");
+    let mut text =
+        String::from("frame,pan_deg,tilt_deg,fov_deg,truth_pan_deg,truth_tilt_deg,truth_fov_deg\n");
     for p in robot {
-        let _ = write!(text, "{},{:.4},{:.4},{:.4}", p.frame, p.pan_deg, p.tilt_deg, p.fov_deg);
+        let _ = write!(
+            text,
+            "{},{:.4},{:.4},{:.4}",
+            p.frame, p.pan_deg, p.tilt_deg, p.fov_deg
+        );
         match by_frame.get(&p.frame) {
             Some(t) => {
                 let _ = writeln!(text, ",{:.4},{:.4},{:.4}", t.pan_deg, t.tilt_deg, t.fov_deg);
@@ -467,13 +478,7 @@ fn pictures_of(
     let mut writer = match video_path {
         Some(p) => {
             let fourcc = VideoWriter::fourcc('a', 'v', 'c', '1')?;
-            let wr = VideoWriter::new(
-                p,
-                fourcc,
-                sim.fps,
-                Size::new(hw * panels, hh),
-                true,
-            )?;
+            let wr = VideoWriter::new(p, fourcc, sim.fps, Size::new(hw * panels, hh), true)?;
             if !wr.is_opened()? {
                 bail!("cannot write {}: no H.264 encoder", p.display());
             }
@@ -533,14 +538,33 @@ fn pictures_of(
         }
         for (i, image) in images.iter().enumerate() {
             if want_video {
-                imgproc::resize(image, &mut small, Size::new(hw, hh), 0.0, 0.0, imgproc::INTER_AREA)?;
-                let label = if i == 0 { "cameraman" } else { modes[i - 1].0.as_str() };
+                imgproc::resize(
+                    image,
+                    &mut small,
+                    Size::new(hw, hh),
+                    0.0,
+                    0.0,
+                    imgproc::INTER_AREA,
+                )?;
+                let label = if i == 0 {
+                    "cameraman"
+                } else {
+                    modes[i - 1].0.as_str()
+                };
                 label_on(&mut small, label)?;
-                let mut roi = Mat::roi_mut(&mut row, opencv::core::Rect::new(hw * i as i32, 0, hw, hh))?;
+                let mut roi =
+                    Mat::roi_mut(&mut row, opencv::core::Rect::new(hw * i as i32, 0, hw, hh))?;
                 small.copy_to(&mut roi)?;
             }
             if let Some(col) = in_strip {
-                imgproc::resize(image, &mut small, Size::new(qw, qh), 0.0, 0.0, imgproc::INTER_AREA)?;
+                imgproc::resize(
+                    image,
+                    &mut small,
+                    Size::new(qw, qh),
+                    0.0,
+                    0.0,
+                    imgproc::INTER_AREA,
+                )?;
                 let label = if i == 0 {
                     format!("cameraman {frame}")
                 } else {
@@ -594,17 +618,31 @@ impl ImitateReport {
         let _ = writeln!(
             out,
             "{:<9} {:>9} {:>9} {:>9} {:>14} {:>10} {:>9} {:>8} {:>8} {:>8}",
-            "mode", "pan rmse", "tilt rmse", "fov err", "drift deg/min", "final pan", "jerk x", "at 1min", "at 2min", "at 5min"
+            "mode",
+            "pan rmse",
+            "tilt rmse",
+            "fov err",
+            "drift deg/min",
+            "final pan",
+            "jerk x",
+            "at 1min",
+            "at 2min",
+            "at 5min"
         );
         for (name, s) in &self.modes {
-            let at = |k: &str| s.pointing_err_at_deg.get(k).map_or("-".to_owned(), |v| format!("{v:.3}"));
+            let at = |k: &str| {
+                s.pointing_err_at_deg
+                    .get(k)
+                    .map_or("-".to_owned(), |v| format!("{v:.3}"))
+            };
             let _ = writeln!(
                 out,
                 "{:<9} {:>9} {:>9} {:>9} {:>14} {:>10} {:>9} {:>8} {:>8} {:>8}",
                 name,
                 opt(s.pan_rmse_deg),
                 opt(s.tilt_rmse_deg),
-                s.fov_rel_err.map_or("-".to_owned(), |v| format!("{:.2} %", v * 100.0)),
+                s.fov_rel_err
+                    .map_or("-".to_owned(), |v| format!("{:.2} %", v * 100.0)),
                 match (s.drift_deg_per_min, s.drift_stderr_deg_per_min) {
                     (Some(d), Some(e)) => format!("{d:.3}+-{e:.3}"),
                     _ => "-".into(),
@@ -656,7 +694,10 @@ mod tests {
         let truth = line(1500, |t| 5.0 * (t / 3.0).sin());
         let drifting = line(1500, |t| 5.0 * (t / 3.0).sin() + 0.5 * t / 60.0);
         let s = score(&drifting, Some(&truth), 1500, 25.0);
-        assert!((s.drift_deg_per_min.unwrap_or(0.0) - 0.5).abs() < 0.01, "{s:?}");
+        assert!(
+            (s.drift_deg_per_min.unwrap_or(0.0) - 0.5).abs() < 0.01,
+            "{s:?}"
+        );
         assert!((s.final_pan_err_deg.unwrap_or(0.0) - 0.5 * 59.96 / 60.0).abs() < 1e-3);
         let offset = line(1500, |t| 5.0 * (t / 3.0).sin() + 0.2);
         let s = score(&offset, Some(&truth), 1500, 25.0);
@@ -676,7 +717,10 @@ mod tests {
         shaky.truncate(180);
         let s = score(&shaky, Some(&truth), 200, 25.0);
         assert_eq!((s.frames_scored, s.frames_missing), (180, 20));
-        assert!(s.jerk_ratio.is_none(), "a straight pan has no jerk to compare to");
+        assert!(
+            s.jerk_ratio.is_none(),
+            "a straight pan has no jerk to compare to"
+        );
         assert!(s.robot_jerk_dps3 > 100.0, "{s:?}");
     }
 }

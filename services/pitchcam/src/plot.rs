@@ -18,10 +18,15 @@ fn font() -> anyhow::Result<()> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {
-            let bytes = std::fs::read(FONT)
-                .map_err(|e| format!("cannot read the plot font {FONT} ({e}): install fonts-dejavu-core"))?;
-            plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
-                .map_err(|_| format!("{FONT} is not a font plotters can use"))
+            let bytes = std::fs::read(FONT).map_err(|e| {
+                format!("cannot read the plot font {FONT} ({e}): install fonts-dejavu-core")
+            })?;
+            plotters::style::register_font(
+                "sans-serif",
+                FontStyle::Normal,
+                Box::leak(bytes.into_boxed_slice()),
+            )
+            .map_err(|_| format!("{FONT} is not a font plotters can use"))
         })
         .clone()
         .map_err(|e| anyhow!(e))
@@ -41,7 +46,11 @@ pub fn trajectories(
     let draw = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
     root.fill(&WHITE).map_err(|e| draw(&e))?;
     let panels = root.split_evenly((3, 1));
-    let colours = [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44)];
+    let colours = [
+        RGBColor(214, 39, 40),
+        RGBColor(31, 119, 180),
+        RGBColor(44, 160, 44),
+    ];
     let axes: [(&str, fn(&Pose) -> f64); 3] = [
         ("pan (deg)", |p| p.pan_deg),
         ("tilt (deg)", |p| p.tilt_deg),
@@ -77,12 +86,16 @@ pub fn trajectories(
         if let Some(t) = truth {
             chart
                 .draw_series(LineSeries::new(
-                    t.iter().take(frames).map(|p| (p.frame as f64 / fps, value(p))),
+                    t.iter()
+                        .take(frames)
+                        .map(|p| (p.frame as f64 / fps, value(p))),
                     BLACK.stroke_width(2),
                 ))
                 .map_err(|e| draw(&e))?
                 .label("cameraman")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2))
+                });
         }
         for ((name, poses), colour) in modes.iter().zip(colours) {
             chart
@@ -92,7 +105,9 @@ pub fn trajectories(
                 ))
                 .map_err(|e| draw(&e))?
                 .label(format!("robot, {name}"))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()

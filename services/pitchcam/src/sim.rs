@@ -65,7 +65,9 @@ pub struct SceneArgs {
 fn parse_motion(text: &str) -> Result<[f64; 3], String> {
     let parts: Vec<&str> = text.split(',').collect();
     let [a, b, c] = parts.as_slice() else {
-        return Err(format!("{text:?}: expected PAN,TILT,FOV in degrees per second"));
+        return Err(format!(
+            "{text:?}: expected PAN,TILT,FOV in degrees per second"
+        ));
     };
     let mut out = [0.0; 3];
     for (o, p) in out.iter_mut().zip([a, b, c]) {
@@ -74,7 +76,9 @@ fn parse_motion(text: &str) -> Result<[f64; 3], String> {
             .parse::<f64>()
             .map_err(|e| format!("{text:?}: {p:?}: {e}"))?;
         if !(o.is_finite() && o.abs() <= 60.0) {
-            return Err(format!("{text:?}: each speed must be within -60..=60 deg/s"));
+            return Err(format!(
+                "{text:?}: each speed must be within -60..=60 deg/s"
+            ));
         }
     }
     Ok(out)

@@ -53,10 +53,7 @@ impl ServiceSpec {
     /// A pipeline's services in start order: the camera, control, vision of the robot's view
     /// when the head renders it, vision, and the grabber.
     pub fn pipeline(config: &PipelineConfig) -> Vec<Self> {
-        let mut services = vec![
-            Self::new("pitchcam-camera"),
-            Self::new("pitchcam-control"),
-        ];
+        let mut services = vec![Self::new("pitchcam-camera"), Self::new("pitchcam-control")];
         if config.camera_head.render_view {
             services.push(Self::robot_vision(config));
         }

@@ -594,7 +594,11 @@ impl PipelineConfig {
             ));
         }
         let c = &self.control;
-        check_range("control.demonstrator_fov_deg", c.demonstrator_fov_deg, 0.1..=179.0)?;
+        check_range(
+            "control.demonstrator_fov_deg",
+            c.demonstrator_fov_deg,
+            0.1..=179.0,
+        )?;
         check_range("control.max_pan_dps", c.max_pan_dps, 0.01..=1000.0)?;
         check_range("control.max_tilt_dps", c.max_tilt_dps, 0.01..=1000.0)?;
         check_range("control.max_fov_dps", c.max_fov_dps, 0.01..=1000.0)?;
@@ -603,7 +607,11 @@ impl PipelineConfig {
             c.command_smoothing_secs,
             0.0..=10.0,
         )?;
-        check_range("control.anchor_gain_per_sec", c.anchor_gain_per_sec, 0.0..=50.0)?;
+        check_range(
+            "control.anchor_gain_per_sec",
+            c.anchor_gain_per_sec,
+            0.0..=50.0,
+        )?;
         check_range(
             "control.anchor_smoothing_secs",
             c.anchor_smoothing_secs,

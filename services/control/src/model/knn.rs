@@ -116,6 +116,9 @@ mod tests {
         let y = knn.predict(&[99.0, 0.0, 0.0, 0.0]);
         assert!(y[0] > 2.0 * 96.0 && y[0] < 198.0, "{y:?}");
         let copy = knn.clone();
-        assert_eq!(copy.predict(&[12.3, 0.0, 0.0, 0.0]), knn.predict(&[12.3, 0.0, 0.0, 0.0]));
+        assert_eq!(
+            copy.predict(&[12.3, 0.0, 0.0, 0.0]),
+            knn.predict(&[12.3, 0.0, 0.0, 0.0])
+        );
     }
 }

@@ -60,11 +60,7 @@ impl Motion {
                 features.motion_scale as f64,
             )
         } else if features.flags & flags::FLOW_VALID != 0 {
-            (
-                features.flow_dx_px as f64,
-                features.flow_dy_px as f64,
-                1.0,
-            )
+            (features.flow_dx_px as f64, features.flow_dy_px as f64, 1.0)
         } else {
             return None;
         };
@@ -244,8 +240,46 @@ impl InternalModels {
     }
 
     /// The command expected to make a motion at a field of view.
+    ///
+    /// KNN answers as the paper's does, from the samples reversed. The RBF inverse network's
+    /// answer is refined by inverting the forward network (Gauss-Newton, three steps): a
+    /// network fitted from measured motion to command learns a gain too low by the share of
+    /// measurement noise in the motion (regression dilution), while the forward network is
+    /// fitted the other way round, from exact commands, and is not biased so.
     pub fn command_for(&self, fov_deg: f64, motion: Motion) -> Command {
-        Command::from_array(self.inverse.predict(&inverse_input(fov_deg, motion)))
+        let mut c = self.inverse.predict(&inverse_input(fov_deg, motion));
+        if let Regressor::Rbf(forward) = &self.forward {
+            let target = motion.as_array();
+            let z = fov_deg.max(1e-3).ln();
+            let f = |c: &Output| forward.predict(&[z, c[0], c[1], c[2]]);
+            for _ in 0..3 {
+                let y = f(&c);
+                let r: Output = std::array::from_fn(|i| target[i] - y[i]);
+                // Jacobian by forward differences, 0.05 deg/s a step.
+                let h = 0.05;
+                let mut j = nalgebra::Matrix3::<f64>::zeros();
+                for k in 0..3 {
+                    let mut ck = c;
+                    ck[k] += h;
+                    let yk = f(&ck);
+                    for i in 0..3 {
+                        j[(i, k)] = (yk[i] - y[i]) / h;
+                    }
+                }
+                let Some(step) = j.lu().solve(&nalgebra::Vector3::from(r)) else {
+                    break;
+                };
+                // A step beyond 20 deg/s means the forward model is flat here: keep the
+                // inverse network's answer.
+                if !step.iter().all(|v| v.is_finite() && v.abs() < 20.0) {
+                    break;
+                }
+                for k in 0..3 {
+                    c[k] += step[k];
+                }
+            }
+        }
+        Command::from_array(c)
     }
 }
 
@@ -297,7 +331,9 @@ pub enum ModelError {
     },
     #[error("model file {path}: not a pitchcam model ({detail}); make one with `pitchcam learn`")]
     NotAModel { path: PathBuf, detail: String },
-    #[error("model file {path}: truncated or corrupt ({detail}); learn it again with `pitchcam learn`")]
+    #[error(
+        "model file {path}: truncated or corrupt ({detail}); learn it again with `pitchcam learn`"
+    )]
     Corrupt { path: PathBuf, detail: String },
     #[error(
         "model file {path}: format version {found}, this build reads version {VERSION}; learn it again with `pitchcam learn`"
@@ -323,7 +359,10 @@ impl ModelFile {
     pub fn new(babbling: Babbling, samples: Vec<Sample>) -> Self {
         let rbf = StoredRbf {
             forward: Rbf::fit(
-                &samples.iter().map(Sample::forward_input).collect::<Vec<_>>(),
+                &samples
+                    .iter()
+                    .map(Sample::forward_input)
+                    .collect::<Vec<_>>(),
                 &samples
                     .iter()
                     .map(|s| s.motion.as_array())
@@ -331,7 +370,10 @@ impl ModelFile {
                 babbling.seed,
             ),
             inverse: Rbf::fit(
-                &samples.iter().map(Sample::inverse_input).collect::<Vec<_>>(),
+                &samples
+                    .iter()
+                    .map(Sample::inverse_input)
+                    .collect::<Vec<_>>(),
                 &samples
                     .iter()
                     .map(|s| s.command.as_array())
@@ -424,11 +466,10 @@ impl ModelFile {
                 });
             }
         }
-        let file: ModelFile =
-            serde_json::from_slice(bytes).map_err(|e| ModelError::Corrupt {
-                path: path.clone(),
-                detail: e.to_string(),
-            })?;
+        let file: ModelFile = serde_json::from_slice(bytes).map_err(|e| ModelError::Corrupt {
+            path: path.clone(),
+            detail: e.to_string(),
+        })?;
         file.check(&path)?;
         Ok(file)
     }
@@ -451,10 +492,16 @@ impl ModelFile {
                 && finite(&s.motion.as_array())
                 && s.fov_deg.is_finite())
         }) {
-            return Err(invalid(format!("sample {i} is not finite or has no field of view")));
+            return Err(invalid(format!(
+                "sample {i} is not finite or has no field of view"
+            )));
         }
-        for (name, net) in [("forward", &self.rbf.forward), ("inverse", &self.rbf.inverse)] {
-            net.check().map_err(|e| invalid(format!("RBF {name} model: {e}")))?;
+        for (name, net) in [
+            ("forward", &self.rbf.forward),
+            ("inverse", &self.rbf.inverse),
+        ] {
+            net.check()
+                .map_err(|e| invalid(format!("RBF {name} model: {e}")))?;
         }
         Ok(())
     }
@@ -539,7 +586,10 @@ mod tests {
 
         let bytes = std::fs::read(&path).unwrap();
         let truncated = ModelFile::parse(&bytes[..bytes.len() / 2], &path).unwrap_err();
-        assert!(matches!(truncated, ModelError::Corrupt { .. }), "{truncated}");
+        assert!(
+            matches!(truncated, ModelError::Corrupt { .. }),
+            "{truncated}"
+        );
         assert!(truncated.to_string().contains("robot.model"), "{truncated}");
 
         let text = String::from_utf8(bytes).unwrap();
@@ -549,8 +599,8 @@ mod tests {
 
         let e = ModelFile::parse(b"\x89PNG\r\n", &path).unwrap_err();
         assert!(matches!(e, ModelError::NotAModel { .. }), "{e}");
-        let e = ModelFile::parse(b"{\"format\":\"something-else\",\"version\":1}", &path)
-            .unwrap_err();
+        let e =
+            ModelFile::parse(b"{\"format\":\"something-else\",\"version\":1}", &path).unwrap_err();
         assert!(matches!(e, ModelError::NotAModel { .. }), "{e}");
 
         let e = ModelFile::load(&dir.path().join("missing.model")).unwrap_err();

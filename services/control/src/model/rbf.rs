@@ -32,11 +32,25 @@ pub struct Rbf {
 
 impl Rbf {
     pub fn fit(inputs: &[Input], outputs: &[Output], seed: u64) -> Self {
+        Self::fit_with(inputs, outputs, seed, MAX_CENTRES, RIDGE, 1.0)
+    }
+
+    /// [`Rbf::fit`] with its settings: at most `max_centres` centres (one per four samples),
+    /// ridge `ridge` per sample, and the Gaussian width `width_factor` times the mean distance
+    /// between neighbouring centres.
+    pub fn fit_with(
+        inputs: &[Input],
+        outputs: &[Output],
+        seed: u64,
+        max_centres: usize,
+        ridge: f64,
+        width_factor: f64,
+    ) -> Self {
         let standardise = Standardise::fit(inputs);
         let points: Vec<Input> = inputs.iter().map(|x| standardise.apply(x)).collect();
-        let m = (points.len() / 4).clamp(1, MAX_CENTRES);
+        let m = (points.len() / 4).clamp(1, max_centres.max(1));
         let centres = kmeans_pp(&points, m, seed);
-        let width = mean_nearest_distance(&centres).max(0.05);
+        let width = (mean_nearest_distance(&centres) * width_factor).max(0.05);
         let mut net = Self {
             standardise,
             centres,
@@ -54,7 +68,7 @@ impl Rbf {
         }
         let targets = DMatrix::<f64>::from_fn(outputs.len(), 3, |i, j| outputs[i][j]);
         let mut normal = design.transpose() * &design;
-        let lambda = RIDGE * points.len() as f64;
+        let lambda = ridge * points.len() as f64;
         for j in 0..cols {
             normal[(j, j)] += lambda;
         }
@@ -126,7 +140,11 @@ impl Rbf {
             && self.centres.iter().flatten().all(|v| v.is_finite())
             && self.weights.iter().flatten().all(|v| v.is_finite())
             && self.standardise.mean.iter().all(|v| v.is_finite())
-            && self.standardise.scale.iter().all(|v| v.is_finite() && *v > 0.0);
+            && self
+                .standardise
+                .scale
+                .iter()
+                .all(|v| v.is_finite() && *v > 0.0);
         if finite {
             Ok(())
         } else {
@@ -162,7 +180,8 @@ fn kmeans_pp(points: &[Input], m: usize, seed: u64) -> Vec<Input> {
         return vec![[0.0; 4]];
     }
     centres.push(points[rng.gen_range(0..points.len())]);
-    let d2 = |a: &Input, b: &Input| -> f64 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
+    let d2 =
+        |a: &Input, b: &Input| -> f64 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
     let mut nearest: Vec<f64> = points.iter().map(|p| d2(p, &centres[0])).collect();
     while centres.len() < m {
         let total: f64 = nearest.iter().sum();
@@ -213,9 +232,8 @@ mod tests {
 
     #[test]
     fn it_fits_a_smooth_nonlinear_function_and_generalises() {
-        let f = |x: &Input| -> Output {
-            [x[1] / x[0].exp(), (x[2] * 0.5).sin() + x[3], x[0] * x[3]]
-        };
+        let f =
+            |x: &Input| -> Output { [x[1] / x[0].exp(), (x[2] * 0.5).sin() + x[3], x[0] * x[3]] };
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mut draw = || -> Input {
             [
