@@ -108,6 +108,9 @@ enum BenchCommands {
     /// Vision's time per frame on one core (with each step's), against a frame copy and a
     /// full-resolution HSV conversion measured in the same run.
     Vision(pitchcam_bench::vision::VisionArgs),
+    /// One internal-model query (KNN and RBF, inverse and forward) and one anchored
+    /// registration, against the hand-written model, on one core.
+    Models(pitchcam_bench::models::ModelsArgs),
     /// The receiving side of `bench transport` (started by it).
     #[command(hide = true)]
     TransportPeer(pitchcam_bench::transport::PeerArgs),
@@ -131,6 +134,9 @@ fn main() -> ExitCode {
         }
         Commands::Bench(BenchCommands::Render(args)) => {
             pitchcam_bench::render::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::Models(args)) => {
+            pitchcam_bench::models::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Bench(BenchCommands::Vision(args)) => {
             pitchcam_bench::vision::run(&args).map(|()| ExitCode::SUCCESS)

@@ -39,6 +39,9 @@ pub struct FrameCounts {
     pub robot_features: u64,
     #[serde(default)]
     pub robot_skipped: u64,
+    /// Robot views control registered to the demonstrator's frame (anchored imitation).
+    #[serde(default)]
+    pub anchors: u64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -110,6 +113,9 @@ impl Report {
                 robot_views: sum(camera, |s| s.published),
                 robot_features: sum(robot_vision, |s| s.published),
                 robot_skipped: sum(robot_vision, |s| s.skipped),
+                anchors: sum(control, |s| {
+                    s.extra.get("anchors").copied().unwrap_or(0.0) as u64
+                }),
             },
             budget_us: config.budget_us,
             latency_us: StageLatencies {
@@ -170,8 +176,8 @@ impl Report {
         if f.robot_views > 0 {
             let _ = writeln!(
                 out,
-                "robot view: {} rendered, {} features, {} skipped",
-                f.robot_views, f.robot_features, f.robot_skipped
+                "robot view: {} rendered, {} features, {} skipped, {} registered to the frame",
+                f.robot_views, f.robot_features, f.robot_skipped, f.anchors
             );
         }
         let _ = writeln!(

@@ -719,6 +719,43 @@ fps = 50
     }
 
     #[test]
+    fn the_shipped_demo_config_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/demo.toml");
+        let c = PipelineConfig::load(&path).unwrap();
+        assert_eq!(c.control.mode, ImitationMode::Anchored);
+        assert_eq!(c.control.inverse_model, InverseModelKind::Rbf);
+        assert_eq!(c.control.fallback, Fallback::Hand);
+        assert!(c.camera_head.render_view);
+    }
+
+    #[test]
+    fn control_values_are_range_checked_and_combinations_checked() {
+        for (key, value) in [
+            ("anchor_gain_per_sec", "-1.0"),
+            ("anchor_gain_per_sec", "nan"),
+            ("anchor_smoothing_secs", "inf"),
+            ("anchor_max_dps", "-0.5"),
+            ("command_smoothing_secs", "-0.1"),
+            ("max_fov_dps", "0.0"),
+            ("max_pan_dps", "nan"),
+            ("demonstrator_fov_deg", "0.0"),
+        ] {
+            let err = parse(&format!("{DEMO}[control]\n{key} = {value}\n")).unwrap_err();
+            assert!(err.to_string().contains(&format!("control.{key}")), "{key}: {err}");
+        }
+        let err = parse(&format!("{DEMO}[control]\ninverse_model = \"rbf\"\n")).unwrap_err();
+        assert!(err.to_string().contains("control.model_path"), "{err}");
+        let err = parse(&format!("{DEMO}[control]\nmode = \"anchored\"\n")).unwrap_err();
+        assert!(err.to_string().contains("render_view"), "{err}");
+        let ok = parse(&format!(
+            "{DEMO}[control]\nmode = \"anchored\"\n[camera_head]\nrender_view = true\n"
+        ));
+        assert!(ok.is_ok(), "{ok:?}");
+        let err = parse(&format!("{DEMO}[control]\nmode = \"drifting\"\n")).unwrap_err();
+        assert!(err.to_string().contains("mode"), "{err}");
+    }
+
+    #[test]
     fn config_round_trips_through_toml() {
         let c = parse(DEMO).unwrap();
         assert_eq!(parse(&c.to_toml()).unwrap(), c);
