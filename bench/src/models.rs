@@ -49,8 +49,11 @@ pub struct ModelsResult {
     pub forward_knn: Timing,
     pub forward_rbf: Timing,
     pub inverse_hand: Timing,
-    /// Registration of a frame of 25 player boxes with the robot's view of them.
+    /// Registration of a frame of 25 player boxes with the robot's view of them, from the
+    /// last registration, and by the search over every pairing (views 240 px apart, no
+    /// prior).
     pub anchor_register_25_players: Timing,
+    pub anchor_search_25_players: Timing,
     /// Inverse p99 over the target: below 1 meets it.
     pub knn_p99_over_target: f64,
     pub rbf_p99_over_target: f64,
@@ -117,8 +120,16 @@ pub fn run(args: &ModelsArgs) -> anyhow::Result<()> {
             .0
     });
     let (demo, robot) = (boxes(-17.0), boxes(0.0));
+    // With the last registration as the prior (the robot following, as in anchored
+    // imitation), and with none (the search over every pairing of boxes).
+    let found = anchor::register(&demo, &robot, None);
+    let prior = found.map(|r| (r.scale, r.dx_px, r.dy_px));
     let anchor_register_25_players = time(n.min(5000), |_| {
-        anchor::register(&demo, &robot).map_or(0.0, |r| r.dx_px)
+        anchor::register(&demo, &robot, prior).map_or(0.0, |r| r.dx_px)
+    });
+    let far = boxes(-240.0);
+    let anchor_search_25_players = time(n.min(2000), |_| {
+        anchor::register(&far, &robot, None).map_or(0.0, |r| r.dx_px)
     });
     let result = ModelsResult {
         samples: samples.len(),
@@ -133,6 +144,7 @@ pub fn run(args: &ModelsArgs) -> anyhow::Result<()> {
         forward_rbf,
         inverse_hand,
         anchor_register_25_players,
+        anchor_search_25_players,
     };
     let text = serde_json::to_string_pretty(&result)?;
     println!("{text}");

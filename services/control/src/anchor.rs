@@ -90,8 +90,14 @@ fn people(f: &Features) -> Vec<Person> {
 pub const MIN_MATCHED: usize = 3;
 
 /// Registers `robot` (the robot's view) to `demo` (the demonstrator's frame of the same
-/// capture time). `None` when too few boxes agree (few players in view, a close-up).
-pub fn register(demo: &Features, robot: &Features) -> Option<Registration> {
+/// capture time). `prior` is where the views were last found, `(scale, dx, dy)`; the prior
+/// and no error at all are tried before every pairing of boxes is. `None` when too few boxes
+/// agree (few players in view, a close-up).
+pub fn register(
+    demo: &Features,
+    robot: &Features,
+    prior: Option<(f64, f64, f64)>,
+) -> Option<Registration> {
     if demo.image_width == 0 || demo.image_width != robot.image_width {
         return None;
     }
@@ -118,6 +124,61 @@ pub fn register(demo: &Features, robot: &Features) -> Option<Registration> {
         }
         pairs
     };
+    // The least-squares fit of demo = s robot + t over the heads and feet of the pairs that
+    // (s, t) makes, three times; `None` when too few pair up.
+    let refine = |mut s: f64, mut tx: f64, mut ty: f64| -> Option<(usize, f64, f64, f64)> {
+        let mut matched = 0;
+        for _ in 0..3 {
+            let pairs = matches(s, tx, ty);
+            if pairs.len() < MIN_MATCHED {
+                return None;
+            }
+            matched = pairs.len();
+            let mut points = Vec::with_capacity(pairs.len() * 2);
+            for (i, j) in &pairs {
+                let (p, q) = (&r[*i], &d[*j]);
+                points.push((p.x, p.top, q.x, q.top));
+                points.push((p.x, p.bottom, q.x, q.bottom));
+            }
+            let n = points.len() as f64;
+            let (mrx, mry, mdx, mdy) = points.iter().fold((0.0, 0.0, 0.0, 0.0), |a, p| {
+                (a.0 + p.0 / n, a.1 + p.1 / n, a.2 + p.2 / n, a.3 + p.3 / n)
+            });
+            let (num, den) = points.iter().fold((0.0, 0.0), |a, p| {
+                let (rx, ry) = (p.0 - mrx, p.1 - mry);
+                (
+                    a.0 + rx * (p.2 - mdx) + ry * (p.3 - mdy),
+                    a.1 + rx * rx + ry * ry,
+                )
+            });
+            if den <= 0.0 {
+                return None;
+            }
+            s = num / den;
+            if !(0.5..=2.0).contains(&s) {
+                return None;
+            }
+            tx = mdx - s * mrx;
+            ty = mdy - s * mry;
+        }
+        Some((matched, s, tx, ty))
+    };
+    // Most of the boxes seen in both must agree; otherwise it is a coincidence of a few.
+    let enough = |matched: usize| matched >= MIN_MATCHED && matched * 2 >= r.len().min(d.len());
+    // The prior first (where the last registration put the views, or none): when the robot
+    // follows, it explains the frame, and the search over every pairing is not needed.
+    for (s, tx, ty) in prior.into_iter().chain([(1.0, 0.0, 0.0)]) {
+        if let Some((matched, s, tx, ty)) = refine(s, tx, ty)
+            && enough(matched)
+        {
+            return Some(Registration {
+                scale: s,
+                dx_px: tx,
+                dy_px: ty,
+                matched,
+            });
+        }
+    }
     let mut best: Option<(usize, f64, f64, f64)> = None;
     for p in &r {
         for q in &d {
@@ -132,45 +193,9 @@ pub fn register(demo: &Features, robot: &Features) -> Option<Registration> {
             }
         }
     }
-    let (_, mut s, mut tx, mut ty) = best?;
-    let mut matched = 0;
-    for _ in 0..3 {
-        let pairs = matches(s, tx, ty);
-        if pairs.len() < MIN_MATCHED {
-            return None;
-        }
-        matched = pairs.len();
-        // Least squares of demo = s robot + t over the heads and feet of the pairs: x and y
-        // share s, each has its own shift.
-        let mut points = Vec::with_capacity(pairs.len() * 2);
-        for (i, j) in &pairs {
-            let (p, q) = (&r[*i], &d[*j]);
-            points.push((p.x, p.top, q.x, q.top));
-            points.push((p.x, p.bottom, q.x, q.bottom));
-        }
-        let n = points.len() as f64;
-        let (mrx, mry, mdx, mdy) = points.iter().fold((0.0, 0.0, 0.0, 0.0), |a, p| {
-            (a.0 + p.0 / n, a.1 + p.1 / n, a.2 + p.2 / n, a.3 + p.3 / n)
-        });
-        let (num, den) = points.iter().fold((0.0, 0.0), |a, p| {
-            let (rx, ry) = (p.0 - mrx, p.1 - mry);
-            (
-                a.0 + rx * (p.2 - mdx) + ry * (p.3 - mdy),
-                a.1 + rx * rx + ry * ry,
-            )
-        });
-        if den <= 0.0 {
-            return None;
-        }
-        s = num / den;
-        if !(0.5..=2.0).contains(&s) {
-            return None;
-        }
-        tx = mdx - s * mrx;
-        ty = mdy - s * mry;
-    }
-    // Most of the boxes seen in both must agree; otherwise it is a coincidence of a few.
-    if matched * 2 < r.len().min(d.len()) {
+    let (_, s, tx, ty) = best?;
+    let (matched, s, tx, ty) = refine(s, tx, ty)?;
+    if !enough(matched) {
         return None;
     }
     Some(Registration {
@@ -240,7 +265,7 @@ mod tests {
             x1: 640.0,
             y1: 400.0,
         });
-        let reg = register(&features(&demo), &features(&robot)).unwrap();
+        let reg = register(&features(&demo), &features(&robot), None).unwrap();
         assert!((reg.scale - 1.08).abs() < 1e-3, "{reg:?}");
         assert!(
             (reg.dx_px + 31.0).abs() < 0.1 && (reg.dy_px - 12.5).abs() < 0.1,
@@ -248,6 +273,22 @@ mod tests {
         );
         assert_eq!(reg.matched, 11);
         assert!(robot.len() <= MAX_PLAYERS);
+        // From the prior, or from nothing, the answer is the same.
+        let again = register(
+            &features(&demo),
+            &features(&robot),
+            Some((reg.scale, reg.dx_px, reg.dy_px)),
+        )
+        .unwrap();
+        assert!((again.scale - reg.scale).abs() < 1e-9 && (again.dx_px - reg.dx_px).abs() < 1e-6);
+        // A prior far off still finds it, by the search.
+        let far = register(
+            &features(&demo),
+            &features(&robot),
+            Some((1.0, 300.0, -80.0)),
+        )
+        .unwrap();
+        assert!((far.dx_px - reg.dx_px).abs() < 1e-6, "{far:?}");
     }
 
     #[test]
@@ -280,7 +321,7 @@ mod tests {
     #[test]
     fn too_few_boxes_or_disagreeing_boxes_give_nothing() {
         let robot = scene();
-        assert!(register(&features(&robot[..2]), &features(&robot[..2])).is_none());
+        assert!(register(&features(&robot[..2]), &features(&robot[..2]), None).is_none());
         let scrambled: Vec<PlayerBox> = robot
             .iter()
             .enumerate()
@@ -294,6 +335,6 @@ mod tests {
                 }
             })
             .collect();
-        assert!(register(&features(&scrambled), &features(&robot)).is_none());
+        assert!(register(&features(&scrambled), &features(&robot), None).is_none());
     }
 }

@@ -191,6 +191,8 @@ pub struct Controller {
     /// The smoothed pointing error (demonstrator minus robot): pan, tilt, fov.
     error: [f64; 3],
     last_anchor_sequence: Option<u64>,
+    /// Where the last registration found the views: scale and shift.
+    prior: Option<(f64, f64, f64)>,
     /// Registrations made, and robot views seen.
     pub anchors: u64,
     pub robot_views: u64,
@@ -216,6 +218,7 @@ impl Controller {
             demo: VecDeque::with_capacity(KEEP),
             error: [0.0; 3],
             last_anchor_sequence: None,
+            prior: None,
             anchors: 0,
             robot_views: 0,
         }
@@ -244,9 +247,10 @@ impl Controller {
         let Some(pose) = self.poses.iter().find(|p| p.stamp.sequence == sequence) else {
             return;
         };
-        let Some(registration) = anchor::register(demo, view) else {
+        let Some(registration) = anchor::register(demo, view, self.prior) else {
             return;
         };
+        self.prior = Some((registration.scale, registration.dx_px, registration.dy_px));
         let e =
             registration.pose_error(view.image_width, pose.fov_deg as f64, pose.tilt_deg as f64);
         let dt = self.frame_interval(demo);

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Args;
 use pitchcam_control::model::{
-    Babbling, Command, InternalModels, Method, ModelFile, Motion, Sample,
+    Babbling, Command, InternalModels, Method, ModelFile, Motion, Sample, reject_outliers,
 };
 use pitchcam_messages::{
     CameraId, Features, FrameStamp, HeadPose, PtzCommand, commands_topic, features_topic,
@@ -99,6 +99,9 @@ fn parse_pair(text: &str) -> Result<[f64; 2], String> {
     Ok([lo, hi])
 }
 
+/// Residuals beyond this many robust standard deviations make a sample an outlier.
+const OUTLIER_SIGMAS: f64 = 40.0;
+
 /// One model kind's held-out scores.
 #[derive(Debug, Clone, Serialize)]
 pub struct MethodScores {
@@ -124,6 +127,8 @@ pub struct LearnReport {
     pub model: String,
     pub samples: usize,
     pub unmeasured: u64,
+    /// Measured samples the forward model could not explain, dropped.
+    pub outliers: usize,
     pub train: usize,
     pub held_out: usize,
     pub width: u32,
@@ -176,7 +181,8 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<LearnReport> {
     let supervisor = Supervisor::with_services(config.clone(), RunOptions { bin_dir }, services)?;
     let started = Instant::now();
     let (report, babbled) = supervisor.run_driven(|| babble(args, &config))?;
-    let (samples, unmeasured) = babbled?;
+    let (measured, unmeasured) = babbled?;
+    let (samples, outliers) = reject_outliers(&measured, args.seed, OUTLIER_SIGMAS);
     let babbling_secs = started.elapsed().as_secs_f64();
     if !report.all_ok() {
         let failed: Vec<String> = report
@@ -197,6 +203,7 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<LearnReport> {
         max_fov_dps: args.max_fov_dps,
         fov_range_deg: args.fov_range_deg,
         unmeasured,
+        outliers: outliers as u64,
     };
     let methods = evaluate(&samples, &babbling, args.held_out);
     let file = ModelFile::new(babbling, samples);
@@ -207,6 +214,7 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<LearnReport> {
         model: args.model.display().to_string(),
         samples: n,
         unmeasured,
+        outliers,
         train: n - held,
         held_out: held,
         width,
@@ -470,10 +478,11 @@ impl LearnReport {
         let mut out = String::new();
         let _ = writeln!(
             out,
-            "pitchcam learn: {} samples ({} held out, {} commands unmeasured) at {}x{}, {} fps, in {:.1} s -> {}",
+            "pitchcam learn: {} samples ({} held out; {} commands unmeasured, {} outliers dropped) at {}x{}, {} fps, in {:.1} s -> {}",
             self.samples,
             self.held_out,
             self.unmeasured,
+            self.outliers,
             self.width,
             self.height,
             self.fps,

@@ -32,6 +32,9 @@ fn font() -> anyhow::Result<()> {
         .map_err(|e| anyhow!(e))
 }
 
+/// A panel: its label and the value it plots.
+type Axis = (&'static str, fn(&Pose) -> f64);
+
 /// Writes a PNG of pan, tilt and field of view against time: the cameraman (black, when
 /// there is truth) and each mode's robot.
 pub fn trajectories(
@@ -51,7 +54,7 @@ pub fn trajectories(
         RGBColor(31, 119, 180),
         RGBColor(44, 160, 44),
     ];
-    let axes: [(&str, fn(&Pose) -> f64); 3] = [
+    let axes: [Axis; 3] = [
         ("pan (deg)", |p| p.pan_deg),
         ("tilt (deg)", |p| p.tilt_deg),
         ("field of view (deg)", |p| p.fov_deg),

@@ -322,21 +322,21 @@ impl Supervisor {
                     let reason = self.on_exit(s, generation, pid, status);
                     if s == slot {
                         return Err(SuperviseError::NotReady {
-                            name: name.into(),
+                            name: name.clone(),
                             reason,
                         });
                     }
                 }
                 Ok(Event::Signal(signal)) => {
                     return Err(SuperviseError::NotReady {
-                        name: name.into(),
+                        name: name.clone(),
                         reason: format!("interrupted by signal {signal}"),
                     });
                 }
                 Ok(Event::Ready { .. } | Event::DriverDone) => {}
                 Err(_) => {
                     return Err(SuperviseError::NotReady {
-                        name: name.into(),
+                        name: name.clone(),
                         reason: format!("no ready line within {timeout:?}"),
                     });
                 }

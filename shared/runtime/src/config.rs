@@ -741,7 +741,10 @@ fps = 50
             ("demonstrator_fov_deg", "0.0"),
         ] {
             let err = parse(&format!("{DEMO}[control]\n{key} = {value}\n")).unwrap_err();
-            assert!(err.to_string().contains(&format!("control.{key}")), "{key}: {err}");
+            assert!(
+                err.to_string().contains(&format!("control.{key}")),
+                "{key}: {err}"
+            );
         }
         let err = parse(&format!("{DEMO}[control]\ninverse_model = \"rbf\"\n")).unwrap_err();
         assert!(err.to_string().contains("control.model_path"), "{err}");

@@ -283,6 +283,49 @@ impl InternalModels {
     }
 }
 
+/// Samples the forward model cannot explain: a measurement where vision tracked something
+/// else in both measured frames (they agree with each other, and are wrong together). A
+/// forward RBF network is fitted to all the samples, and those whose residual on any output
+/// exceeds `k` robust standard deviations (1.4826 median absolute deviations) are dropped;
+/// twice, since one far outlier bends the first fit. Returns the kept samples and how many
+/// were dropped.
+pub fn reject_outliers(samples: &[Sample], seed: u64, k: f64) -> (Vec<Sample>, usize) {
+    let mut kept = samples.to_vec();
+    for _ in 0..2 {
+        if kept.len() < 20 {
+            break;
+        }
+        let x: Vec<Input> = kept.iter().map(Sample::forward_input).collect();
+        let y: Vec<Output> = kept.iter().map(|s| s.motion.as_array()).collect();
+        let net = Rbf::fit(&x, &y, seed);
+        let residuals: Vec<Output> = x
+            .iter()
+            .zip(&y)
+            .map(|(xi, yi)| {
+                let p = net.predict(xi);
+                std::array::from_fn(|i| (yi[i] - p[i]).abs())
+            })
+            .collect();
+        let sigma: [f64; 3] = std::array::from_fn(|i| {
+            let mut r: Vec<f64> = residuals.iter().map(|r| r[i]).collect();
+            r.sort_by(f64::total_cmp);
+            (1.4826 * r[r.len() / 2]).max(1e-9)
+        });
+        let before = kept.len();
+        kept = kept
+            .into_iter()
+            .zip(&residuals)
+            .filter(|(_, r)| (0..3).all(|i| r[i] <= k * sigma[i]))
+            .map(|(s, _)| s)
+            .collect();
+        if kept.len() == before {
+            break;
+        }
+    }
+    let dropped = samples.len() - kept.len();
+    (kept, dropped)
+}
+
 /// What the babbling was: where, how, and how much.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Babbling {
@@ -297,8 +340,12 @@ pub struct Babbling {
     pub max_fov_dps: f64,
     /// Fields of view babbled within, degrees.
     pub fov_range_deg: [f64; 2],
-    /// Commands whose motion the robot's vision could not measure (no pitch in view).
+    /// Commands whose motion the robot's vision could not measure (no pitch in view, or the
+    /// two measured frames disagreed).
     pub unmeasured: u64,
+    /// Measured samples dropped as outliers by [`reject_outliers`].
+    #[serde(default)]
+    pub outliers: u64,
 }
 
 /// The RBF networks as stored: refitting on load would give the same, but the file holds the
@@ -555,6 +602,7 @@ mod tests {
             max_fov_dps: 8.0,
             fov_range_deg: [12.0, 48.0],
             unmeasured: 0,
+            outliers: 0,
         }
     }
 
@@ -573,6 +621,29 @@ mod tests {
             // 10 % of the 30 deg/s range would be 3 deg/s: both must do far better.
             assert!(rmse < tolerance_dps, "{method}: pan RMSE {rmse:.3} deg/s");
         }
+    }
+
+    #[test]
+    fn an_outlier_is_dropped_and_good_samples_are_kept() {
+        // Measured motion is noisy: 0.02 image widths per second, about what vision gives.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut samples = pinhole_samples(800, 9);
+        for s in &mut samples {
+            s.motion.x += rng.gen_range(-0.02..0.02);
+            s.motion.y += rng.gen_range(-0.02..0.02);
+            s.motion.zoom += rng.gen_range(-0.02..0.02);
+        }
+        let clean = samples.len();
+        samples[17].motion = Motion {
+            x: -9.0,
+            y: 6.0,
+            zoom: 4.6,
+        };
+        let (kept, dropped) = reject_outliers(&samples, 1, 40.0);
+        assert_eq!(dropped, 1, "exactly the bad one");
+        assert_eq!(kept.len(), clean - 1);
+        assert!(!kept.contains(&samples[17]));
     }
 
     #[test]
