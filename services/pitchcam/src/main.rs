@@ -17,8 +17,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Commands {
-    /// Start a pipeline (grabber, vision, control, camera: one process each), supervise it,
-    /// and print a latency table when it stops (Ctrl-C, SIGTERM, the source's end, or --frames).
+    /// Start a pipeline (grabber, vision, control, camera: one process each, and a second
+    /// vision worker on the robot's own view when camera_head.render_view is on), supervise
+    /// it, and print a latency table when it stops (Ctrl-C, SIGTERM, the source's end, or
+    /// --frames).
     Run(RunArgs),
     /// Motor babbling: drive the robot camera (through its real camera and vision processes)
     /// with random pan, tilt and zoom commands, learn its forward and inverse models (KNN and

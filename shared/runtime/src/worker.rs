@@ -48,6 +48,7 @@ pub enum WaitError {
 
 fn ended(result: WaitSetRunResult) -> Ended {
     match result {
+        // `wait` goes on after an Interrupt; only a termination request ends a loop so.
         WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Ended::Terminated,
         WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => Ended::Stopped,
     }
@@ -84,31 +85,50 @@ pub fn on_any_wakeup<E: From<WaitError>>(
         .transpose()
         .map_err(WaitError::Attach)?;
     let mut failure = None;
-    let result = waitset
-        .wait_and_process(|id| {
-            let wake = if tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
-                Wake::Interval
-            } else if let Some(i) = wakeups.iter().position(|w| id.has_event_from(w)) {
-                // A failed try_wait only means no wake-up could be read; the samples are what
-                // counts.
-                let _ = listeners[i].try_wait(|_| {});
-                Wake::Notified
-            } else {
-                return CallbackProgression::Continue;
-            };
-            match handler(wake) {
-                Ok(Flow::Continue) => CallbackProgression::Continue,
-                Ok(Flow::Stop) => CallbackProgression::Stop,
-                Err(e) => {
-                    failure = Some(e);
-                    CallbackProgression::Stop
-                }
+    let result = wait(&waitset, |id| {
+        let wake = if tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
+            Wake::Interval
+        } else if let Some(i) = wakeups.iter().position(|w| id.has_event_from(w)) {
+            // A failed try_wait only means no wake-up could be read; the samples are what
+            // counts.
+            let _ = listeners[i].try_wait(|_| {});
+            Wake::Notified
+        } else {
+            return CallbackProgression::Continue;
+        };
+        match handler(wake) {
+            Ok(Flow::Continue) => CallbackProgression::Continue,
+            Ok(Flow::Stop) => CallbackProgression::Stop,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
             }
-        })
-        .map_err(WaitError::Run)?;
+        }
+    })?;
     match failure {
         Some(e) => Err(e),
         None => Ok(ended(result)),
+    }
+}
+
+/// Runs the WaitSet until the callback stops it or a termination is requested. A wait
+/// interrupted by any other signal (SIGCONT after a pause, SIGSTOP, a debugger or `strace`
+/// attaching) is only that: the wait goes on. iceoryx2 reports every EINTR as `Interrupt`,
+/// and checks for SIGINT and SIGTERM at the start of each wait, so a real termination is
+/// seen on the next turn.
+fn wait(
+    waitset: &iceoryx2::waitset::WaitSet<ipc::Service>,
+    mut callback: impl FnMut(
+        iceoryx2::waitset::WaitSetAttachmentId<ipc::Service>,
+    ) -> CallbackProgression,
+) -> Result<WaitSetRunResult, WaitError> {
+    loop {
+        match waitset.wait_and_process(&mut callback) {
+            Ok(WaitSetRunResult::Interrupt) => {
+                tracing::debug!("wait interrupted by a signal; waiting on");
+            }
+            other => return other.map_err(WaitError::Run),
+        }
     }
 }
 
@@ -124,16 +144,14 @@ pub fn paced<E: From<WaitError>>(
         .attach_interval(interval)
         .map_err(WaitError::Attach)?;
     let mut failure = None;
-    let result = waitset
-        .wait_and_process(|_| match on_tick() {
-            Ok(Flow::Continue) => CallbackProgression::Continue,
-            Ok(Flow::Stop) => CallbackProgression::Stop,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        })
-        .map_err(WaitError::Run)?;
+    let result = wait(&waitset, |_| match on_tick() {
+        Ok(Flow::Continue) => CallbackProgression::Continue,
+        Ok(Flow::Stop) => CallbackProgression::Stop,
+        Err(e) => {
+            failure = Some(e);
+            CallbackProgression::Stop
+        }
+    })?;
     match failure {
         Some(e) => Err(e),
         None => Ok(ended(result)),

@@ -1,0 +1,93 @@
+//! A paused worker is not a finished one: `kill -STOP`, then `kill -CONT`, must leave vision
+//! running to the end of the stream, with the frames published meanwhile counted as skipped.
+//! (The WaitSet reports the EINTR of the SIGCONT as an interrupt; it used to end the loop as
+//! if SIGINT had come, and vision exited 0 for good in about a third of tries.)
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pitchcam_tests::{Isolation, csv_sequences, json, sim_config, stderr};
+
+/// The pid of the running `binary` whose environment carries this test's prefix.
+fn find(iso: &Isolation, binary: &str, within: Duration) -> Option<i32> {
+    let deadline = Instant::now() + within;
+    let tag = format!("PITCHCAM_IPC_PREFIX={}", iso.prefix);
+    while Instant::now() < deadline {
+        for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+            let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+                continue;
+            };
+            let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+            let first = cmdline.split(|b| *b == 0).next().unwrap_or_default();
+            if !String::from_utf8_lossy(first).ends_with(binary) {
+                continue;
+            }
+            let environ = std::fs::read(entry.path().join("environ")).unwrap_or_default();
+            if environ.split(|b| *b == 0).any(|kv| kv == tag.as_bytes()) {
+                return Some(pid);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    None
+}
+
+#[test]
+fn a_paused_and_continued_vision_worker_runs_to_the_end_and_counts_what_it_missed() {
+    let _one = pitchcam_tests::exclusive();
+    let iso = Isolation::new("pause");
+    let frames = 375; // 15 s at 25 fps
+    let config = iso.config(
+        "pause.toml",
+        &sim_config("pausetest", 320, 180, 25.0, frames),
+    );
+    let (mut command, report_path, csv) = iso.pipeline(&config);
+    let run = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let vision = find(&iso, "/pitchcam-vision", Duration::from_secs(10)).expect("vision runs");
+    std::thread::sleep(Duration::from_secs(3));
+    // Three pauses of a second: each SIGCONT interrupts the WaitSet's wait.
+    for _ in 0..3 {
+        kill(Pid::from_raw(vision), Signal::SIGSTOP).unwrap();
+        std::thread::sleep(Duration::from_secs(1));
+        kill(Pid::from_raw(vision), Signal::SIGCONT).unwrap();
+        std::thread::sleep(Duration::from_millis(700));
+    }
+    let output = run.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = json(&report_path);
+    let f = &report["frames"];
+    assert_eq!(f["published"], frames, "{report}");
+    let features = f["features"].as_u64().unwrap();
+    let skipped = f["skipped"].as_u64().unwrap();
+    assert_eq!(
+        features + skipped,
+        frames,
+        "every frame processed or skipped: {report}"
+    );
+    // Three seconds paused at 25 fps: about 75 frames came and went meanwhile.
+    assert!(
+        (60..=110).contains(&skipped),
+        "the frames published while vision was paused are skipped, and only they: {report}"
+    );
+    let visions = report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["name"] == "pitchcam-vision")
+        .count();
+    assert_eq!(visions, 1, "vision ran once, to the end: {report}");
+    let sequences = csv_sequences(&csv);
+    assert!(
+        sequences.last().is_some_and(|&s| s + 5 >= frames),
+        "commands until the last frames: {:?}",
+        sequences.last()
+    );
+}
