@@ -105,6 +105,18 @@ fn imitate(
     (out, report)
 }
 
+/// `imitate` that must succeed; returns its report's path.
+fn imitate_ok(iso: &Isolation, demo: &Path, truth: &Path, model: &Path, modes: &str) -> PathBuf {
+    let (out, report) = imitate(iso, demo, truth, model, modes);
+    assert!(
+        out.status.success(),
+        "imitate: {}\n{}",
+        stderr(&out),
+        stdout(&out)
+    );
+    report
+}
+
 /// A mode's trajectory as imitate writes it: (frame, robot pan, tilt, fov, truth pan, tilt, fov).
 fn series(iso: &Isolation, mode: &str) -> Vec<[f64; 7]> {
     let text = std::fs::read_to_string(iso.path(&format!("imitation-{mode}.csv")))
@@ -191,13 +203,7 @@ fn imitation_of_a_constant_pan_reproduces_it() {
     let _one = exclusive();
     let iso = Isolation::new("imitatepan");
     let (demo, truth) = clip(&iso, "pan", 8.0, 2, Some("4,0,0"));
-    let (out, report) = imitate(&iso, &demo, &truth, model, "flow,anchored");
-    assert!(
-        out.status.success(),
-        "imitate: {}\n{}",
-        stderr(&out),
-        stdout(&out)
-    );
+    let report = imitate_ok(&iso, &demo, &truth, model, "flow,anchored");
     // Flow alone, the paper's imitation, copies the pan rate: within 8 % (a 10 % error
     // fails). It drifts in zoom and tilt meanwhile (measured: about 9 % and 0.3 degrees in
     // 8 s), which anchoring removes.
@@ -234,13 +240,7 @@ fn imitation_of_a_pure_zoom_reproduces_it() {
     let _one = exclusive();
     let iso = Isolation::new("imitatezoom");
     let (demo, truth) = clip(&iso, "zoom", 8.0, 2, Some("0,0,-2"));
-    let (out, _) = imitate(&iso, &demo, &truth, model, "flow,anchored");
-    assert!(
-        out.status.success(),
-        "imitate: {}\n{}",
-        stderr(&out),
-        stdout(&out)
-    );
+    imitate_ok(&iso, &demo, &truth, model, "flow,anchored");
     for mode in ["flow", "anchored"] {
         let rows = series(&iso, mode);
         let (robot, cameraman) = (rate(&rows, 3), rate(&rows, 6));
@@ -268,13 +268,7 @@ fn anchored_beats_flow_on_final_error() {
     let _one = exclusive();
     let iso = Isolation::new("imitateboth");
     let (demo, truth) = clip(&iso, "play", 16.0, 4, None);
-    let (out, report) = imitate(&iso, &demo, &truth, model, "flow,anchored");
-    assert!(
-        out.status.success(),
-        "imitate: {}\n{}",
-        stderr(&out),
-        stdout(&out)
-    );
+    let report = imitate_ok(&iso, &demo, &truth, model, "flow,anchored");
     let r = json(&report);
     let f = |mode: &str, key: &str| r["modes"][mode][key].as_f64().unwrap_or(f64::NAN);
     let final_error = |mode: &str| {

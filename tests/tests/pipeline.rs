@@ -47,9 +47,11 @@ fn assert_report_shape(report: &serde_json::Value) {
         }
     }
     let processes = report["processes"].as_array().unwrap();
+    // The robot's vision worker runs only when the head renders its view.
     let mut names: Vec<&str> = processes
         .iter()
         .map(|p| p["name"].as_str().unwrap())
+        .filter(|name| *name != "pitchcam-vision@robot")
         .collect();
     names.sort_unstable();
     assert_eq!(
@@ -297,6 +299,21 @@ fn the_camera_process_renders_the_robots_view_for_every_command() {
     let received = report["frames"]["commands_received"].as_u64().unwrap();
     assert!(received > 90, "{report}");
     assert_eq!(report["frames"]["robot_views"], received, "{report}");
+    // A second vision worker processed every view, or counted it as skipped.
+    let f = &report["frames"];
+    assert_eq!(
+        f["robot_features"].as_u64().unwrap() + f["robot_skipped"].as_u64().unwrap(),
+        received,
+        "{report}"
+    );
+    assert!(
+        report["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p["name"] == "pitchcam-vision@robot" && p["exit"] == "ok"),
+        "{report}"
+    );
     assert_eq!(
         iso.leftovers(),
         Vec::<std::path::PathBuf>::new(),

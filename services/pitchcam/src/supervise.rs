@@ -271,6 +271,7 @@ impl Supervisor {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
+        die_with_parent(&mut command);
         let mut child = command.spawn().map_err(|source| SuperviseError::Spawn {
             name: name.clone(),
             source,
@@ -497,6 +498,28 @@ impl Supervisor {
             }
         }
         Report::build(&self.config, &by_service, self.records.clone(), elapsed)
+    }
+}
+
+/// Makes the child get SIGTERM when the supervisor dies, however it dies (a `kill -9` leaves
+/// no chance to stop it): a worker left behind would run on, forever on an endless source,
+/// and a new run with the same prefix would merge with it. The death signal follows the
+/// thread that forks, so the supervisor starts its children from the thread that supervises
+/// them. If the supervisor died between the fork and the `prctl`, the child is already
+/// orphaned and does not start.
+fn die_with_parent(command: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let supervisor = nix::unistd::getpid();
+    // SAFETY: the closure runs in the forked child before exec and only makes two system
+    // calls (prctl, getppid), which are async-signal-safe; it allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)?;
+            if nix::unistd::getppid() != supervisor {
+                return Err(std::io::Error::other("the supervisor is gone"));
+            }
+            Ok(())
+        });
     }
 }
 

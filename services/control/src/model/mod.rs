@@ -215,6 +215,23 @@ impl Regressor {
     }
 }
 
+/// The forward model's inputs and outputs, then the inverse model's, from the samples.
+type TrainingSets = (Vec<Input>, Vec<Output>, Vec<Input>, Vec<Output>);
+
+fn training_sets(samples: &[Sample]) -> TrainingSets {
+    (
+        samples.iter().map(Sample::forward_input).collect(),
+        samples.iter().map(|s| s.motion.as_array()).collect(),
+        samples.iter().map(Sample::inverse_input).collect(),
+        samples.iter().map(|s| s.command.as_array()).collect(),
+    )
+}
+
+/// The inverse network's seed: another stream than the forward network's.
+fn inverse_seed(seed: u64) -> u64 {
+    seed ^ 0x9e37_79b9
+}
+
 /// A forward and an inverse model built one way.
 #[derive(Debug, Clone)]
 pub struct InternalModels {
@@ -224,13 +241,10 @@ pub struct InternalModels {
 
 impl InternalModels {
     pub fn fit(method: Method, samples: &[Sample], seed: u64) -> Self {
-        let fx: Vec<Input> = samples.iter().map(Sample::forward_input).collect();
-        let fy: Vec<Output> = samples.iter().map(|s| s.motion.as_array()).collect();
-        let ix: Vec<Input> = samples.iter().map(Sample::inverse_input).collect();
-        let iy: Vec<Output> = samples.iter().map(|s| s.command.as_array()).collect();
+        let (fx, fy, ix, iy) = training_sets(samples);
         Self {
             forward: Regressor::fit(method, &fx, &fy, seed),
-            inverse: Regressor::fit(method, &ix, &iy, seed ^ 0x9e37_79b9),
+            inverse: Regressor::fit(method, &ix, &iy, inverse_seed(seed)),
         }
     }
 
@@ -404,29 +418,10 @@ struct Header {
 
 impl ModelFile {
     pub fn new(babbling: Babbling, samples: Vec<Sample>) -> Self {
+        let (fx, fy, ix, iy) = training_sets(&samples);
         let rbf = StoredRbf {
-            forward: Rbf::fit(
-                &samples
-                    .iter()
-                    .map(Sample::forward_input)
-                    .collect::<Vec<_>>(),
-                &samples
-                    .iter()
-                    .map(|s| s.motion.as_array())
-                    .collect::<Vec<_>>(),
-                babbling.seed,
-            ),
-            inverse: Rbf::fit(
-                &samples
-                    .iter()
-                    .map(Sample::inverse_input)
-                    .collect::<Vec<_>>(),
-                &samples
-                    .iter()
-                    .map(|s| s.command.as_array())
-                    .collect::<Vec<_>>(),
-                babbling.seed ^ 0x9e37_79b9,
-            ),
+            forward: Rbf::fit(&fx, &fy, babbling.seed),
+            inverse: Rbf::fit(&ix, &iy, inverse_seed(babbling.seed)),
         };
         Self {
             format: FORMAT.into(),
