@@ -645,14 +645,22 @@ impl PipelineConfig {
             ("camera_head.tilt_range_deg", h.tilt_range_deg),
             ("camera_head.fov_range_deg", h.fov_range_deg),
         ] {
-            if lo.is_nan() || hi.is_nan() || lo >= hi {
+            if !(lo.is_finite() && hi.is_finite()) || lo >= hi {
                 return Err(invalid(
                     key,
                     format!("[{lo}, {hi}]"),
-                    "the low end must be below the high end",
+                    "both ends must be finite and the low end below the high end",
                 ));
             }
         }
+        check_range("camera_head.start_pan_deg", h.start_pan_deg, -360.0..=360.0)?;
+        check_range("camera_head.start_tilt_deg", h.start_tilt_deg, -90.0..=90.0)?;
+        check_range("camera_head.start_fov_deg", h.start_fov_deg, 0.1..=179.0)?;
+        check_range(
+            "camera_head.report_interval_secs",
+            h.report_interval_secs,
+            0.0..=3600.0,
+        )?;
         if h.render_view {
             CameraId::new(&h.view_camera).map_err(|e| {
                 invalid(
@@ -683,9 +691,7 @@ impl PipelineConfig {
             ("camera_head.max_pan_dps2", h.max_pan_dps2),
             ("camera_head.max_tilt_dps2", h.max_tilt_dps2),
         ] {
-            if value.is_nan() || value <= 0.0 {
-                return Err(invalid(key, value, "must be positive"));
-            }
+            check_range(key, value, 1e-3..=1e5)?;
         }
         Ok(())
     }
@@ -756,6 +762,94 @@ fps = 50
         assert!(ok.is_ok(), "{ok:?}");
         let err = parse(&format!("{DEMO}[control]\nmode = \"drifting\"\n")).unwrap_err();
         assert!(err.to_string().contains("mode"), "{err}");
+    }
+
+    /// Every numeric key, fed a negative number, zero, NaN and both infinities: NaN and the
+    /// infinities are refused naming the key, and a refused value names its key; nothing
+    /// panics.
+    #[test]
+    fn every_numeric_key_refuses_nan_and_infinity_by_name() {
+        let base: toml::Value = toml::from_str(&parse(DEMO).unwrap().to_toml()).unwrap();
+        let mut keys = Vec::new();
+        fn walk(v: &toml::Value, path: String, keys: &mut Vec<String>) {
+            match v {
+                toml::Value::Table(t) => {
+                    for (k, v) in t {
+                        let p = if path.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{path}.{k}")
+                        };
+                        walk(v, p, keys);
+                    }
+                }
+                toml::Value::Float(_) | toml::Value::Integer(_) => keys.push(path),
+                toml::Value::Array(a) => {
+                    for (i, v) in a.iter().enumerate() {
+                        if matches!(v, toml::Value::Float(_) | toml::Value::Integer(_)) {
+                            keys.push(format!("{path}[{i}]"));
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+        walk(&base, String::new(), &mut keys);
+        assert!(keys.len() > 40, "{keys:?}");
+        let mut failures = Vec::new();
+        for key in &keys {
+            let (path, index) = match key.split_once('[') {
+                Some((p, i)) => (p, i.trim_end_matches(']').parse::<usize>().ok()),
+                None => (key.as_str(), None),
+            };
+            let integer = {
+                let mut v = &base;
+                for part in path.split('.') {
+                    v = &v[part];
+                }
+                let v = index.map_or(v, |i| &v[i]);
+                v.is_integer()
+            };
+            let bad: &[f64] = if integer {
+                &[-1.0]
+            } else {
+                &[-1.0, 0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY]
+            };
+            for &value in bad {
+                let mut doc = base.clone();
+                let mut v = &mut doc;
+                for part in path.split('.') {
+                    v = &mut v[part];
+                }
+                if let Some(i) = index {
+                    v = &mut v[i];
+                }
+                *v = if integer {
+                    toml::Value::Integer(value as i64)
+                } else {
+                    toml::Value::Float(value)
+                };
+                let text = toml::to_string(&doc).unwrap();
+                let result = std::panic::catch_unwind(|| parse(&text));
+                let name = path.to_string();
+                match result {
+                    Err(_) => failures.push(format!("{key} = {value}: panicked")),
+                    Ok(Err(e)) => {
+                        // A value of the wrong type (a negative count) is refused by the
+                        // TOML parser, which shows the line: the leaf name is in it.
+                        let leaf = name.rsplit('.').next().unwrap_or(&name);
+                        if !e.to_string().contains(leaf) {
+                            failures.push(format!("{key} = {value}: error does not name it: {e}"));
+                        }
+                    }
+                    Ok(Ok(_)) if !value.is_finite() => {
+                        failures.push(format!("{key} = {value}: accepted"));
+                    }
+                    Ok(Ok(_)) => {}
+                }
+            }
+        }
+        assert!(failures.is_empty(), "{}", failures.join("\n"));
     }
 
     #[test]
