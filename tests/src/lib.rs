@@ -82,6 +82,37 @@ impl Isolation {
         path
     }
 
+    /// Running processes (zombies left out) whose environment carries this test's prefix:
+    /// its pipeline's supervisor and workers, as (pid, program path).
+    pub fn processes(&self) -> Vec<(i32, String)> {
+        let tag = format!("PITCHCAM_IPC_PREFIX={}", self.prefix);
+        let mut found = Vec::new();
+        let Ok(entries) = std::fs::read_dir("/proc") else {
+            return found;
+        };
+        for entry in entries.flatten() {
+            let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+                continue;
+            };
+            let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+            if stat
+                .rsplit(')')
+                .next()
+                .is_some_and(|rest| rest.trim_start().starts_with('Z'))
+            {
+                continue;
+            }
+            let environ = std::fs::read(entry.path().join("environ")).unwrap_or_default();
+            if !environ.split(|b| *b == 0).any(|kv| kv == tag.as_bytes()) {
+                continue;
+            }
+            let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+            let program = cmdline.split(|b| *b == 0).next().unwrap_or_default();
+            found.push((pid, String::from_utf8_lossy(program).into_owned()));
+        }
+        found
+    }
+
     /// iceoryx2 files of this prefix still present. The 16-byte node-id counter
     /// (`*.global_mgmt`) is kept by iceoryx2 by design and is not a leak.
     pub fn leftovers(&self) -> Vec<PathBuf> {

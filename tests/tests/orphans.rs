@@ -10,29 +10,9 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pitchcam_tests::{Isolation, sim_config};
 
-/// The pids of running processes whose environment carries this test's prefix.
+/// The pids of this test's running processes.
 fn ours(iso: &Isolation) -> Vec<i32> {
-    let tag = format!("PITCHCAM_IPC_PREFIX={}", iso.prefix);
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        // A zombie (exited, not yet reaped) is not running.
-        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
-        if stat
-            .rsplit(')')
-            .next()
-            .is_some_and(|rest| rest.trim_start().starts_with('Z'))
-        {
-            continue;
-        }
-        let environ = std::fs::read(entry.path().join("environ")).unwrap_or_default();
-        if environ.split(|b| *b == 0).any(|kv| kv == tag.as_bytes()) {
-            found.push(pid);
-        }
-    }
-    found
+    iso.processes().into_iter().map(|(pid, _)| pid).collect()
 }
 
 #[test]

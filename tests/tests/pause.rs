@@ -12,24 +12,16 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pitchcam_tests::{Isolation, csv_sequences, json, sim_config, stderr};
 
-/// The pid of the running `binary` whose environment carries this test's prefix.
+/// The pid of the running `binary` of this test's pipeline, once it has started.
 fn find(iso: &Isolation, binary: &str, within: Duration) -> Option<i32> {
     let deadline = Instant::now() + within;
-    let tag = format!("PITCHCAM_IPC_PREFIX={}", iso.prefix);
     while Instant::now() < deadline {
-        for entry in std::fs::read_dir("/proc").ok()?.flatten() {
-            let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-                continue;
-            };
-            let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
-            let first = cmdline.split(|b| *b == 0).next().unwrap_or_default();
-            if !String::from_utf8_lossy(first).ends_with(binary) {
-                continue;
-            }
-            let environ = std::fs::read(entry.path().join("environ")).unwrap_or_default();
-            if environ.split(|b| *b == 0).any(|kv| kv == tag.as_bytes()) {
-                return Some(pid);
-            }
+        if let Some((pid, _)) = iso
+            .processes()
+            .into_iter()
+            .find(|(_, p)| p.ends_with(binary))
+        {
+            return Some(pid);
         }
         std::thread::sleep(Duration::from_millis(50));
     }

@@ -182,6 +182,8 @@ pub struct Controller {
     smoothing_started: bool,
     anchor_max_dps: f64,
     previous_capture_ns: Option<u64>,
+    /// The demonstrator's frame interval, seconds, as the last features message told it.
+    interval_secs: f64,
     /// The head's latest reported pose, and its recent ones by frame.
     pose: Option<HeadPose>,
     poses: VecDeque<HeadPose>,
@@ -212,6 +214,7 @@ impl Controller {
             smoothing_started: false,
             anchor_max_dps: config.anchor_max_dps,
             previous_capture_ns: None,
+            interval_secs: 0.04,
             pose: None,
             poses: VecDeque::with_capacity(KEEP),
             start_fov_deg,
@@ -253,7 +256,7 @@ impl Controller {
         self.prior = Some((registration.scale, registration.dx_px, registration.dy_px));
         let e =
             registration.pose_error(view.image_width, pose.fov_deg as f64, pose.tilt_deg as f64);
-        let dt = self.frame_interval(demo);
+        let dt = self.interval_secs;
         let keep = if self.smoothing_secs > 0.0 {
             (-dt / self.smoothing_secs).exp()
         } else {
@@ -276,14 +279,6 @@ impl Controller {
             matched = registration.matched,
             "anchor"
         );
-    }
-
-    fn frame_interval(&self, features: &Features) -> f64 {
-        if features.fps_millihertz > 0 {
-            1000.0 / features.fps_millihertz as f64
-        } else {
-            0.04
-        }
     }
 
     /// Smooths the command with an alpha-beta tracker (a critically damped second-order
@@ -339,6 +334,7 @@ impl Controller {
                 .unwrap_or(0.02)
         };
         self.previous_capture_ns = Some(features.stamp.capture_ns);
+        self.interval_secs = interval_secs;
         if self.mode == ImitationMode::Anchored {
             if self.demo.len() == KEEP {
                 self.demo.pop_front();

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::report::Report;
 use crate::supervise::{RunOptions, Supervisor};
+use crate::{rms, round};
 
 #[derive(Debug, Args)]
 pub struct ImitateArgs {
@@ -178,11 +179,6 @@ pub struct ImitateReport {
     pub pictures: Vec<String>,
 }
 
-fn rms(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
-    if n == 0 { 0.0 } else { (s / n as f64).sqrt() }
-}
-
 /// RMS jerk of pan and tilt, deg/s^3, from third differences of consecutive frames.
 fn jerk(poses: &[Pose], fps: f64) -> f64 {
     let k = fps.powi(3);
@@ -212,11 +208,6 @@ fn slope(points: &[(f64, f64)]) -> Option<(f64, f64)> {
         .sum();
     let se = (resid / (n - 2.0) / sxx).sqrt();
     Some((b, se))
-}
-
-fn round(v: f64, digits: i32) -> f64 {
-    let k = 10f64.powi(digits);
-    (v * k).round() / k
 }
 
 /// Scores a robot trajectory against the cameraman's (when there is truth).
@@ -516,27 +507,9 @@ fn pictures_of(
             }
             continue;
         }
-        let mut images: Vec<Mat> = vec![demo_frame.clone()];
-        for ((_, trajectory), view) in modes.iter().zip(&mut views) {
-            match trajectory.get(&frame) {
-                Some(p) => {
-                    camera.ptz = PtzState {
-                        pan_deg: p.pan_deg,
-                        tilt_deg: p.tilt_deg,
-                        fov_deg: p.fov_deg,
-                    };
-                    view.render(frame, &camera, &mut robot)?;
-                    images.push(robot.clone());
-                }
-                None => images.push(Mat::new_rows_cols_with_default(
-                    h,
-                    w,
-                    CV_8UC3,
-                    Scalar::all(0.0),
-                )?),
-            }
-        }
-        for (i, image) in images.iter().enumerate() {
+        // Each panel goes straight from its image into the video row and the strip: no
+        // frame is copied whole.
+        let mut place = |i: usize, image: &Mat, label: &str| -> opencv::Result<()> {
             if want_video {
                 imgproc::resize(
                     image,
@@ -546,11 +519,6 @@ fn pictures_of(
                     0.0,
                     imgproc::INTER_AREA,
                 )?;
-                let label = if i == 0 {
-                    "cameraman"
-                } else {
-                    modes[i - 1].0.as_str()
-                };
                 label_on(&mut small, label)?;
                 let mut roi =
                     Mat::roi_mut(&mut row, opencv::core::Rect::new(hw * i as i32, 0, hw, hh))?;
@@ -565,18 +533,32 @@ fn pictures_of(
                     0.0,
                     imgproc::INTER_AREA,
                 )?;
-                let label = if i == 0 {
-                    format!("cameraman {frame}")
-                } else {
-                    format!("{} {frame}", modes[i - 1].0)
-                };
-                label_on(&mut small, &label)?;
+                label_on(&mut small, &format!("{label} {frame}"))?;
                 let mut roi = Mat::roi_mut(
                     &mut strip,
                     opencv::core::Rect::new(qw * col as i32, qh * i as i32, qw, qh),
                 )?;
                 small.copy_to(&mut roi)?;
             }
+            Ok(())
+        };
+        place(0, &demo_frame, "cameraman")?;
+        for (i, ((name, trajectory), view)) in modes.iter().zip(&mut views).enumerate() {
+            match trajectory.get(&frame) {
+                Some(p) => {
+                    camera.ptz = PtzState {
+                        pan_deg: p.pan_deg,
+                        tilt_deg: p.tilt_deg,
+                        fov_deg: p.fov_deg,
+                    };
+                    view.render(frame, &camera, &mut robot)?;
+                }
+                // No pose for this frame (no command reached the camera): a black panel.
+                None => {
+                    robot.set_to_def(&Scalar::all(0.0))?;
+                }
+            }
+            place(i + 1, &robot, name)?;
         }
         if let Some(wr) = &mut writer {
             wr.write(&row)?;

@@ -31,6 +31,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::supervise::{RunOptions, ServiceSpec, Supervisor};
+use crate::{rms, round};
 
 #[derive(Debug, Args)]
 pub struct LearnArgs {
@@ -394,18 +395,6 @@ fn wait_for(
     }
 }
 
-fn rmse(errors: &[f64]) -> f64 {
-    if errors.is_empty() {
-        return 0.0;
-    }
-    (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt()
-}
-
-fn round(v: f64, digits: i32) -> f64 {
-    let k = 10f64.powi(digits);
-    (v * k).round() / k
-}
-
 /// Fits both kinds on the training share (a seeded shuffle) and scores them on the rest.
 pub fn evaluate(
     samples: &[Sample],
@@ -459,10 +448,13 @@ pub fn evaluate(
         out.insert(
             method.to_string(),
             MethodScores {
-                forward_rmse_px_per_frame: [round(rmse(&fwd[0]), 4), round(rmse(&fwd[1]), 4)],
-                forward_zoom_rmse_permille_per_frame: round(rmse(&fwd[2]), 4),
-                inverse_rmse_dps: inv.map(|e| round(rmse(&e), 4)),
-                round_trip_rmse_dps: trip.map(|e| round(rmse(&e), 4)),
+                forward_rmse_px_per_frame: [
+                    round(rms(fwd[0].iter().copied()), 4),
+                    round(rms(fwd[1].iter().copied()), 4),
+                ],
+                forward_zoom_rmse_permille_per_frame: round(rms(fwd[2].iter().copied()), 4),
+                inverse_rmse_dps: inv.map(|e| round(rms(e.into_iter()), 4)),
+                round_trip_rmse_dps: trip.map(|e| round(rms(e.into_iter()), 4)),
                 inverse_query_us: round(inverse_query_us, 3),
                 forward_query_us: round(forward_query_us, 3),
                 fit_ms: round(fit_ms, 1),

@@ -14,6 +14,18 @@ pub use supervise::{RunOptions, Supervisor};
 
 pub use pitchcam_runtime::parse_size;
 
+/// Root mean square of `values` (0 for none).
+pub(crate) fn rms(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
+}
+
+/// `v` rounded to `digits` decimals, for reports.
+pub(crate) fn round(v: f64, digits: i32) -> f64 {
+    let k = 10f64.powi(digits);
+    (v * k).round() / k
+}
+
 /// Where the service binaries are: `--bin-dir`, or beside this executable.
 pub fn bin_dir(given: Option<std::path::PathBuf>) -> anyhow::Result<std::path::PathBuf> {
     use anyhow::Context as _;

@@ -84,8 +84,7 @@ pub fn on_any_wakeup<E: From<WaitError>>(
         .map(|i| waitset.attach_interval(i))
         .transpose()
         .map_err(WaitError::Attach)?;
-    let mut failure = None;
-    let result = wait(&waitset, |id| {
+    run(&waitset, |id| {
         let wake = if tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
             Wake::Interval
         } else if let Some(i) = wakeups.iter().position(|w| id.has_event_from(w)) {
@@ -94,41 +93,41 @@ pub fn on_any_wakeup<E: From<WaitError>>(
             let _ = listeners[i].try_wait(|_| {});
             Wake::Notified
         } else {
-            return CallbackProgression::Continue;
+            return Ok(Flow::Continue);
         };
-        match handler(wake) {
-            Ok(Flow::Continue) => CallbackProgression::Continue,
-            Ok(Flow::Stop) => CallbackProgression::Stop,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        }
-    })?;
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(ended(result)),
-    }
+        handler(wake)
+    })
 }
 
-/// Runs the WaitSet until the callback stops it or a termination is requested. A wait
-/// interrupted by any other signal (SIGCONT after a pause, SIGSTOP, a debugger or `strace`
-/// attaching) is only that: the wait goes on. iceoryx2 reports every EINTR as `Interrupt`,
-/// and checks for SIGINT and SIGTERM at the start of each wait, so a real termination is
-/// seen on the next turn.
-fn wait(
+/// Runs the WaitSet, calling `on_event` for each event, until it says stop, fails (its error
+/// is returned), or a termination is requested. A wait interrupted by any other signal
+/// (SIGCONT after a pause, SIGSTOP, a debugger or `strace` attaching) is only that: the wait
+/// goes on. iceoryx2 reports every EINTR as `Interrupt`, and checks for SIGINT and SIGTERM
+/// at the start of each wait, so a real termination is seen on the next turn.
+fn run<E: From<WaitError>>(
     waitset: &iceoryx2::waitset::WaitSet<ipc::Service>,
-    mut callback: impl FnMut(
-        iceoryx2::waitset::WaitSetAttachmentId<ipc::Service>,
-    ) -> CallbackProgression,
-) -> Result<WaitSetRunResult, WaitError> {
-    loop {
+    mut on_event: impl FnMut(iceoryx2::waitset::WaitSetAttachmentId<ipc::Service>) -> Result<Flow, E>,
+) -> Result<Ended, E> {
+    let mut failure = None;
+    let mut callback = |id| match on_event(id) {
+        Ok(Flow::Continue) => CallbackProgression::Continue,
+        Ok(Flow::Stop) => CallbackProgression::Stop,
+        Err(e) => {
+            failure = Some(e);
+            CallbackProgression::Stop
+        }
+    };
+    let result = loop {
         match waitset.wait_and_process(&mut callback) {
             Ok(WaitSetRunResult::Interrupt) => {
                 tracing::debug!("wait interrupted by a signal; waiting on");
             }
-            other => return other.map_err(WaitError::Run),
+            other => break other.map_err(WaitError::Run)?,
         }
+    };
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(ended(result)),
     }
 }
 
@@ -143,17 +142,5 @@ pub fn paced<E: From<WaitError>>(
     let _tick = waitset
         .attach_interval(interval)
         .map_err(WaitError::Attach)?;
-    let mut failure = None;
-    let result = wait(&waitset, |_| match on_tick() {
-        Ok(Flow::Continue) => CallbackProgression::Continue,
-        Ok(Flow::Stop) => CallbackProgression::Stop,
-        Err(e) => {
-            failure = Some(e);
-            CallbackProgression::Stop
-        }
-    })?;
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(ended(result)),
-    }
+    run(&waitset, |_| on_tick())
 }

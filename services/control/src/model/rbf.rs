@@ -151,11 +151,6 @@ impl Rbf {
             Err("a value is not finite".into())
         }
     }
-
-    /// A centre's number of multiply-adds per query, for the benchmark's context.
-    pub fn centre_count(&self) -> usize {
-        self.centres.len()
-    }
 }
 
 /// The polynomial tail at `p`.
