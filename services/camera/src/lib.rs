@@ -2,16 +2,19 @@
 //! pipeline and where latency is measured: from the frame's capture to the command arriving
 //! here. It can attach to and detach from a running pipeline at any time.
 
-use std::fs::File;
+use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
-use std::time::Duration;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender, TrySendError};
 
 use pitchcam_messages::{
     HeadPose, PtzCommand, TopicError, TopicPublisher, commands_topic, pose_topic,
 };
 use pitchcam_runtime::config::CameraHeadConfig;
 use pitchcam_runtime::ipc::NodeSetupError;
-use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::service::{ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
 
@@ -40,19 +43,23 @@ pub enum CameraError {
     ViewCamera(#[from] pitchcam_messages::CameraIdError),
     #[error("robot view: OpenCV error: {0}")]
     OpenCv(#[from] opencv::Error),
+    #[error("the latency recorder thread panicked")]
+    Recorder,
 }
+
+impl ExitKind for CameraError {}
 
 /// Runs the camera until the end of the stream or SIGINT/SIGTERM.
 pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     let config = &ctx.config.camera_head;
-    let node = pitchcam_runtime::ipc::node(ctx.name)?;
-    let commands = commands_topic(&node, &ctx.camera)?.subscriber()?;
+    let node = &ctx.node;
+    let commands = commands_topic(node, &ctx.camera)?.subscriber()?;
     let report_interval = (config.report_interval_secs > 0.0)
         .then(|| Duration::from_secs_f64(config.report_interval_secs));
     let mut camera = CameraLoop::new(ctx, config)?;
-    camera.pose = Some(pose_topic(&node, &ctx.camera)?.publisher()?);
+    camera.pose = Some(pose_topic(node, &ctx.camera)?.publisher()?);
     if config.render_view {
-        camera.view = Some(RobotView::new(&node, &ctx.config)?);
+        camera.view = Some(RobotView::new(node, &ctx.config)?);
         tracing::info!(view = %config.view_camera, "rendering the robot's view");
     }
     ctx.announce_ready();
@@ -70,9 +77,12 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
                     if let Some(view) = &camera.view {
                         view.send_end_of_stream()?;
                     }
+                    camera.stats.ended = true;
+                    ctx.publish_live(&camera.stats);
                     return Ok(Flow::Stop);
                 }
                 camera.apply(&command)?;
+                ctx.publish_live(&camera.stats);
             }
             Ok(Flow::Continue)
         },
@@ -120,19 +130,19 @@ pub const STAGES: [&str; 6] = [
     "command_transport",
 ];
 
-/// The camera's state: the head, the latency histograms and the optional per-frame log.
+/// The camera's state: the head, its counters and the recorder thread that keeps the
+/// latency histograms and the per-frame log off the command's path.
 struct CameraLoop {
     head: PtzHead,
     budget_ns: u64,
     stats: ServiceStats,
-    capture_to_features: LatencyHistogram,
-    capture_to_command: LatencyHistogram,
-    /// Each stage's share, in [`STAGES`] order.
-    stages: [LatencyHistogram; STAGES.len()],
     interval: LatencyHistogram,
     /// The previous frame's sequence and capture time.
     previous: Option<(u64, u64)>,
-    csv: Option<(String, BufWriter<File>)>,
+    rows: Option<Sender<Row>>,
+    recorder: Option<std::thread::JoinHandle<Result<Recorded, CameraError>>>,
+    /// Rows the recorder could not take (its queue was full): missing from the log.
+    rows_dropped: u64,
     view: Option<RobotView>,
     views_published: u64,
     /// Where the head reports its pose after each command.
@@ -141,30 +151,54 @@ struct CameraLoop {
 
 impl CameraLoop {
     fn new(ctx: &ServiceContext, config: &CameraHeadConfig) -> Result<Self, CameraError> {
+        // A restarted camera carries on: its log goes on in the same file, and the simulated
+        // head is where the previous process left it (its pose outlived that process on its
+        // live board, in shared memory), as a real head would be.
+        let resumed = ctx.resumed;
         let csv = match &config.latency_csv {
-            Some(path) => {
-                let name = path.display().to_string();
-                let file = File::create(path).map_err(|source| CameraError::LatencyLog {
-                    path: name.clone(),
-                    source,
-                })?;
-                let mut w = BufWriter::new(file);
-                writeln!(w, "sequence,capture_ns,capture_to_features_us,capture_to_command_us,pan_deg,tilt_deg,fov_deg")
-                    .map_err(|source| CameraError::LatencyLog { path: name.clone(), source })?;
-                Some((name, w))
-            }
+            Some(path) => Some(open_log(path, resumed.is_some())?),
             None => None,
         };
+        let mut start = start(config);
+        let mut previous = None;
+        if let Some(r) = resumed {
+            if r.has_pose == 1 {
+                start = PtzState {
+                    pan_deg: r.pan_deg,
+                    tilt_deg: r.tilt_deg,
+                    fov_deg: r.fov_deg,
+                };
+                tracing::info!(
+                    pan_deg = r.pan_deg,
+                    tilt_deg = r.tilt_deg,
+                    fov_deg = r.fov_deg,
+                    "the head is where the previous camera process left it"
+                );
+            }
+            previous = r.sequences().map(|(_, last)| (last, r.last_capture_ns));
+        }
+        let (rows, queue) = channel::bounded(RECORDER_QUEUE);
+        let checkpoint = ctx.stats_path.clone();
+        let name = ctx.name;
+        let recorder = std::thread::Builder::new()
+            .name("latency-recorder".into())
+            .spawn(move || record(&queue, csv, checkpoint, name))
+            .map_err(|source| CameraError::LatencyLog {
+                path: "(recorder thread)".into(),
+                source,
+            })?;
+        let mut stats = ServiceStats::new(ctx.name);
+        // The pose is handed on even by a process that dies before its first command.
+        stats.pose = Some([start.pan_deg, start.tilt_deg, start.fov_deg]);
         Ok(Self {
-            head: PtzHead::new(&motor_limits(config), start(config)),
+            head: PtzHead::new(&motor_limits(config), start),
             budget_ns: ctx.config.budget_us * 1000,
-            stats: ServiceStats::new(ctx.name),
-            capture_to_features: LatencyHistogram::new(),
-            capture_to_command: LatencyHistogram::new(),
-            stages: std::array::from_fn(|_| LatencyHistogram::new()),
+            stats,
             interval: LatencyHistogram::new(),
-            previous: None,
-            csv,
+            previous,
+            rows: Some(rows),
+            recorder: Some(recorder),
+            rows_dropped: 0,
             view: None,
             views_published: 0,
             pose: None,
@@ -174,34 +208,14 @@ impl CameraLoop {
     fn apply(&mut self, command: &PtzCommand) -> Result<(), CameraError> {
         let received_ns = monotonic_ns();
         let capture_ns = command.stamp.capture_ns;
-        self.capture_to_features
-            .record_between(capture_ns, command.features_ns);
-        self.capture_to_command
-            .record_between(capture_ns, received_ns);
-        // Stage by stage: what made the frame (decode or render; before capture for the
-        // simulator, whose capture is its read-out), the grabber's write and send (a video's
-        // decode too: its capture is the start of decoding), the frame's transport, vision,
-        // control (with the features' transport), and the command's transport.
-        let [
-            produce,
-            grab,
-            frame_transport,
-            vision,
-            control,
-            command_transport,
-        ] = &mut self.stages;
-        produce.record_ns(command.frame_produce_us as u64 * 1000);
-        grab.record_between(capture_ns, command.frame_published_ns);
-        frame_transport.record_between(command.frame_published_ns, command.vision_received_ns);
-        vision.record_between(command.vision_received_ns, command.features_ns);
-        control.record_between(command.features_ns, command.command_ns);
-        command_transport.record_between(command.command_ns, received_ns);
         let latency_ns = received_ns.saturating_sub(capture_ns);
         if latency_ns > self.budget_ns {
             self.stats.over_budget += 1;
         }
         self.stats.received += 1;
         self.stats.note_sequence(command.stamp.sequence);
+        self.stats.last_capture_ns = capture_ns;
+        self.stats.note_output(received_ns);
         // The head moves in stream time, as the world it films does: one frame interval per
         // frame of a paced source (the robot's view renders the world at the frame's
         // sequence), else from one frame's capture to the next.
@@ -241,22 +255,28 @@ impl CameraLoop {
             latency_us = latency_ns / 1000,
             "command applied"
         );
-        if let Some((path, w)) = &mut self.csv {
-            writeln!(
-                w,
-                "{},{},{:.1},{:.1},{:.4},{:.4},{:.4}",
-                command.stamp.sequence,
-                capture_ns,
-                command.features_ns.saturating_sub(capture_ns) as f64 / 1000.0,
-                latency_ns as f64 / 1000.0,
-                self.head.state().pan_deg,
-                self.head.state().tilt_deg,
-                self.head.state().fov_deg
-            )
-            .map_err(|source| CameraError::LatencyLog {
-                path: path.clone(),
-                source,
-            })?;
+        let state = self.head.state();
+        self.stats.pose = Some([state.pan_deg, state.tilt_deg, state.fov_deg]);
+        if let Some(rows) = &self.rows {
+            let row = Row {
+                command: *command,
+                received_ns,
+                pose: state,
+            };
+            match rows.try_send(row) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_)) => {
+                    if self.rows_dropped == 0 {
+                        tracing::warn!(
+                            capacity = RECORDER_QUEUE,
+                            "the latency recorder is behind (a slow disk?); rows are dropped from the log and the histograms, and counted"
+                        );
+                    }
+                    self.rows_dropped += 1;
+                }
+                // The recorder ended on an error, which `finish` reports.
+                Err(TrySendError::Disconnected(_)) => self.rows = None,
+            }
         }
         Ok(())
     }
@@ -279,35 +299,176 @@ impl CameraLoop {
     }
 
     fn finish(mut self) -> Result<ServiceStats, CameraError> {
-        if let Some((path, mut w)) = self.csv.take() {
-            w.flush()
-                .map_err(|source| CameraError::LatencyLog { path, source })?;
-        }
+        drop(self.rows.take());
+        let recorded = match self.recorder.take().map(|r| r.join()) {
+            Some(Ok(result)) => result?,
+            Some(Err(_)) => return Err(CameraError::Recorder),
+            None => Recorded::default(),
+        };
         let mut stats = self.stats;
         // What this process publishes: the robot's view frames, when it renders them.
         stats.published = self.views_published;
-        stats.latency_us.insert(
-            "capture_to_features".into(),
-            self.capture_to_features.summary(),
-        );
-        stats.latency_us.insert(
-            "capture_to_command".into(),
-            self.capture_to_command.summary(),
-        );
-        for (name, histogram) in STAGES.iter().zip(&self.stages) {
-            stats
-                .latency_us
-                .insert(format!("stage_{name}"), histogram.summary());
-        }
+        recorded.put_into(&mut stats);
+        let state = self.head.state();
+        stats.extra.insert("pan_deg".into(), state.pan_deg);
+        stats.extra.insert("tilt_deg".into(), state.tilt_deg);
+        stats.extra.insert("fov_deg".into(), state.fov_deg);
         stats
             .extra
-            .insert("pan_deg".into(), self.head.state().pan_deg);
-        stats
-            .extra
-            .insert("tilt_deg".into(), self.head.state().tilt_deg);
-        stats
-            .extra
-            .insert("fov_deg".into(), self.head.state().fov_deg);
+            .insert("log_rows_dropped".into(), self.rows_dropped as f64);
         Ok(stats)
     }
+}
+
+/// Rows the recorder may be behind by before the camera drops them (about a minute at 50
+/// fps).
+const RECORDER_QUEUE: usize = 4096;
+
+/// How often the recorder saves its histograms while it runs, so that a killed camera process
+/// leaves them behind for the report.
+const CHECKPOINT_EVERY: Duration = Duration::from_millis(200);
+
+/// One applied command, as the recorder gets it.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    command: PtzCommand,
+    received_ns: u64,
+    pose: PtzState,
+}
+
+/// The recorder's histograms.
+#[derive(Debug, Default)]
+struct Recorded {
+    capture_to_features: LatencyHistogram,
+    capture_to_command: LatencyHistogram,
+    /// Each stage's share, in [`STAGES`] order.
+    stages: [LatencyHistogram; STAGES.len()],
+}
+
+impl Recorded {
+    fn add(&mut self, row: &Row) {
+        let c = &row.command;
+        let capture_ns = c.stamp.capture_ns;
+        self.capture_to_features
+            .record_between(capture_ns, c.features_ns);
+        self.capture_to_command
+            .record_between(capture_ns, row.received_ns);
+        // Stage by stage: what made the frame (decode or render; before capture for the
+        // simulator, whose capture is its read-out), the grabber's write and send (a video's
+        // decode too: its capture is the start of decoding), the frame's transport, vision,
+        // control (with the features' transport), and the command's transport.
+        let [
+            produce,
+            grab,
+            frame_transport,
+            vision,
+            control,
+            command_transport,
+        ] = &mut self.stages;
+        produce.record_ns(c.frame_produce_us as u64 * 1000);
+        grab.record_between(capture_ns, c.frame_published_ns);
+        frame_transport.record_between(c.frame_published_ns, c.vision_received_ns);
+        vision.record_between(c.vision_received_ns, c.features_ns);
+        control.record_between(c.features_ns, c.command_ns);
+        command_transport.record_between(c.command_ns, row.received_ns);
+    }
+
+    fn put_into(&self, stats: &mut ServiceStats) {
+        let mut put = |name: String, h: &LatencyHistogram| {
+            stats.latency_us.insert(name.clone(), h.summary());
+            stats.histograms.insert(name, h.clone());
+        };
+        put("capture_to_features".into(), &self.capture_to_features);
+        put("capture_to_command".into(), &self.capture_to_command);
+        for (name, histogram) in STAGES.iter().zip(&self.stages) {
+            put(format!("stage_{name}"), histogram);
+        }
+    }
+}
+
+/// Opens the per-frame log: a new file for a new run, the same file, appended to, for a
+/// camera process that carries on from a crashed one.
+fn open_log(
+    path: &std::path::Path,
+    append: bool,
+) -> Result<(String, BufWriter<File>), CameraError> {
+    let name = path.display().to_string();
+    let failed = |source| CameraError::LatencyLog {
+        path: name.clone(),
+        source,
+    };
+    let file = if append {
+        OpenOptions::new().create(true).append(true).open(path)
+    } else {
+        File::create(path)
+    }
+    .map_err(failed)?;
+    let empty = file.metadata().map_err(failed)?.len() == 0;
+    let mut w = BufWriter::new(file);
+    if empty {
+        writeln!(w, "sequence,capture_ns,capture_to_features_us,capture_to_command_us,pan_deg,tilt_deg,fov_deg")
+            .map_err(failed)?;
+    }
+    Ok((name, w))
+}
+
+/// The recorder thread: records each row's latencies, writes its log line (flushed whenever
+/// it has caught up, so a killed process loses no line it had written), and saves the
+/// histograms every [`CHECKPOINT_EVERY`] while rows come.
+fn record(
+    rows: &Receiver<Row>,
+    mut csv: Option<(String, BufWriter<File>)>,
+    checkpoint: Option<PathBuf>,
+    name: &str,
+) -> Result<Recorded, CameraError> {
+    let mut recorded = Recorded::default();
+    let mut saved = Instant::now();
+    let mut dirty = false;
+    loop {
+        let row = match rows.recv_timeout(CHECKPOINT_EVERY) {
+            Ok(row) => Some(row),
+            Err(RecvTimeoutError::Timeout) => None,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        if let Some(row) = row {
+            recorded.add(&row);
+            dirty = true;
+            if let Some((path, w)) = &mut csv {
+                let c = &row.command;
+                let capture_ns = c.stamp.capture_ns;
+                writeln!(
+                    w,
+                    "{},{},{:.1},{:.1},{:.4},{:.4},{:.4}",
+                    c.stamp.sequence,
+                    capture_ns,
+                    c.features_ns.saturating_sub(capture_ns) as f64 / 1000.0,
+                    row.received_ns.saturating_sub(capture_ns) as f64 / 1000.0,
+                    row.pose.pan_deg,
+                    row.pose.tilt_deg,
+                    row.pose.fov_deg
+                )
+                .and_then(|()| if rows.is_empty() { w.flush() } else { Ok(()) })
+                .map_err(|source| CameraError::LatencyLog {
+                    path: path.clone(),
+                    source,
+                })?;
+            }
+        }
+        if dirty && (row.is_none() || saved.elapsed() >= CHECKPOINT_EVERY) {
+            if let Some(path) = &checkpoint {
+                let mut stats = ServiceStats::new(name);
+                recorded.put_into(&mut stats);
+                if let Err(e) = stats.write_json(path) {
+                    tracing::debug!(path = %path.display(), error = %e, "cannot save the histograms");
+                }
+            }
+            saved = Instant::now();
+            dirty = false;
+        }
+    }
+    if let Some((path, mut w)) = csv {
+        w.flush()
+            .map_err(|source| CameraError::LatencyLog { path, source })?;
+    }
+    Ok(recorded)
 }

@@ -23,7 +23,7 @@ use pitchcam_messages::{
 };
 use pitchcam_runtime::config::{ControlConfig, Fallback, ImitationMode, InverseModelKind};
 use pitchcam_runtime::ipc::NodeSetupError;
-use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::service::{ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Flow, WaitError, on_any_wakeup};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
@@ -94,16 +94,18 @@ impl Inverse {
     }
 }
 
+impl ExitKind for ControlError {}
+
 /// Runs control until the end of the stream or SIGINT/SIGTERM.
 pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
-    let node = pitchcam_runtime::ipc::node(ctx.name)?;
-    let features = features_topic(&node, &ctx.camera)?.subscriber()?;
-    let commands = commands_topic(&node, &ctx.camera)?.publisher()?;
-    let poses = pose_topic(&node, &ctx.camera)?.subscriber()?;
+    let node = &ctx.node;
+    let features = features_topic(node, &ctx.camera)?.subscriber()?;
+    let commands = commands_topic(node, &ctx.camera)?.publisher()?;
+    let poses = pose_topic(node, &ctx.camera)?.subscriber()?;
     let anchored = ctx.config.control.mode == ImitationMode::Anchored;
     let view_camera: CameraId = ctx.config.camera_head.view_camera.parse()?;
     let robot = if anchored {
-        Some(features_topic(&node, &view_camera)?.subscriber()?)
+        Some(features_topic(node, &view_camera)?.subscriber()?)
     } else {
         None
     };
@@ -139,11 +141,16 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
             let command = controller.command(&message);
             commands.send_value(command)?;
             if message.is_end_of_stream() {
+                stats.ended = true;
+                ctx.publish_live(&stats);
                 return Ok(Flow::Stop);
             }
             stats.received += 1;
             stats.published += 1;
             stats.note_sequence(message.stamp.sequence);
+            stats.last_capture_ns = message.stamp.capture_ns;
+            stats.note_output(command.command_ns);
+            ctx.publish_live(&stats);
             tracing::trace!(
                 sequence = message.stamp.sequence,
                 pan_dps = command.pan_dps,

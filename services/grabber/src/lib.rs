@@ -10,7 +10,7 @@ use std::time::Duration;
 use pitchcam_messages::{FrameHeader, FrameStamp, PixelFormat, TopicError, frames_topic};
 use pitchcam_runtime::config::{ConfigError, Pace};
 use pitchcam_runtime::ipc::NodeSetupError;
-use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::service::{EXIT_SOURCE_FAILED, ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Ended, Flow, WaitError, paced};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
@@ -33,16 +33,34 @@ pub enum GrabberError {
     Wait(#[from] WaitError),
 }
 
+impl ExitKind for GrabberError {
+    fn exit_code(&self) -> u8 {
+        match self {
+            GrabberError::Source(e) if e.is_permanent() => EXIT_SOURCE_FAILED,
+            _ => 1,
+        }
+    }
+}
+
 /// Runs the grabber until the source ends, the frame limit is reached, or SIGINT/SIGTERM.
+/// A grabber that carries on from a crashed one starts at the frame after the last one it
+/// published: the simulator resumes its match there, a file seeks there.
 pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
     let source_config = &ctx.config.source;
     opencv::core::set_num_threads(source_config.opencv_threads)?;
     let mut source = FrameSource::open(source_config)?;
     let (width, height, fps) = (source.width(), source.height(), source.fps());
     let frame_bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+    let start = ctx
+        .resumed
+        .and_then(|r| r.sequences())
+        .map_or(0, |(_, last)| last + 1);
+    if start > 0 {
+        source.seek(start)?;
+        tracing::info!(frame = start, "carrying on from the previous grabber");
+    }
 
-    let node = pitchcam_runtime::ipc::node(ctx.name)?;
-    let topic = frames_topic(&node, &ctx.camera)?;
+    let topic = frames_topic(&ctx.node, &ctx.camera)?;
     let publisher = topic.publisher(frame_bytes)?;
     tracing::info!(source = %source_config.uri, width, height, fps, service = topic.name(), "grabbing");
 
@@ -52,23 +70,51 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         camera: ctx.camera,
         fps_millihertz: (fps * 1000.0).round() as u32,
         limit: source_config.frames,
+        next: start,
         stats: ServiceStats::new(ctx.name),
+        ctx,
     };
     ctx.announce_ready();
 
-    match source_config.pace {
+    let grabbed = match source_config.pace {
         Pace::Realtime => {
             let interval = Duration::from_secs_f64(1.0 / fps);
-            if paced(interval, || grabber.grab_one())? == Ended::Terminated {
-                tracing::info!("termination requested");
-            }
+            paced(interval, || grabber.grab_one()).map(|ended| {
+                if ended == Ended::Terminated {
+                    tracing::info!("termination requested");
+                }
+            })
         }
         Pace::Fast => {
             // Unpaced: the only wait is the check for a termination request.
-            while node.wait(Duration::ZERO).is_ok() && grabber.grab_one()? == Flow::Continue {}
+            let mut result = Ok(());
+            while ctx.node.wait(Duration::ZERO).is_ok() {
+                match grabber.grab_one() {
+                    Ok(Flow::Continue) => {}
+                    Ok(Flow::Stop) => break,
+                    Err(e) => {
+                        result = Err(e);
+                        break;
+                    }
+                }
+            }
+            result
         }
+    };
+    // The workers end with the stream, whether it ended or failed for good; a grabber that
+    // fails otherwise is started again and carries on, so it sends nothing.
+    match &grabbed {
+        Ok(()) => {
+            grabber.send_end_of_stream()?;
+            grabber.stats.ended = true;
+            ctx.publish_live(&grabber.stats);
+        }
+        Err(e) if e.exit_code() == EXIT_SOURCE_FAILED => {
+            grabber.send_end_of_stream()?;
+        }
+        Err(_) => {}
     }
-    grabber.send_end_of_stream()?;
+    grabbed?;
     let mut stats = grabber.stats;
     stats.extra.insert("width".into(), width as f64);
     stats.extra.insert("height".into(), height as f64);
@@ -81,24 +127,70 @@ struct Grabber<'a> {
     publisher: &'a pitchcam_messages::TopicPublisher<[u8], FrameHeader>,
     camera: pitchcam_messages::CameraId,
     fps_millihertz: u32,
+    /// The pipeline's frame limit: frames 0 to limit - 1, over every incarnation.
     limit: Option<u64>,
+    /// The next frame's sequence number.
+    next: u64,
     stats: ServiceStats,
+    ctx: &'a ServiceContext,
 }
 
 impl Grabber<'_> {
     /// Grabs and publishes one frame, unless the source or the frame limit has ended.
     fn grab_one(&mut self) -> Result<Flow, GrabberError> {
-        let limit_reached = self
-            .limit
-            .is_some_and(|limit| self.stats.published >= limit);
-        if limit_reached || !self.publish_frame()? {
+        if self.limit.is_some_and(|limit| self.next >= limit) {
             return Ok(Flow::Stop);
         }
+        if self.publish_frame()? {
+            return Ok(Flow::Continue);
+        }
+        if !self.source.is_stream() {
+            return Ok(Flow::Stop);
+        }
+        self.reopen()?;
         Ok(Flow::Continue)
     }
 
+    /// A live stream that stalled (no frame within the read timeout) or broke off: opened
+    /// again after a back-off that doubles with each failed attempt, up to
+    /// `source.reopen_attempts` times in a row.
+    fn reopen(&mut self) -> Result<(), GrabberError> {
+        let config = &self.ctx.config.source;
+        let uri = self.source.uri().to_owned();
+        let mut last = "the stream ended".to_owned();
+        for attempt in 1..=config.reopen_attempts {
+            let wait = config.reopen_backoff_secs * f64::from(1u32 << (attempt - 1).min(16));
+            tracing::warn!(
+                uri,
+                frame = self.next,
+                attempt,
+                wait_secs = wait,
+                reason = last,
+                "stream stalled; opening it again"
+            );
+            if self.ctx.node.wait(Duration::from_secs_f64(wait)).is_err() {
+                // A termination request: the next wait ends the grabber.
+                return Ok(());
+            }
+            match self.source.reopen(config) {
+                Ok(()) => {
+                    *self.stats.extra.entry("reopens".into()).or_default() += 1.0;
+                    tracing::warn!(uri, frame = self.next, attempt, "stream open again");
+                    return Ok(());
+                }
+                Err(e) => last = e.to_string(),
+            }
+        }
+        Err(SourceError::Stalled {
+            uri,
+            frame: self.next,
+            last,
+        }
+        .into())
+    }
+
     fn publish_frame(&mut self) -> Result<bool, GrabberError> {
-        let sequence = self.stats.published;
+        let sequence = self.next;
         // A decoded stream's capture is when the grabber starts decoding (decode is on the
         // latency path, as it would be for a real feed); a simulated frame's is when its
         // rendering is done, like a sensor read-out: the simulation itself is not pipeline work.
@@ -132,8 +224,11 @@ impl Grabber<'_> {
         if !sent {
             return Ok(false);
         }
+        self.next += 1;
         self.stats.published += 1;
         self.stats.note_sequence(sequence);
+        self.stats.note_output(monotonic_ns());
+        self.ctx.publish_live(&self.stats);
         tracing::trace!(sequence, "frame published");
         Ok(true)
     }
@@ -141,7 +236,7 @@ impl Grabber<'_> {
     /// Tells the subscribers that no frame will follow, so that they finish and stop.
     fn send_end_of_stream(&mut self) -> Result<(), GrabberError> {
         let stamp = FrameStamp {
-            sequence: self.stats.published,
+            sequence: self.next,
             capture_ns: monotonic_ns(),
         };
         Ok(self.publisher.send_end_of_stream(stamp, self.camera)?)

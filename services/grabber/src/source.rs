@@ -1,6 +1,8 @@
 //! Frame sources: the simulator, or a video file or stream decoded by OpenCV's FFmpeg backend.
 
+use std::net::{TcpStream, ToSocketAddrs};
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 use opencv::core::{Mat, MatTraitConst, Size};
 use opencv::imgproc;
@@ -20,6 +22,36 @@ pub enum SourceError {
         "cannot open video {uri}: OpenCV's FFmpeg backend refused it (not a video, or a codec it lacks)"
     )]
     CannotOpen { uri: String },
+    #[error(
+        "cannot open stream {uri}: OpenCV's FFmpeg backend could not open it (no such stream on the server, or a protocol it lacks)"
+    )]
+    CannotOpenStream { uri: String },
+    #[error(
+        "stream {uri}: the connection to {addr} was refused (is the camera or encoder running?)"
+    )]
+    Refused { uri: String, addr: String },
+    #[error("stream {uri}: cannot reach {addr}: {reason}")]
+    Unreachable {
+        uri: String,
+        addr: String,
+        reason: String,
+    },
+    #[error("stream {uri}: no frame within {secs} s (source.open_timeout_secs)")]
+    Timeout { uri: String, secs: f64 },
+    #[error(
+        "video {uri} is truncated: it ended at frame {frame}, its container declares {declared} frames"
+    )]
+    Truncated {
+        uri: String,
+        frame: u64,
+        declared: u64,
+    },
+    #[error("stream {uri} stopped at frame {frame} and could not be opened again: {last}")]
+    Stalled {
+        uri: String,
+        frame: u64,
+        last: String,
+    },
     #[error("video {uri}: no frame could be decoded (corrupt or empty file?)")]
     NoFrame { uri: String },
     #[error("video {uri} reports no usable frame size ({width}x{height})")]
@@ -43,6 +75,14 @@ pub enum SourceError {
     Sim(#[from] SimError),
     #[error("OpenCV error on {uri}: {source}")]
     OpenCv { uri: String, source: opencv::Error },
+}
+
+impl SourceError {
+    /// Whether starting the grabber again would meet the same failure (a missing, truncated,
+    /// refused or silent source): the run then ends, failed, instead of restarting it.
+    pub fn is_permanent(&self) -> bool {
+        !matches!(self, SourceError::OpenCv { .. })
+    }
 }
 
 /// Where frames come from.
@@ -69,6 +109,12 @@ pub struct Video {
     height: u32,
     fps: f64,
     loop_video: bool,
+    /// A stream (a URL), opened again when it stalls; a file is not.
+    stream: bool,
+    /// The frame count the container declares (0: unknown, as for a stream).
+    declared_frames: u64,
+    /// Frames of the video read so far (its position).
+    position: u64,
     /// Decoded frames land here first only when they must be scaled.
     scratch: Mat,
     /// A frame decoded while opening, to prove the file decodes; published first.
@@ -96,9 +142,63 @@ impl FrameSource {
                 Ok(Self::Video(Box::new(Video::open(
                     &path.to_string_lossy(),
                     config,
+                    false,
                 )?)))
             }
-            SourceKind::Url(url) => Ok(Self::Video(Box::new(Video::open(&url, config)?))),
+            SourceKind::Url(url) => {
+                check_reachable(&url, Duration::from_secs_f64(config.open_timeout_secs))?;
+                Ok(Self::Video(Box::new(Video::open(&url, config, true)?)))
+            }
+        }
+    }
+
+    /// Makes `frame` the next one produced (a restarted grabber carrying on). The simulator
+    /// needs nothing: it renders the match at whatever frame it is asked for. A file seeks; a
+    /// live stream just goes on from where it is.
+    pub fn seek(&mut self, frame: u64) -> Result<(), SourceError> {
+        match self {
+            Self::Sim { .. } => Ok(()),
+            Self::Video(v) => v.seek(frame),
+        }
+    }
+
+    /// A live stream, which is opened again when it stalls.
+    pub fn is_stream(&self) -> bool {
+        matches!(self, Self::Video(v) if v.stream)
+    }
+
+    /// Opens a stalled stream again.
+    pub fn reopen(&mut self, config: &SourceConfig) -> Result<(), SourceError> {
+        match self {
+            Self::Sim { .. } => Ok(()),
+            Self::Video(v) => {
+                let fresh = Video::open(&v.uri, config, v.stream)?;
+                if (fresh.native.width, fresh.native.height) != (v.native.width, v.native.height) {
+                    return Err(SourceError::SizeChanged {
+                        uri: v.uri.clone(),
+                        sequence: v.position,
+                        width: v.native.width,
+                        height: v.native.height,
+                        got_width: fresh.native.width,
+                        got_height: fresh.native.height,
+                    });
+                }
+                **v = Video {
+                    width: v.width,
+                    height: v.height,
+                    fps: v.fps,
+                    ..fresh
+                };
+                Ok(())
+            }
+        }
+    }
+
+    /// The URI, for messages.
+    pub fn uri(&self) -> &str {
+        match self {
+            Self::Sim { .. } => "sim",
+            Self::Video(v) => &v.uri,
         }
     }
 
@@ -139,25 +239,109 @@ impl FrameSource {
     }
 }
 
+/// For a stream over TCP, whose host and port the URL names: connects once before OpenCV
+/// opens it, so that a refused or unreachable camera is told as such (OpenCV only says it
+/// could not open the stream).
+fn check_reachable(uri: &str, timeout: Duration) -> Result<(), SourceError> {
+    let Some((scheme, rest)) = uri.split_once("://") else {
+        return Ok(());
+    };
+    let default_port = match scheme {
+        "rtsp" => 554,
+        "rtsps" => 322,
+        "rtmp" => 1935,
+        "http" => 80,
+        "https" => 443,
+        "tcp" => 0,
+        // UDP, RTP and SRT have no connection to try: a silent one is caught by the timeout.
+        _ => return Ok(()),
+    };
+    let authority = rest.split(['/', '?']).next().unwrap_or_default();
+    let host_port = authority.rsplit('@').next().unwrap_or_default();
+    let addr = if host_port
+        .rsplit_once(':')
+        .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+    {
+        host_port.to_owned()
+    } else {
+        format!("{host_port}:{default_port}")
+    };
+    let unreachable = |reason: String| SourceError::Unreachable {
+        uri: uri.to_owned(),
+        addr: addr.clone(),
+        reason,
+    };
+    let resolved = addr
+        .to_socket_addrs()
+        .map_err(|e| unreachable(format!("cannot resolve it: {e}")))?
+        .next()
+        .ok_or_else(|| unreachable("it resolves to no address".into()))?;
+    match TcpStream::connect_timeout(&resolved, timeout) {
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Err(SourceError::Refused {
+            uri: uri.to_owned(),
+            addr,
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => Err(unreachable(format!(
+            "no answer within {} s (source.open_timeout_secs)",
+            timeout.as_secs_f64()
+        ))),
+        Err(e) => Err(unreachable(e.to_string())),
+    }
+}
+
 impl Video {
-    fn open(uri: &str, config: &SourceConfig) -> Result<Self, SourceError> {
+    fn open(uri: &str, config: &SourceConfig, stream: bool) -> Result<Self, SourceError> {
         let cv = |source| SourceError::OpenCv {
             uri: uri.to_owned(),
             source,
         };
-        let mut capture = VideoCapture::from_file(uri, videoio::CAP_FFMPEG).map_err(cv)?;
+        let timeout_ms = (config.open_timeout_secs * 1000.0).round() as i32;
+        let params = opencv::core::Vector::<i32>::from_slice(&[
+            videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
+            timeout_ms,
+            videoio::CAP_PROP_READ_TIMEOUT_MSEC,
+            timeout_ms,
+        ]);
+        let started = Instant::now();
+        let timed_out =
+            || stream && started.elapsed().as_secs_f64() >= config.open_timeout_secs * 0.9;
+        let timeout = || SourceError::Timeout {
+            uri: uri.to_owned(),
+            secs: config.open_timeout_secs,
+        };
+        let mut capture =
+            VideoCapture::from_file_with_params(uri, videoio::CAP_FFMPEG, &params).map_err(cv)?;
         if !capture.is_opened().map_err(cv)? {
-            return Err(SourceError::CannotOpen {
-                uri: uri.to_owned(),
+            return Err(if timed_out() {
+                timeout()
+            } else if stream {
+                SourceError::CannotOpenStream {
+                    uri: uri.to_owned(),
+                }
+            } else {
+                SourceError::CannotOpen {
+                    uri: uri.to_owned(),
+                }
             });
         }
         // Decode one frame now: a corrupt file should fail at start, with its name, not later.
         let mut scratch = Mat::default();
         if !capture.read(&mut scratch).map_err(cv)? || scratch.empty() {
-            return Err(SourceError::NoFrame {
-                uri: uri.to_owned(),
+            return Err(if timed_out() {
+                timeout()
+            } else {
+                SourceError::NoFrame {
+                    uri: uri.to_owned(),
+                }
             });
         }
+        let declared = capture.get(videoio::CAP_PROP_FRAME_COUNT).map_err(cv)?;
+        let declared_frames = if !stream && declared.is_finite() && declared >= 1.0 {
+            declared.round() as u64
+        } else {
+            0
+        };
         let native = scratch.size().map_err(cv)?;
         if native.width <= 0 || native.height <= 0 || scratch.typ() != opencv::core::CV_8UC3 {
             return Err(SourceError::NoSize {
@@ -186,9 +370,77 @@ impl Video {
             height,
             fps,
             loop_video: config.loop_video,
+            stream,
+            declared_frames,
+            position: 1,
             scratch,
             pending_first: true,
         })
+    }
+
+    fn seek(&mut self, frame: u64) -> Result<(), SourceError> {
+        if self.stream || frame == 0 {
+            return Ok(());
+        }
+        let target = match (self.loop_video, self.declared_frames) {
+            (true, n) if n > 0 => frame % n,
+            _ => frame,
+        };
+        if self.declared_frames > 0 && target >= self.declared_frames {
+            return Err(SourceError::Truncated {
+                uri: self.uri.clone(),
+                frame: target,
+                declared: self.declared_frames,
+            });
+        }
+        self.capture
+            .set(videoio::CAP_PROP_POS_FRAMES, target as f64)
+            .map_err(|source| SourceError::OpenCv {
+                uri: self.uri.clone(),
+                source,
+            })?;
+        self.pending_first = false;
+        self.position = target;
+        Ok(())
+    }
+
+    /// Reads the next frame into `into`: at a file's end, starts again when it loops, and
+    /// tells a file that ended before its declared frame count from a complete one.
+    fn read_next(&mut self, into_scratch: bool, dst: &mut Mat) -> Result<bool, SourceError> {
+        let uri = self.uri.clone();
+        let cv = |source| SourceError::OpenCv {
+            uri: uri.clone(),
+            source,
+        };
+        let into = if into_scratch {
+            &mut self.scratch
+        } else {
+            &mut *dst
+        };
+        if self.capture.read(into).map_err(cv)? {
+            self.position += 1;
+            return Ok(true);
+        }
+        // One frame of slack: some containers declare a count rounded from their duration.
+        if self.declared_frames > 0 && self.position + 1 < self.declared_frames {
+            return Err(SourceError::Truncated {
+                uri: self.uri.clone(),
+                frame: self.position,
+                declared: self.declared_frames,
+            });
+        }
+        if !self.loop_video || self.stream {
+            return Ok(false);
+        }
+        tracing::debug!(uri = self.uri, "looping to the start");
+        self.capture
+            .set(videoio::CAP_PROP_POS_FRAMES, 0.0)
+            .map_err(cv)?;
+        self.position = 0;
+        let into = if into_scratch { &mut self.scratch } else { dst };
+        let read = self.capture.read(into).map_err(cv)?;
+        self.position += u64::from(read);
+        Ok(read)
     }
 
     fn scaled(&self) -> bool {
@@ -201,16 +453,11 @@ impl Video {
             // Decoded while opening; this one copy (or scaling) into the sample is its only one.
             self.write_scratch(sequence, dst)?;
         } else if self.scaled() {
-            if !read_next(
-                &mut self.capture,
-                &self.uri,
-                self.loop_video,
-                &mut self.scratch,
-            )? {
+            if !self.read_next(true, dst)? {
                 return Ok(false);
             }
             self.write_scratch(sequence, dst)?;
-        } else if !read_next(&mut self.capture, &self.uri, self.loop_video, dst)? {
+        } else if !self.read_next(false, dst)? {
             return Ok(false);
         }
         // OpenCV reallocates an output of the wrong size: the frame would then not be in the
@@ -255,26 +502,4 @@ impl Video {
             self.scratch.copy_to(dst).map_err(cv)
         }
     }
-}
-
-/// Reads the next frame into `into`, starting the video again when it ended and loops.
-fn read_next(
-    capture: &mut VideoCapture,
-    uri: &str,
-    loop_video: bool,
-    into: &mut Mat,
-) -> Result<bool, SourceError> {
-    let cv = |source| SourceError::OpenCv {
-        uri: uri.to_owned(),
-        source,
-    };
-    if capture.read(into).map_err(cv)? {
-        return Ok(true);
-    }
-    if !loop_video {
-        return Ok(false);
-    }
-    tracing::debug!(uri, "looping to the start");
-    capture.set(videoio::CAP_PROP_POS_FRAMES, 0.0).map_err(cv)?;
-    capture.read(into).map_err(cv)
 }

@@ -232,16 +232,18 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(2));
     }
     let bin_dir = pitchcam::bin_dir(args.bin_dir)?;
-    let report = Supervisor::new(config, RunOptions { bin_dir })?.run()?;
+    let report = match Supervisor::new(config, RunOptions { bin_dir }).and_then(|s| s.run()) {
+        Ok(report) => report,
+        Err(e) => {
+            eprintln!("pitchcam: error: {e}");
+            return Ok(ExitCode::from(pitchcam::report::EXIT_FAILED));
+        }
+    };
     print!("{}", report.table());
     if let Some(path) = &args.report {
         let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, text)
             .with_context(|| format!("cannot write report {}", path.display()))?;
     }
-    Ok(if report.all_ok() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    })
+    Ok(ExitCode::from(report.exit_code))
 }

@@ -5,8 +5,19 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::time::Duration;
 
-use pitchcam_runtime::{LatencySummary, PipelineConfig, ServiceStats};
+use pitchcam_runtime::{LatencyHistogram, LatencySummary, PipelineConfig, ServiceStats};
+
+use crate::round;
 use serde::{Deserialize, Serialize};
+
+/// `pitchcam run`'s exit code when every frame was processed or counted as skipped and no
+/// process failed for good.
+pub const EXIT_OK: u8 = 0;
+/// A fault was recovered from (a process was restarted), with frames lost.
+pub const EXIT_RECOVERED: u8 = 3;
+/// A process failed for good (restart limit reached, or it would not stop), the source
+/// failed, or the pipeline could not start.
+pub const EXIT_FAILED: u8 = 4;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProcessRecord {
@@ -14,6 +25,22 @@ pub struct ProcessRecord {
     pub pid: u32,
     /// `ok`, or `error: ...` naming what went wrong.
     pub exit: String,
+}
+
+/// One service of a run, every process incarnation of it, as the supervisor saw them.
+#[derive(Debug, Clone, Default)]
+pub struct ServiceRun {
+    pub label: String,
+    /// Each incarnation's counters (from its live board) with its latency (from its stats
+    /// file), in start order.
+    pub incarnations: Vec<ServiceStats>,
+    /// For each restart: from the exit to the restarted process's first output, in ms (None
+    /// when it put out nothing).
+    pub restart_ms: Vec<Option<f64>>,
+    /// The service failed and was not started again (restart limit, or it would not stop).
+    pub failed: bool,
+    /// The grabber's source failed for good (missing, truncated, refused, silent).
+    pub source_failed: bool,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -26,8 +53,19 @@ pub struct FrameCounts {
     /// Frames vision refused as malformed (wrong size, unknown pixel format): with `features`
     /// and `skipped`, every frame vision saw.
     pub rejected: u64,
-    /// Frames whose command came later than the budget after capture.
+    /// Frames that vanished in a crash or a restart (in every stage).
+    pub lost: u64,
+    /// Frames that never got a command: skipped, rejected or lost on the way.
+    pub never_commanded: u64,
+    /// published - (commanded + skipped + rejected + lost): anything but 0 is a bug.
+    pub unaccounted: i64,
+    /// Frames whose command came later than the budget after capture, and frames that never
+    /// got one.
     pub over_budget: u64,
+    /// Commands that arrived later than the budget.
+    pub late_commands: u64,
+    /// The share of published frames whose command came within the budget.
+    pub within_budget_share: f64,
     /// Commands the camera process received.
     pub commands_received: u64,
     /// Sequence gaps the camera process saw (frames skipped upstream, or commands lost).
@@ -44,6 +82,32 @@ pub struct FrameCounts {
     pub anchors: u64,
 }
 
+/// What became of one stage's input: published = processed + skipped + rejected + lost.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageCounts {
+    pub stage: String,
+    /// What the stage before it put out (frames, features or commands).
+    pub input: u64,
+    pub processed: u64,
+    pub skipped: u64,
+    pub rejected: u64,
+    pub lost: u64,
+}
+
+/// Restarts and how long the pipeline went without commands.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Faults {
+    /// Restarts per process.
+    pub restarts: BTreeMap<String, u32>,
+    /// Each restart: the process and the time from its exit to its successor's first output.
+    pub restart_ms: Vec<(String, Option<f64>)>,
+    pub longest_restart_ms: Option<f64>,
+    /// The longest time between two commands reaching the camera, over every camera process.
+    pub longest_command_gap_ms: f64,
+    /// Times a live stream was opened again after a stall.
+    pub source_reopens: u64,
+}
+
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageLatencies {
     pub capture_to_features: LatencySummary,
@@ -56,7 +120,13 @@ pub struct StageLatencies {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
+    /// `ok`, `recovered` (frames lost to a fault the pipeline recovered from) or `failed`.
+    pub outcome: String,
+    /// The exit code `pitchcam run` ends with (see `EXIT_*`).
+    pub exit_code: u8,
     pub frames: FrameCounts,
+    pub stages: Vec<StageCounts>,
+    pub faults: Faults,
     pub budget_us: u64,
     pub latency_us: StageLatencies,
     pub width: u32,
@@ -70,45 +140,169 @@ pub struct Report {
     pub processes: Vec<ProcessRecord>,
 }
 
-fn sum(stats: Option<&Vec<ServiceStats>>, field: impl Fn(&ServiceStats) -> u64) -> u64 {
-    stats.map_or(0, |v| v.iter().map(field).sum())
+fn sum(run: Option<&ServiceRun>, field: impl Fn(&ServiceStats) -> u64) -> u64 {
+    run.map_or(0, |r| r.incarnations.iter().map(field).sum())
+}
+
+/// Frames a sequence-numbered stage never saw: before its first incarnation's first frame,
+/// between incarnations, after the last one when it did not see the end, and those it took
+/// but died before processing.
+fn sequence_losses(run: Option<&ServiceRun>, end: u64) -> u64 {
+    let Some(run) = run else {
+        return end;
+    };
+    let mut lost = 0;
+    let mut next = 0u64;
+    let mut ended = false;
+    for s in &run.incarnations {
+        if let (Some(first), Some(last)) = (s.first_sequence, s.last_sequence) {
+            lost += first.saturating_sub(next);
+            next = next.max(last + 1);
+        }
+        lost += s.received.saturating_sub(s.published);
+        ended = s.ended;
+    }
+    if !ended {
+        lost += end.saturating_sub(next);
+    }
+    lost
 }
 
 impl Report {
     pub fn build(
         config: &PipelineConfig,
-        by_service: &BTreeMap<String, Vec<ServiceStats>>,
+        services: &[ServiceRun],
         processes: Vec<ProcessRecord>,
         elapsed: Duration,
     ) -> Self {
-        let grabber = by_service.get("pitchcam-grabber");
-        let vision = by_service.get("pitchcam-vision");
-        let control = by_service.get("pitchcam-control");
-        let camera = by_service.get("pitchcam-camera");
-        let robot_vision = by_service.get(crate::supervise::ROBOT_VISION);
-        // The camera incarnation that saw most frames speaks for the latency.
-        let camera_main = camera.and_then(|v| v.iter().max_by_key(|s| s.received));
-        let latency = |key: &str| {
-            camera_main
-                .and_then(|s| s.latency_us.get(key).copied())
-                .unwrap_or_default()
+        let find = |label: &str| services.iter().find(|s| s.label == label);
+        let grabber = find("pitchcam-grabber");
+        let vision = find("pitchcam-vision");
+        let control = find("pitchcam-control");
+        let camera = find("pitchcam-camera");
+        let robot_vision = find(crate::supervise::ROBOT_VISION);
+
+        let published = sum(grabber, |s| s.published);
+        let end = grabber
+            .into_iter()
+            .flat_map(|g| &g.incarnations)
+            .filter_map(|s| s.last_sequence)
+            .max()
+            .map_or(0, |l| l + 1);
+        let features = sum(vision, |s| s.published);
+        let commands = sum(control, |s| s.published);
+        let received = sum(camera, |s| s.received);
+        let v_skipped = sum(vision, |s| s.skipped);
+        let v_rejected = sum(vision, |s| s.rejected);
+        let v_lost = sequence_losses(vision, end).min(published);
+        let stages = vec![
+            StageCounts {
+                stage: "vision".into(),
+                input: published,
+                processed: features,
+                skipped: v_skipped,
+                rejected: v_rejected,
+                lost: v_lost,
+            },
+            // Control and the camera take every message, in order: what their input had and
+            // they did not process vanished while they were down or in their crash.
+            StageCounts {
+                stage: "control".into(),
+                input: features,
+                processed: commands,
+                lost: features.saturating_sub(commands),
+                ..StageCounts::default()
+            },
+            StageCounts {
+                stage: "camera".into(),
+                input: commands,
+                processed: received,
+                lost: commands.saturating_sub(received),
+                ..StageCounts::default()
+            },
+        ];
+        let lost: u64 = stages.iter().map(|s| s.lost).sum();
+        let never_commanded = published.saturating_sub(received);
+        let unaccounted = published as i64 - (received + v_skipped + v_rejected + lost) as i64;
+        let late_commands = sum(camera, |s| s.over_budget);
+
+        // Latency over every camera process: their histograms merged.
+        let mut histograms: BTreeMap<String, LatencyHistogram> = BTreeMap::new();
+        for s in camera.into_iter().flat_map(|c| &c.incarnations) {
+            for (name, h) in &s.histograms {
+                histograms.entry(name.clone()).or_default().merge(h);
+            }
+        }
+        let latency = |key: &str| histograms.get(key).map(|h| h.summary()).unwrap_or_default();
+
+        let mut faults = Faults::default();
+        for run in services {
+            faults
+                .restarts
+                .insert(run.label.clone(), run.restart_ms.len() as u32);
+            for ms in &run.restart_ms {
+                faults.restart_ms.push((run.label.clone(), *ms));
+            }
+        }
+        faults.longest_restart_ms = faults
+            .restart_ms
+            .iter()
+            .filter_map(|(_, ms)| *ms)
+            .reduce(f64::max);
+        let mut gap_ns = 0u64;
+        let mut last_output: Option<u64> = None;
+        for s in camera.into_iter().flat_map(|c| &c.incarnations) {
+            gap_ns = gap_ns.max(s.longest_gap_ns);
+            if let (Some(previous), Some(first)) = (last_output, s.first_output_ns) {
+                gap_ns = gap_ns.max(first.saturating_sub(previous));
+            }
+            last_output = s.last_output_ns.or(last_output);
+        }
+        faults.longest_command_gap_ms = round(gap_ns as f64 / 1e6, 1);
+        faults.source_reopens = sum(grabber, |s| {
+            s.extra.get("reopens").copied().unwrap_or(0.0) as u64
+        });
+
+        let failed = services.iter().any(|s| s.failed || s.source_failed) || processes.is_empty();
+        let (outcome, exit_code) = if failed {
+            ("failed", EXIT_FAILED)
+        } else if lost > 0 || unaccounted != 0 {
+            ("recovered", EXIT_RECOVERED)
+        } else {
+            ("ok", EXIT_OK)
         };
+
         let extra = |key: &str| {
             grabber
-                .and_then(|v| v.first())
+                .and_then(|g| g.incarnations.first())
                 .and_then(|s| s.extra.get(key).copied())
         };
+        let camera_last = camera.and_then(|c| c.incarnations.last());
         Self {
+            outcome: outcome.into(),
+            exit_code,
             frames: FrameCounts {
-                published: sum(grabber, |s| s.published),
-                features: sum(vision, |s| s.published),
-                commands: sum(control, |s| s.published),
+                published,
+                features,
+                commands,
                 // Vision is the one worker that takes the newest frame and drops older ones; a
                 // gap downstream of it is the same frame again, not a second skip.
-                skipped: sum(vision, |s| s.skipped),
-                rejected: sum(vision, |s| s.rejected),
-                over_budget: sum(camera, |s| s.over_budget),
-                commands_received: sum(camera, |s| s.received),
+                skipped: v_skipped,
+                rejected: v_rejected,
+                lost,
+                never_commanded,
+                unaccounted,
+                over_budget: late_commands + never_commanded,
+                late_commands,
+                within_budget_share: if published == 0 {
+                    0.0
+                } else {
+                    round(
+                        received.saturating_sub(late_commands) as f64 / published as f64,
+                        4,
+                    )
+                },
+                commands_received: received,
                 camera_gaps: sum(camera, |s| s.skipped),
                 robot_views: sum(camera, |s| s.published),
                 robot_features: sum(robot_vision, |s| s.published),
@@ -117,28 +311,35 @@ impl Report {
                     s.extra.get("anchors").copied().unwrap_or(0.0) as u64
                 }),
             },
+            stages,
+            faults,
             budget_us: config.budget_us,
             latency_us: StageLatencies {
                 capture_to_features: latency("capture_to_features"),
                 capture_to_command: latency("capture_to_command"),
-                stages: camera_main
-                    .map(|s| {
-                        s.latency_us
-                            .iter()
-                            .filter_map(|(k, v)| {
-                                k.strip_prefix("stage_").map(|name| (name.to_owned(), *v))
-                            })
-                            .collect()
+                stages: histograms
+                    .iter()
+                    .filter_map(|(k, h)| {
+                        k.strip_prefix("stage_")
+                            .map(|name| (name.to_owned(), h.summary()))
                     })
-                    .unwrap_or_default(),
+                    .collect(),
             },
             width: extra("width").map_or(config.source.width.unwrap_or(0), |w| w as u32),
             height: extra("height").map_or(config.source.height.unwrap_or(0), |h| h as u32),
             fps: extra("fps").or(config.source.fps).unwrap_or(0.0),
             camera: config.camera.clone(),
             source: config.source.uri.clone(),
-            duration_secs: (elapsed.as_secs_f64() * 1000.0).round() / 1000.0,
-            final_head: camera_main.map(|s| s.extra.clone()).unwrap_or_default(),
+            duration_secs: round(elapsed.as_secs_f64(), 3),
+            final_head: camera_last
+                .map(|s| {
+                    s.extra
+                        .iter()
+                        .filter(|(k, _)| k.ends_with("_deg"))
+                        .map(|(k, v)| (k.clone(), *v))
+                        .collect()
+                })
+                .unwrap_or_default(),
             processes,
         }
     }
@@ -164,22 +365,56 @@ impl Report {
         );
         let _ = writeln!(
             out,
-            "frames: {} published, {} features, {} commands ({} received), {} skipped, {} rejected, {} over budget",
+            "frames: {} published, {} commanded, {} never commanded; {} within budget ({:.1} %), {} over budget (late or never commanded)",
             f.published,
-            f.features,
-            f.commands,
             f.commands_received,
-            f.skipped,
-            f.rejected,
+            f.never_commanded,
+            f.commands_received.saturating_sub(f.late_commands),
+            f.within_budget_share * 100.0,
             f.over_budget
         );
+        let _ = writeln!(
+            out,
+            "{:<10} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "stage", "input", "processed", "skipped", "rejected", "lost"
+        );
+        for st in &self.stages {
+            let _ = writeln!(
+                out,
+                "{:<10} {:>9} {:>9} {:>9} {:>9} {:>9}",
+                st.stage, st.input, st.processed, st.skipped, st.rejected, st.lost
+            );
+        }
+        if f.unaccounted != 0 {
+            let _ = writeln!(
+                out,
+                "UNACCOUNTED: {} frames are in no column (a bug: please report it)",
+                f.unaccounted
+            );
+        }
         if f.robot_views > 0 {
             let _ = writeln!(
                 out,
-                "robot view: {} rendered, {} features, {} skipped, {} registered to the frame",
-                f.robot_views, f.robot_features, f.robot_skipped, f.anchors
+                "robot view: {} rendered, {} features, {} not processed (skipped or lost), {} registered to the frame",
+                f.robot_views,
+                f.robot_features,
+                f.robot_views.saturating_sub(f.robot_features),
+                f.anchors
             );
         }
+        let restarts: u32 = self.faults.restarts.values().sum();
+        let longest = self
+            .faults
+            .longest_restart_ms
+            .map_or("-".to_owned(), |ms| format!("{ms:.0} ms"));
+        let _ = writeln!(
+            out,
+            "faults: {restarts} restarts (longest, exit to first output: {longest}), longest gap between commands {:.1} ms, {} stream reopens; outcome {} (exit {})",
+            self.faults.longest_command_gap_ms,
+            self.faults.source_reopens,
+            self.outcome,
+            self.exit_code
+        );
         let _ = writeln!(
             out,
             "{:<20} {:>9} {:>9} {:>9} {:>9} {:>9}",

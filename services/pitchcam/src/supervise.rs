@@ -1,22 +1,30 @@
 //! `pitchcam run`: starts each service of a pipeline as its own process, downstream first so
-//! that no frame is published before its consumers listen, supervises them (a crashed worker
-//! is started again, the others go on), and stops them cleanly on Ctrl-C/SIGTERM or when the
-//! source ends. Waiting is on events only: child exits, ready lines and signals arrive on one
-//! bounded channel.
+//! that no frame is published before its consumers listen, supervises them (a process that
+//! exits before the end of the stream, however it exits, is started again and carries on;
+//! the others go on), and stops them cleanly on Ctrl-C/SIGTERM or when the source ends.
+//! Waiting is on events only: child exits, ready lines and signals arrive on one bounded
+//! channel.
+//!
+//! Each process incarnation keeps its counters on a live board (an iceoryx2 blackboard) the
+//! supervisor created for it, so the report accounts for every frame even after a `kill -9`.
 
-use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{self, Receiver, Sender};
+use iceoryx2::node::Node;
+use iceoryx2::prelude::ipc;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
-use pitchcam_runtime::{PipelineConfig, ServiceStats};
+use pitchcam_messages::{CameraId, LiveBoard, LiveError, live_service_name};
+use pitchcam_runtime::ipc::ClaimError;
+use pitchcam_runtime::service::EXIT_SOURCE_FAILED;
+use pitchcam_runtime::{PipelineConfig, ServiceStats, monotonic_ns};
 
-use crate::report::{ProcessRecord, Report};
+use crate::report::{ProcessRecord, Report, ServiceRun};
 
 const GRABBER: &str = "pitchcam-grabber";
 
@@ -81,6 +89,12 @@ pub enum SuperviseError {
     RunDir(std::io::Error),
     #[error("cannot install signal handlers: {0}")]
     Signals(std::io::Error),
+    #[error(transparent)]
+    Claim(#[from] ClaimError),
+    #[error(transparent)]
+    Live(#[from] LiveError),
+    #[error(transparent)]
+    Config(#[from] pitchcam_runtime::ConfigError),
 }
 
 /// What the supervisor is told.
@@ -95,6 +109,8 @@ enum Event {
         generation: u32,
         pid: u32,
         status: std::io::Result<ExitStatus>,
+        /// When the waiter saw the exit (CLOCK_MONOTONIC ns).
+        at_ns: u64,
     },
     Signal(i32),
     /// `run_driven`'s driver has finished.
@@ -112,6 +128,14 @@ struct Slot {
     running: bool,
     restarts: u32,
     last_error: Arc<Mutex<Option<String>>>,
+    /// Each incarnation's live board, in generation order.
+    boards: Vec<LiveBoard>,
+    /// Each incarnation's stats file.
+    stats_files: Vec<PathBuf>,
+    /// When each incarnation but the last exited (a restart follows each).
+    exits_ns: Vec<u64>,
+    failed: bool,
+    source_failed: bool,
 }
 
 /// Everything a run needs besides the configuration.
@@ -123,6 +147,7 @@ pub struct RunOptions {
 #[derive(Debug)]
 pub struct Supervisor {
     config: PipelineConfig,
+    camera: CameraId,
     options: RunOptions,
     run_dir: tempfile::TempDir,
     config_path: PathBuf,
@@ -130,8 +155,63 @@ pub struct Supervisor {
     events: Receiver<Event>,
     slots: Vec<Slot>,
     records: Vec<ProcessRecord>,
-    stats_files: Vec<(String, PathBuf)>,
     services: Vec<ServiceSpec>,
+    /// The supervisor's node: it holds the camera id under the prefix, and the live boards.
+    node: Node<ipc::Service>,
+}
+
+/// The run folders live here, one per supervisor: `pitchcam-run-*`.
+const RUN_DIR_PREFIX: &str = "pitchcam-run-";
+/// The file in a run folder that names the supervisor that owns it.
+const PID_FILE: &str = "supervisor.pid";
+
+/// Removes the run folders of supervisors that are gone (killed: nothing removed them). A
+/// folder without a pid file is left for a minute, in case its supervisor is just starting.
+fn clean_stale_run_dirs(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        if !name.to_string_lossy().starts_with(RUN_DIR_PREFIX) {
+            continue;
+        }
+        let path = entry.path();
+        let owner = std::fs::read_to_string(path.join(PID_FILE))
+            .ok()
+            .and_then(|t| t.trim().parse::<i32>().ok());
+        let stale = match owner {
+            Some(pid) => !supervisor_alive(pid),
+            None => entry
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_some_and(|age| age > Duration::from_secs(60)),
+        };
+        if stale && std::fs::remove_dir_all(&path).is_ok() {
+            tracing::debug!(path = %path.display(), "removed a dead run's folder");
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// Whether `pid` is a live `pitchcam` process (not a zombie, not a reused pid).
+fn supervisor_alive(pid: i32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // The state follows the command name in parentheses: "pid (comm) S ...".
+    let after = stat
+        .rsplit_once(')')
+        .map_or("", |(_, rest)| rest.trim_start());
+    let comm = stat
+        .split_once('(')
+        .and_then(|(_, rest)| rest.rsplit_once(')'))
+        .map_or("", |(comm, _)| comm);
+    !after.starts_with('Z') && comm.starts_with("pitchcam")
 }
 
 impl Supervisor {
@@ -153,15 +233,34 @@ impl Supervisor {
                 return Err(SuperviseError::MissingBinary { path });
             }
         }
+        let camera = config.camera_id()?;
+        let claim = pitchcam_runtime::ipc::claim_pipeline(&config.camera)?;
+        if claim.dead_nodes_cleaned > 0 {
+            tracing::info!(
+                nodes = claim.dead_nodes_cleaned,
+                "removed the shared-memory leftovers of dead processes"
+            );
+        }
+        let tmp = std::env::temp_dir();
+        let stale = clean_stale_run_dirs(&tmp);
+        if stale > 0 {
+            tracing::info!(folders = stale, "removed the run folders of dead pipelines");
+        }
         let run_dir = tempfile::Builder::new()
-            .prefix("pitchcam-run-")
-            .tempdir()
+            .prefix(RUN_DIR_PREFIX)
+            .tempdir_in(&tmp)
             .map_err(SuperviseError::RunDir)?;
+        std::fs::write(
+            run_dir.path().join(PID_FILE),
+            std::process::id().to_string(),
+        )
+        .map_err(SuperviseError::RunDir)?;
         let config_path = run_dir.path().join("pipeline.toml");
         std::fs::write(&config_path, config.to_toml()).map_err(SuperviseError::RunDir)?;
         let (events_tx, events) = channel::bounded(64);
         Ok(Self {
             config,
+            camera,
             options,
             run_dir,
             config_path,
@@ -169,8 +268,8 @@ impl Supervisor {
             events,
             slots: Vec::new(),
             records: Vec::new(),
-            stats_files: Vec::new(),
             services,
+            node: claim.node,
         })
     }
 
@@ -245,6 +344,11 @@ impl Supervisor {
                 running: false,
                 restarts: 0,
                 last_error: Arc::new(Mutex::new(None)),
+                boards: Vec::new(),
+                stats_files: Vec::new(),
+                exits_ns: Vec::new(),
+                failed: false,
+                source_failed: false,
             });
             self.spawn(slot)?;
             self.wait_ready(slot, timeout)?;
@@ -260,6 +364,8 @@ impl Supervisor {
             .run_dir
             .path()
             .join(format!("{name}-{generation}.json"));
+        let board_name = live_service_name(&self.camera, slot, generation);
+        let board = LiveBoard::create(&self.node, &board_name)?;
         let mut command = Command::new(self.options.bin_dir.join(self.slots[slot].binary));
         command
             .args(&self.slots[slot].args)
@@ -267,7 +373,18 @@ impl Supervisor {
             .arg(&self.config_path)
             .arg("--stats")
             .arg(&stats_path)
-            .arg("--announce-ready")
+            .arg("--live")
+            .arg(&board_name)
+            .arg("--announce-ready");
+        // A restarted process carries on from the last incarnation that got somewhere (one
+        // that died at start has nothing to hand on).
+        if let Some(previous) = self.slots[slot].boards.iter().rev().find(|b| {
+            let c = b.read();
+            c.sequences().is_some() || c.has_pose == 1
+        }) {
+            command.arg("--resume-from").arg(previous.name());
+        }
+        command
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
@@ -276,7 +393,8 @@ impl Supervisor {
             name: name.clone(),
             source,
         })?;
-        self.stats_files.push((name.clone(), stats_path));
+        self.slots[slot].boards.push(board);
+        self.slots[slot].stats_files.push(stats_path);
         let pid = child.id();
         tracing::debug!(name, pid, generation, "started");
         self.slots[slot].pid = pid;
@@ -292,11 +410,13 @@ impl Supervisor {
         let tx = self.events_tx.clone();
         std::thread::spawn(move || {
             let status = child.wait();
+            let at_ns = monotonic_ns();
             let _ = tx.send(Event::Exited {
                 slot,
                 generation,
                 pid,
                 status,
+                at_ns,
             });
         });
         Ok(())
@@ -319,6 +439,7 @@ impl Supervisor {
                     generation,
                     pid,
                     status,
+                    ..
                 }) => {
                     let reason = self.on_exit(s, generation, pid, status);
                     if s == slot {
@@ -391,18 +512,35 @@ impl Supervisor {
                     generation,
                     pid,
                     status,
+                    at_ns,
                 }) => {
-                    let ok = status.as_ref().is_ok_and(|s| s.success());
+                    let code = status.as_ref().ok().and_then(|s| s.code());
+                    let ok = code == Some(0);
                     let current = generation == self.slots[slot].generation;
                     let exit = self.on_exit(slot, generation, pid, status);
                     if !current {
                         continue;
                     }
-                    if self.slots[slot].name == GRABBER {
+                    let ended = self.slots[slot]
+                        .boards
+                        .last()
+                        .is_some_and(|b| b.read().ended == 1);
+                    let winding_down = stopping.is_some() || draining.is_some();
+                    if self.slots[slot].name == GRABBER && ok && ended {
                         tracing::debug!(exit, "source finished; draining");
                         draining.get_or_insert_with(Instant::now);
-                    } else if !ok && stopping.is_none() && draining.is_none() {
-                        self.restart(slot, &exit);
+                    } else if self.slots[slot].name == GRABBER
+                        && code == Some(i32::from(EXIT_SOURCE_FAILED))
+                    {
+                        tracing::error!(exit, "the source failed; the run ends");
+                        self.slots[slot].source_failed = true;
+                        draining.get_or_insert_with(Instant::now);
+                    } else if ended || winding_down {
+                        // Its end of the stream, or the pipeline is stopping.
+                    } else if !self.restart(slot, &exit, at_ns) && self.slots[slot].name == GRABBER
+                    {
+                        // No frame will come again: the others finish what they have.
+                        draining.get_or_insert_with(Instant::now);
                     }
                 }
                 Some(Event::Signal(signal)) => {
@@ -425,6 +563,9 @@ impl Supervisor {
                 None if !killed => {
                     tracing::warn!("processes did not stop in time; killing them");
                     killed = true;
+                    for s in self.slots.iter_mut().filter(|s| s.running) {
+                        s.failed = true;
+                    }
                     self.signal_all(Signal::SIGKILL);
                 }
                 None => {
@@ -435,28 +576,35 @@ impl Supervisor {
         }
     }
 
-    fn restart(&mut self, slot: usize, exit: &str) {
+    /// Starts a process that exited before the end of the stream again; false when its
+    /// restart limit is reached (it has then failed for good).
+    fn restart(&mut self, slot: usize, exit: &str, exited_ns: u64) -> bool {
         let max = self.config.supervisor.max_restarts;
         let s = &mut self.slots[slot];
         if s.restarts >= max {
             tracing::error!(
                 name = %s.name,
                 exit,
-                "worker failed; restart limit {max} reached, the others go on"
+                "process failed; restart limit {max} reached, the others go on"
             );
-            return;
+            s.failed = true;
+            return false;
         }
         s.restarts += 1;
         s.generation += 1;
+        s.exits_ns.push(exited_ns);
         tracing::warn!(
             name = %s.name,
             exit,
             restart = s.restarts,
-            "worker failed; starting it again"
+            "process exited before the end of the stream; starting it again"
         );
         if let Err(e) = self.spawn(slot) {
             tracing::error!(error = %e, "restart failed");
+            self.slots[slot].failed = true;
+            return false;
         }
+        true
     }
 
     fn signal_all(&self, signal: Signal) {
@@ -477,6 +625,7 @@ impl Supervisor {
                     generation,
                     pid,
                     status,
+                    ..
                 }) => {
                     self.on_exit(slot, generation, pid, status);
                 }
@@ -490,14 +639,44 @@ impl Supervisor {
     }
 
     fn report(&self, elapsed: Duration) -> Report {
-        let mut by_service: BTreeMap<String, Vec<ServiceStats>> = BTreeMap::new();
-        for (name, path) in &self.stats_files {
-            match ServiceStats::read_json(path) {
-                Ok(stats) => by_service.entry(name.clone()).or_default().push(stats),
-                Err(e) => tracing::debug!(name, path = %path.display(), error = %e, "no stats"),
-            }
-        }
-        Report::build(&self.config, &by_service, self.records.clone(), elapsed)
+        let services: Vec<ServiceRun> = self
+            .slots
+            .iter()
+            .map(|slot| {
+                let incarnations: Vec<ServiceStats> = slot
+                    .boards
+                    .iter()
+                    .zip(&slot.stats_files)
+                    .map(|(board, path)| {
+                        // The board's counters are exact, even for a killed process; its
+                        // stats file (written at exit, or the camera's last checkpoint) holds
+                        // the latency histograms and final figures when there is one.
+                        let file = ServiceStats::read_json(path).unwrap_or_else(|e| {
+                            tracing::debug!(path = %path.display(), error = %e, "no stats file");
+                            ServiceStats::new(slot.binary)
+                        });
+                        file.with_live(&board.read())
+                    })
+                    .collect();
+                let restart_ms = slot
+                    .exits_ns
+                    .iter()
+                    .zip(incarnations.iter().skip(1))
+                    .map(|(exit, next)| {
+                        next.first_output_ns
+                            .map(|first| crate::round(first.saturating_sub(*exit) as f64 / 1e6, 1))
+                    })
+                    .collect();
+                ServiceRun {
+                    label: slot.name.clone(),
+                    incarnations,
+                    restart_ms,
+                    failed: slot.failed,
+                    source_failed: slot.source_failed,
+                }
+            })
+            .collect();
+        Report::build(&self.config, &services, self.records.clone(), elapsed)
     }
 }
 

@@ -8,14 +8,11 @@ pub mod eval;
 mod motion;
 mod players;
 
-use std::ffi::c_void;
-
-use opencv::core::{CV_8UC3, Mat};
 use pitchcam_messages::{
-    Features, FrameHeader, PlayerBox, TopicError, features_topic, flags, frames_topic,
+    Features, FrameHeader, FrameView, PlayerBox, TopicError, features_topic, flags, frames_topic,
 };
 use pitchcam_runtime::ipc::NodeSetupError;
-use pitchcam_runtime::service::ServiceContext;
+use pitchcam_runtime::service::{ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Flow, WaitError, on_wakeups};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
@@ -39,18 +36,21 @@ pub enum VisionError {
     Wait(#[from] WaitError),
 }
 
+impl ExitKind for VisionError {}
+
 /// Runs vision until the end of the stream or SIGINT/SIGTERM.
 pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, VisionError> {
     opencv::core::set_num_threads(ctx.config.vision.opencv_threads)?;
-    let node = pitchcam_runtime::ipc::node(ctx.name)?;
-    let frames = frames_topic(&node, &ctx.camera)?.subscriber()?;
-    let features = features_topic(&node, &ctx.camera)?.publisher()?;
+    let frames = frames_topic(&ctx.node, &ctx.camera)?.subscriber()?;
+    let features = features_topic(&ctx.node, &ctx.camera)?.publisher()?;
     let mut vision = Vision::new(&ctx.config.vision)?;
     let mut stats = ServiceStats::new(ctx.name);
     ctx.announce_ready();
     tracing::info!(frames = frames.name(), "waiting for frames");
     on_wakeups(frames.listener(), None, |_| {
-        step(&frames, &features, &mut vision, &mut stats)
+        let flow = step(&frames, &features, &mut vision, &mut stats);
+        ctx.publish_live(&stats);
+        flow
     })?;
     Ok(stats)
 }
@@ -67,6 +67,7 @@ fn step(
     let header = *sample.user_header();
     if header.is_end_of_stream() {
         stats.note_end(header.stamp.sequence);
+        stats.ended = true;
         features.send_value(Features {
             stamp: header.stamp,
             features_ns: monotonic_ns(),
@@ -77,15 +78,17 @@ fn step(
         return Ok(Flow::Stop);
     }
     let received_ns = monotonic_ns();
-    let payload = sample.payload();
-    if let Err(e) = header.validate(payload.len()) {
-        // A malformed frame is refused and counted (once: as rejected, not also as skipped by
-        // the next frame's sequence gap); the stream goes on.
-        stats.rejected += 1;
-        stats.note_sequence(header.stamp.sequence);
-        tracing::warn!(error = %e, "frame refused");
-        return Ok(Flow::Continue);
-    }
+    let view = match FrameView::new(&sample)? {
+        Ok(view) => view,
+        Err(e) => {
+            // A malformed frame is refused and counted (once: as rejected, not also as
+            // skipped by the next frame's sequence gap); the stream goes on.
+            stats.rejected += 1;
+            stats.note_sequence(header.stamp.sequence);
+            tracing::warn!(error = %e, "frame refused");
+            return Ok(Flow::Continue);
+        }
+    };
     if header.width < MIN_FRAME_SIDE_PX || header.height < MIN_FRAME_SIDE_PX {
         stats.rejected += 1;
         stats.note_sequence(header.stamp.sequence);
@@ -101,19 +104,9 @@ fn step(
     stats.received += 1;
     let previous = stats.last_sequence;
     stats.note_sequence(header.stamp.sequence);
-    // SAFETY: `validate` checked that the payload holds `height` rows of `stride_bytes`; the
-    // Mat header only reads the sample's memory and is dropped before the sample.
-    let image = unsafe {
-        Mat::new_rows_cols_with_data_unsafe(
-            header.height as i32,
-            header.width as i32,
-            CV_8UC3,
-            payload.as_ptr().cast_mut().cast::<c_void>(),
-            header.stride_bytes as usize,
-        )
-    }?;
-    let analysis = vision.process(&image)?;
-    drop(image);
+    stats.last_capture_ns = header.stamp.capture_ns;
+    let analysis = vision.process(view.image())?;
+    drop(view);
     drop(sample);
     let span = previous.map_or(1, |p| header.stamp.sequence.saturating_sub(p).max(1));
     features.send_value(features_message(
@@ -126,6 +119,7 @@ fn step(
         },
     ))?;
     stats.published += 1;
+    stats.note_output(monotonic_ns());
     tracing::trace!(
         sequence = header.stamp.sequence,
         pitch = analysis.pitch_fraction,

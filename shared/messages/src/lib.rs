@@ -6,13 +6,18 @@
 
 mod camera_id;
 pub mod clock;
+mod frames;
+pub mod live;
 mod topic;
 
 pub use camera_id::{CameraId, CameraIdError};
+#[cfg(feature = "opencv")]
+pub use frames::FrameView;
+pub use frames::{FrameHeader, FrameLayoutError, PixelFormat, frames_service_name, frames_topic};
+pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name};
 pub use topic::{
     Topic, TopicError, TopicPublisher, TopicSubscriber, commands_service_name, commands_topic,
-    features_service_name, features_topic, frames_service_name, frames_topic, pose_service_name,
-    pose_topic,
+    features_service_name, features_topic, pose_service_name, pose_topic,
 };
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -40,134 +45,6 @@ pub mod flags {
     pub const MOTION_VALID: u32 = 1 << 2;
     /// Features: a cut to another camera happened at this frame (no flow crosses it).
     pub const CUT: u32 = 1 << 3;
-}
-
-/// Pixel layouts a frame may have.
-#[repr(u32)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PixelFormat {
-    /// 8-bit blue, green, red, interleaved (OpenCV's `CV_8UC3`).
-    Bgr8 = 1,
-}
-
-impl PixelFormat {
-    /// Bytes per pixel.
-    pub const fn bytes_per_pixel(self) -> usize {
-        match self {
-            PixelFormat::Bgr8 => 3,
-        }
-    }
-
-    /// Decodes the wire value.
-    pub const fn from_wire(value: u32) -> Option<Self> {
-        match value {
-            1 => Some(PixelFormat::Bgr8),
-            _ => None,
-        }
-    }
-}
-
-/// The user header of a frame sample; the payload is the pixel bytes.
-#[repr(C)]
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("pitchcam::FrameHeader/v2")]
-pub struct FrameHeader {
-    pub stamp: FrameStamp,
-    pub width: u32,
-    pub height: u32,
-    /// Bytes from the start of one row to the next.
-    pub stride_bytes: u32,
-    /// A [`PixelFormat`] wire value.
-    pub pixel_format: u32,
-    /// Frames per second the source is paced at, in millihertz (0: not paced).
-    pub fps_millihertz: u32,
-    /// [`flags`] bits.
-    pub flags: u32,
-    pub camera: CameraId,
-    /// When the frame was sent (CLOCK_MONOTONIC ns): capture to here is the grabber's work.
-    pub published_ns: u64,
-    /// How long the source took to make the frame (decode, or the simulator's render), us.
-    pub produce_us: u32,
-    pub reserved: u32,
-}
-
-/// Why a received frame cannot be used as the image its header describes.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum FrameLayoutError {
-    /// The pixel format value is not one this build knows.
-    #[error("frame {sequence}: unknown pixel format {value}")]
-    UnknownPixelFormat { sequence: u64, value: u32 },
-    /// The stride is shorter than a row.
-    #[error("frame {sequence}: stride {stride_bytes} B is shorter than a row of {row_bytes} B")]
-    StrideTooShort {
-        sequence: u64,
-        stride_bytes: u32,
-        row_bytes: usize,
-    },
-    /// The payload does not hold `height` rows of `stride_bytes`.
-    #[error(
-        "frame {sequence}: {width}x{height} with stride {stride_bytes} needs {expected} B, payload has {actual} B"
-    )]
-    WrongPayloadSize {
-        sequence: u64,
-        width: u32,
-        height: u32,
-        stride_bytes: u32,
-        expected: usize,
-        actual: usize,
-    },
-    /// A zero width or height.
-    #[error("frame {sequence}: empty frame {width}x{height}")]
-    Empty {
-        sequence: u64,
-        width: u32,
-        height: u32,
-    },
-}
-
-impl FrameHeader {
-    /// Whether this sample marks the end of the stream.
-    pub fn is_end_of_stream(&self) -> bool {
-        self.flags & flags::END_OF_STREAM != 0
-    }
-
-    /// Checks that a payload of `payload_len` bytes holds the image this header describes.
-    pub fn validate(&self, payload_len: usize) -> Result<PixelFormat, FrameLayoutError> {
-        let sequence = self.stamp.sequence;
-        let format = PixelFormat::from_wire(self.pixel_format).ok_or(
-            FrameLayoutError::UnknownPixelFormat {
-                sequence,
-                value: self.pixel_format,
-            },
-        )?;
-        if self.width == 0 || self.height == 0 {
-            return Err(FrameLayoutError::Empty {
-                sequence,
-                width: self.width,
-                height: self.height,
-            });
-        }
-        let row_bytes = self.width as usize * format.bytes_per_pixel();
-        if (self.stride_bytes as usize) < row_bytes {
-            return Err(FrameLayoutError::StrideTooShort {
-                sequence,
-                stride_bytes: self.stride_bytes,
-                row_bytes,
-            });
-        }
-        let expected = self.stride_bytes as usize * self.height as usize;
-        if payload_len != expected {
-            return Err(FrameLayoutError::WrongPayloadSize {
-                sequence,
-                width: self.width,
-                height: self.height,
-                stride_bytes: self.stride_bytes,
-                expected,
-                actual: payload_len,
-            });
-        }
-        Ok(format)
-    }
 }
 
 /// Most player boxes a [`Features`] message carries.

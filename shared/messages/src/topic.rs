@@ -10,8 +10,7 @@ use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyErro
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::port::{ReceiveError, SendError};
-use iceoryx2::prelude::{AllocationStrategy, IceoryxSend, ZeroCopySend, ipc};
-use iceoryx2::sample::Sample;
+use iceoryx2::prelude::{IceoryxSend, ZeroCopySend, ipc};
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
@@ -19,7 +18,7 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::service_name::ServiceName;
 
-use crate::{CameraId, Features, FrameHeader, HeadPose, PtzCommand};
+use crate::{CameraId, Features, HeadPose, PtzCommand};
 
 /// What can go wrong while opening a topic or one of its ports.
 #[derive(Debug, thiserror::Error)]
@@ -75,23 +74,13 @@ pub enum TopicError {
 
 /// Settings of one topic's publish-subscribe service, fixed by whoever creates it.
 #[derive(Debug, Clone, Copy)]
-struct TopicSettings {
-    max_publishers: usize,
-    max_subscribers: usize,
+pub(crate) struct TopicSettings {
+    pub(crate) max_publishers: usize,
+    pub(crate) max_subscribers: usize,
     /// Samples a subscriber holds before the oldest is overwritten.
-    subscriber_buffer: usize,
-    subscriber_max_borrowed: usize,
+    pub(crate) subscriber_buffer: usize,
+    pub(crate) subscriber_max_borrowed: usize,
 }
-
-/// Frames are large: a subscriber holds one, the newest, and a slow subscriber loses the
-/// older ones instead of making the grabber wait. Two publishers let a restarted grabber
-/// come up while the dead one is being cleaned away.
-const FRAME_SETTINGS: TopicSettings = TopicSettings {
-    max_publishers: 2,
-    max_subscribers: 6,
-    subscriber_buffer: 1,
-    subscriber_max_borrowed: 1,
-};
 
 /// Features and commands are small and every one matters (a skipped flow sample is camera
 /// motion lost), so subscribers buffer many; the oldest still goes first when one falls behind.
@@ -105,18 +94,18 @@ const SMALL_SETTINGS: TopicSettings = TopicSettings {
 /// One publish-subscribe service and its wake-up event service.
 #[derive(Debug)]
 pub struct Topic<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> {
-    name: String,
-    pubsub: PubSubFactory<ipc::Service, P, H>,
-    event: EventFactory<ipc::Service>,
+    pub(crate) name: String,
+    pub(crate) pubsub: PubSubFactory<ipc::Service, P, H>,
+    pub(crate) event: EventFactory<ipc::Service>,
 }
 
-fn service_name(name: &str) -> Result<ServiceName, TopicError> {
+pub(crate) fn service_name(name: &str) -> Result<ServiceName, TopicError> {
     ServiceName::new(name).map_err(|_| TopicError::InvalidName {
         name: name.to_owned(),
     })
 }
 
-fn open_event(
+pub(crate) fn open_event(
     node: &Node<ipc::Service>,
     name: &str,
 ) -> Result<EventFactory<ipc::Service>, TopicError> {
@@ -129,11 +118,6 @@ fn open_event(
             name: name.to_owned(),
             source,
         })
-}
-
-/// Service name of a camera's frames.
-pub fn frames_service_name(camera: &CameraId) -> String {
-    format!("pitchcam/{camera}/frames")
 }
 
 /// Service name of a camera's vision features.
@@ -149,36 +133,6 @@ pub fn commands_service_name(camera: &CameraId) -> String {
 /// Service name of a PTZ head's reported pose.
 pub fn pose_service_name(camera: &CameraId) -> String {
     format!("pitchcam/{camera}/pose")
-}
-
-/// Opens (or creates) the topic a camera's frames travel on.
-pub fn frames_topic(
-    node: &Node<ipc::Service>,
-    camera: &CameraId,
-) -> Result<Topic<[u8], FrameHeader>, TopicError> {
-    let name = frames_service_name(camera);
-    let s = FRAME_SETTINGS;
-    let pubsub = node
-        .service_builder(&service_name(&name)?)
-        .publish_subscribe::<[u8]>()
-        .user_header::<FrameHeader>()
-        .max_publishers(s.max_publishers)
-        .max_subscribers(s.max_subscribers)
-        .subscriber_max_buffer_size(s.subscriber_buffer)
-        .subscriber_max_borrowed_samples(s.subscriber_max_borrowed)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|source| TopicError::PublishSubscribe {
-            name: name.clone(),
-            source,
-        })?;
-    let event = open_event(node, &name)?;
-    Ok(Topic {
-        name,
-        pubsub,
-        event,
-    })
 }
 
 fn small_topic<P: Debug + ZeroCopySend + 'static>(
@@ -237,7 +191,7 @@ impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<P
         &self.name
     }
 
-    fn notifier(&self) -> Result<Notifier<ipc::Service>, TopicError> {
+    pub(crate) fn notifier(&self) -> Result<Notifier<ipc::Service>, TopicError> {
         self.event
             .notifier_builder()
             .create()
@@ -273,62 +227,6 @@ impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<P
     }
 }
 
-impl Topic<[u8], FrameHeader> {
-    /// A frame publisher whose loans hold up to `max_frame_bytes`. Its memory is fixed up
-    /// front: a larger loan fails instead of reallocating the segment under its readers.
-    pub fn publisher(
-        &self,
-        max_frame_bytes: usize,
-    ) -> Result<TopicPublisher<[u8], FrameHeader>, TopicError> {
-        let publisher = self
-            .pubsub
-            .publisher_builder()
-            .initial_max_slice_len(max_frame_bytes)
-            .allocation_strategy(AllocationStrategy::Static)
-            .max_loaned_samples(1)
-            .create()
-            .map_err(|source| TopicError::Publisher {
-                name: self.name.clone(),
-                source,
-            })?;
-        Ok(TopicPublisher {
-            name: self.name.clone(),
-            publisher,
-            notifier: self.notifier()?,
-        })
-    }
-}
-
-impl TopicPublisher<[u8], FrameHeader> {
-    /// Sends an empty sample flagged end of stream: no frame follows, subscribers finish and
-    /// pass the flag on.
-    pub fn send_end_of_stream(
-        &self,
-        stamp: crate::FrameStamp,
-        camera: CameraId,
-    ) -> Result<(), TopicError> {
-        let sample = self
-            .publisher
-            .loan_slice_uninit(0)
-            .map_err(|source| TopicError::Loan {
-                name: self.name.clone(),
-                bytes: 0,
-                source,
-            })?;
-        // SAFETY: an empty slice has nothing to initialise.
-        let mut sample = unsafe { sample.assume_init() };
-        *sample.user_header_mut() = FrameHeader {
-            stamp,
-            pixel_format: crate::PixelFormat::Bgr8 as u32,
-            flags: crate::flags::END_OF_STREAM,
-            camera,
-            ..FrameHeader::default()
-        };
-        self.send(sample)?;
-        Ok(())
-    }
-}
-
 impl<P: Debug + ZeroCopySend + 'static> Topic<P, ()> {
     /// A publisher of small fixed-size messages.
     pub fn publisher(&self) -> Result<TopicPublisher<P, ()>, TopicError> {
@@ -352,9 +250,9 @@ impl<P: Debug + ZeroCopySend + 'static> Topic<P, ()> {
 /// Sends samples and wakes the topic's listeners.
 #[derive(Debug)]
 pub struct TopicPublisher<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> {
-    name: String,
-    publisher: Publisher<ipc::Service, P, H>,
-    notifier: Notifier<ipc::Service>,
+    pub(crate) name: String,
+    pub(crate) publisher: Publisher<ipc::Service, P, H>,
+    pub(crate) notifier: Notifier<ipc::Service>,
 }
 
 impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicPublisher<P, H> {
@@ -403,9 +301,9 @@ impl<P: Debug + ZeroCopySend + Copy + 'static> TopicPublisher<P, ()> {
 /// Receives samples; its listener is what a worker waits on.
 #[derive(Debug)]
 pub struct TopicSubscriber<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> {
-    name: String,
-    subscriber: Subscriber<ipc::Service, P, H>,
-    listener: Listener<ipc::Service>,
+    pub(crate) name: String,
+    pub(crate) subscriber: Subscriber<ipc::Service, P, H>,
+    pub(crate) listener: Listener<ipc::Service>,
 }
 
 impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicSubscriber<P, H> {
@@ -416,27 +314,6 @@ impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicSu
     /// The listener to attach to a WaitSet.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
-    }
-}
-
-impl TopicSubscriber<[u8], FrameHeader> {
-    /// The newest frame waiting, if any: a worker always works on the newest frame (the
-    /// sequence numbers tell how many it skipped).
-    pub fn receive_newest(
-        &self,
-    ) -> Result<Option<Sample<ipc::Service, [u8], FrameHeader>>, TopicError> {
-        let mut newest = None;
-        while let Some(sample) =
-            self.subscriber
-                .receive()
-                .map_err(|source| TopicError::Receive {
-                    name: self.name.clone(),
-                    source,
-                })?
-        {
-            newest = Some(sample);
-        }
-        Ok(newest)
     }
 }
 
@@ -451,74 +328,5 @@ impl<P: Debug + ZeroCopySend + Copy + 'static> TopicSubscriber<P, ()> {
                 source,
             })?
             .map(|s| *s.payload()))
-    }
-}
-
-/// Frames written in place through OpenCV: the one way a frame gets into shared memory.
-#[cfg(feature = "opencv")]
-mod bgr {
-    use std::ffi::c_void;
-
-    use opencv::core::{CV_8UC3, Mat};
-
-    use super::{TopicError, TopicPublisher};
-    use crate::{FrameHeader, PixelFormat};
-
-    impl TopicPublisher<[u8], FrameHeader> {
-        /// Loans a `width` x `height` BGR frame, lets `write` fill it through an OpenCV `Mat`
-        /// over the shared memory itself (no copy), then sends it with the header `header`
-        /// gives (stride and pixel format are set here). `header` is called after `write`, so
-        /// a capture time can be taken once the frame exists. When `write` returns false
-        /// nothing is sent and the loan is returned.
-        pub fn publish_bgr<E: From<TopicError> + From<opencv::Error>>(
-            &self,
-            width: u32,
-            height: u32,
-            write: impl FnOnce(&mut Mat) -> Result<bool, E>,
-            header: impl FnOnce() -> FrameHeader,
-        ) -> Result<bool, E> {
-            let bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
-            let mut sample =
-                self.publisher
-                    .loan_slice_uninit(bytes)
-                    .map_err(|source| TopicError::Loan {
-                        name: self.name.clone(),
-                        bytes,
-                        source,
-                    })?;
-            let written = {
-                let payload = sample.payload_mut();
-                // SAFETY: the Mat header borrows the loaned sample's `bytes` bytes for this block
-                // only, and the sample is sent (assumed initialised) only if `write` says it wrote
-                // the frame; OpenCV's renderers and decoders write every pixel of their output.
-                let mut image = unsafe {
-                    Mat::new_rows_cols_with_data_unsafe(
-                        height as i32,
-                        width as i32,
-                        CV_8UC3,
-                        payload.as_mut_ptr().cast::<c_void>(),
-                        width as usize * 3,
-                    )
-                }?;
-                write(&mut image)?
-            };
-            if !written {
-                return Ok(false);
-            }
-            // SAFETY: `write` returned true: every byte of the frame was written.
-            let mut sample = unsafe { sample.assume_init() };
-            // The caller's header first: it takes the capture time, before the send.
-            let base = header();
-            *sample.user_header_mut() = FrameHeader {
-                width,
-                height,
-                stride_bytes: width * 3,
-                pixel_format: PixelFormat::Bgr8 as u32,
-                published_ns: crate::clock::monotonic_ns(),
-                ..base
-            };
-            self.send(sample)?;
-            Ok(true)
-        }
     }
 }

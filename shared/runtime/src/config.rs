@@ -98,6 +98,29 @@ pub struct SourceConfig {
     /// Simulator: how the pitch and the light look (`[source.look]`).
     #[serde(default)]
     pub look: LookConfig,
+    /// A stream that sends no frame within this many seconds of being opened fails, naming
+    /// its URL and this timeout (also the longest wait for one frame of a running stream).
+    #[serde(default = "default_open_timeout")]
+    pub open_timeout_secs: f64,
+    /// A live stream (a URL) that stalls or breaks off mid-run is opened again up to this many
+    /// times in a row, each attempt logged and counted; 0 gives up at once.
+    #[serde(default = "default_reopen_attempts")]
+    pub reopen_attempts: u32,
+    /// The wait before the first reopen; it doubles with each attempt in a row.
+    #[serde(default = "default_reopen_backoff")]
+    pub reopen_backoff_secs: f64,
+}
+
+fn default_open_timeout() -> f64 {
+    5.0
+}
+
+fn default_reopen_attempts() -> u32 {
+    3
+}
+
+fn default_reopen_backoff() -> f64 {
+    0.5
 }
 
 /// How the simulated pitch and its lighting look, as an operator describes them. The
@@ -540,6 +563,23 @@ impl PipelineConfig {
             ));
         }
         self.source.look.validate()?;
+        check_range(
+            "source.open_timeout_secs",
+            self.source.open_timeout_secs,
+            0.1..=600.0,
+        )?;
+        check_range(
+            "source.reopen_backoff_secs",
+            self.source.reopen_backoff_secs,
+            0.01..=60.0,
+        )?;
+        if self.source.reopen_attempts > 100 {
+            return Err(invalid(
+                "source.reopen_attempts",
+                self.source.reopen_attempts,
+                "must be within 0..=100",
+            ));
+        }
         if self.source.frames == Some(0) {
             return Err(invalid(
                 "source.frames",

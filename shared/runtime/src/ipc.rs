@@ -3,8 +3,8 @@
 //! (tests run pipelines in parallel that never see each other).
 
 use iceoryx2::config::Config;
-use iceoryx2::node::{Node, NodeBuilder, NodeCreationFailure};
-use iceoryx2::prelude::{FileName, NodeName, SemanticString, ipc};
+use iceoryx2::node::{Node, NodeBuilder, NodeCreationFailure, NodeState, NodeView};
+use iceoryx2::prelude::{CallbackProgression, FileName, NodeName, SemanticString, ipc};
 
 /// The environment variable that sets the iceoryx2 file prefix.
 pub const PREFIX_ENV: &str = "PITCHCAM_IPC_PREFIX";
@@ -39,13 +39,76 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, NodeSetupError> {
     node_with_prefix(name, &prefix())
 }
 
-/// Creates a node under an explicit prefix (benchmarks and tests that isolate themselves).
-pub fn node_with_prefix(name: &str, prefix: &str) -> Result<Node<ipc::Service>, NodeSetupError> {
+fn config_for(prefix: &str) -> Result<Config, NodeSetupError> {
     let mut config = Config::default();
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|_| NodeSetupError::InvalidPrefix {
             prefix: prefix.to_owned(),
         })?;
+    Ok(config)
+}
+
+/// Why a pipeline may not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ClaimError {
+    #[error(
+        "another pipeline is running on camera {camera} with {PREFIX_ENV}={prefix:?}: pitchcam run, pid {pid}; stop it first, or use another camera id or prefix"
+    )]
+    Busy {
+        camera: String,
+        prefix: String,
+        pid: i32,
+    },
+    #[error(transparent)]
+    Node(#[from] NodeSetupError),
+}
+
+/// What [`claim_pipeline`] found and cleaned.
+#[derive(Debug)]
+pub struct Claim {
+    /// The supervisor's node: while it lives, the camera id is taken under this prefix.
+    pub node: Node<ipc::Service>,
+    /// Nodes of dead processes (a killed pipeline) whose resources were removed.
+    pub dead_nodes_cleaned: u64,
+}
+
+/// Claims a camera id for one pipeline under the prefix in force: refused while a live
+/// pipeline (a `pitchcam run` node of that camera) exists, naming its pid; the leftovers of
+/// dead ones are removed, as iceoryx2's dead-node clean-up allows.
+pub fn claim_pipeline(camera: &str) -> Result<Claim, ClaimError> {
+    let prefix = prefix();
+    let config = config_for(&prefix)?;
+    let name = format!("pitchcam-run:{camera}");
+    let mut other = None;
+    // A listing that fails leaves nothing to compare with; the node is created regardless.
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Alive(view) = &state
+            && let Some(details) = view.details()
+            && details.name().as_str() == name
+        {
+            other = Some(details.process_id().value());
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    if let Some(pid) = other {
+        return Err(ClaimError::Busy {
+            camera: camera.to_owned(),
+            prefix,
+            pid,
+        });
+    }
+    let node = node_with_prefix(&name, &prefix)?;
+    let cleaned = node.try_cleanup_dead_nodes();
+    Ok(Claim {
+        node,
+        dead_nodes_cleaned: cleaned.cleanups,
+    })
+}
+
+/// Creates a node under an explicit prefix (benchmarks and tests that isolate themselves).
+pub fn node_with_prefix(name: &str, prefix: &str) -> Result<Node<ipc::Service>, NodeSetupError> {
+    let config = config_for(prefix)?;
     let node_name = NodeName::new(name).map_err(|_| NodeSetupError::InvalidNodeName {
         name: name.to_owned(),
     })?;

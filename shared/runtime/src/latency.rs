@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 const HIGHEST_NS: u64 = 60_000_000_000;
 
 /// A histogram of latencies, recorded in nanoseconds with three significant figures.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct LatencyHistogram {
     histogram: Histogram<u64>,
 }
@@ -26,6 +26,32 @@ pub struct LatencySummary {
 impl Default for LatencyHistogram {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// A histogram travels (in a service's stats file) as its recorded values and their counts,
+/// so that the supervisor can merge the histograms of a process's incarnations.
+impl Serialize for LatencyHistogram {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let pairs: Vec<[u64; 2]> = self
+            .histogram
+            .iter_recorded()
+            .map(|v| [v.value_iterated_to(), v.count_at_value()])
+            .collect();
+        pairs.serialize(serializer)
+    }
+}
+
+impl<'de> Deserialize<'de> for LatencyHistogram {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let pairs = Vec::<[u64; 2]>::deserialize(deserializer)?;
+        let mut h = Self::new();
+        for [value, count] in pairs {
+            h.histogram
+                .record_n(value.clamp(1, HIGHEST_NS), count)
+                .map_err(|e| serde::de::Error::custom(format!("latency {value} ns: {e}")))?;
+        }
+        Ok(h)
     }
 }
 
@@ -132,6 +158,18 @@ mod tests {
         h.record_between(10, 5);
         assert_eq!(h.len(), 1);
         assert!(h.summary().max < 0.01);
+    }
+
+    #[test]
+    fn a_histogram_survives_json_exactly() {
+        let mut h = LatencyHistogram::new();
+        for us in [3u64, 40, 40, 900, 12_000, 70_000_000] {
+            h.record_ns(us * 1000);
+        }
+        let text = serde_json::to_string(&h).unwrap();
+        let back: LatencyHistogram = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.summary(), h.summary());
+        assert_eq!(back.len(), 6);
     }
 
     #[test]

@@ -1,14 +1,24 @@
 //! The common entry point of the service binaries: parse the shared options, start tracing,
-//! load the configuration, run the stage, write its counters, map the error to an exit code.
+//! load the configuration, create the process's iceoryx2 node, run the stage, keep its
+//! counters on its live board, write them at the end, map the error to an exit code.
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use pitchcam_messages::CameraId;
+use iceoryx2::node::Node;
+use iceoryx2::prelude::ipc;
+use pitchcam_messages::{CameraId, LiveCounters, LiveError, LiveWriter};
 
 use crate::config::PipelineConfig;
+use crate::ipc::NodeSetupError;
 use crate::stats::ServiceStats;
+
+/// Exit code of a bad configuration or command line.
+pub const EXIT_CONFIG: u8 = 2;
+/// Exit code of a source that failed for good (missing, truncated, unreachable): starting
+/// the process again would not help, so the supervisor does not.
+pub const EXIT_SOURCE_FAILED: u8 = 3;
 
 /// Options every service binary takes.
 #[derive(Debug, Clone, clap::Args)]
@@ -25,6 +35,14 @@ pub struct ServiceArgs {
     /// Print "ready" on standard output once every port is open (used by `pitchcam run`).
     #[arg(long)]
     pub announce_ready: bool,
+    /// Keep this process's counters, live, on this iceoryx2 blackboard (created by
+    /// `pitchcam run` for each process it starts).
+    #[arg(long, value_name = "SERVICE")]
+    pub live: Option<String>,
+    /// Carry on from a previous incarnation of this process, whose live board this is: the
+    /// grabber continues with the next frame, the camera finds the head where it was.
+    #[arg(long, value_name = "SERVICE")]
+    pub resume_from: Option<String>,
 }
 
 /// What a stage's `run` gets.
@@ -34,18 +52,49 @@ pub struct ServiceContext {
     pub name: &'static str,
     pub config: PipelineConfig,
     pub camera: CameraId,
+    /// This process's iceoryx2 node.
+    pub node: Node<ipc::Service>,
+    /// The previous incarnation's last counters, when this process carries on from one.
+    pub resumed: Option<LiveCounters>,
+    /// Where the counters go at the end (`--stats`).
+    pub stats_path: Option<PathBuf>,
     announce_ready: bool,
+    live: Option<LiveWriter>,
+}
+
+/// Why a service could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error(transparent)]
+    Config(#[from] crate::ConfigError),
+    #[error(transparent)]
+    Node(#[from] NodeSetupError),
+    #[error(transparent)]
+    Live(#[from] LiveError),
 }
 
 impl ServiceContext {
-    pub fn new(name: &'static str, config: PipelineConfig) -> Result<Self, crate::ConfigError> {
+    pub fn new(name: &'static str, config: PipelineConfig) -> Result<Self, StartError> {
         let camera = config.camera_id()?;
+        let node = crate::ipc::node(name)?;
         Ok(Self {
             name,
             config,
             camera,
+            node,
+            resumed: None,
+            stats_path: None,
             announce_ready: false,
+            live: None,
         })
+    }
+
+    /// Puts the counters on the live board, if the process has one (a few hundred
+    /// nanoseconds: a copy into shared memory).
+    pub fn publish_live(&self, stats: &ServiceStats) {
+        if let Some(live) = &self.live {
+            live.write(stats.live());
+        }
     }
 
     /// Tells the supervisor that every port is open and the stage is waiting for input.
@@ -65,10 +114,13 @@ pub fn init_tracing() {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        // A closed standard error (the supervisor died) must not become a panic.
+        .log_internal_errors(false)
         .try_init();
 }
 
-/// Prints an error and its causes the way every pitchcam binary does.
+/// Prints an error and its causes the way every pitchcam binary does. A standard error that
+/// is gone (the supervisor died) is not a reason to panic: the text goes nowhere.
 pub fn print_error(name: &str, error: &dyn std::error::Error) {
     let mut text = format!("{name}: error: {error}");
     let mut cause = error.source();
@@ -76,14 +128,22 @@ pub fn print_error(name: &str, error: &dyn std::error::Error) {
         text.push_str(&format!("\n  caused by: {c}"));
         cause = c.source();
     }
-    eprintln!("{text}");
+    let _ = writeln!(std::io::stderr(), "{text}");
+}
+
+/// What a stage's error says about its exit code.
+pub trait ExitKind {
+    /// The exit code: [`EXIT_SOURCE_FAILED`] for a source that failed for good, 1 otherwise.
+    fn exit_code(&self) -> u8 {
+        1
+    }
 }
 
 /// Runs a service stage as a process: exit code 0 on success, 2 for a configuration error,
-/// 1 for any other error.
+/// what the error's [`ExitKind`] says otherwise.
 pub fn run_service<E, F>(name: &'static str, args: ServiceArgs, run: F) -> ExitCode
 where
-    E: std::error::Error,
+    E: std::error::Error + ExitKind,
     F: FnOnce(&ServiceContext) -> Result<ServiceStats, E>,
 {
     init_tracing();
@@ -91,11 +151,15 @@ where
         Ok(c) => c,
         Err(e) => {
             print_error(name, &e);
-            return ExitCode::from(2);
+            return ExitCode::from(match e {
+                StartError::Config(_) => EXIT_CONFIG,
+                _ => 1,
+            });
         }
     };
     match run(&context) {
         Ok(stats) => {
+            context.publish_live(&stats);
             tracing::info!(
                 received = stats.received,
                 published = stats.published,
@@ -105,7 +169,8 @@ where
             if let Some(path) = &args.stats
                 && let Err(e) = stats.write_json(path)
             {
-                eprintln!(
+                let _ = writeln!(
+                    std::io::stderr(),
                     "{name}: error: cannot write stats to {}: {e}",
                     path.display()
                 );
@@ -115,17 +180,30 @@ where
         }
         Err(e) => {
             print_error(name, &e);
-            ExitCode::FAILURE
+            ExitCode::from(e.exit_code())
         }
     }
 }
 
-fn load(name: &'static str, args: &ServiceArgs) -> Result<ServiceContext, crate::ConfigError> {
+fn load(name: &'static str, args: &ServiceArgs) -> Result<ServiceContext, StartError> {
     let mut config = PipelineConfig::load(&args.config)?;
     if let Some(camera) = &args.camera {
         config.camera = camera.clone();
     }
     let mut context = ServiceContext::new(name, config)?;
     context.announce_ready = args.announce_ready;
+    context.stats_path = args.stats.clone();
+    if let Some(board) = &args.resume_from {
+        let resumed = pitchcam_messages::live::read_board(&context.node, board)?;
+        tracing::info!(
+            board,
+            last_sequence = resumed.sequences().map(|s| s.1),
+            "carrying on from the previous process"
+        );
+        context.resumed = Some(resumed);
+    }
+    if let Some(board) = &args.live {
+        context.live = Some(LiveWriter::open(&context.node, board)?);
+    }
     Ok(context)
 }

@@ -5,7 +5,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::latency::LatencySummary;
+use pitchcam_messages::LiveCounters;
+use pitchcam_messages::live::NO_SEQUENCE;
+
+use crate::latency::{LatencyHistogram, LatencySummary};
 
 /// Counters of one service process over its run.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -29,6 +32,27 @@ pub struct ServiceStats {
     pub latency_us: BTreeMap<String, LatencySummary>,
     /// Free-form figures a service adds (final head position, ...).
     pub extra: BTreeMap<String, f64>,
+    /// The latency histograms behind `latency_us`, so that the supervisor can merge a
+    /// process's incarnations.
+    #[serde(default)]
+    pub histograms: BTreeMap<String, LatencyHistogram>,
+    /// The capture time of the last input processed.
+    #[serde(default)]
+    pub last_capture_ns: u64,
+    /// When the first and last output left (CLOCK_MONOTONIC ns), and the longest time
+    /// between two outputs.
+    #[serde(default)]
+    pub first_output_ns: Option<u64>,
+    #[serde(default)]
+    pub last_output_ns: Option<u64>,
+    #[serde(default)]
+    pub longest_gap_ns: u64,
+    /// The simulated head's pose (pan, tilt, fov) after the last command (camera).
+    #[serde(default)]
+    pub pose: Option<[f64; 3]>,
+    /// The stream's end was seen.
+    #[serde(default)]
+    pub ended: bool,
 }
 
 impl ServiceStats {
@@ -56,6 +80,59 @@ impl ServiceStats {
         if let Some(last) = self.last_sequence {
             self.skipped += end_sequence.saturating_sub(last).saturating_sub(1);
         }
+    }
+
+    /// Notes that an output left at `now_ns`.
+    pub fn note_output(&mut self, now_ns: u64) {
+        if let Some(last) = self.last_output_ns {
+            self.longest_gap_ns = self.longest_gap_ns.max(now_ns.saturating_sub(last));
+        } else {
+            self.first_output_ns = Some(now_ns);
+        }
+        self.last_output_ns = Some(now_ns);
+    }
+
+    /// The counters as the live board keeps them.
+    pub fn live(&self) -> LiveCounters {
+        let [pan_deg, tilt_deg, fov_deg] = self.pose.unwrap_or_default();
+        LiveCounters {
+            received: self.received,
+            published: self.published,
+            skipped: self.skipped,
+            rejected: self.rejected,
+            over_budget: self.over_budget,
+            first_sequence: self.first_sequence.unwrap_or(NO_SEQUENCE),
+            last_sequence: self.last_sequence.unwrap_or(NO_SEQUENCE),
+            last_capture_ns: self.last_capture_ns,
+            first_output_ns: self.first_output_ns.unwrap_or(0),
+            last_output_ns: self.last_output_ns.unwrap_or(0),
+            longest_gap_ns: self.longest_gap_ns,
+            pan_deg,
+            tilt_deg,
+            fov_deg,
+            has_pose: self.pose.is_some().into(),
+            ended: self.ended.into(),
+        }
+    }
+
+    /// Takes the counters from a live board (exact, even for a process that was killed),
+    /// keeping this record's latency and extra figures.
+    pub fn with_live(mut self, live: &LiveCounters) -> Self {
+        self.received = live.received;
+        self.published = live.published;
+        self.skipped = live.skipped;
+        self.rejected = live.rejected;
+        self.over_budget = live.over_budget;
+        let sequences = live.sequences();
+        self.first_sequence = sequences.map(|s| s.0);
+        self.last_sequence = sequences.map(|s| s.1);
+        self.last_capture_ns = live.last_capture_ns;
+        self.first_output_ns = (live.first_output_ns > 0).then_some(live.first_output_ns);
+        self.last_output_ns = (live.last_output_ns > 0).then_some(live.last_output_ns);
+        self.longest_gap_ns = live.longest_gap_ns;
+        self.pose = (live.has_pose == 1).then_some([live.pan_deg, live.tilt_deg, live.fov_deg]);
+        self.ended = live.ended == 1;
+        self
     }
 
     pub fn write_json(&self, path: &Path) -> std::io::Result<()> {
@@ -100,6 +177,27 @@ mod tests {
         t.note_sequence(99);
         t.note_end(100);
         assert_eq!(t.skipped, 0);
+    }
+
+    #[test]
+    fn counters_survive_the_live_board_layout() {
+        let mut s = ServiceStats::new("pitchcam-camera");
+        for seq in [5, 6, 9] {
+            s.note_sequence(seq);
+        }
+        s.received = 3;
+        s.over_budget = 1;
+        s.note_output(1_000);
+        s.note_output(41_000);
+        s.note_output(51_000);
+        s.pose = Some([1.5, -2.0, 30.0]);
+        let back = ServiceStats::new("pitchcam-camera").with_live(&s.live());
+        assert_eq!(back, s);
+        assert_eq!(back.longest_gap_ns, 40_000);
+        assert_eq!(
+            ServiceStats::new("x").with_live(&ServiceStats::new("x").live()),
+            ServiceStats::new("x")
+        );
     }
 
     #[test]

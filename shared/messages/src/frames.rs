@@ -1,0 +1,382 @@
+//! Frames: the header that describes one, its validation, the topic frames travel on, and
+//! the two views of a frame in shared memory: the grabber's, which writes it in place, and a
+//! worker's, which reads it in place. Everything that touches frame bytes goes through here.
+
+use iceoryx2::node::Node;
+use iceoryx2::prelude::{AllocationStrategy, ZeroCopySend, ipc};
+use iceoryx2::sample::Sample;
+
+use crate::topic::{TopicSettings, open_event, service_name};
+use crate::{CameraId, FrameStamp, Topic, TopicError, TopicPublisher, TopicSubscriber, flags};
+
+/// Pixel layouts a frame may have.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelFormat {
+    /// 8-bit blue, green, red, interleaved (OpenCV's `CV_8UC3`).
+    Bgr8 = 1,
+}
+
+impl PixelFormat {
+    /// Bytes per pixel.
+    pub const fn bytes_per_pixel(self) -> usize {
+        match self {
+            PixelFormat::Bgr8 => 3,
+        }
+    }
+
+    /// Decodes the wire value.
+    pub const fn from_wire(value: u32) -> Option<Self> {
+        match value {
+            1 => Some(PixelFormat::Bgr8),
+            _ => None,
+        }
+    }
+}
+
+/// The user header of a frame sample; the payload is the pixel bytes.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("pitchcam::FrameHeader/v2")]
+pub struct FrameHeader {
+    pub stamp: FrameStamp,
+    pub width: u32,
+    pub height: u32,
+    /// Bytes from the start of one row to the next.
+    pub stride_bytes: u32,
+    /// A [`PixelFormat`] wire value.
+    pub pixel_format: u32,
+    /// Frames per second the source is paced at, in millihertz (0: not paced).
+    pub fps_millihertz: u32,
+    /// [`flags`] bits.
+    pub flags: u32,
+    pub camera: CameraId,
+    /// When the frame was sent (CLOCK_MONOTONIC ns): capture to here is the grabber's work.
+    pub published_ns: u64,
+    /// How long the source took to make the frame (decode, or the simulator's render), us.
+    pub produce_us: u32,
+    pub reserved: u32,
+}
+
+/// Why a received frame cannot be used as the image its header describes.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FrameLayoutError {
+    /// The pixel format value is not one this build knows.
+    #[error("frame {sequence}: unknown pixel format {value}")]
+    UnknownPixelFormat { sequence: u64, value: u32 },
+    /// The stride is shorter than a row.
+    #[error("frame {sequence}: stride {stride_bytes} B is shorter than a row of {row_bytes} B")]
+    StrideTooShort {
+        sequence: u64,
+        stride_bytes: u32,
+        row_bytes: usize,
+    },
+    /// The payload does not hold `height` rows of `stride_bytes`.
+    #[error(
+        "frame {sequence}: {width}x{height} with stride {stride_bytes} needs {expected} B, payload has {actual} B"
+    )]
+    WrongPayloadSize {
+        sequence: u64,
+        width: u32,
+        height: u32,
+        stride_bytes: u32,
+        expected: usize,
+        actual: usize,
+    },
+    /// A zero width or height.
+    #[error("frame {sequence}: empty frame {width}x{height}")]
+    Empty {
+        sequence: u64,
+        width: u32,
+        height: u32,
+    },
+}
+
+impl FrameHeader {
+    /// Whether this sample marks the end of the stream.
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & flags::END_OF_STREAM != 0
+    }
+
+    /// Checks that a payload of `payload_len` bytes holds the image this header describes.
+    pub fn validate(&self, payload_len: usize) -> Result<PixelFormat, FrameLayoutError> {
+        let sequence = self.stamp.sequence;
+        let format = PixelFormat::from_wire(self.pixel_format).ok_or(
+            FrameLayoutError::UnknownPixelFormat {
+                sequence,
+                value: self.pixel_format,
+            },
+        )?;
+        if self.width == 0 || self.height == 0 {
+            return Err(FrameLayoutError::Empty {
+                sequence,
+                width: self.width,
+                height: self.height,
+            });
+        }
+        let row_bytes = self.width as usize * format.bytes_per_pixel();
+        if (self.stride_bytes as usize) < row_bytes {
+            return Err(FrameLayoutError::StrideTooShort {
+                sequence,
+                stride_bytes: self.stride_bytes,
+                row_bytes,
+            });
+        }
+        let expected = self.stride_bytes as usize * self.height as usize;
+        if payload_len != expected {
+            return Err(FrameLayoutError::WrongPayloadSize {
+                sequence,
+                width: self.width,
+                height: self.height,
+                stride_bytes: self.stride_bytes,
+                expected,
+                actual: payload_len,
+            });
+        }
+        Ok(format)
+    }
+}
+
+/// Service name of a camera's frames.
+pub fn frames_service_name(camera: &CameraId) -> String {
+    format!("pitchcam/{camera}/frames")
+}
+
+/// Frames are large: a subscriber holds one, the newest, and a slow subscriber loses the
+/// older ones instead of making the grabber wait. Two publishers let a restarted grabber
+/// come up while the dead one is being cleaned away.
+const FRAME_SETTINGS: TopicSettings = TopicSettings {
+    max_publishers: 2,
+    max_subscribers: 6,
+    subscriber_buffer: 1,
+    subscriber_max_borrowed: 1,
+};
+
+/// Opens (or creates) the topic a camera's frames travel on.
+pub fn frames_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Topic<[u8], FrameHeader>, TopicError> {
+    let name = frames_service_name(camera);
+    let s = FRAME_SETTINGS;
+    let pubsub = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<FrameHeader>()
+        .max_publishers(s.max_publishers)
+        .max_subscribers(s.max_subscribers)
+        .subscriber_max_buffer_size(s.subscriber_buffer)
+        .subscriber_max_borrowed_samples(s.subscriber_max_borrowed)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|source| TopicError::PublishSubscribe {
+            name: name.clone(),
+            source,
+        })?;
+    let event = open_event(node, &name)?;
+    Ok(Topic {
+        name,
+        pubsub,
+        event,
+    })
+}
+
+impl Topic<[u8], FrameHeader> {
+    /// A frame publisher whose loans hold up to `max_frame_bytes`. Its memory is fixed up
+    /// front: a larger loan fails instead of reallocating the segment under its readers.
+    pub fn publisher(
+        &self,
+        max_frame_bytes: usize,
+    ) -> Result<TopicPublisher<[u8], FrameHeader>, TopicError> {
+        let publisher = self
+            .pubsub
+            .publisher_builder()
+            .initial_max_slice_len(max_frame_bytes)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| TopicError::Publisher {
+                name: self.name.clone(),
+                source,
+            })?;
+        Ok(TopicPublisher {
+            name: self.name.clone(),
+            publisher,
+            notifier: self.notifier()?,
+        })
+    }
+}
+
+impl TopicPublisher<[u8], FrameHeader> {
+    /// Sends an empty sample flagged end of stream: no frame follows, subscribers finish and
+    /// pass the flag on.
+    pub fn send_end_of_stream(
+        &self,
+        stamp: crate::FrameStamp,
+        camera: CameraId,
+    ) -> Result<(), TopicError> {
+        let sample = self
+            .publisher
+            .loan_slice_uninit(0)
+            .map_err(|source| TopicError::Loan {
+                name: self.name.clone(),
+                bytes: 0,
+                source,
+            })?;
+        // SAFETY: an empty slice has nothing to initialise.
+        let mut sample = unsafe { sample.assume_init() };
+        *sample.user_header_mut() = FrameHeader {
+            stamp,
+            pixel_format: crate::PixelFormat::Bgr8 as u32,
+            flags: crate::flags::END_OF_STREAM,
+            camera,
+            ..FrameHeader::default()
+        };
+        self.send(sample)?;
+        Ok(())
+    }
+}
+
+impl TopicSubscriber<[u8], FrameHeader> {
+    /// The newest frame waiting, if any: a worker always works on the newest frame (the
+    /// sequence numbers tell how many it skipped). A frame subscriber buffers one sample, the
+    /// newest, and may borrow one: one `receive` is all it takes, and a second one while the
+    /// first sample is held would fail with `ExceedsMaxBorrows` whenever a frame arrived in
+    /// between. A frame that arrives while this one is processed wakes the worker again.
+    pub fn receive_newest(
+        &self,
+    ) -> Result<Option<Sample<ipc::Service, [u8], FrameHeader>>, TopicError> {
+        self.subscriber
+            .receive()
+            .map_err(|source| TopicError::Receive {
+                name: self.name.clone(),
+                source,
+            })
+    }
+}
+
+/// Frames written and read in place through OpenCV: the one way a frame gets into shared
+/// memory, and the one way a worker looks at it.
+#[cfg(feature = "opencv")]
+pub use bgr::FrameView;
+
+#[cfg(feature = "opencv")]
+mod bgr {
+    use std::ffi::c_void;
+
+    use opencv::core::{CV_8UC3, Mat};
+
+    use iceoryx2::prelude::ipc;
+    use iceoryx2::sample::Sample;
+
+    use super::{FrameLayoutError, TopicError, TopicPublisher};
+    use crate::{FrameHeader, PixelFormat};
+
+    impl TopicPublisher<[u8], FrameHeader> {
+        /// Loans a `width` x `height` BGR frame, lets `write` fill it through an OpenCV `Mat`
+        /// over the shared memory itself (no copy), then sends it with the header `header`
+        /// gives (stride and pixel format are set here). `header` is called after `write`, so
+        /// a capture time can be taken once the frame exists. When `write` returns false
+        /// nothing is sent and the loan is returned.
+        pub fn publish_bgr<E: From<TopicError> + From<opencv::Error>>(
+            &self,
+            width: u32,
+            height: u32,
+            write: impl FnOnce(&mut Mat) -> Result<bool, E>,
+            header: impl FnOnce() -> FrameHeader,
+        ) -> Result<bool, E> {
+            let bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+            let mut sample =
+                self.publisher
+                    .loan_slice_uninit(bytes)
+                    .map_err(|source| TopicError::Loan {
+                        name: self.name.clone(),
+                        bytes,
+                        source,
+                    })?;
+            let written = {
+                let payload = sample.payload_mut();
+                // SAFETY: the Mat header borrows the loaned sample's `bytes` bytes for this block
+                // only, and the sample is sent (assumed initialised) only if `write` says it wrote
+                // the frame; OpenCV's renderers and decoders write every pixel of their output.
+                let mut image = unsafe {
+                    Mat::new_rows_cols_with_data_unsafe(
+                        height as i32,
+                        width as i32,
+                        CV_8UC3,
+                        payload.as_mut_ptr().cast::<c_void>(),
+                        width as usize * 3,
+                    )
+                }?;
+                write(&mut image)?
+            };
+            if !written {
+                return Ok(false);
+            }
+            // SAFETY: `write` returned true: every byte of the frame was written.
+            let mut sample = unsafe { sample.assume_init() };
+            // The caller's header first: it takes the capture time, before the send.
+            let base = header();
+            *sample.user_header_mut() = FrameHeader {
+                width,
+                height,
+                stride_bytes: width * 3,
+                pixel_format: PixelFormat::Bgr8 as u32,
+                published_ns: crate::clock::monotonic_ns(),
+                ..base
+            };
+            self.send(sample)?;
+            Ok(true)
+        }
+    }
+
+    /// A received frame seen as an OpenCV `Mat` over the shared-memory sample itself (no
+    /// copy), after its header was checked against its payload. It borrows the sample, so
+    /// the `Mat` cannot outlive the memory it reads.
+    #[derive(Debug)]
+    pub struct FrameView<'a> {
+        image: Mat,
+        header: FrameHeader,
+        _sample: std::marker::PhantomData<&'a [u8]>,
+    }
+
+    impl<'a> FrameView<'a> {
+        /// Checks the sample's header (pixel format, size, stride, payload length) and wraps
+        /// its bytes.
+        pub fn new(
+            sample: &'a Sample<ipc::Service, [u8], FrameHeader>,
+        ) -> Result<Result<Self, FrameLayoutError>, opencv::Error> {
+            let header = *sample.user_header();
+            let payload = sample.payload();
+            if let Err(e) = header.validate(payload.len()) {
+                return Ok(Err(e));
+            }
+            // SAFETY: `validate` checked that the payload holds `height` rows of
+            // `stride_bytes` of BGR pixels; the Mat only reads that memory, and the view
+            // borrows the sample for as long as the Mat lives.
+            let image = unsafe {
+                Mat::new_rows_cols_with_data_unsafe(
+                    header.height as i32,
+                    header.width as i32,
+                    CV_8UC3,
+                    payload.as_ptr().cast_mut().cast::<c_void>(),
+                    header.stride_bytes as usize,
+                )
+            }?;
+            Ok(Ok(Self {
+                image,
+                header,
+                _sample: std::marker::PhantomData,
+            }))
+        }
+
+        pub fn header(&self) -> &FrameHeader {
+            &self.header
+        }
+
+        pub fn image(&self) -> &Mat {
+            &self.image
+        }
+    }
+}
