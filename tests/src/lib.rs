@@ -113,6 +113,37 @@ impl Isolation {
         found
     }
 
+    /// The pid of this test's running process whose program path ends with `binary` and
+    /// whose arguments start with `first_arg` (e.g. `--config`, which tells the main vision
+    /// worker from the robot's, `--camera robot ...`), waiting up to `within` for it.
+    pub fn find_process(
+        &self,
+        binary: &str,
+        first_arg: Option<&str>,
+        within: std::time::Duration,
+    ) -> Option<i32> {
+        let deadline = std::time::Instant::now() + within;
+        loop {
+            for (pid, program) in self.processes() {
+                if !program.ends_with(&format!("/{binary}")) {
+                    continue;
+                }
+                let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+                let arg = cmdline
+                    .split(|b| *b == 0)
+                    .nth(1)
+                    .map(|a| String::from_utf8_lossy(a).into_owned());
+                if first_arg.is_none_or(|want| arg.as_deref() == Some(want)) {
+                    return Some(pid);
+                }
+            }
+            if std::time::Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+
     /// iceoryx2 files of this prefix still present. The 16-byte node-id counter
     /// (`*.global_mgmt`) is kept by iceoryx2 by design and is not a leak.
     pub fn leftovers(&self) -> Vec<PathBuf> {

@@ -102,3 +102,118 @@ fn a_missing_config_file_is_named() {
         stderr(&output)
     );
 }
+
+/// A faststart mp4 (its index at the front, so it declares every frame) cut in half, as a
+/// copy that broke off would be.
+fn half_written_mp4(iso: &Isolation) -> std::path::PathBuf {
+    let full = iso.path("full.mp4");
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-f", "lavfi", "-i"])
+        .arg("testsrc=size=320x180:rate=25")
+        .args(["-frames:v", "150", "-pix_fmt", "yuv420p", "-c:v", "libx264"])
+        .args(["-movflags", "+faststart", "-y"])
+        .arg(&full)
+        .status()
+        .unwrap();
+    assert!(status.success(), "ffmpeg failed");
+    let bytes = std::fs::read(&full).unwrap();
+    let half = iso.path("half.mp4");
+    std::fs::write(&half, &bytes[..bytes.len() / 2]).unwrap();
+    half
+}
+
+#[test]
+fn a_half_written_video_is_reported_truncated_with_the_frame_it_stopped_at() {
+    let _one = pitchcam_tests::exclusive();
+    let iso = Isolation::new("halfmp4");
+    let half = half_written_mp4(&iso);
+    let source = format!("file:{}", half.display());
+    let report = iso.path("report.json");
+    let (code, err) = run_with(
+        &iso,
+        &sim_config("halfmp4", 640, 360, 25.0, 1000).replace("frames = 1000\n", ""),
+        &["--source", &source, "--report", report.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(4), "the source failed: {err}");
+    let frames = pitchcam_tests::json(&report)["frames"]["published"]
+        .as_u64()
+        .unwrap();
+    assert!((20..140).contains(&frames), "published {frames}: {err}");
+    assert!(
+        err.contains(&format!(
+            "video {} is truncated: it ended at frame {frames}, its container declares 150 frames",
+            half.display()
+        )),
+        "{err}"
+    );
+    assert_eq!(pitchcam_tests::json(&report)["outcome"], "failed");
+}
+
+#[test]
+fn a_complete_video_is_not_taken_for_a_truncated_one() {
+    let _one = pitchcam_tests::exclusive();
+    let iso = Isolation::new("fullmp4");
+    half_written_mp4(&iso);
+    let source = format!("file:{}", iso.path("full.mp4").display());
+    let report = iso.path("report.json");
+    let (code, err) = run_with(
+        &iso,
+        &sim_config("fullmp4", 640, 360, 25.0, 1000).replace("frames = 1000\n", ""),
+        &["--source", &source, "--report", report.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(
+        pitchcam_tests::json(&report)["frames"]["published"],
+        150,
+        "{err}"
+    );
+}
+
+#[test]
+fn a_refused_stream_says_so() {
+    let iso = Isolation::new("refused");
+    // Nothing listens on a port just closed.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let url = format!("rtsp://127.0.0.1:{port}/live");
+    let started = std::time::Instant::now();
+    let (code, err) = run_with(
+        &iso,
+        &sim_config("refused", 640, 360, 25.0, 10),
+        &["--source", &url],
+    );
+    assert_eq!(code, Some(4), "{err}");
+    assert!(
+        err.contains(&format!(
+            "stream {url}: the connection to 127.0.0.1:{port} was refused"
+        )),
+        "{err}"
+    );
+    assert!(started.elapsed() < std::time::Duration::from_secs(5));
+}
+
+#[test]
+fn a_silent_udp_stream_fails_after_the_open_timeout_naming_it() {
+    let iso = Isolation::new("silent");
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = socket.local_addr().unwrap().port();
+    drop(socket);
+    let url = format!("udp://127.0.0.1:{port}");
+    let text = sim_config("silent", 640, 360, 25.0, 10)
+        .replace("[source]\n", "[source]\nopen_timeout_secs = 1.5\n");
+    let started = std::time::Instant::now();
+    let (code, err) = run_with(&iso, &text, &["--source", &url]);
+    let took = started.elapsed().as_secs_f64();
+    assert_eq!(code, Some(4), "{err}");
+    assert!(
+        err.contains(&format!(
+            "stream {url}: no frame within 1.5 s (source.open_timeout_secs)"
+        )),
+        "{err}"
+    );
+    // Within the timeout (and the process start), not the supervisor's 15 s ready timeout.
+    assert!((1.3..6.0).contains(&took), "failed after {took} s: {err}");
+}

@@ -60,6 +60,17 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         tracing::info!(frame = start, "carrying on from the previous grabber");
     }
 
+    let mut stats = ServiceStats::new(ctx.name);
+    stats.extra.insert("width".into(), width as f64);
+    stats.extra.insert("height".into(), height as f64);
+    stats.extra.insert("fps".into(), fps);
+    // The source's figures reach the report even if this process dies or its source fails.
+    if let Some(path) = &ctx.stats_path
+        && let Err(e) = stats.write_json(path)
+    {
+        tracing::debug!(path = %path.display(), error = %e, "cannot write the stats file");
+    }
+
     let topic = frames_topic(&ctx.node, &ctx.camera)?;
     let publisher = topic.publisher(frame_bytes)?;
     tracing::info!(source = %source_config.uri, width, height, fps, service = topic.name(), "grabbing");
@@ -71,7 +82,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         fps_millihertz: (fps * 1000.0).round() as u32,
         limit: source_config.frames,
         next: start,
-        stats: ServiceStats::new(ctx.name),
+        stats,
         ctx,
     };
     ctx.announce_ready();
@@ -115,11 +126,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         Err(_) => {}
     }
     grabbed?;
-    let mut stats = grabber.stats;
-    stats.extra.insert("width".into(), width as f64);
-    stats.extra.insert("height".into(), height as f64);
-    stats.extra.insert("fps".into(), fps);
-    Ok(stats)
+    Ok(grabber.stats)
 }
 
 struct Grabber<'a> {

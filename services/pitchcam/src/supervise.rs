@@ -544,10 +544,26 @@ impl Supervisor {
                     }
                 }
                 Some(Event::Signal(signal)) => {
-                    tracing::info!(signal, "stopping the pipeline");
-                    if stopping.is_none() {
-                        stopping = Some(Instant::now());
-                        self.signal_all(Signal::SIGTERM);
+                    // The first request stops the source only: the grabber ends the stream,
+                    // and the workers finish the frames in flight, so that none is lost to
+                    // the stop. A second request, or no source to stop, stops everything.
+                    let grabber = self
+                        .slots
+                        .iter()
+                        .find(|s| s.name == GRABBER && s.running)
+                        .map(|s| s.pid);
+                    match grabber {
+                        Some(pid) if draining.is_none() && stopping.is_none() => {
+                            tracing::info!(signal, "stopping the source; the workers finish");
+                            let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
+                            draining = Some(Instant::now());
+                        }
+                        _ if stopping.is_none() => {
+                            tracing::info!(signal, "stopping the pipeline");
+                            stopping = Some(Instant::now());
+                            self.signal_all(Signal::SIGTERM);
+                        }
+                        _ => {}
                     }
                 }
                 Some(Event::Ready { .. }) => {}
@@ -689,11 +705,16 @@ impl Supervisor {
 fn die_with_parent(command: &mut Command) {
     use std::os::unix::process::CommandExt;
     let supervisor = nix::unistd::getpid();
-    // SAFETY: the closure runs in the forked child before exec and only makes two system
-    // calls (prctl, getppid), which are async-signal-safe; it allocates nothing.
+    // SAFETY: the closure runs in the forked child before exec and only makes three system
+    // calls (prctl, setpgid, getppid), which are async-signal-safe; it allocates nothing.
     unsafe {
         command.pre_exec(move || {
             nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)?;
+            // Its own process group: a Ctrl-C in the terminal reaches the supervisor only,
+            // which stops the pipeline in order (source first) instead of every process at
+            // once with frames in flight.
+            nix::unistd::setpgid(Pid::from_raw(0), Pid::from_raw(0))
+                .map_err(std::io::Error::from)?;
             if nix::unistd::getppid() != supervisor {
                 return Err(std::io::Error::other("the supervisor is gone"));
             }

@@ -1,0 +1,294 @@
+//! Faults, as an operator meets them: each process of a running pipeline is killed with
+//! `kill -9`, or paused with `kill -STOP` for 2 s and continued. The report must account for
+//! every frame (published = commanded + skipped + rejected + lost, with nothing unaccounted),
+//! its lost count must be the gap in the camera's latency log, the killed process must be
+//! restarted and carry on, and the exit code must say what happened.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::collections::BTreeSet;
+use std::process::Stdio;
+use std::time::Duration;
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pitchcam_tests::{Isolation, csv_sequences, json, sim_config, stderr};
+use serde_json::Value;
+
+const FRAMES: u64 = 200; // 8 s at 25 fps
+const FPS: f64 = 25.0;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fault {
+    Kill,
+    Pause,
+}
+
+struct Outcome {
+    code: Option<i32>,
+    report: Value,
+    sequences: Vec<u64>,
+    csv: String,
+    log: String,
+}
+
+/// Runs a 200-frame pipeline, sends the fault to `binary` about 3 s in, and returns what came
+/// of it.
+fn run_with_fault(test: &str, binary: &str, fault: Fault) -> Outcome {
+    let _one = pitchcam_tests::exclusive();
+    let iso = Isolation::new(test);
+    let config = iso.config(
+        "fault.toml",
+        &sim_config(test, 320, 180, FPS, FRAMES).replace("budget_us = 20000", "budget_us = 40000"),
+    );
+    let (mut command, report_path, csv) = iso.pipeline(&config);
+    let run = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The grabber starts last: once it runs, every process does.
+    iso.find_process("pitchcam-grabber", None, Duration::from_secs(20))
+        .expect("the pipeline starts");
+    let target = iso
+        .find_process(binary, Some("--config"), Duration::from_secs(5))
+        .unwrap_or_else(|| panic!("{binary} runs"));
+    std::thread::sleep(Duration::from_secs(3));
+    match fault {
+        Fault::Kill => kill(Pid::from_raw(target), Signal::SIGKILL).unwrap(),
+        Fault::Pause => {
+            kill(Pid::from_raw(target), Signal::SIGSTOP).unwrap();
+            std::thread::sleep(Duration::from_secs(2));
+            kill(Pid::from_raw(target), Signal::SIGCONT).unwrap();
+        }
+    }
+    let output = run.wait_with_output().unwrap();
+    let log = stderr(&output);
+    assert!(
+        report_path.is_file(),
+        "{binary}: no report; the run said:\n{log}"
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let outcome = Outcome {
+        code: output.status.code(),
+        report: json(&report_path),
+        sequences: csv_sequences(&csv),
+        csv: text,
+        log,
+    };
+    assert!(iso.processes().is_empty(), "processes left running");
+    outcome
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+/// What every fault must leave true: every frame accounted for, the log and the report
+/// agreeing, and the exit code matching the losses.
+fn check_accounts(binary: &str, o: &Outcome) {
+    let r = &o.report;
+    let f = &r["frames"];
+    assert_eq!(u(&f["published"]), FRAMES, "{binary}: {r}");
+    assert_eq!(f["unaccounted"], 0, "{binary}: {r}");
+    let unique: BTreeSet<u64> = o.sequences.iter().copied().collect();
+    assert_eq!(
+        unique.len(),
+        o.sequences.len(),
+        "{binary}: a frame was commanded twice"
+    );
+    assert_eq!(
+        unique.len() as u64,
+        u(&f["commands_received"]),
+        "{binary}: the log and the report disagree on the commands: {r}"
+    );
+    let missing = FRAMES - unique.len() as u64;
+    assert_eq!(missing, u(&f["never_commanded"]), "{binary}: {r}");
+    // Every frame the log lacks is in one column: skipped, rejected or lost.
+    assert_eq!(
+        missing,
+        u(&f["skipped"]) + u(&f["rejected"]) + u(&f["lost"]),
+        "{binary}: {r}"
+    );
+    let stage_lost: u64 = r["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| u(&s["lost"]))
+        .sum();
+    assert_eq!(stage_lost, u(&f["lost"]), "{binary}: {r}");
+    let expected_code = if u(&f["lost"]) > 0 { 3 } else { 0 };
+    assert_eq!(o.code, Some(expected_code), "{binary}: {r}\n{}", o.log);
+    assert_eq!(r["exit_code"], expected_code, "{binary}: {r}");
+    // Frames never commanded count as over budget.
+    assert!(
+        u(&f["over_budget"]) >= missing,
+        "{binary}: frames that never got a command must count as over budget: {r}"
+    );
+    let within = f["within_budget_share"].as_f64().unwrap();
+    let expected = (u(&f["commands_received"]) - u(&f["late_commands"])) as f64 / FRAMES as f64;
+    assert!((within - expected).abs() < 1e-3, "{binary}: {r}");
+}
+
+fn check_killed(binary: &str, o: &Outcome) {
+    check_accounts(binary, o);
+    let r = &o.report;
+    assert_eq!(r["faults"]["restarts"][binary], 1, "{binary}: {r}");
+    let exits: Vec<&str> = r["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["name"] == binary)
+        .map(|p| p["exit"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        exits.len(),
+        2,
+        "{binary}: killed once, started again: {exits:?}"
+    );
+    assert!(
+        exits.iter().any(|e| e.contains("killed by signal 9")),
+        "{exits:?}"
+    );
+    // The restart was measured: from the exit to the new process's first output.
+    let restart = r["faults"]["restart_ms"][0][1].as_f64();
+    assert!(
+        restart.is_some_and(|ms| ms > 0.0),
+        "{binary}: restart not measured: {r}"
+    );
+    // The run went on after the restart: the last frames got their commands.
+    assert!(
+        o.sequences.iter().any(|&s| s >= FRAMES - 5),
+        "{binary}: nothing commanded after the restart"
+    );
+}
+
+fn check_paused(binary: &str, o: &Outcome) {
+    check_accounts(binary, o);
+    let r = &o.report;
+    // Nothing exited early, nothing was restarted.
+    let processes = r["processes"].as_array().unwrap();
+    assert_eq!(processes.len(), 4, "{binary}: {r}");
+    assert!(processes.iter().all(|p| p["exit"] == "ok"), "{binary}: {r}");
+    assert_eq!(u(&r["frames"]["lost"]), 0, "{binary}: {r}");
+    assert_eq!(o.code, Some(0), "{binary}: {r}");
+    // The pipeline sat 2 s without commands.
+    let gap = r["faults"]["longest_command_gap_ms"].as_f64().unwrap();
+    assert!(
+        (1800.0..=2600.0).contains(&gap),
+        "{binary}: gap {gap} ms: {r}"
+    );
+}
+
+#[test]
+fn a_killed_grabber_carries_on_with_the_next_frame() {
+    let o = run_with_fault("kgrab", "pitchcam-grabber", Fault::Kill);
+    check_killed("pitchcam-grabber", &o);
+    // The simulator resumed its match at the next frame: no frame number was published
+    // twice or left out.
+    assert_eq!(o.report["frames"]["lost"], 0, "{}", o.report);
+    assert_eq!(o.report["exit_code"], 0, "{}", o.report);
+}
+
+#[test]
+fn a_killed_vision_worker_is_restarted_and_its_lost_frames_counted() {
+    let o = run_with_fault("kvision", "pitchcam-vision", Fault::Kill);
+    check_killed("pitchcam-vision", &o);
+}
+
+#[test]
+fn a_killed_controller_is_restarted_and_its_lost_frames_counted() {
+    let o = run_with_fault("kcontrol", "pitchcam-control", Fault::Kill);
+    check_killed("pitchcam-control", &o);
+}
+
+#[test]
+fn a_killed_camera_process_carries_on_its_log_and_its_head() {
+    let o = run_with_fault("kcamera", "pitchcam-camera", Fault::Kill);
+    check_killed("pitchcam-camera", &o);
+    // One log: the header once, the rows of both processes.
+    assert_eq!(
+        o.csv.matches("sequence,capture_ns").count(),
+        1,
+        "the restarted camera must append"
+    );
+    assert!(o.sequences.first() == Some(&0), "the first rows were lost");
+    // The head was where the dead process left it: across the gap in the log, it moved no
+    // more than its top speed allows, where a head back at the start pose would jump.
+    let rows: Vec<Vec<f64>> = o
+        .csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let (i, _) = rows
+        .windows(2)
+        .enumerate()
+        .max_by_key(|(_, w)| (w[1][0] - w[0][0]) as u64)
+        .unwrap();
+    let (before, after) = (&rows[i], &rows[i + 1]);
+    let gap_frames = after[0] - before[0];
+    // The fastest the head moved, per frame, anywhere else in the log, on each of pan, tilt
+    // and fov (columns 4, 5, 6).
+    let start = [0.0, -12.0, 30.0];
+    let mut told = false;
+    for (k, col) in [4usize, 5, 6].into_iter().enumerate() {
+        let fastest = rows
+            .windows(2)
+            .filter(|w| w[1][0] - w[0][0] == 1.0)
+            .map(|w| (w[1][col] - w[0][col]).abs())
+            .fold(0.0, f64::max);
+        let allowed = fastest * gap_frames * 1.5 + 0.01;
+        let moved = (after[col] - before[col]).abs();
+        assert!(
+            moved <= allowed,
+            "column {col} jumped from {} to {} over {gap_frames} frames (at most {allowed} expected)",
+            before[col],
+            after[col]
+        );
+        told |= (before[col] - start[k]).abs() > 2.0 * allowed;
+    }
+    // The check can tell a head carried on from one back at its start pose only if the head
+    // had left it.
+    assert!(
+        told,
+        "the head had not moved from its start pose by the crash: {before:?}"
+    );
+}
+
+#[test]
+fn a_paused_grabber_publishes_nothing_meanwhile_and_nothing_is_skipped() {
+    let o = run_with_fault("pgrab", "pitchcam-grabber", Fault::Pause);
+    check_paused("pitchcam-grabber", &o);
+    assert_eq!(o.report["frames"]["skipped"], 0, "{}", o.report);
+}
+
+#[test]
+fn a_paused_vision_worker_counts_as_skipped_what_the_grabber_published_meanwhile() {
+    let o = run_with_fault("pvision", "pitchcam-vision", Fault::Pause);
+    check_paused("pitchcam-vision", &o);
+    // 2 s at 25 fps: about 50 frames came while vision was stopped; it then took the newest.
+    let skipped = u(&o.report["frames"]["skipped"]);
+    assert!(
+        (42..=55).contains(&skipped),
+        "skipped {skipped}: {}",
+        o.report
+    );
+}
+
+#[test]
+fn a_paused_controller_catches_up_without_skipping() {
+    let o = run_with_fault("pcontrol", "pitchcam-control", Fault::Pause);
+    check_paused("pitchcam-control", &o);
+    // Features queue (64 deep) while control is stopped: every one is used.
+    assert_eq!(o.report["frames"]["skipped"], 0, "{}", o.report);
+    assert_eq!(o.sequences.len() as u64, FRAMES);
+}
+
+#[test]
+fn a_paused_camera_process_catches_up_without_skipping() {
+    let o = run_with_fault("pcamera", "pitchcam-camera", Fault::Pause);
+    check_paused("pitchcam-camera", &o);
+    assert_eq!(o.report["frames"]["skipped"], 0, "{}", o.report);
+    assert_eq!(o.sequences.len() as u64, FRAMES);
+}
