@@ -217,3 +217,76 @@ fn a_silent_udp_stream_fails_after_the_open_timeout_naming_it() {
     // Within the timeout (and the process start), not the supervisor's 15 s ready timeout.
     assert!((1.3..6.0).contains(&took), "failed after {took} s: {err}");
 }
+
+/// Sends an H.264 test stream over UDP (MPEG-TS) for `secs` seconds, in real time.
+fn send_udp(port: u16, secs: u32) -> std::process::Child {
+    std::process::Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-re", "-f", "lavfi", "-i"])
+        .arg("testsrc=size=320x180:rate=25")
+        .args([
+            "-t",
+            &secs.to_string(),
+            "-pix_fmt",
+            "yuv420p",
+            "-c:v",
+            "libx264",
+        ])
+        .args(["-g", "12", "-tune", "zerolatency", "-f", "mpegts"])
+        .arg(format!("udp://127.0.0.1:{port}"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn a_stream_that_stalls_is_reopened_counted_and_its_end_told() {
+    let _one = pitchcam_tests::exclusive();
+    let iso = Isolation::new("stall");
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = socket.local_addr().unwrap().port();
+    drop(socket);
+    let text = sim_config("stall", 640, 360, 25.0, 10)
+        .replace("frames = 10\n", "")
+        .replace(
+            "[source]\n",
+            "[source]\nopen_timeout_secs = 1.5\nreopen_attempts = 2\nreopen_backoff_secs = 0.2\n",
+        );
+    let config = iso.config("stall.toml", &text);
+    let url = format!("udp://127.0.0.1:{port}");
+    let report = iso.path("report.json");
+    // Three seconds of stream, 2.5 s of silence (longer than the 1.5 s read timeout), three
+    // seconds more.
+    let sender = std::thread::spawn(move || {
+        send_udp(port, 3).wait().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(2500));
+        send_udp(port, 3).wait().unwrap();
+    });
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let output = iso
+        .command(&bin("pitchcam"))
+        .args(["run", "--config"])
+        .arg(&config)
+        .args(["--source", &url, "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    sender.join().unwrap();
+    let err = stderr(&output);
+    let r = pitchcam_tests::json(&report);
+    // The stall was a reopen, logged and counted, and the frames of the second burst came.
+    assert!(
+        r["faults"]["source_reopens"].as_u64().unwrap() >= 1,
+        "{r}\n{err}"
+    );
+    assert!(err.contains("stream stalled; opening it again"), "{err}");
+    let published = r["frames"]["published"].as_u64().unwrap();
+    assert!(published > 100, "only the first burst came: {r}");
+    // When it stopped for good, the run says so.
+    assert!(
+        err.contains(&format!("stream {url} stopped at frame {published}")),
+        "{err}"
+    );
+    assert_eq!(output.status.code(), Some(4), "{err}");
+    assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
+}

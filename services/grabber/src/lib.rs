@@ -181,7 +181,8 @@ impl Grabber<'_> {
             }
             match self.source.reopen(config) {
                 Ok(()) => {
-                    *self.stats.extra.entry("reopens".into()).or_default() += 1.0;
+                    self.stats.reopens += 1;
+                    self.ctx.publish_live(&self.stats);
                     tracing::warn!(uri, frame = self.next, attempt, "stream open again");
                     return Ok(());
                 }

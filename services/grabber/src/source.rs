@@ -172,6 +172,11 @@ impl FrameSource {
         match self {
             Self::Sim { .. } => Ok(()),
             Self::Video(v) => {
+                // The old capture lets go of its socket first (a UDP port would be in use).
+                v.capture.release().map_err(|source| SourceError::OpenCv {
+                    uri: v.uri.clone(),
+                    source,
+                })?;
                 let fresh = Video::open(&v.uri, config, v.stream)?;
                 if (fresh.native.width, fresh.native.height) != (v.native.width, v.native.height) {
                     return Err(SourceError::SizeChanged {

@@ -259,9 +259,7 @@ impl Report {
             last_output = s.last_output_ns.or(last_output);
         }
         faults.longest_command_gap_ms = round(gap_ns as f64 / 1e6, 1);
-        faults.source_reopens = sum(grabber, |s| {
-            s.extra.get("reopens").copied().unwrap_or(0.0) as u64
-        });
+        faults.source_reopens = sum(grabber, |s| u64::from(s.reopens));
 
         let failed = services.iter().any(|s| s.failed || s.source_failed) || processes.is_empty();
         let (outcome, exit_code) = if failed {

@@ -46,6 +46,8 @@ pub struct LiveCounters {
     pub tilt_deg: f64,
     pub fov_deg: f64,
     pub has_pose: u32,
+    /// Times the source (a live stream) was opened again after a stall (grabber).
+    pub reopens: u32,
     /// 1 once the process saw the end of the stream: its exit is then the pipeline's end,
     /// not a failure.
     pub ended: u32,
@@ -69,6 +71,7 @@ impl Default for LiveCounters {
             tilt_deg: 0.0,
             fov_deg: 0.0,
             has_pose: 0,
+            reopens: 0,
             ended: 0,
         }
     }

@@ -50,6 +50,9 @@ pub struct ServiceStats {
     /// The simulated head's pose (pan, tilt, fov) after the last command (camera).
     #[serde(default)]
     pub pose: Option<[f64; 3]>,
+    /// Times the source (a live stream) was opened again after a stall.
+    #[serde(default)]
+    pub reopens: u32,
     /// The stream's end was seen.
     #[serde(default)]
     pub ended: bool,
@@ -111,6 +114,7 @@ impl ServiceStats {
             tilt_deg,
             fov_deg,
             has_pose: self.pose.is_some().into(),
+            reopens: self.reopens,
             ended: self.ended.into(),
         }
     }
@@ -131,6 +135,7 @@ impl ServiceStats {
         self.last_output_ns = (live.last_output_ns > 0).then_some(live.last_output_ns);
         self.longest_gap_ns = live.longest_gap_ns;
         self.pose = (live.has_pose == 1).then_some([live.pan_deg, live.tilt_deg, live.fov_deg]);
+        self.reopens = live.reopens;
         self.ended = live.ended == 1;
         self
     }
@@ -191,6 +196,7 @@ mod tests {
         s.note_output(41_000);
         s.note_output(51_000);
         s.pose = Some([1.5, -2.0, 30.0]);
+        s.reopens = 2;
         let back = ServiceStats::new("pitchcam-camera").with_live(&s.live());
         assert_eq!(back, s);
         assert_eq!(back.longest_gap_ns, 40_000);
