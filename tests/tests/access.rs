@@ -13,7 +13,10 @@ use pitchcam_tests::{Isolation, sim_config, stderr};
 fn a_running_pipelines_shared_memory_is_its_users_alone() {
     let _one = pitchcam_tests::exclusive();
     let iso = Isolation::new("access");
-    let config = iso.config("access.toml", &sim_config("accesstest", 320, 180, 25.0, 100));
+    let config = iso.config(
+        "access.toml",
+        &sim_config("accesstest", 320, 180, 25.0, 100),
+    );
     let (mut command, _, csv) = iso.pipeline(&config);
     let run = command
         .stdout(Stdio::null())

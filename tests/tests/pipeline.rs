@@ -10,7 +10,11 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pitchcam_tests::{Isolation, bin, csv_sequences, json, sim_config, stderr, stdout};
 
-const REPORT_KEYS: [&str; 7] = [
+const REPORT_KEYS: [&str; 11] = [
+    "outcome",
+    "exit_code",
+    "stages",
+    "faults",
     "frames",
     "budget_us",
     "latency_us",
@@ -19,11 +23,14 @@ const REPORT_KEYS: [&str; 7] = [
     "fps",
     "processes",
 ];
-const FRAME_KEYS: [&str; 5] = [
+const FRAME_KEYS: [&str; 8] = [
     "published",
     "features",
     "commands",
     "skipped",
+    "rejected",
+    "lost",
+    "never_commanded",
     "over_budget",
 ];
 const PERCENTILES: [&str; 5] = ["p50", "p90", "p99", "p999", "max"];
@@ -69,10 +76,9 @@ fn assert_report_shape(report: &serde_json::Value) {
     }
 }
 
-/// No frame is lost: every published frame either produced features and a command, in
-/// order, or was skipped by vision for a newer one and counted. Downstream of vision nothing
-/// may be lost at all. These shared 2-core machines stall a process for 100 ms now and then,
-/// so a few counted skips are allowed (at most 3 %); a lost frame is not.
+/// No frame is lost or skipped: every published frame produced features and a command, in
+/// order. Vision at these sizes takes a few milliseconds of the 40 ms between frames, so it
+/// has no reason to skip one.
 fn assert_every_frame_reached_the_camera(
     report: &serde_json::Value,
     csv: &std::path::Path,
@@ -87,10 +93,9 @@ fn assert_every_frame_reached_the_camera(
         frames,
         "every frame processed or counted as skipped: {report}"
     );
-    assert!(
-        skipped * 100 <= frames * 3,
-        "too many frames skipped: {report}"
-    );
+    assert_eq!(skipped, 0, "no frame skipped: {report}");
+    assert_eq!(f["lost"], 0, "{report}");
+    assert_eq!(f["unaccounted"], 0, "{report}");
     assert_eq!(
         f["rejected"], 0,
         "no frame of the source is malformed: {report}"
@@ -117,13 +122,24 @@ fn assert_every_frame_reached_the_camera(
         "commands arrive in frame order"
     );
     assert!(sequences.iter().all(|&s| s < frames));
-    let p50 = report["latency_us"]["capture_to_command"]["p50"]
-        .as_f64()
-        .unwrap();
-    let max = report["latency_us"]["capture_to_command"]["max"]
-        .as_f64()
-        .unwrap();
-    assert!(p50 > 0.0 && max >= p50, "{report}");
+    // The latency adds up: a command comes after its features, which come after vision's
+    // work on the frame; the median is within the budget.
+    let latency = &report["latency_us"];
+    let p50 = |v: &serde_json::Value| v["p50"].as_f64().unwrap();
+    let to_command = p50(&latency["capture_to_command"]);
+    let to_features = p50(&latency["capture_to_features"]);
+    let vision = p50(&latency["stages"]["vision"]);
+    assert_eq!(latency["capture_to_command"]["count"], features, "{report}");
+    assert!(to_command > to_features && to_features > vision, "{report}");
+    let budget = report["budget_us"].as_f64().unwrap();
+    assert!(to_command < budget, "{report}");
+    let late = f["late_commands"].as_u64().unwrap();
+    assert_eq!(f["over_budget"].as_u64().unwrap(), late, "{report}");
+    let share = f["within_budget_share"].as_f64().unwrap();
+    assert!(
+        (share - (features - late) as f64 / frames as f64).abs() < 1e-3,
+        "{report}"
+    );
 }
 
 #[test]
@@ -264,9 +280,16 @@ fn a_camera_attached_mid_run_gets_commands_and_detaching_it_leaves_the_pipeline_
     assert!(detached.status.success(), "{}", stderr(&detached));
     let stats = json(&attached_stats);
     let received = stats["received"].as_u64().unwrap();
-    // About 75 commands in 3 s at 25 fps; allow for a slow start.
+    // 3 s at 25 fps is 75 commands, less the camera's start: every command from the first it
+    // got to the last, none missed.
+    let (first, last) = (
+        stats["first_sequence"].as_u64().unwrap(),
+        stats["last_sequence"].as_u64().unwrap(),
+    );
+    assert_eq!(received, last - first + 1, "{stats}");
+    assert_eq!(stats["skipped"], 0, "{stats}");
     assert!(
-        received >= 30,
+        (68..=77).contains(&received),
         "attached camera received {received}: {stats}"
     );
 

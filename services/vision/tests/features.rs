@@ -187,9 +187,22 @@ fn a_pure_pan_gives_the_right_flow() {
         },
         15,
     );
-    // The paper's mean flow vector points against the pan: the pitch moves left.
-    for a in &analyses[1..] {
-        assert!(a.flow_valid && a.flow_dx_px < -10.0, "{a:?}");
+    // The paper's mean flow vector points against the pan: the pitch moves left, by what
+    // the true camera motion moves the image centre (within 5 %: a 10 % error fails).
+    for (i, a) in analyses.iter().enumerate().skip(1) {
+        let at = |k: usize| camera(1280, 720, -10.0 + 0.3 * k as f64, -12.0, 30.0);
+        let (dx, dy) = true_centre_motion(&at(i - 1), &at(i));
+        assert!(a.flow_valid, "{a:?}");
+        assert!(
+            (a.flow_dx_px as f64 - dx).abs() <= 0.05 * dx.abs(),
+            "frame {i}: true dx {dx:.2}, mean flow {:.2}",
+            a.flow_dx_px
+        );
+        assert!(
+            (a.flow_dy_px as f64 - dy).abs() <= 0.05 * dx.abs(),
+            "frame {i}: true dy {dy:.2}, mean flow {:.2}",
+            a.flow_dy_px
+        );
     }
 }
 

@@ -380,3 +380,79 @@ mod bgr {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use iceoryx2::prelude::SemanticString;
+
+    use super::*;
+
+    fn node(prefix: &str, name: &str) -> Node<ipc::Service> {
+        let mut config = iceoryx2::config::Config::default();
+        config.global.prefix = iceoryx2::prelude::FileName::new(prefix.as_bytes()).unwrap();
+        iceoryx2::node::NodeBuilder::new()
+            .name(&iceoryx2::prelude::NodeName::new(name).unwrap())
+            .config(&config)
+            .create::<ipc::Service>()
+            .unwrap()
+    }
+
+    /// A frame that arrives while the reader holds the previous one must not make the next
+    /// receive fail: frames allow one borrowed sample, and `receive_newest` used to call
+    /// `receive` again while it held one (`ExceedsMaxBorrows`).
+    #[test]
+    fn the_newest_frame_is_received_while_the_publisher_keeps_sending() {
+        let prefix = format!("pcm_frames_{}_", std::process::id());
+        let camera: CameraId = "drain".parse().unwrap();
+        let reader_node = node(&prefix, "reader");
+        let subscriber = frames_topic(&reader_node, &camera)
+            .unwrap()
+            .subscriber()
+            .unwrap();
+        let frames = 3000u64;
+        let writer_prefix = prefix.clone();
+        let writer = std::thread::spawn(move || {
+            let node = node(&writer_prefix, "writer");
+            let topic = frames_topic(&node, &camera).unwrap();
+            let publisher = topic.publisher(64).unwrap();
+            for sequence in 0..frames {
+                let sample = publisher.port().loan_slice_uninit(64).unwrap();
+                let mut sample = sample.write_from_fn(|i| i as u8);
+                *sample.user_header_mut() = FrameHeader {
+                    stamp: FrameStamp {
+                        sequence,
+                        capture_ns: 1,
+                    },
+                    width: 4,
+                    height: 4,
+                    stride_bytes: 16,
+                    pixel_format: PixelFormat::Bgr8 as u32,
+                    ..FrameHeader::default()
+                };
+                publisher.send(sample).unwrap();
+            }
+        });
+        let mut last = None;
+        let mut received = 0u64;
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        while last != Some(frames - 1) && std::time::Instant::now() < deadline {
+            match subscriber.receive_newest() {
+                Ok(Some(sample)) => {
+                    received += 1;
+                    let sequence = sample.user_header().stamp.sequence;
+                    assert!(
+                        last.is_none_or(|l| sequence > l),
+                        "{sequence} after {last:?}"
+                    );
+                    // Held while the publisher sends the next ones.
+                    std::hint::black_box(sample.payload().iter().map(|&b| b as u64).sum::<u64>());
+                    last = Some(sequence);
+                }
+                Ok(None) => std::thread::yield_now(),
+                Err(e) => panic!("after {received} frames: {e}"),
+            }
+        }
+        writer.join().unwrap();
+        assert!(received > 0);
+    }
+}

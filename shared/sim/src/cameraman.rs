@@ -271,12 +271,13 @@ mod tests {
         let limits = MotorLimits::default();
         let (mut in_frame, mut frames) = (0, 0);
         let mut previous = op.camera.ptz;
+        let mut speeds = Vec::new();
         for i in 1..=3000 {
             let t = i as f64 * dt;
             let state = game.advance_to(t).clone();
             op.step(&state, t, dt);
             let p = op.camera.ptz;
-            assert!((p.pan_deg - previous.pan_deg).abs() <= limits.pan.max_speed_dps * dt + 1e-9);
+            speeds.push((p.pan_deg - previous.pan_deg).abs() / dt);
             previous = p;
             if i > 100 {
                 frames += 1;
@@ -294,6 +295,20 @@ mod tests {
             in_frame as f64 > 0.9 * frames as f64,
             "ball in frame {in_frame} of {frames}"
         );
+        // Smoothly: the wide camera's operator follows play well within what the motor can
+        // do (its limits clamp the head, so a check against them could not fail), and his
+        // speed changes gradually.
+        let mut sorted = speeds.clone();
+        sorted.sort_by(f64::total_cmp);
+        let p95 = sorted[sorted.len() * 95 / 100];
+        assert!(p95 < 10.0, "p95 pan speed {p95:.1} deg/s");
+        let mut accels: Vec<f64> = speeds
+            .windows(2)
+            .map(|w| (w[1] - w[0]).abs() / dt)
+            .collect();
+        accels.sort_by(f64::total_cmp);
+        let a95 = accels[accels.len() * 95 / 100];
+        assert!(a95 < 20.0, "p95 pan acceleration {a95:.1} deg/s^2");
     }
 
     #[test]

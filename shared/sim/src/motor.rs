@@ -183,8 +183,12 @@ mod tests {
             (previous.0 - limits.pan.max_speed_dps).abs() < 1e-6,
             "reaches full pan speed"
         );
+        // The speeds above were the motor's own, not a range's clamp: every axis is still
+        // strictly inside its range.
         let s = h.state();
-        assert!(s.tilt_deg >= limits.tilt.range_deg[0] && s.fov_deg <= limits.fov.range_deg[1]);
+        assert!(s.tilt_deg > limits.tilt.range_deg[0], "{s:?}");
+        assert!(s.fov_deg < limits.fov.range_deg[1], "{s:?}");
+        assert!(s.pan_deg < limits.pan.range_deg[1], "{s:?}");
     }
 
     #[test]
