@@ -2,6 +2,9 @@
 //! event wake-up, the receiver reads the frame where it lies) and through a Unix stream
 //! socket (written in, read out into the receiver's buffer), paced identically, in one run.
 //! Latency is from just before the send to the moment the receiver holds the whole frame.
+//! Both receivers must get every frame: the socket cannot drop one, and a frame the iceoryx2
+//! receiver never got (its buffer holds only the newest) counts against iceoryx2, as a frame
+//! that never arrived (recorded at the histogram's ceiling) and in `dropped`.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -69,8 +72,21 @@ pub struct TransportResult {
     pub fps: f64,
     pub iceoryx2: LatencySummary,
     pub unix_socket: LatencySummary,
+    /// Measured frames each receiver got, and those it never got.
+    pub iceoryx2_received: u64,
+    pub iceoryx2_dropped: u64,
+    pub unix_socket_received: u64,
+    pub unix_socket_dropped: u64,
     /// Unix socket latency divided by iceoryx2 latency, per percentile.
     pub ratio_unix_socket_over_iceoryx2: Ratios,
+}
+
+/// What a receiving peer reports.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PeerReport {
+    pub latency: LatencySummary,
+    pub received: u64,
+    pub dropped: u64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -112,13 +128,17 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
         frames: args.frames,
         fps: args.fps,
         ratio_unix_socket_over_iceoryx2: Ratios {
-            p50: ratio(unix_socket.p50, iceoryx2.p50),
-            p99: ratio(unix_socket.p99, iceoryx2.p99),
-            p999: ratio(unix_socket.p999, iceoryx2.p999),
-            max: ratio(unix_socket.max, iceoryx2.max),
+            p50: ratio(unix_socket.latency.p50, iceoryx2.latency.p50),
+            p99: ratio(unix_socket.latency.p99, iceoryx2.latency.p99),
+            p999: ratio(unix_socket.latency.p999, iceoryx2.latency.p999),
+            max: ratio(unix_socket.latency.max, iceoryx2.latency.max),
         },
-        iceoryx2,
-        unix_socket,
+        iceoryx2_received: iceoryx2.received,
+        iceoryx2_dropped: iceoryx2.dropped,
+        unix_socket_received: unix_socket.received,
+        unix_socket_dropped: unix_socket.dropped,
+        iceoryx2: iceoryx2.latency,
+        unix_socket: unix_socket.latency,
     };
     let text = serde_json::to_string_pretty(&result)?;
     println!("{text}");
@@ -184,7 +204,7 @@ fn paced(
 fn finish_peer(
     mut child: Child,
     mut reader: BufReader<std::process::ChildStdout>,
-) -> anyhow::Result<LatencySummary> {
+) -> anyhow::Result<PeerReport> {
     let line = read_line(&mut reader)?;
     let status = child.wait()?;
     if !status.success() {
@@ -198,7 +218,7 @@ fn run_iceoryx2(
     frame_bytes: usize,
     total: u64,
     interval: Duration,
-) -> anyhow::Result<LatencySummary> {
+) -> anyhow::Result<PeerReport> {
     let prefix = format!("pcbench_{}_", std::process::id());
     let camera = CameraId::new(CAMERA)?;
     let node = pitchcam_runtime::ipc::node_with_prefix("pitchcam-bench", &prefix)?;
@@ -242,7 +262,7 @@ fn run_unix_socket(
     frame_bytes: usize,
     total: u64,
     interval: Duration,
-) -> anyhow::Result<LatencySummary> {
+) -> anyhow::Result<PeerReport> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("frames.sock");
     let listener = UnixListener::bind(&path)?;
@@ -268,6 +288,14 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
     let frame_bytes = args.width as usize * args.height as usize * 3;
     let mut histogram = LatencyHistogram::new();
     let mut checksum = 0u64;
+    let (mut received, mut dropped) = (0u64, 0u64);
+    // The next measured frame expected; a frame that never came counts as never arriving.
+    let mut next = WARMUP_FRAMES;
+    let never_arrived = |histogram: &mut LatencyHistogram, n: u64| {
+        for _ in 0..n {
+            histogram.record_ns(u64::MAX);
+        }
+    };
     match args.mode {
         PeerMode::Iceoryx2 => {
             let node =
@@ -282,6 +310,9 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
                 let now = monotonic_ns();
                 let header = sample.user_header();
                 if header.flags & flags::END_OF_STREAM != 0 {
+                    let missed = header.stamp.sequence.saturating_sub(next);
+                    dropped += missed;
+                    never_arrived(&mut histogram, missed);
                     return Ok(Flow::Stop);
                 }
                 // Touch the frame so that the receiver holds it, as a worker would.
@@ -289,6 +320,11 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
                 checksum =
                     checksum.wrapping_add(payload[0] as u64 + payload[payload.len() - 1] as u64);
                 if header.stamp.sequence >= WARMUP_FRAMES {
+                    let missed = header.stamp.sequence.saturating_sub(next);
+                    dropped += missed;
+                    never_arrived(&mut histogram, missed);
+                    next = header.stamp.sequence + 1;
+                    received += 1;
                     histogram.record_between(header.stamp.capture_ns, now);
                 }
                 Ok(Flow::Continue)
@@ -307,12 +343,18 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
                 let capture_ns = u64::from_le_bytes(head[8..].try_into()?);
                 checksum = checksum.wrapping_add(frame[0] as u64 + frame[frame_bytes - 1] as u64);
                 if sequence >= WARMUP_FRAMES {
+                    received += 1;
                     histogram.record_between(capture_ns, now);
                 }
             }
         }
     }
-    tracing::debug!(checksum, "peer done");
-    println!("{}", serde_json::to_string(&histogram.summary())?);
+    tracing::debug!(checksum, next, "peer done");
+    let report = PeerReport {
+        latency: histogram.summary(),
+        received,
+        dropped,
+    };
+    println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }
