@@ -268,7 +268,6 @@ mod tests {
         let mut game = SyntheticMatch::new(2);
         let mut op = main_operator();
         let dt = 0.02;
-        let limits = MotorLimits::default();
         let (mut in_frame, mut frames) = (0, 0);
         let mut previous = op.camera.ptz;
         let mut speeds = Vec::new();
@@ -295,9 +294,9 @@ mod tests {
             in_frame as f64 > 0.9 * frames as f64,
             "ball in frame {in_frame} of {frames}"
         );
-        // Smoothly: the wide camera's operator follows play well within what the motor can
-        // do (its limits clamp the head, so a check against them could not fail), and his
-        // speed changes gradually.
+        // Smoothly: the wide camera's operator follows play at a small part of what the
+        // motor can do (60 deg/s, 120 deg/s^2: limits that clamp the head, so a check against
+        // them could not fail): measured 5.9 deg/s and 11.8 deg/s^2 at the 95th percentile.
         let mut sorted = speeds.clone();
         sorted.sort_by(f64::total_cmp);
         let p95 = sorted[sorted.len() * 95 / 100];
