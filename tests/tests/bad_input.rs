@@ -290,3 +290,34 @@ fn a_stream_that_stalls_is_reopened_counted_and_its_end_told() {
     assert_eq!(output.status.code(), Some(4), "{err}");
     assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
 }
+
+/// A worker whose standard error is gone (its supervisor died, and the pipe with it) still
+/// exits with its own code, here the bad configuration's, instead of panicking (101) when it
+/// writes its error.
+#[test]
+fn a_worker_with_its_stderr_closed_exits_with_its_code_not_a_panic() {
+    let iso = Isolation::new("nostderr");
+    let config = iso.config(
+        "bad.toml",
+        &sim_config("nostderr", 640, 360, 25.0, 10).replace("fps = 25", "fps = -1"),
+    );
+    for binary in [
+        "pitchcam-grabber",
+        "pitchcam-vision",
+        "pitchcam-control",
+        "pitchcam-camera",
+    ] {
+        let mut child = iso
+            .command(&bin(binary))
+            .arg("--config")
+            .arg(&config)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The reading end goes away before the worker writes anything.
+        drop(child.stderr.take());
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(2), "{binary}: {status:?}");
+    }
+}

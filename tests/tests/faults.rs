@@ -35,12 +35,44 @@ struct Outcome {
 /// Runs a 200-frame pipeline, sends the fault to `binary` about 3 s in, and returns what came
 /// of it.
 fn run_with_fault(test: &str, binary: &str, fault: Fault) -> Outcome {
+    run_source_with_fault(test, binary, fault, None)
+}
+
+/// [`run_with_fault`] on a video file instead of the simulator.
+fn run_source_with_fault(test: &str, binary: &str, fault: Fault, video: Option<u32>) -> Outcome {
     let _one = pitchcam_tests::exclusive();
     let iso = Isolation::new(test);
-    let config = iso.config(
-        "fault.toml",
-        &sim_config(test, 320, 180, FPS, FRAMES).replace("budget_us = 20000", "budget_us = 40000"),
-    );
+    let mut text =
+        sim_config(test, 320, 180, FPS, FRAMES).replace("budget_us = 20000", "budget_us = 40000");
+    if let Some(seconds) = video {
+        // An ffmpeg clip of exactly FRAMES frames, and no frame limit: the run ends with the
+        // file, so a grabber that started the file again instead of seeking would publish
+        // more than FRAMES.
+        let clip = iso.path("clip.mp4");
+        let status = std::process::Command::new("ffmpeg")
+            .args(["-loglevel", "error", "-f", "lavfi", "-i"])
+            .arg("testsrc2=size=320x180:rate=25")
+            .args([
+                "-t",
+                &seconds.to_string(),
+                "-c:v",
+                "libx264",
+                "-pix_fmt",
+                "yuv420p",
+            ])
+            .arg("-y")
+            .arg(&clip)
+            .status()
+            .unwrap();
+        assert!(status.success(), "ffmpeg failed");
+        text = text
+            .replace(
+                "uri = \"sim\"",
+                &format!("uri = \"file:{}\"", clip.display()),
+            )
+            .replace(&format!("frames = {FRAMES}\n"), "");
+    }
+    let config = iso.config("fault.toml", &text);
     let (mut command, report_path, csv) = iso.pipeline(&config);
     let run = command
         .stdout(Stdio::null())
@@ -188,6 +220,18 @@ fn a_killed_grabber_carries_on_with_the_next_frame() {
     // twice or left out.
     assert_eq!(o.report["frames"]["lost"], 0, "{}", o.report);
     assert_eq!(o.report["exit_code"], 0, "{}", o.report);
+}
+
+#[test]
+fn a_killed_grabber_on_a_file_seeks_to_the_next_frame() {
+    let o = run_source_with_fault("kfile", "pitchcam-grabber", Fault::Kill, Some(8));
+    check_killed("pitchcam-grabber", &o);
+    assert_eq!(o.report["frames"]["lost"], 0, "{}", o.report);
+    assert!(
+        o.report["source"].as_str().unwrap().starts_with("file:"),
+        "{}",
+        o.report
+    );
 }
 
 #[test]

@@ -21,6 +21,20 @@ enum Commands {
     /// vision worker on the robot's own view when camera_head.render_view is on), supervise
     /// it, and print a latency table when it stops (Ctrl-C, SIGTERM, the source's end, or
     /// --frames).
+    ///
+    /// A process that exits before the end of the stream (a crash, kill -9, any exit) is
+    /// started again and carries on: the grabber with the next frame, the camera with the
+    /// head where it was and its latency log appended to. Ctrl-C or SIGTERM stops the source
+    /// first and lets the workers finish their frames; a second one stops everything. The
+    /// table and the report account for every frame, per stage: published = processed +
+    /// skipped + rejected + lost.
+    ///
+    /// Exit codes: 0 every frame was processed or counted as skipped and no process failed
+    /// for good; 2 a bad configuration or argument; 3 a fault was recovered from, with frames
+    /// lost; 4 a process failed for good (its restart limit reached), the source failed
+    /// (missing, truncated, refused, silent, or a stream that stalled past its reopen
+    /// attempts), or the pipeline could not start (another one runs on the same camera id
+    /// and prefix, a process never became ready); 1 the report could not be written.
     Run(RunArgs),
     /// Motor babbling: drive the robot camera (through its real camera and vision processes)
     /// with random pan, tilt and zoom commands, learn its forward and inverse models (KNN and
