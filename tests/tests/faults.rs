@@ -257,6 +257,15 @@ fn a_killed_camera_process_carries_on_its_log_and_its_head() {
         "the restarted camera must append"
     );
     assert!(o.sequences.first() == Some(&0), "the first rows were lost");
+    // The latency covers both camera processes: their histograms are merged (the killed
+    // one's as it last saved them, short of a row or two).
+    let counted = u(&o.report["latency_us"]["capture_to_command"]["count"]);
+    let received = u(&o.report["frames"]["commands_received"]);
+    assert!(
+        counted <= received && counted + 2 >= received,
+        "latency of {counted} commands of {received}: {}",
+        o.report
+    );
     // The head was where the dead process left it: across the gap in the log, it moved no
     // more than its top speed allows, where a head back at the start pose would jump.
     let rows: Vec<Vec<f64>> = o

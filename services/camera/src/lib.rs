@@ -324,9 +324,10 @@ impl CameraLoop {
 /// fps).
 const RECORDER_QUEUE: usize = 4096;
 
-/// How often the recorder saves its histograms while it runs, so that a killed camera process
-/// leaves them behind for the report.
-const CHECKPOINT_EVERY: Duration = Duration::from_millis(200);
+/// The shortest time between two saves of the recorder's histograms: it saves them whenever
+/// it has caught up (after every row at broadcast rates, a few tens of microseconds), so that
+/// a killed camera process leaves them behind for the report, short of a row or two.
+const CHECKPOINT_EVERY: Duration = Duration::from_millis(20);
 
 /// One applied command, as the recorder gets it.
 #[derive(Debug, Clone, Copy)]
@@ -414,7 +415,7 @@ fn open_log(
 
 /// The recorder thread: records each row's latencies, writes its log line (flushed whenever
 /// it has caught up, so a killed process loses no line it had written), and saves the
-/// histograms every [`CHECKPOINT_EVERY`] while rows come.
+/// histograms whenever it has caught up, at most every [`CHECKPOINT_EVERY`].
 fn record(
     rows: &Receiver<Row>,
     mut csv: Option<(String, BufWriter<File>)>,
@@ -425,10 +426,18 @@ fn record(
     let mut saved = Instant::now();
     let mut dirty = false;
     loop {
-        let row = match rows.recv_timeout(CHECKPOINT_EVERY) {
-            Ok(row) => Some(row),
-            Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => break,
+        // Asleep until a row comes; with a save pending, no longer than its spacing.
+        let row = if dirty {
+            match rows.recv_timeout(CHECKPOINT_EVERY) {
+                Ok(row) => Some(row),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+        } else {
+            match rows.recv() {
+                Ok(row) => Some(row),
+                Err(_) => break,
+            }
         };
         if let Some(row) = row {
             recorded.add(&row);
@@ -454,7 +463,7 @@ fn record(
                 })?;
             }
         }
-        if dirty && (row.is_none() || saved.elapsed() >= CHECKPOINT_EVERY) {
+        if dirty && rows.is_empty() && saved.elapsed() >= CHECKPOINT_EVERY {
             if let Some(path) = &checkpoint {
                 let mut stats = ServiceStats::new(name);
                 recorded.put_into(&mut stats);
