@@ -15,12 +15,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{self, Receiver, Sender};
-use iceoryx2::node::Node;
-use iceoryx2::prelude::ipc;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pitchcam_messages::{CameraId, LiveBoard, LiveError, live_service_name};
-use pitchcam_runtime::ipc::ClaimError;
+use pitchcam_runtime::ipc::{Claim, ClaimError};
 use pitchcam_runtime::service::EXIT_SOURCE_FAILED;
 use pitchcam_runtime::{PipelineConfig, ServiceStats, monotonic_ns};
 
@@ -156,8 +154,9 @@ pub struct Supervisor {
     slots: Vec<Slot>,
     records: Vec<ProcessRecord>,
     services: Vec<ServiceSpec>,
-    /// The supervisor's node: it holds the camera id under the prefix, and the live boards.
-    node: Node<ipc::Service>,
+    /// The supervisor's claim on the camera id under the prefix (a lock held while it lives),
+    /// and its node, which holds the live boards.
+    claim: Claim,
 }
 
 /// The run folders live here, one per supervisor: `pitchcam-run-*`.
@@ -269,7 +268,7 @@ impl Supervisor {
             slots: Vec::new(),
             records: Vec::new(),
             services,
-            node: claim.node,
+            claim,
         })
     }
 
@@ -365,7 +364,7 @@ impl Supervisor {
             .path()
             .join(format!("{name}-{generation}.json"));
         let board_name = live_service_name(&self.camera, slot, generation);
-        let board = LiveBoard::create(&self.node, &board_name)?;
+        let board = LiveBoard::create(&self.claim.node, &board_name)?;
         let mut command = Command::new(self.options.bin_dir.join(self.slots[slot].binary));
         command
             .args(&self.slots[slot].args)

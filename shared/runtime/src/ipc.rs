@@ -2,9 +2,14 @@
 //! environment variable, `PITCHCAM_IPC_PREFIX`, isolates a whole pipeline's shared memory
 //! (tests run pipelines in parallel that never see each other).
 
+use std::fs::File;
+use std::io::{Read, Write};
+use std::path::PathBuf;
+
 use iceoryx2::config::Config;
-use iceoryx2::node::{Node, NodeBuilder, NodeCreationFailure, NodeState, NodeView};
-use iceoryx2::prelude::{CallbackProgression, FileName, NodeName, SemanticString, ipc};
+use iceoryx2::node::{Node, NodeBuilder, NodeCreationFailure};
+use iceoryx2::prelude::{FileName, NodeName, SemanticString, ipc};
+use nix::fcntl::{Flock, FlockArg};
 
 /// The environment variable that sets the iceoryx2 file prefix.
 pub const PREFIX_ENV: &str = "PITCHCAM_IPC_PREFIX";
@@ -61,48 +66,80 @@ pub enum ClaimError {
     },
     #[error(transparent)]
     Node(#[from] NodeSetupError),
+    #[error("cannot lock {path}: {source}")]
+    Lock {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// What [`claim_pipeline`] found and cleaned.
 #[derive(Debug)]
 pub struct Claim {
-    /// The supervisor's node: while it lives, the camera id is taken under this prefix.
+    /// The supervisor's node.
     pub node: Node<ipc::Service>,
     /// Nodes of dead processes (a killed pipeline) whose resources were removed.
     pub dead_nodes_cleaned: u64,
+    lock: Option<(PathBuf, Flock<File>)>,
 }
 
-/// Claims a camera id for one pipeline under the prefix in force: refused while a live
-/// pipeline (a `pitchcam run` node of that camera) exists, naming its pid; the leftovers of
-/// dead ones are removed, as iceoryx2's dead-node clean-up allows.
+impl Drop for Claim {
+    fn drop(&mut self) {
+        // Unlinked while still locked: a supervisor that opened the file meanwhile finds it
+        // locked, then stale (and tries again on its next start).
+        if let Some((path, lock)) = self.lock.take() {
+            let _ = std::fs::remove_file(&path);
+            drop(lock);
+        }
+    }
+}
+
+/// The lock file of a camera id under a prefix.
+fn lock_path(prefix: &str, camera: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("pitchcam-{prefix}{camera}.lock"))
+}
+
+/// Claims a camera id for one pipeline under the prefix in force, with an exclusive lock on
+/// a file named after both (the kernel releases it when the holder dies, however it dies):
+/// refused while another live pipeline holds it, naming its pid. Then the leftovers of dead
+/// processes are removed, as iceoryx2's dead-node clean-up allows.
 pub fn claim_pipeline(camera: &str) -> Result<Claim, ClaimError> {
     let prefix = prefix();
-    let config = config_for(&prefix)?;
-    let name = format!("pitchcam-run:{camera}");
-    let mut other = None;
-    // A listing that fails leaves nothing to compare with; the node is created regardless.
-    let _ = Node::<ipc::Service>::list(&config, |state| {
-        if let NodeState::Alive(view) = &state
-            && let Some(details) = view.details()
-            && details.name().as_str() == name
-        {
-            other = Some(details.process_id().value());
-            return CallbackProgression::Stop;
+    let path = lock_path(&prefix, camera);
+    let lock_error = |source: std::io::Error| ClaimError::Lock {
+        path: path.clone(),
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(lock_error)?;
+    let mut lock = match Flock::lock(file, FlockArg::LockExclusiveNonblock) {
+        Ok(lock) => lock,
+        Err((mut file, nix::errno::Errno::EWOULDBLOCK)) => {
+            let mut text = String::new();
+            let _ = file.read_to_string(&mut text);
+            return Err(ClaimError::Busy {
+                camera: camera.to_owned(),
+                prefix,
+                pid: text.trim().parse().unwrap_or(0),
+            });
         }
-        CallbackProgression::Continue
-    });
-    if let Some(pid) = other {
-        return Err(ClaimError::Busy {
-            camera: camera.to_owned(),
-            prefix,
-            pid,
-        });
-    }
+        Err((_, errno)) => return Err(lock_error(std::io::Error::from(errno))),
+    };
+    lock.set_len(0).map_err(lock_error)?;
+    write!(lock, "{}", std::process::id()).map_err(lock_error)?;
+    lock.flush().map_err(lock_error)?;
+    let name = format!("pitchcam-run:{camera}");
     let node = node_with_prefix(&name, &prefix)?;
     let cleaned = node.try_cleanup_dead_nodes();
     Ok(Claim {
         node,
         dead_nodes_cleaned: cleaned.cleanups,
+        lock: Some((path, lock)),
     })
 }
 
