@@ -345,3 +345,77 @@ fn a_paused_camera_process_catches_up_without_skipping() {
     assert_eq!(o.report["frames"]["skipped"], 0, "{}", o.report);
     assert_eq!(o.sequences.len() as u64, FRAMES);
 }
+
+/// Kills vision twice, 2 s apart, under `max_restarts = 1` and the given restart window;
+/// returns the exit code, the report, the logged sequences and the run's log.
+fn kill_vision_twice(test: &str, window_secs: f64) -> (Option<i32>, Value, Vec<u64>, String) {
+    let _one = pitchcam_tests::exclusive();
+    let iso = Isolation::new(test);
+    let text = sim_config(test, 320, 180, FPS, FRAMES)
+        .replace("budget_us = 20000", "budget_us = 40000")
+        + &format!(
+            "[supervisor]\nmax_restarts = 1\nrestart_window_secs = {window_secs:?}\ndrain_timeout_ms = 1000\n"
+        );
+    let config = iso.config("twice.toml", &text);
+    let (mut command, report_path, csv) = iso.pipeline(&config);
+    let run = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    iso.find_process("pitchcam-grabber", None, Duration::from_secs(20))
+        .expect("the pipeline starts");
+    for _ in 0..2 {
+        std::thread::sleep(Duration::from_secs(2));
+        let vision = iso
+            .find_process("pitchcam-vision", Some("--config"), Duration::from_secs(5))
+            .expect("vision runs");
+        kill(Pid::from_raw(vision), Signal::SIGKILL).unwrap();
+    }
+    let output = run.wait_with_output().unwrap();
+    (
+        output.status.code(),
+        json(&report_path),
+        csv_sequences(&csv),
+        stderr(&output),
+    )
+}
+
+/// A process that keeps crashing is given up: with `max_restarts = 1`, the second kill of
+/// vision within the window ends it for good. The others go on and end; every frame from its
+/// death on is lost, and counted; the run exits 4, failed.
+#[test]
+fn a_process_killed_past_its_restart_limit_fails_for_good_and_the_run_says_so() {
+    let (code, r, sequences, log) = kill_vision_twice("giveup", 600.0);
+    assert_eq!(code, Some(4), "{log}");
+    assert_eq!(r["outcome"], "failed", "{r}");
+    assert_eq!(r["faults"]["restarts"]["pitchcam-vision"], 1, "{r}");
+    assert!(log.contains("process failed for good"), "{log}");
+    let f = &r["frames"];
+    assert_eq!(u(&f["published"]), FRAMES, "{r}");
+    assert_eq!(f["unaccounted"], 0, "{r}");
+    // Nothing was commanded after vision's second death, about 4 s in: a third of the frames
+    // or more were lost, and the log agrees.
+    let missing = FRAMES - sequences.len() as u64;
+    assert_eq!(
+        missing,
+        u(&f["skipped"]) + u(&f["rejected"]) + u(&f["lost"]),
+        "{r}"
+    );
+    assert!(u(&f["lost"]) >= FRAMES / 3, "{r}");
+    assert!(
+        sequences.iter().all(|&s| s < FRAMES * 3 / 4),
+        "commands after vision was given up"
+    );
+}
+
+/// The limit counts within its window: two kills 2 s apart, with a 1 s window, are two
+/// restarts, and the run recovers.
+#[test]
+fn restarts_outside_the_window_do_not_count_against_the_limit() {
+    let (code, r, _, log) = kill_vision_twice("window", 1.0);
+    assert_eq!(r["faults"]["restarts"]["pitchcam-vision"], 2, "{r}");
+    assert_eq!(r["outcome"], "recovered", "{r}");
+    assert_eq!(code, Some(3), "{log}");
+    assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
+}

@@ -132,6 +132,8 @@ struct Slot {
     stats_files: Vec<PathBuf>,
     /// When each incarnation but the last exited (a restart follows each).
     exits_ns: Vec<u64>,
+    /// When each restart happened, for the limit per window.
+    restarted_at: Vec<Instant>,
     failed: bool,
     source_failed: bool,
 }
@@ -346,6 +348,7 @@ impl Supervisor {
                 boards: Vec::new(),
                 stats_files: Vec::new(),
                 exits_ns: Vec::new(),
+                restarted_at: Vec::new(),
                 failed: false,
                 source_failed: false,
             });
@@ -595,16 +598,24 @@ impl Supervisor {
     /// restart limit is reached (it has then failed for good).
     fn restart(&mut self, slot: usize, exit: &str, exited_ns: u64) -> bool {
         let max = self.config.supervisor.max_restarts;
+        let window = Duration::from_secs_f64(self.config.supervisor.restart_window_secs);
         let s = &mut self.slots[slot];
-        if s.restarts >= max {
+        let now = Instant::now();
+        let recent = s
+            .restarted_at
+            .iter()
+            .filter(|t| now.duration_since(**t) < window)
+            .count();
+        if recent >= max as usize {
             tracing::error!(
                 name = %s.name,
                 exit,
-                "process failed; restart limit {max} reached, the others go on"
+                "process failed for good: {max} restarts within {window:?} already; the others go on"
             );
             s.failed = true;
             return false;
         }
+        s.restarted_at.push(now);
         s.restarts += 1;
         s.generation += 1;
         s.exits_ns.push(exited_ns);

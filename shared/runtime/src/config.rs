@@ -405,8 +405,12 @@ pub struct SupervisorConfig {
     pub drain_timeout_ms: u64,
     /// After SIGTERM, how long a process may take to exit before it is killed.
     pub stop_timeout_ms: u64,
-    /// Start a worker again when it crashes, at most this many times per worker.
+    /// Start a process again when it exits before the end of the stream, at most this many
+    /// times per process within `restart_window_secs`; one more and it has failed for good.
     pub max_restarts: u32,
+    /// The window the restart limit counts in: a match-long run survives sporadic crashes,
+    /// a process that keeps crashing is given up.
+    pub restart_window_secs: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -416,6 +420,7 @@ impl Default for SupervisorConfig {
             drain_timeout_ms: 5_000,
             stop_timeout_ms: 3_000,
             max_restarts: 3,
+            restart_window_secs: 60.0,
         }
     }
 }
@@ -563,6 +568,11 @@ impl PipelineConfig {
             ));
         }
         self.source.look.validate()?;
+        check_range(
+            "supervisor.restart_window_secs",
+            self.supervisor.restart_window_secs,
+            1.0..=86_400.0,
+        )?;
         check_range(
             "source.open_timeout_secs",
             self.source.open_timeout_secs,
