@@ -227,8 +227,20 @@ fn run_iceoryx2(
     if read_line(&mut reader)? != "ready" {
         bail!("benchmark peer did not become ready");
     }
-    // The grabber's own path: loan, write in place through a Mat, stamp, send, wake.
-    paced(total, interval, |sequence| {
+    // The grabber's own path: loan, write in place through a Mat, stamp, send, wake. The end
+    // of stream goes one interval after the last frame, as a source's would: sent at once, it
+    // would take the last frame's place in the receiver's one-sample buffer.
+    paced(total + 1, interval, |sequence| {
+        if sequence == total {
+            publisher.send_end_of_stream(
+                FrameStamp {
+                    sequence: total,
+                    capture_ns: monotonic_ns(),
+                },
+                camera,
+            )?;
+            return Ok(());
+        }
         publisher.publish_bgr(
             args.width,
             args.height,
@@ -247,13 +259,6 @@ fn run_iceoryx2(
         )?;
         Ok(())
     })?;
-    publisher.send_end_of_stream(
-        FrameStamp {
-            sequence: total,
-            capture_ns: monotonic_ns(),
-        },
-        camera,
-    )?;
     finish_peer(child, reader)
 }
 
