@@ -21,6 +21,8 @@ const FPS: f64 = 25.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Fault {
     Kill,
+    /// SIGTERM from outside the pipeline: a clean exit, but before the end of the stream.
+    Term,
     Pause,
 }
 
@@ -88,6 +90,7 @@ fn run_source_with_fault(test: &str, binary: &str, fault: Fault, video: Option<u
     std::thread::sleep(Duration::from_secs(3));
     match fault {
         Fault::Kill => kill(Pid::from_raw(target), Signal::SIGKILL).unwrap(),
+        Fault::Term => kill(Pid::from_raw(target), Signal::SIGTERM).unwrap(),
         Fault::Pause => {
             kill(Pid::from_raw(target), Signal::SIGSTOP).unwrap();
             std::thread::sleep(Duration::from_secs(2));
@@ -163,6 +166,10 @@ fn check_accounts(binary: &str, o: &Outcome) {
 }
 
 fn check_killed(binary: &str, o: &Outcome) {
+    check_restarted(binary, o, "killed by signal 9");
+}
+
+fn check_restarted(binary: &str, o: &Outcome, exit: &str) {
     check_accounts(binary, o);
     let r = &o.report;
     assert_eq!(r["faults"]["restarts"][binary], 1, "{binary}: {r}");
@@ -178,10 +185,7 @@ fn check_killed(binary: &str, o: &Outcome) {
         2,
         "{binary}: killed once, started again: {exits:?}"
     );
-    assert!(
-        exits.iter().any(|e| e.contains("killed by signal 9")),
-        "{exits:?}"
-    );
+    assert!(exits.iter().any(|e| e.contains(exit)), "{exits:?}");
     // The restart was measured: from the exit to the new process's first output.
     let restart = r["faults"]["restart_ms"][0][1].as_f64();
     assert!(
@@ -238,6 +242,16 @@ fn a_killed_grabber_on_a_file_seeks_to_the_next_frame() {
 fn a_killed_vision_worker_is_restarted_and_its_lost_frames_counted() {
     let o = run_with_fault("kvision", "pitchcam-vision", Fault::Kill);
     check_killed("pitchcam-vision", &o);
+}
+
+#[test]
+fn a_controller_stopped_from_outside_is_restarted_and_the_exit_told() {
+    let o = run_with_fault("tcontrol", "pitchcam-control", Fault::Term);
+    check_restarted(
+        "pitchcam-control",
+        &o,
+        "exit code 0 before the end of the stream",
+    );
 }
 
 #[test]

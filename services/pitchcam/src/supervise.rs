@@ -443,7 +443,7 @@ impl Supervisor {
                     status,
                     ..
                 }) => {
-                    let reason = self.on_exit(s, generation, pid, status);
+                    let reason = self.on_exit(s, generation, pid, status, false);
                     if s == slot {
                         return Err(SuperviseError::NotReady {
                             name: name.clone(),
@@ -475,9 +475,14 @@ impl Supervisor {
         generation: u32,
         pid: u32,
         status: std::io::Result<ExitStatus>,
+        early: bool,
     ) -> String {
         let s = &mut self.slots[slot];
-        let exit = describe_exit(&status, &s.last_error);
+        let exit = if early {
+            "error: exit code 0 before the end of the stream (stopped from outside?)".to_owned()
+        } else {
+            describe_exit(&status, &s.last_error)
+        };
         if generation == s.generation {
             s.running = false;
         }
@@ -519,15 +524,18 @@ impl Supervisor {
                     let code = status.as_ref().ok().and_then(|s| s.code());
                     let ok = code == Some(0);
                     let current = generation == self.slots[slot].generation;
-                    let exit = self.on_exit(slot, generation, pid, status);
+                    let ended = self.slots[slot]
+                        .boards
+                        .get(generation as usize)
+                        .is_some_and(|b| b.read().ended == 1);
+                    let winding_down = stopping.is_some() || draining.is_some();
+                    // A clean exit before the end of the stream, not asked for, is a fault
+                    // too (a SIGTERM from outside): the record says so.
+                    let early = ok && !ended && !winding_down;
+                    let exit = self.on_exit(slot, generation, pid, status, early);
                     if !current {
                         continue;
                     }
-                    let ended = self.slots[slot]
-                        .boards
-                        .last()
-                        .is_some_and(|b| b.read().ended == 1);
-                    let winding_down = stopping.is_some() || draining.is_some();
                     if self.slots[slot].name == GRABBER && ok && ended {
                         tracing::debug!(exit, "source finished; draining");
                         draining.get_or_insert_with(Instant::now);
@@ -653,7 +661,7 @@ impl Supervisor {
                     status,
                     ..
                 }) => {
-                    self.on_exit(slot, generation, pid, status);
+                    self.on_exit(slot, generation, pid, status, false);
                 }
                 Ok(_) => {}
                 Err(_) => {
