@@ -27,6 +27,8 @@ enum Fault {
 }
 
 struct Outcome {
+    /// The fault was a `kill -9`.
+    killed: bool,
     code: Option<i32>,
     report: Value,
     sequences: Vec<u64>,
@@ -105,6 +107,7 @@ fn run_source_with_fault(test: &str, binary: &str, fault: Fault, video: Option<u
     );
     let text = std::fs::read_to_string(&csv).unwrap();
     let outcome = Outcome {
+        killed: fault == Fault::Kill,
         code: output.status.code(),
         report: json(&report_path),
         sequences: csv_sequences(&csv),
@@ -132,19 +135,24 @@ fn check_accounts(binary: &str, o: &Outcome) {
         o.sequences.len(),
         "{binary}: a frame was commanded twice"
     );
-    assert_eq!(
-        unique.len() as u64,
-        u(&f["commands_received"]),
-        "{binary}: the log and the report disagree on the commands: {r}"
+    // The log is written by the camera's recorder thread, a moment after the command is
+    // counted: a camera killed in that moment leaves the report one command ahead of its log
+    // (the report's count, from the live board, is the exact one).
+    let slack = u64::from(binary == "pitchcam-camera" && o.killed);
+    let logged = unique.len() as u64;
+    let received = u(&f["commands_received"]);
+    assert!(
+        logged <= received && logged + slack >= received,
+        "{binary}: the log has {logged} commands, the report {received}: {r}"
     );
-    let missing = FRAMES - unique.len() as u64;
-    assert_eq!(missing, u(&f["never_commanded"]), "{binary}: {r}");
-    // Every frame the log lacks is in one column: skipped, rejected or lost.
+    assert_eq!(FRAMES - received, u(&f["never_commanded"]), "{binary}: {r}");
+    // Every frame without a command is in one column: skipped, rejected or lost.
     assert_eq!(
-        missing,
+        FRAMES - received,
         u(&f["skipped"]) + u(&f["rejected"]) + u(&f["lost"]),
         "{binary}: {r}"
     );
+    let missing = FRAMES - logged;
     let stage_lost: u64 = r["stages"]
         .as_array()
         .unwrap()
