@@ -19,6 +19,7 @@ use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
 
 mod view;
+pub mod visca;
 
 use pitchcam_sim::{AxisLimits, MotorLimits, PtzHead, PtzState};
 pub use view::RobotView;
