@@ -192,6 +192,20 @@ pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {}: {e}", path.display()))
 }
 
+/// Waits until a running pipeline's latency CSV holds `lines` lines (header included): its
+/// commands reach the camera. Panics after 20 s.
+pub fn wait_for_commands(csv: &Path, lines: usize) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while std::fs::read_to_string(csv).map_or(0, |t| t.lines().count()) < lines {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the pipeline does not run: {} has fewer than {lines} lines",
+            csv.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
 /// The sequence numbers in a camera latency CSV, in file order.
 pub fn csv_sequences(path: &Path) -> Vec<u64> {
     let text =

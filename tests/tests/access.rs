@@ -5,7 +5,6 @@
 
 use std::os::unix::fs::PermissionsExt;
 use std::process::Stdio;
-use std::time::{Duration, Instant};
 
 use pitchcam_tests::{Isolation, sim_config, stderr};
 
@@ -24,11 +23,7 @@ fn a_running_pipelines_shared_memory_is_its_users_alone() {
         .spawn()
         .unwrap();
     // Running: commands reach the camera, so every service and port exists.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 10 {
-        assert!(Instant::now() < deadline, "the pipeline does not run");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    pitchcam_tests::wait_for_commands(&csv, 10);
     let files = iso.leftovers();
     let output = run.wait_with_output().unwrap();
     assert!(output.status.success(), "{}", stderr(&output));

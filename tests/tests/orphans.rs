@@ -119,11 +119,7 @@ fn a_second_pipeline_on_a_live_ones_camera_is_refused_with_its_pid() {
         .spawn()
         .unwrap();
     // Running: commands reach the camera.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 3 {
-        assert!(Instant::now() < deadline, "the first pipeline does not run");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    pitchcam_tests::wait_for_commands(&csv, 3);
     let mut again = iso.command(&pitchcam_tests::bin("pitchcam"));
     again.arg("run").arg("--config").arg(&config);
     let started = Instant::now();

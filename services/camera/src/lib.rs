@@ -16,7 +16,7 @@ use pitchcam_runtime::config::CameraHeadConfig;
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
-use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
+use pitchcam_runtime::{LatencyHistogram, LatencySummary, ServiceStats, monotonic_ns};
 
 mod view;
 pub mod visca;
@@ -304,7 +304,7 @@ impl CameraLoop {
         let recorded = match self.recorder.take().map(|r| r.join()) {
             Some(Ok(result)) => result?,
             Some(Err(_)) => return Err(CameraError::Recorder),
-            None => Recorded::default(),
+            None => Recorded::new(""),
         };
         let mut stats = self.stats;
         // What this process publishes: the robot's view frames, when it renders them.
@@ -338,53 +338,79 @@ struct Row {
     pose: PtzState,
 }
 
-/// The recorder's histograms.
-#[derive(Debug, Default)]
+/// The recorder's histograms, kept in the stats record they are saved in, under their
+/// report names (`capture_to_features`, `capture_to_command`, `stage_<STAGES>`): a save
+/// writes them where they are, with no copy.
+#[derive(Debug)]
 struct Recorded {
-    capture_to_features: LatencyHistogram,
-    capture_to_command: LatencyHistogram,
-    /// Each stage's share, in [`STAGES`] order.
-    stages: [LatencyHistogram; STAGES.len()],
+    stats: ServiceStats,
 }
 
 impl Recorded {
+    fn new(name: &str) -> Self {
+        let mut stats = ServiceStats::new(name);
+        let keys = [
+            "capture_to_features".to_owned(),
+            "capture_to_command".to_owned(),
+        ]
+        .into_iter()
+        .chain(STAGES.iter().map(|s| format!("stage_{s}")));
+        for key in keys {
+            stats
+                .latency_us
+                .insert(key.clone(), LatencySummary::default());
+            stats.histograms.insert(key, LatencyHistogram::new());
+        }
+        Self { stats }
+    }
+
+    fn record(&mut self, key: &str, from_ns: u64, to_ns: u64) {
+        if let Some(h) = self.stats.histograms.get_mut(key) {
+            h.record_between(from_ns, to_ns);
+        }
+    }
+
     fn add(&mut self, row: &Row) {
         let c = &row.command;
         let capture_ns = c.stamp.capture_ns;
-        self.capture_to_features
-            .record_between(capture_ns, c.features_ns);
-        self.capture_to_command
-            .record_between(capture_ns, row.received_ns);
+        self.record("capture_to_features", capture_ns, c.features_ns);
+        self.record("capture_to_command", capture_ns, row.received_ns);
         // Stage by stage: what made the frame (decode or render; before capture for the
         // simulator, whose capture is its read-out), the grabber's write and send (a video's
         // decode too: its capture is the start of decoding), the frame's transport, vision,
         // control (with the features' transport), and the command's transport.
-        let [
-            produce,
-            grab,
-            frame_transport,
-            vision,
-            control,
-            command_transport,
-        ] = &mut self.stages;
-        produce.record_ns(c.frame_produce_us as u64 * 1000);
-        grab.record_between(capture_ns, c.frame_published_ns);
-        frame_transport.record_between(c.frame_published_ns, c.vision_received_ns);
-        vision.record_between(c.vision_received_ns, c.features_ns);
-        control.record_between(c.features_ns, c.command_ns);
-        command_transport.record_between(c.command_ns, row.received_ns);
+        self.record("stage_produce", 0, c.frame_produce_us as u64 * 1000);
+        self.record("stage_grab", capture_ns, c.frame_published_ns);
+        self.record(
+            "stage_frame_transport",
+            c.frame_published_ns,
+            c.vision_received_ns,
+        );
+        self.record("stage_vision", c.vision_received_ns, c.features_ns);
+        self.record("stage_control", c.features_ns, c.command_ns);
+        self.record("stage_command_transport", c.command_ns, row.received_ns);
     }
 
-    fn put_into(&self, stats: &mut ServiceStats) {
-        let mut put = |name: String, h: &LatencyHistogram| {
-            stats.latency_us.insert(name.clone(), h.summary());
-            stats.histograms.insert(name, h.clone());
-        };
-        put("capture_to_features".into(), &self.capture_to_features);
-        put("capture_to_command".into(), &self.capture_to_command);
-        for (name, histogram) in STAGES.iter().zip(&self.stages) {
-            put(format!("stage_{name}"), histogram);
+    /// The record with its summaries brought up to date.
+    fn summarised(&mut self) -> &ServiceStats {
+        let ServiceStats {
+            latency_us,
+            histograms,
+            ..
+        } = &mut self.stats;
+        for (key, summary) in latency_us.iter_mut() {
+            if let Some(h) = histograms.get(key) {
+                *summary = h.summary();
+            }
         }
+        &self.stats
+    }
+
+    /// Moves the histograms and their summaries into `stats`.
+    fn put_into(mut self, stats: &mut ServiceStats) {
+        self.summarised();
+        stats.latency_us = self.stats.latency_us;
+        stats.histograms = self.stats.histograms;
     }
 }
 
@@ -423,7 +449,7 @@ fn record(
     checkpoint: Option<PathBuf>,
     name: &str,
 ) -> Result<Recorded, CameraError> {
-    let mut recorded = Recorded::default();
+    let mut recorded = Recorded::new(name);
     let mut saved = Instant::now();
     let mut dirty = false;
     loop {
@@ -465,12 +491,10 @@ fn record(
             }
         }
         if dirty && rows.is_empty() && saved.elapsed() >= CHECKPOINT_EVERY {
-            if let Some(path) = &checkpoint {
-                let mut stats = ServiceStats::new(name);
-                recorded.put_into(&mut stats);
-                if let Err(e) = stats.write_json(path) {
-                    tracing::debug!(path = %path.display(), error = %e, "cannot save the histograms");
-                }
+            if let Some(path) = &checkpoint
+                && let Err(e) = recorded.summarised().write_json(path)
+            {
+                tracing::debug!(path = %path.display(), error = %e, "cannot save the histograms");
             }
             saved = Instant::now();
             dirty = false;
