@@ -19,9 +19,11 @@ use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, LatencySummary, ServiceStats, monotonic_ns};
 
 mod view;
-pub mod visca;
 
-use pitchcam_sim::{AxisLimits, MotorLimits, PtzHead, PtzState};
+use pitchcam_ptz::backend::{ListeningHead, PtzBackend, StreamHead, ViscaCamera};
+use pitchcam_ptz::driver::{Drive, DriverConfig};
+use pitchcam_ptz::{AxisLimits, CameraProfile, MotorLimits, PtzHead, PtzState};
+pub use pitchcam_ptz::visca;
 pub use view::RobotView;
 
 /// What can stop the camera process.
@@ -46,9 +48,22 @@ pub enum CameraError {
     OpenCv(#[from] opencv::Error),
     #[error("the latency recorder thread panicked")]
     Recorder,
+    #[error(transparent)]
+    Profile(#[from] pitchcam_ptz::ProfileError),
+    #[error(transparent)]
+    Driver(#[from] pitchcam_ptz::driver::DriverError),
+    #[error(transparent)]
+    Endpoint(#[from] pitchcam_ptz::endpoint::EndpointError),
 }
 
-impl ExitKind for CameraError {}
+impl ExitKind for CameraError {
+    fn exit_code(&self) -> u8 {
+        match self {
+            CameraError::Profile(_) => pitchcam_runtime::service::EXIT_CONFIG,
+            _ => 1,
+        }
+    }
+}
 
 /// Runs the camera until the end of the stream or SIGINT/SIGTERM.
 pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
@@ -64,7 +79,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
         tracing::info!(view = %config.view_camera, "rendering the robot's view");
     }
     ctx.announce_ready();
-    tracing::info!(commands = commands.name(), backend = %config.backend, "camera attached");
+    tracing::info!(commands = commands.name(), backend = camera.backend.name(), "camera attached");
     on_wakeups(
         commands.listener(),
         report_interval,
@@ -113,6 +128,44 @@ pub fn motor_limits(config: &CameraHeadConfig) -> MotorLimits {
     }
 }
 
+/// The configured backend, its head at `start` (the simulated one; a real camera is where it
+/// is).
+fn backend(config: &CameraHeadConfig, start: PtzState) -> Result<Box<dyn PtzBackend>, CameraError> {
+    let profile = CameraProfile::load(&config.profile)?;
+    let watchdog = Duration::from_secs_f64(config.watchdog_secs);
+    let v = &config.visca;
+    // The configuration has checked every address.
+    let parse = |a: &Option<String>| a.as_deref().and_then(|a| a.parse().ok());
+    if config.backend == "visca" {
+        let Some(addr) = parse(&v.addr) else {
+            return Err(CameraError::Profile(pitchcam_ptz::ProfileError::Parse(
+                "camera_head.visca.addr".into(),
+                "missing".into(),
+            )));
+        };
+        let camera = ViscaCamera::connect(DriverConfig {
+            addr,
+            profile,
+            reply_timeout: Duration::from_millis(v.reply_timeout_ms),
+            retries: v.retries,
+            poll: Duration::from_millis(v.poll_ms),
+            watchdog,
+            max_dps: [config.max_pan_dps, config.max_tilt_dps, config.max_fov_dps],
+        })?;
+        return Ok(Box::new(camera));
+    }
+    let head = PtzHead::new(&motor_limits(config), start);
+    match parse(&v.listen) {
+        Some(listen) => {
+            let allow = v.allow.iter().filter_map(|a| a.parse().ok()).collect();
+            Ok(Box::new(ListeningHead::start(
+                head, profile, watchdog, listen, allow,
+            )?))
+        }
+        None => Ok(Box::new(StreamHead(head))),
+    }
+}
+
 fn start(config: &CameraHeadConfig) -> PtzState {
     PtzState {
         pan_deg: config.start_pan_deg,
@@ -134,7 +187,9 @@ pub const STAGES: [&str; 6] = [
 /// The camera's state: the head, its counters and the recorder thread that keeps the
 /// latency histograms and the per-frame log off the command's path.
 struct CameraLoop {
-    head: PtzHead,
+    backend: Box<dyn PtzBackend>,
+    /// From a frame's capture to the first VISCA datagram that carries its command.
+    to_datagram: LatencyHistogram,
     budget_ns: u64,
     stats: ServiceStats,
     interval: LatencyHistogram,
@@ -192,7 +247,8 @@ impl CameraLoop {
         // The pose is handed on even by a process that dies before its first command.
         stats.pose = Some([start.pan_deg, start.tilt_deg, start.fov_deg]);
         Ok(Self {
-            head: PtzHead::new(&motor_limits(config), start),
+            backend: backend(config, start)?,
+            to_datagram: LatencyHistogram::new(),
             budget_ns: ctx.config.budget_us * 1000,
             stats,
             interval: LatencyHistogram::new(),
@@ -217,26 +273,35 @@ impl CameraLoop {
         self.stats.note_sequence(command.stamp.sequence);
         self.stats.last_capture_ns = capture_ns;
         self.stats.note_output(received_ns);
-        // The head moves in stream time, as the world it films does: one frame interval per
-        // frame of a paced source (the robot's view renders the world at the frame's
-        // sequence), else from one frame's capture to the next.
-        if let Some((previous_sequence, previous_capture)) = self.previous {
-            let dt = if command.fps_millihertz > 0 {
+        // The simulated head moves in stream time, as the world it films does: one frame
+        // interval per frame of a paced source (the robot's view renders the world at the
+        // frame's sequence), else from one frame's capture to the next. The first command
+        // moves nothing and sets the velocity.
+        let dt = match self.previous {
+            Some((previous_sequence, _)) if command.fps_millihertz > 0 => {
                 command.stamp.sequence.saturating_sub(previous_sequence) as f64 * 1000.0
                     / command.fps_millihertz as f64
-            } else {
+            }
+            Some((_, previous_capture)) => {
                 capture_ns.saturating_sub(previous_capture) as f64 / 1e9
-            };
-            self.head.step(
-                command.pan_dps as f64,
-                command.tilt_dps as f64,
-                command.fov_dps as f64,
-                dt,
-            );
-        }
+            }
+            None => 0.0,
+        };
+        self.backend.drive(
+            Drive {
+                pan_dps: command.pan_dps as f64,
+                tilt_dps: command.tilt_dps as f64,
+                fov_dps: command.fov_dps as f64,
+                capture_ns,
+            },
+            dt,
+        );
         self.previous = Some((command.stamp.sequence, capture_ns));
-        if let Some(publisher) = &self.pose {
-            let state = self.head.state();
+        let to_datagram = &mut self.to_datagram;
+        self.backend
+            .take_sent(&mut |s| to_datagram.record_between(s.capture_ns, s.sent_ns));
+        let pose = self.backend.pose();
+        if let (Some(publisher), Some(state)) = (&self.pose, pose) {
             publisher.send_value(HeadPose {
                 stamp: command.stamp,
                 pan_deg: state.pan_deg as f32,
@@ -245,8 +310,8 @@ impl CameraLoop {
                 flags: 0,
             })?;
         }
-        if let Some(view) = &mut self.view
-            && view.publish(command.stamp, self.head.state())?
+        if let (Some(view), Some(state)) = (&mut self.view, pose)
+            && view.publish(command.stamp, state)?
         {
             self.views_published += 1;
         }
@@ -256,13 +321,18 @@ impl CameraLoop {
             latency_us = latency_ns / 1000,
             "command applied"
         );
-        let state = self.head.state();
-        self.stats.pose = Some([state.pan_deg, state.tilt_deg, state.fov_deg]);
+        if let Some(state) = pose {
+            self.stats.pose = Some([state.pan_deg, state.tilt_deg, state.fov_deg]);
+        }
         if let Some(rows) = &self.rows {
             let row = Row {
                 command: *command,
                 received_ns,
-                pose: state,
+                pose: pose.unwrap_or(PtzState {
+                    pan_deg: f64::NAN,
+                    tilt_deg: f64::NAN,
+                    fov_deg: f64::NAN,
+                }),
             };
             match rows.try_send(row) {
                 Ok(()) => {}
@@ -293,7 +363,7 @@ impl CameraLoop {
             p50_us = s.p50,
             p99_us = s.p99,
             max_us = s.max,
-            pan_deg = format!("{:.2}", self.head.state().pan_deg),
+            pan_deg = format!("{:.2}", self.stats.pose.map_or(f64::NAN, |p| p[0])),
             "capture to command"
         );
         self.interval = LatencyHistogram::new();
@@ -310,10 +380,22 @@ impl CameraLoop {
         // What this process publishes: the robot's view frames, when it renders them.
         stats.published = self.views_published;
         recorded.put_into(&mut stats);
-        let state = self.head.state();
-        stats.extra.insert("pan_deg".into(), state.pan_deg);
-        stats.extra.insert("tilt_deg".into(), state.tilt_deg);
-        stats.extra.insert("fov_deg".into(), state.fov_deg);
+        if let Some(state) = self.backend.pose() {
+            stats.extra.insert("pan_deg".into(), state.pan_deg);
+            stats.extra.insert("tilt_deg".into(), state.tilt_deg);
+            stats.extra.insert("fov_deg".into(), state.fov_deg);
+        }
+        for (key, value) in self.backend.finish() {
+            stats.extra.insert(key.into(), value);
+        }
+        if !self.to_datagram.is_empty() {
+            stats
+                .latency_us
+                .insert("capture_to_datagram".into(), self.to_datagram.summary());
+            stats
+                .histograms
+                .insert("capture_to_datagram".into(), self.to_datagram);
+        }
         stats
             .extra
             .insert("log_rows_dropped".into(), self.rows_dropped as f64);

@@ -342,8 +342,16 @@ impl Default for ControlConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraHeadConfig {
-    /// `sim`: a simulated PTZ head.
+    /// `sim`: the simulated PTZ head; `visca`: a camera driven over VISCA over IP at
+    /// `visca.addr`.
     pub backend: String,
+    /// The camera's profile: its VISCA units, speed tables and zoom curve. A built-in name
+    /// (`pitchcam-sim`, `ptzoptics-pt20x-ndi`) or a profile file.
+    pub profile: String,
+    /// Stop the camera when no command has come for this long, seconds. The simulated head's
+    /// VISCA endpoint stops itself after this long without a datagram.
+    pub watchdog_secs: f64,
+    pub visca: ViscaConfig,
     pub max_pan_dps: f64,
     pub max_tilt_dps: f64,
     pub max_fov_dps: f64,
@@ -375,6 +383,9 @@ impl Default for CameraHeadConfig {
     fn default() -> Self {
         Self {
             backend: "sim".into(),
+            profile: "pitchcam-sim".into(),
+            watchdog_secs: 0.25,
+            visca: ViscaConfig::default(),
             max_pan_dps: 60.0,
             max_tilt_dps: 30.0,
             max_fov_dps: 20.0,
@@ -391,6 +402,37 @@ impl Default for CameraHeadConfig {
             report_interval_secs: 5.0,
             render_view: false,
             view_camera: "robot".into(),
+        }
+    }
+}
+
+/// VISCA over IP: the driver's camera, and the simulated head's endpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ViscaConfig {
+    /// The camera the `visca` backend drives, `HOST:PORT` (port 52381 for most cameras).
+    pub addr: Option<String>,
+    /// With the `sim` backend: answer VISCA controllers on this `HOST:PORT`.
+    pub listen: Option<String>,
+    /// The source addresses that may drive the endpoint.
+    pub allow: Vec<String>,
+    /// How long the driver waits for a reply before it sends again, milliseconds.
+    pub reply_timeout_ms: u64,
+    /// How many times the driver sends a message again before it gives it up.
+    pub retries: u32,
+    /// How often the driver reads the camera's position back, milliseconds.
+    pub poll_ms: u64,
+}
+
+impl Default for ViscaConfig {
+    fn default() -> Self {
+        Self {
+            addr: None,
+            listen: None,
+            allow: vec!["127.0.0.1".into()],
+            reply_timeout_ms: 100,
+            retries: 3,
+            poll_ms: 100,
         }
     }
 }
@@ -683,12 +725,72 @@ impl PipelineConfig {
             ));
         }
         let h = &self.camera_head;
-        if h.backend != "sim" {
-            return Err(invalid(
-                "camera_head.backend",
-                format!("{:?}", h.backend),
-                "unknown backend: expected \"sim\"",
-            ));
+        match h.backend.as_str() {
+            "sim" => {}
+            "visca" => {
+                if h.visca.addr.is_none() {
+                    return Err(invalid(
+                        "camera_head.visca.addr",
+                        "(none)",
+                        "the visca backend needs the camera's HOST:PORT",
+                    ));
+                }
+                if h.render_view {
+                    return Err(invalid(
+                        "camera_head.render_view",
+                        true,
+                        "the robot's view is rendered from the simulated head: not with the visca backend",
+                    ));
+                }
+            }
+            other => {
+                return Err(invalid(
+                    "camera_head.backend",
+                    format!("{other:?}"),
+                    "unknown backend: expected \"sim\" or \"visca\"",
+                ));
+            }
+        }
+        if h.profile.trim().is_empty() {
+            return Err(invalid("camera_head.profile", "\"\"", "a profile name or file"));
+        }
+        check_range("camera_head.watchdog_secs", h.watchdog_secs, 0.01..=60.0)?;
+        let v = &h.visca;
+        for (key, addr) in [
+            ("camera_head.visca.addr", &v.addr),
+            ("camera_head.visca.listen", &v.listen),
+        ] {
+            if let Some(a) = addr
+                && a.parse::<std::net::SocketAddr>().is_err()
+            {
+                return Err(invalid(
+                    key,
+                    format!("{a:?}"),
+                    "not an IP address and port, such as 192.168.0.50:52381",
+                ));
+            }
+        }
+        for a in &v.allow {
+            if a.parse::<std::net::IpAddr>().is_err() {
+                return Err(invalid(
+                    "camera_head.visca.allow",
+                    format!("{a:?}"),
+                    "not an IP address",
+                ));
+            }
+        }
+        for (key, value, range) in [
+            ("camera_head.visca.reply_timeout_ms", v.reply_timeout_ms, 1..=10_000),
+            ("camera_head.visca.retries", u64::from(v.retries), 0..=20),
+            ("camera_head.visca.poll_ms", v.poll_ms, 10..=60_000),
+        ] {
+            if !range.contains(&value) {
+                return Err(invalid(
+                    key,
+                    value,
+                    &format!("must be within {}..={}", range.start(), range.end()),
+                ));
+            }
         }
         for (key, [lo, hi]) in [
             ("camera_head.pan_range_deg", h.pan_range_deg),

@@ -146,8 +146,23 @@ where
     E: std::error::Error + ExitKind,
     F: FnOnce(&ServiceContext) -> Result<ServiceStats, E>,
 {
+    run_service_with(name, args, |_| {}, run)
+}
+
+/// As [`run_service`], with the process's own command-line options applied to the
+/// configuration (which is then checked again) before it starts.
+pub fn run_service_with<E, F>(
+    name: &'static str,
+    args: ServiceArgs,
+    adjust: impl FnOnce(&mut PipelineConfig),
+    run: F,
+) -> ExitCode
+where
+    E: std::error::Error + ExitKind,
+    F: FnOnce(&ServiceContext) -> Result<ServiceStats, E>,
+{
     init_tracing();
-    let context = match load(name, &args) {
+    let context = match load(name, &args, adjust) {
         Ok(c) => c,
         Err(e) => {
             print_error(name, &e);
@@ -185,11 +200,17 @@ where
     }
 }
 
-fn load(name: &'static str, args: &ServiceArgs) -> Result<ServiceContext, StartError> {
+fn load(
+    name: &'static str,
+    args: &ServiceArgs,
+    adjust: impl FnOnce(&mut PipelineConfig),
+) -> Result<ServiceContext, StartError> {
     let mut config = PipelineConfig::load(&args.config)?;
     if let Some(camera) = &args.camera {
         config.camera = camera.clone();
     }
+    adjust(&mut config);
+    config.validate()?;
     let mut context = ServiceContext::new(name, config)?;
     context.announce_ready = args.announce_ready;
     context.stats_path = args.stats.clone();

@@ -7,14 +7,7 @@
 
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 
-/// Pan, tilt and zoom of a head, in degrees: pan positive to the right (towards +x), tilt
-/// positive up, zoom as the horizontal field of view.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PtzState {
-    pub pan_deg: f64,
-    pub tilt_deg: f64,
-    pub fov_deg: f64,
-}
+pub use pitchcam_ptz::PtzState;
 
 /// A PTZ camera at a fixed position, rendering `width` x `height` images.
 #[derive(Debug, Clone, PartialEq)]

@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::camera::{PtzCamera, PtzState};
 use crate::football::MatchState;
-use crate::motor::{MotorLimits, PtzHead};
+use pitchcam_ptz::{MotorLimits, PtzHead};
 
 /// What an operator keeps in frame.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,7 +7,6 @@ pub mod camera;
 pub mod cameraman;
 pub mod director;
 pub mod football;
-pub mod motor;
 pub mod pitch;
 pub mod render;
 pub mod replay;
@@ -19,7 +18,7 @@ pub use camera::{PtzCamera, PtzState, focal_px};
 pub use cameraman::{Operator, Style, Subject};
 pub use director::{CameraRole, Director};
 pub use football::{MatchState, Person, Side, SyntheticMatch};
-pub use motor::{AxisLimits, MotorLimits, PtzHead};
+pub use pitchcam_ptz::{AxisLimits, MotorLimits, PtzHead};
 pub use pitch::{PitchLook, PitchTexture};
 pub use render::{
     BALL_RADIUS_M, ImageBox, Kit, PERSON_HEIGHT_M, RenderError, RenderedScene, Renderer, SceneLook,

@@ -215,7 +215,7 @@ pub enum Message {
     Inquiry(Inquiry),
 }
 
-fn nibbles(value: u16) -> [u8; 4] {
+pub fn nibbles(value: u16) -> [u8; 4] {
     [
         (value >> 12) as u8 & 0x0F,
         (value >> 8) as u8 & 0x0F,
@@ -224,7 +224,7 @@ fn nibbles(value: u16) -> [u8; 4] {
     ]
 }
 
-fn from_nibbles(bytes: &[u8]) -> Option<u16> {
+pub fn from_nibbles(bytes: &[u8]) -> Option<u16> {
     if bytes.len() != 4 || bytes.iter().any(|b| b & 0xF0 != 0) {
         return None;
     }
@@ -338,9 +338,15 @@ impl Message {
         let body = &m[1..m.len() - 1];
         let speed_ok =
             |v: u8, w: u8| (1..=MAX_PAN_SPEED).contains(&v) && (1..=MAX_TILT_SPEED).contains(&w);
+        // A stopped axis may carry speed 0 (visca-over-ip sends it so).
+        let drive_ok = |speed: u8, direction: u8, max: u8| {
+            (1..=max).contains(&speed) || (speed == 0 && direction == 0x03)
+        };
         let command = |c| Ok(Message::Command(c));
         match body {
-            [0x01, 0x06, 0x01, v, w, x, y] if speed_ok(*v, *w) => {
+            [0x01, 0x06, 0x01, v, w, x, y]
+                if drive_ok(*v, *x, MAX_PAN_SPEED) && drive_ok(*w, *y, MAX_TILT_SPEED) =>
+            {
                 let pan = match x {
                     0x01 => Pan::Left,
                     0x02 => Pan::Right,
@@ -536,6 +542,17 @@ mod tests {
             ("81 01 06 01 0C 0A 01 02 FF", drive(Pan::Left, Tilt::Down)),
             ("81 01 06 01 0C 0A 02 02 FF", drive(Pan::Right, Tilt::Down)),
             ("81 01 06 01 0C 0A 03 03 FF", drive(Pan::Stop, Tilt::Stop)),
+            // A stopped axis with speed 0, as visca-over-ip sends its stop and single-axis
+            // drives.
+            (
+                "81 01 06 01 05 00 02 03 FF",
+                Message::Command(PanTiltDrive {
+                    pan_speed: 5,
+                    tilt_speed: 0,
+                    pan: Pan::Right,
+                    tilt: Tilt::Stop,
+                }),
+            ),
             (
                 "81 01 06 02 18 17 0F 0C 0D 0E 00 01 02 03 FF",
                 Message::Command(AbsolutePosition {
@@ -677,6 +694,7 @@ mod tests {
         // with its high bits set.
         for bad in [
             "81 01 06 01 19 0A 03 03 FF",
+            "81 01 06 01 00 0A 01 03 FF",
             "81 01 06 01 0C 0A 04 03 FF",
             "81 01 04 47 10 00 00 00 FF",
             "81 01 04 07 40 FF",

@@ -2,7 +2,14 @@
 //! first-order lag, and move each axis within its speed, acceleration and range limits. The
 //! simulated broadcast cameras and the simulated robot camera both move through it.
 
-use crate::camera::PtzState;
+/// Pan, tilt and zoom of a head, in degrees: pan positive to the right, tilt positive up,
+/// zoom as the horizontal field of view.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PtzState {
+    pub pan_deg: f64,
+    pub tilt_deg: f64,
+    pub fov_deg: f64,
+}
 
 /// Limits of one axis, in degrees (fov for zoom).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,6 +64,21 @@ struct Axis {
 }
 
 impl Axis {
+    fn command(&mut self, command: AxisCommand, lag_secs: f64, dt_secs: f64) {
+        match command {
+            AxisCommand::Velocity(v) => self.step(v, lag_secs, dt_secs),
+            AxisCommand::Position { target, speed_dps } => {
+                let [lo, hi] = self.limits.range_deg;
+                let speed = speed_dps.clamp(0.0, self.limits.max_speed_dps);
+                let step = (target.clamp(lo, hi) - self.position)
+                    .clamp(-speed * dt_secs, speed * dt_secs);
+                self.position += step;
+                self.velocity = if dt_secs > 0.0 { step / dt_secs } else { 0.0 };
+                self.lagged_command = self.velocity;
+            }
+        }
+    }
+
     fn new(limits: AxisLimits, position: f64) -> Self {
         Self {
             limits,
@@ -89,6 +111,16 @@ impl Axis {
     }
 }
 
+/// What one axis is told for a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AxisCommand {
+    /// A velocity, through the motor model (its lag, acceleration and speed limits).
+    Velocity(f64),
+    /// A position to reach, straight, at up to a speed: a VISCA position move or preset
+    /// recall, which a real head's own servo loop runs.
+    Position { target: f64, speed_dps: f64 },
+}
+
 /// A simulated PTZ head driven by velocity commands.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PtzHead {
@@ -114,6 +146,26 @@ impl PtzHead {
         self.pan.step(pan_dps, self.lag_secs, dt);
         self.tilt.step(tilt_dps, self.lag_secs, dt);
         self.fov.step(fov_dps, self.lag_secs, dt);
+    }
+
+    /// Moves the head for `dt_secs`, each axis as it is told.
+    pub fn step_each(&mut self, [pan, tilt, fov]: [AxisCommand; 3], dt_secs: f64) {
+        let dt = dt_secs.max(0.0);
+        self.pan.command(pan, self.lag_secs, dt);
+        self.tilt.command(tilt, self.lag_secs, dt);
+        self.fov.command(fov, self.lag_secs, dt);
+    }
+
+    /// Puts the head at `state` (each axis within its range), at rest: where a position
+    /// move or a preset recall ends.
+    pub fn place(&mut self, state: PtzState) {
+        for (axis, position) in [
+            (&mut self.pan, state.pan_deg),
+            (&mut self.tilt, state.tilt_deg),
+            (&mut self.fov, state.fov_deg),
+        ] {
+            *axis = Axis::new(axis.limits, position);
+        }
     }
 
     pub fn state(&self) -> PtzState {

@@ -1,0 +1,805 @@
+//! The VISCA over IP driver: pitchcam's velocity commands to a PTZ camera.
+//!
+//! Each command becomes VISCA speeds through the camera's profile. One message is in flight
+//! at a time, numbered in sequence; a message with no reply is sent again, and after its
+//! retries given up (the newest command goes next). Commands that come faster than the
+//! camera takes them (its profile's spacing, one in flight) are coalesced: the newest wins.
+//! Between commands the driver reads back the camera's position, which is the pose it
+//! reports. When no command has come for the watchdog's time the driver stops the camera;
+//! it stops it on shutdown too, and repeats a running drive at half the watchdog's time so
+//! that a camera with its own watchdog (the simulated head's) keeps moving.
+
+use std::io;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender, TrySendError};
+
+use crate::head::PtzState;
+use crate::profile::CameraProfile;
+use crate::visca::{
+    Command, Datagram, ErrorCode, Inquiry, Message, Pan, PayloadType, Reply, Tilt, control,
+    from_nibbles,
+};
+
+/// CLOCK_MONOTONIC in nanoseconds, the clock of frames' capture times.
+pub fn monotonic_ns() -> u64 {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+        .map_or(0, |t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+}
+
+/// How the driver talks to its camera.
+#[derive(Debug, Clone)]
+pub struct DriverConfig {
+    pub addr: SocketAddr,
+    pub profile: CameraProfile,
+    /// How long to wait for a reply before sending again.
+    pub reply_timeout: Duration,
+    /// How many times a message is sent again before it is given up.
+    pub retries: u32,
+    /// How often the position is read back while commands flow.
+    pub poll: Duration,
+    /// Stop the camera when no command has come for this long.
+    pub watchdog: Duration,
+    /// The fastest the driver asks for, degrees per second (pan, tilt, field of view).
+    pub max_dps: [f64; 3],
+}
+
+/// A velocity command, and the capture time of the frame it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drive {
+    pub pan_dps: f64,
+    pub tilt_dps: f64,
+    pub fov_dps: f64,
+    pub capture_ns: u64,
+}
+
+impl Drive {
+    pub const STOP: Drive = Drive {
+        pan_dps: 0.0,
+        tilt_dps: 0.0,
+        fov_dps: 0.0,
+        capture_ns: 0,
+    };
+}
+
+/// A datagram that carried a command for the first time: from its frame's capture to its
+/// leaving the driver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sent {
+    pub capture_ns: u64,
+    pub sent_ns: u64,
+}
+
+/// What the driver counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DriverReport {
+    pub drives_received: u64,
+    /// Drives that changed what the camera was told, sent in a datagram.
+    pub drives_sent: u64,
+    /// Drives that changed nothing (the camera already does that): nothing to send.
+    pub drives_unchanged: u64,
+    /// Drives superseded by a newer one (or by the shutdown) before they were sent.
+    pub drives_coalesced: u64,
+    pub datagrams_sent: u64,
+    pub retries: u64,
+    /// Messages given up after their retries.
+    pub timeouts: u64,
+    pub error_replies: u64,
+    pub stale_replies: u64,
+    pub watchdog_stops: u64,
+    pub position_reads: u64,
+}
+
+/// Why the driver cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum DriverError {
+    #[error("VISCA camera {addr}: {source}")]
+    Socket { addr: SocketAddr, source: io::Error },
+    #[error(
+        "no VISCA reply from {addr} to a RESET, sent {tries} times {timeout_ms} ms apart: is the camera on, at that address and port, with VISCA over IP enabled?"
+    )]
+    NoReply {
+        addr: SocketAddr,
+        tries: u32,
+        timeout_ms: u64,
+    },
+    #[error("cannot start the VISCA driver thread: {0}")]
+    Thread(io::Error),
+}
+
+enum Event {
+    Drive(Drive),
+    Reply(Vec<u8>),
+    Shutdown,
+}
+
+/// A running driver.
+#[derive(Debug)]
+pub struct Driver {
+    events: Sender<Event>,
+    sent: Receiver<Sent>,
+    pose: Arc<Mutex<Option<PtzState>>>,
+    socket: UdpSocket,
+    thread: Option<JoinHandle<DriverReport>>,
+    reader: Option<JoinHandle<()>>,
+    /// Drives the driver's queue had no room for (it fell behind).
+    pub dropped: u64,
+}
+
+/// Room for commands between the camera loop and the driver thread: it keeps only the
+/// newest, so a few are plenty.
+const QUEUE: usize = 64;
+
+impl Driver {
+    /// Opens the camera: a RESET of its sequence numbers must be answered.
+    pub fn connect(config: DriverConfig) -> Result<Self, DriverError> {
+        let addr = config.addr;
+        let failed = |source| DriverError::Socket { addr, source };
+        let any: SocketAddr = match addr {
+            SocketAddr::V4(_) => ([0, 0, 0, 0], 0).into(),
+            SocketAddr::V6(_) => (std::net::Ipv6Addr::UNSPECIFIED, 0).into(),
+        };
+        let socket = UdpSocket::bind(any).map_err(failed)?;
+        socket.connect(addr).map_err(failed)?;
+        reset(&socket, &config)?;
+        tracing::info!(%addr, profile = %config.profile.name, "VISCA camera answers");
+        let (events, queue) = channel::bounded(QUEUE);
+        let (sent_tx, sent) = channel::bounded(QUEUE * 4);
+        let pose = Arc::new(Mutex::new(None));
+        let reader_socket = socket.try_clone().map_err(failed)?;
+        let reader_events = events.clone();
+        let reader = std::thread::Builder::new()
+            .name("visca-reader".into())
+            .spawn(move || read_replies(&reader_socket, &reader_events))
+            .map_err(DriverError::Thread)?;
+        let mut state = DriverState::new(
+            config,
+            socket.try_clone().map_err(failed)?,
+            pose.clone(),
+            sent_tx,
+        );
+        let thread = std::thread::Builder::new()
+            .name("visca-driver".into())
+            .spawn(move || state.run(&queue))
+            .map_err(DriverError::Thread)?;
+        Ok(Self {
+            events,
+            sent,
+            pose,
+            socket,
+            thread: Some(thread),
+            reader: Some(reader),
+            dropped: 0,
+        })
+    }
+
+    /// Hands the driver a command (it never blocks: a driver that has fallen behind by
+    /// [`QUEUE`] commands loses this one, and counts it).
+    pub fn drive(&mut self, drive: Drive) {
+        match self.events.try_send(Event::Drive(drive)) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => self.dropped += 1,
+            Err(TrySendError::Disconnected(_)) => self.dropped += 1,
+        }
+    }
+
+    /// The camera's position as last read back.
+    pub fn pose(&self) -> Option<PtzState> {
+        *self.pose.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// The datagrams sent since the last call, each with its frame's capture time.
+    pub fn take_sent(&self, mut f: impl FnMut(Sent)) {
+        while let Ok(s) = self.sent.try_recv() {
+            f(s);
+        }
+    }
+
+    /// Stops the camera and the driver.
+    pub fn finish(mut self) -> DriverReport {
+        let _ = self.events.send(Event::Shutdown);
+        let report = match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(report)) => report,
+            _ => DriverReport::default(),
+        };
+        // Wakes the reader out of its receive.
+        let _ = socket2::SockRef::from(&self.socket).shutdown(std::net::Shutdown::Read);
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        report
+    }
+}
+
+/// The reader thread: every datagram from the camera goes to the driver thread.
+fn read_replies(socket: &UdpSocket, events: &Sender<Event>) {
+    let mut buffer = [0u8; 1500];
+    loop {
+        match socket.recv(&mut buffer) {
+            // A shut-down socket reads 0 bytes.
+            Ok(0) => return,
+            Ok(n) => {
+                if events.send(Event::Reply(buffer[..n].to_vec())).is_err() {
+                    return;
+                }
+            }
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            // The camera's host said its port is closed (ICMP): the driver's timeouts deal
+            // with it.
+            Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
+            Err(e) => {
+                tracing::debug!(error = %e, "VISCA reader stops");
+                return;
+            }
+        }
+    }
+}
+
+/// Sends RESET until it is answered.
+fn reset(socket: &UdpSocket, config: &DriverConfig) -> Result<(), DriverError> {
+    let addr = config.addr;
+    let failed = |source| DriverError::Socket { addr, source };
+    socket
+        .set_read_timeout(Some(config.reply_timeout))
+        .map_err(failed)?;
+    let tries = config.retries + 1;
+    let bytes = Datagram::encode(PayloadType::Control, 0, &control::RESET);
+    let mut buffer = [0u8; 64];
+    for _ in 0..tries {
+        socket.send(&bytes).map_err(failed)?;
+        let deadline = Instant::now() + config.reply_timeout;
+        while Instant::now() < deadline {
+            match socket.recv(&mut buffer) {
+                Ok(n) => {
+                    if let Ok(d) = Datagram::parse(&buffer[..n])
+                        && d.payload_type == PayloadType::ControlReply
+                        && d.payload == control::RESET_ACK
+                    {
+                        socket.set_read_timeout(None).map_err(failed)?;
+                        return Ok(());
+                    }
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock
+                            | io::ErrorKind::TimedOut
+                            | io::ErrorKind::ConnectionRefused
+                    ) =>
+                {
+                    // A refused port answers at once: wait out the timeout before trying
+                    // again, as for silence.
+                    if e.kind() == io::ErrorKind::ConnectionRefused {
+                        std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                    }
+                    break;
+                }
+                Err(e) => return Err(failed(e)),
+            }
+        }
+    }
+    Err(DriverError::NoReply {
+        addr,
+        tries,
+        timeout_ms: config.reply_timeout.as_millis() as u64,
+    })
+}
+
+/// What a message in flight is for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    PanTilt(PanTiltCodes),
+    Zoom(ZoomCode),
+    Position,
+    ZoomPosition,
+    Reset,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PanTiltCodes {
+    pan: Pan,
+    pan_speed: u8,
+    tilt: Tilt,
+    tilt_speed: u8,
+}
+
+impl PanTiltCodes {
+    fn moving(&self) -> bool {
+        self.pan != Pan::Stop || self.tilt != Tilt::Stop
+    }
+
+    fn command(&self) -> Command {
+        Command::PanTiltDrive {
+            pan_speed: self.pan_speed,
+            tilt_speed: self.tilt_speed,
+            pan: self.pan,
+            tilt: self.tilt,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ZoomCode {
+    Stop,
+    Tele(u8),
+    Wide(u8),
+}
+
+impl ZoomCode {
+    fn command(self) -> Command {
+        match self {
+            ZoomCode::Stop => Command::ZoomStop,
+            ZoomCode::Tele(p) => Command::ZoomTele(Some(p)),
+            ZoomCode::Wide(p) => Command::ZoomWide(Some(p)),
+        }
+    }
+}
+
+struct InFlight {
+    kind: Kind,
+    sequence: u32,
+    bytes: Vec<u8>,
+    deadline: Instant,
+    tries: u32,
+}
+
+struct DriverState {
+    config: DriverConfig,
+    socket: UdpSocket,
+    pose: Arc<Mutex<Option<PtzState>>>,
+    sent: Sender<Sent>,
+    report: DriverReport,
+    sequence: u32,
+    desired: Drive,
+    /// The capture time of a command that changes what the camera does and has not gone out
+    /// yet.
+    pending: Option<u64>,
+    last_drive: Instant,
+    watchdog_tripped: bool,
+    in_flight: Option<InFlight>,
+    last_send: Instant,
+    /// What the camera was last told, and when; `None`: not known (at the start, after a
+    /// message was given up), so it is told again.
+    sent_pan_tilt: Option<(PanTiltCodes, Instant)>,
+    sent_zoom: Option<(ZoomCode, Instant)>,
+    last_poll: Instant,
+    /// Which message kind goes first next time, so none starves.
+    turn: usize,
+    read_position: bool,
+    known: PtzState,
+    zoom_units: u16,
+    /// Set on shutdown: the time by which the stops must have been answered.
+    shutdown_by: Option<Instant>,
+}
+
+impl DriverState {
+    fn new(
+        config: DriverConfig,
+        socket: UdpSocket,
+        pose: Arc<Mutex<Option<PtzState>>>,
+        sent: Sender<Sent>,
+    ) -> Self {
+        let now = Instant::now();
+        let long_ago = now.checked_sub(Duration::from_secs(3600)).unwrap_or(now);
+        Self {
+            config,
+            socket,
+            pose,
+            sent,
+            report: DriverReport::default(),
+            sequence: 0,
+            desired: Drive::STOP,
+            pending: None,
+            last_drive: now,
+            watchdog_tripped: false,
+            in_flight: None,
+            last_send: long_ago,
+            // A camera found moving (a crashed driver's) is stopped first.
+            sent_pan_tilt: None,
+            sent_zoom: None,
+            last_poll: long_ago,
+            turn: 0,
+            read_position: true,
+            known: PtzState {
+                pan_deg: 0.0,
+                tilt_deg: 0.0,
+                fov_deg: 0.0,
+            },
+            zoom_units: 0,
+            shutdown_by: None,
+        }
+    }
+
+    fn spacing(&self) -> Duration {
+        Duration::from_secs_f64(self.config.profile.min_command_spacing_ms / 1000.0)
+    }
+
+    fn run(&mut self, events: &Receiver<Event>) -> DriverReport {
+        loop {
+            let now = Instant::now();
+            self.tick(now);
+            if let Some(by) = self.shutdown_by {
+                let stopped = self.sent_pan_tilt.is_some_and(|(c, _)| !c.moving())
+                    && self.sent_zoom.is_some_and(|(c, _)| c == ZoomCode::Stop);
+                if (stopped && self.in_flight.is_none()) || now >= by {
+                    if !stopped {
+                        tracing::warn!("VISCA: the camera did not confirm the stop at shutdown");
+                    }
+                    break;
+                }
+            }
+            let deadline = self.next_deadline(now);
+            let event = match deadline {
+                Some(d) => events.recv_timeout(d.saturating_duration_since(now)),
+                None => events.recv().map_err(|_| RecvTimeoutError::Disconnected),
+            };
+            match event {
+                Ok(Event::Drive(d)) => self.drive(d),
+                Ok(Event::Reply(bytes)) => self.reply(&bytes),
+                Ok(Event::Shutdown) | Err(RecvTimeoutError::Disconnected) => self.shut_down(),
+                Err(RecvTimeoutError::Timeout) => {}
+            }
+        }
+        self.report
+    }
+
+    fn shut_down(&mut self) {
+        if self.shutdown_by.is_none() {
+            let c = &self.config;
+            let answer = c.reply_timeout * (c.retries + 1);
+            self.shutdown_by = Some(Instant::now() + (answer + self.spacing()) * 3);
+            self.desired = Drive::STOP;
+            if self.pending.take().is_some() {
+                self.report.drives_coalesced += 1;
+            }
+            // Told to stop even if it was told so already.
+            self.sent_pan_tilt = None;
+            self.sent_zoom = None;
+        }
+    }
+
+    fn drive(&mut self, d: Drive) {
+        self.report.drives_received += 1;
+        if self.shutdown_by.is_some() {
+            self.report.drives_coalesced += 1;
+            return;
+        }
+        let [max_pan, max_tilt, max_fov] = self.config.max_dps;
+        let clamp = |v: f64, max: f64| if v.is_finite() { v.clamp(-max, max) } else { 0.0 };
+        self.desired = Drive {
+            pan_dps: clamp(d.pan_dps, max_pan),
+            tilt_dps: clamp(d.tilt_dps, max_tilt),
+            fov_dps: clamp(d.fov_dps, max_fov),
+            capture_ns: d.capture_ns,
+        };
+        self.last_drive = Instant::now();
+        if self.watchdog_tripped {
+            self.watchdog_tripped = false;
+            tracing::info!("commands again: the driver follows them");
+        }
+        if self.pending.take().is_some() {
+            self.report.drives_coalesced += 1;
+        }
+        let same = self.sent_pan_tilt.map(|(c, _)| c) == Some(self.pan_tilt_codes())
+            && self.sent_zoom.map(|(c, _)| c) == Some(self.zoom_code());
+        if same {
+            self.report.drives_unchanged += 1;
+        } else {
+            self.pending = Some(d.capture_ns);
+        }
+    }
+
+    fn pan_tilt_codes(&self) -> PanTiltCodes {
+        let p = &self.config.profile;
+        let (pan_speed, _) = p.pan_speed(self.desired.pan_dps);
+        let (tilt_speed, _) = p.tilt_speed(self.desired.tilt_dps);
+        let pan = match pan_speed {
+            0 => Pan::Stop,
+            _ if self.desired.pan_dps > 0.0 => Pan::Right,
+            _ => Pan::Left,
+        };
+        let tilt = match tilt_speed {
+            0 => Tilt::Stop,
+            _ if self.desired.tilt_dps > 0.0 => Tilt::Up,
+            _ => Tilt::Down,
+        };
+        PanTiltCodes {
+            pan,
+            pan_speed: pan_speed.max(1),
+            tilt,
+            tilt_speed: tilt_speed.max(1),
+        }
+    }
+
+    fn zoom_code(&self) -> ZoomCode {
+        let p = &self.config.profile;
+        // Field of view per second to zoom units per second at the current zoom.
+        let ups = self.desired.fov_dps / p.fov_per_unit(self.zoom_units);
+        match p.zoom_speed(ups) {
+            None => ZoomCode::Stop,
+            Some((code, _)) if ups > 0.0 => ZoomCode::Tele(code),
+            Some((code, _)) => ZoomCode::Wide(code),
+        }
+    }
+
+    /// When the driver next has something to do, if it is not woken before.
+    fn next_deadline(&self, now: Instant) -> Option<Instant> {
+        let mut deadline: Option<Instant> = None;
+        let mut consider = |t: Instant| {
+            deadline = Some(deadline.map_or(t, |d| d.min(t)));
+        };
+        if let Some(f) = &self.in_flight {
+            consider(f.deadline);
+        } else {
+            let keepalive = self.config.watchdog / 2;
+            let ready = self.last_send + self.spacing();
+            match self.sent_pan_tilt {
+                Some((c, at)) if c == self.pan_tilt_codes() => {
+                    if c.moving() {
+                        consider((at + keepalive).max(ready));
+                    }
+                }
+                _ => consider(ready),
+            }
+            match self.sent_zoom {
+                Some((c, at)) if c == self.zoom_code() => {
+                    if c != ZoomCode::Stop {
+                        consider((at + keepalive).max(ready));
+                    }
+                }
+                _ => consider(ready),
+            }
+            if self.shutdown_by.is_none() {
+                consider((self.last_poll + self.config.poll).max(ready));
+            }
+        }
+        if !self.watchdog_tripped && self.desired != Drive::STOP {
+            consider(self.last_drive + self.config.watchdog);
+        }
+        if let Some(by) = self.shutdown_by {
+            consider(by);
+        }
+        deadline.map(|d| d.max(now))
+    }
+
+    /// The next message due, if any.
+    fn next_message(&self, now: Instant) -> Option<Kind> {
+        let keepalive = self.config.watchdog / 2;
+        let pan_tilt = self.pan_tilt_codes();
+        let zoom = self.zoom_code();
+        let pan_tilt_due = match self.sent_pan_tilt {
+            Some((c, at)) => c != pan_tilt || (c.moving() && now >= at + keepalive),
+            None => true,
+        };
+        let zoom_due = match self.sent_zoom {
+            Some((c, at)) => c != zoom || (c != ZoomCode::Stop && now >= at + keepalive),
+            None => true,
+        };
+        let poll_due = self.shutdown_by.is_none() && now >= self.last_poll + self.config.poll;
+        let candidates = [
+            pan_tilt_due.then_some(Kind::PanTilt(pan_tilt)),
+            zoom_due.then_some(Kind::Zoom(zoom)),
+            poll_due.then_some(if self.read_position {
+                Kind::Position
+            } else {
+                Kind::ZoomPosition
+            }),
+        ];
+        (0..candidates.len())
+            .map(|i| (self.turn + i) % candidates.len())
+            .find_map(|i| candidates[i])
+    }
+
+    /// Forgets what the camera was told by a message it may not have taken.
+    fn not_taken(&mut self, kind: Kind) {
+        match kind {
+            Kind::PanTilt(_) => self.sent_pan_tilt = None,
+            Kind::Zoom(_) => self.sent_zoom = None,
+            _ => {}
+        }
+    }
+
+    fn tick(&mut self, now: Instant) {
+        // A message whose reply is overdue: again, or given up.
+        if let Some(f) = &mut self.in_flight
+            && now >= f.deadline
+        {
+            if f.tries <= self.config.retries {
+                f.tries += 1;
+                f.deadline = now + self.config.reply_timeout;
+                self.report.retries += 1;
+                self.report.datagrams_sent += 1;
+                let _ = self.socket.send(&f.bytes);
+                tracing::debug!(sequence = f.sequence, tries = f.tries, "VISCA: no reply, sent again");
+            } else {
+                self.report.timeouts += 1;
+                tracing::warn!(
+                    sequence = f.sequence,
+                    kind = ?f.kind,
+                    tries = f.tries,
+                    "VISCA: the camera did not answer; the message is given up"
+                );
+                let kind = f.kind;
+                self.in_flight = None;
+                self.not_taken(kind);
+            }
+        }
+        // The driver's watchdog: no command for its time, stop the camera.
+        if !self.watchdog_tripped
+            && self.shutdown_by.is_none()
+            && self.desired != Drive::STOP
+            && now >= self.last_drive + self.config.watchdog
+        {
+            self.watchdog_tripped = true;
+            self.report.watchdog_stops += 1;
+            tracing::warn!(
+                watchdog_ms = self.config.watchdog.as_millis() as u64,
+                "no command from the pipeline: the driver stops the camera"
+            );
+            self.desired = Drive::STOP;
+            if self.pending.take().is_some() {
+                self.report.drives_coalesced += 1;
+            }
+        }
+        if self.in_flight.is_none()
+            && now >= self.last_send + self.spacing()
+            && let Some(kind) = self.next_message(now)
+        {
+            self.send(kind, now);
+        }
+    }
+
+    fn send(&mut self, kind: Kind, now: Instant) {
+        let message = match kind {
+            Kind::PanTilt(codes) => Message::Command(codes.command()),
+            Kind::Zoom(code) => Message::Command(code.command()),
+            Kind::Position => Message::Inquiry(Inquiry::PanTiltPosition),
+            Kind::ZoomPosition => Message::Inquiry(Inquiry::ZoomPosition),
+            Kind::Reset => {
+                self.sequence = 0;
+                let bytes = Datagram::encode(PayloadType::Control, 0, &control::RESET);
+                return self.transmit(kind, 0, bytes, now, None);
+            }
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let payload_type = match message {
+            Message::Inquiry(_) => PayloadType::Inquiry,
+            Message::Command(_) => PayloadType::Command,
+        };
+        let bytes = Datagram::encode(payload_type, self.sequence, &message.encode());
+        let mut carries = None;
+        match kind {
+            Kind::PanTilt(codes) => {
+                carries = self.pending.take();
+                self.sent_pan_tilt = Some((codes, now));
+            }
+            Kind::Zoom(code) => {
+                carries = self.pending.take();
+                self.sent_zoom = Some((code, now));
+            }
+            Kind::Position | Kind::ZoomPosition => {
+                self.last_poll = now;
+                self.read_position = !self.read_position;
+            }
+            Kind::Reset => {}
+        }
+        self.turn = self.turn.wrapping_add(1);
+        self.transmit(kind, self.sequence, bytes, now, carries);
+    }
+
+    /// Sends a message; `carries`: the capture time of the command it is the first
+    /// datagram of.
+    fn transmit(
+        &mut self,
+        kind: Kind,
+        sequence: u32,
+        bytes: Vec<u8>,
+        now: Instant,
+        carries: Option<u64>,
+    ) {
+        match self.socket.send(&bytes) {
+            Ok(_) => {
+                let sent_ns = monotonic_ns();
+                self.report.datagrams_sent += 1;
+                if let Some(capture_ns) = carries {
+                    self.report.drives_sent += 1;
+                    let _ = self.sent.try_send(Sent {
+                        capture_ns,
+                        sent_ns,
+                    });
+                }
+            }
+            Err(e) => tracing::debug!(error = %e, "VISCA: cannot send"),
+        }
+        self.last_send = now;
+        self.in_flight = Some(InFlight {
+            kind,
+            sequence,
+            bytes,
+            deadline: now + self.config.reply_timeout,
+            tries: 1,
+        });
+    }
+
+    fn reply(&mut self, bytes: &[u8]) {
+        let Ok(d) = Datagram::parse(bytes) else {
+            tracing::debug!(len = bytes.len(), "VISCA: a malformed reply, ignored");
+            return;
+        };
+        let Some(f) = &self.in_flight else {
+            self.report.stale_replies += 1;
+            return;
+        };
+        if d.sequence != f.sequence {
+            self.report.stale_replies += 1;
+            return;
+        }
+        let kind = f.kind;
+        match d.payload_type {
+            PayloadType::ControlReply => {
+                if d.payload == control::RESET_ACK && kind == Kind::Reset {
+                    self.in_flight = None;
+                } else if d.payload == control::ERROR_SEQUENCE {
+                    self.report.error_replies += 1;
+                    tracing::warn!("VISCA: the camera refused our sequence number; resetting it");
+                    self.in_flight = None;
+                    self.send(Kind::Reset, Instant::now());
+                } else {
+                    self.report.error_replies += 1;
+                    self.in_flight = None;
+                }
+            }
+            PayloadType::Reply => match Reply::parse(d.payload) {
+                Ok(Reply::Ack { .. }) => {}
+                Ok(Reply::Completion { data, .. }) => {
+                    self.in_flight = None;
+                    self.completed(kind, &data);
+                }
+                Ok(Reply::Error { code, .. }) => {
+                    self.report.error_replies += 1;
+                    self.in_flight = None;
+                    tracing::debug!(?code, ?kind, "VISCA: error reply");
+                    if code == ErrorCode::CommandBufferFull {
+                        // Not taken: it goes again after the spacing.
+                        self.not_taken(kind);
+                    }
+                }
+                Err(e) => tracing::debug!(error = ?e, "VISCA: a reply that does not parse"),
+            },
+            _ => {}
+        }
+    }
+
+    fn completed(&mut self, kind: Kind, data: &[u8]) {
+        let p = &self.config.profile;
+        match kind {
+            Kind::Position if data.len() == 8 => {
+                if let (Some(pan), Some(tilt)) = (from_nibbles(&data[..4]), from_nibbles(&data[4..])) {
+                    self.known.pan_deg = p.pan_deg(pan as i16);
+                    self.known.tilt_deg = p.tilt_deg(tilt as i16);
+                    self.report.position_reads += 1;
+                    self.publish_pose();
+                }
+            }
+            Kind::ZoomPosition if data.len() == 4 => {
+                if let Some(z) = from_nibbles(data) {
+                    self.zoom_units = z;
+                    self.known.fov_deg = p.fov_deg(z);
+                    self.report.position_reads += 1;
+                    self.publish_pose();
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn publish_pose(&self) {
+        // A pose is known once both halves have been read.
+        if self.known.fov_deg > 0.0 {
+            *self.pose.lock().unwrap_or_else(PoisonError::into_inner) = Some(self.known);
+        }
+    }
+}

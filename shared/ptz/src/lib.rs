@@ -1,0 +1,15 @@
+//! A PTZ head and the ways to drive one: the motor model of the simulated head, camera
+//! profiles, VISCA over IP (the protocol, a driver for real cameras and an endpoint that
+//! lets VISCA controllers drive the simulated head), and the backend trait the camera
+//! process drives them through.
+
+pub mod head;
+pub mod profile;
+pub mod visca;
+
+pub use head::{AxisLimits, MotorLimits, PtzHead, PtzState};
+pub use profile::{CameraProfile, ProfileError};
+pub mod backend;
+pub mod driver;
+pub mod endpoint;
+pub mod sim_head;
