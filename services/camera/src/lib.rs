@@ -380,12 +380,13 @@ impl CameraLoop {
         // What this process publishes: the robot's view frames, when it renders them.
         stats.published = self.views_published;
         recorded.put_into(&mut stats);
-        if let Some(state) = self.backend.pose() {
+        let finished = self.backend.finish();
+        if let Some(state) = finished.pose {
             stats.extra.insert("pan_deg".into(), state.pan_deg);
             stats.extra.insert("tilt_deg".into(), state.tilt_deg);
             stats.extra.insert("fov_deg".into(), state.fov_deg);
         }
-        for (key, value) in self.backend.finish() {
+        for (key, value) in finished.counters {
             stats.extra.insert(key.into(), value);
         }
         if !self.to_datagram.is_empty() {

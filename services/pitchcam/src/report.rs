@@ -116,6 +116,10 @@ pub struct StageLatencies {
     /// grabber's write and send; for a video, its decode too), `frame_transport`, `vision`,
     /// `control` (with the features' transport) and `command_transport`.
     pub stages: BTreeMap<String, LatencySummary>,
+    /// The visca backend: from a frame's capture to the first VISCA datagram that carries
+    /// its command out of the driver.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capture_to_datagram: Option<LatencySummary>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -137,6 +141,10 @@ pub struct Report {
     pub duration_secs: f64,
     /// Where the simulated head ended, when the camera process reported it.
     pub final_head: BTreeMap<String, f64>,
+    /// The head backend's counters (`visca_*`, `watchdog_stops`), summed over the camera's
+    /// incarnations.
+    #[serde(default)]
+    pub head_backend: BTreeMap<String, f64>,
     pub processes: Vec<ProcessRecord>,
 }
 
@@ -322,6 +330,9 @@ impl Report {
                             .map(|name| (name.to_owned(), h.summary()))
                     })
                     .collect(),
+                capture_to_datagram: histograms
+                    .get("capture_to_datagram")
+                    .map(|h| h.summary()),
             },
             width: extra("width").map_or(config.source.width.unwrap_or(0), |w| w as u32),
             height: extra("height").map_or(config.source.height.unwrap_or(0), |h| h as u32),
@@ -338,6 +349,17 @@ impl Report {
                         .collect()
                 })
                 .unwrap_or_default(),
+            head_backend: {
+                let mut counters = BTreeMap::new();
+                for s in camera.iter().flat_map(|c| &c.incarnations) {
+                    for (k, v) in &s.extra {
+                        if k.starts_with("visca_") || k == "watchdog_stops" {
+                            *counters.entry(k.clone()).or_insert(0.0) += v;
+                        }
+                    }
+                }
+                counters
+            },
             processes,
         }
     }

@@ -21,8 +21,17 @@ pub trait PtzBackend: Send {
     fn pose(&mut self) -> Option<PtzState>;
     /// The datagrams sent since the last call, with their frames' capture times.
     fn take_sent(&mut self, _f: &mut dyn FnMut(Sent)) {}
-    /// Stops the head and lets it go; what the backend counted, by name.
-    fn finish(self: Box<Self>) -> Vec<(&'static str, f64)>;
+    /// Stops the head and lets it go.
+    fn finish(self: Box<Self>) -> Finished;
+}
+
+/// What a backend leaves at the end.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Finished {
+    /// Where the head came to rest (a real camera's, read back after its stop).
+    pub pose: Option<PtzState>,
+    /// What the backend counted, by name.
+    pub counters: Vec<(&'static str, f64)>,
 }
 
 /// The simulated head, moved in stream time: one frame interval per frame, as the world it
@@ -43,8 +52,11 @@ impl PtzBackend for StreamHead {
         Some(self.0.state())
     }
 
-    fn finish(self: Box<Self>) -> Vec<(&'static str, f64)> {
-        Vec::new()
+    fn finish(self: Box<Self>) -> Finished {
+        Finished {
+            pose: Some(self.0.state()),
+            counters: Vec::new(),
+        }
     }
 }
 
@@ -100,7 +112,7 @@ impl PtzBackend for ListeningHead {
         Some(self.head().state(Instant::now()))
     }
 
-    fn finish(mut self: Box<Self>) -> Vec<(&'static str, f64)> {
+    fn finish(mut self: Box<Self>) -> Finished {
         use std::sync::atomic::Ordering::Relaxed;
         let mut out = Vec::new();
         if let Some(e) = self.endpoint.take() {
@@ -116,7 +128,10 @@ impl PtzBackend for ListeningHead {
             ]);
         }
         out.push(("watchdog_stops", self.head().watchdog_stops as f64));
-        out
+        Finished {
+            pose: Some(self.head().state(Instant::now())),
+            counters: out,
+        }
     }
 }
 
@@ -151,13 +166,15 @@ impl PtzBackend for ViscaCamera {
         }
     }
 
-    fn finish(mut self: Box<Self>) -> Vec<(&'static str, f64)> {
+    fn finish(mut self: Box<Self>) -> Finished {
         let Some(driver) = self.0.take() else {
-            return Vec::new();
+            return Finished::default();
         };
         let dropped = driver.dropped;
+        let pose_cell = driver.pose_cell();
         let r = driver.finish();
-        vec![
+        let pose = *pose_cell.lock().unwrap_or_else(PoisonError::into_inner);
+        let counters = vec![
             ("visca_drives_received", r.drives_received as f64),
             ("visca_drives_sent", r.drives_sent as f64),
             ("visca_drives_unchanged", r.drives_unchanged as f64),
@@ -170,6 +187,7 @@ impl PtzBackend for ViscaCamera {
             ("visca_stale_replies", r.stale_replies as f64),
             ("visca_position_reads", r.position_reads as f64),
             ("watchdog_stops", r.watchdog_stops as f64),
-        ]
+        ];
+        Finished { pose, counters }
     }
 }

@@ -191,6 +191,11 @@ impl Driver {
         *self.pose.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
+    /// Where the pose is kept: it outlives [`Driver::finish`], which reads it back last.
+    pub fn pose_cell(&self) -> Arc<Mutex<Option<PtzState>>> {
+        self.pose.clone()
+    }
+
     /// The datagrams sent since the last call, each with its frame's capture time.
     pub fn take_sent(&self, mut f: impl FnMut(Sent)) {
         while let Ok(s) = self.sent.try_recv() {
@@ -373,6 +378,11 @@ struct DriverState {
     zoom_units: u16,
     /// Set on shutdown: the time by which the stops must have been answered.
     shutdown_by: Option<Instant>,
+    /// After the stops at shutdown: the last full position read, and whether the camera has
+    /// come to rest (two reads alike), so that the pose reported last is where it stopped.
+    last_read: Option<(u16, u16, u16)>,
+    pan_tilt_read: Option<(u16, u16)>,
+    settled: bool,
 }
 
 impl DriverState {
@@ -410,6 +420,19 @@ impl DriverState {
             },
             zoom_units: 0,
             shutdown_by: None,
+            last_read: None,
+            pan_tilt_read: None,
+            settled: false,
+        }
+    }
+
+    /// How often the position is read: at the configured rate, and every 50 ms while the
+    /// camera comes to rest at shutdown.
+    fn poll(&self) -> Duration {
+        if self.shutdown_by.is_some() {
+            self.config.poll.min(Duration::from_millis(50))
+        } else {
+            self.config.poll
         }
     }
 
@@ -424,9 +447,11 @@ impl DriverState {
             if let Some(by) = self.shutdown_by {
                 let stopped = self.sent_pan_tilt.is_some_and(|(c, _)| !c.moving())
                     && self.sent_zoom.is_some_and(|(c, _)| c == ZoomCode::Stop);
-                if (stopped && self.in_flight.is_none()) || now >= by {
+                if (stopped && self.settled && self.in_flight.is_none()) || now >= by {
                     if !stopped {
                         tracing::warn!("VISCA: the camera did not confirm the stop at shutdown");
+                    } else if !self.settled {
+                        tracing::warn!("VISCA: the camera's position did not settle after the stop");
                     }
                     break;
                 }
@@ -450,7 +475,10 @@ impl DriverState {
         if self.shutdown_by.is_none() {
             let c = &self.config;
             let answer = c.reply_timeout * (c.retries + 1);
-            self.shutdown_by = Some(Instant::now() + (answer + self.spacing()) * 3);
+            // Time for the stops, and for the camera to come to rest and be read.
+            self.shutdown_by =
+                Some(Instant::now() + (answer + self.spacing()) * 3 + Duration::from_secs(2));
+            self.last_read = None;
             self.desired = Drive::STOP;
             if self.pending.take().is_some() {
                 self.report.drives_coalesced += 1;
@@ -552,8 +580,8 @@ impl DriverState {
                 }
                 _ => consider(ready),
             }
-            if self.shutdown_by.is_none() {
-                consider((self.last_poll + self.config.poll).max(ready));
+            if !self.settled {
+                consider((self.last_poll + self.poll()).max(ready));
             }
         }
         if !self.watchdog_tripped && self.desired != Drive::STOP {
@@ -578,7 +606,10 @@ impl DriverState {
             Some((c, at)) => c != zoom || (c != ZoomCode::Stop && now >= at + keepalive),
             None => true,
         };
-        let poll_due = self.shutdown_by.is_none() && now >= self.last_poll + self.config.poll;
+        let stopping = self.shutdown_by.is_some()
+            && !(self.sent_pan_tilt.is_some_and(|(c, _)| !c.moving())
+                && self.sent_zoom.is_some_and(|(c, _)| c == ZoomCode::Stop));
+        let poll_due = !self.settled && !stopping && now >= self.last_poll + self.poll();
         let candidates = [
             pan_tilt_due.then_some(Kind::PanTilt(pan_tilt)),
             zoom_due.then_some(Kind::Zoom(zoom)),
@@ -778,6 +809,7 @@ impl DriverState {
         match kind {
             Kind::Position if data.len() == 8 => {
                 if let (Some(pan), Some(tilt)) = (from_nibbles(&data[..4]), from_nibbles(&data[4..])) {
+                    self.pan_tilt_read = Some((pan, tilt));
                     self.known.pan_deg = p.pan_deg(pan as i16);
                     self.known.tilt_deg = p.tilt_deg(tilt as i16);
                     self.report.position_reads += 1;
@@ -787,6 +819,13 @@ impl DriverState {
             Kind::ZoomPosition if data.len() == 4 => {
                 if let Some(z) = from_nibbles(data) {
                     self.zoom_units = z;
+                    if self.shutdown_by.is_some()
+                        && let Some((pan, tilt)) = self.pan_tilt_read.take()
+                    {
+                        let read = (pan, tilt, z);
+                        self.settled = self.last_read == Some(read);
+                        self.last_read = Some(read);
+                    }
                     self.known.fov_deg = p.fov_deg(z);
                     self.report.position_reads += 1;
                     self.publish_pose();

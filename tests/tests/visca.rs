@@ -1,0 +1,247 @@
+//! VISCA over IP between real processes: the PyPI client visca-over-ip drives the simulated
+//! head's endpoint; a pipeline drives it through our driver; the head's watchdog stops it
+//! when its controller is killed.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
+
+use std::io::{BufRead, BufReader};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pitchcam_tests::{Isolation, bin, exclusive, json, sim_config, stderr, stdout};
+
+/// A UDP port free on every address (the client binds its inquiry socket to the camera's port
+/// on all of them).
+fn free_port() -> u16 {
+    UdpSocket::bind("0.0.0.0:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn python() -> PathBuf {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/python-env");
+    let out = Command::new(script).output().unwrap();
+    assert!(out.status.success(), "python-env: {}", stderr(&out));
+    PathBuf::from(stdout(&out).trim())
+}
+
+fn session_script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("python/visca_session.py")
+}
+
+/// The simulated head's endpoint as its own process, with its VISCA exchange logged.
+struct Head {
+    child: Child,
+    addr: SocketAddr,
+    stats: PathBuf,
+    log: PathBuf,
+}
+
+impl Head {
+    fn start(iso: &Isolation, camera: &str) -> Self {
+        let port = free_port();
+        let addr: SocketAddr = format!("127.0.0.2:{port}").parse().unwrap();
+        let config = iso.config(
+            &format!("{camera}.toml"),
+            &sim_config(camera, 320, 180, 25.0, 100),
+        );
+        let (stats, log) = (
+            iso.path(&format!("{camera}.stats.json")),
+            iso.path(&format!("{camera}.log")),
+        );
+        let mut child = iso
+            .command(&bin("pitchcam-camera"))
+            .arg("--config")
+            .arg(&config)
+            .arg("--visca-listen")
+            .arg(addr.to_string())
+            .arg("--stats")
+            .arg(&stats)
+            .arg("--announce-ready")
+            .env("PITCHCAM_LOG", "pitchcam_ptz=debug,info")
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(line.trim(), "ready", "{}", std::fs::read_to_string(&log).unwrap());
+        Self {
+            child,
+            addr,
+            stats,
+            log,
+        }
+    }
+
+    /// The pan and tilt position, read with a raw inquiry.
+    fn position(&self) -> (i16, i16) {
+        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
+        s.send_to(
+            &[1, 0, 0, 5, 0, 0, 0, 1, 0x81, 0x09, 0x06, 0x12, 0xFF],
+            self.addr,
+        )
+        .unwrap();
+        let mut b = [0u8; 64];
+        let n = s.recv(&mut b).expect("the endpoint answers an inquiry");
+        let r = &b[8..n];
+        assert_eq!(&r[..2], [0x90, 0x50], "{r:02X?}");
+        let v = |x: &[u8]| x.iter().fold(0u16, |v, d| (v << 4) | u16::from(*d)) as i16;
+        (v(&r[2..6]), v(&r[6..10]))
+    }
+
+    /// Stops the endpoint (SIGINT), returns its stats and its log.
+    fn stop(mut self) -> (serde_json::Value, String) {
+        kill(Pid::from_raw(self.child.id() as i32), Signal::SIGINT).unwrap();
+        let status = self.child.wait().unwrap();
+        let log = std::fs::read_to_string(&self.log).unwrap();
+        assert!(status.success(), "{status}: {log}");
+        (json(&self.stats), log)
+    }
+}
+
+#[test]
+fn the_real_client_visca_over_ip_drives_the_simulated_head() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscapy");
+    let head = Head::start(&iso, "viscapy");
+    let out = Command::new(python())
+        .arg(session_script())
+        .arg("127.0.0.2")
+        .arg(head.addr.port().to_string())
+        .output()
+        .unwrap();
+    let (stats, log) = head.stop();
+    assert!(out.status.success(), "{}\n{log}", stderr(&out));
+    let r: serde_json::Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+    let pt = |k: &str| (r[k][0].as_i64().unwrap(), r[k][1].as_i64().unwrap());
+    let z = |k: &str| r[k].as_i64().unwrap();
+    // The simulated head starts at pan 0, tilt -12 deg (16 units a degree), 30 deg of view.
+    assert_eq!(pt("start"), (0, -192));
+    assert_eq!(z("start_zoom"), 3837, "the sim profile's zoom position of 30 deg");
+    // Speed 8 right (20 deg/s) for 0.2 s: 2 to 4.5 deg right (the motors' lag and ramp
+    // take some), tilt untouched.
+    let (pan, tilt) = pt("after_right");
+    assert!((32..=72).contains(&pan) && tilt == -192, "{r}");
+    // Speed 6 down (9 deg/s) for 0.2 s: tilt down by 0.8 to 2 deg, pan untouched (but for
+    // the last of its motors' run-down, a unit).
+    let (pan2, tilt2) = pt("after_down");
+    assert!((pan2 - pan).abs() <= 1 && (-192 - 32..=-192 - 13).contains(&tilt2), "{r}");
+    // What was set is read back, to the unit.
+    assert_eq!(pt("absolute"), (800, -160));
+    assert!(z("after_zoom_in") > 3837 + 500, "zoom in moves towards tele: {r}");
+    assert_eq!(z("zoom_to_half"), 8192);
+    assert_eq!(pt("home"), (0, 0));
+    assert_eq!(z("home_zoom"), 0);
+    assert_eq!(pt("preset"), (800, -160));
+    assert_eq!(z("preset_zoom"), 8192);
+    assert_eq!(r["focus"], "auto");
+    // Its one missed response is the RESET's: it waits for a reply of 3 bytes or more, and
+    // RESET's is 1.
+    assert_eq!(r["missed"], 1, "{r}");
+    // The exchange began as the client's source says: RESET, then interface clear.
+    let first: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("VISCA in") || l.contains("VISCA out"))
+        .take(4)
+        .collect();
+    assert!(first[0].ends_with("02 00 00 01 00 00 00 01 01"), "{first:?}");
+    assert!(first[1].ends_with("02 01 00 01 00 00 00 01 01"), "{first:?}");
+    assert!(first[2].ends_with("81 01 00 01 FF"), "{first:?}");
+    assert!(first[3].ends_with("90 50 FF"), "{first:?}");
+    let e = &stats["extra"];
+    assert_eq!(e["visca_errors"], 0.0, "{stats}");
+    assert_eq!(e["visca_refused"], 0.0, "{stats}");
+    // Its 13 commands (the interface clear among them) and 12 inquiries.
+    assert_eq!(e["visca_commands"], 13.0, "{stats}");
+    assert_eq!(e["visca_inquiries"], 12.0, "{stats}");
+    // Every drive was stopped by the client, none by the watchdog.
+    assert_eq!(e["watchdog_stops"], 0.0, "{stats}");
+}
+
+#[test]
+fn the_heads_watchdog_stops_it_when_the_controller_is_killed() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscawd");
+    let head = Head::start(&iso, "viscawd");
+    let mut client = Command::new(python())
+        .arg(session_script())
+        .arg("127.0.0.2")
+        .arg(head.addr.port().to_string())
+        .arg("drive-and-hang")
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(client.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert_eq!(line.trim(), "driving");
+    let killed = Instant::now();
+    client.kill().unwrap();
+    client.wait().unwrap();
+    std::thread::sleep(Duration::from_millis(600));
+    let a = head.position();
+    std::thread::sleep(Duration::from_millis(400));
+    let b = head.position();
+    let (stats, log) = head.stop();
+    assert_eq!(a, b, "the head is still {:?} after the kill", killed.elapsed());
+    // 20 deg/s for the watchdog's 250 ms (and the motors' run-down): 3 to 8 deg, where a
+    // head left moving would be past 20.
+    assert!((48..=128).contains(&a.0), "{a:?}");
+    assert_eq!(stats["extra"]["watchdog_stops"], 1.0, "{stats}");
+    assert!(log.contains("the watchdog stopped it"), "{log}");
+}
+
+#[test]
+fn a_pipeline_drives_the_simulated_head_through_the_visca_driver() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscapipe");
+    let head = Head::start(&iso, "viscahead");
+    let config = iso.config(
+        "pipeline.toml",
+        &format!(
+            "{}[camera_head.visca]\naddr = \"{}\"\n",
+            sim_config("viscapipe", 320, 180, 25.0, 150)
+                .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
+            head.addr
+        ),
+    );
+    let (mut command, report, _csv) = iso.pipeline(&config);
+    let out = command.output().unwrap();
+    let (head_stats, log) = head.stop();
+    assert!(out.status.success(), "{}\n{log}", stderr(&out));
+    let report = json(&report);
+    assert_eq!(report["outcome"], "ok", "{report}");
+    let e = &report["head_backend"];
+    // Every command reached the driver, and every one is accounted for.
+    let received = e["visca_drives_received"].as_f64().unwrap();
+    assert_eq!(received, 150.0, "{report}");
+    let sent = e["visca_drives_sent"].as_f64().unwrap();
+    let parts = sent
+        + e["visca_drives_unchanged"].as_f64().unwrap()
+        + e["visca_drives_coalesced"].as_f64().unwrap();
+    assert_eq!(parts, received, "{report}");
+    assert_eq!(e["visca_timeouts"], 0.0, "{report}");
+    assert_eq!(e["visca_error_replies"], 0.0, "{report}");
+    let latency = &report["latency_us"]["capture_to_datagram"];
+    assert_eq!(latency["count"].as_f64().unwrap(), sent, "{latency}");
+    // The driver's pose, read back once the head had stopped, is where the head ended, to a
+    // position unit (1/16 deg).
+    let head_pan = head_stats["extra"]["pan_deg"].as_f64().unwrap();
+    let read_pan = report["final_head"]["pan_deg"].as_f64().unwrap();
+    assert!((head_pan - read_pan).abs() <= 0.07, "{head_pan} {read_pan}");
+    assert_eq!(head_stats["extra"]["visca_errors"], 0.0, "{head_stats}");
+    eprintln!(
+        "capture to datagram: {latency}; drives sent {sent} of {received}; head pan {head_pan:.3} deg"
+    );
+}
