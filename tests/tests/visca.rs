@@ -73,7 +73,12 @@ impl Head {
         BufReader::new(child.stdout.take().unwrap())
             .read_line(&mut line)
             .unwrap();
-        assert_eq!(line.trim(), "ready", "{}", std::fs::read_to_string(&log).unwrap());
+        assert_eq!(
+            line.trim(),
+            "ready",
+            "{}",
+            std::fs::read_to_string(&log).unwrap()
+        );
         Self {
             child,
             addr,
@@ -85,7 +90,8 @@ impl Head {
     /// The pan and tilt position, read with a raw inquiry.
     fn position(&self) -> (i16, i16) {
         let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(500)))
+            .unwrap();
         s.send_to(
             &[1, 0, 0, 5, 0, 0, 0, 1, 0x81, 0x09, 0x06, 0x12, 0xFF],
             self.addr,
@@ -127,7 +133,11 @@ fn the_real_client_visca_over_ip_drives_the_simulated_head() {
     let z = |k: &str| r[k].as_i64().unwrap();
     // The simulated head starts at pan 0, tilt -12 deg (16 units a degree), 30 deg of view.
     assert_eq!(pt("start"), (0, -192));
-    assert_eq!(z("start_zoom"), 3837, "the sim profile's zoom position of 30 deg");
+    assert_eq!(
+        z("start_zoom"),
+        3837,
+        "the sim profile's zoom position of 30 deg"
+    );
     // Speed 8 right (20 deg/s) for 0.2 s: 2 to 4.5 deg right (the motors' lag and ramp
     // take some), tilt untouched.
     let (pan, tilt) = pt("after_right");
@@ -135,10 +145,16 @@ fn the_real_client_visca_over_ip_drives_the_simulated_head() {
     // Speed 6 down (9 deg/s) for 0.2 s: tilt down by 0.8 to 2 deg, pan untouched (but for
     // the last of its motors' run-down, a unit).
     let (pan2, tilt2) = pt("after_down");
-    assert!((pan2 - pan).abs() <= 1 && (-192 - 32..=-192 - 13).contains(&tilt2), "{r}");
+    assert!(
+        (pan2 - pan).abs() <= 1 && (-192 - 32..=-192 - 13).contains(&tilt2),
+        "{r}"
+    );
     // What was set is read back, to the unit.
     assert_eq!(pt("absolute"), (800, -160));
-    assert!(z("after_zoom_in") > 3837 + 500, "zoom in moves towards tele: {r}");
+    assert!(
+        z("after_zoom_in") > 3837 + 500,
+        "zoom in moves towards tele: {r}"
+    );
     assert_eq!(z("zoom_to_half"), 8192);
     assert_eq!(pt("home"), (0, 0));
     assert_eq!(z("home_zoom"), 0);
@@ -154,8 +170,14 @@ fn the_real_client_visca_over_ip_drives_the_simulated_head() {
         .filter(|l| l.contains("VISCA in") || l.contains("VISCA out"))
         .take(4)
         .collect();
-    assert!(first[0].ends_with("02 00 00 01 00 00 00 01 01"), "{first:?}");
-    assert!(first[1].ends_with("02 01 00 01 00 00 00 01 01"), "{first:?}");
+    assert!(
+        first[0].ends_with("02 00 00 01 00 00 00 01 01"),
+        "{first:?}"
+    );
+    assert!(
+        first[1].ends_with("02 01 00 01 00 00 00 01 01"),
+        "{first:?}"
+    );
     assert!(first[2].ends_with("81 01 00 01 FF"), "{first:?}");
     assert!(first[3].ends_with("90 50 FF"), "{first:?}");
     let e = &stats["extra"];
@@ -194,7 +216,12 @@ fn the_heads_watchdog_stops_it_when_the_controller_is_killed() {
     std::thread::sleep(Duration::from_millis(400));
     let b = head.position();
     let (stats, log) = head.stop();
-    assert_eq!(a, b, "the head is still {:?} after the kill", killed.elapsed());
+    assert_eq!(
+        a,
+        b,
+        "the head is still {:?} after the kill",
+        killed.elapsed()
+    );
     // 20 deg/s for the watchdog's 250 ms (and the motors' run-down): 3 to 8 deg, where a
     // head left moving would be past 20.
     assert!((48..=128).contains(&a.0), "{a:?}");
@@ -244,4 +271,65 @@ fn a_pipeline_drives_the_simulated_head_through_the_visca_driver() {
     eprintln!(
         "capture to datagram: {latency}; drives sent {sent} of {received}; head pan {head_pan:.3} deg"
     );
+}
+
+#[test]
+fn a_second_client_grafton_visca_drives_the_simulated_head() {
+    use grafton_visca::camera::Connect;
+    use grafton_visca::profiles::SonyBRCH900;
+    use grafton_visca::types::{SpeedLevel, ZoomPosition};
+    use grafton_visca::units::Degrees;
+
+    let _one = exclusive();
+    let iso = Isolation::new("viscagv");
+    let head = Head::start(&iso, "viscagv");
+    let result = (|| -> Result<_, grafton_visca::Error> {
+        let cam = Connect::open_udp_blocking::<SonyBRCH900>(head.addr.to_string())?;
+        let on = cam.power().state()?;
+        let start = cam.pan_tilt().position()?;
+        // It converts degrees to units with its own BRC-H900 profile; our head takes the units
+        // in its own (16 a degree) and reads back those same units.
+        cam.pan_tilt()
+            .absolute(Degrees(25.0), Degrees(-10.0), SpeedLevel::Fastest)?;
+        std::thread::sleep(Duration::from_millis(1500));
+        let moved = cam.pan_tilt().position()?;
+        cam.zoom().set_position(ZoomPosition::new(0x2000)?)?;
+        std::thread::sleep(Duration::from_millis(1500));
+        let zoom = cam.zoom().position()?.value();
+        cam.presets().set(2)?;
+        cam.pan_tilt().home()?;
+        std::thread::sleep(Duration::from_millis(1500));
+        let home = cam.pan_tilt().position()?;
+        cam.presets().recall(2)?;
+        std::thread::sleep(Duration::from_millis(1500));
+        let recalled = cam.pan_tilt().position()?;
+        cam.close()?;
+        Ok((on, start, moved, zoom, home, recalled))
+    })();
+    let (stats, log) = head.stop();
+    let (on, start, moved, zoom, home, recalled) =
+        result.unwrap_or_else(|e| panic!("grafton-visca: {e}\n{log}"));
+    assert!(on);
+    assert_eq!((start.pan, start.tilt), (0, -192));
+    // The units its absolute command carried, from the endpoint's log.
+    let line = log
+        .lines()
+        .find(|l| l.contains("VISCA in") && l.contains("81 01 06 02"))
+        .expect("an absolute position command");
+    let bytes: Vec<u8> = line
+        .rsplit("81 01 06 02")
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .map(|b| u8::from_str_radix(b, 16).unwrap())
+        .collect();
+    let units = |n: &[u8]| n.iter().fold(0u16, |v, d| (v << 4) | u16::from(*d)) as i16;
+    let (pan, tilt) = (units(&bytes[2..6]), units(&bytes[6..10]));
+    // 25 deg right and 10 down, in its units: positive and negative, not the raw degrees.
+    assert!(pan > 250 && tilt < -100, "{line}");
+    assert_eq!((moved.pan, moved.tilt), (pan, tilt), "{log}");
+    assert_eq!(zoom, 0x2000);
+    assert_eq!((home.pan, home.tilt), (0, 0));
+    assert_eq!((recalled.pan, recalled.tilt), (pan, tilt));
+    assert_eq!(stats["extra"]["visca_errors"], 0.0, "{stats}");
 }

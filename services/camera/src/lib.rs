@@ -22,8 +22,8 @@ mod view;
 
 use pitchcam_ptz::backend::{ListeningHead, PtzBackend, StreamHead, ViscaCamera};
 use pitchcam_ptz::driver::{Drive, DriverConfig};
-use pitchcam_ptz::{AxisLimits, CameraProfile, MotorLimits, PtzHead, PtzState};
 pub use pitchcam_ptz::visca;
+use pitchcam_ptz::{AxisLimits, CameraProfile, MotorLimits, PtzHead, PtzState};
 pub use view::RobotView;
 
 /// What can stop the camera process.
@@ -50,6 +50,8 @@ pub enum CameraError {
     Recorder,
     #[error(transparent)]
     Profile(#[from] pitchcam_ptz::ProfileError),
+    #[error("camera_head.visca.addr: the visca backend needs the camera's HOST:PORT")]
+    NoAddress,
     #[error(transparent)]
     Driver(#[from] pitchcam_ptz::driver::DriverError),
     #[error(transparent)]
@@ -59,7 +61,9 @@ pub enum CameraError {
 impl ExitKind for CameraError {
     fn exit_code(&self) -> u8 {
         match self {
-            CameraError::Profile(_) => pitchcam_runtime::service::EXIT_CONFIG,
+            CameraError::Profile(_) | CameraError::NoAddress => {
+                pitchcam_runtime::service::EXIT_CONFIG
+            }
             _ => 1,
         }
     }
@@ -79,7 +83,11 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
         tracing::info!(view = %config.view_camera, "rendering the robot's view");
     }
     ctx.announce_ready();
-    tracing::info!(commands = commands.name(), backend = camera.backend.name(), "camera attached");
+    tracing::info!(
+        commands = commands.name(),
+        backend = camera.backend.name(),
+        "camera attached"
+    );
     on_wakeups(
         commands.listener(),
         report_interval,
@@ -138,10 +146,7 @@ fn backend(config: &CameraHeadConfig, start: PtzState) -> Result<Box<dyn PtzBack
     let parse = |a: &Option<String>| a.as_deref().and_then(|a| a.parse().ok());
     if config.backend == "visca" {
         let Some(addr) = parse(&v.addr) else {
-            return Err(CameraError::Profile(pitchcam_ptz::ProfileError::Parse(
-                "camera_head.visca.addr".into(),
-                "missing".into(),
-            )));
+            return Err(CameraError::NoAddress);
         };
         let camera = ViscaCamera::connect(DriverConfig {
             addr,
@@ -282,9 +287,7 @@ impl CameraLoop {
                 command.stamp.sequence.saturating_sub(previous_sequence) as f64 * 1000.0
                     / command.fps_millihertz as f64
             }
-            Some((_, previous_capture)) => {
-                capture_ns.saturating_sub(previous_capture) as f64 / 1e9
-            }
+            Some((_, previous_capture)) => capture_ns.saturating_sub(previous_capture) as f64 / 1e9,
             None => 0.0,
         };
         self.backend.drive(

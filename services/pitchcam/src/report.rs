@@ -330,9 +330,7 @@ impl Report {
                             .map(|name| (name.to_owned(), h.summary()))
                     })
                     .collect(),
-                capture_to_datagram: histograms
-                    .get("capture_to_datagram")
-                    .map(|h| h.summary()),
+                capture_to_datagram: histograms.get("capture_to_datagram").map(|h| h.summary()),
             },
             width: extra("width").map_or(config.source.width.unwrap_or(0), |w| w as u32),
             height: extra("height").map_or(config.source.height.unwrap_or(0), |h| h as u32),

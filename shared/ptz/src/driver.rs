@@ -26,8 +26,9 @@ use crate::visca::{
 
 /// CLOCK_MONOTONIC in nanoseconds, the clock of frames' capture times.
 pub fn monotonic_ns() -> u64 {
-    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
-        .map_or(0, |t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
+        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+    })
 }
 
 /// How the driver talks to its camera.
@@ -451,7 +452,9 @@ impl DriverState {
                     if !stopped {
                         tracing::warn!("VISCA: the camera did not confirm the stop at shutdown");
                     } else if !self.settled {
-                        tracing::warn!("VISCA: the camera's position did not settle after the stop");
+                        tracing::warn!(
+                            "VISCA: the camera's position did not settle after the stop"
+                        );
                     }
                     break;
                 }
@@ -496,7 +499,13 @@ impl DriverState {
             return;
         }
         let [max_pan, max_tilt, max_fov] = self.config.max_dps;
-        let clamp = |v: f64, max: f64| if v.is_finite() { v.clamp(-max, max) } else { 0.0 };
+        let clamp = |v: f64, max: f64| {
+            if v.is_finite() {
+                v.clamp(-max, max)
+            } else {
+                0.0
+            }
+        };
         self.desired = Drive {
             pan_dps: clamp(d.pan_dps, max_pan),
             tilt_dps: clamp(d.tilt_dps, max_tilt),
@@ -644,7 +653,11 @@ impl DriverState {
                 self.report.retries += 1;
                 self.report.datagrams_sent += 1;
                 let _ = self.socket.send(&f.bytes);
-                tracing::debug!(sequence = f.sequence, tries = f.tries, "VISCA: no reply, sent again");
+                tracing::debug!(
+                    sequence = f.sequence,
+                    tries = f.tries,
+                    "VISCA: no reply, sent again"
+                );
             } else {
                 self.report.timeouts += 1;
                 tracing::warn!(
@@ -808,7 +821,9 @@ impl DriverState {
         let p = &self.config.profile;
         match kind {
             Kind::Position if data.len() == 8 => {
-                if let (Some(pan), Some(tilt)) = (from_nibbles(&data[..4]), from_nibbles(&data[4..])) {
+                if let (Some(pan), Some(tilt)) =
+                    (from_nibbles(&data[..4]), from_nibbles(&data[4..]))
+                {
                     self.pan_tilt_read = Some((pan, tilt));
                     self.known.pan_deg = p.pan_deg(pan as i16);
                     self.known.tilt_deg = p.tilt_deg(tilt as i16);

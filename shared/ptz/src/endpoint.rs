@@ -19,7 +19,7 @@ use socket2::{Domain, Protocol, Socket, Type};
 
 use crate::sim_head::ViscaHead;
 use crate::visca::{
-    Datagram, ErrorCode, Message, ParseError, PayloadType, Reply, control, Command,
+    Command, Datagram, ErrorCode, Message, ParseError, PayloadType, Reply, control,
 };
 
 /// The head, shared by the endpoint and the camera process.
@@ -219,7 +219,12 @@ impl Server {
             PayloadType::Control => {
                 if datagram.payload == control::RESET {
                     self.peers.insert(from, Peer::default());
-                    self.send(from, PayloadType::ControlReply, sequence, &control::RESET_ACK);
+                    self.send(
+                        from,
+                        PayloadType::ControlReply,
+                        sequence,
+                        &control::RESET_ACK,
+                    );
                 } else {
                     c.errors.fetch_add(1, Ordering::Relaxed);
                     self.send(

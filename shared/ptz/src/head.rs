@@ -70,8 +70,8 @@ impl Axis {
             AxisCommand::Position { target, speed_dps } => {
                 let [lo, hi] = self.limits.range_deg;
                 let speed = speed_dps.clamp(0.0, self.limits.max_speed_dps);
-                let step = (target.clamp(lo, hi) - self.position)
-                    .clamp(-speed * dt_secs, speed * dt_secs);
+                let step =
+                    (target.clamp(lo, hi) - self.position).clamp(-speed * dt_secs, speed * dt_secs);
                 self.position += step;
                 self.velocity = if dt_secs > 0.0 { step / dt_secs } else { 0.0 };
                 self.lagged_command = self.velocity;

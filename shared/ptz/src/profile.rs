@@ -11,7 +11,10 @@ use crate::visca::{MAX_PAN_SPEED, MAX_TILT_SPEED, MAX_ZOOM_SPEED};
 
 /// The built-in profiles, by name.
 pub const BUILT_IN: [(&str, &str); 2] = [
-    ("pitchcam-sim", include_str!("../profiles/pitchcam-sim.toml")),
+    (
+        "pitchcam-sim",
+        include_str!("../profiles/pitchcam-sim.toml"),
+    ),
     (
         "ptzoptics-pt20x-ndi",
         include_str!("../profiles/ptzoptics-pt20x-ndi.toml"),
@@ -89,7 +92,10 @@ impl CameraProfile {
             ("tilt_deg_per_unit", self.tilt_deg_per_unit),
         ] {
             if !(v.is_finite() && v > 0.0 && v < 10.0) {
-                return Err(invalid(field, &format!("{v} is not within (0, 10) degrees")));
+                return Err(invalid(
+                    field,
+                    &format!("{v} is not within (0, 10) degrees"),
+                ));
             }
         }
         for (field, [lo, hi]) in [
@@ -127,7 +133,11 @@ impl CameraProfile {
         let z = &self.zoom_fov;
         let fine = z.len() >= 2
             && z.iter().all(|[p, f]| {
-                p.is_finite() && (0.0..=65535.0).contains(p) && f.is_finite() && *f > 0.0 && *f < 180.0
+                p.is_finite()
+                    && (0.0..=65535.0).contains(p)
+                    && f.is_finite()
+                    && *f > 0.0
+                    && *f < 180.0
             })
             && z.windows(2).all(|w| w[0][0] < w[1][0] && w[0][1] > w[1][1]);
         if !fine {
@@ -186,7 +196,7 @@ impl CameraProfile {
     /// The zoom position of a field of view (clamped to the table).
     pub fn zoom_units(&self, fov_deg: f64) -> u16 {
         let t = &self.zoom_fov;
-        if !(fov_deg < t[0][1]) {
+        if fov_deg.is_nan() || fov_deg >= t[0][1] {
             return t[0][0] as u16;
         }
         for w in t.windows(2) {
@@ -252,7 +262,7 @@ fn to_units(value: f64, [lo, hi]: [i16; 2]) -> i16 {
 /// `(code, speed)` of the table entry nearest to `speed`, codes numbered from `first`; `(0,
 /// 0.0)` below half the slowest.
 fn nearest_code(table: &[f64], speed: f64, first: u8) -> (u8, f64) {
-    if !(speed >= table[0] / 2.0) {
+    if speed.is_nan() || speed < table[0] / 2.0 {
         return (0, 0.0);
     }
     let (i, s) = table
@@ -323,17 +333,43 @@ mod tests {
     fn a_bad_profile_is_refused_with_the_field_named() {
         let good = include_str!("../profiles/pitchcam-sim.toml");
         for (from, to, field) in [
-            ("pan_deg_per_unit = 0.0625", "pan_deg_per_unit = 0", "pan_deg_per_unit"),
-            ("tilt_deg_per_unit = 0.0625", "tilt_deg_per_unit = nan", "tilt_deg_per_unit"),
-            ("pan_range_units = [-2720, 2720]", "pan_range_units = [2720, -2720]", "pan_range_units"),
-            ("pan_speeds_dps = [2.5, 5,", "pan_speeds_dps = [5, 2.5,", "pan_speeds_dps"),
+            (
+                "pan_deg_per_unit = 0.0625",
+                "pan_deg_per_unit = 0",
+                "pan_deg_per_unit",
+            ),
+            (
+                "tilt_deg_per_unit = 0.0625",
+                "tilt_deg_per_unit = nan",
+                "tilt_deg_per_unit",
+            ),
+            (
+                "pan_range_units = [-2720, 2720]",
+                "pan_range_units = [2720, -2720]",
+                "pan_range_units",
+            ),
+            (
+                "pan_speeds_dps = [2.5, 5,",
+                "pan_speeds_dps = [5, 2.5,",
+                "pan_speeds_dps",
+            ),
             ("[16384, 3.0]", "[16384, 70.0]", "zoom_fov"),
-            ("min_command_spacing_ms = 0", "min_command_spacing_ms = -1", "min_command_spacing_ms"),
-            ("min_command_spacing_ms = 0", "min_command_spacing_ms = inf", "min_command_spacing_ms"),
+            (
+                "min_command_spacing_ms = 0",
+                "min_command_spacing_ms = -1",
+                "min_command_spacing_ms",
+            ),
+            (
+                "min_command_spacing_ms = 0",
+                "min_command_spacing_ms = inf",
+                "min_command_spacing_ms",
+            ),
         ] {
             assert!(good.contains(from), "{from}");
             let text = good.replace(from, to);
-            let e = CameraProfile::parse(&text, "test").expect_err(to).to_string();
+            let e = CameraProfile::parse(&text, "test")
+                .expect_err(to)
+                .to_string();
             assert!(e.contains(field), "{to}: {e}");
         }
         let e = CameraProfile::load("/nonexistent/profile.toml").expect_err("missing");

@@ -85,7 +85,8 @@ impl ViscaHead {
 
     /// Whether a drive (not a position move, which ends by itself) is running.
     fn driving(&self) -> bool {
-        let pan_tilt = matches!(self.pan_tilt, PanTilt::Drive { pan, tilt } if pan != 0.0 || tilt != 0.0);
+        let pan_tilt =
+            matches!(self.pan_tilt, PanTilt::Drive { pan, tilt } if pan != 0.0 || tilt != 0.0);
         let zoom = matches!(self.zoom, Zoom::Units(v) | Zoom::Fov(v) if v != 0.0);
         pan_tilt || zoom
     }
@@ -324,7 +325,10 @@ mod tests {
         assert_eq!(h.watchdog_stops, 1);
         // 250 ms at up to 10 deg/s, then the motors run down (lag 50 ms): under 2.5 + 1 deg,
         // where a head left running would be near 20 deg.
-        assert!(at_200 > 1.0 && at_2s > at_200 && at_2s < 3.5, "{at_200} {at_2s}");
+        assert!(
+            at_200 > 1.0 && at_2s > at_200 && at_2s < 3.5,
+            "{at_200} {at_2s}"
+        );
         let at_3s = h.state(t0 + Duration::from_secs(3)).pan_deg;
         assert!((at_3s - at_2s).abs() < 1e-9, "stopped: {at_2s} {at_3s}");
     }

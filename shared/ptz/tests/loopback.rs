@@ -2,6 +2,8 @@
 //! datagrams: the simulated head ends where the commands say, the watchdogs stop it, bad
 //! input gets its error reply.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
+
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::sync::{Arc, Mutex};
 use std::thread::sleep;
@@ -136,7 +138,12 @@ fn the_drivers_watchdog_stops_the_camera_when_commands_stop() {
     assert!((a - b).abs() < 0.01, "the head is still: {a} {b}");
     // It ran on for the watchdog's 250 ms and the motors' run-down, no more: under 0.35 s at
     // 20 deg/s.
-    assert!(b - at_quiet < 7.0, "ran {} deg after {:?}", b - at_quiet, quiet.elapsed());
+    assert!(
+        b - at_quiet < 7.0,
+        "ran {} deg after {:?}",
+        b - at_quiet,
+        quiet.elapsed()
+    );
     let report = driver.finish();
     assert_eq!(report.watchdog_stops, 1, "{report:?}");
     // The stop came from the driver, before the head's own watchdog.
@@ -168,8 +175,11 @@ fn the_heads_own_watchdog_stops_it_when_the_controller_goes_silent() {
     let (e, head) = endpoint(vec![LOOPBACK]);
     let s = UdpSocket::bind((LOOPBACK, 0)).expect("socket");
     // A controller sends one drive and dies.
-    s.send_to(&hex("01 00 00 09 00 00 00 01 81 01 06 01 08 01 02 03 FF"), e.local_addr())
-        .expect("send");
+    s.send_to(
+        &hex("01 00 00 09 00 00 00 01 81 01 06 01 08 01 02 03 FF"),
+        e.local_addr(),
+    )
+    .expect("send");
     sleep(Duration::from_millis(600));
     let a = state(&head).pan_deg;
     sleep(Duration::from_millis(300));
@@ -190,7 +200,12 @@ fn a_controller_not_allowed_gets_no_answer() {
         Err(DriverError::NoReply { tries: 2, .. }) => {}
         other => panic!("{other:?}"),
     }
-    assert!(e.counters.refused.load(std::sync::atomic::Ordering::Relaxed) >= 2);
+    assert!(
+        e.counters
+            .refused
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 2
+    );
     assert_eq!(state(&head).pan_deg, 0.0);
     e.stop();
 }
@@ -253,7 +268,10 @@ fn malformed_datagrams_get_their_error_replies_and_break_nothing() {
             vec!["02 01 00 02 00 00 00 03 0F 01"],
         ),
         // A RESET, then the same number is fine again; home gets ACK and completion.
-        ("02 00 00 01 00 00 00 00 01", vec!["02 01 00 01 00 00 00 00 01"]),
+        (
+            "02 00 00 01 00 00 00 00 01",
+            vec!["02 01 00 01 00 00 00 00 01"],
+        ),
         (
             "01 00 00 05 00 00 00 03 81 01 06 04 FF",
             vec![
@@ -269,7 +287,10 @@ fn malformed_datagrams_get_their_error_replies_and_break_nothing() {
     ] {
         assert_eq!(ask(request), expected, "{request}");
     }
-    let refused = e.counters.refused.load(std::sync::atomic::Ordering::Relaxed);
+    let refused = e
+        .counters
+        .refused
+        .load(std::sync::atomic::Ordering::Relaxed);
     assert_eq!(refused, 0);
     e.stop();
 }

@@ -752,7 +752,11 @@ impl PipelineConfig {
             }
         }
         if h.profile.trim().is_empty() {
-            return Err(invalid("camera_head.profile", "\"\"", "a profile name or file"));
+            return Err(invalid(
+                "camera_head.profile",
+                "\"\"",
+                "a profile name or file",
+            ));
         }
         check_range("camera_head.watchdog_secs", h.watchdog_secs, 0.01..=60.0)?;
         let v = &h.visca;
@@ -780,7 +784,11 @@ impl PipelineConfig {
             }
         }
         for (key, value, range) in [
-            ("camera_head.visca.reply_timeout_ms", v.reply_timeout_ms, 1..=10_000),
+            (
+                "camera_head.visca.reply_timeout_ms",
+                v.reply_timeout_ms,
+                1..=10_000,
+            ),
             ("camera_head.visca.retries", u64::from(v.retries), 0..=20),
             ("camera_head.visca.poll_ms", v.poll_ms, 10..=60_000),
         ] {
@@ -1055,6 +1063,62 @@ fps = 50
             SourceKind::Url("rtsp://cam/stream".into())
         );
         assert!(kind("/a/b.mp4").is_err());
+    }
+
+    #[test]
+    fn visca_values_are_checked_by_name() {
+        for (fragment, key) in [
+            (
+                "[camera_head]\nbackend = \"visca\"\n",
+                "camera_head.visca.addr",
+            ),
+            (
+                "[camera_head]\nbackend = \"pelco\"\n",
+                "camera_head.backend",
+            ),
+            (
+                "[camera_head]\nwatchdog_secs = 0.0\n",
+                "camera_head.watchdog_secs",
+            ),
+            ("[camera_head]\nprofile = \" \"\n", "camera_head.profile"),
+            (
+                "[camera_head.visca]\naddr = \"camera.local\"\n",
+                "camera_head.visca.addr",
+            ),
+            (
+                "[camera_head.visca]\nlisten = \"127.0.0.2\"\n",
+                "camera_head.visca.listen",
+            ),
+            (
+                "[camera_head.visca]\nallow = [\"localhost\"]\n",
+                "camera_head.visca.allow",
+            ),
+            (
+                "[camera_head.visca]\nreply_timeout_ms = 0\n",
+                "camera_head.visca.reply_timeout_ms",
+            ),
+            (
+                "[camera_head.visca]\nretries = 21\n",
+                "camera_head.visca.retries",
+            ),
+            (
+                "[camera_head.visca]\npoll_ms = 5\n",
+                "camera_head.visca.poll_ms",
+            ),
+            (
+                "[camera_head]\nbackend = \"visca\"\nrender_view = true\n[camera_head.visca]\naddr = \"127.0.0.1:52381\"\n",
+                "camera_head.render_view",
+            ),
+        ] {
+            let err = parse(&format!("{DEMO}{fragment}")).unwrap_err().to_string();
+            assert!(err.contains(key), "{fragment}: {err}");
+        }
+        let fine = "[camera_head]\nbackend = \"visca\"\n[camera_head.visca]\naddr = \"192.168.0.50:52381\"\nallow = [\"10.0.0.7\", \"::1\"]\n";
+        let c = parse(&format!("{DEMO}{fine}")).unwrap();
+        assert_eq!(
+            c.camera_head.visca.addr.as_deref(),
+            Some("192.168.0.50:52381")
+        );
     }
 
     #[test]

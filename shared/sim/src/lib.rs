@@ -18,8 +18,8 @@ pub use camera::{PtzCamera, PtzState, focal_px};
 pub use cameraman::{Operator, Style, Subject};
 pub use director::{CameraRole, Director};
 pub use football::{MatchState, Person, Side, SyntheticMatch};
-pub use pitchcam_ptz::{AxisLimits, MotorLimits, PtzHead};
 pub use pitch::{PitchLook, PitchTexture};
+pub use pitchcam_ptz::{AxisLimits, MotorLimits, PtzHead};
 pub use render::{
     BALL_RADIUS_M, ImageBox, Kit, PERSON_HEIGHT_M, RenderError, RenderedScene, Renderer, SceneLook,
     bgr_to_hsv, hsv_to_bgr,
