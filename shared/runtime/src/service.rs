@@ -206,11 +206,14 @@ fn load(
     adjust: impl FnOnce(&mut PipelineConfig),
 ) -> Result<ServiceContext, StartError> {
     let mut config = PipelineConfig::load(&args.config)?;
+    adjust(&mut config);
+    config.validate()?;
+    // After the check: the robot's vision worker runs as camera `view_camera`, which the
+    // pipeline's configuration must keep apart from its own camera. The id itself is
+    // checked when the context is made.
     if let Some(camera) = &args.camera {
         config.camera = camera.clone();
     }
-    adjust(&mut config);
-    config.validate()?;
     let mut context = ServiceContext::new(name, config)?;
     context.announce_ready = args.announce_ready;
     context.stats_path = args.stats.clone();
