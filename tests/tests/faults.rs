@@ -437,7 +437,13 @@ fn a_process_killed_past_its_restart_limit_fails_for_good_and_the_run_says_so() 
 fn restarts_outside_the_window_do_not_count_against_the_limit() {
     let (code, r, _, log) = kill_vision_twice("window", 1.0);
     assert_eq!(r["faults"]["restarts"]["pitchcam-vision"], 2, "{r}");
-    assert_eq!(r["outcome"], "recovered", "{r}");
-    assert_eq!(code, Some(3), "{log}");
+    // A kill between two frames loses none: then the run is simply ok.
+    if r["frames"]["lost"] == 0 {
+        assert_eq!(r["outcome"], "ok", "{r}");
+        assert_eq!(code, Some(0), "{log}");
+    } else {
+        assert_eq!(r["outcome"], "recovered", "{r}");
+        assert_eq!(code, Some(3), "{log}");
+    }
     assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
 }
