@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
+use pitchcam_ptz::visca::{Datagram, Inquiry, Message, PayloadType, Reply, from_nibbles};
 use pitchcam_tests::{Isolation, bin, exclusive, json, sim_config, stderr, stdout};
 
 /// A UDP port free on every address (the client binds its inquiry socket to the camera's port
@@ -92,17 +93,20 @@ impl Head {
         let s = UdpSocket::bind("127.0.0.1:0").unwrap();
         s.set_read_timeout(Some(Duration::from_millis(500)))
             .unwrap();
+        let inquiry = Message::Inquiry(Inquiry::PanTiltPosition).encode();
         s.send_to(
-            &[1, 0, 0, 5, 0, 0, 0, 1, 0x81, 0x09, 0x06, 0x12, 0xFF],
+            &Datagram::encode(PayloadType::Inquiry, 1, &inquiry),
             self.addr,
         )
         .unwrap();
         let mut b = [0u8; 64];
         let n = s.recv(&mut b).expect("the endpoint answers an inquiry");
-        let r = &b[8..n];
-        assert_eq!(&r[..2], [0x90, 0x50], "{r:02X?}");
-        let v = |x: &[u8]| x.iter().fold(0u16, |v, d| (v << 4) | u16::from(*d)) as i16;
-        (v(&r[2..6]), v(&r[6..10]))
+        let reply = Datagram::parse(&b[..n]).unwrap();
+        let Ok(Reply::Completion { data, .. }) = Reply::parse(reply.payload) else {
+            panic!("not a completion: {:02X?}", &b[..n]);
+        };
+        let unit = |n: &[u8]| from_nibbles(n).unwrap() as i16;
+        (unit(&data[..4]), unit(&data[4..]))
     }
 
     /// Stops the endpoint (SIGINT), returns its stats and its log.
@@ -323,8 +327,8 @@ fn a_second_client_grafton_visca_drives_the_simulated_head() {
         .split_whitespace()
         .map(|b| u8::from_str_radix(b, 16).unwrap())
         .collect();
-    let units = |n: &[u8]| n.iter().fold(0u16, |v, d| (v << 4) | u16::from(*d)) as i16;
-    let (pan, tilt) = (units(&bytes[2..6]), units(&bytes[6..10]));
+    let unit = |n: &[u8]| from_nibbles(n).unwrap() as i16;
+    let (pan, tilt) = (unit(&bytes[2..6]), unit(&bytes[6..10]));
     // 25 deg right and 10 down, in its units: positive and negative, not the raw degrees.
     assert!(pan > 250 && tilt < -100, "{line}");
     assert_eq!((moved.pan, moved.tilt), (pan, tilt), "{log}");

@@ -171,9 +171,7 @@ impl PtzBackend for ViscaCamera {
             return Finished::default();
         };
         let dropped = driver.dropped;
-        let pose_cell = driver.pose_cell();
-        let r = driver.finish();
-        let pose = *pose_cell.lock().unwrap_or_else(PoisonError::into_inner);
+        let (r, pose) = driver.finish();
         let counters = vec![
             ("visca_drives_received", r.drives_received as f64),
             ("visca_drives_sent", r.drives_sent as f64),

@@ -139,11 +139,7 @@ impl Driver {
     pub fn connect(config: DriverConfig) -> Result<Self, DriverError> {
         let addr = config.addr;
         let failed = |source| DriverError::Socket { addr, source };
-        let any: SocketAddr = match addr {
-            SocketAddr::V4(_) => ([0, 0, 0, 0], 0).into(),
-            SocketAddr::V6(_) => (std::net::Ipv6Addr::UNSPECIFIED, 0).into(),
-        };
-        let socket = UdpSocket::bind(any).map_err(failed)?;
+        let socket = UdpSocket::bind(crate::any_port_beside(addr)).map_err(failed)?;
         socket.connect(addr).map_err(failed)?;
         reset(&socket, &config)?;
         tracing::info!(%addr, profile = %config.profile.name, "VISCA camera answers");
@@ -192,11 +188,6 @@ impl Driver {
         *self.pose.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    /// Where the pose is kept: it outlives [`Driver::finish`], which reads it back last.
-    pub fn pose_cell(&self) -> Arc<Mutex<Option<PtzState>>> {
-        self.pose.clone()
-    }
-
     /// The datagrams sent since the last call, each with its frame's capture time.
     pub fn take_sent(&self, mut f: impl FnMut(Sent)) {
         while let Ok(s) = self.sent.try_recv() {
@@ -204,8 +195,9 @@ impl Driver {
         }
     }
 
-    /// Stops the camera and the driver.
-    pub fn finish(mut self) -> DriverReport {
+    /// Stops the camera and the driver: what it counted, and the pose it read back last,
+    /// once the camera had come to rest.
+    pub fn finish(mut self) -> (DriverReport, Option<PtzState>) {
         let _ = self.events.send(Event::Shutdown);
         let report = match self.thread.take().map(JoinHandle::join) {
             Some(Ok(report)) => report,
@@ -216,7 +208,7 @@ impl Driver {
         if let Some(r) = self.reader.take() {
             let _ = r.join();
         }
-        report
+        (report, self.pose())
     }
 }
 
@@ -446,8 +438,7 @@ impl DriverState {
             let now = Instant::now();
             self.tick(now);
             if let Some(by) = self.shutdown_by {
-                let stopped = self.sent_pan_tilt.is_some_and(|(c, _)| !c.moving())
-                    && self.sent_zoom.is_some_and(|(c, _)| c == ZoomCode::Stop);
+                let stopped = self.stops_sent();
                 if (stopped && self.settled && self.in_flight.is_none()) || now >= by {
                     if !stopped {
                         tracing::warn!("VISCA: the camera did not confirm the stop at shutdown");
@@ -562,75 +553,71 @@ impl DriverState {
         }
     }
 
-    /// When the driver next has something to do, if it is not woken before.
-    fn next_deadline(&self, now: Instant) -> Option<Instant> {
-        let mut deadline: Option<Instant> = None;
-        let mut consider = |t: Instant| {
-            deadline = Some(deadline.map_or(t, |d| d.min(t)));
-        };
-        if let Some(f) = &self.in_flight {
-            consider(f.deadline);
-        } else {
-            let keepalive = self.config.watchdog / 2;
-            let ready = self.last_send + self.spacing();
-            match self.sent_pan_tilt {
-                Some((c, at)) if c == self.pan_tilt_codes() => {
-                    if c.moving() {
-                        consider((at + keepalive).max(ready));
-                    }
-                }
-                _ => consider(ready),
-            }
-            match self.sent_zoom {
-                Some((c, at)) if c == self.zoom_code() => {
-                    if c != ZoomCode::Stop {
-                        consider((at + keepalive).max(ready));
-                    }
-                }
-                _ => consider(ready),
-            }
-            if !self.settled {
-                consider((self.last_poll + self.poll()).max(ready));
-            }
-        }
-        if !self.watchdog_tripped && self.desired != Drive::STOP {
-            consider(self.last_drive + self.config.watchdog);
-        }
-        if let Some(by) = self.shutdown_by {
-            consider(by);
-        }
-        deadline.map(|d| d.max(now))
+    /// Whether the camera was last told to stop, both pan-tilt and zoom.
+    fn stops_sent(&self) -> bool {
+        self.sent_pan_tilt.is_some_and(|(c, _)| !c.moving())
+            && self.sent_zoom.is_some_and(|(c, _)| c == ZoomCode::Stop)
     }
 
-    /// The next message due, if any.
-    fn next_message(&self, now: Instant) -> Option<Kind> {
+    /// When each kind of message falls due, `None` when it has nothing to send. Pan-tilt and
+    /// zoom: at once when what is wanted differs from what the camera was told (or that is
+    /// not known), else at the keepalive while it moves. The position read: at its poll,
+    /// but not while the stops of a shutdown are on their way.
+    fn due(&self) -> [Option<(Instant, Kind)>; 3] {
         let keepalive = self.config.watchdog / 2;
+        let at_once = self.last_send;
+        let when = |told: Option<Instant>, same: bool, moving: bool| match told {
+            Some(at) if same => moving.then_some(at + keepalive),
+            _ => Some(at_once),
+        };
         let pan_tilt = self.pan_tilt_codes();
         let zoom = self.zoom_code();
-        let pan_tilt_due = match self.sent_pan_tilt {
-            Some((c, at)) => c != pan_tilt || (c.moving() && now >= at + keepalive),
-            None => true,
+        let pan_tilt_due = when(
+            self.sent_pan_tilt.map(|(_, at)| at),
+            self.sent_pan_tilt.is_some_and(|(c, _)| c == pan_tilt),
+            pan_tilt.moving(),
+        );
+        let zoom_due = when(
+            self.sent_zoom.map(|(_, at)| at),
+            self.sent_zoom.is_some_and(|(c, _)| c == zoom),
+            zoom != ZoomCode::Stop,
+        );
+        let stopping = self.shutdown_by.is_some() && !self.stops_sent();
+        let read = if self.read_position {
+            Kind::Position
+        } else {
+            Kind::ZoomPosition
         };
-        let zoom_due = match self.sent_zoom {
-            Some((c, at)) => c != zoom || (c != ZoomCode::Stop && now >= at + keepalive),
-            None => true,
+        [
+            pan_tilt_due.map(|t| (t, Kind::PanTilt(pan_tilt))),
+            zoom_due.map(|t| (t, Kind::Zoom(zoom))),
+            (!self.settled && !stopping).then(|| (self.last_poll + self.poll(), read)),
+        ]
+    }
+
+    /// When the driver next has something to do, if it is not woken before.
+    fn next_deadline(&self, now: Instant) -> Option<Instant> {
+        let ready = self.last_send + self.spacing();
+        let sends = match &self.in_flight {
+            Some(f) => [Some(f.deadline), None, None],
+            None => self.due().map(|d| d.map(|(t, _)| t.max(ready))),
         };
-        let stopping = self.shutdown_by.is_some()
-            && !(self.sent_pan_tilt.is_some_and(|(c, _)| !c.moving())
-                && self.sent_zoom.is_some_and(|(c, _)| c == ZoomCode::Stop));
-        let poll_due = !self.settled && !stopping && now >= self.last_poll + self.poll();
-        let candidates = [
-            pan_tilt_due.then_some(Kind::PanTilt(pan_tilt)),
-            zoom_due.then_some(Kind::Zoom(zoom)),
-            poll_due.then_some(if self.read_position {
-                Kind::Position
-            } else {
-                Kind::ZoomPosition
-            }),
-        ];
-        (0..candidates.len())
-            .map(|i| (self.turn + i) % candidates.len())
-            .find_map(|i| candidates[i])
+        let watchdog = (!self.watchdog_tripped && self.desired != Drive::STOP)
+            .then(|| self.last_drive + self.config.watchdog);
+        sends
+            .into_iter()
+            .chain([watchdog, self.shutdown_by])
+            .flatten()
+            .min()
+            .map(|d| d.max(now))
+    }
+
+    /// The next message due, if any: the kinds take turns, so none starves.
+    fn next_message(&self, now: Instant) -> Option<Kind> {
+        let due = self.due();
+        (0..due.len())
+            .map(|i| due[(self.turn + i) % due.len()])
+            .find_map(|d| d.filter(|(t, _)| *t <= now).map(|(_, kind)| kind))
     }
 
     /// Forgets what the camera was told by a message it may not have taken.

@@ -108,11 +108,7 @@ impl Endpoint {
     /// Stops the endpoint: a wake-up datagram ends its wait.
     pub fn stop(mut self) {
         self.stop.store(true, Ordering::SeqCst);
-        let any: SocketAddr = match self.local {
-            SocketAddr::V4(_) => ([0, 0, 0, 0], 0).into(),
-            SocketAddr::V6(_) => (std::net::Ipv6Addr::UNSPECIFIED, 0).into(),
-        };
-        if let Ok(s) = UdpSocket::bind(any) {
+        if let Ok(s) = UdpSocket::bind(crate::any_port_beside(self.local)) {
             let _ = s.send_to(&[], self.local);
         }
         if let Some(t) = self.thread.take() {

@@ -13,3 +13,12 @@ pub mod backend;
 pub mod driver;
 pub mod endpoint;
 pub mod sim_head;
+
+/// Any port on the unspecified address of `addr`'s family: where a socket that talks to
+/// `addr` binds.
+pub(crate) fn any_port_beside(addr: std::net::SocketAddr) -> std::net::SocketAddr {
+    match addr {
+        std::net::SocketAddr::V4(_) => (std::net::Ipv4Addr::UNSPECIFIED, 0).into(),
+        std::net::SocketAddr::V6(_) => (std::net::Ipv6Addr::UNSPECIFIED, 0).into(),
+    }
+}

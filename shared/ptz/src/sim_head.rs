@@ -199,23 +199,24 @@ impl ViscaHead {
                 tilt_speed,
                 pan,
                 tilt,
-            } => {
-                self.pan_tilt = PanTilt::Move {
-                    pan: p.pan_deg(pan),
-                    tilt: p.tilt_deg(tilt),
-                    pan_dps: p.pan_dps(pan_speed),
-                    tilt_dps: p.tilt_dps(tilt_speed),
-                };
             }
-            Command::RelativePosition {
+            | Command::RelativePosition {
                 pan_speed,
                 tilt_speed,
                 pan,
                 tilt,
             } => {
+                let from = match command {
+                    Command::RelativePosition { .. } => state,
+                    _ => PtzState {
+                        pan_deg: 0.0,
+                        tilt_deg: 0.0,
+                        ..state
+                    },
+                };
                 self.pan_tilt = PanTilt::Move {
-                    pan: state.pan_deg + p.pan_deg(pan),
-                    tilt: state.tilt_deg + p.tilt_deg(tilt),
+                    pan: from.pan_deg + p.pan_deg(pan),
+                    tilt: from.tilt_deg + p.tilt_deg(tilt),
                     pan_dps: p.pan_dps(pan_speed),
                     tilt_dps: p.tilt_dps(tilt_speed),
                 };

@@ -92,7 +92,7 @@ fn the_driver_moves_the_simulated_head_where_its_commands_say() {
     drive_for(&mut driver, 0.0, 0.0, 0.0, 0.3);
     let z = state(&head).fov_deg;
     assert!(z < 27.0 && z > 20.0, "{z}");
-    let report = driver.finish();
+    let (report, _) = driver.finish();
     assert_eq!(report.timeouts, 0, "{report:?}");
     assert_eq!(report.watchdog_stops, 0, "{report:?}");
     assert!(report.position_reads > 10, "{report:?}");
@@ -144,7 +144,7 @@ fn the_drivers_watchdog_stops_the_camera_when_commands_stop() {
         b - at_quiet,
         quiet.elapsed()
     );
-    let report = driver.finish();
+    let (report, _) = driver.finish();
     assert_eq!(report.watchdog_stops, 1, "{report:?}");
     // The stop came from the driver, before the head's own watchdog.
     assert_eq!(head.lock().expect("head").watchdog_stops, 0);
