@@ -71,14 +71,39 @@ fn the_driver_moves_the_simulated_head_where_its_commands_say() {
     let (e, head) = endpoint(vec![LOOPBACK]);
     let mut driver = Driver::connect(config(e.local_addr())).expect("driver");
     // 10 deg/s right (pan code 4) and 3 deg/s down (tilt code 2), exactly in the profile's
-    // tables, for 1 s; then stopped.
+    // tables, for about 1 s; then stopped.
+    let moving = Instant::now();
     drive_for(&mut driver, 10.0, -3.0, 0.0, 1.0);
+    let secs = moving.elapsed().as_secs_f64();
     drive_for(&mut driver, 0.0, 0.0, 0.0, 0.3);
     let s = state(&head);
-    // 1 s at 10 deg/s, less what the motors' 50 ms lag takes: about 9.5 deg (a speed 10 %
-    // off would be a degree away). The 50 Hz loop's timing adds some tens of ms either way.
-    assert!((s.pan_deg - 9.5).abs() < 0.6, "{s:?}");
-    assert!((s.tilt_deg + 2.85).abs() < 0.25, "{s:?}");
+    // The motor model run for as long as the drive lasted (a loaded machine stretches the
+    // loop) is where the head must be, but for loopback's latency: a speed 10 % off would be
+    // a degree away in pan, 0.3 deg in tilt.
+    let mut model = PtzHead::new(
+        &MotorLimits::default(),
+        PtzState {
+            pan_deg: 0.0,
+            tilt_deg: 0.0,
+            fov_deg: 30.0,
+        },
+    );
+    let steps = (secs / 0.005).round() as usize;
+    for _ in 0..steps {
+        model.step(10.0, -3.0, 0.0, secs / steps as f64);
+    }
+    for _ in 0..60 {
+        model.step(0.0, 0.0, 0.0, 0.005);
+    }
+    let m = model.state();
+    assert!(
+        (s.pan_deg - m.pan_deg).abs() < 0.3,
+        "{s:?} {m:?} after {secs} s"
+    );
+    assert!(
+        (s.tilt_deg - m.tilt_deg).abs() < 0.1,
+        "{s:?} {m:?} after {secs} s"
+    );
     assert_eq!(s.fov_deg, 30.0);
     // The driver reads the position back: its pose is the head's, to a position unit
     // (1/16 deg) and the zoom table's rounding.
