@@ -7,6 +7,7 @@ pub mod plot;
 pub mod report;
 pub mod sim;
 pub mod supervise;
+pub mod tracking_eval;
 pub mod vision_eval;
 
 pub use report::Report;

@@ -54,6 +54,18 @@ enum Commands {
     /// Vision offline: score the feature extractor against the simulator's ground truth.
     #[command(subcommand)]
     Vision(VisionCommands),
+    /// Player tracking offline: score the particle filter with TrackEval.
+    #[command(subcommand)]
+    Tracking(TrackingCommands),
+}
+
+#[derive(Debug, Subcommand)]
+enum TrackingCommands {
+    /// Run vision and the particle filter over a video, write tracks and ground truth in
+    /// MOTChallenge format, and score them with TrackEval (HOTA, MOTA, IDF1, ID switches)
+    /// beside a greedy-overlap baseline; print and optionally write the scores as JSON.
+    /// Needs a Python with `trackeval` (scripts/python-env makes one in .venv).
+    Eval(pitchcam::tracking_eval::EvalArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -164,6 +176,7 @@ fn main() -> ExitCode {
             pitchcam::sim::frame(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Vision(VisionCommands::Eval(args)) => vision_eval(&args),
+        Commands::Tracking(TrackingCommands::Eval(args)) => tracking_eval(&args),
         Commands::Learn(args) => learn(&args),
         Commands::Imitate(args) => pitchcam::imitate::run(&args).map(|r| {
             print!("{}", r.table());
@@ -184,6 +197,17 @@ fn main() -> ExitCode {
 
 fn vision_eval(args: &pitchcam::vision_eval::EvalArgs) -> anyhow::Result<ExitCode> {
     let report = pitchcam::vision_eval::run(args)?;
+    let text = serde_json::to_string_pretty(&report)?;
+    println!("{text}");
+    if let Some(path) = &args.report {
+        std::fs::write(path, &text)
+            .with_context(|| format!("cannot write report {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn tracking_eval(args: &pitchcam::tracking_eval::EvalArgs) -> anyhow::Result<ExitCode> {
+    let report = pitchcam::tracking_eval::run(args)?;
     let text = serde_json::to_string_pretty(&report)?;
     println!("{text}");
     if let Some(path) = &args.report {

@@ -80,6 +80,12 @@ pub struct FrameCounts {
     /// Robot views control registered to the demonstrator's frame (anchored imitation).
     #[serde(default)]
     pub anchors: u64,
+    /// Tracks messages the tracking worker published (one per features message), and the
+    /// features it tracked by position alone because their frame had been overwritten.
+    #[serde(default)]
+    pub tracks: u64,
+    #[serde(default)]
+    pub tracks_without_colours: u64,
 }
 
 /// What became of one stage's input: published = processed + skipped + rejected + lost.
@@ -120,6 +126,9 @@ pub struct StageLatencies {
     /// its command out of the driver.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub capture_to_datagram: Option<LatencySummary>,
+    /// The tracking worker: from a frame's capture to its tracks message.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capture_to_tracks: Option<LatencySummary>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -189,6 +198,7 @@ impl Report {
         let control = find("pitchcam-control");
         let camera = find("pitchcam-camera");
         let robot_vision = find(crate::supervise::ROBOT_VISION);
+        let tracking = find(crate::supervise::TRACKING);
 
         let published = sum(grabber, |s| s.published);
         let end = grabber
@@ -232,6 +242,21 @@ impl Report {
         let lost: u64 = stages.iter().map(|s| s.lost).sum();
         let never_commanded = published.saturating_sub(received);
         let unaccounted = published as i64 - (received + v_skipped + v_rejected + lost) as i64;
+        // Tracking is a branch beside control: it takes every features message, in order,
+        // and its losses are its own (no command depends on it).
+        let tracks = sum(tracking, |s| s.published);
+        let mut stages = stages;
+        let mut tracking_lost = 0;
+        if tracking.is_some() {
+            tracking_lost = features.saturating_sub(tracks);
+            stages.push(StageCounts {
+                stage: "tracking".into(),
+                input: features,
+                processed: tracks,
+                lost: tracking_lost,
+                ..StageCounts::default()
+            });
+        }
         let late_commands = sum(camera, |s| s.over_budget);
 
         // Latency over every camera process: their histograms merged.
@@ -272,7 +297,7 @@ impl Report {
         let failed = services.iter().any(|s| s.failed || s.source_failed) || processes.is_empty();
         let (outcome, exit_code) = if failed {
             ("failed", EXIT_FAILED)
-        } else if lost > 0 || unaccounted != 0 {
+        } else if lost > 0 || tracking_lost > 0 || unaccounted != 0 {
             ("recovered", EXIT_RECOVERED)
         } else {
             ("ok", EXIT_OK)
@@ -316,6 +341,10 @@ impl Report {
                 anchors: sum(control, |s| {
                     s.extra.get("anchors").copied().unwrap_or(0.0) as u64
                 }),
+                tracks,
+                tracks_without_colours: sum(tracking, |s| {
+                    s.extra.get("colours_missed").copied().unwrap_or(0.0) as u64
+                }),
             },
             stages,
             faults,
@@ -331,6 +360,15 @@ impl Report {
                     })
                     .collect(),
                 capture_to_datagram: histograms.get("capture_to_datagram").map(|h| h.summary()),
+                capture_to_tracks: tracking.map(|t| {
+                    let mut h = LatencyHistogram::default();
+                    for s in &t.incarnations {
+                        if let Some(x) = s.histograms.get("capture_to_tracks") {
+                            h.merge(x);
+                        }
+                    }
+                    h.summary()
+                }),
             },
             width: extra("width").map_or(config.source.width.unwrap_or(0), |w| w as u32),
             height: extra("height").map_or(config.source.height.unwrap_or(0), |h| h as u32),
@@ -464,6 +502,13 @@ impl Report {
                     s.p50, s.p90, s.p99, s.p999, s.max
                 );
             }
+        }
+        if let Some(s) = &self.latency_us.capture_to_tracks {
+            let _ = writeln!(
+                out,
+                "{:<20} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                "capture -> tracks", s.p50, s.p90, s.p99, s.p999, s.max
+            );
         }
         let _ = writeln!(out, "{:<22} {:>9}  exit", "process", "pid");
         for p in &self.processes {

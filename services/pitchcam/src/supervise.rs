@@ -30,6 +30,9 @@ const GRABBER: &str = "pitchcam-grabber";
 /// `camera_head.view_camera`.
 pub const ROBOT_VISION: &str = "pitchcam-vision@robot";
 
+/// The tracking worker's name.
+pub const TRACKING: &str = "pitchcam-tracking";
+
 /// One process to start: its report name, its binary, and its extra arguments.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceSpec {
@@ -56,10 +59,14 @@ impl ServiceSpec {
         }
     }
 
-    /// A pipeline's services in start order: the camera, control, vision of the robot's view
-    /// when the head renders it, vision, and the grabber.
+    /// A pipeline's services in start order (each one's subscribers before their
+    /// publisher): the camera, control, tracking when `tracking.enabled`, vision of the
+    /// robot's view when the head renders it, vision, and the grabber.
     pub fn pipeline(config: &PipelineConfig) -> Vec<Self> {
         let mut services = vec![Self::new("pitchcam-camera"), Self::new("pitchcam-control")];
+        if config.tracking.enabled {
+            services.push(Self::new(TRACKING));
+        }
         if config.camera_head.render_view {
             services.push(Self::robot_vision(config));
         }

@@ -2,27 +2,43 @@
 //!
 //! A track's particles are hypotheses of its foot point and velocity in image pixels. Each
 //! frame the camera's own motion (from vision) moves them first; then they move on at
-//! constant velocity with noise; then each track takes the detection its particles explain
-//! best, weighs its particles by how well each explains it (position, and the box's size),
-//! and resamples. Merged blobs (two players in one region) may serve two tracks at once: a
-//! track whose particles fall inside an already taken box keeps them, spread, without
-//! resampling, so both identities survive the occlusion and come apart with their own
-//! velocities when the players separate. A track is born tentative from a detection no track
-//! took, confirmed after a few hits, and ends after a run of misses.
+//! constant velocity with noise. Every (track, detection) pair is scored by how well the
+//! track's particles explain the detection's foot point, its box size and its colours (shirt
+//! and shorts, [`crate::appearance`]); the best pairs are taken first, each detection and
+//! each track once, and each track taken weighs its particles by the detection and resamples.
+//! Merged blobs (two players in one region) may serve two tracks at once: a track whose best
+//! detection is already taken keeps its particles, spread, without resampling, so both
+//! identities survive the occlusion and come apart with their own velocities (and colours)
+//! when the players separate. A track is born tentative from a detection no track took,
+//! confirmed after a few hits, and ends after a run of misses or when it leaves the view.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// A player region, image pixels.
+use crate::appearance::{Appearance, Histogram, bhattacharyya};
+
+/// A player region, image pixels, and its colours when the frame was read.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
     pub x0: f32,
     pub y0: f32,
     pub x1: f32,
     pub y1: f32,
+    pub appearance: Option<Appearance>,
 }
 
 impl Detection {
+    /// A box without colours.
+    pub fn new(x0: f32, y0: f32, x1: f32, y1: f32) -> Self {
+        Self {
+            x0,
+            y0,
+            x1,
+            y1,
+            appearance: None,
+        }
+    }
+
     /// The foot point: the middle of the box's bottom edge.
     fn foot(&self) -> [f32; 2] {
         [(self.x0 + self.x1) / 2.0, self.y1]
@@ -77,6 +93,9 @@ pub struct TrackerConfig {
     /// How far a detection's foot point may be from a particle for it to count, as the
     /// standard deviation of the position likelihood, in box heights.
     pub position_sigma_heights: f32,
+    /// How much colours count: a pair's score is multiplied by the colours' similarity
+    /// (0..1) to this power; 0 ignores colours.
+    pub appearance_power: f32,
     /// Detections a tentative track needs in a row to be confirmed.
     pub confirm_hits: u32,
     /// Frames without a detection after which a track ends.
@@ -91,6 +110,7 @@ impl Default for TrackerConfig {
             position_noise_px: 1.5,
             velocity_noise_px: 0.4,
             position_sigma_heights: 0.25,
+            appearance_power: 3.0,
             confirm_hits: 3,
             max_misses: 12,
             seed: 1,
@@ -104,6 +124,14 @@ struct Particle {
     velocity: [f32; 2],
 }
 
+/// Team codes of [`Track::team`].
+pub mod team {
+    /// Not (yet) told apart: an official, a goalkeeper, or too few players seen.
+    pub const UNKNOWN: u32 = 0;
+    pub const FIRST: u32 = 1;
+    pub const SECOND: u32 = 2;
+}
+
 /// One player's track.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Track {
@@ -111,9 +139,16 @@ pub struct Track {
     particles: Vec<Particle>,
     /// The box's size, smoothed over its detections.
     size: [f32; 2],
+    /// The player's colours, learnt from the detections he alone explained.
+    appearance: Option<Appearance>,
+    /// The detection this track alone took in the latest frame: the box it reports (the
+    /// filter's mean lags a box that changes shape as the player runs).
+    observed: Option<[f32; 4]>,
     hits: u32,
     pub misses: u32,
     pub confirmed: bool,
+    /// A [`team`] code.
+    pub team: u32,
 }
 
 impl Track {
@@ -131,16 +166,15 @@ impl Track {
         (p, v)
     }
 
-    /// The image box around the estimated foot point.
+    /// The player's box: the detection the track alone took in the latest frame, else the
+    /// box around the estimated foot point (an occluded or merged player's prediction).
     pub fn bounds(&self) -> Detection {
+        if let Some([x0, y0, x1, y1]) = self.observed {
+            return Detection::new(x0, y0, x1, y1);
+        }
         let ([x, y], _) = self.estimate();
         let [w, h] = self.size;
-        Detection {
-            x0: x - w / 2.0,
-            y0: y - h,
-            x1: x + w / 2.0,
-            y1: y,
-        }
+        Detection::new(x - w / 2.0, y - h, x + w / 2.0, y)
     }
 
     /// The particles' spread about their mean, pixels (root mean square distance): small
@@ -155,6 +189,13 @@ impl Track {
             .sum();
         (sum / n).sqrt()
     }
+
+    /// How sure the track is, 0..1, from its particles' spread relative to the player's
+    /// height: 1 for a point, 0.5 at a spread of a quarter of his height.
+    pub fn confidence(&self) -> f32 {
+        let r = self.spread_px() / (0.25 * self.size[1]).max(1.0);
+        1.0 / (1.0 + r * r)
+    }
 }
 
 /// The tracks of one camera.
@@ -164,8 +205,15 @@ pub struct Tracker {
     rng: ChaCha8Rng,
     tracks: Vec<Track>,
     next_id: u32,
-    /// Scratch space for the weights, kept between frames.
+    /// The image's size, when known: a track whose foot point leaves it ends.
+    view: Option<[f32; 2]>,
+    /// The two teams' shirt colours, once told apart.
+    teams: Option<[Histogram; 2]>,
+    /// Scratch space kept between frames: weights, particles, pair scores.
     weights: Vec<f32>,
+    resampled: Vec<Particle>,
+    pairs: Vec<(f32, usize, usize)>,
+    claims: Vec<u32>,
 }
 
 /// The standard normal by Box-Muller (rand's distributions crate is not a dependency).
@@ -175,6 +223,9 @@ fn normal(rng: &mut ChaCha8Rng) -> f32 {
     (-2.0 * u.ln()).sqrt() * (std::f32::consts::TAU * v).cos()
 }
 
+/// A pair scoring less than this is no match.
+const MIN_SCORE: f32 = 1e-3;
+
 impl Tracker {
     pub fn new(config: TrackerConfig) -> Self {
         Self {
@@ -182,7 +233,12 @@ impl Tracker {
             config,
             tracks: Vec::new(),
             next_id: 1,
+            view: None,
+            teams: None,
             weights: Vec::new(),
+            resampled: Vec::new(),
+            pairs: Vec::new(),
+            claims: Vec::new(),
         }
     }
 
@@ -190,58 +246,94 @@ impl Tracker {
         &self.tracks
     }
 
+    /// The image's size: from now on a track whose foot point leaves the image by more than a
+    /// tenth of its height ends at once (its player walked out of the view).
+    pub fn set_view(&mut self, width: f32, height: f32) {
+        self.view = Some([width, height]);
+    }
+
+    /// Ends every track: after a cut, the players seen are other players, or the same ones
+    /// elsewhere in the image. New tracks get new ids.
+    pub fn reset(&mut self) {
+        self.tracks.clear();
+    }
+
     /// One frame: the camera's motion since the previous frame, and the frame's detections.
     pub fn step(&mut self, motion: &CameraMotion, detections: &[Detection]) {
         self.predict(motion);
-        // Tracks in order of confidence (confirmed, then most hits) choose first.
-        let mut order: Vec<usize> = (0..self.tracks.len()).collect();
-        order.sort_by_key(|&i| {
-            let t = &self.tracks[i];
-            (
-                std::cmp::Reverse(t.confirmed),
-                std::cmp::Reverse(t.hits),
-                t.id,
-            )
-        });
-        let mut taken = vec![false; detections.len()];
-        for &i in &order {
-            let best = detections
-                .iter()
-                .enumerate()
-                .filter_map(|(j, d)| {
-                    let score = self.likelihood(i, d);
-                    (score > 1e-3).then_some((j, score))
-                })
-                .max_by(|a, b| {
-                    // A free detection before a taken one at the same score.
-                    (a.1, !taken[a.0])
-                        .partial_cmp(&(b.1, !taken[b.0]))
-                        .unwrap_or(std::cmp::Ordering::Equal)
-                });
-            match best {
-                Some((j, _)) if !taken[j] => {
-                    taken[j] = true;
-                    self.update(i, &detections[j]);
+        // Every pair that could match, best first.
+        let mut pairs = std::mem::take(&mut self.pairs);
+        pairs.clear();
+        let mut claims = std::mem::take(&mut self.claims);
+        claims.clear();
+        claims.resize(detections.len(), 0);
+        for i in 0..self.tracks.len() {
+            for (j, d) in detections.iter().enumerate() {
+                let score = self.score(i, d);
+                if score > MIN_SCORE {
+                    pairs.push((score, i, j));
+                    claims[j] += 1;
                 }
-                // The best box is another track's: two players in one region. The track
-                // keeps its hypotheses as they are, spread, and is not counted missing.
-                Some(_) => self.tracks[i].hits += 1,
-                None => self.tracks[i].misses += 1,
             }
         }
+        // Best score first; ties to the confirmed, older track, then the lower indices, so
+        // that a seeded run is reproducible.
+        pairs.sort_by(|a, b| {
+            b.0.total_cmp(&a.0)
+                .then_with(|| {
+                    let (ta, tb) = (&self.tracks[a.1], &self.tracks[b.1]);
+                    (tb.confirmed, tb.hits).cmp(&(ta.confirmed, ta.hits))
+                })
+                .then_with(|| (a.1, a.2).cmp(&(b.1, b.2)))
+        });
+        let mut taken = vec![false; detections.len()];
+        let mut served = vec![false; self.tracks.len()];
+        for &(_, i, j) in &pairs {
+            if served[i] || taken[j] {
+                continue;
+            }
+            served[i] = true;
+            taken[j] = true;
+            // Colours are learnt only from a detection no other track could claim: a merged
+            // blob's colours are two players'.
+            self.update(i, &detections[j], claims[j] == 1);
+        }
+        for (i, served) in served.iter().enumerate() {
+            if *served {
+                continue;
+            }
+            // The best box left for this track is another's: two players in one region. The
+            // track keeps its hypotheses as they are, spread, and is not counted missing.
+            if pairs.iter().any(|&(_, t, _)| t == i) {
+                self.tracks[i].hits += 1;
+            } else {
+                self.tracks[i].misses += 1;
+            }
+        }
+        self.pairs = pairs;
+        self.claims = claims;
         let max_misses = self.config.max_misses;
-        self.tracks
-            .retain(|t| t.misses <= if t.confirmed { max_misses } else { 1 });
+        let view = self.view;
+        self.tracks.retain(|t| {
+            let in_view = view.is_none_or(|[w, h]| {
+                let ([x, y], _) = t.estimate();
+                let margin = 0.1 * t.size[1];
+                x > -margin && x < w + margin && y > -margin && y < h + t.size[1] + margin
+            });
+            in_view && t.misses <= if t.confirmed { max_misses } else { 1 }
+        });
         for (d, taken) in detections.iter().zip(&taken) {
             if !taken {
                 self.birth(d);
             }
         }
+        self.assign_teams();
     }
 
     fn predict(&mut self, motion: &CameraMotion) {
         let c = self.config;
         for t in &mut self.tracks {
+            t.observed = None;
             t.size = [t.size[0] * motion.scale, t.size[1] * motion.scale];
             for q in &mut t.particles {
                 let p = motion.apply(q.position);
@@ -259,12 +351,13 @@ impl Tracker {
         }
     }
 
-    /// How well one particle explains a detection: its foot point near the particle, and the
-    /// box the size the track has had.
-    fn particle_weight(&self, track: &Track, q: &Particle, d: &Detection) -> f32 {
-        let sigma = (track.size[1] * self.config.position_sigma_heights).max(2.0);
-        let f = d.foot();
-        let d2 = (f[0] - q.position[0]).powi(2) + (f[1] - q.position[1]).powi(2);
+    fn sigma(&self, track: &Track) -> f32 {
+        (track.size[1] * self.config.position_sigma_heights).max(2.0)
+    }
+
+    /// How well one particle explains a detection's foot point.
+    fn particle_weight(sigma: f32, q: &Particle, foot: [f32; 2]) -> f32 {
+        let d2 = (foot[0] - q.position[0]).powi(2) + (foot[1] - q.position[1]).powi(2);
         (-d2 / (2.0 * sigma * sigma)).exp()
     }
 
@@ -274,25 +367,52 @@ impl Tracker {
         (-r * r / (2.0 * 0.3f32.powi(2))).exp()
     }
 
-    /// The mean particle weight of a track for a detection.
-    fn likelihood(&self, i: usize, d: &Detection) -> f32 {
+    /// How alike the track's colours and the detection's are, raised to the configured power
+    /// (1 when either is unknown).
+    fn appearance_weight(&self, track: &Track, d: &Detection) -> f32 {
+        match (&track.appearance, &d.appearance) {
+            (Some(a), Some(b)) if self.config.appearance_power > 0.0 => {
+                a.similarity(b).max(1e-3).powf(self.config.appearance_power)
+            }
+            _ => 1.0,
+        }
+    }
+
+    /// A pair's score: the mean particle weight for the detection's foot point, times the
+    /// size's and the colours' likelihoods. Pairs far beyond the particles' reach are not
+    /// weighed particle by particle.
+    fn score(&self, i: usize, d: &Detection) -> f32 {
         let t = &self.tracks[i];
+        let sigma = self.sigma(t);
+        let foot = d.foot();
+        let (m, _) = t.estimate();
+        let reach = 4.0 * sigma + 3.0 * t.spread_px();
+        if (foot[0] - m[0]).powi(2) + (foot[1] - m[1]).powi(2) > reach * reach {
+            return 0.0;
+        }
         let n = t.particles.len().max(1) as f32;
         let position: f32 = t
             .particles
             .iter()
-            .map(|q| self.particle_weight(t, q, d))
+            .map(|q| Self::particle_weight(sigma, q, foot))
             .sum::<f32>()
             / n;
-        position * Self::size_weight(t, d).max(0.1)
+        position * Self::size_weight(t, d).max(0.1) * self.appearance_weight(t, d)
     }
 
     /// Weighs the particles by the detection and resamples them (systematic resampling).
-    fn update(&mut self, i: usize, d: &Detection) {
+    fn update(&mut self, i: usize, d: &Detection, learn_colours: bool) {
         let mut weights = std::mem::take(&mut self.weights);
-        weights.clear();
+        let mut resampled = std::mem::take(&mut self.resampled);
         let t = &self.tracks[i];
-        weights.extend(t.particles.iter().map(|q| self.particle_weight(t, q, d)));
+        let sigma = self.sigma(t);
+        let foot = d.foot();
+        weights.clear();
+        weights.extend(
+            t.particles
+                .iter()
+                .map(|q| Self::particle_weight(sigma, q, foot)),
+        );
         let total: f32 = weights.iter().sum();
         let n = weights.len();
         if total > 0.0 && n > 0 {
@@ -300,21 +420,31 @@ impl Tracker {
             let mut u = self.rng.gen_range(0.0..step);
             let mut cumulative = 0.0;
             let mut k = 0;
-            let old = self.tracks[i].particles.clone();
-            let t = &mut self.tracks[i];
-            for slot in t.particles.iter_mut() {
+            resampled.clear();
+            for _ in 0..n {
                 while k + 1 < n && cumulative + weights[k] < u {
                     cumulative += weights[k];
                     k += 1;
                 }
-                *slot = old[k];
+                resampled.push(t.particles[k]);
                 u += step;
             }
+            std::mem::swap(&mut self.tracks[i].particles, &mut resampled);
         }
         self.weights = weights;
+        self.resampled = resampled;
         let t = &mut self.tracks[i];
         let [w, h] = d.size();
         t.size = [0.7 * t.size[0] + 0.3 * w, 0.7 * t.size[1] + 0.3 * h];
+        if learn_colours {
+            t.observed = Some([d.x0, d.y0, d.x1, d.y1]);
+        }
+        if learn_colours && let Some(a) = &d.appearance {
+            match &mut t.appearance {
+                Some(known) => known.blend(a, 0.1),
+                None => t.appearance = Some(*a),
+            }
+        }
         t.hits += 1;
         t.misses = 0;
         if t.hits >= self.config.confirm_hits {
@@ -340,11 +470,76 @@ impl Tracker {
             id: self.next_id,
             particles,
             size: d.size(),
+            appearance: d.appearance,
+            observed: Some([d.x0, d.y0, d.x1, d.y1]),
             hits: 1,
             misses: 0,
             confirmed: c.confirm_hits <= 1,
+            team: team::UNKNOWN,
         });
         self.next_id += 1;
+    }
+
+    /// Tells the two teams apart by their shirts: two prototypes, seeded by the two most
+    /// different shirts among the confirmed tracks, each following its members. A track
+    /// whose shirt is like neither (an official, a goalkeeper) stays [`team::UNKNOWN`].
+    fn assign_teams(&mut self) {
+        const SAME: f32 = 0.6;
+        const DIFFERENT: f32 = 0.4;
+        let shirts = || {
+            self.tracks
+                .iter()
+                .filter(|t| t.confirmed)
+                .filter_map(|t| t.appearance.map(|a| a.shirt))
+                .filter(|s| s.iter().sum::<f32>() > 0.0)
+        };
+        if self.teams.is_none() {
+            let all: Vec<Histogram> = shirts().collect();
+            let mut best: Option<(f32, usize, usize)> = None;
+            for a in 0..all.len() {
+                for b in a + 1..all.len() {
+                    let s = bhattacharyya(&all[a], &all[b]);
+                    if s < DIFFERENT && best.is_none_or(|(bs, _, _)| s < bs) {
+                        best = Some((s, a, b));
+                    }
+                }
+            }
+            // Two kits apart, and each seen on at least two players.
+            if let Some((_, a, b)) = best {
+                let like = |k: usize| {
+                    all.iter()
+                        .filter(|s| bhattacharyya(s, &all[k]) > SAME)
+                        .count()
+                };
+                if like(a) >= 2 && like(b) >= 2 {
+                    self.teams = Some([all[a], all[b]]);
+                }
+            }
+        }
+        let Some(mut teams) = self.teams else {
+            return;
+        };
+        for t in &mut self.tracks {
+            t.team = team::UNKNOWN;
+            let Some(shirt) = t.appearance.map(|a| a.shirt) else {
+                continue;
+            };
+            if !t.confirmed || shirt.iter().sum::<f32>() <= 0.0 {
+                continue;
+            }
+            let s = [
+                bhattacharyya(&teams[0], &shirt),
+                bhattacharyya(&teams[1], &shirt),
+            ];
+            let k = usize::from(s[1] > s[0]);
+            if s[k] > SAME {
+                t.team = team::FIRST + k as u32;
+                for (p, x) in teams[k].iter_mut().zip(&shirt) {
+                    *p = 0.98 * *p + 0.02 * x;
+                }
+            }
+        }
+        self.teams = Some(teams);
     }
 }
 
@@ -353,11 +548,23 @@ mod tests {
     use super::*;
 
     fn player(x: f32, y: f32) -> Detection {
+        Detection::new(x - 6.0, y - 30.0, x + 6.0, y)
+    }
+
+    /// A player of a kit: a shirt histogram with all its weight in one bin.
+    fn kit(bin: usize) -> Appearance {
+        let mut shirt = [0.0; crate::appearance::BINS];
+        shirt[bin] = 1.0;
+        Appearance {
+            shirt,
+            shorts: shirt,
+        }
+    }
+
+    fn dressed(x: f32, y: f32, bin: usize) -> Detection {
         Detection {
-            x0: x - 6.0,
-            y0: y - 30.0,
-            x1: x + 6.0,
-            y1: y,
+            appearance: Some(kit(bin)),
+            ..player(x, y)
         }
     }
 
@@ -386,12 +593,12 @@ mod tests {
             let ax = 100.0 + 4.0 * f as f32;
             let bx = 340.0 - 4.0 * f as f32;
             let detections = if (ax - bx).abs() < 24.0 {
-                vec![Detection {
-                    x0: ax.min(bx) - 6.0,
-                    y0: 170.0,
-                    x1: ax.max(bx) + 6.0,
-                    y1: 202.0,
-                }]
+                vec![Detection::new(
+                    ax.min(bx) - 6.0,
+                    170.0,
+                    ax.max(bx) + 6.0,
+                    202.0,
+                )]
             } else {
                 vec![player(ax, 200.0), player(bx, 202.0)]
             };
@@ -407,6 +614,92 @@ mod tests {
             }
         }
         assert_eq!(t.tracks().iter().filter(|t| t.confirmed).count(), 2);
+    }
+
+    /// Two players of different kits run at each other, meet in one blob for 10 frames, and
+    /// turn back the way they came: motion alone says they went on through each other; the
+    /// colours say they turned. Returns whether each kept his identity.
+    fn meet_and_turn_back(appearance_power: f32) -> bool {
+        let mut t = Tracker::new(TrackerConfig {
+            appearance_power,
+            ..TrackerConfig::default()
+        });
+        let (mut a_id, mut b_id) = (0, 0);
+        let mut kept = false;
+        for f in 0..70 {
+            // They close in at 3 px a frame each, stand 6 px apart for 10 frames, and go back.
+            let gap = match f {
+                0..30 => 186.0 - 6.0 * f as f32,
+                30..40 => 6.0,
+                _ => 6.0 + 6.0 * (f - 40) as f32,
+            };
+            let (ax, bx) = (200.0 - gap / 2.0, 200.0 + gap / 2.0);
+            let detections = if gap < 24.0 {
+                vec![Detection::new(ax - 6.0, 170.0, bx + 6.0, 200.0)]
+            } else {
+                vec![dressed(ax, 200.0, 0), dressed(bx, 200.0, 8)]
+            };
+            t.step(&CameraMotion::NONE, &detections);
+            if f == 10 {
+                a_id = nearest(&t, ax, 200.0);
+                b_id = nearest(&t, bx, 200.0);
+                assert!(a_id != 0 && b_id != 0 && a_id != b_id);
+            }
+            if f == 69 {
+                kept = nearest(&t, ax, 200.0) == a_id && nearest(&t, bx, 200.0) == b_id;
+            }
+        }
+        kept
+    }
+
+    #[test]
+    fn colours_tell_which_way_two_players_went_after_they_met() {
+        assert!(meet_and_turn_back(3.0), "with colours");
+        // The test can fail: without colours the filter follows the motion and swaps them.
+        assert!(!meet_and_turn_back(0.0), "without colours");
+    }
+
+    #[test]
+    fn two_kits_become_two_teams() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        for _ in 0..5 {
+            t.step(
+                &CameraMotion::NONE,
+                &[
+                    dressed(50.0, 100.0, 0),
+                    dressed(150.0, 100.0, 0),
+                    dressed(250.0, 100.0, 8),
+                    dressed(350.0, 100.0, 8),
+                    dressed(450.0, 100.0, 4),
+                ],
+            );
+        }
+        let teams: Vec<u32> = t.tracks().iter().map(|t| t.team).collect();
+        assert_eq!(teams[0], teams[1]);
+        assert_eq!(teams[2], teams[3]);
+        assert_ne!(teams[0], teams[2]);
+        assert!(teams[..4].iter().all(|&k| k != team::UNKNOWN), "{teams:?}");
+        // The fifth kit is like neither: an official.
+        assert_eq!(teams[4], team::UNKNOWN);
+    }
+
+    #[test]
+    fn a_track_leaving_the_image_ends_at_once() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        t.set_view(320.0, 180.0);
+        for f in 0..20 {
+            t.step(
+                &CameraMotion::NONE,
+                &[player(200.0 + 5.0 * f as f32, 150.0)],
+            );
+        }
+        assert!(t.tracks()[0].confirmed);
+        // He walks out on the right: no more detections, and his prediction leaves the
+        // image within a few frames, long before max_misses.
+        for _ in 0..8 {
+            t.step(&CameraMotion::NONE, &[]);
+        }
+        assert!(t.tracks().is_empty());
     }
 
     #[test]

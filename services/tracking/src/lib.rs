@@ -1,7 +1,13 @@
-//! Player tracking (issue 10): a particle filter per player, which keeps several hypotheses
-//! through occlusions. This first part is the filter itself, on detections and the camera's
-//! motion; the worker process, its tracks message and the evaluation come next.
+//! Player tracking: a particle filter per player, which keeps several hypotheses through
+//! occlusions ([`filter`]), with the players' colours read from the frame ([`appearance`]).
+//! The worker process subscribes to a camera's frames and features and publishes the tracks
+//! of every frame.
 
+pub mod appearance;
 pub mod filter;
 
-pub use filter::{CameraMotion, Detection, Track, Tracker, TrackerConfig};
+pub use appearance::{Appearance, BgrImage, GrassColour};
+pub use filter::{CameraMotion, Detection, Track, Tracker, TrackerConfig, team};
+pub mod worker;
+
+pub use worker::{TrackingError, TrackingStage, tracker_config};

@@ -17,7 +17,8 @@ pub use frames::{FrameHeader, FrameLayoutError, PixelFormat, frames_service_name
 pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name};
 pub use topic::{
     Topic, TopicError, TopicPublisher, TopicSubscriber, commands_service_name, commands_topic,
-    features_service_name, features_topic, pose_service_name, pose_topic,
+    features_service_name, features_topic, pose_service_name, pose_topic, tracks_service_name,
+    tracks_topic,
 };
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -178,6 +179,98 @@ impl Features {
     }
 }
 
+/// Most tracks a [`Tracks`] message carries.
+pub const MAX_TRACKS: usize = 32;
+
+/// Bits of [`TrackState::flags`].
+pub mod track_flags {
+    /// The track has had enough detections to be believed; a tentative one may be noise.
+    pub const CONFIRMED: u32 = 1 << 0;
+    /// `pitch_x_m` and `pitch_y_m` hold the player's position on the pitch (the camera's
+    /// ground homography was known).
+    pub const PITCH_VALID: u32 = 1 << 1;
+    /// The player was not detected in this frame: the box is the filter's prediction.
+    pub const PREDICTED: u32 = 1 << 2;
+}
+
+/// One player's track in one frame.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("pitchcam::TrackState/v1")]
+pub struct TrackState {
+    /// Stable while the track lives; a new track (after a cut, or a player back in view)
+    /// gets a new one.
+    pub id: u32,
+    /// 0: not told apart (an official, a goalkeeper, too few players seen yet); 1 or 2: one
+    /// of the two teams, by shirt colour (which team is 1 is the tracker's choice).
+    pub team: u32,
+    /// The image box, full-resolution pixels; the feet are at the bottom centre.
+    pub x0: f32,
+    pub y0: f32,
+    pub x1: f32,
+    pub y1: f32,
+    /// Position on the pitch, metres from the centre spot (valid with
+    /// [`track_flags::PITCH_VALID`]).
+    pub pitch_x_m: f32,
+    pub pitch_y_m: f32,
+    /// The foot point's velocity in the image, pixels per frame, the camera's own motion
+    /// taken out.
+    pub velocity_x_px: f32,
+    pub velocity_y_px: f32,
+    /// How sure the filter is, 0..1, from its particles' spread.
+    pub confidence: f32,
+    /// [`track_flags`] bits.
+    pub flags: u32,
+}
+
+/// The players tracked in one frame, on `pitchcam/<camera>/tracks`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("pitchcam::Tracks/v1")]
+pub struct Tracks {
+    pub stamp: FrameStamp,
+    /// When vision published the features these tracks come from (CLOCK_MONOTONIC ns).
+    pub features_ns: u64,
+    /// When tracking published this message.
+    pub tracks_ns: u64,
+    /// [`flags`] bits: [`flags::END_OF_STREAM`], and [`flags::CUT`] when the tracks were
+    /// started again at a cut.
+    pub flags: u32,
+    /// Tracks alive, which may exceed the `MAX_TRACKS` carried (confirmed ones first).
+    pub tracks_alive: u32,
+    pub track_count: u32,
+    /// The players' colours were read from the frame (0: the frame had been overwritten
+    /// by a newer one, and the tracks were updated by position alone).
+    pub colours_read: u32,
+    pub tracks: [TrackState; MAX_TRACKS],
+}
+
+impl Default for Tracks {
+    fn default() -> Self {
+        Self {
+            stamp: FrameStamp::default(),
+            features_ns: 0,
+            tracks_ns: 0,
+            flags: 0,
+            tracks_alive: 0,
+            track_count: 0,
+            colours_read: 0,
+            tracks: [TrackState::default(); MAX_TRACKS],
+        }
+    }
+}
+
+impl Tracks {
+    /// The tracks carried, `track_count` of them.
+    pub fn tracks(&self) -> &[TrackState] {
+        &self.tracks[..(self.track_count as usize).min(MAX_TRACKS)]
+    }
+
+    pub fn is_end_of_stream(&self) -> bool {
+        self.flags & flags::END_OF_STREAM != 0
+    }
+}
+
 /// A velocity command for a PTZ head.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -261,6 +354,9 @@ mod tests {
         assert_eq!(size_of::<PtzCommand>(), 16 + 8 + 8 + 4 + 4 + 8 + 8 + 4 * 4);
         assert_eq!(offset_of!(PtzCommand, pan_dps), 56);
         assert_eq!(size_of::<HeadPose>(), 16 + 4 * 4);
+        assert_eq!(size_of::<TrackState>(), 4 * 12);
+        assert_eq!(size_of::<Tracks>(), 16 + 16 + 16 + MAX_TRACKS * 48);
+        assert_eq!(offset_of!(Tracks, tracks), 48);
     }
 
     #[test]
@@ -274,6 +370,8 @@ mod tests {
                 PtzCommand::type_name(),
                 HeadPose::type_name(),
                 FrameStamp::type_name(),
+                Tracks::type_name(),
+                TrackState::type_name(),
             ]
         } {
             assert!(name.starts_with("pitchcam::"), "{name}");

@@ -18,7 +18,7 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::service_name::ServiceName;
 
-use crate::{CameraId, Features, HeadPose, PtzCommand};
+use crate::{CameraId, Features, HeadPose, PtzCommand, Tracks};
 
 /// What can go wrong while opening a topic or one of its ports.
 #[derive(Debug, thiserror::Error)]
@@ -135,6 +135,11 @@ pub fn pose_service_name(camera: &CameraId) -> String {
     format!("pitchcam/{camera}/pose")
 }
 
+/// Service name of a camera's player tracks.
+pub fn tracks_service_name(camera: &CameraId) -> String {
+    format!("pitchcam/{camera}/tracks")
+}
+
 fn small_topic<P: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: String,
@@ -176,6 +181,14 @@ pub fn commands_topic(
     camera: &CameraId,
 ) -> Result<Topic<PtzCommand, ()>, TopicError> {
     small_topic(node, commands_service_name(camera))
+}
+
+/// Opens (or creates) the topic a camera's player tracks travel on.
+pub fn tracks_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Topic<Tracks, ()>, TopicError> {
+    small_topic(node, tracks_service_name(camera))
 }
 
 /// Opens (or creates) the topic a PTZ head reports its pose on.

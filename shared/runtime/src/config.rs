@@ -42,6 +42,8 @@ pub struct PipelineConfig {
     #[serde(default)]
     pub camera_head: CameraHeadConfig,
     #[serde(default)]
+    pub tracking: TrackingConfig,
+    #[serde(default)]
     pub supervisor: SupervisorConfig,
 }
 
@@ -437,6 +439,86 @@ impl Default for ViscaConfig {
     }
 }
 
+/// Tracking: a particle filter per player (`pitchcam-tracking`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackingConfig {
+    /// Start the tracking worker with the pipeline.
+    pub enabled: bool,
+    /// Particles per player.
+    pub particles: u32,
+    /// Noise of the constant-velocity motion per frame: position, pixels, and velocity,
+    /// pixels per frame.
+    pub position_noise_px: f64,
+    pub velocity_noise_px: f64,
+    /// Standard deviation of the position likelihood, in player heights.
+    pub position_sigma_heights: f64,
+    /// How much the players' colours count (0: not at all).
+    pub appearance_power: f64,
+    /// Detections in a row a new track needs to be confirmed (and published).
+    pub confirm_hits: u32,
+    /// Frames without a detection after which a track ends.
+    pub max_misses: u32,
+    /// Seed of the filter's random numbers: a seeded run is reproducible.
+    pub seed: u64,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            particles: 200,
+            position_noise_px: 1.5,
+            velocity_noise_px: 0.4,
+            position_sigma_heights: 0.25,
+            appearance_power: 3.0,
+            confirm_hits: 3,
+            max_misses: 12,
+            seed: 1,
+        }
+    }
+}
+
+impl TrackingConfig {
+    fn validate(&self) -> Result<(), ConfigError> {
+        let count = |key: &'static str, value: u32, range: std::ops::RangeInclusive<u32>| {
+            if range.contains(&value) {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid {
+                    key,
+                    value: value.to_string(),
+                    reason: format!("must be within {}..={}", range.start(), range.end()),
+                })
+            }
+        };
+        count("tracking.particles", self.particles, 1..=100_000)?;
+        count("tracking.confirm_hits", self.confirm_hits, 1..=1000)?;
+        count("tracking.max_misses", self.max_misses, 0..=10_000)?;
+        check_range(
+            "tracking.position_noise_px",
+            self.position_noise_px,
+            0.0..=1000.0,
+        )?;
+        check_range(
+            "tracking.velocity_noise_px",
+            self.velocity_noise_px,
+            0.0..=1000.0,
+        )?;
+        check_range(
+            "tracking.position_sigma_heights",
+            self.position_sigma_heights,
+            0.01..=100.0,
+        )?;
+        check_range(
+            "tracking.appearance_power",
+            self.appearance_power,
+            0.0..=100.0,
+        )?;
+        Ok(())
+    }
+}
+
 /// How `pitchcam run` supervises its processes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -685,6 +767,7 @@ impl PipelineConfig {
                 "must be within 0..=64",
             ));
         }
+        self.tracking.validate()?;
         let c = &self.control;
         check_range(
             "control.demonstrator_fov_deg",
@@ -1119,6 +1202,38 @@ fps = 50
             c.camera_head.visca.addr.as_deref(),
             Some("192.168.0.50:52381")
         );
+    }
+
+    #[test]
+    fn tracking_values_are_checked_by_name() {
+        for (fragment, key) in [
+            ("particles = 0", "tracking.particles"),
+            ("confirm_hits = 0", "tracking.confirm_hits"),
+            ("max_misses = 20000", "tracking.max_misses"),
+            ("position_noise_px = -1.0", "tracking.position_noise_px"),
+            ("velocity_noise_px = inf", "tracking.velocity_noise_px"),
+            (
+                "position_sigma_heights = 0.0",
+                "tracking.position_sigma_heights",
+            ),
+            (
+                "position_sigma_heights = nan",
+                "tracking.position_sigma_heights",
+            ),
+            ("appearance_power = -0.5", "tracking.appearance_power"),
+            ("speed = 1", "unknown field"),
+        ] {
+            let err = parse(&format!("{DEMO}\n[tracking]\n{fragment}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(key), "{fragment}: {err}");
+        }
+        let c = parse(&format!(
+            "{DEMO}\n[tracking]\nenabled = false\nparticles = 50\n"
+        ))
+        .unwrap();
+        assert!(!c.tracking.enabled);
+        assert_eq!(c.tracking.particles, 50);
     }
 
     #[test]

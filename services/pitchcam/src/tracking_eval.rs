@@ -1,0 +1,460 @@
+//! `pitchcam tracking eval`: runs vision and the tracker over a video, frame by frame, as the
+//! workers do (the same `Vision::process`, the same colours read from the frame, the same
+//! `Tracker::step`), writes the tracks and the simulator's ground truth in MOTChallenge
+//! format, and scores them with TrackEval from PyPI (HOTA, MOTA, IDF1, ID switches), beside a
+//! baseline that matches boxes greedily by overlap, frame to frame, with no filter.
+
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use opencv::core::{Mat, MatTraitConst, MatTraitConstManual};
+use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
+use opencv::videoio::{self, VideoCapture};
+use pitchcam_runtime::config::{TrackingConfig, VisionConfig};
+use pitchcam_runtime::{LatencyHistogram, LatencySummary};
+use pitchcam_tracking::{BgrImage, CameraMotion, Detection, GrassColour, Tracker};
+use pitchcam_vision::Vision;
+use serde::{Deserialize, Serialize};
+
+/// The scoring script, run by the environment's Python with TrackEval installed.
+const SCORE_SCRIPT: &str = include_str!("trackeval_score.py");
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// The video to track players in (as `pitchcam sim render` writes it).
+    #[arg(long)]
+    pub video: PathBuf,
+    /// Its ground truth, one JSON line per frame (default: NAME.truth.jsonl beside the video).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Write the scores as JSON to this file.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Pipeline configuration whose [vision] and [tracking] sections to use (default: the
+    /// built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Keep the MOTChallenge files here (gt/SEQ/gt/gt.txt, trackers/NAME/data/SEQ.txt)
+    /// instead of a temporary directory.
+    #[arg(long)]
+    pub mot_dir: Option<PathBuf>,
+    /// The Python with `trackeval` installed (default: $PITCHCAM_PYTHON, else .venv/bin/python
+    /// under the current directory, as scripts/python-env makes it).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
+/// TrackEval's figures for one tracker, fractions in 0..1.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrackerScores {
+    pub hota: f64,
+    pub deta: f64,
+    pub assa: f64,
+    pub mota: f64,
+    pub idf1: f64,
+    pub id_switches: u64,
+    pub fragmentations: u64,
+    pub gt_ids: u64,
+    pub tracker_ids: u64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct EvalReport {
+    pub particle_filter: TrackerScores,
+    pub baseline: TrackerScores,
+    /// The tracker's time per frame (colours read and filter stepped; vision excluded), ms.
+    pub ms_per_frame: LatencySummary,
+    /// Vision's time per frame, ms, for scale.
+    pub vision_ms_per_frame: LatencySummary,
+    pub frames: u64,
+    /// Ground-truth boxes scored, and the detections vision gave.
+    pub truth_boxes: u64,
+    pub detections: u64,
+    /// Of the confirmed tracks' frames matched to a player (box overlap at least 0.5), the
+    /// share whose team agrees with the player's under the best mapping of the tracker's two
+    /// teams to the simulator's; officials and team-less tracks leave it.
+    pub team_agreement: Option<f64>,
+    pub particles: usize,
+    pub video: String,
+}
+
+#[derive(Debug, Deserialize)]
+struct TruthFrame {
+    frame: u64,
+    players: Vec<TruthPerson>,
+}
+
+#[derive(Debug, Deserialize)]
+struct TruthPerson {
+    id: u32,
+    team: String,
+    bbox: Option<[f64; 4]>,
+    visible: bool,
+}
+
+fn truth_path(video: &Path) -> PathBuf {
+    let stem = video
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    video.with_file_name(format!("{stem}.truth.jsonl"))
+}
+
+/// The baseline: each box takes the previous frame's box it overlaps most (intersection over
+/// union at least `MIN_IOU`, best pairs first), or a new id; an unmatched track ends at once.
+#[derive(Debug, Default)]
+pub struct GreedyIou {
+    tracks: Vec<(u32, [f32; 4])>,
+    next_id: u32,
+}
+
+const MIN_IOU: f32 = 0.3;
+
+pub fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let area = |r: [f32; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
+    let union = area(a) + area(b) - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+impl GreedyIou {
+    pub fn reset(&mut self) {
+        self.tracks.clear();
+    }
+
+    pub fn step(&mut self, boxes: &[[f32; 4]]) -> &[(u32, [f32; 4])] {
+        let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
+        for (i, (_, t)) in self.tracks.iter().enumerate() {
+            for (j, b) in boxes.iter().enumerate() {
+                let o = iou(*t, *b);
+                if o >= MIN_IOU {
+                    pairs.push((o, i, j));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+        let mut ids = vec![None; boxes.len()];
+        let mut used = vec![false; self.tracks.len()];
+        for (_, i, j) in pairs {
+            if !used[i] && ids[j].is_none() {
+                used[i] = true;
+                ids[j] = Some(self.tracks[i].0);
+            }
+        }
+        self.tracks = boxes
+            .iter()
+            .zip(ids)
+            .map(|(b, id)| {
+                let id = id.unwrap_or_else(|| {
+                    self.next_id += 1;
+                    self.next_id
+                });
+                (id, *b)
+            })
+            .collect();
+        &self.tracks
+    }
+}
+
+fn mot_line(frame: u64, id: u32, b: [f32; 4], confidence: f32) -> String {
+    format!(
+        "{},{},{:.2},{:.2},{:.2},{:.2},{:.4},-1,-1,-1\n",
+        frame + 1,
+        id,
+        b[0],
+        b[1],
+        b[2] - b[0],
+        b[3] - b[1],
+        confidence
+    )
+}
+
+/// The Python to score with.
+fn python(given: Option<&PathBuf>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = given {
+        return Ok(p.clone());
+    }
+    if let Some(p) = std::env::var_os("PITCHCAM_PYTHON") {
+        return Ok(PathBuf::from(p));
+    }
+    let venv = PathBuf::from(".venv/bin/python");
+    if venv.is_file() {
+        return Ok(venv);
+    }
+    bail!(
+        "no Python with trackeval: run scripts/python-env (it makes .venv), then run this from the checkout, or give --python or PITCHCAM_PYTHON"
+    )
+}
+
+/// Scores the trackers whose files are under `root` with TrackEval.
+pub fn score(
+    python_bin: &Path,
+    root: &Path,
+    seq: &str,
+    frames: u64,
+    names: &[&str],
+) -> anyhow::Result<std::collections::BTreeMap<String, TrackerScores>> {
+    let out = Command::new(python_bin)
+        .arg("-c")
+        .arg(SCORE_SCRIPT)
+        .arg(root)
+        .arg(seq)
+        .arg(frames.to_string())
+        .args(names)
+        .output()
+        .with_context(|| format!("cannot run {}", python_bin.display()))?;
+    if !out.status.success() {
+        bail!(
+            "trackeval failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    serde_json::from_slice(&out.stdout).with_context(|| {
+        format!(
+            "trackeval printed no scores: {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+/// Counts team agreement: for each (tracker team, true team) how many matched frames.
+#[derive(Debug, Default)]
+struct TeamTally {
+    counts: [[u64; 2]; 2],
+}
+
+impl TeamTally {
+    fn add(&mut self, tracker_team: u32, truth_team: &str) {
+        let t = match truth_team {
+            "home" => 0,
+            "away" => 1,
+            _ => return,
+        };
+        if (1..=2).contains(&tracker_team) {
+            self.counts[tracker_team as usize - 1][t] += 1;
+        }
+    }
+
+    fn agreement(&self) -> Option<f64> {
+        let c = &self.counts;
+        let total = c[0][0] + c[0][1] + c[1][0] + c[1][1];
+        (total > 0).then(|| (c[0][0] + c[1][1]).max(c[0][1] + c[1][0]) as f64 / total as f64)
+    }
+}
+
+pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
+    let (vision_config, tracking_config) = match &args.config {
+        Some(path) => {
+            let c = pitchcam_runtime::PipelineConfig::load(path)?;
+            (c.vision, c.tracking)
+        }
+        None => (VisionConfig::default(), TrackingConfig::default()),
+    };
+    let python_bin = python(args.python.as_ref())?;
+    opencv::core::set_num_threads(1)?;
+    let truth_file = args
+        .truth
+        .clone()
+        .unwrap_or_else(|| truth_path(&args.video));
+    let truth_reader = std::io::BufReader::new(
+        std::fs::File::open(&truth_file)
+            .with_context(|| format!("cannot read truth file {}", truth_file.display()))?,
+    );
+    let uri = args.video.to_string_lossy().into_owned();
+    if !args.video.is_file() {
+        bail!("no video file at {uri}");
+    }
+    let mut capture = VideoCapture::from_file(&uri, videoio::CAP_FFMPEG)?;
+    if !capture.is_opened()? {
+        bail!("cannot open {uri}: OpenCV's FFmpeg backend refused it");
+    }
+    let temp;
+    let root = match &args.mot_dir {
+        Some(d) => d.clone(),
+        None => {
+            temp = tempfile::tempdir()?;
+            temp.path().to_path_buf()
+        }
+    };
+    let seq = "pitchcam";
+    let names = ["particle_filter", "baseline"];
+    std::fs::create_dir_all(root.join("gt").join(seq).join("gt"))?;
+    let create = |path: PathBuf| -> anyhow::Result<std::io::BufWriter<std::fs::File>> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        Ok(std::io::BufWriter::new(
+            std::fs::File::create(&path)
+                .with_context(|| format!("cannot write {}", path.display()))?,
+        ))
+    };
+    let mut gt = create(root.join("gt").join(seq).join("gt").join("gt.txt"))?;
+    let mut outputs = names
+        .iter()
+        .map(|n| {
+            create(
+                root.join("trackers")
+                    .join(n)
+                    .join("data")
+                    .join(format!("{seq}.txt")),
+            )
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+
+    let declared = capture.get(videoio::CAP_PROP_FRAME_COUNT)?.max(0.0) as u64;
+    let bar = crate::progress_bar(declared, "tracking eval");
+    let mut vision = Vision::new(&vision_config)?;
+    let tracker_config = pitchcam_tracking::tracker_config(&tracking_config);
+    let mut tracker = Tracker::new(tracker_config);
+    let mut baseline = GreedyIou::default();
+    let grass = GrassColour::default();
+    let mut timing = LatencyHistogram::new();
+    let mut vision_timing = LatencyHistogram::new();
+    let mut teams = TeamTally::default();
+    let mut frame = Mat::default();
+    let (mut frames, mut truth_boxes, mut detections_total) = (0u64, 0u64, 0u64);
+    for (index, line) in truth_reader.lines().enumerate() {
+        let line = line.with_context(|| format!("cannot read {}", truth_file.display()))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let truth: TruthFrame = serde_json::from_str(&line).with_context(|| {
+            format!(
+                "{} line {}: not a truth line",
+                truth_file.display(),
+                index + 1
+            )
+        })?;
+        if !capture.read(&mut frame)? || frame.empty() {
+            bail!(
+                "{uri} ends after {index} frames, but its truth has more lines: truncated video or the wrong truth file"
+            );
+        }
+        if truth.frame != frames {
+            bail!(
+                "{} line {}: frame {} where frame {frames} was due",
+                truth_file.display(),
+                index + 1,
+                truth.frame
+            );
+        }
+        let (width, height) = (frame.cols() as f32, frame.rows() as f32);
+        let start = Instant::now();
+        let analysis = vision.process(&frame)?;
+        vision_timing.record_ns(start.elapsed().as_nanos() as u64);
+
+        let start = Instant::now();
+        if !frame.is_continuous() {
+            bail!("{uri}: the decoder gave a frame with padded rows");
+        }
+        let image = BgrImage {
+            data: frame.data_bytes()?,
+            width: width as usize,
+            height: height as usize,
+            stride_bytes: width as usize * 3,
+        };
+        // Both trackers take the same boxes: vision's, tightened to the player's pixels.
+        let boxes: Vec<[f32; 4]> = analysis
+            .players
+            .iter()
+            .map(|b| image.refine(*b, &grass))
+            .collect();
+        let detections: Vec<Detection> = boxes
+            .iter()
+            .map(|b| Detection {
+                appearance: image.appearance(*b, &grass),
+                ..Detection::new(b[0], b[1], b[2], b[3])
+            })
+            .collect();
+        let motion = match (&analysis.motion, analysis.cut) {
+            (_, true) => {
+                tracker.reset();
+                baseline.reset();
+                CameraMotion::NONE
+            }
+            (Some(m), false) => CameraMotion {
+                scale: m.scale,
+                rotation_rad: m.rotation_rad,
+                centre: [width / 2.0, height / 2.0],
+                shift: [m.centre_dx_px, m.centre_dy_px],
+            },
+            (None, false) => CameraMotion::NONE,
+        };
+        tracker.set_view(width, height);
+        tracker.step(&motion, &detections);
+        timing.record_ns(start.elapsed().as_nanos() as u64);
+        detections_total += detections.len() as u64;
+
+        let people: Vec<(&TruthPerson, [f64; 4])> = truth
+            .players
+            .iter()
+            .filter(|p| p.visible)
+            .filter_map(|p| p.bbox.map(|b| (p, b)))
+            .filter(|(_, b)| b[2] > b[0] && b[3] > b[1])
+            .collect();
+        for (p, b) in &people {
+            truth_boxes += 1;
+            writeln!(
+                gt,
+                "{},{},{:.2},{:.2},{:.2},{:.2},1,1,1",
+                frames + 1,
+                p.id + 1,
+                b[0],
+                b[1],
+                b[2] - b[0],
+                b[3] - b[1]
+            )?;
+        }
+        for t in tracker.tracks().iter().filter(|t| t.confirmed) {
+            let b = t.bounds();
+            let bbox = [b.x0, b.y0, b.x1, b.y1];
+            outputs[0].write_all(mot_line(frames, t.id, bbox, t.confidence()).as_bytes())?;
+            if let Some((p, _)) = people
+                .iter()
+                .map(|(p, pb)| (p, iou(bbox, pb.map(|v| v as f32))))
+                .filter(|(_, o)| *o >= 0.5)
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+            {
+                teams.add(t.team, &p.team);
+            }
+        }
+        for (id, b) in baseline.step(&boxes) {
+            outputs[1].write_all(mot_line(frames, *id, *b, 1.0).as_bytes())?;
+        }
+        frames += 1;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if frames == 0 {
+        bail!("{} holds no truth lines", truth_file.display());
+    }
+    gt.flush()?;
+    for o in &mut outputs {
+        o.flush()?;
+    }
+    drop((gt, outputs));
+    let mut scores = score(&python_bin, &root, seq, frames, &names)?;
+    let mut take = |name: &str| {
+        scores
+            .remove(name)
+            .with_context(|| format!("trackeval gave no scores for {name}"))
+    };
+    Ok(EvalReport {
+        particle_filter: take("particle_filter")?,
+        baseline: take("baseline")?,
+        ms_per_frame: timing.summary_ms(),
+        vision_ms_per_frame: vision_timing.summary_ms(),
+        frames,
+        truth_boxes,
+        detections: detections_total,
+        team_agreement: teams.agreement().map(|a| crate::round(a, 4)),
+        particles: tracker_config.particles,
+        video: uri,
+    })
+}

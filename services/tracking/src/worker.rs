@@ -1,0 +1,262 @@
+//! The tracking worker: a camera's features (every message, in order, as vision published
+//! them) and its frames (for the players' colours, read where the grabber wrote them) in, the
+//! tracks of every frame out on `pitchcam/<camera>/tracks`.
+
+use iceoryx2::prelude::ipc;
+use iceoryx2::sample::Sample;
+use pitchcam_messages::{
+    Features, FrameHeader, MAX_TRACKS, TopicError, TopicSubscriber, TrackState, Tracks,
+    features_topic, flags, frames_topic, track_flags, tracks_topic,
+};
+use pitchcam_runtime::config::TrackingConfig;
+use pitchcam_runtime::ipc::NodeSetupError;
+use pitchcam_runtime::service::{ExitKind, ServiceContext};
+use pitchcam_runtime::worker::{Flow, WaitError, on_any_wakeup};
+use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
+
+use crate::appearance::{BgrImage, GrassColour};
+use crate::filter::{CameraMotion, Detection, Tracker, TrackerConfig};
+
+/// What can stop tracking.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackingError {
+    #[error(transparent)]
+    Node(#[from] NodeSetupError),
+    #[error(transparent)]
+    Topic(#[from] TopicError),
+    #[error(transparent)]
+    Wait(#[from] WaitError),
+}
+
+impl ExitKind for TrackingError {}
+
+/// The filter's settings from the pipeline's `[tracking]` section.
+pub fn tracker_config(c: &TrackingConfig) -> TrackerConfig {
+    TrackerConfig {
+        particles: c.particles as usize,
+        position_noise_px: c.position_noise_px as f32,
+        velocity_noise_px: c.velocity_noise_px as f32,
+        position_sigma_heights: c.position_sigma_heights as f32,
+        appearance_power: c.appearance_power as f32,
+        confirm_hits: c.confirm_hits,
+        max_misses: c.max_misses,
+        seed: c.seed,
+    }
+}
+
+type FrameSample = Sample<ipc::Service, [u8], FrameHeader>;
+
+/// The tracker and the frame it may read colours from.
+#[derive(Debug)]
+pub struct TrackingStage {
+    tracker: Tracker,
+    grass: GrassColour,
+    /// The newest frame received, held until features of a later frame arrive.
+    held: Option<FrameSample>,
+    /// Features whose frame had been overwritten before they arrived: tracked by position.
+    pub colours_missed: u64,
+}
+
+impl TrackingStage {
+    pub fn new(config: TrackerConfig) -> Self {
+        Self {
+            tracker: Tracker::new(config),
+            grass: GrassColour::default(),
+            held: None,
+            colours_missed: 0,
+        }
+    }
+
+    /// The frame of `sequence`, if it is still in the subscriber's one-sample buffer: the
+    /// held frame is let go for a newer one only once features have caught up with it.
+    fn frame_of(
+        &mut self,
+        frames: &TopicSubscriber<[u8], FrameHeader>,
+        sequence: u64,
+    ) -> Result<Option<&FrameSample>, TopicError> {
+        let held_sequence = self.held.as_ref().map(|s| s.user_header().stamp.sequence);
+        if held_sequence.is_none_or(|h| h < sequence) {
+            // Let go first: a frame subscriber may borrow one sample.
+            self.held = None;
+            self.held = frames.receive_newest()?;
+        }
+        Ok(self
+            .held
+            .as_ref()
+            .filter(|s| s.user_header().stamp.sequence == sequence))
+    }
+
+    /// Tracks one features message (and its frame's colours when the frame is still there).
+    pub fn track(
+        &mut self,
+        frames: &TopicSubscriber<[u8], FrameHeader>,
+        features: &Features,
+    ) -> Result<Tracks, TopicError> {
+        let (width, height) = (features.image_width as f32, features.image_height as f32);
+        let grass = self.grass;
+        let mut detections: Vec<Detection> = features
+            .players()
+            .iter()
+            .map(|b| Detection::new(b.x0, b.y0, b.x1, b.y1))
+            .collect();
+        let frame = self.frame_of(frames, features.stamp.sequence)?;
+        let colours_read = match frame {
+            Some(sample) => {
+                let header = *sample.user_header();
+                let payload = sample.payload();
+                if header.validate(payload.len()).is_ok()
+                    && header.width == features.image_width
+                    && header.height == features.image_height
+                {
+                    let image = BgrImage {
+                        data: payload,
+                        width: header.width as usize,
+                        height: header.height as usize,
+                        stride_bytes: header.stride_bytes as usize,
+                    };
+                    for d in &mut detections {
+                        let [x0, y0, x1, y1] = image.refine([d.x0, d.y0, d.x1, d.y1], &grass);
+                        *d = Detection {
+                            appearance: image.appearance([x0, y0, x1, y1], &grass),
+                            ..Detection::new(x0, y0, x1, y1)
+                        };
+                    }
+                    true
+                } else {
+                    false
+                }
+            }
+            None => false,
+        };
+        if !colours_read {
+            self.colours_missed += 1;
+        }
+        let cut = features.flags & flags::CUT != 0;
+        let motion = if cut {
+            self.tracker.reset();
+            CameraMotion::NONE
+        } else if features.flags & flags::MOTION_VALID != 0 {
+            CameraMotion {
+                scale: features.motion_scale,
+                rotation_rad: features.motion_rotation_rad,
+                centre: [width / 2.0, height / 2.0],
+                shift: [features.motion_centre_dx_px, features.motion_centre_dy_px],
+            }
+        } else {
+            CameraMotion::NONE
+        };
+        if width > 0.0 && height > 0.0 {
+            self.tracker.set_view(width, height);
+        }
+        self.tracker.step(&motion, &detections);
+        Ok(self.message(features, cut, colours_read))
+    }
+
+    /// The tracks message: confirmed tracks first, then tentative ones, as many as fit.
+    fn message(&self, features: &Features, cut: bool, colours_read: bool) -> Tracks {
+        let mut message = Tracks {
+            stamp: features.stamp,
+            features_ns: features.features_ns,
+            flags: if cut { flags::CUT } else { 0 },
+            tracks_alive: self.tracker.tracks().len() as u32,
+            colours_read: colours_read.into(),
+            ..Tracks::default()
+        };
+        let mut ordered: Vec<_> = self.tracker.tracks().iter().collect();
+        ordered.sort_by_key(|t| (!t.confirmed, t.id));
+        for (slot, t) in message
+            .tracks
+            .iter_mut()
+            .zip(ordered.iter().take(MAX_TRACKS))
+        {
+            let b = t.bounds();
+            let (_, v) = t.estimate();
+            let mut bits = 0;
+            if t.confirmed {
+                bits |= track_flags::CONFIRMED;
+            }
+            if t.misses > 0 {
+                bits |= track_flags::PREDICTED;
+            }
+            *slot = TrackState {
+                id: t.id,
+                team: t.team,
+                x0: b.x0,
+                y0: b.y0,
+                x1: b.x1,
+                y1: b.y1,
+                pitch_x_m: 0.0,
+                pitch_y_m: 0.0,
+                velocity_x_px: v[0],
+                velocity_y_px: v[1],
+                confidence: t.confidence(),
+                flags: bits,
+            };
+        }
+        message.track_count = ordered.len().min(MAX_TRACKS) as u32;
+        message.tracks_ns = monotonic_ns();
+        message
+    }
+}
+
+/// Runs tracking until the end of the stream or SIGINT/SIGTERM.
+pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, TrackingError> {
+    let node = &ctx.node;
+    let features = features_topic(node, &ctx.camera)?.subscriber()?;
+    let frames = frames_topic(node, &ctx.camera)?.subscriber()?;
+    let tracks = tracks_topic(node, &ctx.camera)?.publisher()?;
+    let mut stage = TrackingStage::new(tracker_config(&ctx.config.tracking));
+    let mut stats = ServiceStats::new(ctx.name);
+    let mut latency = LatencyHistogram::new();
+    ctx.announce_ready();
+    tracing::info!(
+        features = features.name(),
+        particles = ctx.config.tracking.particles,
+        "tracking attached"
+    );
+    // Woken by features; a frame alone has nothing to track yet (its features follow).
+    on_any_wakeup(
+        &[features.listener()],
+        None,
+        |_| -> Result<Flow, TrackingError> {
+            while let Some(message) = features.receive_value()? {
+                if message.is_end_of_stream() {
+                    tracks.send_value(Tracks {
+                        stamp: message.stamp,
+                        features_ns: message.features_ns,
+                        tracks_ns: monotonic_ns(),
+                        flags: flags::END_OF_STREAM,
+                        ..Tracks::default()
+                    })?;
+                    stats.ended = true;
+                    ctx.publish_live(&stats);
+                    return Ok(Flow::Stop);
+                }
+                stats.received += 1;
+                let out = stage.track(&frames, &message)?;
+                tracks.send_value(out)?;
+                stats.published += 1;
+                stats.note_sequence(message.stamp.sequence);
+                stats.last_capture_ns = message.stamp.capture_ns;
+                stats.note_output(out.tracks_ns);
+                latency.record_between(message.stamp.capture_ns, out.tracks_ns);
+                ctx.publish_live(&stats);
+                tracing::trace!(
+                    sequence = message.stamp.sequence,
+                    tracks = out.track_count,
+                    colours = out.colours_read,
+                    "tracks"
+                );
+            }
+            Ok(Flow::Continue)
+        },
+    )?;
+    stats
+        .extra
+        .insert("colours_missed".into(), stage.colours_missed as f64);
+    stats
+        .latency_us
+        .insert("capture_to_tracks".into(), latency.summary());
+    stats.histograms.insert("capture_to_tracks".into(), latency);
+    Ok(stats)
+}
