@@ -3,5 +3,6 @@
 
 pub mod models;
 pub mod render;
+pub mod tracking;
 pub mod transport;
 pub mod vision;

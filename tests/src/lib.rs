@@ -215,3 +215,14 @@ pub fn csv_sequences(path: &Path) -> Vec<u64> {
         .filter_map(|l| l.split(',').next()?.parse().ok())
         .collect()
 }
+
+/// The Python of the project's virtual environment (made by `scripts/python-env`, with the
+/// peers the tests drive: visca-over-ip, trackeval...).
+pub fn python() -> PathBuf {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/python-env");
+    let out = Command::new(script)
+        .output()
+        .unwrap_or_else(|e| panic!("scripts/python-env: {e}"));
+    assert!(out.status.success(), "python-env: {}", stderr(&out));
+    PathBuf::from(stdout(&out).trim())
+}

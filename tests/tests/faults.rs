@@ -153,14 +153,30 @@ fn check_accounts(binary: &str, o: &Outcome) {
         "{binary}: {r}"
     );
     let missing = FRAMES - logged;
-    let stage_lost: u64 = r["stages"]
-        .as_array()
-        .unwrap()
+    // The command path's stages; tracking is a branch beside control, its losses its own.
+    let stages = r["stages"].as_array().unwrap();
+    let stage_lost: u64 = stages
         .iter()
+        .filter(|s| s["stage"] != "tracking")
         .map(|s| u(&s["lost"]))
         .sum();
     assert_eq!(stage_lost, u(&f["lost"]), "{binary}: {r}");
-    let expected_code = if u(&f["lost"]) > 0 { 3 } else { 0 };
+    let tracking = stages
+        .iter()
+        .find(|s| s["stage"] == "tracking")
+        .unwrap_or_else(|| panic!("{binary}: no tracking stage: {r}"));
+    assert_eq!(tracking["input"], f["features"], "{binary}: {r}");
+    assert_eq!(
+        u(&tracking["input"]),
+        u(&tracking["processed"]) + u(&tracking["lost"]),
+        "{binary}: {r}"
+    );
+    assert_eq!(tracking["processed"], f["tracks"], "{binary}: {r}");
+    let expected_code = if u(&f["lost"]) + u(&tracking["lost"]) > 0 {
+        3
+    } else {
+        0
+    };
     assert_eq!(o.code, Some(expected_code), "{binary}: {r}\n{}", o.log);
     assert_eq!(r["exit_code"], expected_code, "{binary}: {r}");
     // Frames never commanded count as over budget.
@@ -212,7 +228,7 @@ fn check_paused(binary: &str, o: &Outcome) {
     let r = &o.report;
     // Nothing exited early, nothing was restarted.
     let processes = r["processes"].as_array().unwrap();
-    assert_eq!(processes.len(), 4, "{binary}: {r}");
+    assert_eq!(processes.len(), 5, "{binary}: {r}");
     assert!(processes.iter().all(|p| p["exit"] == "ok"), "{binary}: {r}");
     assert_eq!(u(&r["frames"]["lost"]), 0, "{binary}: {r}");
     assert_eq!(o.code, Some(0), "{binary}: {r}");
@@ -250,6 +266,26 @@ fn a_killed_grabber_on_a_file_seeks_to_the_next_frame() {
 fn a_killed_vision_worker_is_restarted_and_its_lost_frames_counted() {
     let o = run_with_fault("kvision", "pitchcam-vision", Fault::Kill);
     check_killed("pitchcam-vision", &o);
+}
+
+#[test]
+fn a_killed_tracking_worker_is_restarted_and_no_command_is_lost() {
+    let o = run_with_fault("ktracking", "pitchcam-tracking", Fault::Kill);
+    check_killed("pitchcam-tracking", &o);
+    let r = &o.report;
+    let f = &r["frames"];
+    // Tracking is beside the command path: every frame vision processed got its command.
+    assert_eq!(f["lost"], 0, "{r}");
+    assert_eq!(f["commands_received"], f["features"], "{r}");
+    // What tracking lost is no more than the features of its outage: a second at most.
+    let tracking = r["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["stage"] == "tracking")
+        .unwrap();
+    assert!(u(&tracking["lost"]) <= 25, "{r}");
+    assert!(u(&tracking["processed"]) >= FRAMES - 25, "{r}");
 }
 
 #[test]

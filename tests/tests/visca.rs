@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pitchcam_ptz::visca::{Datagram, Inquiry, Message, PayloadType, Reply, from_nibbles};
-use pitchcam_tests::{Isolation, bin, exclusive, json, sim_config, stderr, stdout};
+use pitchcam_tests::{Isolation, bin, exclusive, json, python, sim_config, stderr, stdout};
 
 /// A UDP port free on every address (the client binds its inquiry socket to the camera's port
 /// on all of them).
@@ -23,13 +23,6 @@ fn free_port() -> u16 {
         .local_addr()
         .unwrap()
         .port()
-}
-
-fn python() -> PathBuf {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/python-env");
-    let out = Command::new(script).output().unwrap();
-    assert!(out.status.success(), "python-env: {}", stderr(&out));
-    PathBuf::from(stdout(&out).trim())
 }
 
 fn session_script() -> PathBuf {

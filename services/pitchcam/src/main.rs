@@ -66,6 +66,9 @@ enum TrackingCommands {
     /// beside a greedy-overlap baseline; print and optionally write the scores as JSON.
     /// Needs a Python with `trackeval` (scripts/python-env makes one in .venv).
     Eval(pitchcam::tracking_eval::EvalArgs),
+    /// Score MOTChallenge files already written (any tracker's) with TrackEval; print the
+    /// figures of each tracker as JSON.
+    Score(pitchcam::tracking_eval::ScoreArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -139,6 +142,10 @@ enum BenchCommands {
     /// One internal-model query (KNN and RBF, inverse and forward) and one anchored
     /// registration, against the hand-written model, on one core.
     Models(pitchcam_bench::models::ModelsArgs),
+    /// The particle filter's time per frame for 25 players with 200 particles each, in the
+    /// image and on the pitch plane, with the colours read, against the greedy-overlap
+    /// baseline in the same run.
+    Tracking(pitchcam_bench::tracking::TrackingArgs),
     /// The receiving side of `bench transport` (started by it).
     #[command(hide = true)]
     TransportPeer(pitchcam_bench::transport::PeerArgs),
@@ -166,6 +173,9 @@ fn main() -> ExitCode {
         Commands::Bench(BenchCommands::Models(args)) => {
             pitchcam_bench::models::run(&args).map(|()| ExitCode::SUCCESS)
         }
+        Commands::Bench(BenchCommands::Tracking(args)) => {
+            pitchcam_bench::tracking::run(&args).map(|()| ExitCode::SUCCESS)
+        }
         Commands::Bench(BenchCommands::Vision(args)) => {
             pitchcam_bench::vision::run(&args).map(|()| ExitCode::SUCCESS)
         }
@@ -177,6 +187,12 @@ fn main() -> ExitCode {
         }
         Commands::Vision(VisionCommands::Eval(args)) => vision_eval(&args),
         Commands::Tracking(TrackingCommands::Eval(args)) => tracking_eval(&args),
+        Commands::Tracking(TrackingCommands::Score(args)) => {
+            pitchcam::tracking_eval::run_score(&args).and_then(|scores| {
+                println!("{}", serde_json::to_string_pretty(&scores)?);
+                Ok(ExitCode::SUCCESS)
+            })
+        }
         Commands::Learn(args) => learn(&args),
         Commands::Imitate(args) => pitchcam::imitate::run(&args).map(|r| {
             print!("{}", r.table());

@@ -15,7 +15,10 @@ use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
 use opencv::videoio::{self, VideoCapture};
 use pitchcam_runtime::config::{TrackingConfig, VisionConfig};
 use pitchcam_runtime::{LatencyHistogram, LatencySummary};
-use pitchcam_tracking::{BgrImage, CameraMotion, Detection, GrassColour, Tracker};
+use pitchcam_tracking::baseline::{GreedyIou, iou};
+use pitchcam_tracking::{
+    BgrImage, CameraMotion, Detection, GrassColour, Ground, Homography, Tracker,
+};
 use pitchcam_vision::Vision;
 use serde::{Deserialize, Serialize};
 
@@ -41,10 +44,73 @@ pub struct EvalArgs {
     /// instead of a temporary directory.
     #[arg(long)]
     pub mot_dir: Option<PathBuf>,
+    /// What the particle filter keeps players in: "pitch" (the pitch plane, through each
+    /// frame's ground homography from the truth file, as a calibrated camera would give it)
+    /// or "image" (image pixels, the camera's motion from vision compensated). With "pitch"
+    /// the report also scores the image-plane filter, as `particle_filter_image`.
+    #[arg(long, default_value = "pitch", value_parser = ["pitch", "image"])]
+    pub ground: String,
     /// The Python with `trackeval` installed (default: $PITCHCAM_PYTHON, else .venv/bin/python
     /// under the current directory, as scripts/python-env makes it).
     #[arg(long)]
     pub python: Option<PathBuf>,
+}
+
+/// `pitchcam tracking score`: MOTChallenge files already written, scored with TrackEval.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ScoreArgs {
+    /// The directory holding gt/SEQ/gt/gt.txt and trackers/NAME/data/SEQ.txt.
+    #[arg(long)]
+    pub mot_dir: PathBuf,
+    /// The sequence's name.
+    #[arg(long, default_value = "pitchcam")]
+    pub seq: String,
+    /// The sequence's length in frames (frames run from 1).
+    #[arg(long)]
+    pub frames: u64,
+    /// The trackers to score (directories under trackers/).
+    #[arg(long = "tracker", required = true)]
+    pub trackers: Vec<String>,
+    /// The Python with `trackeval` installed (as for `eval`).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
+/// Scores the files `args` names.
+pub fn run_score(
+    args: &ScoreArgs,
+) -> anyhow::Result<std::collections::BTreeMap<String, TrackerScores>> {
+    if args.frames == 0 {
+        bail!("--frames must be positive");
+    }
+    let gt = args
+        .mot_dir
+        .join("gt")
+        .join(&args.seq)
+        .join("gt")
+        .join("gt.txt");
+    if !gt.is_file() {
+        bail!("no ground truth at {}", gt.display());
+    }
+    for t in &args.trackers {
+        let path = args
+            .mot_dir
+            .join("trackers")
+            .join(t)
+            .join("data")
+            .join(format!("{}.txt", args.seq));
+        if !path.is_file() {
+            bail!("no tracks for {t} at {}", path.display());
+        }
+    }
+    let names: Vec<&str> = args.trackers.iter().map(String::as_str).collect();
+    score(
+        &python(args.python.as_ref())?,
+        &args.mot_dir,
+        &args.seq,
+        args.frames,
+        &names,
+    )
 }
 
 /// TrackEval's figures for one tracker, fractions in 0..1.
@@ -64,6 +130,11 @@ pub struct TrackerScores {
 #[derive(Debug, Serialize)]
 pub struct EvalReport {
     pub particle_filter: TrackerScores,
+    /// "pitch" or "image": what `particle_filter` kept the players in.
+    pub ground: String,
+    /// The image-plane filter, when `particle_filter` is the pitch-plane one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub particle_filter_image: Option<TrackerScores>,
     pub baseline: TrackerScores,
     /// The tracker's time per frame (colours read and filter stepped; vision excluded), ms.
     pub ms_per_frame: LatencySummary,
@@ -84,6 +155,7 @@ pub struct EvalReport {
 #[derive(Debug, Deserialize)]
 struct TruthFrame {
     frame: u64,
+    image_from_pitch: Option<[[f64; 3]; 3]>,
     players: Vec<TruthPerson>,
 }
 
@@ -101,64 +173,6 @@ fn truth_path(video: &Path) -> PathBuf {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     video.with_file_name(format!("{stem}.truth.jsonl"))
-}
-
-/// The baseline: each box takes the previous frame's box it overlaps most (intersection over
-/// union at least `MIN_IOU`, best pairs first), or a new id; an unmatched track ends at once.
-#[derive(Debug, Default)]
-pub struct GreedyIou {
-    tracks: Vec<(u32, [f32; 4])>,
-    next_id: u32,
-}
-
-const MIN_IOU: f32 = 0.3;
-
-pub fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = w * h;
-    let area = |r: [f32; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
-    let union = area(a) + area(b) - inter;
-    if union > 0.0 { inter / union } else { 0.0 }
-}
-
-impl GreedyIou {
-    pub fn reset(&mut self) {
-        self.tracks.clear();
-    }
-
-    pub fn step(&mut self, boxes: &[[f32; 4]]) -> &[(u32, [f32; 4])] {
-        let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
-        for (i, (_, t)) in self.tracks.iter().enumerate() {
-            for (j, b) in boxes.iter().enumerate() {
-                let o = iou(*t, *b);
-                if o >= MIN_IOU {
-                    pairs.push((o, i, j));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then((a.1, a.2).cmp(&(b.1, b.2))));
-        let mut ids = vec![None; boxes.len()];
-        let mut used = vec![false; self.tracks.len()];
-        for (_, i, j) in pairs {
-            if !used[i] && ids[j].is_none() {
-                used[i] = true;
-                ids[j] = Some(self.tracks[i].0);
-            }
-        }
-        self.tracks = boxes
-            .iter()
-            .zip(ids)
-            .map(|(b, id)| {
-                let id = id.unwrap_or_else(|| {
-                    self.next_id += 1;
-                    self.next_id
-                });
-                (id, *b)
-            })
-            .collect();
-        &self.tracks
-    }
 }
 
 fn mot_line(frame: u64, id: u32, b: [f32; 4], confidence: f32) -> String {
@@ -283,7 +297,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         }
     };
     let seq = "pitchcam";
-    let names = ["particle_filter", "baseline"];
+    let on_pitch = args.ground == "pitch";
+    let names: &[&str] = if on_pitch {
+        &["particle_filter", "baseline", "particle_filter_image"]
+    } else {
+        &["particle_filter", "baseline"]
+    };
     std::fs::create_dir_all(root.join("gt").join(seq).join("gt"))?;
     let create = |path: PathBuf| -> anyhow::Result<std::io::BufWriter<std::fs::File>> {
         if let Some(dir) = path.parent() {
@@ -312,6 +331,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let mut vision = Vision::new(&vision_config)?;
     let tracker_config = pitchcam_tracking::tracker_config(&tracking_config);
     let mut tracker = Tracker::new(tracker_config);
+    let mut image_tracker = Tracker::new(tracker_config);
     let mut baseline = GreedyIou::default();
     let grass = GrassColour::default();
     let mut timing = LatencyHistogram::new();
@@ -372,22 +392,37 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 ..Detection::new(b[0], b[1], b[2], b[3])
             })
             .collect();
-        let motion = match (&analysis.motion, analysis.cut) {
-            (_, true) => {
-                tracker.reset();
-                baseline.reset();
-                CameraMotion::NONE
-            }
-            (Some(m), false) => CameraMotion {
+        if analysis.cut {
+            tracker.reset();
+            image_tracker.reset();
+            baseline.reset();
+        }
+        let motion = match &analysis.motion {
+            Some(m) if !analysis.cut => CameraMotion {
                 scale: m.scale,
                 rotation_rad: m.rotation_rad,
                 centre: [width / 2.0, height / 2.0],
                 shift: [m.centre_dx_px, m.centre_dy_px],
             },
-            (None, false) => CameraMotion::NONE,
+            _ => CameraMotion::NONE,
+        };
+        let ground = if on_pitch {
+            let h = truth
+                .image_from_pitch
+                .and_then(Homography::new)
+                .with_context(|| {
+                    format!(
+                        "{} line {}: no usable image_from_pitch homography (use --ground image)",
+                        truth_file.display(),
+                        index + 1
+                    )
+                })?;
+            Ground::Pitch(h)
+        } else {
+            Ground::Image(motion)
         };
         tracker.set_view(width, height);
-        tracker.step(&motion, &detections);
+        tracker.step_on(&ground, &detections);
         timing.record_ns(start.elapsed().as_nanos() as u64);
         detections_total += detections.len() as u64;
 
@@ -411,7 +446,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 b[3] - b[1]
             )?;
         }
-        for t in tracker.tracks().iter().filter(|t| t.confirmed) {
+        for t in tracker
+            .tracks()
+            .iter()
+            .filter(|t| t.confirmed && !t.out_of_view() && t.misses <= 6)
+        {
             let b = t.bounds();
             let bbox = [b.x0, b.y0, b.x1, b.y1];
             outputs[0].write_all(mot_line(frames, t.id, bbox, t.confidence()).as_bytes())?;
@@ -427,6 +466,15 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         for (id, b) in baseline.step(&boxes) {
             outputs[1].write_all(mot_line(frames, *id, *b, 1.0).as_bytes())?;
         }
+        if on_pitch {
+            image_tracker.set_view(width, height);
+            image_tracker.step(&motion, &detections);
+            for t in image_tracker.tracks().iter().filter(|t| t.confirmed) {
+                let b = t.bounds();
+                let bbox = [b.x0, b.y0, b.x1, b.y1];
+                outputs[2].write_all(mot_line(frames, t.id, bbox, t.confidence()).as_bytes())?;
+            }
+        }
         frames += 1;
         bar.inc(1);
     }
@@ -439,7 +487,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         o.flush()?;
     }
     drop((gt, outputs));
-    let mut scores = score(&python_bin, &root, seq, frames, &names)?;
+    let mut scores = score(&python_bin, &root, seq, frames, names)?;
     let mut take = |name: &str| {
         scores
             .remove(name)
@@ -447,6 +495,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     };
     Ok(EvalReport {
         particle_filter: take("particle_filter")?,
+        ground: args.ground.clone(),
+        particle_filter_image: if on_pitch {
+            Some(take("particle_filter_image")?)
+        } else {
+            None
+        },
         baseline: take("baseline")?,
         ms_per_frame: timing.summary_ms(),
         vision_ms_per_frame: vision_timing.summary_ms(),

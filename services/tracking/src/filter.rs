@@ -1,8 +1,11 @@
 //! Players tracked with a particle filter each (section 2.2 of the paper).
 //!
-//! A track's particles are hypotheses of its foot point and velocity in image pixels. Each
-//! frame the camera's own motion (from vision) moves them first; then they move on at
-//! constant velocity with noise. Every (track, detection) pair is scored by how well the
+//! A track's particles are hypotheses of its foot point and velocity: on the pitch plane, in
+//! metres, when the frame's ground homography is known ([`Ground::Pitch`]), else in image
+//! pixels ([`Ground::Image`]), where the camera's own motion (from vision) moves them first.
+//! They move on at constant velocity with noise. On the pitch, a player the camera turned
+//! away from is kept, his velocity dying down, and found again where he was when the camera
+//! comes back; in the image he ends when he leaves it. Every (track, detection) pair is scored by how well the
 //! track's particles explain the detection's foot point, its box size and its colours (shirt
 //! and shorts, [`crate::appearance`]); the best pairs are taken first, each detection and
 //! each track once, and each track taken weighs its particles by the detection and resamples.
@@ -16,6 +19,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::appearance::{Appearance, Histogram, bhattacharyya};
+use crate::ground::Homography;
 
 /// A player region, image pixels, and its colours when the frame was read.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,13 +87,25 @@ impl CameraMotion {
     }
 }
 
+/// What a frame's tracks are kept in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Ground {
+    /// Image pixels; the camera's motion since the previous frame.
+    Image(CameraMotion),
+    /// The pitch plane, metres; the frame's ground homography.
+    Pitch(Homography),
+}
+
 /// How the filter works.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackerConfig {
     pub particles: usize,
-    /// Position noise per frame, pixels, and velocity noise, pixels per frame.
+    /// In the image: position noise per frame, pixels, and velocity noise, pixels per frame.
     pub position_noise_px: f32,
     pub velocity_noise_px: f32,
+    /// On the pitch: position noise per frame, metres, and velocity noise, metres per frame.
+    pub position_noise_m: f32,
+    pub velocity_noise_m: f32,
     /// How far a detection's foot point may be from a particle for it to count, as the
     /// standard deviation of the position likelihood, in box heights.
     pub position_sigma_heights: f32,
@@ -98,8 +114,10 @@ pub struct TrackerConfig {
     pub appearance_power: f32,
     /// Detections a tentative track needs in a row to be confirmed.
     pub confirm_hits: u32,
-    /// Frames without a detection after which a track ends.
+    /// Frames without a detection, in view, after which a track ends.
     pub max_misses: u32,
+    /// On the pitch: frames a player may stay out of the view before his track ends.
+    pub max_unseen: u32,
     pub seed: u64,
 }
 
@@ -109,10 +127,13 @@ impl Default for TrackerConfig {
             particles: 200,
             position_noise_px: 1.5,
             velocity_noise_px: 0.4,
+            position_noise_m: 0.05,
+            velocity_noise_m: 0.02,
             position_sigma_heights: 0.25,
             appearance_power: 3.0,
             confirm_hits: 3,
             max_misses: 12,
+            max_unseen: 250,
             seed: 1,
         }
     }
@@ -132,13 +153,28 @@ pub mod team {
     pub const SECOND: u32 = 2;
 }
 
+/// A foot point that cannot be seen (behind the camera): far from any detection.
+const NOWHERE: [f32; 2] = [-1e9, -1e9];
+
 /// One player's track.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Track {
     pub id: u32,
     particles: Vec<Particle>,
-    /// The box's size, smoothed over its detections.
+    /// Where each particle's foot point is in this frame's image, their mean and their
+    /// spread (root mean square distance from the mean), pixels.
+    image: Vec<[f32; 2]>,
+    image_mean: [f32; 2],
+    image_spread: f32,
+    /// Whether the particles are on the pitch (metres) or in the image (pixels).
+    on_pitch: bool,
+    /// The box's size, pixels, smoothed over its detections.
     size: [f32; 2],
+    /// On the pitch: the ground's pixels per metre where the player stood last frame, to
+    /// rescale his box as the camera zooms or he moves away.
+    ground_scale: f32,
+    /// On the pitch: the velocity's image near the foot point, pixels per frame.
+    image_velocity: [f32; 2],
     /// The player's colours, learnt from the detections he alone explained.
     appearance: Option<Appearance>,
     /// The detection this track alone took in the latest frame: the box it reports (the
@@ -146,24 +182,63 @@ pub struct Track {
     observed: Option<[f32; 4]>,
     hits: u32,
     pub misses: u32,
+    /// Frames in a row the player has been out of the view (on the pitch only).
+    pub unseen: u32,
     pub confirmed: bool,
     /// A [`team`] code.
     pub team: u32,
 }
 
+fn mean(points: impl ExactSizeIterator<Item = [f32; 2]>) -> [f32; 2] {
+    let n = points.len().max(1) as f32;
+    let mut m = [0.0; 2];
+    for p in points {
+        m[0] += p[0] / n;
+        m[1] += p[1] / n;
+    }
+    m
+}
+
 impl Track {
-    /// The mean of the particles: foot point and velocity (pixels per frame).
+    /// Works out the particles' image mean and spread again, once they moved.
+    fn refresh(&mut self) {
+        let m = mean(self.image.iter().copied());
+        let n = self.image.len().max(1) as f32;
+        let sum: f32 = self
+            .image
+            .iter()
+            .map(|q| (q[0] - m[0]).powi(2) + (q[1] - m[1]).powi(2))
+            .sum();
+        self.image_mean = m;
+        self.image_spread = (sum / n).sqrt();
+    }
+
+    /// The foot point in the image (the mean of the particles' images) and the velocity
+    /// in the image, pixels per frame.
     pub fn estimate(&self) -> ([f32; 2], [f32; 2]) {
-        let n = self.particles.len().max(1) as f32;
-        let mut p = [0.0; 2];
-        let mut v = [0.0; 2];
-        for q in &self.particles {
-            for i in 0..2 {
-                p[i] += q.position[i] / n;
-                v[i] += q.velocity[i] / n;
-            }
+        let foot = self.image_mean;
+        if self.on_pitch {
+            return (foot, self.image_velocity);
         }
-        (p, v)
+        (foot, mean(self.particles.iter().map(|q| q.velocity)))
+    }
+
+    /// The player's position on the pitch, metres, when the track is kept there.
+    pub fn pitch_position(&self) -> Option<[f32; 2]> {
+        self.on_pitch
+            .then(|| mean(self.particles.iter().map(|q| q.position)))
+    }
+
+    /// Whether the track is one to report: confirmed, in view, and detected within the last
+    /// [`REPORT_MISSES`] frames (a prediction older than that is more often off the player
+    /// than on him). What `pitchcam tracking eval` scores.
+    pub fn is_reported(&self) -> bool {
+        self.confirmed && !self.out_of_view() && self.misses <= REPORT_MISSES
+    }
+
+    /// Whether the player is out of the view (kept on the pitch until he comes back).
+    pub fn out_of_view(&self) -> bool {
+        self.unseen > 0
     }
 
     /// The player's box: the detection the track alone took in the latest frame, else the
@@ -177,17 +252,10 @@ impl Track {
         Detection::new(x - w / 2.0, y - h, x + w / 2.0, y)
     }
 
-    /// The particles' spread about their mean, pixels (root mean square distance): small
-    /// when the track is sure.
+    /// The spread of the particles' foot points in the image about their mean, pixels (root
+    /// mean square distance): small when the track is sure.
     pub fn spread_px(&self) -> f32 {
-        let (m, _) = self.estimate();
-        let n = self.particles.len().max(1) as f32;
-        let sum: f32 = self
-            .particles
-            .iter()
-            .map(|q| (q.position[0] - m[0]).powi(2) + (q.position[1] - m[1]).powi(2))
-            .sum();
-        (sum / n).sqrt()
+        self.image_spread
     }
 
     /// How sure the track is, 0..1, from its particles' spread relative to the player's
@@ -202,34 +270,63 @@ impl Track {
 #[derive(Debug)]
 pub struct Tracker {
     config: TrackerConfig,
-    rng: ChaCha8Rng,
+    rng: Gauss,
     tracks: Vec<Track>,
     next_id: u32,
-    /// The image's size, when known: a track whose foot point leaves it ends.
+    /// The image's size, when known: in the image, a track whose foot point leaves it ends;
+    /// on the pitch, it waits out of view.
     view: Option<[f32; 2]>,
     /// The two teams' shirt colours, once told apart.
     teams: Option<[Histogram; 2]>,
-    /// Scratch space kept between frames: weights, particles, pair scores.
+    /// Scratch space kept between frames: weights, resampled particles, pair scores.
     weights: Vec<f32>,
     resampled: Vec<Particle>,
+    resampled_image: Vec<[f32; 2]>,
     pairs: Vec<(f32, usize, usize)>,
     claims: Vec<u32>,
+    taken: Vec<bool>,
+    served: Vec<bool>,
 }
 
-/// The standard normal by Box-Muller (rand's distributions crate is not a dependency).
-fn normal(rng: &mut ChaCha8Rng) -> f32 {
-    let u: f32 = rng.gen_range(f32::EPSILON..1.0);
-    let v: f32 = rng.r#gen();
-    (-2.0 * u.ln()).sqrt() * (std::f32::consts::TAU * v).cos()
+/// Standard normal numbers by Box-Muller, both of each pair used (rand's distributions crate
+/// is not a dependency).
+#[derive(Debug)]
+struct Gauss {
+    rng: ChaCha8Rng,
+    spare: Option<f32>,
 }
+
+impl Gauss {
+    fn next(&mut self) -> f32 {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        let u: f32 = self.rng.gen_range(f32::EPSILON..1.0);
+        let v: f32 = self.rng.r#gen();
+        let r = (-2.0 * u.ln()).sqrt();
+        let (sin, cos) = (std::f32::consts::TAU * v).sin_cos();
+        self.spare = Some(r * sin);
+        r * cos
+    }
+}
+
+/// Frames a confirmed track is reported without a detection; it lives on, unreported, up to
+/// `max_misses`, to take its player back when he is found again.
+pub const REPORT_MISSES: u32 = 3;
 
 /// A pair scoring less than this is no match.
 const MIN_SCORE: f32 = 1e-3;
 
+/// Velocity kept per frame by a player out of the view: he is assumed to slow down.
+const UNSEEN_VELOCITY_KEPT: f32 = 0.95;
+
 impl Tracker {
     pub fn new(config: TrackerConfig) -> Self {
         Self {
-            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            rng: Gauss {
+                rng: ChaCha8Rng::seed_from_u64(config.seed),
+                spare: None,
+            },
             config,
             tracks: Vec::new(),
             next_id: 1,
@@ -237,8 +334,11 @@ impl Tracker {
             teams: None,
             weights: Vec::new(),
             resampled: Vec::new(),
+            resampled_image: Vec::new(),
             pairs: Vec::new(),
             claims: Vec::new(),
+            taken: Vec::new(),
+            served: Vec::new(),
         }
     }
 
@@ -247,7 +347,7 @@ impl Tracker {
     }
 
     /// The image's size: from now on a track whose foot point leaves the image by more than a
-    /// tenth of its height ends at once (its player walked out of the view).
+    /// tenth of its height ends at once in the image, and waits out of view on the pitch.
     pub fn set_view(&mut self, width: f32, height: f32) {
         self.view = Some([width, height]);
     }
@@ -258,9 +358,19 @@ impl Tracker {
         self.tracks.clear();
     }
 
-    /// One frame: the camera's motion since the previous frame, and the frame's detections.
+    /// One frame in the image: the camera's motion since the previous frame, and the frame's
+    /// detections.
     pub fn step(&mut self, motion: &CameraMotion, detections: &[Detection]) {
-        self.predict(motion);
+        self.step_on(&Ground::Image(*motion), detections);
+    }
+
+    /// One frame: what the tracks are kept in (the camera's motion, or the ground
+    /// homography), and the frame's detections. Tracks kept in the other ground are ended.
+    pub fn step_on(&mut self, ground: &Ground, detections: &[Detection]) {
+        let on_pitch = matches!(ground, Ground::Pitch(_));
+        self.tracks.retain(|t| t.on_pitch == on_pitch);
+        self.predict(ground);
+        self.update_visibility();
         // Every pair that could match, best first.
         let mut pairs = std::mem::take(&mut self.pairs);
         pairs.clear();
@@ -268,6 +378,9 @@ impl Tracker {
         claims.clear();
         claims.resize(detections.len(), 0);
         for i in 0..self.tracks.len() {
+            if self.tracks[i].out_of_view() {
+                continue;
+            }
             for (j, d) in detections.iter().enumerate() {
                 let score = self.score(i, d);
                 if score > MIN_SCORE {
@@ -286,8 +399,12 @@ impl Tracker {
                 })
                 .then_with(|| (a.1, a.2).cmp(&(b.1, b.2)))
         });
-        let mut taken = vec![false; detections.len()];
-        let mut served = vec![false; self.tracks.len()];
+        let mut taken = std::mem::take(&mut self.taken);
+        taken.clear();
+        taken.resize(detections.len(), false);
+        let mut served = std::mem::take(&mut self.served);
+        served.clear();
+        served.resize(self.tracks.len(), false);
         for &(_, i, j) in &pairs {
             if served[i] || taken[j] {
                 continue;
@@ -296,68 +413,134 @@ impl Tracker {
             taken[j] = true;
             // Colours are learnt only from a detection no other track could claim: a merged
             // blob's colours are two players'.
-            self.update(i, &detections[j], claims[j] == 1);
+            self.update(i, &detections[j], claims[j] == 1, ground);
         }
         for (i, served) in served.iter().enumerate() {
-            if *served {
+            let t = &mut self.tracks[i];
+            if *served || t.out_of_view() {
                 continue;
             }
             // The best box left for this track is another's: two players in one region. The
             // track keeps its hypotheses as they are, spread, and is not counted missing.
-            if pairs.iter().any(|&(_, t, _)| t == i) {
-                self.tracks[i].hits += 1;
+            if pairs.iter().any(|&(_, k, _)| k == i) {
+                t.hits += 1;
             } else {
-                self.tracks[i].misses += 1;
+                t.misses += 1;
+            }
+        }
+        let max_misses = self.config.max_misses;
+        let max_unseen = self.config.max_unseen;
+        self.tracks.retain(|t| {
+            t.misses <= if t.confirmed { max_misses } else { 1 }
+                && t.unseen <= if t.confirmed { max_unseen } else { 0 }
+        });
+        for (d, taken) in detections.iter().zip(&taken) {
+            if !taken {
+                self.birth(d, ground);
             }
         }
         self.pairs = pairs;
         self.claims = claims;
-        let max_misses = self.config.max_misses;
-        let view = self.view;
-        self.tracks.retain(|t| {
-            let in_view = view.is_none_or(|[w, h]| {
-                let ([x, y], _) = t.estimate();
-                let margin = 0.1 * t.size[1];
-                x > -margin && x < w + margin && y > -margin && y < h + t.size[1] + margin
-            });
-            in_view && t.misses <= if t.confirmed { max_misses } else { 1 }
-        });
-        for (d, taken) in detections.iter().zip(&taken) {
-            if !taken {
-                self.birth(d);
-            }
-        }
+        self.taken = taken;
+        self.served = served;
         self.assign_teams();
     }
 
-    fn predict(&mut self, motion: &CameraMotion) {
+    fn predict(&mut self, ground: &Ground) {
         let c = self.config;
         for t in &mut self.tracks {
             t.observed = None;
-            t.size = [t.size[0] * motion.scale, t.size[1] * motion.scale];
-            for q in &mut t.particles {
-                let p = motion.apply(q.position);
-                let v = motion.apply_vector(q.velocity);
-                let dv = [
-                    normal(&mut self.rng) * c.velocity_noise_px,
-                    normal(&mut self.rng) * c.velocity_noise_px,
-                ];
-                q.velocity = [v[0] + dv[0], v[1] + dv[1]];
-                q.position = [
-                    p[0] + q.velocity[0] + normal(&mut self.rng) * c.position_noise_px,
-                    p[1] + q.velocity[1] + normal(&mut self.rng) * c.position_noise_px,
-                ];
+            match ground {
+                Ground::Image(motion) => {
+                    t.size = [t.size[0] * motion.scale, t.size[1] * motion.scale];
+                    for q in &mut t.particles {
+                        let p = motion.apply(q.position);
+                        let v = motion.apply_vector(q.velocity);
+                        q.velocity = [
+                            v[0] + self.rng.next() * c.velocity_noise_px,
+                            v[1] + self.rng.next() * c.velocity_noise_px,
+                        ];
+                        q.position = [
+                            p[0] + q.velocity[0] + self.rng.next() * c.position_noise_px,
+                            p[1] + q.velocity[1] + self.rng.next() * c.position_noise_px,
+                        ];
+                    }
+                    t.image.clear();
+                    t.image.extend(t.particles.iter().map(|q| q.position));
+                    t.refresh();
+                }
+                Ground::Pitch(h) => {
+                    let keep = if t.out_of_view() {
+                        UNSEEN_VELOCITY_KEPT
+                    } else {
+                        1.0
+                    };
+                    for q in &mut t.particles {
+                        q.velocity = [
+                            keep * q.velocity[0] + self.rng.next() * c.velocity_noise_m,
+                            keep * q.velocity[1] + self.rng.next() * c.velocity_noise_m,
+                        ];
+                        q.position = [
+                            q.position[0] + q.velocity[0] + self.rng.next() * c.position_noise_m,
+                            q.position[1] + q.velocity[1] + self.rng.next() * c.position_noise_m,
+                        ];
+                    }
+                    t.image.clear();
+                    t.image.extend(
+                        t.particles
+                            .iter()
+                            .map(|q| h.to_image(q.position).unwrap_or(NOWHERE)),
+                    );
+                    t.refresh();
+                    let at = mean(t.particles.iter().map(|q| q.position));
+                    let v = mean(t.particles.iter().map(|q| q.velocity));
+                    if let (Some(a), Some(b)) =
+                        (h.to_image(at), h.to_image([at[0] + v[0], at[1] + v[1]]))
+                    {
+                        t.image_velocity = [b[0] - a[0], b[1] - a[1]];
+                    }
+                    if let Some(scale) = h.pixels_per_metre(at) {
+                        let k = scale / t.ground_scale.max(1e-3);
+                        if k.is_finite() && k > 0.0 {
+                            t.size = [t.size[0] * k, t.size[1] * k];
+                        }
+                        t.ground_scale = scale;
+                    }
+                }
             }
         }
+    }
+
+    /// On the pitch, marks the tracks whose foot point is out of the image (by a tenth of
+    /// the player's height); in the image, ends them.
+    fn update_visibility(&mut self) {
+        let Some([w, h]) = self.view else {
+            return;
+        };
+        self.tracks.retain_mut(|t| {
+            let [x, y] = t.image_mean;
+            let margin = 0.1 * t.size[1];
+            let visible =
+                x > -margin && x < w + margin && y > -margin && y < h + t.size[1] + margin;
+            if !t.on_pitch {
+                return visible;
+            }
+            if visible {
+                t.unseen = 0;
+            } else {
+                t.unseen += 1;
+            }
+            true
+        });
     }
 
     fn sigma(&self, track: &Track) -> f32 {
         (track.size[1] * self.config.position_sigma_heights).max(2.0)
     }
 
-    /// How well one particle explains a detection's foot point.
-    fn particle_weight(sigma: f32, q: &Particle, foot: [f32; 2]) -> f32 {
-        let d2 = (foot[0] - q.position[0]).powi(2) + (foot[1] - q.position[1]).powi(2);
+    /// How well one particle's foot point explains a detection's.
+    fn particle_weight(sigma: f32, q: [f32; 2], foot: [f32; 2]) -> f32 {
+        let d2 = (foot[0] - q[0]).powi(2) + (foot[1] - q[1]).powi(2);
         (-d2 / (2.0 * sigma * sigma)).exp()
     }
 
@@ -385,64 +568,76 @@ impl Tracker {
         let t = &self.tracks[i];
         let sigma = self.sigma(t);
         let foot = d.foot();
-        let (m, _) = t.estimate();
+        let m = t.image_mean;
         let reach = 4.0 * sigma + 3.0 * t.spread_px();
         if (foot[0] - m[0]).powi(2) + (foot[1] - m[1]).powi(2) > reach * reach {
             return 0.0;
         }
-        let n = t.particles.len().max(1) as f32;
+        let n = t.image.len().max(1) as f32;
         let position: f32 = t
-            .particles
+            .image
             .iter()
-            .map(|q| Self::particle_weight(sigma, q, foot))
+            .map(|q| Self::particle_weight(sigma, *q, foot))
             .sum::<f32>()
             / n;
         position * Self::size_weight(t, d).max(0.1) * self.appearance_weight(t, d)
     }
 
     /// Weighs the particles by the detection and resamples them (systematic resampling).
-    fn update(&mut self, i: usize, d: &Detection, learn_colours: bool) {
+    fn update(&mut self, i: usize, d: &Detection, alone: bool, ground: &Ground) {
         let mut weights = std::mem::take(&mut self.weights);
         let mut resampled = std::mem::take(&mut self.resampled);
+        let mut resampled_image = std::mem::take(&mut self.resampled_image);
         let t = &self.tracks[i];
         let sigma = self.sigma(t);
         let foot = d.foot();
         weights.clear();
         weights.extend(
-            t.particles
+            t.image
                 .iter()
-                .map(|q| Self::particle_weight(sigma, q, foot)),
+                .map(|q| Self::particle_weight(sigma, *q, foot)),
         );
         let total: f32 = weights.iter().sum();
         let n = weights.len();
         if total > 0.0 && n > 0 {
             let step = total / n as f32;
-            let mut u = self.rng.gen_range(0.0..step);
+            let mut u = self.rng.rng.gen_range(0.0..step);
             let mut cumulative = 0.0;
             let mut k = 0;
             resampled.clear();
+            resampled_image.clear();
             for _ in 0..n {
                 while k + 1 < n && cumulative + weights[k] < u {
                     cumulative += weights[k];
                     k += 1;
                 }
                 resampled.push(t.particles[k]);
+                resampled_image.push(t.image[k]);
                 u += step;
             }
-            std::mem::swap(&mut self.tracks[i].particles, &mut resampled);
+            let t = &mut self.tracks[i];
+            std::mem::swap(&mut t.particles, &mut resampled);
+            std::mem::swap(&mut t.image, &mut resampled_image);
+            t.refresh();
         }
         self.weights = weights;
         self.resampled = resampled;
+        self.resampled_image = resampled_image;
         let t = &mut self.tracks[i];
         let [w, h] = d.size();
         t.size = [0.7 * t.size[0] + 0.3 * w, 0.7 * t.size[1] + 0.3 * h];
-        if learn_colours {
-            t.observed = Some([d.x0, d.y0, d.x1, d.y1]);
+        if let Ground::Pitch(g) = ground
+            && let Some(scale) = t.pitch_position().and_then(|p| g.pixels_per_metre(p))
+        {
+            t.ground_scale = scale;
         }
-        if learn_colours && let Some(a) = &d.appearance {
-            match &mut t.appearance {
-                Some(known) => known.blend(a, 0.1),
-                None => t.appearance = Some(*a),
+        if alone {
+            t.observed = Some([d.x0, d.y0, d.x1, d.y1]);
+            if let Some(a) = &d.appearance {
+                match &mut t.appearance {
+                    Some(known) => known.blend(a, 0.1),
+                    None => t.appearance = Some(*a),
+                }
             }
         }
         t.hits += 1;
@@ -452,31 +647,66 @@ impl Tracker {
         }
     }
 
-    fn birth(&mut self, d: &Detection) {
+    fn birth(&mut self, d: &Detection, ground: &Ground) {
         let c = self.config;
         let foot = d.foot();
-        let spread = (d.size()[1] * 0.1).max(1.0);
-        let particles = (0..c.particles)
+        let height = d.size()[1];
+        let (centre, spread, speed, ground_scale, on_pitch) = match ground {
+            Ground::Image(_) => (foot, (height * 0.1).max(1.0), [2.0, 1.0], 1.0, false),
+            Ground::Pitch(h) => {
+                let Some(p) = h.to_pitch(foot) else {
+                    return;
+                };
+                let Some(scale) = h.pixels_per_metre(p) else {
+                    return;
+                };
+                // A new player's speed is not known: up to a few metres a second.
+                (
+                    p,
+                    (height * 0.1).max(1.0) / scale,
+                    [0.08, 0.08],
+                    scale,
+                    true,
+                )
+            }
+        };
+        let particles: Vec<Particle> = (0..c.particles)
             .map(|_| Particle {
                 position: [
-                    foot[0] + normal(&mut self.rng) * spread,
-                    foot[1] + normal(&mut self.rng) * spread,
+                    centre[0] + self.rng.next() * spread,
+                    centre[1] + self.rng.next() * spread,
                 ],
                 // A new player's velocity is not known: a few pixels a frame either way.
-                velocity: [normal(&mut self.rng) * 2.0, normal(&mut self.rng) * 1.0],
+                velocity: [self.rng.next() * speed[0], self.rng.next() * speed[1]],
             })
             .collect();
-        self.tracks.push(Track {
+        let image = match ground {
+            Ground::Image(_) => particles.iter().map(|q| q.position).collect(),
+            Ground::Pitch(h) => particles
+                .iter()
+                .map(|q| h.to_image(q.position).unwrap_or(NOWHERE))
+                .collect(),
+        };
+        let mut track = Track {
             id: self.next_id,
             particles,
+            image,
+            image_mean: [0.0, 0.0],
+            image_spread: 0.0,
+            on_pitch,
             size: d.size(),
+            ground_scale,
+            image_velocity: [0.0, 0.0],
             appearance: d.appearance,
             observed: Some([d.x0, d.y0, d.x1, d.y1]),
             hits: 1,
             misses: 0,
+            unseen: 0,
             confirmed: c.confirm_hits <= 1,
             team: team::UNKNOWN,
-        });
+        };
+        track.refresh();
+        self.tracks.push(track);
         self.next_id += 1;
     }
 
@@ -748,6 +978,70 @@ mod tests {
         let again = nearest(&t, 200.0, 150.0);
         assert!(again != 0 && again != first, "{first} {again}");
         assert_eq!(t.tracks().len(), 1);
+    }
+
+    /// A camera looking straight down at 10 px a metre, its image centre over `pan_m` on
+    /// the pitch's x axis: a pan is a shift of the homography.
+    fn looking_down(pan_m: f64) -> Ground {
+        Ground::Pitch(
+            Homography::new([
+                [10.0, 0.0, 320.0 - 10.0 * pan_m],
+                [0.0, -10.0, 180.0],
+                [0.0, 0.0, 1.0],
+            ])
+            .unwrap(),
+        )
+    }
+
+    #[test]
+    fn on_the_pitch_a_player_the_camera_turned_away_from_is_found_again_under_his_id() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        t.set_view(640.0, 360.0);
+        // He stands at (5, 0) m: x = 370 px while the camera looks at the centre.
+        let seen = |pan_m: f64| {
+            let x = 320.0 + 10.0 * (5.0 - pan_m) as f32;
+            (0.0..640.0).contains(&x).then(|| player(x, 180.0))
+        };
+        let mut id = 0;
+        for f in 0..150 {
+            // The camera pans 40 m left over frames 20-40, stays 60 frames, comes back.
+            let pan = match f {
+                0..20 => 0.0,
+                20..40 => -2.0 * (f - 20) as f64,
+                40..100 => -40.0,
+                100..120 => -40.0 + 2.0 * (f - 100) as f64,
+                _ => 0.0,
+            };
+            let d: Vec<Detection> = seen(pan).into_iter().collect();
+            t.step_on(&looking_down(pan), &d);
+            if f == 15 {
+                id = t.tracks()[0].id;
+            }
+            if f == 70 {
+                assert_eq!(t.tracks().len(), 1);
+                assert!(t.tracks()[0].out_of_view(), "kept, out of view");
+            }
+        }
+        assert_eq!(t.tracks().len(), 1);
+        assert_eq!(t.tracks()[0].id, id, "the same id when he is back in view");
+        let [x, y] = t.tracks()[0].pitch_position().unwrap();
+        assert!((x - 5.0).abs() < 0.3 && y.abs() < 0.3, "{x} {y}");
+        // A player out of view longer than max_unseen ends.
+        let mut short = Tracker::new(TrackerConfig {
+            max_unseen: 30,
+            ..TrackerConfig::default()
+        });
+        short.set_view(640.0, 360.0);
+        for f in 0..100 {
+            let pan = if (20..90).contains(&f) { -40.0 } else { 0.0 };
+            let d: Vec<Detection> = seen(pan).into_iter().collect();
+            short.step_on(&looking_down(pan), &d);
+            if f == 15 {
+                id = short.tracks()[0].id;
+            }
+        }
+        assert_eq!(short.tracks().len(), 1);
+        assert_ne!(short.tracks()[0].id, id);
     }
 
     #[test]

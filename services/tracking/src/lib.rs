@@ -4,10 +4,13 @@
 //! of every frame.
 
 pub mod appearance;
+pub mod baseline;
 pub mod filter;
+pub mod ground;
 
 pub use appearance::{Appearance, BgrImage, GrassColour};
-pub use filter::{CameraMotion, Detection, Track, Tracker, TrackerConfig, team};
+pub use filter::{CameraMotion, Detection, Ground, Track, Tracker, TrackerConfig, team};
+pub use ground::Homography;
 pub mod worker;
 
 pub use worker::{TrackingError, TrackingStage, tracker_config};

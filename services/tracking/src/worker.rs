@@ -36,6 +36,9 @@ pub fn tracker_config(c: &TrackingConfig) -> TrackerConfig {
         particles: c.particles as usize,
         position_noise_px: c.position_noise_px as f32,
         velocity_noise_px: c.velocity_noise_px as f32,
+        position_noise_m: c.position_noise_m as f32,
+        velocity_noise_m: c.velocity_noise_m as f32,
+        max_unseen: c.max_unseen_frames,
         position_sigma_heights: c.position_sigma_heights as f32,
         appearance_power: c.appearance_power as f32,
         confirm_hits: c.confirm_hits,
@@ -158,11 +161,16 @@ impl TrackingStage {
             stamp: features.stamp,
             features_ns: features.features_ns,
             flags: if cut { flags::CUT } else { 0 },
-            tracks_alive: self.tracker.tracks().len() as u32,
+            tracks_in_view: 0,
             colours_read: colours_read.into(),
             ..Tracks::default()
         };
-        let mut ordered: Vec<_> = self.tracker.tracks().iter().collect();
+        let mut ordered: Vec<_> = self
+            .tracker
+            .tracks()
+            .iter()
+            .filter(|t| !t.out_of_view())
+            .collect();
         ordered.sort_by_key(|t| (!t.confirmed, t.id));
         for (slot, t) in message
             .tracks
@@ -177,6 +185,9 @@ impl TrackingStage {
             }
             if t.misses > 0 {
                 bits |= track_flags::PREDICTED;
+            }
+            if t.is_reported() {
+                bits |= track_flags::REPORTED;
             }
             *slot = TrackState {
                 id: t.id,
@@ -193,6 +204,7 @@ impl TrackingStage {
                 flags: bits,
             };
         }
+        message.tracks_in_view = ordered.len() as u32;
         message.track_count = ordered.len().min(MAX_TRACKS) as u32;
         message.tracks_ns = monotonic_ns();
         message

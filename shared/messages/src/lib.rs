@@ -191,6 +191,10 @@ pub mod track_flags {
     pub const PITCH_VALID: u32 = 1 << 1;
     /// The player was not detected in this frame: the box is the filter's prediction.
     pub const PREDICTED: u32 = 1 << 2;
+    /// Confirmed, and detected within the last few frames: the tracks `pitchcam tracking
+    /// eval` scores. A track without it is tentative, or has gone undetected for longer and
+    /// is kept only to take its player back.
+    pub const REPORTED: u32 = 1 << 3;
 }
 
 /// One player's track in one frame.
@@ -223,7 +227,9 @@ pub struct TrackState {
     pub flags: u32,
 }
 
-/// The players tracked in one frame, on `pitchcam/<camera>/tracks`.
+/// The players tracked in one frame, on `pitchcam/<camera>/tracks`: the tracks in view
+/// (confirmed ones first, then tentative ones). Players a pitch-plane tracker keeps while
+/// they are out of the view are not carried.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("pitchcam::Tracks/v1")]
@@ -236,8 +242,8 @@ pub struct Tracks {
     /// [`flags`] bits: [`flags::END_OF_STREAM`], and [`flags::CUT`] when the tracks were
     /// started again at a cut.
     pub flags: u32,
-    /// Tracks alive, which may exceed the `MAX_TRACKS` carried (confirmed ones first).
-    pub tracks_alive: u32,
+    /// Tracks in view, which may exceed the `MAX_TRACKS` carried (confirmed ones first).
+    pub tracks_in_view: u32,
     pub track_count: u32,
     /// The players' colours were read from the frame (0: the frame had been overwritten
     /// by a newer one, and the tracks were updated by position alone).
@@ -252,7 +258,7 @@ impl Default for Tracks {
             features_ns: 0,
             tracks_ns: 0,
             flags: 0,
-            tracks_alive: 0,
+            tracks_in_view: 0,
             track_count: 0,
             colours_read: 0,
             tracks: [TrackState::default(); MAX_TRACKS],

@@ -447,10 +447,14 @@ pub struct TrackingConfig {
     pub enabled: bool,
     /// Particles per player.
     pub particles: u32,
-    /// Noise of the constant-velocity motion per frame: position, pixels, and velocity,
-    /// pixels per frame.
+    /// Noise of the constant-velocity motion per frame in the image: position, pixels, and
+    /// velocity, pixels per frame.
     pub position_noise_px: f64,
     pub velocity_noise_px: f64,
+    /// The same on the pitch plane (when the ground homography is known): metres, and
+    /// metres per frame.
+    pub position_noise_m: f64,
+    pub velocity_noise_m: f64,
     /// Standard deviation of the position likelihood, in player heights.
     pub position_sigma_heights: f64,
     /// How much the players' colours count (0: not at all).
@@ -459,6 +463,9 @@ pub struct TrackingConfig {
     pub confirm_hits: u32,
     /// Frames without a detection after which a track ends.
     pub max_misses: u32,
+    /// On the pitch plane: frames a player may be out of the view and still be found again
+    /// under his id when the camera comes back.
+    pub max_unseen_frames: u32,
     /// Seed of the filter's random numbers: a seeded run is reproducible.
     pub seed: u64,
 }
@@ -470,10 +477,13 @@ impl Default for TrackingConfig {
             particles: 200,
             position_noise_px: 1.5,
             velocity_noise_px: 0.4,
+            position_noise_m: 0.05,
+            velocity_noise_m: 0.02,
             position_sigma_heights: 0.25,
             appearance_power: 3.0,
             confirm_hits: 3,
             max_misses: 12,
+            max_unseen_frames: 250,
             seed: 1,
         }
     }
@@ -495,6 +505,21 @@ impl TrackingConfig {
         count("tracking.particles", self.particles, 1..=100_000)?;
         count("tracking.confirm_hits", self.confirm_hits, 1..=1000)?;
         count("tracking.max_misses", self.max_misses, 0..=10_000)?;
+        count(
+            "tracking.max_unseen_frames",
+            self.max_unseen_frames,
+            0..=1_000_000,
+        )?;
+        check_range(
+            "tracking.position_noise_m",
+            self.position_noise_m,
+            0.0..=100.0,
+        )?;
+        check_range(
+            "tracking.velocity_noise_m",
+            self.velocity_noise_m,
+            0.0..=100.0,
+        )?;
         check_range(
             "tracking.position_noise_px",
             self.position_noise_px,
@@ -1212,6 +1237,9 @@ fps = 50
             ("max_misses = 20000", "tracking.max_misses"),
             ("position_noise_px = -1.0", "tracking.position_noise_px"),
             ("velocity_noise_px = inf", "tracking.velocity_noise_px"),
+            ("position_noise_m = -0.1", "tracking.position_noise_m"),
+            ("velocity_noise_m = nan", "tracking.velocity_noise_m"),
+            ("max_unseen_frames = 2000000", "tracking.max_unseen_frames"),
             (
                 "position_sigma_heights = 0.0",
                 "tracking.position_sigma_heights",
