@@ -392,8 +392,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 ..Detection::new(b[0], b[1], b[2], b[3])
             })
             .collect();
+        // At a cut the image-plane trackers start again (the players are elsewhere in the
+        // new picture); on the pitch plane the players stay where they are, and the new
+        // camera's homography shows where they now appear.
         if analysis.cut {
-            tracker.reset();
+            if !on_pitch {
+                tracker.reset();
+            }
             image_tracker.reset();
             baseline.reset();
         }

@@ -129,7 +129,7 @@ impl Default for TrackerConfig {
             velocity_noise_px: 0.4,
             position_noise_m: 0.05,
             velocity_noise_m: 0.02,
-            position_sigma_heights: 0.25,
+            position_sigma_heights: 0.2,
             appearance_power: 3.0,
             confirm_hits: 3,
             max_misses: 12,
