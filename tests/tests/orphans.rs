@@ -34,13 +34,13 @@ fn killing_the_supervisor_takes_every_worker_with_it() {
         .unwrap();
     let supervisor = run.id() as i32;
     let deadline = Instant::now() + Duration::from_secs(15);
-    while ours(&iso).len() < 5 && Instant::now() < deadline {
+    while ours(&iso).len() < 6 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(100));
     }
     assert_eq!(
         ours(&iso).len(),
-        5,
-        "the supervisor and its four workers run"
+        6,
+        "the supervisor and its five workers run"
     );
     std::thread::sleep(Duration::from_secs(1));
     kill(Pid::from_raw(supervisor), Signal::SIGKILL).unwrap();

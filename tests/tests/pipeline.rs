@@ -67,6 +67,7 @@ fn assert_report_shape(report: &serde_json::Value) {
             "pitchcam-camera",
             "pitchcam-control",
             "pitchcam-grabber",
+            "pitchcam-tracking",
             "pitchcam-vision"
         ]
     );

@@ -17,8 +17,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Commands {
-    /// Start a pipeline (grabber, vision, control, camera: one process each, and a second
-    /// vision worker on the robot's own view when camera_head.render_view is on), supervise
+    /// Start a pipeline (grabber, vision, control, camera: one process each; the tracking
+    /// worker when tracking.enabled is on, as by default; and a second vision worker on the
+    /// robot's own view when camera_head.render_view is on), supervise
     /// it, and print a latency table when it stops (Ctrl-C, SIGTERM, the source's end, or
     /// --frames).
     ///
