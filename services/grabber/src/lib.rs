@@ -202,10 +202,12 @@ impl Grabber<'_> {
         // A decoded stream's capture is when the grabber starts decoding (decode is on the
         // latency path, as it would be for a real feed); a simulated frame's is when its
         // rendering is done, like a sensor read-out: the simulation itself is not pipeline work.
+        // A GStreamer frame's is when OpenCV hands it over, pulled from the appsink: the read
+        // waits for a live source's next buffer, which is not pipeline work either.
         let decode_start_ns = monotonic_ns();
         let (w, h) = (self.source.width(), self.source.height());
         let source = &mut *self.source;
-        let simulated = source.is_simulated();
+        let simulated = source.is_simulated() || source.is_gst();
         let (camera, fps_millihertz) = (self.camera, self.fps_millihertz);
         let sent = self.publisher.publish_bgr(
             w,

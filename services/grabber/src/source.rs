@@ -1,4 +1,6 @@
-//! Frame sources: the simulator, or a video file or stream decoded by OpenCV's FFmpeg backend.
+//! Frame sources: the simulator, a video file or stream decoded by OpenCV's FFmpeg backend,
+//! or a GStreamer pipeline (capture cards, V4L2 devices, SRT, NDI...) through OpenCV's
+//! GStreamer backend.
 
 use std::net::{TcpStream, ToSocketAddrs};
 use std::path::PathBuf;
@@ -71,6 +73,14 @@ pub enum SourceError {
         got_width: i32,
         got_height: i32,
     },
+    #[error(
+        "GStreamer pipeline {pipeline:?}: GStreamer has no element {element:?} (a typo, or its plugin is not installed: gst-inspect-1.0 {element})"
+    )]
+    GstElement { pipeline: String, element: String },
+    #[error(
+        "GStreamer pipeline {pipeline:?}: OpenCV's GStreamer backend could not start it (check it with gst-launch-1.0 {pipeline} ! fakesink)"
+    )]
+    CannotOpenGst { pipeline: String },
     #[error("simulator: {0}")]
     Sim(#[from] SimError),
     #[error("OpenCV error on {uri}: {source}")]
@@ -111,6 +121,8 @@ pub struct Video {
     loop_video: bool,
     /// A stream (a URL), opened again when it stalls; a file is not.
     stream: bool,
+    /// A GStreamer pipeline: it cannot seek, and its end is the end of the source.
+    gst: bool,
     /// The frame count the container declares (0: unknown, as for a stream).
     declared_frames: u64,
     /// Frames of the video read so far (its position).
@@ -149,6 +161,9 @@ impl FrameSource {
                 check_reachable(&url, Duration::from_secs_f64(config.open_timeout_secs))?;
                 Ok(Self::Video(Box::new(Video::open(&url, config, true)?)))
             }
+            SourceKind::Gst(pipeline) => {
+                Ok(Self::Video(Box::new(Video::open_gst(&pipeline, config)?)))
+            }
         }
     }
 
@@ -160,6 +175,11 @@ impl FrameSource {
             Self::Sim { .. } => Ok(()),
             Self::Video(v) => v.seek(frame),
         }
+    }
+
+    /// A GStreamer pipeline: its frames are captured when they arrive at the appsink.
+    pub fn is_gst(&self) -> bool {
+        matches!(self, Self::Video(v) if v.gst)
     }
 
     /// A live stream, which is opened again when it stalls.
@@ -295,7 +315,62 @@ fn check_reachable(uri: &str, timeout: Duration) -> Result<(), SourceError> {
     }
 }
 
+/// The elements a GStreamer pipeline description names: the first word of each `!`-separated
+/// part that is not caps (`video/x-raw,...`) or a property (`name=value`).
+pub fn gst_elements(pipeline: &str) -> Vec<&str> {
+    pipeline
+        .split('!')
+        .filter_map(|part| part.split_whitespace().next())
+        .filter(|word| !word.contains('/') && !word.contains('=') && !word.contains('('))
+        .collect()
+}
+
+/// The first element of `pipeline` GStreamer does not have, asked of `gst-inspect-1.0` (none
+/// when the tool is missing: OpenCV's own failure then says what it can).
+fn missing_gst_element(pipeline: &str) -> Option<String> {
+    gst_elements(pipeline).into_iter().find_map(|element| {
+        let status = std::process::Command::new("gst-inspect-1.0")
+            .args(["--exists", element])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .ok()?;
+        (!status.success()).then(|| element.to_owned())
+    })
+}
+
 impl Video {
+    /// A GStreamer pipeline, ended with a BGR appsink unless it has one: OpenCV's backend
+    /// pulls each buffer from the appsink and copies it into the frame it is given.
+    fn open_gst(pipeline: &str, config: &SourceConfig) -> Result<Self, SourceError> {
+        if let Some(element) = missing_gst_element(pipeline) {
+            return Err(SourceError::GstElement {
+                pipeline: pipeline.to_owned(),
+                element,
+            });
+        }
+        let full = if pipeline.contains("appsink") {
+            pipeline.to_owned()
+        } else {
+            format!("{pipeline} ! videoconvert ! video/x-raw,format=BGR ! appsink sync=false")
+        };
+        let cv = |source| SourceError::OpenCv {
+            uri: format!("gst:{pipeline}"),
+            source,
+        };
+        let capture = VideoCapture::from_file(&full, videoio::CAP_GSTREAMER).map_err(cv)?;
+        if !capture.is_opened().map_err(cv)? {
+            return Err(SourceError::CannotOpenGst {
+                pipeline: pipeline.to_owned(),
+            });
+        }
+        let mut video = Self::started(format!("gst:{pipeline}"), capture, config, false)?;
+        video.gst = true;
+        // GStreamer knows no frame count; the pipeline's end is the source's.
+        video.declared_frames = 0;
+        Ok(video)
+    }
+
     fn open(uri: &str, config: &SourceConfig, stream: bool) -> Result<Self, SourceError> {
         let cv = |source| SourceError::OpenCv {
             uri: uri.to_owned(),
@@ -315,7 +390,7 @@ impl Video {
             uri: uri.to_owned(),
             secs: config.open_timeout_secs,
         };
-        let mut capture =
+        let capture =
             VideoCapture::from_file_with_params(uri, videoio::CAP_FFMPEG, &params).map_err(cv)?;
         if !capture.is_opened().map_err(cv)? {
             return Err(if timed_out() {
@@ -330,16 +405,27 @@ impl Video {
                 }
             });
         }
-        // Decode one frame now: a corrupt file should fail at start, with its name, not later.
+        Self::started(uri.to_owned(), capture, config, stream).map_err(|e| match e {
+            SourceError::NoFrame { .. } if timed_out() => timeout(),
+            e => e,
+        })
+    }
+
+    /// A capture that opened: one frame decoded now (a corrupt file should fail at start,
+    /// with its name, not later), its size and rate.
+    fn started(
+        uri: String,
+        mut capture: VideoCapture,
+        config: &SourceConfig,
+        stream: bool,
+    ) -> Result<Self, SourceError> {
+        let cv = |source| SourceError::OpenCv {
+            uri: uri.clone(),
+            source,
+        };
         let mut scratch = Mat::default();
         if !capture.read(&mut scratch).map_err(cv)? || scratch.empty() {
-            return Err(if timed_out() {
-                timeout()
-            } else {
-                SourceError::NoFrame {
-                    uri: uri.to_owned(),
-                }
-            });
+            return Err(SourceError::NoFrame { uri });
         }
         let declared = capture.get(videoio::CAP_PROP_FRAME_COUNT).map_err(cv)?;
         let declared_frames = if !stream && declared.is_finite() && declared >= 1.0 {
@@ -350,7 +436,7 @@ impl Video {
         let native = scratch.size().map_err(cv)?;
         if native.width <= 0 || native.height <= 0 || scratch.typ() != opencv::core::CV_8UC3 {
             return Err(SourceError::NoSize {
-                uri: uri.to_owned(),
+                uri: uri.clone(),
                 width: native.width as f64,
                 height: native.height as f64,
             });
@@ -368,7 +454,7 @@ impl Video {
             })
             .unwrap_or(25.0);
         Ok(Self {
-            uri: uri.to_owned(),
+            uri,
             capture,
             native,
             width,
@@ -376,6 +462,7 @@ impl Video {
             fps,
             loop_video: config.loop_video,
             stream,
+            gst: false,
             declared_frames,
             position: 1,
             scratch,
@@ -384,7 +471,8 @@ impl Video {
     }
 
     fn seek(&mut self, frame: u64) -> Result<(), SourceError> {
-        if self.stream || frame == 0 {
+        // A live stream goes on from where it is; a GStreamer pipeline starts again.
+        if self.stream || self.gst || frame == 0 {
             return Ok(());
         }
         let target = match (self.loop_video, self.declared_frames) {
@@ -434,7 +522,7 @@ impl Video {
                 declared: self.declared_frames,
             });
         }
-        if !self.loop_video || self.stream {
+        if !self.loop_video || self.stream || self.gst {
             return Ok(false);
         }
         tracing::debug!(uri = self.uri, "looping to the start");

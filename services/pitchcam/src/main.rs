@@ -98,7 +98,9 @@ struct RunArgs {
     /// Write the run report as JSON to this file.
     #[arg(long)]
     report: Option<PathBuf>,
-    /// Frame source (overrides source.uri): "sim", "file:PATH" or a stream URL (rtsp://...).
+    /// Frame source (overrides source.uri): "sim", "file:PATH", a stream URL (rtsp://...),
+    /// "gst:PIPELINE" (a GStreamer pipeline: decklinkvideosrc, v4l2src, srtsrc, NDI...) or
+    /// "v4l2:/dev/videoN".
     /// A video or stream named here keeps its own frame size and rate (the configuration's
     /// are for the simulator) unless --size or --fps is given too.
     #[arg(long)]

@@ -582,6 +582,9 @@ pub enum SourceKind {
     File(PathBuf),
     /// A URL handed to OpenCV's FFmpeg backend as it is.
     Url(String),
+    /// A GStreamer pipeline (`gst:PIPELINE`, or `v4l2:/dev/videoN` for `v4l2src`), opened
+    /// through OpenCV's GStreamer backend; the grabber ends it with a BGR appsink.
+    Gst(String),
 }
 
 impl SourceConfig {
@@ -591,6 +594,26 @@ impl SourceConfig {
             Ok(SourceKind::Sim)
         } else if let Some(path) = uri.strip_prefix("file:") {
             Ok(SourceKind::File(PathBuf::from(path)))
+        } else if let Some(pipeline) = uri.strip_prefix("gst:") {
+            if pipeline.trim().is_empty() {
+                return Err(ConfigError::Invalid {
+                    key: "source.uri",
+                    value: format!("{uri:?}"),
+                    reason:
+                        "gst: needs a GStreamer pipeline, e.g. \"gst:videotestsrc ! videoconvert\""
+                            .into(),
+                });
+            }
+            Ok(SourceKind::Gst(pipeline.trim().to_owned()))
+        } else if let Some(device) = uri.strip_prefix("v4l2:") {
+            if !device.starts_with("/dev/") || device.contains(char::is_whitespace) {
+                return Err(ConfigError::Invalid {
+                    key: "source.uri",
+                    value: format!("{uri:?}"),
+                    reason: "v4l2: needs a device path, e.g. \"v4l2:/dev/video0\"".into(),
+                });
+            }
+            Ok(SourceKind::Gst(format!("v4l2src device={device}")))
         } else if let Some((scheme, _)) = uri.split_once("://")
             && [
                 "rtsp", "rtsps", "rtmp", "udp", "tcp", "http", "https", "srt", "rtp",
@@ -602,7 +625,7 @@ impl SourceConfig {
             Err(ConfigError::Invalid {
                 key: "source.uri",
                 value: format!("{uri:?}"),
-                reason: "unknown source: expected \"sim\", \"file:PATH\" or a stream URL (rtsp://, udp://, http://, srt://...)".into(),
+                reason: "unknown source: expected \"sim\", \"file:PATH\", \"gst:PIPELINE\", \"v4l2:/dev/videoN\" or a stream URL (rtsp://, udp://, http://, srt://...)".into(),
             })
         }
     }
@@ -1170,7 +1193,19 @@ fps = 50
             kind("rtsp://cam/stream").unwrap(),
             SourceKind::Url("rtsp://cam/stream".into())
         );
+        assert_eq!(
+            kind("gst: videotestsrc ! videoconvert ").unwrap(),
+            SourceKind::Gst("videotestsrc ! videoconvert".into())
+        );
+        assert_eq!(
+            kind("v4l2:/dev/video2").unwrap(),
+            SourceKind::Gst("v4l2src device=/dev/video2".into())
+        );
         assert!(kind("/a/b.mp4").is_err());
+        for bad in ["gst:", "gst:   ", "v4l2:video0", "v4l2:/dev/video0 ! x"] {
+            let err = kind(bad).unwrap_err().to_string();
+            assert!(err.contains("source.uri"), "{bad}: {err}");
+        }
     }
 
     #[test]
