@@ -3,6 +3,7 @@
 
 pub mod imitate;
 pub mod learn;
+pub mod metrics;
 pub mod plot;
 pub mod report;
 pub mod sim;

@@ -129,6 +129,10 @@ struct RunArgs {
     /// Directory holding the service binaries (default: beside this executable).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    /// Serve Prometheus metrics at http://ADDR/metrics (overrides metrics.listen), e.g.
+    /// 127.0.0.1:9464: frames per stage, over budget, restarts, latency histograms, pose.
+    #[arg(long)]
+    metrics: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -280,6 +284,9 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(budget) = args.budget_us {
         config.budget_us = budget;
+    }
+    if let Some(addr) = args.metrics {
+        config.metrics.listen = Some(addr);
     }
     if let Some(csv) = args.latency_csv {
         config.camera_head.latency_csv = Some(std::path::absolute(&csv).unwrap_or(csv));

@@ -155,6 +155,13 @@ pub struct Report {
     #[serde(default)]
     pub head_backend: BTreeMap<String, f64>,
     pub processes: Vec<ProcessRecord>,
+    /// The camera processes' latency histograms, merged (`capture_to_command`,
+    /// `stage_vision`...): what the metrics' histograms are read from. Not in the JSON.
+    #[serde(skip)]
+    pub histograms: BTreeMap<String, LatencyHistogram>,
+    /// The head's pose (pan, tilt, fov) as the camera process's live board last had it.
+    #[serde(skip)]
+    pub live_pose: Option<[f64; 3]>,
 }
 
 fn sum(run: Option<&ServiceRun>, field: impl Fn(&ServiceStats) -> u64) -> u64 {
@@ -397,6 +404,8 @@ impl Report {
                 counters
             },
             processes,
+            histograms,
+            live_pose: camera_last.and_then(|s| s.pose),
         }
     }
 

@@ -100,6 +100,8 @@ pub enum SuperviseError {
     Live(#[from] LiveError),
     #[error(transparent)]
     Config(#[from] pitchcam_runtime::ConfigError),
+    #[error("{0}")]
+    Metrics(String),
 }
 
 /// What the supervisor is told.
@@ -120,6 +122,8 @@ enum Event {
     Signal(i32),
     /// `run_driven`'s driver has finished.
     DriverDone,
+    /// The metrics server wants the page as it stands.
+    Scrape(crate::metrics::Scrape),
 }
 
 /// One service and its current process.
@@ -166,6 +170,8 @@ pub struct Supervisor {
     /// The supervisor's claim on the camera id under the prefix (a lock held while it lives),
     /// and its node, which holds the live boards.
     claim: Claim,
+    /// When the run started, for the report's duration.
+    started: Instant,
 }
 
 /// The run folders live here, one per supervisor: `pitchcam-run-*`.
@@ -278,6 +284,7 @@ impl Supervisor {
             records: Vec::new(),
             services,
             claim,
+            started: Instant::now(),
         })
     }
 
@@ -298,14 +305,49 @@ impl Supervisor {
             }
         });
 
-        let started = Instant::now();
+        let metrics = match self.config.metrics.addr()? {
+            Some(addr) => {
+                let events = self.events_tx.clone();
+                let server = crate::metrics::MetricsServer::start(addr, move |reply| {
+                    events.send(Event::Scrape(reply)).is_ok()
+                })
+                .map_err(SuperviseError::Metrics)?;
+                tracing::info!(addr = %server.addr, "serving metrics at /metrics");
+                Some(server)
+            }
+            None => None,
+        };
+        self.started = Instant::now();
         let outcome = self.start_all().map(|()| self.supervise());
         if outcome.is_err() {
             self.stop_all();
         }
         signals_handle.close();
-        outcome?;
-        Ok(self.report(started.elapsed()))
+        let report = outcome.map(|()| self.report(self.started.elapsed()));
+        if let Some(server) = metrics {
+            if let Ok(r) = &report
+                && let Ok(page) = crate::metrics::render(r)
+            {
+                server.finish(page);
+                let linger = self.config.metrics.linger_secs;
+                if linger > 0.0 {
+                    tracing::info!(linger, "serving the run's last metrics");
+                    std::thread::sleep(Duration::from_secs_f64(linger));
+                }
+            }
+            server.stop();
+        }
+        report
+    }
+
+    /// Answers a scrape with the metrics page of the run as it stands.
+    fn answer_scrape(&self, reply: &crate::metrics::Scrape) {
+        match crate::metrics::render(&self.report(self.started.elapsed())) {
+            Ok(page) => {
+                let _ = reply.send(page);
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot encode the metrics"),
+        }
     }
 
     /// Starts the services, then runs `driver` on its own thread while supervising them
@@ -464,6 +506,7 @@ impl Supervisor {
                         reason: format!("interrupted by signal {signal}"),
                     });
                 }
+                Ok(Event::Scrape(reply)) => self.answer_scrape(&reply),
                 Ok(Event::Ready { .. } | Event::DriverDone) => {}
                 Err(_) => {
                     return Err(SuperviseError::NotReady {
@@ -584,6 +627,7 @@ impl Supervisor {
                     }
                 }
                 Some(Event::Ready { .. }) => {}
+                Some(Event::Scrape(reply)) => self.answer_scrape(&reply),
                 Some(Event::DriverDone) => {
                     tracing::debug!("driver finished; draining");
                     draining.get_or_insert_with(Instant::now);

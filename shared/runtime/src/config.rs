@@ -44,7 +44,36 @@ pub struct PipelineConfig {
     #[serde(default)]
     pub tracking: TrackingConfig,
     #[serde(default)]
+    pub metrics: MetricsConfig,
+    #[serde(default)]
     pub supervisor: SupervisorConfig,
+}
+
+/// Prometheus metrics of `pitchcam run`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricsConfig {
+    /// Serve `/metrics` here (HOST:PORT, e.g. "127.0.0.1:9464"); off when unset.
+    pub listen: Option<String>,
+    /// After the run, go on serving its last figures this long (seconds), so that a
+    /// scraper sees the end; 0 stops at once.
+    pub linger_secs: f64,
+}
+
+impl MetricsConfig {
+    /// The address to serve on, when metrics are on.
+    pub fn addr(&self) -> Result<Option<std::net::SocketAddr>, ConfigError> {
+        self.listen
+            .as_deref()
+            .map(|a| {
+                a.parse().map_err(|_| ConfigError::Invalid {
+                    key: "metrics.listen",
+                    value: format!("{a:?}"),
+                    reason: "expected IP:PORT, e.g. \"127.0.0.1:9464\"".into(),
+                })
+            })
+            .transpose()
+    }
 }
 
 fn default_camera() -> String {
@@ -816,6 +845,12 @@ impl PipelineConfig {
             ));
         }
         self.tracking.validate()?;
+        self.metrics.addr()?;
+        check_range(
+            "metrics.linger_secs",
+            self.metrics.linger_secs,
+            0.0..=3600.0,
+        )?;
         let c = &self.control;
         check_range(
             "control.demonstrator_fov_deg",
@@ -1262,6 +1297,27 @@ fps = 50
             c.camera_head.visca.addr.as_deref(),
             Some("192.168.0.50:52381")
         );
+    }
+
+    #[test]
+    fn metrics_values_are_checked_by_name() {
+        for (fragment, key) in [
+            ("listen = \"localhost:9464\"", "metrics.listen"),
+            ("listen = \"127.0.0.1\"", "metrics.listen"),
+            ("linger_secs = -1.0", "metrics.linger_secs"),
+            ("linger_secs = nan", "metrics.linger_secs"),
+        ] {
+            let err = parse(&format!("{DEMO}\n[metrics]\n{fragment}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(key), "{fragment}: {err}");
+        }
+        let c = parse(&format!("{DEMO}\n[metrics]\nlisten = \"127.0.0.1:9464\"\n")).unwrap();
+        assert_eq!(
+            c.metrics.addr().unwrap(),
+            Some("127.0.0.1:9464".parse().unwrap())
+        );
+        assert_eq!(parse(DEMO).unwrap().metrics.addr().unwrap(), None);
     }
 
     #[test]

@@ -88,6 +88,20 @@ impl LatencyHistogram {
         let _ = self.histogram.add(&other.histogram);
     }
 
+    /// How many samples are at most `ns` (to hdrhistogram's precision, 3 significant
+    /// digits): a cumulative bucket count.
+    pub fn count_at_most(&self, ns: u64) -> u64 {
+        if self.histogram.is_empty() {
+            return 0;
+        }
+        self.histogram.count_between(0, ns.min(HIGHEST_NS))
+    }
+
+    /// The sum of the samples, nanoseconds (each counted at its bucket's middle).
+    pub fn sum_ns(&self) -> f64 {
+        self.histogram.mean() * self.histogram.len() as f64
+    }
+
     /// The summary in milliseconds (two decimals) instead of microseconds.
     pub fn summary_ms(&self) -> LatencySummary {
         let s = self.summary();
@@ -170,6 +184,20 @@ mod tests {
         let back: LatencyHistogram = serde_json::from_str(&text).unwrap();
         assert_eq!(back.summary(), h.summary());
         assert_eq!(back.len(), 6);
+    }
+
+    #[test]
+    fn bucket_counts_are_cumulative() {
+        let mut h = LatencyHistogram::new();
+        for us in [100, 200, 300, 5_000, 20_000] {
+            h.record_ns(us * 1000);
+        }
+        assert_eq!(h.count_at_most(50_000), 0);
+        assert_eq!(h.count_at_most(250_000), 2);
+        assert_eq!(h.count_at_most(10_000_000), 4);
+        assert_eq!(h.count_at_most(u64::MAX), 5);
+        let sum_us = h.sum_ns() / 1000.0;
+        assert!((sum_us - 25_600.0).abs() < 30.0, "{sum_us}");
     }
 
     #[test]
