@@ -124,6 +124,8 @@ enum Event {
     DriverDone,
     /// The metrics server wants the page as it stands.
     Scrape(crate::metrics::Scrape),
+    /// The status line wants the run's figures as they stand.
+    Status(Sender<String>),
 }
 
 /// One service and its current process.
@@ -318,7 +320,9 @@ impl Supervisor {
             None => None,
         };
         self.started = Instant::now();
+        let status = StatusLine::start(self.events_tx.clone());
         let outcome = self.start_all().map(|()| self.supervise());
+        status.stop();
         if outcome.is_err() {
             self.stop_all();
         }
@@ -338,6 +342,22 @@ impl Supervisor {
             server.stop();
         }
         report
+    }
+
+    /// The status line: frames, p99, skips, losses and restarts as they stand.
+    fn answer_status(&self, reply: &Sender<String>) {
+        let r = self.report(self.started.elapsed());
+        let f = &r.frames;
+        let restarts: u32 = r.faults.restarts.values().sum();
+        let _ = reply.send(format!(
+            "{} frames, {} commanded, p99 {:.1} ms, {} skipped, {} lost or in flight, {} restarts",
+            f.published,
+            f.commands_received,
+            r.latency_us.capture_to_command.p99 / 1000.0,
+            f.skipped,
+            f.lost,
+            restarts
+        ));
     }
 
     /// Answers a scrape with the metrics page of the run as it stands.
@@ -507,6 +527,7 @@ impl Supervisor {
                     });
                 }
                 Ok(Event::Scrape(reply)) => self.answer_scrape(&reply),
+                Ok(Event::Status(reply)) => self.answer_status(&reply),
                 Ok(Event::Ready { .. } | Event::DriverDone) => {}
                 Err(_) => {
                     return Err(SuperviseError::NotReady {
@@ -628,6 +649,7 @@ impl Supervisor {
                 }
                 Some(Event::Ready { .. }) => {}
                 Some(Event::Scrape(reply)) => self.answer_scrape(&reply),
+                Some(Event::Status(reply)) => self.answer_status(&reply),
                 Some(Event::DriverDone) => {
                     tracing::debug!("driver finished; draining");
                     draining.get_or_insert_with(Instant::now);
@@ -762,6 +784,66 @@ impl Supervisor {
             })
             .collect();
         Report::build(&self.config, &services, self.records.clone(), elapsed)
+    }
+}
+
+/// One status line while the pipeline runs: on a terminal, a line kept refreshed (indicatif)
+/// every half second; otherwise a plain line on stdout every 5 s. It asks the supervisor's
+/// event loop for the figures, as a scrape does.
+struct StatusLine {
+    stop: Option<Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl StatusLine {
+    fn start(events: Sender<Event>) -> Self {
+        let (stop, stopped) = channel::bounded::<()>(1);
+        let tty = std::io::IsTerminal::is_terminal(&std::io::stdout());
+        let thread = std::thread::spawn(move || {
+            let bar = tty.then(|| {
+                let bar = indicatif::ProgressBar::with_draw_target(
+                    None,
+                    indicatif::ProgressDrawTarget::stdout(),
+                );
+                if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg}") {
+                    bar.set_style(style);
+                }
+                bar
+            });
+            let every = if tty {
+                Duration::from_millis(500)
+            } else {
+                Duration::from_secs(5)
+            };
+            // Woken by the stop, or when the next line is due.
+            while let Err(channel::RecvTimeoutError::Timeout) = stopped.recv_timeout(every) {
+                let (tx, rx) = channel::bounded(1);
+                if events.send(Event::Status(tx)).is_err() {
+                    break;
+                }
+                let Ok(line) = rx.recv_timeout(Duration::from_secs(5)) else {
+                    continue;
+                };
+                match &bar {
+                    Some(b) => b.set_message(line),
+                    None => println!("pitchcam run: {line}"),
+                }
+            }
+            if let Some(b) = bar {
+                b.finish_and_clear();
+            }
+        });
+        Self {
+            stop: Some(stop),
+            thread: Some(thread),
+        }
+    }
+
+    fn stop(mut self) {
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 
