@@ -133,6 +133,14 @@ struct RunArgs {
     /// 127.0.0.1:9464: frames per stage, over budget, restarts, latency histograms, pose.
     #[arg(long)]
     metrics: Option<String>,
+    /// Run the monitor and serve its drawing at http://ADDR/ (overrides monitor.listen),
+    /// e.g. 127.0.0.1:8090: the frames with the pitch outline, players, tracks, flow, shot,
+    /// cut, the robot's command and the latency, as MJPEG in a small page.
+    #[arg(long)]
+    monitor: Option<String>,
+    /// Run the monitor and write its drawing to this video file (overrides monitor.record).
+    #[arg(long)]
+    record: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -287,6 +295,12 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(addr) = args.metrics {
         config.metrics.listen = Some(addr);
+    }
+    if let Some(addr) = args.monitor {
+        config.monitor.listen = Some(addr);
+    }
+    if let Some(path) = args.record {
+        config.monitor.record = Some(std::path::absolute(&path).unwrap_or(path));
     }
     if let Some(csv) = args.latency_csv {
         config.camera_head.latency_csv = Some(std::path::absolute(&csv).unwrap_or(csv));

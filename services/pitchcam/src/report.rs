@@ -86,6 +86,12 @@ pub struct FrameCounts {
     pub tracks: u64,
     #[serde(default)]
     pub tracks_without_colours: u64,
+    /// Frames the monitor drew, and those it let go by (it draws the newest, a few a
+    /// second, and never holds the pipeline up).
+    #[serde(default)]
+    pub monitor_drawn: u64,
+    #[serde(default)]
+    pub monitor_skipped: u64,
 }
 
 /// What became of one stage's input: published = processed + skipped + rejected + lost.
@@ -206,6 +212,7 @@ impl Report {
         let camera = find("pitchcam-camera");
         let robot_vision = find(crate::supervise::ROBOT_VISION);
         let tracking = find(crate::supervise::TRACKING);
+        let monitor = find(crate::supervise::MONITOR);
 
         let published = sum(grabber, |s| s.published);
         let end = grabber
@@ -352,6 +359,8 @@ impl Report {
                 tracks_without_colours: sum(tracking, |s| {
                     s.extra.get("colours_missed").copied().unwrap_or(0.0) as u64
                 }),
+                monitor_drawn: sum(monitor, |s| s.received),
+                monitor_skipped: sum(monitor, |s| s.skipped),
             },
             stages,
             faults,

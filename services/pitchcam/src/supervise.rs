@@ -33,6 +33,9 @@ pub const ROBOT_VISION: &str = "pitchcam-vision@robot";
 /// The tracking worker's name.
 pub const TRACKING: &str = "pitchcam-tracking";
 
+/// The monitor's name.
+pub const MONITOR: &str = "pitchcam-monitor";
+
 /// One process to start: its report name, its binary, and its extra arguments.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceSpec {
@@ -60,12 +63,16 @@ impl ServiceSpec {
     }
 
     /// A pipeline's services in start order (each one's subscribers before their
-    /// publisher): the camera, control, tracking when `tracking.enabled`, vision of the
+    /// publisher): the camera, control, tracking when `tracking.enabled`, the monitor when
+    /// `monitor.listen` or `monitor.record` is set, vision of the
     /// robot's view when the head renders it, vision, and the grabber.
     pub fn pipeline(config: &PipelineConfig) -> Vec<Self> {
         let mut services = vec![Self::new("pitchcam-camera"), Self::new("pitchcam-control")];
         if config.tracking.enabled {
             services.push(Self::new(TRACKING));
+        }
+        if config.monitor.enabled() {
+            services.push(Self::new(MONITOR));
         }
         if config.camera_head.render_view {
             services.push(Self::robot_vision(config));

@@ -46,7 +46,64 @@ pub struct PipelineConfig {
     #[serde(default)]
     pub metrics: MetricsConfig,
     #[serde(default)]
+    pub monitor: MonitorConfig,
+    #[serde(default)]
     pub supervisor: SupervisorConfig,
+}
+
+/// The monitor (`pitchcam-monitor`): the pipeline's view drawn over its frames. It runs
+/// when `listen` or `record` is set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonitorConfig {
+    /// Serve the drawing here (IP:PORT): an HTML page at `/`, MJPEG at `/stream.mjpg`, the
+    /// latest drawing at `/frame.jpg`.
+    pub listen: Option<String>,
+    /// Write the drawing to this video file (MPEG-4), at `fps`.
+    pub record: Option<PathBuf>,
+    /// Drawings a second; the frames between are not drawn (counted as skipped).
+    pub fps: f64,
+    /// JPEG quality of the served drawing, 1-100.
+    pub jpeg_quality: u32,
+}
+
+impl Default for MonitorConfig {
+    fn default() -> Self {
+        Self {
+            listen: None,
+            record: None,
+            fps: 10.0,
+            jpeg_quality: 80,
+        }
+    }
+}
+
+impl MonitorConfig {
+    /// Whether the monitor runs.
+    pub fn enabled(&self) -> bool {
+        self.listen.is_some() || self.record.is_some()
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        if let Some(a) = &self.listen
+            && a.parse::<std::net::SocketAddr>().is_err()
+        {
+            return Err(ConfigError::Invalid {
+                key: "monitor.listen",
+                value: format!("{a:?}"),
+                reason: "expected IP:PORT, e.g. \"127.0.0.1:8090\"".into(),
+            });
+        }
+        check_range("monitor.fps", self.fps, 0.1..=60.0)?;
+        if !(1..=100).contains(&self.jpeg_quality) {
+            return Err(ConfigError::Invalid {
+                key: "monitor.jpeg_quality",
+                value: self.jpeg_quality.to_string(),
+                reason: "must be within 1..=100".into(),
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Prometheus metrics of `pitchcam run`.
@@ -846,6 +903,7 @@ impl PipelineConfig {
         }
         self.tracking.validate()?;
         self.metrics.addr()?;
+        self.monitor.validate()?;
         check_range(
             "metrics.linger_secs",
             self.metrics.linger_secs,
@@ -1297,6 +1355,26 @@ fps = 50
             c.camera_head.visca.addr.as_deref(),
             Some("192.168.0.50:52381")
         );
+    }
+
+    #[test]
+    fn monitor_values_are_checked_by_name() {
+        for (fragment, key) in [
+            ("listen = \"localhost:8090\"", "monitor.listen"),
+            ("fps = 0.0", "monitor.fps"),
+            ("fps = inf", "monitor.fps"),
+            ("fps = -3.0", "monitor.fps"),
+            ("jpeg_quality = 0", "monitor.jpeg_quality"),
+            ("jpeg_quality = 101", "monitor.jpeg_quality"),
+        ] {
+            let err = parse(&format!("{DEMO}\n[monitor]\n{fragment}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(key), "{fragment}: {err}");
+        }
+        let c = parse(&format!("{DEMO}\n[monitor]\nlisten = \"127.0.0.1:8090\"\n")).unwrap();
+        assert!(c.monitor.enabled());
+        assert!(!parse(DEMO).unwrap().monitor.enabled());
     }
 
     #[test]
