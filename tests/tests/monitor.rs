@@ -167,6 +167,12 @@ fn a_browser_shows_the_frame_with_its_overlay_and_nothing_more_is_lost() {
     );
     // About 10 a second of 8 s: it draws a few frames a second and lets the rest go.
     assert!((40..=100).contains(&drawn), "{drawn} drawn: {with}");
+    // Each drawing's overlay is its own frame's.
+    let matched = f["monitor_matched"].as_u64().unwrap();
+    assert!(
+        matched * 10 >= drawn * 9,
+        "{matched} of {drawn} with their own features: {with}"
+    );
     // What it did not draw it counts as skipped: all but the few frames before its first.
     let seen = drawn + f["monitor_skipped"].as_u64().unwrap();
     assert!(seen <= FRAMES && FRAMES - seen <= 10, "{seen}: {with}");

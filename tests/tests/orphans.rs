@@ -12,6 +12,17 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pitchcam_tests::{Isolation, csv_sequences, json, sim_config, stderr};
 
+/// Kills the supervisor when the test ends early (a failed assertion before its own kill),
+/// so that its endless pipeline is not left running: its workers follow it.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// The pids of this test's running processes.
 fn ours(iso: &Isolation) -> Vec<i32> {
     iso.processes().into_iter().map(|(pid, _)| pid).collect()
@@ -27,12 +38,14 @@ fn killing_the_supervisor_takes_every_worker_with_it() {
         &sim_config("orphantest", 320, 180, 25.0, 1).replace("frames = 1\n", ""),
     );
     let (mut command, _, _) = iso.pipeline(&config);
-    let mut run = command
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let supervisor = run.id() as i32;
+    let mut run = KillOnDrop(
+        command
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let supervisor = run.0.id() as i32;
     let deadline = Instant::now() + Duration::from_secs(15);
     while ours(&iso).len() < 6 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(100));
@@ -44,7 +57,7 @@ fn killing_the_supervisor_takes_every_worker_with_it() {
     );
     std::thread::sleep(Duration::from_secs(1));
     kill(Pid::from_raw(supervisor), Signal::SIGKILL).unwrap();
-    run.wait().unwrap();
+    run.0.wait().unwrap();
     let killed = Instant::now();
     while !ours(&iso).is_empty() && killed.elapsed() < Duration::from_secs(1) {
         std::thread::sleep(Duration::from_millis(20));

@@ -1,11 +1,13 @@
 //! The monitor: what the robot sees and decides, drawn over its frames.
 //!
-//! It never slows the pipeline. It wakes at `monitor.fps` (an iceoryx2 WaitSet interval),
+//! It never slows the pipeline. It wakes at `monitor.fps` (an iceoryx2 WaitSet interval) and
 //! takes the newest frame only (what it did not draw is counted as skipped, never waited
-//! for), copies it out of shared memory into its own image, and draws on that: the pitch
-//! outline, the player boxes, the tracks, the flow vector, the shot type and cut flag, the
-//! robot's commanded motion and field of view, and the latency. Features, tracks and commands
-//! are small messages it keeps the latest of. The drawing is served as an MJPEG stream and a
+//! for). It holds that frame (the one sample its subscriber may borrow) until the frame's own
+//! features and tracks have arrived, a few milliseconds, so that the overlay is of that
+//! frame; then copies it out of shared memory into its own image and draws on that: the
+//! pitch outline, the player boxes, the tracks, the flow vector, the shot type and cut flag,
+//! the robot's commanded motion and field of view, and the latency. Features and tracks are
+//! small messages it keeps the last few of; commands, the latest. The drawing is served as an MJPEG stream and a
 //! small HTML page over HTTP (`monitor.listen`), and written to a file (`monitor.record`).
 
 use std::collections::VecDeque;
@@ -194,12 +196,31 @@ fn serve(server: Arc<tiny_http::Server>, latest: Arc<Latest>) {
 /// What the monitor knows besides the frame: the latest of each small message.
 #[derive(Debug, Default)]
 struct Seen {
-    features: Option<Features>,
-    tracks: Option<Tracks>,
+    /// The latest features and tracks, a few frames' worth, to draw a frame with its own.
+    features: VecDeque<Features>,
+    tracks: VecDeque<Tracks>,
     command: Option<PtzCommand>,
     /// Capture to command (at control's publication), the last 250, microseconds.
     latency_us: VecDeque<f64>,
     cuts_seen: u64,
+}
+
+/// Messages kept per kind: more than vision runs ahead of a frame.
+const KEEP: usize = 16;
+
+fn keep<T>(ring: &mut VecDeque<T>, value: T) {
+    if ring.len() == KEEP {
+        ring.pop_front();
+    }
+    ring.push_back(value);
+}
+
+/// The message of frame `sequence`, else the newest before it, else the newest.
+fn of_frame<T>(ring: &VecDeque<T>, sequence: u64, stamp: impl Fn(&T) -> u64) -> Option<&T> {
+    ring.iter()
+        .rev()
+        .find(|m| stamp(m) <= sequence)
+        .or_else(|| ring.back())
 }
 
 impl Seen {
@@ -235,12 +256,12 @@ fn text(img: &mut Mat, s: &str, at: Point, scale: f64) -> opencv::Result<()> {
     Ok(())
 }
 
-/// Draws the overlay on `img` (the monitor's own copy of the frame).
-fn draw(img: &mut Mat, seen: &Seen) -> opencv::Result<()> {
+/// Draws the overlay of frame `sequence` on `img` (the monitor's own copy of it).
+fn draw(img: &mut Mat, seen: &Seen, sequence: u64) -> opencv::Result<()> {
     let (w, h) = (img.cols(), img.rows());
     let scale = (f64::from(w) / 1280.0).max(0.4);
     let thick = ((3.0 * scale).round() as i32).max(2);
-    if let Some(f) = &seen.features {
+    if let Some(f) = of_frame(&seen.features, sequence, |f| f.stamp.sequence) {
         let hull: Vector<Point> = f.hull[..(f.hull_count as usize).min(f.hull.len())]
             .iter()
             .map(|p| Point::new(p[0].round() as i32, p[1].round() as i32))
@@ -308,7 +329,7 @@ fn draw(img: &mut Mat, seen: &Seen) -> opencv::Result<()> {
             0.8 * scale.max(0.6),
         )?;
     }
-    if let Some(t) = &seen.tracks {
+    if let Some(t) = of_frame(&seen.tracks, sequence, |t| t.stamp.sequence) {
         for s in t
             .tracks()
             .iter()
@@ -409,6 +430,12 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
     ctx.announce_ready();
     let listeners = [features.listener(), tracks.listener(), commands.listener()];
     let mut ended = false;
+    let tracking = ctx.config.tracking.enabled;
+    // The frame taken at the last tick, held (the frame subscriber may borrow one) until its
+    // features arrive.
+    let mut pending = None;
+    // Drawings made with the frame's own features.
+    let mut matched = 0u64;
     on_any_wakeup(
         &listeners,
         Some(interval),
@@ -418,12 +445,12 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
                     ended = true;
                 } else {
                     seen.cuts_seen += u64::from(f.flags & flags::CUT != 0);
-                    seen.features = Some(f);
+                    keep(&mut seen.features, f);
                 }
             }
             while let Some(t) = tracks.receive_value()? {
                 if !t.is_end_of_stream() {
-                    seen.tracks = Some(t);
+                    keep(&mut seen.tracks, t);
                 }
             }
             while let Some(c) = commands.receive_value()? {
@@ -436,32 +463,63 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
                     seen.command = Some(c);
                 }
             }
-            if wake != Wake::Interval {
-                return Ok(if ended { Flow::Stop } else { Flow::Continue });
-            }
-            // The newest frame, copied out of shared memory at once: the sample goes back
-            // before any drawing.
-            let Some(sample) = frames.receive_newest()? else {
-                return Ok(if ended { Flow::Stop } else { Flow::Continue });
-            };
-            let header = *sample.user_header();
-            if header.is_end_of_stream() {
-                stats.note_end(header.stamp.sequence);
-                return Ok(Flow::Stop);
-            }
-            match FrameView::new(&sample)? {
-                Ok(view) => view.image().copy_to(&mut canvas)?,
-                Err(e) => {
-                    stats.rejected += 1;
-                    tracing::debug!(error = %e, "monitor: frame refused");
-                    return Ok(Flow::Continue);
+            // At each tick, the newest frame (when the last one taken is drawn).
+            if wake == Wake::Interval
+                && pending.is_none()
+                && let Some(sample) = frames.receive_newest()?
+            {
+                let header = *sample.user_header();
+                if header.is_end_of_stream() {
+                    stats.note_end(header.stamp.sequence);
+                    return Ok(Flow::Stop);
                 }
+                pending = Some(sample);
             }
-            drop(sample);
+            let Some(sample) = &pending else {
+                return Ok(Flow::Continue);
+            };
+            // It is drawn once its own features (and tracks) are in, so that the overlay is
+            // of that frame; or once they are past it (vision skipped it), or late.
+            let header = *sample.user_header();
+            let sequence = header.stamp.sequence;
+            let arrived = |newest: Option<u64>| newest.is_some_and(|n| n >= sequence);
+            let late = monotonic_ns().saturating_sub(header.stamp.capture_ns) > 500_000_000;
+            let ready = ended
+                || late
+                || (arrived(seen.features.back().map(|f| f.stamp.sequence))
+                    && (!tracking || arrived(seen.tracks.back().map(|t| t.stamp.sequence))));
+            if !ready {
+                return Ok(Flow::Continue);
+            }
+            // Copied out of shared memory at once: the sample goes back before any drawing.
+            let copied = match FrameView::new(sample)? {
+                Ok(view) => {
+                    view.image().copy_to(&mut canvas)?;
+                    true
+                }
+                Err(e) => {
+                    tracing::debug!(error = %e, "monitor: frame refused");
+                    false
+                }
+            };
+            pending = None;
+            if !copied {
+                stats.rejected += 1;
+                return Ok(Flow::Continue);
+            }
             stats.received += 1;
-            stats.note_sequence(header.stamp.sequence);
+            tracing::trace!(
+                sequence,
+                features = ?seen.features.back().map(|f| f.stamp.sequence),
+                kept = seen.features.len(),
+                "monitor: drawing"
+            );
+            if seen.features.iter().any(|f| f.stamp.sequence == sequence) {
+                matched += 1;
+            }
+            stats.note_sequence(sequence);
             stats.last_capture_ns = header.stamp.capture_ns;
-            draw(&mut canvas, &seen)?;
+            draw(&mut canvas, &seen, sequence)?;
             if server.is_some() {
                 opencv::imgcodecs::imencode(".jpg", &canvas, &mut jpeg, &quality)?;
                 latest.publish(jpeg.to_vec());
@@ -499,5 +557,6 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
     stats
         .extra
         .insert("cuts_seen".into(), seen.cuts_seen as f64);
+    stats.extra.insert("matched".into(), matched as f64);
     Ok(stats)
 }

@@ -92,6 +92,10 @@ pub struct FrameCounts {
     pub monitor_drawn: u64,
     #[serde(default)]
     pub monitor_skipped: u64,
+    /// Of the frames the monitor drew, those drawn with their own features (not a nearby
+    /// frame's).
+    #[serde(default)]
+    pub monitor_matched: u64,
 }
 
 /// What became of one stage's input: published = processed + skipped + rejected + lost.
@@ -361,6 +365,9 @@ impl Report {
                 }),
                 monitor_drawn: sum(monitor, |s| s.received),
                 monitor_skipped: sum(monitor, |s| s.skipped),
+                monitor_matched: sum(monitor, |s| {
+                    s.extra.get("matched").copied().unwrap_or(0.0) as u64
+                }),
             },
             stages,
             faults,
