@@ -200,13 +200,14 @@ fn main() -> ExitCode {
         Commands::Sim(SimCommands::Frame(args)) => {
             pitchcam::sim::frame(&args).map(|()| ExitCode::SUCCESS)
         }
-        Commands::Vision(VisionCommands::Eval(args)) => vision_eval(&args),
-        Commands::Tracking(TrackingCommands::Eval(args)) => tracking_eval(&args),
+        Commands::Vision(VisionCommands::Eval(args)) => {
+            pitchcam::vision_eval::run(&args).and_then(|r| print_report(&r, args.report.as_ref()))
+        }
+        Commands::Tracking(TrackingCommands::Eval(args)) => {
+            pitchcam::tracking_eval::run(&args).and_then(|r| print_report(&r, args.report.as_ref()))
+        }
         Commands::Tracking(TrackingCommands::Score(args)) => {
-            pitchcam::tracking_eval::run_score(&args).and_then(|scores| {
-                println!("{}", serde_json::to_string_pretty(&scores)?);
-                Ok(ExitCode::SUCCESS)
-            })
+            pitchcam::tracking_eval::run_score(&args).and_then(|scores| print_report(&scores, None))
         }
         Commands::Learn(args) => learn(&args),
         Commands::Imitate(args) => pitchcam::imitate::run(&args).map(|r| {
@@ -226,22 +227,14 @@ fn main() -> ExitCode {
     }
 }
 
-fn vision_eval(args: &pitchcam::vision_eval::EvalArgs) -> anyhow::Result<ExitCode> {
-    let report = pitchcam::vision_eval::run(args)?;
-    let text = serde_json::to_string_pretty(&report)?;
+/// Prints an evaluation's report as JSON, and writes it to `path` when one is given.
+fn print_report(
+    report: &impl serde::Serialize,
+    path: Option<&PathBuf>,
+) -> anyhow::Result<ExitCode> {
+    let text = serde_json::to_string_pretty(report)?;
     println!("{text}");
-    if let Some(path) = &args.report {
-        std::fs::write(path, &text)
-            .with_context(|| format!("cannot write report {}", path.display()))?;
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
-fn tracking_eval(args: &pitchcam::tracking_eval::EvalArgs) -> anyhow::Result<ExitCode> {
-    let report = pitchcam::tracking_eval::run(args)?;
-    let text = serde_json::to_string_pretty(&report)?;
-    println!("{text}");
-    if let Some(path) = &args.report {
+    if let Some(path) = path {
         std::fs::write(path, &text)
             .with_context(|| format!("cannot write report {}", path.display()))?;
     }

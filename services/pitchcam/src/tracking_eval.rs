@@ -167,14 +167,6 @@ struct TruthPerson {
     visible: bool,
 }
 
-fn truth_path(video: &Path) -> PathBuf {
-    let stem = video
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    video.with_file_name(format!("{stem}.truth.jsonl"))
-}
-
 fn mot_line(frame: u64, id: u32, b: [f32; 4], confidence: f32) -> String {
     format!(
         "{},{},{:.2},{:.2},{:.2},{:.2},{:.4},-1,-1,-1\n",
@@ -275,7 +267,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let truth_file = args
         .truth
         .clone()
-        .unwrap_or_else(|| truth_path(&args.video));
+        .unwrap_or_else(|| crate::vision_eval::truth_path(&args.video));
     let truth_reader = std::io::BufReader::new(
         std::fs::File::open(&truth_file)
             .with_context(|| format!("cannot read truth file {}", truth_file.display()))?,

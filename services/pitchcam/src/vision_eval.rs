@@ -47,7 +47,8 @@ pub struct EvalReport {
     pub video: String,
 }
 
-fn truth_path(video: &Path) -> PathBuf {
+/// The truth file `pitchcam sim render` writes beside a clip: NAME.truth.jsonl.
+pub(crate) fn truth_path(video: &Path) -> PathBuf {
     let stem = video
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())

@@ -121,21 +121,10 @@ pub struct TrackerConfig {
     pub seed: u64,
 }
 
+/// The pipeline's defaults (`[tracking]` in the configuration), one set of numbers.
 impl Default for TrackerConfig {
     fn default() -> Self {
-        Self {
-            particles: 200,
-            position_noise_px: 1.5,
-            velocity_noise_px: 0.4,
-            position_noise_m: 0.05,
-            velocity_noise_m: 0.02,
-            position_sigma_heights: 0.2,
-            appearance_power: 3.0,
-            confirm_hits: 3,
-            max_misses: 12,
-            max_unseen: 250,
-            seed: 1,
-        }
+        crate::worker::tracker_config(&pitchcam_runtime::config::TrackingConfig::default())
     }
 }
 
@@ -286,6 +275,8 @@ pub struct Tracker {
     claims: Vec<u32>,
     taken: Vec<bool>,
     served: Vec<bool>,
+    /// Whether each track has a detection within reach this frame.
+    reaches: Vec<bool>,
 }
 
 /// Standard normal numbers by Box-Muller, both of each pair used (rand's distributions crate
@@ -339,6 +330,7 @@ impl Tracker {
             claims: Vec::new(),
             taken: Vec::new(),
             served: Vec::new(),
+            reaches: Vec::new(),
         }
     }
 
@@ -377,7 +369,10 @@ impl Tracker {
         let mut claims = std::mem::take(&mut self.claims);
         claims.clear();
         claims.resize(detections.len(), 0);
-        for i in 0..self.tracks.len() {
+        let mut reaches = std::mem::take(&mut self.reaches);
+        reaches.clear();
+        reaches.resize(self.tracks.len(), false);
+        for (i, reach) in reaches.iter_mut().enumerate() {
             if self.tracks[i].out_of_view() {
                 continue;
             }
@@ -386,6 +381,7 @@ impl Tracker {
                 if score > MIN_SCORE {
                     pairs.push((score, i, j));
                     claims[j] += 1;
+                    *reach = true;
                 }
             }
         }
@@ -422,7 +418,7 @@ impl Tracker {
             }
             // The best box left for this track is another's: two players in one region. The
             // track keeps its hypotheses as they are, spread, and is not counted missing.
-            if pairs.iter().any(|&(_, k, _)| k == i) {
+            if reaches[i] {
                 t.hits += 1;
             } else {
                 t.misses += 1;
@@ -443,6 +439,7 @@ impl Tracker {
         self.claims = claims;
         self.taken = taken;
         self.served = served;
+        self.reaches = reaches;
         self.assign_teams();
     }
 

@@ -58,6 +58,9 @@ pub struct TrackingStage {
     held: Option<FrameSample>,
     /// Features whose frame had been overwritten before they arrived: tracked by position.
     pub colours_missed: u64,
+    /// Scratch space kept between frames: the frame's detections, the tracks' order.
+    detections: Vec<Detection>,
+    order: Vec<usize>,
 }
 
 impl TrackingStage {
@@ -67,6 +70,8 @@ impl TrackingStage {
             grass: GrassColour::default(),
             held: None,
             colours_missed: 0,
+            detections: Vec::new(),
+            order: Vec::new(),
         }
     }
 
@@ -97,11 +102,14 @@ impl TrackingStage {
     ) -> Result<Tracks, TopicError> {
         let (width, height) = (features.image_width as f32, features.image_height as f32);
         let grass = self.grass;
-        let mut detections: Vec<Detection> = features
-            .players()
-            .iter()
-            .map(|b| Detection::new(b.x0, b.y0, b.x1, b.y1))
-            .collect();
+        let mut detections = std::mem::take(&mut self.detections);
+        detections.clear();
+        detections.extend(
+            features
+                .players()
+                .iter()
+                .map(|b| Detection::new(b.x0, b.y0, b.x1, b.y1)),
+        );
         let frame = self.frame_of(frames, features.stamp.sequence)?;
         let colours_read = match frame {
             Some(sample) => {
@@ -152,11 +160,12 @@ impl TrackingStage {
             self.tracker.set_view(width, height);
         }
         self.tracker.step(&motion, &detections);
+        self.detections = detections;
         Ok(self.message(features, cut, colours_read))
     }
 
     /// The tracks message: confirmed tracks first, then tentative ones, as many as fit.
-    fn message(&self, features: &Features, cut: bool, colours_read: bool) -> Tracks {
+    fn message(&mut self, features: &Features, cut: bool, colours_read: bool) -> Tracks {
         let mut message = Tracks {
             stamp: features.stamp,
             features_ns: features.features_ns,
@@ -165,17 +174,15 @@ impl TrackingStage {
             colours_read: colours_read.into(),
             ..Tracks::default()
         };
-        let mut ordered: Vec<_> = self
-            .tracker
-            .tracks()
-            .iter()
-            .filter(|t| !t.out_of_view())
-            .collect();
-        ordered.sort_by_key(|t| (!t.confirmed, t.id));
+        let tracks = self.tracker.tracks();
+        let mut order = std::mem::take(&mut self.order);
+        order.clear();
+        order.extend((0..tracks.len()).filter(|&i| !tracks[i].out_of_view()));
+        order.sort_by_key(|&i| (!tracks[i].confirmed, tracks[i].id));
         for (slot, t) in message
             .tracks
             .iter_mut()
-            .zip(ordered.iter().take(MAX_TRACKS))
+            .zip(order.iter().take(MAX_TRACKS).map(|&i| &tracks[i]))
         {
             let b = t.bounds();
             let (_, v) = t.estimate();
@@ -204,8 +211,9 @@ impl TrackingStage {
                 flags: bits,
             };
         }
-        message.tracks_in_view = ordered.len() as u32;
-        message.track_count = ordered.len().min(MAX_TRACKS) as u32;
+        message.tracks_in_view = order.len() as u32;
+        message.track_count = order.len().min(MAX_TRACKS) as u32;
+        self.order = order;
         message.tracks_ns = monotonic_ns();
         message
     }

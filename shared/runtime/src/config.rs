@@ -95,13 +95,7 @@ impl MonitorConfig {
             });
         }
         check_range("monitor.fps", self.fps, 0.1..=60.0)?;
-        if !(1..=100).contains(&self.jpeg_quality) {
-            return Err(ConfigError::Invalid {
-                key: "monitor.jpeg_quality",
-                value: self.jpeg_quality.to_string(),
-                reason: "must be within 1..=100".into(),
-            });
-        }
+        check_count("monitor.jpeg_quality", self.jpeg_quality, 1..=100)?;
         Ok(())
     }
 }
@@ -278,6 +272,23 @@ pub fn check_range(
                 range.start(),
                 range.end()
             ),
+        })
+    }
+}
+
+/// [`check_range`] for a count.
+pub fn check_count(
+    key: &'static str,
+    value: u32,
+    range: std::ops::RangeInclusive<u32>,
+) -> Result<u32, ConfigError> {
+    if range.contains(&value) {
+        Ok(value)
+    } else {
+        Err(ConfigError::Invalid {
+            key,
+            value: value.to_string(),
+            reason: format!("must be within {}..={}", range.start(), range.end()),
         })
     }
 }
@@ -577,21 +588,10 @@ impl Default for TrackingConfig {
 
 impl TrackingConfig {
     fn validate(&self) -> Result<(), ConfigError> {
-        let count = |key: &'static str, value: u32, range: std::ops::RangeInclusive<u32>| {
-            if range.contains(&value) {
-                Ok(())
-            } else {
-                Err(ConfigError::Invalid {
-                    key,
-                    value: value.to_string(),
-                    reason: format!("must be within {}..={}", range.start(), range.end()),
-                })
-            }
-        };
-        count("tracking.particles", self.particles, 1..=100_000)?;
-        count("tracking.confirm_hits", self.confirm_hits, 1..=1000)?;
-        count("tracking.max_misses", self.max_misses, 0..=10_000)?;
-        count(
+        check_count("tracking.particles", self.particles, 1..=100_000)?;
+        check_count("tracking.confirm_hits", self.confirm_hits, 1..=1000)?;
+        check_count("tracking.max_misses", self.max_misses, 0..=10_000)?;
+        check_count(
             "tracking.max_unseen_frames",
             self.max_unseen_frames,
             0..=1_000_000,
