@@ -4,7 +4,7 @@
 //!
 //! The histogram has hue bins for coloured pixels and lightness bins for the others (white,
 //! grey and black kits have no hue). It reads the frame where it lies (BGR bytes with a row
-//! stride, as the shared-memory sample holds it) and allocates nothing.
+//! stride, as the shared-memory sample holds it).
 
 /// Hue bins of a colour histogram.
 const HUE_BINS: usize = 12;
