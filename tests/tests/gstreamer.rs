@@ -11,9 +11,11 @@ use pitchcam_messages::{CameraId, frames_topic};
 use pitchcam_tests::{Isolation, csv_sequences, exclusive, json, sim_config, stderr};
 
 /// A pipeline configuration for `camera` reading `uri` at 320x240 and 25 fps.
+/// These pipelines are not live (their elements make frames as fast as they are pulled):
+/// the grabber's timer paces them.
 fn config(camera: &str, uri: &str) -> String {
     sim_config(camera, 320, 240, 25.0, 1)
-        .replace("uri = \"sim\"", &format!("uri = {uri:?}"))
+        .replace("uri = \"sim\"", &format!("uri = {uri:?}\npace = \"timer\""))
         .replace("frames = 1\n", "")
 }
 

@@ -22,6 +22,7 @@ mod view;
 
 use pitchcam_ptz::backend::{ListeningHead, PtzBackend, StreamHead, ViscaCamera};
 use pitchcam_ptz::driver::{Drive, DriverConfig};
+use pitchcam_ptz::guard::{Checked, CommandGuard};
 pub use pitchcam_ptz::visca;
 use pitchcam_ptz::{AxisLimits, CameraProfile, MotorLimits, PtzHead, PtzState};
 pub use view::RobotView;
@@ -180,7 +181,8 @@ fn start(config: &CameraHeadConfig) -> PtzState {
 }
 
 /// The stages of a frame's way to a command, as the report names them.
-pub const STAGES: [&str; 6] = [
+pub const STAGES: [&str; 7] = [
+    "source_queue",
     "produce",
     "grab",
     "frame_transport",
@@ -193,6 +195,8 @@ pub const STAGES: [&str; 6] = [
 /// latency histograms and the per-frame log off the command's path.
 struct CameraLoop {
     backend: Box<dyn PtzBackend>,
+    /// Every command passes it before the backend sees it.
+    guard: CommandGuard,
     /// From a frame's capture to the first VISCA datagram that carries its command.
     to_datagram: LatencyHistogram,
     budget_ns: u64,
@@ -251,7 +255,15 @@ impl CameraLoop {
         let mut stats = ServiceStats::new(ctx.name);
         // The pose is handed on even by a process that dies before its first command.
         stats.pose = Some([start.pan_deg, start.tilt_deg, start.fov_deg]);
+        // The guard's pose may be as old as the read-back interval of a real camera (and its
+        // reply time), or a frame for the simulated head.
+        let pose_age_secs = if config.backend == "visca" {
+            (config.visca.poll_ms + config.visca.reply_timeout_ms) as f64 / 1000.0
+        } else {
+            0.04
+        };
         Ok(Self {
+            guard: CommandGuard::new(motor_limits(config), pose_age_secs, config.watchdog_secs),
             backend: backend(config, start)?,
             to_datagram: LatencyHistogram::new(),
             budget_ns: ctx.config.budget_us * 1000,
@@ -282,23 +294,43 @@ impl CameraLoop {
         // interval per frame of a paced source (the robot's view renders the world at the
         // frame's sequence), else from one frame's capture to the next. The first command
         // moves nothing and sets the velocity.
+        // A rate below 1 Hz or above 1 kHz is no frame rate: the capture times tell the step.
+        let paced = (1_000..=1_000_000).contains(&command.fps_millihertz);
         let dt = match self.previous {
-            Some((previous_sequence, _)) if command.fps_millihertz > 0 => {
+            Some((previous_sequence, _)) if paced => {
                 command.stamp.sequence.saturating_sub(previous_sequence) as f64 * 1000.0
                     / command.fps_millihertz as f64
             }
             Some((_, previous_capture)) => capture_ns.saturating_sub(previous_capture) as f64 / 1e9,
             None => 0.0,
         };
-        self.backend.drive(
-            Drive {
-                pan_dps: command.pan_dps as f64,
-                tilt_dps: command.tilt_dps as f64,
-                fov_dps: command.fov_dps as f64,
-                capture_ns,
-            },
-            dt,
-        );
+        let wanted = Drive {
+            pan_dps: command.pan_dps as f64,
+            tilt_dps: command.tilt_dps as f64,
+            fov_dps: command.fov_dps as f64,
+            capture_ns,
+        };
+        let checked = self.guard.check(wanted, self.backend.pose(), received_ns);
+        match checked {
+            Checked::Passed(_) => {}
+            Checked::Limited(_) => self.stats.limited += 1,
+            Checked::Refused(_) => {
+                self.stats.refused += 1;
+                if self.stats.refused.is_power_of_two() {
+                    tracing::warn!(
+                        sequence = command.stamp.sequence,
+                        pan_dps = command.pan_dps,
+                        tilt_dps = command.tilt_dps,
+                        fov_dps = command.fov_dps,
+                        refused = self.stats.refused,
+                        "a command that is not finite was refused: the head is stopped instead"
+                    );
+                }
+            }
+        }
+        // At most the watchdog's time: a head without commands for longer has stopped.
+        self.backend
+            .drive(checked.drive(), self.guard.step_secs(dt));
         self.previous = Some((command.stamp.sequence, capture_ns));
         let to_datagram = &mut self.to_datagram;
         self.backend
@@ -465,8 +497,13 @@ impl Recorded {
         // simulator, whose capture is its read-out), the grabber's write and send (a video's
         // decode too: its capture is the start of decoding), the frame's transport, vision,
         // control (with the features' transport), and the command's transport.
+        // A live frame's capture is its presentation time on the source's clock: the time it
+        // queued before the grabber read it is the first stage, and the grabber's own work
+        // starts at the read.
+        let queued_ns = u64::from(c.frame_queue_us) * 1000;
+        self.record("stage_source_queue", 0, queued_ns);
         self.record("stage_produce", 0, c.frame_produce_us as u64 * 1000);
-        self.record("stage_grab", capture_ns, c.frame_published_ns);
+        self.record("stage_grab", capture_ns + queued_ns, c.frame_published_ns);
         self.record(
             "stage_frame_transport",
             c.frame_published_ns,
@@ -500,6 +537,13 @@ impl Recorded {
     }
 }
 
+/// CLOCK_REALTIME, ns since the Unix epoch (UTC).
+fn realtime_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
 /// Opens the per-frame log: a new file for a new run, the same file, appended to, for a
 /// camera process that carries on from a crashed one.
 fn open_log(
@@ -520,7 +564,7 @@ fn open_log(
     let empty = file.metadata().map_err(failed)?.len() == 0;
     let mut w = BufWriter::new(file);
     if empty {
-        writeln!(w, "sequence,capture_ns,capture_to_features_us,capture_to_command_us,pan_deg,tilt_deg,fov_deg")
+        writeln!(w, "sequence,capture_ns,capture_to_features_us,capture_to_command_us,pan_deg,tilt_deg,fov_deg,source_queue_us,frame_age_us,capture_utc_ns")
             .map_err(failed)?;
     }
     Ok((name, w))
@@ -536,6 +580,9 @@ fn record(
     name: &str,
 ) -> Result<Recorded, CameraError> {
     let mut recorded = Recorded::new(name);
+    // UTC of a capture, for lining the log up with a broadcast's as-run log: CLOCK_REALTIME
+    // less CLOCK_MONOTONIC, read once (a clock step during the run is not followed).
+    let utc_offset_ns = realtime_ns() as i128 - monotonic_ns() as i128;
     let mut saved = Instant::now();
     let mut dirty = false;
     loop {
@@ -560,14 +607,17 @@ fn record(
                 let capture_ns = c.stamp.capture_ns;
                 writeln!(
                     w,
-                    "{},{},{:.1},{:.1},{:.4},{:.4},{:.4}",
+                    "{},{},{:.1},{:.1},{:.4},{:.4},{:.4},{},{:.1},{}",
                     c.stamp.sequence,
                     capture_ns,
                     c.features_ns.saturating_sub(capture_ns) as f64 / 1000.0,
                     row.received_ns.saturating_sub(capture_ns) as f64 / 1000.0,
                     row.pose.pan_deg,
                     row.pose.tilt_deg,
-                    row.pose.fov_deg
+                    row.pose.fov_deg,
+                    c.frame_queue_us,
+                    c.frame_published_ns.saturating_sub(capture_ns) as f64 / 1000.0,
+                    i128::from(capture_ns) + utc_offset_ns,
                 )
                 .and_then(|()| if rows.is_empty() { w.flush() } else { Ok(()) })
                 .map_err(|source| CameraError::LatencyLog {

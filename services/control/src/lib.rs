@@ -321,6 +321,7 @@ impl Controller {
             frame_published_ns: features.frame_published_ns,
             vision_received_ns: features.received_ns,
             frame_produce_us: features.frame_produce_us,
+            frame_queue_us: features.frame_queue_us,
             fps_millihertz: features.fps_millihertz,
             features_ns: features.features_ns,
             ..PtzCommand::default()

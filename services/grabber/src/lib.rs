@@ -3,6 +3,8 @@
 //! it with its sequence number and capture time, sends it and wakes the subscribers. It never
 //! waits for a subscriber: a slow one loses old frames.
 
+pub mod clock;
+pub mod live;
 mod source;
 
 use std::time::Duration;
@@ -13,6 +15,8 @@ use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{EXIT_SOURCE_FAILED, ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Ended, Flow, WaitError, paced};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
+
+use crate::live::LiveReader;
 
 pub use source::{FrameSource, SourceError};
 
@@ -73,22 +77,32 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
 
     let topic = frames_topic(&ctx.node, &ctx.camera)?;
     let publisher = topic.publisher(frame_bytes)?;
-    tracing::info!(source = %source_config.uri, width, height, fps, service = topic.name(), "grabbing");
+    let pace = source_config.pace();
+    tracing::info!(source = %source_config.uri, width, height, fps, pace = pace.name(), service = topic.name(), "grabbing");
 
+    let live = (pace == Pace::Source).then(|| LiveReader::new((1e9 / fps) as u64));
     let mut grabber = Grabber {
         source: &mut source,
         publisher: &publisher,
         camera: ctx.camera,
-        fps_millihertz: (fps * 1000.0).round() as u32,
+        // A live source is not paced by the grabber: its consumers take the time between
+        // frames from their capture times.
+        fps_millihertz: if live.is_some() {
+            0
+        } else {
+            (fps * 1000.0).round() as u32
+        },
         limit: source_config.frames,
         next: start,
         stats,
         ctx,
+        live,
+        queue_warned_ns: 0,
     };
     ctx.announce_ready();
 
-    let grabbed = match source_config.pace {
-        Pace::Realtime => {
+    let grabbed = match pace {
+        Pace::Timer => {
             let interval = Duration::from_secs_f64(1.0 / fps);
             paced(interval, || grabber.grab_one()).map(|ended| {
                 if ended == Ended::Terminated {
@@ -96,8 +110,9 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
                 }
             })
         }
-        Pace::Fast => {
-            // Unpaced: the only wait is the check for a termination request.
+        Pace::Source | Pace::Unpaced => {
+            // The source's read blocks until its next frame (or, unpaced, returns at once):
+            // the only other wait is the check for a termination request.
             let mut result = Ok(());
             while ctx.node.wait(Duration::ZERO).is_ok() {
                 match grabber.grab_one() {
@@ -140,6 +155,10 @@ struct Grabber<'a> {
     next: u64,
     stats: ServiceStats,
     ctx: &'a ServiceContext,
+    /// A live source's pacing: which frames it delivered to publish.
+    live: Option<LiveReader>,
+    /// When the growing source queue was last warned of (CLOCK_MONOTONIC ns).
+    queue_warned_ns: u64,
 }
 
 impl Grabber<'_> {
@@ -148,10 +167,23 @@ impl Grabber<'_> {
         if self.limit.is_some_and(|limit| self.next >= limit) {
             return Ok(Flow::Stop);
         }
+        let started = std::time::Instant::now();
         if self.publish_frame()? {
             return Ok(Flow::Continue);
         }
         if !self.source.is_stream() {
+            return Ok(Flow::Stop);
+        }
+        // A read that failed before the read timeout was told so by the source (RTSP's
+        // teardown, a closed TCP or SRT connection): the stream has ended, as at full time.
+        // One that timed out stalled: it is opened again.
+        let timeout_secs = self.ctx.config.source.open_timeout_secs;
+        if self.live.is_some() && started.elapsed().as_secs_f64() < 0.9 * timeout_secs {
+            tracing::info!(
+                uri = self.source.uri(),
+                frame = self.next,
+                "the stream ended: its source closed it"
+            );
             return Ok(Flow::Stop);
         }
         self.reopen()?;
@@ -181,6 +213,9 @@ impl Grabber<'_> {
             }
             match self.source.reopen(config) {
                 Ok(()) => {
+                    if let Some(live) = &mut self.live {
+                        live.reopened();
+                    }
                     self.stats.reopens += 1;
                     self.ctx.publish_live(&self.stats);
                     tracing::warn!(uri, frame = self.next, attempt, "stream open again");
@@ -198,16 +233,17 @@ impl Grabber<'_> {
     }
 
     fn publish_frame(&mut self) -> Result<bool, GrabberError> {
+        if self.live.is_some() {
+            return self.publish_live_frame();
+        }
         let sequence = self.next;
-        // A decoded stream's capture is when the grabber starts decoding (decode is on the
-        // latency path, as it would be for a real feed); a simulated frame's is when its
-        // rendering is done, like a sensor read-out: the simulation itself is not pipeline work.
-        // A GStreamer frame's is when OpenCV hands it over, pulled from the appsink: the read
-        // waits for a live source's next buffer, which is not pipeline work either.
+        // A decoded file's capture is when the grabber starts decoding (decode is on the
+        // latency path); a simulated frame's is when its rendering is done, like a sensor
+        // read-out: the simulation itself is not pipeline work.
         let decode_start_ns = monotonic_ns();
         let (w, h) = (self.source.width(), self.source.height());
         let source = &mut *self.source;
-        let simulated = source.is_simulated() || source.is_gst();
+        let simulated = source.is_simulated();
         let (camera, fps_millihertz) = (self.camera, self.fps_millihertz);
         let sent = self.publisher.publish_bgr(
             w,
@@ -234,13 +270,98 @@ impl Grabber<'_> {
         if !sent {
             return Ok(false);
         }
+        self.published(sequence);
+        Ok(true)
+    }
+
+    /// A live source's next frame, read when it delivers it and stamped with its own clock
+    /// (its presentation time, mapped to CLOCK_MONOTONIC): the time it waited before the
+    /// read is its source queue, and counts in its latency.
+    fn publish_live_frame(&mut self) -> Result<bool, GrabberError> {
+        let sequence = self.next;
+        let (w, h) = (self.source.width(), self.source.height());
+        let source = &mut *self.source;
+        let Some(reader) = self.live.as_mut() else {
+            return Ok(false);
+        };
+        let camera = self.camera;
+        // Both closures see the read's outcome: the first writes it, the second stamps it.
+        let stamp = std::cell::Cell::new(None);
+        let retrieved = std::cell::Cell::new(0);
+        let sent = self.publisher.publish_bgr(
+            w,
+            h,
+            |image| -> Result<bool, GrabberError> {
+                stamp.set(source.produce_live(reader, image)?);
+                retrieved.set(monotonic_ns());
+                Ok(stamp.get().is_some())
+            },
+            || {
+                let retrieved_ns = retrieved.get();
+                let s = stamp.get().unwrap_or(crate::clock::Stamp {
+                    capture_ns: retrieved_ns,
+                    queued_ns: 0,
+                });
+                let read_ns = s.capture_ns + s.queued_ns;
+                FrameHeader {
+                    stamp: FrameStamp {
+                        sequence,
+                        capture_ns: s.capture_ns,
+                    },
+                    // The colour conversion and write into the sample after the read.
+                    produce_us: (retrieved_ns.saturating_sub(read_ns) / 1000) as u32,
+                    queue_us: u32::try_from(s.queued_ns / 1000).unwrap_or(u32::MAX),
+                    fps_millihertz: 0,
+                    camera,
+                    ..FrameHeader::default()
+                }
+            },
+        );
+        let (dropped, missing) = (reader.dropped, reader.missing);
+        self.stats.dropped_at_source = dropped;
+        self.stats.missing_in_stream = missing;
+        let changes = self.source.format_changes();
+        if changes > 0 {
+            self.stats
+                .extra
+                .insert("source_format_changes".into(), changes as f64);
+        }
+        if !sent? {
+            self.ctx.publish_live(&self.stats);
+            return Ok(false);
+        }
+        if let Some(s) = stamp.get() {
+            self.note_queue(s.queued_ns);
+        }
+        self.published(sequence);
+        Ok(true)
+    }
+
+    /// Keeps the source queue on the live board, and warns (at most every 5 s) while a
+    /// frame waited longer than two frame intervals.
+    fn note_queue(&mut self, queued_ns: u64) {
+        self.stats.source_queue_ns = queued_ns;
+        self.stats.source_queue_max_ns = self.stats.source_queue_max_ns.max(queued_ns);
+        let interval_ns = self.live.as_ref().map_or(u64::MAX, LiveReader::interval_ns);
+        let now = monotonic_ns();
+        if queued_ns > 2 * interval_ns && now.saturating_sub(self.queue_warned_ns) > 5_000_000_000 {
+            self.queue_warned_ns = now;
+            tracing::warn!(
+                queued_ms = queued_ns as f64 / 1e6,
+                interval_ms = interval_ns as f64 / 1e6,
+                dropped_at_source = self.stats.dropped_at_source,
+                "frames wait in the source's queue: the grabber is falling behind the source"
+            );
+        }
+    }
+
+    fn published(&mut self, sequence: u64) {
         self.next += 1;
         self.stats.published += 1;
         self.stats.note_sequence(sequence);
         self.stats.note_output(monotonic_ns());
         self.ctx.publish_live(&self.stats);
         tracing::trace!(sequence, "frame published");
-        Ok(true)
     }
 
     /// Tells the subscribers that no frame will follow, so that they finish and stop.

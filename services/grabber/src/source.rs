@@ -6,12 +6,16 @@ use std::net::{TcpStream, ToSocketAddrs};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use opencv::core::{Mat, MatTraitConst, Size};
+use opencv::core::{Mat, MatTrait, MatTraitConst, Size};
 use opencv::imgproc;
 use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
 use opencv::videoio::{self, VideoCapture};
 use pitchcam_runtime::config::{SourceConfig, SourceKind};
+use pitchcam_runtime::monotonic_ns;
 use pitchcam_sim::{SimConfig, SimError, SimFeed};
+
+use crate::clock::Stamp;
+use crate::live::{LiveReader, Verdict};
 
 /// Why a source cannot give frames.
 #[derive(Debug, thiserror::Error)]
@@ -131,6 +135,12 @@ pub struct Video {
     scratch: Mat,
     /// A frame decoded while opening, to prove the file decodes; published first.
     pending_first: bool,
+    /// A live source's presentation time of its previous frame read, ms (none yet).
+    last_pts_ms: Option<f64>,
+    /// The source gives no usable presentation times: its frames are stamped when read.
+    no_pts: bool,
+    /// Times a live source changed its frame size mid-run.
+    format_changes: u64,
 }
 
 impl FrameSource {
@@ -212,6 +222,7 @@ impl FrameSource {
                     width: v.width,
                     height: v.height,
                     fps: v.fps,
+                    format_changes: v.format_changes,
                     ..fresh
                 };
                 Ok(())
@@ -249,6 +260,29 @@ impl FrameSource {
         match self {
             Self::Sim { fps, .. } => *fps,
             Self::Video(v) => v.fps,
+        }
+    }
+
+    /// Reads a live source's next frame at its own pace into `dst` (the frame's sample):
+    /// blocks until the source delivers, and drops the frames the grabber is behind on
+    /// (`reader` judges each). `None` when the source ended or stalled.
+    pub fn produce_live(
+        &mut self,
+        reader: &mut LiveReader,
+        dst: &mut Mat,
+    ) -> Result<Option<Stamp>, SourceError> {
+        match self {
+            Self::Sim { .. } => Ok(None),
+            Self::Video(v) => v.produce_live(reader, dst),
+        }
+    }
+
+    /// How many times a live source changed its frame size or format mid-run (each one
+    /// rescaled to the published size).
+    pub fn format_changes(&self) -> u64 {
+        match self {
+            Self::Sim { .. } => 0,
+            Self::Video(v) => v.format_changes,
         }
     }
 
@@ -467,6 +501,9 @@ impl Video {
             position: 1,
             scratch,
             pending_first: true,
+            last_pts_ms: None,
+            no_pts: false,
+            format_changes: 0,
         })
     }
 
@@ -534,6 +571,160 @@ impl Video {
         let read = self.capture.read(into).map_err(cv)?;
         self.position += u64::from(read);
         Ok(read)
+    }
+
+    /// See [`FrameSource::produce_live`]. A dropped frame is only decoded (`grab`), never
+    /// converted to colour or copied (`retrieve`).
+    fn produce_live(
+        &mut self,
+        reader: &mut LiveReader,
+        dst: &mut Mat,
+    ) -> Result<Option<Stamp>, SourceError> {
+        let uri = self.uri.clone();
+        let cv = |source| SourceError::OpenCv {
+            uri: uri.clone(),
+            source,
+        };
+        loop {
+            // The frame decoded while opening waited for the stream's probe: the reader
+            // judges it first (as a first frame, it is dropped).
+            if !std::mem::take(&mut self.pending_first) {
+                if !self.capture.grab().map_err(cv)? {
+                    return Ok(None);
+                }
+                self.position += 1;
+            }
+            let read_ns = monotonic_ns();
+            let pts_ns = self.presentation_ns(read_ns)?;
+            let stamp = match reader.judge(pts_ns, read_ns) {
+                Verdict::Drop(stamp) => {
+                    tracing::trace!(
+                        queued_us = stamp.queued_ns / 1000,
+                        "frame dropped to catch up"
+                    );
+                    continue;
+                }
+                Verdict::Publish(stamp) => stamp,
+            };
+            self.retrieve_live(dst)?;
+            return Ok(Some(stamp));
+        }
+    }
+
+    /// The presentation time of the frame just grabbed, in ns of the stream's clock; the read
+    /// time when the backend gives none (a warning says so once).
+    fn presentation_ns(&mut self, read_ns: u64) -> Result<i64, SourceError> {
+        let pts_ms = self
+            .capture
+            .get(videoio::CAP_PROP_POS_MSEC)
+            .map_err(|source| SourceError::OpenCv {
+                uri: self.uri.clone(),
+                source,
+            })?;
+        let usable = pts_ms.is_finite()
+            && pts_ms.abs() < 1e13
+            && !(pts_ms <= 0.0 && self.last_pts_ms.is_some_and(|l| l <= 0.0));
+        if !self.no_pts && !usable && self.last_pts_ms.is_some() {
+            tracing::warn!(
+                uri = self.uri,
+                "the source gives no presentation times: frames are stamped when read, and the time they queued before is not seen"
+            );
+            self.no_pts = true;
+        }
+        self.last_pts_ms = Some(pts_ms);
+        Ok(if self.no_pts || !usable {
+            read_ns as i64
+        } else {
+            (pts_ms * 1e6).round() as i64
+        })
+    }
+
+    /// Converts the grabbed frame into `dst`, rescaled when the source's size is not the
+    /// published one (set at the start, or changed by the source since: counted).
+    fn retrieve_live(&mut self, dst: &mut Mat) -> Result<(), SourceError> {
+        let uri = self.uri.clone();
+        let cv = |source| SourceError::OpenCv {
+            uri: uri.clone(),
+            source,
+        };
+        let (rows, cols, into_sample) = (dst.rows(), dst.cols(), dst.data_mut());
+        if !self.scaled() {
+            if !self.capture.retrieve(dst, 0).map_err(cv)? {
+                return Err(SourceError::NoFrame { uri });
+            }
+            if dst.data() == into_sample.cast_const() && dst.typ() == opencv::core::CV_8UC3 {
+                return Ok(());
+            }
+            // OpenCV gave the frame a buffer of its own: the source changed its size or
+            // format. The frame goes to the scratch frame, and `dst` is the sample again.
+            // SAFETY: `into_sample` is the sample `dst` was a header over, `rows` x `cols`
+            // BGR bytes that stay loaned to this call's caller until it returns.
+            let sample = unsafe {
+                Mat::new_rows_cols_with_data_unsafe(
+                    rows,
+                    cols,
+                    opencv::core::CV_8UC3,
+                    into_sample.cast::<std::ffi::c_void>(),
+                    cols as usize * 3,
+                )
+            }
+            .map_err(cv)?;
+            self.scratch = std::mem::replace(dst, sample);
+        } else if !self.capture.retrieve(&mut self.scratch, 0).map_err(cv)? {
+            return Err(SourceError::NoFrame { uri });
+        }
+        let size = self.scratch.size().map_err(cv)?;
+        if size != self.native || self.scratch.typ() != opencv::core::CV_8UC3 {
+            self.changed_format(size)?;
+        }
+        let size = Size::new(self.width as i32, self.height as i32);
+        imgproc::resize(&self.scratch, dst, size, 0.0, 0.0, imgproc::INTER_AREA).map_err(cv)?;
+        if dst.data() != into_sample.cast_const() {
+            return Err(SourceError::SizeChanged {
+                uri: self.uri.clone(),
+                sequence: self.position,
+                width: self.width as i32,
+                height: self.height as i32,
+                got_width: dst.cols(),
+                got_height: dst.rows(),
+            });
+        }
+        Ok(())
+    }
+
+    fn changed_format(&mut self, size: Size) -> Result<(), SourceError> {
+        let cv = |source| SourceError::OpenCv {
+            uri: self.uri.clone(),
+            source,
+        };
+        if self.scratch.typ() != opencv::core::CV_8UC3 {
+            let mut bgr = Mat::default();
+            match self.scratch.channels() {
+                1 => imgproc::cvt_color_def(&self.scratch, &mut bgr, imgproc::COLOR_GRAY2BGR),
+                4 => imgproc::cvt_color_def(&self.scratch, &mut bgr, imgproc::COLOR_BGRA2BGR),
+                _ => {
+                    return Err(SourceError::NoSize {
+                        uri: self.uri.clone(),
+                        width: size.width as f64,
+                        height: size.height as f64,
+                    });
+                }
+            }
+            .map_err(cv)?;
+            self.scratch = bgr;
+        }
+        if size != self.native {
+            tracing::warn!(
+                uri = self.uri,
+                from = format!("{}x{}", self.native.width, self.native.height),
+                to = format!("{}x{}", size.width, size.height),
+                published = format!("{}x{}", self.width, self.height),
+                "the source changed its frame size: rescaled to the published size"
+            );
+            self.native = size;
+            self.format_changes += 1;
+        }
+        Ok(())
     }
 
     fn scaled(&self) -> bool {

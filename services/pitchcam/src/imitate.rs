@@ -325,7 +325,7 @@ pub fn run(args: &ImitateArgs) -> anyhow::Result<ImitateReport> {
         }
         config.source.uri = format!("file:{}", args.demo.display());
         config.source.loop_video = false;
-        config.source.pace = pitchcam_runtime::config::Pace::Realtime;
+        config.source.pace = Some(pitchcam_runtime::config::Pace::Timer);
         if let Some(n) = args.frames {
             config.source.frames = Some(n);
         }

@@ -111,7 +111,9 @@ struct RunArgs {
     /// Frames per second (overrides source.fps).
     #[arg(long)]
     fps: Option<f64>,
-    /// Pacing: "realtime" (one frame per frame interval) or "fast" (as fast as possible).
+    /// Who sets the pace (overrides source.pace): "source" (a live stream or capture, read as
+    /// it delivers; the default for them), "timer" (one frame per frame interval; the default
+    /// for files and the simulator) or "unpaced" (as fast as frames can be made).
     #[arg(long, value_parser = parse_pace)]
     pace: Option<Pace>,
     /// Start the video again when it ends (sets source.loop).
@@ -168,9 +170,12 @@ enum BenchCommands {
 
 fn parse_pace(text: &str) -> Result<Pace, String> {
     match text {
-        "realtime" => Ok(Pace::Realtime),
-        "fast" => Ok(Pace::Fast),
-        _ => Err(format!("{text:?}: expected \"realtime\" or \"fast\"")),
+        "source" => Ok(Pace::Source),
+        "timer" | "realtime" => Ok(Pace::Timer),
+        "unpaced" | "fast" => Ok(Pace::Unpaced),
+        _ => Err(format!(
+            "{text:?}: expected \"source\", \"timer\" or \"unpaced\""
+        )),
     }
 }
 
@@ -275,7 +280,7 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         config.source.fps = Some(fps);
     }
     if let Some(pace) = args.pace {
-        config.source.pace = pace;
+        config.source.pace = Some(pace);
     }
     if args.loop_video {
         config.source.loop_video = true;

@@ -106,6 +106,24 @@ pub fn render(report: &Report) -> Result<String, std::fmt::Error> {
         unaccounted,
     );
 
+    registry.register(
+        "frames_dropped_at_source",
+        "Frames a live source delivered that the grabber dropped to catch up with it (never published)",
+        counter(f.dropped_at_source),
+    );
+    registry.register(
+        "frames_missing_in_stream",
+        "Frames a live stream's presentation times skip: lost before the grabber (network, socket buffer)",
+        counter(f.missing_in_stream),
+    );
+    let queue: Gauge<f64, std::sync::atomic::AtomicU64> = Gauge::default();
+    queue.set(report.source_queue_secs);
+    registry.register(
+        "source_queue_seconds",
+        "How long the last frame of a live source waited in the source's queue before the grabber read it",
+        queue,
+    );
+
     let input = Family::<StageLabel, Counter>::default();
     let processed = Family::<StageLabel, Counter>::default();
     let skipped = Family::<StageLabel, Counter>::default();
@@ -164,6 +182,7 @@ pub fn render(report: &Report) -> Result<String, std::fmt::Error> {
     for (key, stage) in [
         ("capture_to_command", "capture_to_command"),
         ("capture_to_features", "capture_to_features"),
+        ("stage_source_queue", "source_queue"),
         ("stage_produce", "produce"),
         ("stage_grab", "grab"),
         ("stage_frame_transport", "frame_transport"),

@@ -53,6 +53,13 @@ pub struct FrameCounts {
     /// Frames vision refused as malformed (wrong size, unknown pixel format): with `features`
     /// and `skipped`, every frame vision saw.
     pub rejected: u64,
+    /// Frames a live source delivered that the grabber dropped to catch up with it (never
+    /// published: not in `published`), and frames its stream's presentation times skip
+    /// (lost before the grabber: the network, the socket buffer).
+    #[serde(default)]
+    pub dropped_at_source: u64,
+    #[serde(default)]
+    pub missing_in_stream: u64,
     /// Frames that vanished in a crash or a restart (in every stage).
     pub lost: u64,
     /// Frames that never got a command: skipped, rejected or lost on the way.
@@ -172,6 +179,10 @@ pub struct Report {
     /// The head's pose (pan, tilt, fov) as the camera process's live board last had it.
     #[serde(skip)]
     pub live_pose: Option<[f64; 3]>,
+    /// How long the last frame of a live source waited before the grabber read it, s, as
+    /// the grabber's live board last had it.
+    #[serde(skip)]
+    pub source_queue_secs: f64,
 }
 
 fn sum(run: Option<&ServiceRun>, field: impl Fn(&ServiceStats) -> u64) -> u64 {
@@ -225,6 +236,8 @@ impl Report {
             .filter_map(|s| s.last_sequence)
             .max()
             .map_or(0, |l| l + 1);
+        let dropped_at_source = sum(grabber, |s| s.dropped_at_source);
+        let missing_in_stream = sum(grabber, |s| s.missing_in_stream);
         let features = sum(vision, |s| s.published);
         let commands = sum(control, |s| s.published);
         let received = sum(camera, |s| s.received);
@@ -258,12 +271,26 @@ impl Report {
             },
         ];
         let lost: u64 = stages.iter().map(|s| s.lost).sum();
+        // A live source's row: what it delivered, what the grabber published, and what it
+        // dropped to keep up (outside `published`, so outside every sum below).
+        let mut stages = stages;
+        if config.source.pace() == pitchcam_runtime::config::Pace::Source {
+            stages.insert(
+                0,
+                StageCounts {
+                    stage: "source".into(),
+                    input: published + dropped_at_source,
+                    processed: published,
+                    skipped: dropped_at_source,
+                    ..StageCounts::default()
+                },
+            );
+        }
         let never_commanded = published.saturating_sub(received);
         let unaccounted = published as i64 - (received + v_skipped + v_rejected + lost) as i64;
         // Tracking is a branch beside control: it takes every features message, in order,
         // and its losses are its own (no command depends on it).
         let tracks = sum(tracking, |s| s.published);
-        let mut stages = stages;
         let mut tracking_lost = 0;
         if tracking.is_some() {
             tracking_lost = features.saturating_sub(tracks);
@@ -338,6 +365,8 @@ impl Report {
                 // gap downstream of it is the same frame again, not a second skip.
                 skipped: v_skipped,
                 rejected: v_rejected,
+                dropped_at_source,
+                missing_in_stream,
                 lost,
                 never_commanded,
                 unaccounted,
@@ -422,6 +451,9 @@ impl Report {
             processes,
             histograms,
             live_pose: camera_last.and_then(|s| s.pose),
+            source_queue_secs: grabber
+                .and_then(|g| g.incarnations.last())
+                .map_or(0.0, |s| s.source_queue_ns as f64 / 1e9),
         }
     }
 
@@ -464,6 +496,13 @@ impl Report {
                 out,
                 "{:<10} {:>9} {:>9} {:>9} {:>9} {:>9}",
                 st.stage, st.input, st.processed, st.skipped, st.rejected, st.lost
+            );
+        }
+        if f.dropped_at_source > 0 || f.missing_in_stream > 0 {
+            let _ = writeln!(
+                out,
+                "source: {} frames dropped to keep up with it, {} missing from its stream (lost before the grabber)",
+                f.dropped_at_source, f.missing_in_stream
             );
         }
         if f.unaccounted != 0 {
@@ -512,6 +551,7 @@ impl Report {
             );
         }
         let stage_order = [
+            ("source_queue", "  source queue"),
             ("produce", "  decode/render"),
             ("grab", "  grab and send"),
             ("frame_transport", "  frame transport"),

@@ -163,6 +163,7 @@ pub fn features_message(
         fps_millihertz: header.fps_millihertz,
         players_found: analysis.players_found,
         frame_produce_us: header.produce_us,
+        frame_queue_us: header.queue_us,
         ..Features::default()
     };
     if analysis.flow_valid {

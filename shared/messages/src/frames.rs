@@ -37,7 +37,7 @@ impl PixelFormat {
 /// The user header of a frame sample; the payload is the pixel bytes.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("pitchcam::FrameHeader/v2")]
+#[type_name("pitchcam::FrameHeader/v3")]
 pub struct FrameHeader {
     pub stamp: FrameStamp,
     pub width: u32,
@@ -55,7 +55,10 @@ pub struct FrameHeader {
     pub published_ns: u64,
     /// How long the source took to make the frame (decode, or the simulator's render), us.
     pub produce_us: u32,
-    pub reserved: u32,
+    /// How long a live frame waited between its capture (its presentation time, on the
+    /// source's own clock) and the grabber's read, us; 0 for a source the grabber paces.
+    /// Version 3 adds it.
+    pub queue_us: u32,
 }
 
 /// Why a received frame cannot be used as the image its header describes.

@@ -81,7 +81,7 @@ pub struct PlayerBox {
 /// player boxes, the pitch outline, and vision's own timing.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::Features/v2")]
+#[type_name("pitchcam::Features/v3")]
 pub struct Features {
     pub stamp: FrameStamp,
     /// When vision received the frame (CLOCK_MONOTONIC ns).
@@ -133,7 +133,9 @@ pub struct Features {
     pub hull: [[f32; 2]; MAX_HULL_POINTS],
     /// How long the source took to make the frame (decode or render), us, from its header.
     pub frame_produce_us: u32,
-    pub reserved: u32,
+    /// How long the frame waited in the source's queue before the grabber read it, us, from
+    /// its header. Version 3 adds it.
+    pub frame_queue_us: u32,
 }
 
 impl Default for Features {
@@ -167,7 +169,7 @@ impl Default for Features {
             hull_count: 0,
             hull: [[0.0; 2]; MAX_HULL_POINTS],
             frame_produce_us: 0,
-            reserved: 0,
+            frame_queue_us: 0,
         }
     }
 }
@@ -280,7 +282,7 @@ impl Tracks {
 /// A velocity command for a PTZ head.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::PtzCommand/v3")]
+#[type_name("pitchcam::PtzCommand/v4")]
 pub struct PtzCommand {
     pub stamp: FrameStamp,
     /// When the grabber published the frame, and when vision received it (CLOCK_MONOTONIC
@@ -304,6 +306,10 @@ pub struct PtzCommand {
     pub fov_dps: f32,
     /// [`flags`] bits.
     pub flags: u32,
+    /// How long the frame waited in the source's queue before the grabber read it, us.
+    /// Version 4 adds it.
+    pub frame_queue_us: u32,
+    pub reserved: u32,
 }
 
 /// Where a PTZ head is, as it reports itself after applying the command of a frame: the

@@ -22,7 +22,7 @@ pub const NO_SEQUENCE: u64 = u64::MAX;
 /// One process incarnation's counters, as it keeps them in shared memory.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::LiveCounters/v1")]
+#[type_name("pitchcam::LiveCounters/v2")]
 pub struct LiveCounters {
     /// Messages received, published, skipped for a newer one, refused as malformed.
     pub received: u64,
@@ -51,6 +51,22 @@ pub struct LiveCounters {
     /// 1 once the process saw the end of the stream: its exit is then the pipeline's end,
     /// not a failure.
     pub ended: u32,
+    /// Grabber: frames a live source delivered that were dropped to catch up with it.
+    pub dropped_at_source: u64,
+    /// Grabber: frames a live stream's presentation times skip (lost before the grabber).
+    pub missing_in_stream: u64,
+    /// Grabber: how long the last frame waited in the source's queue, and the longest wait.
+    pub source_queue_ns: u64,
+    pub source_queue_max_ns: u64,
+    /// Consumers: messages that never arrived because the subscriber's buffer overflowed
+    /// (sequence gaps while the publisher went on), apart from those lost in a crash.
+    pub overflowed: u64,
+    /// Consumers: messages of a sequence already seen, dropped (a restarted publisher).
+    pub duplicates: u64,
+    /// Camera: commands refused at the boundary (a value not finite), and commands cut
+    /// short by a limit (a soft range limit, or the slew of a speed change).
+    pub refused: u64,
+    pub limited: u64,
 }
 
 impl Default for LiveCounters {
@@ -73,6 +89,14 @@ impl Default for LiveCounters {
             has_pose: 0,
             reopens: 0,
             ended: 0,
+            dropped_at_source: 0,
+            missing_in_stream: 0,
+            source_queue_ns: 0,
+            source_queue_max_ns: 0,
+            overflowed: 0,
+            duplicates: 0,
+            refused: 0,
+            limited: 0,
         }
     }
 }

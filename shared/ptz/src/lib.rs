@@ -3,6 +3,7 @@
 //! lets VISCA controllers drive the simulated head), and the backend trait the camera
 //! process drives them through.
 
+pub mod guard;
 pub mod head;
 pub mod profile;
 pub mod visca;

@@ -134,14 +134,32 @@ fn default_budget_us() -> u64 {
     10_000
 }
 
-/// How the grabber paces frames.
+/// Who sets the pace of the frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Pace {
-    /// One frame per frame interval: the source's own rate, or `fps` when set.
-    Realtime,
-    /// As fast as frames can be made (for benchmarks): slow workers skip frames.
-    Fast,
+    /// The source: a live stream or capture is read as fast as it delivers (the read blocks
+    /// until its next frame), and each frame's capture time is its presentation time on the
+    /// source's own clock. The default for streams and GStreamer pipelines.
+    Source,
+    /// The grabber's own timer, one frame per frame interval (the video's rate, or `fps`):
+    /// for files and the simulator, which have no pace of their own. The default for them.
+    #[serde(alias = "realtime")]
+    Timer,
+    /// Nobody: frames as fast as they can be made (benchmarks); slow workers skip frames.
+    #[serde(alias = "fast")]
+    Unpaced,
+}
+
+impl Pace {
+    /// The configuration's name of the mode.
+    pub fn name(self) -> &'static str {
+        match self {
+            Pace::Source => "source",
+            Pace::Timer => "timer",
+            Pace::Unpaced => "unpaced",
+        }
+    }
 }
 
 /// The grabber's source of frames.
@@ -155,10 +173,13 @@ pub struct SourceConfig {
     /// the video's own size when not.
     pub width: Option<u32>,
     pub height: Option<u32>,
-    /// Frames per second. Required for `sim`; for video, overrides the video's own rate.
+    /// Frames per second. Required for `sim`; for a file, overrides the video's own rate;
+    /// for a live source, only the rate it is announced at (its own times set the pace).
     pub fps: Option<f64>,
-    #[serde(default = "default_pace")]
-    pub pace: Pace,
+    /// `source`, `timer` or `unpaced` ([`Pace`]); when unset, `source` for a live source and
+    /// `timer` for a file or the simulator.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace: Option<Pace>,
     /// Start a video again from the beginning when it ends.
     #[serde(default, rename = "loop")]
     pub loop_video: bool,
@@ -298,9 +319,6 @@ fn default_feed() -> String {
 }
 fn default_match() -> String {
     "synthetic".into()
-}
-fn default_pace() -> Pace {
-    Pace::Realtime
 }
 fn one() -> i32 {
     1
@@ -674,6 +692,20 @@ pub enum SourceKind {
 }
 
 impl SourceConfig {
+    /// Who sets the pace: as configured, else the source if it is live, else the timer.
+    pub fn pace(&self) -> Pace {
+        self.pace.unwrap_or(match self.kind() {
+            Ok(SourceKind::Url(_) | SourceKind::Gst(_)) => Pace::Source,
+            _ => Pace::Timer,
+        })
+    }
+
+    /// Whether the source is live: it delivers frames at its own pace (a stream, a capture
+    /// card, a GStreamer pipeline), rather than whenever it is asked (a file, the simulator).
+    pub fn is_live(&self) -> bool {
+        matches!(self.kind(), Ok(SourceKind::Url(_) | SourceKind::Gst(_)))
+    }
+
     pub fn kind(&self) -> Result<SourceKind, ConfigError> {
         let uri = self.uri.trim();
         if uri == "sim" {
@@ -826,6 +858,13 @@ impl PipelineConfig {
             ));
         }
         self.source.look.validate()?;
+        if self.source.pace == Some(Pace::Source) && !self.source.is_live() {
+            return Err(invalid(
+                "source.pace",
+                "\"source\"",
+                "only a live source (a stream URL, gst: or v4l2:) has a pace of its own: use \"timer\" or \"unpaced\" for a file or the simulator",
+            ));
+        }
         check_range(
             "supervisor.restart_window_secs",
             self.supervisor.restart_window_secs,
@@ -1103,7 +1142,7 @@ fps = 50
     fn demo_config_parses_with_defaults() {
         let c = parse(DEMO).unwrap();
         assert_eq!(c.source.kind().unwrap(), SourceKind::Sim);
-        assert_eq!(c.source.pace, Pace::Realtime);
+        assert_eq!(c.source.pace(), Pace::Timer);
         assert_eq!(c.vision, VisionConfig::default());
         assert_eq!(c.budget_us, 10_000);
     }

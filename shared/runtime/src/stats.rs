@@ -56,6 +56,25 @@ pub struct ServiceStats {
     /// The stream's end was seen.
     #[serde(default)]
     pub ended: bool,
+    /// What the live board keeps beyond the above: frames dropped at a live source and
+    /// missing from its stream, its queue, overflowed buffers, duplicates, refused and
+    /// limited commands ([`LiveCounters`] says which process counts which).
+    #[serde(default)]
+    pub dropped_at_source: u64,
+    #[serde(default)]
+    pub missing_in_stream: u64,
+    #[serde(default)]
+    pub source_queue_ns: u64,
+    #[serde(default)]
+    pub source_queue_max_ns: u64,
+    #[serde(default)]
+    pub overflowed: u64,
+    #[serde(default)]
+    pub duplicates: u64,
+    #[serde(default)]
+    pub refused: u64,
+    #[serde(default)]
+    pub limited: u64,
 }
 
 impl ServiceStats {
@@ -116,6 +135,14 @@ impl ServiceStats {
             has_pose: self.pose.is_some().into(),
             reopens: self.reopens,
             ended: self.ended.into(),
+            dropped_at_source: self.dropped_at_source,
+            missing_in_stream: self.missing_in_stream,
+            source_queue_ns: self.source_queue_ns,
+            source_queue_max_ns: self.source_queue_max_ns,
+            overflowed: self.overflowed,
+            duplicates: self.duplicates,
+            refused: self.refused,
+            limited: self.limited,
         }
     }
 
@@ -137,6 +164,14 @@ impl ServiceStats {
         self.pose = (live.has_pose == 1).then_some([live.pan_deg, live.tilt_deg, live.fov_deg]);
         self.reopens = live.reopens;
         self.ended = live.ended == 1;
+        self.dropped_at_source = live.dropped_at_source;
+        self.missing_in_stream = live.missing_in_stream;
+        self.source_queue_ns = live.source_queue_ns;
+        self.source_queue_max_ns = live.source_queue_max_ns;
+        self.overflowed = live.overflowed;
+        self.duplicates = live.duplicates;
+        self.refused = live.refused;
+        self.limited = live.limited;
         self
     }
 

@@ -1,0 +1,240 @@
+//! Live sources set the pace: an ffmpeg sender streams MPEG-TS over UDP in real time while
+//! both cores are kept busy, and the pipeline reads it as it comes, stamping each frame with
+//! the stream's own clock. Real processes, real iceoryx2, real FFmpeg.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
+
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use pitchcam_tests::{Isolation, exclusive, json, stderr};
+
+/// CLOCK_MONOTONIC now, ns: the clock every capture time is on.
+fn monotonic_ns() -> u64 {
+    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).unwrap();
+    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+}
+
+fn free_udp_port() -> u16 {
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket.local_addr().unwrap().port()
+}
+
+/// An H.264 stream at 50 fps over UDP (MPEG-TS), in real time, for `secs`.
+fn send(port: u16, size: &str, secs: u32) -> Child {
+    Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-re", "-f", "lavfi", "-i"])
+        .arg(format!("testsrc2=size={size}:rate=50"))
+        .args([
+            "-t",
+            &secs.to_string(),
+            "-pix_fmt",
+            "yuv420p",
+            "-c:v",
+            "libx264",
+        ])
+        .args(["-preset", "ultrafast", "-tune", "zerolatency", "-g", "50"])
+        .args(["-f", "mpegts"])
+        .arg(format!("udp://127.0.0.1:{port}?pkt_size=1316"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// Two busy loops, one a core, killed when dropped.
+struct Load(Vec<Child>);
+
+impl Load {
+    fn both_cores() -> Self {
+        Self(
+            (0..2)
+                .map(|_| {
+                    Command::new("sh")
+                        .args(["-c", "while :; do :; done"])
+                        .spawn()
+                        .unwrap()
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn live_config(camera: &str, port: u16) -> String {
+    format!(
+        "camera = \"{camera}\"\nbudget_us = 20000\n[source]\nuri = \"udp://127.0.0.1:{port}\"\nopen_timeout_secs = 2.0\nreopen_attempts = 0\n[tracking]\nenabled = false\n[camera_head]\nreport_interval_secs = 0.0\n"
+    )
+}
+
+/// One row of the latency log: sequence, frame age at publish (us), source queue (us).
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    sequence: u64,
+    capture_ns: u64,
+    frame_age_us: f64,
+}
+
+fn rows(csv: &std::path::Path) -> Vec<Row> {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (seq, cap, age) = (at("sequence"), at("capture_ns"), at("frame_age_us"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Row {
+                sequence: f[seq].parse().unwrap(),
+                capture_ns: f[cap].parse().unwrap(),
+                frame_age_us: f[age].parse().unwrap(),
+            }
+        })
+        .collect()
+}
+
+fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// A 60 s stream under load: the frame age (publish minus the stream-clock capture) stays
+/// under two frame intervals at p99, and the last frame is published within 0.2 s of the
+/// sender's last, whether the announced rate is right or given wrongly.
+fn loaded_stream(camera: &str, extra_args: &[&str]) {
+    let _one = exclusive();
+    let iso = Isolation::new(camera);
+    let port = free_udp_port();
+    let config = iso.config("live.toml", &live_config(camera, port));
+    let (mut command, report, csv) = iso.pipeline(&config);
+    let run = command
+        .args(extra_args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let load = Load::both_cores();
+    let mut sender = send(port, "1280x720", 60);
+    sender.wait().unwrap();
+    let sender_done_ns = monotonic_ns();
+    drop(load);
+    let output = run.wait_with_output().unwrap();
+    let err = stderr(&output);
+    let r = json(&report);
+    let rows = rows(&csv);
+    assert!(rows.len() > 1500, "{} rows: {r}\n{err}", rows.len());
+    let ages: Vec<f64> = rows.iter().map(|r| r.frame_age_us).collect();
+    let p50 = percentile(ages.clone(), 0.5);
+    let p99 = percentile(ages, 0.99);
+    eprintln!(
+        "{camera}: {} frames commanded, frame age p50 {p50:.0} us, p99 {p99:.0} us; dropped at source {}, missing {}",
+        rows.len(),
+        r["frames"]["dropped_at_source"],
+        r["frames"]["missing_in_stream"]
+    );
+    assert!(p99 < 40_000.0, "frame age p99 {p99} us: {r}");
+    // The last frame commanded was captured (on the stream's clock) just before the sender
+    // stopped: no backlog was left to work through after it.
+    let last = rows.iter().max_by_key(|r| r.sequence).unwrap();
+    let last_published_ns = last.capture_ns + (last.frame_age_us * 1000.0) as u64;
+    let behind_s = (sender_done_ns as f64 - last_published_ns as f64) / 1e9;
+    assert!(
+        behind_s.abs() < 0.2,
+        "the last frame was published {behind_s} s before the sender's end: {r}"
+    );
+    // The source's row adds up, and the stream's end was the run's (silence, with no
+    // reopen: the run fails, as a stall does).
+    let source = &r["stages"][0];
+    assert_eq!(source["stage"], "source", "{r}");
+    assert_eq!(
+        source["input"].as_u64().unwrap(),
+        r["frames"]["published"].as_u64().unwrap()
+            + r["frames"]["dropped_at_source"].as_u64().unwrap(),
+        "{r}"
+    );
+    assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
+}
+
+#[test]
+fn a_loaded_live_stream_is_read_at_its_own_pace() {
+    loaded_stream("live50", &[]);
+}
+
+#[test]
+fn a_live_stream_announced_at_the_wrong_rate_leaves_no_backlog() {
+    loaded_stream("live25", &["--fps", "25"]);
+}
+
+/// A grabber stopped for a second drains to the newest frame: it counts the frames it
+/// dropped, and within five frames its frames are as young as before.
+#[test]
+fn a_stalled_grabber_drains_to_the_newest_frame() {
+    let _one = exclusive();
+    let iso = Isolation::new("livestall");
+    let port = free_udp_port();
+    let config = iso.config("live.toml", &live_config("livestall", port));
+    let (mut command, report, csv) = iso.pipeline(&config);
+    let run = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let mut sender = send(port, "640x360", 12);
+    let grabber = iso
+        .find_process("pitchcam-grabber", None, Duration::from_secs(10))
+        .expect("no grabber");
+    std::thread::sleep(Duration::from_secs(5));
+    let pid = nix::unistd::Pid::from_raw(grabber);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
+    let stopped_ns = monotonic_ns();
+    std::thread::sleep(Duration::from_secs(1));
+    let resumed_ns = monotonic_ns();
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGCONT).unwrap();
+    sender.wait().unwrap();
+    let output = run.wait_with_output().unwrap();
+    let err = stderr(&output);
+    let r = json(&report);
+    let rows = rows(&csv);
+    let published_ns = |row: &Row| row.capture_ns + (row.frame_age_us * 1000.0) as u64;
+    let before: Vec<f64> = rows
+        .iter()
+        .filter(|row| published_ns(row) < stopped_ns)
+        .map(|row| row.frame_age_us)
+        .collect();
+    let normal = percentile(before, 0.99);
+    let after: Vec<&Row> = rows
+        .iter()
+        .filter(|row| published_ns(row) > resumed_ns)
+        .collect();
+    assert!(after.len() > 200, "{r}\n{err}");
+    let first = after[0].sequence;
+    // Five frames on (by sequence), every frame is back to the age frames had before.
+    let late: Vec<&&Row> = after
+        .iter()
+        .filter(|row| row.sequence >= first + 5 && row.frame_age_us > normal.max(20_000.0))
+        .collect();
+    assert!(
+        late.len() <= after.len() / 100,
+        "normal p99 {normal} us; late after the stall: {late:?}"
+    );
+    let dropped = r["frames"]["dropped_at_source"].as_u64().unwrap();
+    let missing = r["frames"]["missing_in_stream"].as_u64().unwrap();
+    eprintln!(
+        "stalled grabber: dropped at source {dropped}, missing in stream {missing}, first frames after: {:?}",
+        &after[..6.min(after.len())]
+    );
+    // The second's 50 frames went: dropped by the grabber, or lost before it when they did
+    // not fit in the socket's buffer, each counted apart.
+    assert!(dropped + missing >= 40, "{r}");
+    assert!(dropped >= 5, "{r}");
+}
