@@ -269,12 +269,19 @@ impl Controller {
         } else {
             0.0
         };
-        for (s, m) in self
-            .error
-            .iter_mut()
-            .zip([e.pan_deg, e.tilt_deg, e.fov_deg])
-        {
-            *s = m + (*s - m) * keep;
+        let measured = [e.pan_deg, e.tilt_deg, e.fov_deg];
+        if !measured.iter().all(|m| m.is_finite()) {
+            // A pose or a registration that is not finite measures nothing.
+            self.prior = None;
+            return;
+        }
+        for (s, m) in self.error.iter_mut().zip(measured) {
+            // A filter state that is not finite starts over from the measurement.
+            *s = if s.is_finite() {
+                m + (*s - m) * keep
+            } else {
+                m
+            };
         }
         self.last_anchor_sequence = Some(sequence);
         self.anchors += 1;
@@ -293,6 +300,21 @@ impl Controller {
     /// its rate of change, so a steadily accelerating pan comes through without lag while
     /// frame-to-frame noise is damped.
     fn smooth(&mut self, velocity: &mut [f64; 3], dt: f64) {
+        // A state that is not finite (a NaN that got in) would stay so for ever: start over.
+        let finite = self
+            .smoothed
+            .iter()
+            .chain(&self.smoothed_rate)
+            .all(|v| v.is_finite());
+        if !finite {
+            tracing::warn!("the command smoother's state was not finite: it starts over");
+            self.smoothing_started = false;
+        }
+        if !velocity.iter().all(|v| v.is_finite()) {
+            // Nothing to smooth toward: the camera refuses such a command, and the
+            // smoother keeps its state for the next.
+            return;
+        }
         if !self.smoothing_started {
             self.smoothed = *velocity;
             self.smoothed_rate = [0.0; 3];

@@ -678,6 +678,39 @@ impl Default for SupervisorConfig {
     }
 }
 
+impl SupervisorConfig {
+    /// Every timeout at least 1 ms (0 would fail every start) and at most 10 minutes (a
+    /// deadline `now + timeout` never overflows), and a bounded restart limit.
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (key, value) in [
+            ("supervisor.ready_timeout_ms", self.ready_timeout_ms),
+            ("supervisor.drain_timeout_ms", self.drain_timeout_ms),
+            ("supervisor.stop_timeout_ms", self.stop_timeout_ms),
+        ] {
+            check_u64(key, value, 1..=600_000)?;
+        }
+        check_count("supervisor.max_restarts", self.max_restarts, 0..=1000)?;
+        Ok(())
+    }
+}
+
+/// [`check_count`] for a 64-bit count or duration.
+pub fn check_u64(
+    key: &'static str,
+    value: u64,
+    range: std::ops::RangeInclusive<u64>,
+) -> Result<u64, ConfigError> {
+    if range.contains(&value) {
+        Ok(value)
+    } else {
+        Err(ConfigError::Invalid {
+            key,
+            value: value.to_string(),
+            reason: format!("must be within {}..={}", range.start(), range.end()),
+        })
+    }
+}
+
 /// What the source URI names.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum SourceKind {
@@ -793,9 +826,15 @@ impl PipelineConfig {
         }
         self.camera_id()?;
         let kind = self.source.kind()?;
-        if self.budget_us == 0 {
-            return Err(invalid("budget_us", 0, "must be positive"));
+        // At most 10 s: every deadline computed from it (in ns) stays far from overflow.
+        if !(1..=10_000_000).contains(&self.budget_us) {
+            return Err(invalid(
+                "budget_us",
+                self.budget_us,
+                "must be within 1..=10000000 (10 s)",
+            ));
         }
+        self.supervisor.validate()?;
         match (self.source.width, self.source.height) {
             (Some(w), Some(h)) => {
                 if !(16..=8192).contains(&w) || w % 2 != 0 {
@@ -909,6 +948,12 @@ impl PipelineConfig {
                 "must be at most vision.max_points, which must be positive",
             ));
         }
+        check_count("vision.max_points", v.max_points, 1..=10_000)?;
+        check_count(
+            "vision.min_flow_points",
+            v.min_flow_points,
+            1..=v.max_points.max(1),
+        )?;
         if v.seed_bands == 0 || v.seed_bands > 64 {
             return Err(invalid(
                 "vision.seed_bands",
@@ -978,6 +1023,13 @@ impl PipelineConfig {
                 "control.model_path",
                 "(none)",
                 "a learnt inverse model (knn or rbf) needs its file: make one with `pitchcam learn --model PATH`",
+            ));
+        }
+        if c.mode == ImitationMode::Anchored && self.source.is_live() {
+            return Err(invalid(
+                "control.mode",
+                "\"anchored\"",
+                "anchored imitation registers the robot's simulated view to the demonstrator's frame, and a live source has no simulated world: use \"flow\"",
             ));
         }
         if c.mode == ImitationMode::Anchored && !self.camera_head.render_view {
@@ -1234,7 +1286,7 @@ fps = 50
                 v.is_integer()
             };
             let bad: &[f64] = if integer {
-                &[-1.0]
+                &[-1.0, 0.0, i64::MAX as f64]
             } else {
                 &[-1.0, 0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY]
             };
@@ -1470,6 +1522,57 @@ fps = 50
         .unwrap();
         assert!(!c.tracking.enabled);
         assert_eq!(c.tracking.particles, 50);
+    }
+
+    /// Integer keys and timeouts at 0, at the type's maximum and past it: refused by name,
+    /// never a panic or an overflow further on.
+    #[test]
+    fn integer_keys_and_timeouts_are_range_checked_at_zero_and_the_maximum() {
+        for (section, key, bad) in [
+            ("supervisor", "ready_timeout_ms", "0"),
+            ("supervisor", "ready_timeout_ms", "9223372036854775807"),
+            ("supervisor", "drain_timeout_ms", "0"),
+            ("supervisor", "stop_timeout_ms", "9223372036854775807"),
+            ("supervisor", "max_restarts", "4294967295"),
+            ("vision", "max_points", "0"),
+            ("vision", "max_points", "4294967295"),
+            ("vision", "min_flow_points", "0"),
+            ("vision", "min_flow_points", "100000"),
+        ] {
+            let err = parse(&format!("{DEMO}[{section}]\n{key} = {bad}\n")).unwrap_err();
+            assert!(
+                err.to_string().contains(&format!("{section}.{key}")),
+                "{key} = {bad}: {err}"
+            );
+        }
+        for bad in ["0", "9223372036854775807"] {
+            let err = parse(&DEMO.replace("budget_us = 10000", &format!("budget_us = {bad}")))
+                .unwrap_err();
+            assert!(err.to_string().contains("budget_us"), "{bad}: {err}");
+        }
+    }
+
+    #[test]
+    fn anchored_imitation_of_a_live_source_is_refused() {
+        let text = DEMO.replace("uri = \"sim\"", "uri = \"udp://127.0.0.1:5000\"")
+            + "[control]\nmode = \"anchored\"\n[camera_head]\nrender_view = true\n";
+        let err = parse(&text).unwrap_err().to_string();
+        assert!(
+            err.contains("control.mode") && err.contains("live source"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_pace_of_its_own_is_refused_for_the_simulator() {
+        let err = parse(&DEMO.replace("fps = 50", "fps = 50\npace = \"source\""))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("source.pace"), "{err}");
+        let c = parse(&DEMO.replace("fps = 50", "fps = 50\npace = \"realtime\"")).unwrap();
+        assert_eq!(c.source.pace(), Pace::Timer);
+        let live = DEMO.replace("uri = \"sim\"", "uri = \"udp://127.0.0.1:5000\"");
+        assert_eq!(parse(&live).unwrap().source.pace(), Pace::Source);
     }
 
     #[test]
