@@ -280,8 +280,13 @@ fn a_stream_that_stalls_is_reopened_counted_and_its_end_told() {
         "{r}\n{err}"
     );
     assert!(err.contains("stream stalled; opening it again"), "{err}");
+    // Both bursts came from the source (each opening's probe leaves a backlog, which the
+    // grabber drops to catch up with the stream: counted, not published).
     let published = r["frames"]["published"].as_u64().unwrap();
-    assert!(published > 100, "only the first burst came: {r}");
+    let dropped = r["frames"]["dropped_at_source"].as_u64().unwrap();
+    // More than one burst holds (75 frames): the second one came.
+    assert!(published + dropped > 75, "only the first burst came: {r}");
+    assert!(published > 50, "{r}");
     // When it stopped for good, the run says so.
     assert!(
         err.contains(&format!("stream {url} stopped at frame {published}")),

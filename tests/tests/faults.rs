@@ -146,10 +146,10 @@ fn check_accounts(binary: &str, o: &Outcome) {
         "{binary}: the log has {logged} commands, the report {received}: {r}"
     );
     assert_eq!(FRAMES - received, u(&f["never_commanded"]), "{binary}: {r}");
-    // Every frame without a command is in one column: skipped, rejected or lost.
+    // Every frame without a command is in one column: skipped, rejected, overflowed or lost.
     assert_eq!(
         FRAMES - received,
-        u(&f["skipped"]) + u(&f["rejected"]) + u(&f["lost"]),
+        u(&f["skipped"]) + u(&f["rejected"]) + u(&f["overflowed"]) + u(&f["lost"]),
         "{binary}: {r}"
     );
     let missing = FRAMES - logged;
@@ -168,7 +168,7 @@ fn check_accounts(binary: &str, o: &Outcome) {
     assert_eq!(tracking["input"], f["features"], "{binary}: {r}");
     assert_eq!(
         u(&tracking["input"]),
-        u(&tracking["processed"]) + u(&tracking["lost"]),
+        u(&tracking["processed"]) + u(&tracking["overflowed"]) + u(&tracking["lost"]),
         "{binary}: {r}"
     );
     assert_eq!(tracking["processed"], f["tracks"], "{binary}: {r}");
@@ -316,14 +316,17 @@ fn a_killed_camera_process_carries_on_its_log_and_its_head() {
     );
     assert!(o.sequences.first() == Some(&0), "the first rows were lost");
     // The latency covers both camera processes: their histograms are merged (the killed
-    // one's as it last saved them, short of a row or two).
+    // one's as it last saved them, once a second: short of at most a second of rows, which
+    // the report counts).
     let counted = u(&o.report["latency_us"]["capture_to_command"]["count"]);
     let received = u(&o.report["frames"]["commands_received"]);
+    let without = u(&o.report["latency_us"]["commands_without_latency"]);
     assert!(
-        counted <= received && counted + 2 >= received,
+        counted <= received && counted + 30 >= received,
         "latency of {counted} commands of {received}: {}",
         o.report
     );
+    assert_eq!(counted + without, received, "{}", o.report);
     // The head was where the dead process left it: across the gap in the log, it moved no
     // more than its top speed allows, where a head back at the start pose would jump.
     let rows: Vec<Vec<f64>> = o

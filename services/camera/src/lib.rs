@@ -62,7 +62,9 @@ pub enum CameraError {
 impl ExitKind for CameraError {
     fn exit_code(&self) -> u8 {
         match self {
-            CameraError::Profile(_) | CameraError::NoAddress => {
+            CameraError::Profile(_)
+            | CameraError::NoAddress
+            | CameraError::Endpoint(pitchcam_ptz::endpoint::EndpointError::Taken { .. }) => {
                 pitchcam_runtime::service::EXIT_CONFIG
             }
             _ => 1,
@@ -106,7 +108,9 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
                     ctx.publish_live(&camera.stats);
                     return Ok(Flow::Stop);
                 }
-                camera.apply(&command)?;
+                if !camera.stats.already_seen(command.stamp.sequence) {
+                    camera.apply(&command)?;
+                }
                 ctx.publish_live(&camera.stats);
             }
             Ok(Flow::Continue)
@@ -197,6 +201,8 @@ struct CameraLoop {
     backend: Box<dyn PtzBackend>,
     /// Every command passes it before the backend sees it.
     guard: CommandGuard,
+    /// What the stages upstream accounted for, to tell this buffer's overflow.
+    upstream: pitchcam_runtime::stats::Upstream,
     /// From a frame's capture to the first VISCA datagram that carries its command.
     to_datagram: LatencyHistogram,
     budget_ns: u64,
@@ -263,6 +269,7 @@ impl CameraLoop {
             0.04
         };
         Ok(Self {
+            upstream: pitchcam_runtime::stats::Upstream::default(),
             guard: CommandGuard::new(motor_limits(config), pose_age_secs, config.watchdog_secs),
             backend: backend(config, start)?,
             to_datagram: LatencyHistogram::new(),
@@ -287,6 +294,11 @@ impl CameraLoop {
             self.stats.over_budget += 1;
         }
         self.stats.received += 1;
+        self.stats.overflowed += self.upstream.overflowed_before(
+            command.stamp.sequence,
+            command.upstream_skipped_total,
+            self.stats.last_sequence,
+        );
         self.stats.note_sequence(command.stamp.sequence);
         self.stats.last_capture_ns = capture_ns;
         self.stats.note_output(received_ns);
@@ -310,7 +322,13 @@ impl CameraLoop {
             fov_dps: command.fov_dps as f64,
             capture_ns,
         };
-        let checked = self.guard.check(wanted, self.backend.pose(), received_ns);
+        // The simulated head moves in stream time, and its motor model limits its own
+        // acceleration; a head in wall-clock time gets its speed changes slewed here.
+        let checked = if self.backend.in_stream_time() {
+            self.guard.check_in_stream_time(wanted, self.backend.pose())
+        } else {
+            self.guard.check(wanted, self.backend.pose(), received_ns)
+        };
         match checked {
             Checked::Passed(_) => {}
             Checked::Limited(_) => self.stats.limited += 1,
@@ -443,10 +461,10 @@ impl CameraLoop {
 /// fps).
 const RECORDER_QUEUE: usize = 4096;
 
-/// The shortest time between two saves of the recorder's histograms: it saves them whenever
-/// it has caught up (after every row at broadcast rates, a few tens of microseconds), so that
-/// a killed camera process leaves them behind for the report, short of a row or two.
-const CHECKPOINT_EVERY: Duration = Duration::from_millis(20);
+/// The shortest time between two saves of the recorder's histograms (compact JSON, a few
+/// hundred kilobytes): a killed camera process leaves them behind for the report, short of
+/// at most this long of rows, which the report counts as commands without latency.
+const CHECKPOINT_EVERY: Duration = Duration::from_secs(1);
 
 /// One applied command, as the recorder gets it.
 #[derive(Debug, Clone, Copy)]

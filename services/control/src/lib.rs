@@ -122,6 +122,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
         mode = ?ctx.config.control.mode,
         "control attached"
     );
+    let mut upstream = pitchcam_runtime::stats::Upstream::default();
     let mut listeners = vec![features.listener(), poses.listener()];
     if let Some(r) = &robot {
         listeners.push(r.listener());
@@ -138,7 +139,13 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
             }
         }
         while let Some(message) = features.receive_value()? {
-            let command = controller.command(&message);
+            if !message.is_end_of_stream() && stats.already_seen(message.stamp.sequence) {
+                ctx.publish_live(&stats);
+                continue;
+            }
+            stats.overflowed += upstream.overflowed(&message, stats.last_sequence);
+            let mut command = controller.command(&message);
+            command.upstream_skipped_total = message.skipped_total + stats.overflowed;
             commands.send_value(command)?;
             if message.is_end_of_stream() {
                 stats.ended = true;
@@ -187,6 +194,8 @@ pub struct Controller {
     smoothed: [f64; 3],
     smoothed_rate: [f64; 3],
     smoothing_started: bool,
+    /// The smoother's warning that it started over, at most once a second.
+    reset_warning: pitchcam_runtime::ratelimit::RateLimit,
     anchor_max_dps: f64,
     previous_capture_ns: Option<u64>,
     /// The demonstrator's frame interval, seconds, as the last features message told it.
@@ -219,6 +228,9 @@ impl Controller {
             smoothed: [0.0; 3],
             smoothed_rate: [0.0; 3],
             smoothing_started: false,
+            reset_warning: pitchcam_runtime::ratelimit::RateLimit::new(
+                std::time::Duration::from_secs(1),
+            ),
             anchor_max_dps: config.anchor_max_dps,
             previous_capture_ns: None,
             interval_secs: 0.04,
@@ -307,7 +319,12 @@ impl Controller {
             .chain(&self.smoothed_rate)
             .all(|v| v.is_finite());
         if !finite {
-            tracing::warn!("the command smoother's state was not finite: it starts over");
+            if let Some(held) = self.reset_warning.allow(monotonic_ns()) {
+                tracing::warn!(
+                    more_since_last = held,
+                    "the command smoother's state was not finite: it starts over"
+                );
+            }
             self.smoothing_started = false;
         }
         if !velocity.iter().all(|v| v.is_finite()) {

@@ -56,3 +56,12 @@ pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     bar.set_prefix(what.to_owned());
     bar
 }
+
+/// Writes `text` to standard output, ignoring a stdout that is closed or broken (`pitchcam
+/// run | head`): what matters was written to files before, and printing is never a reason
+/// to fail or panic.
+pub fn print_quietly(text: &str) {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
+}

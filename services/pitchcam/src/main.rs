@@ -180,7 +180,7 @@ fn parse_pace(text: &str) -> Result<Pace, String> {
 }
 
 fn main() -> ExitCode {
-    pitchcam_runtime::service::init_tracing();
+    let _log = pitchcam_runtime::service::init_tracing();
     let cli = Cli::parse();
     let result = match cli.command {
         Commands::Run(args) => run(args),
@@ -216,7 +216,7 @@ fn main() -> ExitCode {
         }
         Commands::Learn(args) => learn(&args),
         Commands::Imitate(args) => pitchcam::imitate::run(&args).map(|r| {
-            print!("{}", r.table());
+            pitchcam::print_quietly(&r.table());
             ExitCode::SUCCESS
         }),
         Commands::Bench(BenchCommands::TransportPeer(args)) => {
@@ -238,21 +238,21 @@ fn print_report(
     path: Option<&PathBuf>,
 ) -> anyhow::Result<ExitCode> {
     let text = serde_json::to_string_pretty(report)?;
-    println!("{text}");
     if let Some(path) = path {
         std::fs::write(path, &text)
             .with_context(|| format!("cannot write report {}", path.display()))?;
     }
+    pitchcam::print_quietly(&format!("{text}\n"));
     Ok(ExitCode::SUCCESS)
 }
 
 fn learn(args: &pitchcam::learn::LearnArgs) -> anyhow::Result<ExitCode> {
     let report = pitchcam::learn::run(args)?;
-    print!("{}", report.table());
     if let Some(path) = &args.report {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("cannot write report {}", path.display()))?;
     }
+    pitchcam::print_quietly(&report.table());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -315,11 +315,13 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(pitchcam::report::EXIT_FAILED));
         }
     };
-    print!("{}", report.table());
+    // The report is written before anything is printed: a closed stdout (`| head`) loses
+    // the table, never the report.
     if let Some(path) = &args.report {
         let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, text)
             .with_context(|| format!("cannot write report {}", path.display()))?;
     }
+    pitchcam::print_quietly(&report.table());
     Ok(ExitCode::from(report.exit_code))
 }

@@ -129,7 +129,13 @@ pub fn render(report: &Report) -> Result<String, std::fmt::Error> {
     let skipped = Family::<StageLabel, Counter>::default();
     let rejected = Family::<StageLabel, Counter>::default();
     let lost = Family::<StageLabel, Gauge>::default();
+    let overflowed = Family::<StageLabel, Counter>::default();
     for s in &report.stages {
+        overflowed
+            .get_or_create(&StageLabel {
+                stage: s.stage.clone(),
+            })
+            .inc_by(s.overflowed);
         let label = StageLabel {
             stage: s.stage.clone(),
         };
@@ -143,6 +149,11 @@ pub fn render(report: &Report) -> Result<String, std::fmt::Error> {
     registry.register("stage_processed", "What the stage processed", processed);
     registry.register("stage_skipped", "Inputs skipped for a newer one", skipped);
     registry.register("stage_rejected", "Inputs refused as malformed", rejected);
+    registry.register(
+        "stage_overflowed",
+        "Inputs the stage's own buffer lost while it was slow or paused (not a crash)",
+        overflowed,
+    );
     registry.register(
         "stage_lost",
         "Inputs neither processed, skipped nor rejected: lost to a fault, or (while the run goes on) still in flight; at the end, the report's lost",

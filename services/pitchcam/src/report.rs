@@ -62,9 +62,18 @@ pub struct FrameCounts {
     pub missing_in_stream: u64,
     /// Frames that vanished in a crash or a restart (in every stage).
     pub lost: u64,
+    /// Messages a stage's own buffer overflowed with while it was slow or paused, in every
+    /// stage on the command path; not a crash.
+    #[serde(default)]
+    pub overflowed: u64,
+    /// Inputs every consumer dropped as a sequence it had already seen (a restarted
+    /// publisher sending a frame again).
+    #[serde(default)]
+    pub duplicates: u64,
     /// Frames that never got a command: skipped, rejected or lost on the way.
     pub never_commanded: u64,
-    /// published - (commanded + skipped + rejected + lost): anything but 0 is a bug.
+    /// published - (commanded + skipped + rejected + lost + overflowed): anything but 0 is a
+    /// bug.
     pub unaccounted: i64,
     /// Frames whose command came later than the budget after capture, and frames that never
     /// got one.
@@ -114,6 +123,10 @@ pub struct StageCounts {
     pub processed: u64,
     pub skipped: u64,
     pub rejected: u64,
+    /// Messages the stage's own buffer lost while it was slow or paused (sequence gaps its
+    /// upstream did not account for): apart from `lost`, which a crash or restart took.
+    #[serde(default)]
+    pub overflowed: u64,
     pub lost: u64,
 }
 
@@ -146,6 +159,10 @@ pub struct StageLatencies {
     /// The tracking worker: from a frame's capture to its tracks message.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub capture_to_tracks: Option<LatencySummary>,
+    /// Commands the camera received whose latency is in no histogram: a camera process
+    /// killed since its last checkpoint (once a second) took their rows with it.
+    #[serde(default)]
+    pub commands_without_latency: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -164,6 +181,13 @@ pub struct Report {
     pub fps: f64,
     pub camera: String,
     pub source: String,
+    /// When the run started, UTC (CLOCK_REALTIME), to line the report and the latency log's
+    /// `capture_utc_ns` up with a broadcast's as-run log: as text, and in ns since the Unix
+    /// epoch.
+    #[serde(default)]
+    pub started_utc: String,
+    #[serde(default)]
+    pub started_unix_ns: u64,
     pub duration_secs: f64,
     /// Where the simulated head ended, when the camera process reported it.
     pub final_head: BTreeMap<String, f64>,
@@ -244,6 +268,8 @@ impl Report {
         let v_skipped = sum(vision, |s| s.skipped);
         let v_rejected = sum(vision, |s| s.rejected);
         let v_lost = sequence_losses(vision, end).min(published);
+        let c_overflowed = sum(control, |s| s.overflowed);
+        let h_overflowed = sum(camera, |s| s.overflowed);
         let stages = vec![
             StageCounts {
                 stage: "vision".into(),
@@ -252,25 +278,31 @@ impl Report {
                 skipped: v_skipped,
                 rejected: v_rejected,
                 lost: v_lost,
+                ..StageCounts::default()
             },
-            // Control and the camera take every message, in order: what their input had and
-            // they did not process vanished while they were down or in their crash.
+            // Control and the camera take every message, in order. What their own buffer
+            // lost shows as sequence gaps their upstream did not account for (overflowed);
+            // what else their input had and they did not process vanished while they were
+            // down or in their crash.
             StageCounts {
                 stage: "control".into(),
                 input: features,
                 processed: commands,
-                lost: features.saturating_sub(commands),
+                overflowed: c_overflowed,
+                lost: features.saturating_sub(commands + c_overflowed),
                 ..StageCounts::default()
             },
             StageCounts {
                 stage: "camera".into(),
                 input: commands,
                 processed: received,
-                lost: commands.saturating_sub(received),
+                overflowed: h_overflowed,
+                lost: commands.saturating_sub(received + h_overflowed),
                 ..StageCounts::default()
             },
         ];
         let lost: u64 = stages.iter().map(|s| s.lost).sum();
+        let overflowed: u64 = stages.iter().map(|s| s.overflowed).sum();
         // A live source's row: what it delivered, what the grabber published, and what it
         // dropped to keep up (outside `published`, so outside every sum below).
         let mut stages = stages;
@@ -287,17 +319,20 @@ impl Report {
             );
         }
         let never_commanded = published.saturating_sub(received);
-        let unaccounted = published as i64 - (received + v_skipped + v_rejected + lost) as i64;
+        let unaccounted =
+            published as i64 - (received + v_skipped + v_rejected + lost + overflowed) as i64;
         // Tracking is a branch beside control: it takes every features message, in order,
         // and its losses are its own (no command depends on it).
         let tracks = sum(tracking, |s| s.published);
         let mut tracking_lost = 0;
         if tracking.is_some() {
-            tracking_lost = features.saturating_sub(tracks);
+            let t_overflowed = sum(tracking, |s| s.overflowed);
+            tracking_lost = features.saturating_sub(tracks + t_overflowed);
             stages.push(StageCounts {
                 stage: "tracking".into(),
                 input: features,
                 processed: tracks,
+                overflowed: t_overflowed,
                 lost: tracking_lost,
                 ..StageCounts::default()
             });
@@ -368,6 +403,11 @@ impl Report {
                 dropped_at_source,
                 missing_in_stream,
                 lost,
+                overflowed,
+                duplicates: sum(vision, |s| s.duplicates)
+                    + sum(control, |s| s.duplicates)
+                    + sum(camera, |s| s.duplicates)
+                    + sum(tracking, |s| s.duplicates),
                 never_commanded,
                 unaccounted,
                 over_budget: late_commands + never_commanded,
@@ -412,6 +452,8 @@ impl Report {
                     })
                     .collect(),
                 capture_to_datagram: histograms.get("capture_to_datagram").map(|h| h.summary()),
+                commands_without_latency: received
+                    .saturating_sub(histograms.get("capture_to_command").map_or(0, |h| h.len())),
                 capture_to_tracks: tracking.map(|t| {
                     let mut h = LatencyHistogram::default();
                     for s in &t.incarnations {
@@ -427,6 +469,8 @@ impl Report {
             fps: extra("fps").or(config.source.fps).unwrap_or(0.0),
             camera: config.camera.clone(),
             source: config.source.uri.clone(),
+            started_utc: String::new(),
+            started_unix_ns: 0,
             duration_secs: round(elapsed.as_secs_f64(), 3),
             final_head: camera_last
                 .map(|s| {
@@ -455,6 +499,13 @@ impl Report {
                 .and_then(|g| g.incarnations.last())
                 .map_or(0.0, |s| s.source_queue_ns as f64 / 1e9),
         }
+    }
+
+    /// Stamps the report with the run's start, `unix_ns` since the Unix epoch (UTC).
+    pub fn started_at(mut self, unix_ns: u64) -> Self {
+        self.started_unix_ns = unix_ns;
+        self.started_utc = utc_text(unix_ns);
+        self
     }
 
     /// Whether every process exited cleanly.
@@ -488,14 +539,21 @@ impl Report {
         );
         let _ = writeln!(
             out,
-            "{:<10} {:>9} {:>9} {:>9} {:>9} {:>9}",
-            "stage", "input", "processed", "skipped", "rejected", "lost"
+            "{:<10} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9}",
+            "stage", "input", "processed", "skipped", "rejected", "overflowed", "lost"
         );
         for st in &self.stages {
             let _ = writeln!(
                 out,
-                "{:<10} {:>9} {:>9} {:>9} {:>9} {:>9}",
-                st.stage, st.input, st.processed, st.skipped, st.rejected, st.lost
+                "{:<10} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9}",
+                st.stage, st.input, st.processed, st.skipped, st.rejected, st.overflowed, st.lost
+            );
+        }
+        if f.overflowed > 0 {
+            let _ = writeln!(
+                out,
+                "overflowed: {} messages lost in a buffer while its stage was slow or paused (longer than supervisor.longest_stall_secs)",
+                f.overflowed
             );
         }
         if f.dropped_at_source > 0 || f.missing_in_stream > 0 {
@@ -580,5 +638,48 @@ impl Report {
             let _ = writeln!(out, "{:<22} {:>9}  {}", p.name, p.pid, p.exit);
         }
         out
+    }
+}
+
+/// `unix_ns` as RFC 3339 UTC with milliseconds, `2026-12-17T15:14:16.123Z` (the civil date
+/// from the day count, after Howard Hinnant's `civil_from_days`).
+pub fn utc_text(unix_ns: u64) -> String {
+    let secs = unix_ns / 1_000_000_000;
+    let millis = (unix_ns / 1_000_000) % 1000;
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{millis:03}Z",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_text_is_rfc_3339() {
+        assert_eq!(utc_text(0), "1970-01-01T00:00:00.000Z");
+        // `date -u -d @1797520456.789 +%FT%T.%3NZ`
+        assert_eq!(
+            utc_text(1_797_520_456_789_000_000),
+            "2026-12-17T15:14:16.789Z"
+        );
+        assert_eq!(
+            utc_text(951_782_400_000_000_000),
+            "2000-02-29T00:00:00.000Z"
+        );
     }
 }

@@ -25,6 +25,7 @@ use pitchcam_runtime::{PipelineConfig, ServiceStats, monotonic_ns};
 use crate::report::{ProcessRecord, Report, ServiceRun};
 
 const GRABBER: &str = "pitchcam-grabber";
+const CAMERA: &str = "pitchcam-camera";
 
 /// The name the robot's vision worker is reported under: `pitchcam-vision` on the camera
 /// `camera_head.view_camera`.
@@ -179,8 +180,11 @@ pub struct Supervisor {
     /// The supervisor's claim on the camera id under the prefix (a lock held while it lives),
     /// and its node, which holds the live boards.
     claim: Claim,
-    /// When the run started, for the report's duration.
+    /// When the run started, for the report's duration, and as UTC (ns since the epoch).
     started: Instant,
+    started_unix_ns: u64,
+    /// The stats files as last read, by path, with their modification times.
+    stats_cache: Mutex<std::collections::HashMap<PathBuf, (std::time::SystemTime, ServiceStats)>>,
 }
 
 /// The run folders live here, one per supervisor: `pitchcam-run-*`.
@@ -219,6 +223,13 @@ fn clean_stale_run_dirs(dir: &Path) -> usize {
         }
     }
     removed
+}
+
+/// CLOCK_REALTIME now, ns since the Unix epoch.
+fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Whether `pid` is a live `pitchcam` process (not a zombie, not a reused pid).
@@ -294,6 +305,8 @@ impl Supervisor {
             services,
             claim,
             started: Instant::now(),
+            started_unix_ns: unix_now_ns(),
+            stats_cache: Mutex::default(),
         })
     }
 
@@ -327,6 +340,7 @@ impl Supervisor {
             None => None,
         };
         self.started = Instant::now();
+        self.started_unix_ns = unix_now_ns();
         let status = StatusLine::start(self.events_tx.clone());
         let outcome = self.start_all().map(|()| self.supervise());
         status.stop();
@@ -611,6 +625,9 @@ impl Supervisor {
                     // too (a SIGTERM from outside): the record says so.
                     let early = ok && !ended && !winding_down;
                     let exit = self.on_exit(slot, generation, pid, status, early);
+                    if self.slots[slot].binary == CAMERA && !(ok && ended) {
+                        self.stop_head(&exit);
+                    }
                     if !current {
                         continue;
                     }
@@ -678,6 +695,27 @@ impl Supervisor {
                     // Killed processes are reaped by their waiter threads; wait for them.
                     stopping = Some(Instant::now());
                 }
+            }
+        }
+    }
+
+    /// A camera process that drove a real head died: the head is told to stop now, before
+    /// the restart, so that it does not run on under its last command (a head without a
+    /// watchdog of its own would run into its mechanical stop).
+    fn stop_head(&self, exit: &str) {
+        let head = &self.config.camera_head;
+        let Some(addr) = head.visca.addr.as_deref().and_then(|a| a.parse().ok()) else {
+            return;
+        };
+        if head.backend != "visca" {
+            return;
+        }
+        match pitchcam_ptz::driver::emergency_stop(addr) {
+            Ok(()) => {
+                tracing::warn!(%addr, exit, "the camera process died: the head was told to stop")
+            }
+            Err(e) => {
+                tracing::error!(%addr, error = %e, "the camera process died and the head could not be told to stop")
             }
         }
     }
@@ -752,6 +790,29 @@ impl Supervisor {
         }
     }
 
+    /// An incarnation's stats file, parsed again only when it changed (the camera saves its
+    /// histograms once a second; the status line and scrapes ask twice a second and more).
+    fn stats_file(&self, path: &Path, binary: &str) -> ServiceStats {
+        let modified = std::fs::metadata(path).and_then(|m| m.modified()).ok();
+        let mut cache = self
+            .stats_cache
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let (Some(m), Some((at, stats))) = (modified, cache.get(path))
+            && *at == m
+        {
+            return stats.clone();
+        }
+        let stats = ServiceStats::read_json(path).unwrap_or_else(|e| {
+            tracing::debug!(path = %path.display(), error = %e, "no stats file");
+            ServiceStats::new(binary)
+        });
+        if let Some(m) = modified {
+            cache.insert(path.to_owned(), (m, stats.clone()));
+        }
+        stats
+    }
+
     fn report(&self, elapsed: Duration) -> Report {
         let services: Vec<ServiceRun> = self
             .slots
@@ -765,11 +826,7 @@ impl Supervisor {
                         // The board's counters are exact, even for a killed process; its
                         // stats file (written at exit, or the camera's last checkpoint) holds
                         // the latency histograms and final figures when there is one.
-                        let file = ServiceStats::read_json(path).unwrap_or_else(|e| {
-                            tracing::debug!(path = %path.display(), error = %e, "no stats file");
-                            ServiceStats::new(slot.binary)
-                        });
-                        file.with_live(&board.read())
+                        self.stats_file(path, slot.binary).with_live(&board.read())
                     })
                     .collect();
                 let restart_ms = slot
@@ -791,6 +848,7 @@ impl Supervisor {
             })
             .collect();
         Report::build(&self.config, &services, self.records.clone(), elapsed)
+            .started_at(self.started_unix_ns)
     }
 }
 
@@ -833,7 +891,7 @@ impl StatusLine {
                 };
                 match &bar {
                     Some(b) => b.set_message(line),
-                    None => println!("pitchcam run: {line}"),
+                    None => crate::print_quietly(&format!("pitchcam run: {line}\n")),
                 }
             }
             if let Some(b) = bar {
@@ -881,6 +939,56 @@ fn die_with_parent(command: &mut Command) {
     }
 }
 
+/// The supervisor's own standard error, as its children's lines reach it: one writer thread
+/// behind a bounded queue, so that a terminal that is not read (or a stderr that is closed)
+/// never stops the threads that read the children's pipes. What does not fit is dropped and
+/// counted, and the count said when the writer catches up.
+#[derive(Debug)]
+struct LossyStderr {
+    lines: Sender<String>,
+    dropped: std::sync::atomic::AtomicU64,
+}
+
+/// Lines the writer may be behind by.
+const STDERR_QUEUE: usize = 4096;
+
+fn terminal_stderr() -> &'static LossyStderr {
+    static WRITER: std::sync::OnceLock<LossyStderr> = std::sync::OnceLock::new();
+    WRITER.get_or_init(|| {
+        let (lines, queue) = channel::bounded::<String>(STDERR_QUEUE);
+        std::thread::spawn(move || {
+            use std::io::Write as _;
+            for line in queue {
+                let mut err = std::io::stderr().lock();
+                let dropped = terminal_stderr()
+                    .dropped
+                    .swap(0, std::sync::atomic::Ordering::Relaxed);
+                if dropped > 0 {
+                    let _ = writeln!(
+                        err,
+                        "pitchcam run: {dropped} log lines dropped (standard error was not read)"
+                    );
+                }
+                // A closed standard error: the line goes nowhere.
+                let _ = writeln!(err, "{line}");
+            }
+        });
+        LossyStderr {
+            lines,
+            dropped: std::sync::atomic::AtomicU64::new(0),
+        }
+    })
+}
+
+impl LossyStderr {
+    fn pass(&self, line: &str) {
+        if self.lines.try_send(line.to_owned()).is_err() {
+            self.dropped
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+}
+
 /// Reads a child's stdout for its ready line and passes its stderr through, remembering the
 /// last error line for the report.
 fn forward_output(
@@ -905,7 +1013,7 @@ fn forward_output(
         let last_error = Arc::clone(last_error);
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("{line}");
+                terminal_stderr().pass(&line);
                 let error = match line.find("error: ") {
                     Some(pos) => Some(&line[pos + "error: ".len()..]),
                     None if line.contains(" ERROR ") || line.contains("panicked") => {

@@ -228,6 +228,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, TrackingError> {
     let mut stage = TrackingStage::new(tracker_config(&ctx.config.tracking));
     let mut stats = ServiceStats::new(ctx.name);
     let mut latency = LatencyHistogram::new();
+    let mut upstream = pitchcam_runtime::stats::Upstream::default();
     ctx.announce_ready();
     tracing::info!(
         features = features.name(),
@@ -252,6 +253,11 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, TrackingError> {
                     ctx.publish_live(&stats);
                     return Ok(Flow::Stop);
                 }
+                if stats.already_seen(message.stamp.sequence) {
+                    ctx.publish_live(&stats);
+                    continue;
+                }
+                stats.overflowed += upstream.overflowed(&message, stats.last_sequence);
                 stats.received += 1;
                 let out = stage.track(&frames, &message)?;
                 tracks.send_value(out)?;

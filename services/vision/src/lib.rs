@@ -12,6 +12,7 @@ use pitchcam_messages::{
     Features, FrameHeader, FrameView, PlayerBox, TopicError, features_topic, flags, frames_topic,
 };
 use pitchcam_runtime::ipc::NodeSetupError;
+use pitchcam_runtime::ratelimit::RateLimit;
 use pitchcam_runtime::service::{ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Flow, WaitError, on_wakeups};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
@@ -45,10 +46,11 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, VisionError> {
     let features = features_topic(&ctx.node, &ctx.camera)?.publisher()?;
     let mut vision = Vision::new(&ctx.config.vision)?;
     let mut stats = ServiceStats::new(ctx.name);
+    let mut refused = RateLimit::new(std::time::Duration::from_secs(1));
     ctx.announce_ready();
     tracing::info!(frames = frames.name(), "waiting for frames");
     on_wakeups(frames.listener(), None, |_| {
-        let flow = step(&frames, &features, &mut vision, &mut stats);
+        let flow = step(&frames, &features, &mut vision, &mut stats, &mut refused);
         ctx.publish_live(&stats);
         flow
     })?;
@@ -60,18 +62,22 @@ fn step(
     features: &pitchcam_messages::TopicPublisher<Features, ()>,
     vision: &mut Vision,
     stats: &mut ServiceStats,
+    refused: &mut RateLimit,
 ) -> Result<Flow, VisionError> {
     let Some(sample) = frames.receive_newest()? else {
         return Ok(Flow::Continue);
     };
     let header = *sample.user_header();
+    if !header.is_end_of_stream() && stats.already_seen(header.stamp.sequence) {
+        return Ok(Flow::Continue);
+    }
     if header.is_end_of_stream() {
         stats.note_end(header.stamp.sequence);
         stats.ended = true;
         features.send_value(Features {
             stamp: header.stamp,
             features_ns: monotonic_ns(),
-            skipped_total: stats.skipped,
+            skipped_total: stats.skipped + stats.rejected,
             flags: flags::END_OF_STREAM,
             ..Features::default()
         })?;
@@ -85,20 +91,25 @@ fn step(
             // skipped by the next frame's sequence gap); the stream goes on.
             stats.rejected += 1;
             stats.note_sequence(header.stamp.sequence);
-            tracing::warn!(error = %e, "frame refused");
+            if let Some(held) = refused.allow(received_ns) {
+                tracing::warn!(error = %e, more_since_last = held, "frame refused");
+            }
             return Ok(Flow::Continue);
         }
     };
     if header.width < MIN_FRAME_SIDE_PX || header.height < MIN_FRAME_SIDE_PX {
         stats.rejected += 1;
         stats.note_sequence(header.stamp.sequence);
-        tracing::warn!(
-            sequence = header.stamp.sequence,
-            width = header.width,
-            height = header.height,
-            min = MIN_FRAME_SIDE_PX,
-            "frame refused: too small to analyse"
-        );
+        if let Some(held) = refused.allow(received_ns) {
+            tracing::warn!(
+                sequence = header.stamp.sequence,
+                width = header.width,
+                height = header.height,
+                min = MIN_FRAME_SIDE_PX,
+                more_since_last = held,
+                "frame refused: too small to analyse"
+            );
+        }
         return Ok(Flow::Continue);
     }
     stats.received += 1;
@@ -114,7 +125,7 @@ fn step(
         &analysis,
         FeaturesTiming {
             received_ns,
-            skipped_total: stats.skipped,
+            skipped_total: stats.skipped + stats.rejected,
             span_frames: span as u32,
         },
     ))?;

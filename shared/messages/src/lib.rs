@@ -16,9 +16,9 @@ pub use frames::FrameView;
 pub use frames::{FrameHeader, FrameLayoutError, PixelFormat, frames_service_name, frames_topic};
 pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name};
 pub use topic::{
-    Topic, TopicError, TopicPublisher, TopicSubscriber, commands_service_name, commands_topic,
-    features_service_name, features_topic, pose_service_name, pose_topic, tracks_service_name,
-    tracks_topic,
+    MAX_MESSAGE_BUFFER, MIN_MESSAGE_BUFFER, Topic, TopicError, TopicPublisher, TopicSubscriber,
+    commands_service_name, commands_topic, features_service_name, features_topic, message_buffer,
+    pose_service_name, pose_topic, set_message_buffer, tracks_service_name, tracks_topic,
 };
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -90,7 +90,9 @@ pub struct Features {
     pub features_ns: u64,
     /// When the grabber published the frame (CLOCK_MONOTONIC ns), from the frame header.
     pub frame_published_ns: u64,
-    /// Frames vision never processed because a newer one had arrived, since it started.
+    /// Frames this vision worker saw go by without a features message since it started:
+    /// skipped for a newer one, or refused as malformed. A consumer that sees a sequence
+    /// gap larger than what this grew by lost the difference itself.
     pub skipped_total: u64,
     /// Fraction of the image inside the pitch region (the convex hull), 0..1.
     pub pitch_fraction: f32,
@@ -307,9 +309,14 @@ pub struct PtzCommand {
     /// [`flags`] bits.
     pub flags: u32,
     /// How long the frame waited in the source's queue before the grabber read it, us.
-    /// Version 4 adds it.
+    /// Version 4 adds it, and the next field.
     pub frame_queue_us: u32,
     pub reserved: u32,
+    /// Frames the stages before the camera have accounted for so far without a command:
+    /// vision's skips (`Features::skipped_total`) and the features control's buffer lost to
+    /// overflow. A gap in the camera's sequences beyond what this grew by is its own
+    /// buffer's overflow.
+    pub upstream_skipped_total: u64,
 }
 
 /// Where a PTZ head is, as it reports itself after applying the command of a frame: the
@@ -352,6 +359,7 @@ mod tests {
         assert_eq!(size_of::<FrameStamp>(), 16);
         assert_eq!(size_of::<CameraId>(), 16);
         assert_eq!(size_of::<FrameHeader>(), 16 + 6 * 4 + 16 + 8 + 4 + 4);
+        assert_eq!(offset_of!(FrameHeader, queue_us), 68);
         assert_eq!(offset_of!(FrameHeader, published_ns), 56);
         assert_eq!(offset_of!(FrameHeader, width), 16);
         assert_eq!(offset_of!(FrameHeader, camera), 40);
@@ -363,7 +371,11 @@ mod tests {
         );
         assert_eq!(offset_of!(Features, pitch_fraction), 48);
         assert_eq!(offset_of!(Features, players), 48 + 4 * 19);
-        assert_eq!(size_of::<PtzCommand>(), 16 + 8 + 8 + 4 + 4 + 8 + 8 + 4 * 4);
+        assert_eq!(
+            size_of::<PtzCommand>(),
+            16 + 8 + 8 + 4 + 4 + 8 + 8 + 4 * 4 + 8 + 8
+        );
+        assert_eq!(offset_of!(PtzCommand, upstream_skipped_total), 80);
         assert_eq!(offset_of!(PtzCommand, pan_dps), 56);
         assert_eq!(size_of::<HeadPose>(), 16 + 4 * 4);
         assert_eq!(size_of::<TrackState>(), 4 * 12);

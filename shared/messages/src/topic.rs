@@ -83,13 +83,40 @@ pub(crate) struct TopicSettings {
 }
 
 /// Features and commands are small and every one matters (a skipped flow sample is camera
-/// motion lost), so subscribers buffer many; the oldest still goes first when one falls behind.
-const SMALL_SETTINGS: TopicSettings = TopicSettings {
-    max_publishers: 2,
-    max_subscribers: 8,
-    subscriber_buffer: 64,
-    subscriber_max_borrowed: 2,
-};
+/// motion lost), so subscribers buffer many: [`message_buffer`] of them, set from the
+/// pipeline's frame rate and the longest stall it tolerates. The oldest still goes first when
+/// a subscriber falls behind for longer, and the consumer counts it as overflowed.
+fn small_settings() -> TopicSettings {
+    TopicSettings {
+        max_publishers: 2,
+        max_subscribers: 8,
+        subscriber_buffer: message_buffer(),
+        subscriber_max_borrowed: 2,
+    }
+}
+
+/// The fewest messages a subscriber buffers, whatever the configuration says.
+pub const MIN_MESSAGE_BUFFER: usize = 64;
+/// The most.
+pub const MAX_MESSAGE_BUFFER: usize = 4096;
+
+static MESSAGE_BUFFER: std::sync::atomic::AtomicUsize =
+    std::sync::atomic::AtomicUsize::new(MIN_MESSAGE_BUFFER);
+
+/// Sets how many messages a subscriber of a features, commands, pose or tracks topic buffers
+/// (clamped to [`MIN_MESSAGE_BUFFER`]..=[`MAX_MESSAGE_BUFFER`]). Every process of a pipeline
+/// sets the same value, from its configuration, before it opens a topic.
+pub fn set_message_buffer(depth: usize) {
+    MESSAGE_BUFFER.store(
+        depth.clamp(MIN_MESSAGE_BUFFER, MAX_MESSAGE_BUFFER),
+        std::sync::atomic::Ordering::Relaxed,
+    );
+}
+
+/// How many messages a subscriber of a small topic buffers.
+pub fn message_buffer() -> usize {
+    MESSAGE_BUFFER.load(std::sync::atomic::Ordering::Relaxed)
+}
 
 /// One publish-subscribe service and its wake-up event service.
 #[derive(Debug)]
@@ -144,7 +171,7 @@ fn small_topic<P: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: String,
 ) -> Result<Topic<P, ()>, TopicError> {
-    let s = SMALL_SETTINGS;
+    let s = small_settings();
     let pubsub = node
         .service_builder(&service_name(&name)?)
         .publish_subscribe::<P>()

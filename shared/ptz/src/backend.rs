@@ -17,6 +17,11 @@ pub trait PtzBackend: Send {
     fn name(&self) -> &'static str;
     /// Applies a velocity command, `dt_secs` of stream time after the previous one.
     fn drive(&mut self, drive: Drive, dt_secs: f64);
+    /// Whether the head moves in the stream's time (the simulated head of a pipeline), not
+    /// in wall-clock time (a real camera, or a head VISCA controllers drive too).
+    fn in_stream_time(&self) -> bool {
+        false
+    }
     /// Where the head is (for a real camera: as last read back).
     fn pose(&mut self) -> Option<PtzState>;
     /// The datagrams sent since the last call, with their frames' capture times.
@@ -46,6 +51,10 @@ impl PtzBackend for StreamHead {
 
     fn drive(&mut self, d: Drive, dt_secs: f64) {
         self.0.step(d.pan_dps, d.tilt_dps, d.fov_dps, dt_secs);
+    }
+
+    fn in_stream_time(&self) -> bool {
+        true
     }
 
     fn pose(&mut self) -> Option<PtzState> {

@@ -844,3 +844,27 @@ impl DriverState {
         }
     }
 }
+
+/// Stops a camera at once, from any process: RESET of its sequence numbers, then a pan-tilt
+/// stop and a zoom stop, sent without waiting for replies. The supervisor sends it when the
+/// camera process that drove the camera died, so that the head does not run on until a new
+/// process has started (or its own watchdog, if it has one, stops it).
+pub fn emergency_stop(addr: SocketAddr) -> io::Result<()> {
+    let socket = UdpSocket::bind(crate::any_port_beside(addr))?;
+    socket.connect(addr)?;
+    socket.send(&Datagram::encode(PayloadType::Control, 0, &control::RESET))?;
+    let stops = [
+        Command::PanTiltDrive {
+            pan_speed: 1,
+            tilt_speed: 1,
+            pan: Pan::Stop,
+            tilt: Tilt::Stop,
+        },
+        Command::ZoomStop,
+    ];
+    for (i, command) in stops.into_iter().enumerate() {
+        let payload = Message::Command(command).encode();
+        socket.send(&Datagram::encode(PayloadType::Command, i as u32, &payload))?;
+    }
+    Ok(())
+}

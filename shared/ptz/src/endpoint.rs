@@ -45,6 +45,11 @@ pub struct Endpoint {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
     pub counters: Arc<EndpointCounters>,
+    /// The socket again, to shut its reading side down: that wakes the endpoint's wait at
+    /// once, however full its receive buffer is.
+    waker: Socket,
+    /// The lock that makes this process the address's one owner, held while it listens.
+    _owner: Option<std::fs::File>,
 }
 
 /// Why the endpoint cannot start.
@@ -52,6 +57,10 @@ pub struct Endpoint {
 pub enum EndpointError {
     #[error("cannot listen for VISCA on {addr}: {source}")]
     Bind { addr: SocketAddr, source: io::Error },
+    #[error(
+        "cannot listen for VISCA on {addr}: another process listens there already (it holds {lock})"
+    )]
+    Taken { addr: SocketAddr, lock: String },
     #[error("cannot start the VISCA endpoint thread: {0}")]
     Thread(io::Error),
 }
@@ -66,6 +75,25 @@ fn bind(addr: SocketAddr) -> io::Result<UdpSocket> {
     Ok(socket.into())
 }
 
+/// Takes the lock that makes this process `addr`'s one VISCA endpoint (released by the
+/// kernel however the process ends).
+fn own(addr: SocketAddr) -> Result<std::fs::File, EndpointError> {
+    let name = format!("pitchcam-visca-{}-{}.lock", addr.ip(), addr.port()).replace(':', "_");
+    let path = std::env::temp_dir().join(name);
+    let lock = path.display().to_string();
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|source| EndpointError::Bind { addr, source })?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(EndpointError::Taken { addr, lock }),
+        Err(std::fs::TryLockError::Error(source)) => Err(EndpointError::Bind { addr, source }),
+    }
+}
+
 impl Endpoint {
     /// Listens on `addr` for the controllers at `allow` (an empty list allows none).
     pub fn start(
@@ -77,6 +105,18 @@ impl Endpoint {
         let local = socket
             .local_addr()
             .map_err(|source| EndpointError::Bind { addr, source })?;
+        // SO_REUSEADDR lets a second endpoint bind the same address too: a lock per address
+        // keeps one owner (a port the system chose is nobody else's anyway).
+        let owner = if addr.port() == 0 {
+            None
+        } else {
+            Some(own(addr)?)
+        };
+        let waker = Socket::from(
+            socket
+                .try_clone()
+                .map_err(|source| EndpointError::Bind { addr, source })?,
+        );
         let stop = Arc::new(AtomicBool::new(false));
         let counters = Arc::new(EndpointCounters::default());
         let mut server = Server {
@@ -98,6 +138,8 @@ impl Endpoint {
             stop,
             thread: Some(thread),
             counters,
+            waker,
+            _owner: owner,
         })
     }
 
@@ -105,10 +147,13 @@ impl Endpoint {
         self.local
     }
 
-    /// Stops the endpoint: a wake-up datagram ends its wait.
+    /// Stops the endpoint: shutting the socket's reading side down ends its wait at once
+    /// (a wake-up datagram could be lost in a receive buffer that a controller filled).
     pub fn stop(mut self) {
         self.stop.store(true, Ordering::SeqCst);
-        if let Ok(s) = UdpSocket::bind(crate::any_port_beside(self.local)) {
+        if self.waker.shutdown(std::net::Shutdown::Read).is_err()
+            && let Ok(s) = UdpSocket::bind(crate::any_port_beside(self.local))
+        {
             let _ = s.send_to(&[], self.local);
         }
         if let Some(t) = self.thread.take() {

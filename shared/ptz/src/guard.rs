@@ -65,16 +65,37 @@ impl CommandGuard {
         }
     }
 
-    /// Checks `drive`, applied at `now_ns`, with the head last seen at `pose`.
+    /// Checks `drive`, applied at `now_ns`, with the head last seen at `pose`: for a head
+    /// in wall-clock time (a real camera), the slew allows for the time since the last
+    /// command.
     pub fn check(&mut self, drive: Drive, pose: Option<PtzState>, now_ns: u64) -> Checked {
+        // A first command starts from rest, as if the watchdog's time had passed.
+        let since_secs = self.last.map_or(self.max_step_secs, |(_, at)| {
+            now_ns.saturating_sub(at) as f64 / 1e9
+        });
+        self.check_after(drive, pose, since_secs, now_ns)
+    }
+
+    /// [`CommandGuard::check`] for the simulated head in stream time: its motor model
+    /// already limits its acceleration to the same limits, in the stream's time, so the
+    /// command is not slewed again (which would make the head slower to answer than the
+    /// model the robot learnt by babbling); the other checks are the same.
+    pub fn check_in_stream_time(&mut self, drive: Drive, pose: Option<PtzState>) -> Checked {
+        self.check_after(drive, pose, f64::INFINITY, 0)
+    }
+
+    fn check_after(
+        &mut self,
+        drive: Drive,
+        pose: Option<PtzState>,
+        since_secs: f64,
+        now_ns: u64,
+    ) -> Checked {
         let wanted = [drive.pan_dps, drive.tilt_dps, drive.fov_dps];
         let finite = wanted.iter().all(|v| v.is_finite());
         let axes = [self.limits.pan, self.limits.tilt, self.limits.fov];
         let position = pose.map(|p| [p.pan_deg, p.tilt_deg, p.fov_deg]);
-        let (previous, since_secs) = match self.last {
-            Some((speeds, at)) => (speeds, now_ns.saturating_sub(at) as f64 / 1e9),
-            None => ([0.0; 3], f64::INFINITY),
-        };
+        let previous = self.last.map_or([0.0; 3], |(speeds, _)| speeds);
         let mut out = [0.0; 3];
         let mut limited = false;
         for i in 0..3 {
@@ -87,8 +108,10 @@ impl CommandGuard {
                 v = within_range(v, p, &axes[i], ahead);
             }
             // The speed moves toward the wanted one no faster than the axis accelerates.
-            let step = axes[i].max_accel_dps2 * since_secs.min(self.max_step_secs);
-            v = v.clamp(previous[i] - step, previous[i] + step);
+            if since_secs.is_finite() {
+                let step = axes[i].max_accel_dps2 * since_secs.min(self.max_step_secs);
+                v = v.clamp(previous[i] - step, previous[i] + step);
+            }
             limited |= (v - want).abs() > 1e-9;
             out[i] = v;
         }

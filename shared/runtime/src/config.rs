@@ -664,6 +664,10 @@ pub struct SupervisorConfig {
     /// The window the restart limit counts in: a match-long run survives sporadic crashes,
     /// a process that keeps crashing is given up.
     pub restart_window_secs: f64,
+    /// The longest a stage may stall (paused, descheduled, slow) before its input buffer of
+    /// features, commands, poses or tracks overflows: each buffer holds this long of the
+    /// source's frames (at least 64 messages). What overflows is counted as `overflowed`.
+    pub longest_stall_secs: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -674,6 +678,7 @@ impl Default for SupervisorConfig {
             stop_timeout_ms: 3_000,
             max_restarts: 3,
             restart_window_secs: 60.0,
+            longest_stall_secs: 2.0,
         }
     }
 }
@@ -690,6 +695,11 @@ impl SupervisorConfig {
             check_u64(key, value, 1..=600_000)?;
         }
         check_count("supervisor.max_restarts", self.max_restarts, 0..=1000)?;
+        check_range(
+            "supervisor.longest_stall_secs",
+            self.longest_stall_secs,
+            0.1..=60.0,
+        )?;
         Ok(())
     }
 }
@@ -805,6 +815,14 @@ impl PipelineConfig {
     pub fn to_toml(&self) -> String {
         // Every field is a plain value, table or option: serialisation cannot fail.
         toml::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// How many messages a subscriber buffers: `supervisor.longest_stall_secs` of frames at
+    /// the source's rate (50 fps, the fastest broadcast rate, when a live source's is not
+    /// configured), within the messages crate's bounds.
+    pub fn message_buffer(&self) -> usize {
+        let fps = self.source.fps.unwrap_or(50.0);
+        (fps * self.supervisor.longest_stall_secs).ceil() as usize
     }
 
     pub fn camera_id(&self) -> Result<CameraId, ConfigError> {

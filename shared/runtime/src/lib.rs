@@ -6,6 +6,7 @@ pub mod clock;
 pub mod config;
 pub mod ipc;
 pub mod latency;
+pub mod ratelimit;
 pub mod service;
 pub mod stats;
 pub mod worker;

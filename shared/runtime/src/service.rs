@@ -76,6 +76,9 @@ pub enum StartError {
 impl ServiceContext {
     pub fn new(name: &'static str, config: PipelineConfig) -> Result<Self, StartError> {
         let camera = config.camera_id()?;
+        // Every process of a pipeline reads the same configuration, so every one opens the
+        // message topics with the same buffer depth.
+        pitchcam_messages::set_message_buffer(config.message_buffer());
         let node = crate::ipc::node(name)?;
         Ok(Self {
             name,
@@ -108,15 +111,46 @@ impl ServiceContext {
 }
 
 /// Starts tracing on standard error; the level comes from `PITCHCAM_LOG` (default `info`).
-pub fn init_tracing() {
+pub fn init_tracing() -> LogGuard {
     let filter = tracing_subscriber::EnvFilter::try_from_env("PITCHCAM_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // Log lines go through a bounded queue to a writer thread: a standard error that blocks
+    // (a supervisor or terminal that does not read it) never holds up the frame path; lines
+    // that do not fit are dropped and counted.
+    let (writer, guard) = tracing_appender::non_blocking::NonBlockingBuilder::default()
+        .lossy(true)
+        .buffered_lines_limit(LOG_QUEUE_LINES)
+        .thread_name("log-writer")
+        .finish(std::io::stderr());
+    let dropped = writer.error_counter();
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(writer)
         // A closed standard error (the supervisor died) must not become a panic.
         .log_internal_errors(false)
         .try_init();
+    LogGuard {
+        _guard: guard,
+        dropped,
+    }
+}
+
+/// Log lines a process may be behind by before it drops them.
+pub const LOG_QUEUE_LINES: usize = 4096;
+
+/// Keeps the log writer thread until the process ends (dropping it flushes what is queued),
+/// and counts the lines dropped.
+#[derive(Debug)]
+pub struct LogGuard {
+    _guard: tracing_appender::non_blocking::WorkerGuard,
+    dropped: tracing_appender::non_blocking::ErrorCounter,
+}
+
+impl LogGuard {
+    /// Log lines dropped because standard error was not read fast enough.
+    pub fn dropped_lines(&self) -> usize {
+        self.dropped.dropped_lines()
+    }
 }
 
 /// Prints an error and its causes the way every pitchcam binary does. A standard error that
@@ -161,7 +195,7 @@ where
     E: std::error::Error + ExitKind,
     F: FnOnce(&ServiceContext) -> Result<ServiceStats, E>,
 {
-    init_tracing();
+    let log = init_tracing();
     let context = match load(name, &args, adjust) {
         Ok(c) => c,
         Err(e) => {
@@ -173,8 +207,18 @@ where
         }
     };
     match run(&context) {
-        Ok(stats) => {
+        Ok(mut stats) => {
             context.publish_live(&stats);
+            let dropped = log.dropped_lines();
+            if dropped > 0 {
+                stats
+                    .extra
+                    .insert("log_lines_dropped".into(), dropped as f64);
+                tracing::warn!(
+                    dropped,
+                    "log lines were dropped: standard error was not read"
+                );
+            }
             tracing::info!(
                 received = stats.received,
                 published = stats.published,

@@ -95,6 +95,19 @@ impl ServiceStats {
         self.last_sequence = Some(sequence);
     }
 
+    /// Whether an input of `sequence` comes at or before the last one processed: a
+    /// duplicate (a publisher restarted after a kill between its send and its count sends
+    /// the same frame again), which a consumer drops and counts, so that no frame gets two
+    /// commands.
+    pub fn already_seen(&mut self, sequence: u64) -> bool {
+        let seen = self.last_sequence.is_some_and(|last| sequence <= last);
+        if seen {
+            self.duplicates += 1;
+            tracing::debug!(sequence, "a sequence already seen: dropped");
+        }
+        seen
+    }
+
     /// Notes that the stream ended before `end_sequence` (the first sequence that will never
     /// come): frames after the last one processed were skipped. Without this, a last frame
     /// overwritten by the end-of-stream marker would be lost without being counted.
@@ -176,7 +189,8 @@ impl ServiceStats {
     }
 
     pub fn write_json(&self, path: &Path) -> std::io::Result<()> {
-        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        // Compact: the camera checkpoints its histograms in it once a second.
+        let text = serde_json::to_string(self).map_err(std::io::Error::other)?;
         // Write then rename, so that a reader never sees half a file.
         let tmp = path.with_extension("json.tmp");
         std::fs::write(&tmp, text)?;
@@ -189,9 +203,64 @@ impl ServiceStats {
     }
 }
 
+/// A consumer's view of what its publisher's side accounted for: the running total of
+/// frames the stages upstream let go by without a message (vision's skips, an upstream
+/// buffer's overflow). A sequence gap beyond what that total grew by was lost in this
+/// consumer's own buffer: it overflowed while the consumer was slow or paused.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Upstream {
+    last_total: Option<u64>,
+}
+
+impl Upstream {
+    /// The messages before this one that overflowed this consumer's buffer, given the last
+    /// sequence it processed and the message's upstream total (a total that went down is a
+    /// restarted upstream worker: what it let go by cannot be told, and nothing is counted).
+    pub fn overflowed_before(&mut self, sequence: u64, total: u64, last: Option<u64>) -> u64 {
+        let previous = self.last_total.replace(total);
+        let (Some(last), Some(previous)) = (last, previous) else {
+            return 0;
+        };
+        let gap = sequence.saturating_sub(last).saturating_sub(1);
+        match total.checked_sub(previous) {
+            Some(accounted) => gap.saturating_sub(accounted),
+            None => 0,
+        }
+    }
+
+    /// [`Upstream::overflowed_before`] for a features message.
+    pub fn overflowed(&mut self, features: &pitchcam_messages::Features, last: Option<u64>) -> u64 {
+        self.overflowed_before(features.stamp.sequence, features.skipped_total, last)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gap_beyond_what_upstream_skipped_is_this_buffers_overflow() {
+        let mut u = Upstream::default();
+        assert_eq!(u.overflowed_before(0, 0, None), 0);
+        // 1..=4 skipped by vision (its total went from 0 to 4): no overflow here.
+        assert_eq!(u.overflowed_before(5, 4, Some(0)), 0);
+        // 6..=15 missing and vision skipped only 2 of them: 8 overflowed here.
+        assert_eq!(u.overflowed_before(16, 6, Some(5)), 8);
+        // A restarted vision worker counts from 0 again: nothing can be told.
+        assert_eq!(u.overflowed_before(30, 1, Some(16)), 0);
+        assert_eq!(u.overflowed_before(31, 1, Some(30)), 0);
+    }
+
+    #[test]
+    fn a_sequence_already_seen_is_a_duplicate() {
+        let mut s = ServiceStats::new("x");
+        assert!(!s.already_seen(3));
+        s.note_sequence(3);
+        assert!(s.already_seen(3));
+        assert!(s.already_seen(2));
+        assert!(!s.already_seen(4));
+        assert_eq!(s.duplicates, 2);
+    }
 
     #[test]
     fn sequence_gaps_count_as_skipped() {
