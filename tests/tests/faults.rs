@@ -24,6 +24,8 @@ enum Fault {
     /// SIGTERM from outside the pipeline: a clean exit, but before the end of the stream.
     Term,
     Pause,
+    /// Stopped for 3 s: longer than its buffer holds (64 messages, 2.56 s at 25 fps).
+    LongPause,
 }
 
 struct Outcome {
@@ -93,9 +95,10 @@ fn run_source_with_fault(test: &str, binary: &str, fault: Fault, video: Option<u
     match fault {
         Fault::Kill => kill(Pid::from_raw(target), Signal::SIGKILL).unwrap(),
         Fault::Term => kill(Pid::from_raw(target), Signal::SIGTERM).unwrap(),
-        Fault::Pause => {
+        Fault::Pause | Fault::LongPause => {
             kill(Pid::from_raw(target), Signal::SIGSTOP).unwrap();
-            std::thread::sleep(Duration::from_secs(2));
+            let secs = if fault == Fault::Pause { 2 } else { 3 };
+            std::thread::sleep(Duration::from_secs(secs));
             kill(Pid::from_raw(target), Signal::SIGCONT).unwrap();
         }
     }
@@ -397,6 +400,37 @@ fn a_paused_controller_catches_up_without_skipping() {
     // Features queue (64 deep) while control is stopped: every one is used.
     assert_eq!(o.report["frames"]["skipped"], 0, "{}", o.report);
     assert_eq!(o.sequences.len() as u64, FRAMES);
+}
+
+/// Control stopped for 3 s, longer than its buffer of features holds: what overflowed is
+/// counted as overflowed, by sequence, not as lost; nothing is unaccounted for, and it is
+/// no crash (no restart, exit 0).
+#[test]
+fn a_controller_paused_past_its_buffer_counts_the_overflow_apart() {
+    let o = run_with_fault("lpcontrol", "pitchcam-control", Fault::LongPause);
+    check_accounts("pitchcam-control", &o);
+    let r = &o.report;
+    let f = &r["frames"];
+    // 75 frames came in the 3 s; the buffer held 64 of them.
+    let overflowed = u(&f["overflowed"]);
+    assert!((5..=20).contains(&overflowed), "{r}");
+    let control = r["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["stage"] == "control")
+        .unwrap();
+    assert_eq!(u(&control["overflowed"]), overflowed, "{r}");
+    assert_eq!(u(&f["lost"]), 0, "{r}");
+    assert_eq!(f["unaccounted"], 0, "{r}");
+    assert_eq!(
+        u(&f["skipped"]) + overflowed,
+        FRAMES - u(&f["commands_received"]),
+        "{r}"
+    );
+    let processes = r["processes"].as_array().unwrap();
+    assert!(processes.iter().all(|p| p["exit"] == "ok"), "{r}");
+    assert_eq!(o.code, Some(0), "{r}\n{}", o.log);
 }
 
 #[test]

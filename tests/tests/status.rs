@@ -85,3 +85,71 @@ fn on_a_terminal_one_status_line_is_kept_refreshed() {
         "the table follows: {text:?}"
     );
 }
+
+/// `pitchcam run | head -1`: the reader goes after the first line, and the run still ends
+/// as it would have, its report written (the table is printed after it, into the closed
+/// pipe, and that is no panic).
+#[test]
+fn a_closed_stdout_loses_no_report() {
+    use std::io::BufRead as _;
+    let _one = exclusive();
+    let iso = Isolation::new("closedout");
+    // 6.4 s: a status line after 5 s, then the table.
+    let config = iso.config("c.toml", &sim_config("closedout", 320, 180, 25.0, 160));
+    let (mut command, report, _) = iso.pipeline(&config);
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    // The reading end is gone now, as `head -1` would leave it.
+    let out = child.wait_with_output().unwrap();
+    assert!(is_status(&first), "{first}");
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let r = pitchcam_tests::json(&report);
+    assert_eq!(r["frames"]["published"], 160, "{r}");
+    assert_eq!(r["outcome"], "ok", "{r}");
+}
+
+/// Standard error not read for 10 s while every worker logs each frame (at TRACE): no frame
+/// waits for the log. Lines that do not fit the queues (4096 a process) would be dropped and
+/// counted; at this volume they all fit.
+#[test]
+fn an_unread_stderr_delays_no_frame() {
+    use std::io::Read as _;
+    let _one = exclusive();
+    let iso = Isolation::new("unreadstderr");
+    let config = iso.config("u.toml", &sim_config("unreadstderr", 320, 180, 25.0, 375));
+    let (mut command, report, _) = iso.pipeline(&config);
+    let mut child = command
+        .env("PITCHCAM_LOG", "trace")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = child.stderr.take().unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(10));
+    let mut text = String::new();
+    let _ = err.read_to_string(&mut text);
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status}");
+    let r = pitchcam_tests::json(&report);
+    let f = &r["frames"];
+    assert_eq!(f["commands_received"], 375, "{r}");
+    // A frame held up by a full pipe would leave a gap of seconds between commands.
+    let gap = r["faults"]["longest_command_gap_ms"].as_f64().unwrap();
+    assert!(gap < 400.0, "a {gap} ms gap between commands: {r}");
+    assert!(f["within_budget_share"].as_f64().unwrap() > 0.9, "{r}");
+    // Every line came once the reader was back (at this volume, some 25 kB/s, nothing had
+    // to be dropped yet): the last frame's command is in the log.
+    assert!(
+        text.lines()
+            .any(|l| l.contains("command applied") && l.contains("374")),
+        "{}",
+        &text[text.len().saturating_sub(2000)..]
+    );
+}

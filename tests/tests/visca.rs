@@ -330,3 +330,366 @@ fn a_second_client_grafton_visca_drives_the_simulated_head() {
     assert_eq!((recalled.pan, recalled.tilt), (pan, tilt));
     assert_eq!(stats["extra"]["visca_errors"], 0.0, "{stats}");
 }
+
+/// A second endpoint on an address another process listens on is refused by name (both used
+/// to say "listening": SO_REUSEADDR let them), and exits as bad configuration.
+#[test]
+fn a_visca_address_has_one_owner() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscaowner");
+    let head = Head::start(&iso, "viscaowner");
+    let config = iso.config(
+        "second.toml",
+        &sim_config("viscaowner2", 320, 180, 25.0, 10),
+    );
+    let out = iso
+        .command(&bin("pitchcam-camera"))
+        .arg("--config")
+        .arg(&config)
+        .arg("--visca-listen")
+        .arg(head.addr.to_string())
+        .output()
+        .unwrap();
+    let addr = head.addr;
+    let (_, log) = head.stop();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("cannot listen for VISCA on {addr}"))
+            && err.contains("another process listens there already"),
+        "{err}\n{log}"
+    );
+}
+
+/// A controller in this test: commands published straight to a camera process's topic.
+struct Commands {
+    publisher: pitchcam_messages::TopicPublisher<pitchcam_messages::PtzCommand, ()>,
+    sequence: u64,
+}
+
+impl Commands {
+    fn open(iso: &Isolation, camera: &str) -> Self {
+        // SAFETY: this test reads the environment for iceoryx2 alone, before any node exists.
+        unsafe { std::env::set_var("PITCHCAM_IPC_PREFIX", &iso.prefix) };
+        let node = pitchcam_runtime::ipc::node("test-controller").unwrap();
+        let camera: pitchcam_messages::CameraId = camera.parse().unwrap();
+        let publisher = pitchcam_messages::commands_topic(&node, &camera)
+            .unwrap()
+            .publisher()
+            .unwrap();
+        // The node must outlive the publisher: leaked for the test's life.
+        std::mem::forget(node);
+        Self {
+            publisher,
+            sequence: 0,
+        }
+    }
+
+    /// Sends pan `pan_dps` at 25 Hz for `secs`, in real time.
+    fn pan(&mut self, pan_dps: f32, secs: f64) {
+        let frames = (secs * 25.0).round() as u64;
+        for _ in 0..frames {
+            let now = pitchcam_runtime::monotonic_ns();
+            self.publisher
+                .send_value(pitchcam_messages::PtzCommand {
+                    stamp: pitchcam_messages::FrameStamp {
+                        sequence: self.sequence,
+                        capture_ns: now,
+                    },
+                    fps_millihertz: 25_000,
+                    features_ns: now,
+                    command_ns: now,
+                    frame_published_ns: now,
+                    vision_received_ns: now,
+                    pan_dps,
+                    ..Default::default()
+                })
+                .unwrap();
+            self.sequence += 1;
+            std::thread::sleep(Duration::from_millis(40));
+        }
+    }
+
+    fn end(&mut self) {
+        self.publisher
+            .send_value(pitchcam_messages::PtzCommand {
+                stamp: pitchcam_messages::FrameStamp {
+                    sequence: self.sequence,
+                    capture_ns: pitchcam_runtime::monotonic_ns(),
+                },
+                flags: pitchcam_messages::flags::END_OF_STREAM,
+                ..Default::default()
+            })
+            .unwrap();
+    }
+}
+
+/// The pan speeds of the drive datagrams the endpoint's log shows, signed (right positive),
+/// in VISCA speed codes.
+fn logged_pan_drives(log: &str) -> Vec<i32> {
+    log.lines()
+        .filter(|l| l.contains("VISCA in"))
+        .map(plain)
+        .filter_map(|l| l.split("bytes=").nth(1).map(str::to_owned))
+        .filter_map(|hex| {
+            let b: Vec<u8> = hex
+                .split_whitespace()
+                .filter_map(|h| u8::from_str_radix(h.trim_matches('"'), 16).ok())
+                .collect();
+            // 8-byte header, then 81 01 06 01 VV WW XX YY FF.
+            let m = b.get(8..)?;
+            (m.len() == 9 && m[..4] == [0x81, 0x01, 0x06, 0x01]).then(|| match m[6] {
+                0x01 => -i32::from(m[4]),
+                0x02 => i32::from(m[4]),
+                _ => 0,
+            })
+        })
+        .collect()
+}
+
+/// The camera process checks every command against the head's limits, whatever the
+/// backend: a real protocol's head, with a pan range of +-5 deg configured, stops at its end
+/// (within 0.5 deg) however long it is driven past it; and a sign flip goes out as a ramp of
+/// speeds, not as one full-speed reversal.
+#[test]
+fn a_real_protocol_head_is_kept_inside_its_range_and_its_reversals_slewed() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscalimits");
+    let head = Head::start(&iso, "viscalimithead");
+    let config = iso.config(
+        "driver.toml",
+        &format!(
+            "{}[camera_head.visca]\naddr = \"{}\"\n",
+            sim_config("viscalimits", 320, 180, 25.0, 10).replace(
+                "[camera_head]\n",
+                "[camera_head]\nbackend = \"visca\"\npan_range_deg = [-5.0, 5.0]\n"
+            ),
+            head.addr
+        ),
+    );
+    let stats = iso.path("driver.stats.json");
+    let mut driver = iso
+        .command(&bin("pitchcam-camera"))
+        .arg("--config")
+        .arg(&config)
+        .arg("--stats")
+        .arg(&stats)
+        .arg("--announce-ready")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(driver.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert_eq!(line.trim(), "ready");
+    let mut commands = Commands::open(&iso, "viscalimits");
+    // A reversal inside the range: right at 20 deg/s, then left at 20 deg/s.
+    commands.pan(20.0, 0.4);
+    let flip_at = logged_pan_drives(&std::fs::read_to_string(&head.log).unwrap()).len();
+    commands.pan(-20.0, 0.4);
+    // Then right at 30 deg/s for 3 s: 90 deg wanted, 5 allowed.
+    commands.pan(30.0, 3.0);
+    std::thread::sleep(Duration::from_millis(500));
+    let (pan_units, _) = head.position();
+    commands.end();
+    let out = driver.wait_with_output().unwrap();
+    let (_, log) = head.stop();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let pan_deg = f64::from(pan_units) / 16.0;
+    assert!(
+        (4.5..=5.5).contains(&pan_deg),
+        "the head ended at pan {pan_deg} deg, the range ends at 5"
+    );
+    let drives = logged_pan_drives(&log);
+    let after_flip = &drives[flip_at.min(drives.len())..];
+    // Right, then left, then right again, every change of speed a few codes at most: the
+    // reversals are ramps (the first drive, from rest, may jump the acceleration times the
+    // watchdog's time). One full-speed reversal would be a step of 16 codes.
+    assert!(
+        after_flip.iter().any(|v| *v < 0) && after_flip.iter().any(|v| *v > 0),
+        "{drives:?}"
+    );
+    assert!(
+        drives.windows(2).skip(1).all(|w| (w[1] - w[0]).abs() <= 4),
+        "drives: {drives:?} (the flip at {flip_at})"
+    );
+    let s = json(&stats);
+    assert!(s["limited"].as_u64().unwrap() > 0, "{s}");
+}
+
+/// A camera process killed while it drives a real protocol's head: the supervisor tells the
+/// head to stop within 100 ms, before the camera process is started again.
+#[test]
+fn a_killed_camera_process_leaves_its_head_stopped() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscakill");
+    let head = Head::start(&iso, "viscakillhead");
+    let config = iso.config(
+        "pipeline.toml",
+        &format!(
+            "{}[camera_head.visca]\naddr = \"{}\"\n",
+            sim_config("viscakill", 320, 180, 25.0, 250)
+                .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
+            head.addr
+        ),
+    );
+    let (mut command, report, csv) = iso.pipeline(&config);
+    let run = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    pitchcam_tests::wait_for_commands(&csv, 50);
+    // The pipeline's camera process, not the head's.
+    let camera = iso
+        .processes()
+        .into_iter()
+        .find(|(pid, p)| p.ends_with("/pitchcam-camera") && *pid != head.child.id() as i32)
+        .map(|(pid, _)| pid)
+        .expect("no camera process");
+    let before = std::fs::read_to_string(&head.log).unwrap().lines().count();
+    let killed = std::time::SystemTime::now();
+    kill(Pid::from_raw(camera), Signal::SIGKILL).unwrap();
+    let out = run.wait_with_output().unwrap();
+    let (_, log) = head.stop();
+    let r = json(&report);
+    // The first RESET after the kill is the supervisor's, then its pan-tilt and zoom stops.
+    let lines: Vec<&str> = log.lines().skip(before).collect();
+    let reset = lines
+        .iter()
+        .position(|l| l.contains("VISCA in") && l.contains("02 00 00 01 00 00 00 00 01"))
+        .unwrap_or_else(|| panic!("no stop after the kill:\n{}", lines.join("\n")));
+    let stop = &lines[reset + 1..];
+    assert!(
+        stop.iter()
+            .take(6)
+            .any(|l| l.contains("81 01 06 01 01 01 03 03 FF")),
+        "no pan-tilt stop after the reset: {stop:?}"
+    );
+    let at = log_time(lines[reset]);
+    let waited = at.duration_since(killed).unwrap_or_default();
+    eprintln!("stop at the head {waited:?} after the kill");
+    assert!(
+        waited < Duration::from_millis(100),
+        "the stop took {waited:?}"
+    );
+    assert!(
+        r["faults"]["restarts"]["pitchcam-camera"].as_u64().unwrap() >= 1,
+        "{r}\n{}",
+        stderr(&out)
+    );
+}
+
+/// A log line without its colours (ESC [ ... m).
+fn plain(line: &str) -> String {
+    let mut plain = String::new();
+    let mut chars = line.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c == 'm' {
+                    break;
+                }
+            }
+        } else {
+            plain.push(c);
+        }
+    }
+    plain
+}
+
+/// The time a tracing line was written (its RFC 3339 UTC stamp).
+fn log_time(line: &str) -> std::time::SystemTime {
+    let stamp = plain(line)
+        .split_whitespace()
+        .next()
+        .unwrap_or_default()
+        .trim_end_matches('Z')
+        .to_owned();
+    let (date, time) = stamp.split_once('T').unwrap();
+    let d: Vec<i64> = date.split('-').map(|x| x.parse().unwrap()).collect();
+    let (hms, frac) = time.split_once('.').unwrap_or((time, "0"));
+    let t: Vec<i64> = hms.split(':').map(|x| x.parse().unwrap()).collect();
+    // Days since the epoch of the civil date (Howard Hinnant's days_from_civil).
+    let (y, m) = if d[1] <= 2 {
+        (d[0] - 1, d[1] + 9)
+    } else {
+        (d[0], d[1] - 3)
+    };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * m + 2) / 5 + d[2] - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    let secs = days * 86_400 + t[0] * 3600 + t[1] * 60 + t[2];
+    let nanos: u64 = format!("{frac:0<9}")[..9].parse().unwrap();
+    std::time::UNIX_EPOCH + Duration::from_secs(secs as u64) + Duration::from_nanos(nanos)
+}
+
+/// Commands that are not finite (NaN, infinities) are refused and counted at the camera
+/// process's boundary, and the head's pose stays finite, for the simulated head in stream
+/// time and for a real protocol's head alike.
+#[test]
+fn commands_that_are_not_finite_are_refused_and_the_pose_stays_finite() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscanan");
+    let head = Head::start(&iso, "viscananhead");
+    for (camera, backend) in [
+        ("nansim", String::new()),
+        (
+            "nanvisca",
+            format!("[camera_head.visca]\naddr = \"{}\"\n", head.addr),
+        ),
+    ] {
+        let text = sim_config(camera, 320, 180, 25.0, 10) + &backend;
+        let text = if backend.is_empty() {
+            text
+        } else {
+            text.replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n")
+        };
+        let config = iso.config(&format!("{camera}.toml"), &text);
+        let stats = iso.path(&format!("{camera}.stats.json"));
+        let mut process = iso
+            .command(&bin("pitchcam-camera"))
+            .arg("--config")
+            .arg(&config)
+            .arg("--stats")
+            .arg(&stats)
+            .arg("--announce-ready")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(process.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        if line.trim() != "ready" {
+            let out = process.wait_with_output().unwrap();
+            panic!("{camera} did not start: {}", stderr(&out));
+        }
+        let mut commands = Commands::open(&iso, camera);
+        commands.pan(10.0, 0.2);
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            commands.pan(bad, 0.2);
+            commands.pan(10.0, 0.2);
+        }
+        commands.end();
+        let out = process.wait_with_output().unwrap();
+        assert!(out.status.success(), "{camera}: {}", stderr(&out));
+        let s = json(&stats);
+        // 5 commands of each bad value.
+        assert_eq!(s["refused"], 15, "{camera}: {s}");
+        for axis in ["pan_deg", "tilt_deg", "fov_deg"] {
+            let v = s["extra"][axis].as_f64().unwrap_or(f64::NAN);
+            assert!(v.is_finite(), "{camera}: {axis} = {v}: {s}");
+        }
+        let pan = s["extra"]["pan_deg"].as_f64().unwrap();
+        // It moved right (10 deg/s for 0.8 s, stopped while the bad commands came).
+        assert!(pan > 1.0, "{camera}: pan {pan}: {s}");
+        assert!(stderr(&out).contains("not finite was refused"), "{camera}");
+    }
+    head.stop();
+}
