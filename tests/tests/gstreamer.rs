@@ -15,7 +15,10 @@ use pitchcam_tests::{Isolation, csv_sequences, exclusive, json, sim_config, stde
 /// the grabber's timer paces them.
 fn config(camera: &str, uri: &str) -> String {
     sim_config(camera, 320, 240, 25.0, 1)
-        .replace("uri = \"sim\"", &format!("uri = {uri:?}\npace = \"timer\""))
+        .replace(
+            "uri = \"sim\"",
+            &format!("uri = {uri:?}\npace = \"timer\"\nextra_frame_readers = 1"),
+        )
         .replace("frames = 1\n", "")
 }
 

@@ -57,6 +57,8 @@ pub enum CameraError {
     Driver(#[from] pitchcam_ptz::driver::DriverError),
     #[error(transparent)]
     Endpoint(#[from] pitchcam_ptz::endpoint::EndpointError),
+    #[error(transparent)]
+    SharedMemory(#[from] pitchcam_runtime::ipc::ShmShortfall),
 }
 
 impl ExitKind for CameraError {
@@ -64,6 +66,7 @@ impl ExitKind for CameraError {
         match self {
             CameraError::Profile(_)
             | CameraError::NoAddress
+            | CameraError::SharedMemory(_)
             | CameraError::Endpoint(pitchcam_ptz::endpoint::EndpointError::Taken { .. }) => {
                 pitchcam_runtime::service::EXIT_CONFIG
             }

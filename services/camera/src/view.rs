@@ -32,6 +32,12 @@ impl RobotView {
         let scene = SceneView::new(&sim)?;
         let camera_id: CameraId = config.camera_head.view_camera.parse()?;
         let frame_bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+        let frames = pitchcam_messages::frames_in_shared_memory();
+        pitchcam_runtime::ipc::check_shm_room(
+            pitchcam_runtime::ipc::SHM_DIR,
+            (frames * frame_bytes) as u64,
+            &format!("the robot's view ({frames} frames of {width}x{height})"),
+        )?;
         let publisher = frames_topic(node, &camera_id)?.publisher(frame_bytes)?;
         Ok(Self {
             scene,

@@ -35,12 +35,16 @@ pub enum GrabberError {
     OpenCv(#[from] opencv::Error),
     #[error(transparent)]
     Wait(#[from] WaitError),
+    #[error(transparent)]
+    SharedMemory(#[from] pitchcam_runtime::ipc::ShmShortfall),
 }
 
 impl ExitKind for GrabberError {
     fn exit_code(&self) -> u8 {
         match self {
             GrabberError::Source(e) if e.is_permanent() => EXIT_SOURCE_FAILED,
+            // Starting again would find no more room.
+            GrabberError::SharedMemory(_) => pitchcam_runtime::service::EXIT_CONFIG,
             _ => 1,
         }
     }
@@ -75,6 +79,17 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         tracing::debug!(path = %path.display(), error = %e, "cannot write the stats file");
     }
 
+    let needed = (pitchcam_messages::frames_in_shared_memory() * frame_bytes) as u64;
+    pitchcam_runtime::ipc::check_shm_room(
+        pitchcam_runtime::ipc::SHM_DIR,
+        needed,
+        &format!(
+            "the frames of camera {} ({} frames of {width}x{height} for {} readers)",
+            ctx.camera,
+            pitchcam_messages::frames_in_shared_memory(),
+            pitchcam_messages::frame_readers()
+        ),
+    )?;
     let topic = frames_topic(&ctx.node, &ctx.camera)?;
     let publisher = topic.publisher(frame_bytes)?;
     let pace = source_config.pace();

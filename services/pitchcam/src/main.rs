@@ -89,9 +89,14 @@ enum SimCommands {
 
 #[derive(Debug, Args)]
 struct RunArgs {
-    /// Pipeline configuration (TOML); see config/demo.toml.
+    /// Pipeline configuration (TOML); see config/demo.toml (the simulator) and
+    /// config/live.toml (a live stream driving a VISCA camera).
     #[arg(long, default_value = "config/demo.toml")]
     config: PathBuf,
+    /// Print the configuration as it resolves (the file, every default, and the options
+    /// given here) as TOML, checked, and exit without running.
+    #[arg(long)]
+    print_config: bool,
     /// Stop after this many frames (overrides source.frames).
     #[arg(long)]
     frames: Option<u64>,
@@ -181,6 +186,7 @@ fn parse_pace(text: &str) -> Result<Pace, String> {
 
 fn main() -> ExitCode {
     let _log = pitchcam_runtime::service::init_tracing();
+    pitchcam_runtime::ipc::owner_only_files();
     let cli = Cli::parse();
     let result = match cli.command {
         Commands::Run(args) => run(args),
@@ -306,6 +312,11 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     if let Err(e) = config.validate() {
         eprintln!("pitchcam: error: {e}");
         return Ok(ExitCode::from(2));
+    }
+    if args.print_config {
+        config.source.pace = Some(config.source.pace());
+        pitchcam::print_quietly(&config.to_toml());
+        return Ok(ExitCode::SUCCESS);
     }
     let bin_dir = pitchcam::bin_dir(args.bin_dir)?;
     let report = match Supervisor::new(config, RunOptions { bin_dir }).and_then(|s| s.run()) {

@@ -147,13 +147,40 @@ pub fn frames_service_name(camera: &CameraId) -> String {
 
 /// Frames are large: a subscriber holds one, the newest, and a slow subscriber loses the
 /// older ones instead of making the grabber wait. Two publishers let a restarted grabber
-/// come up while the dead one is being cleaned away.
-const FRAME_SETTINGS: TopicSettings = TopicSettings {
-    max_publishers: 2,
-    max_subscribers: 6,
-    subscriber_buffer: 1,
-    subscriber_max_borrowed: 1,
-};
+/// come up while the dead one is being cleaned away. The publisher's memory is fixed up
+/// front for every subscriber the service allows (two frames each, and one loaned), so the
+/// service allows the readers the pipeline has ([`set_frame_readers`]), not more.
+fn frame_settings() -> TopicSettings {
+    TopicSettings {
+        max_publishers: 2,
+        max_subscribers: frame_readers(),
+        subscriber_buffer: 1,
+        subscriber_max_borrowed: 1,
+    }
+}
+
+/// Frame readers a frames service allows when no configuration said (tests, benchmarks).
+pub const DEFAULT_FRAME_READERS: usize = 6;
+
+static FRAME_READERS: std::sync::atomic::AtomicUsize =
+    std::sync::atomic::AtomicUsize::new(DEFAULT_FRAME_READERS);
+
+/// Sets how many subscribers a frames service allows (1 to 16). Every process of a pipeline
+/// sets the same value, from its configuration, before it opens a frames topic.
+pub fn set_frame_readers(readers: usize) {
+    FRAME_READERS.store(readers.clamp(1, 16), std::sync::atomic::Ordering::Relaxed);
+}
+
+/// How many subscribers a frames service allows.
+pub fn frame_readers() -> usize {
+    FRAME_READERS.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Frames the publisher of a frames service holds in shared memory: two for each reader
+/// (the one it holds and the next, waiting) and the one being written.
+pub fn frames_in_shared_memory() -> usize {
+    frame_readers() * 2 + 1
+}
 
 /// Opens (or creates) the topic a camera's frames travel on.
 pub fn frames_topic(
@@ -161,7 +188,7 @@ pub fn frames_topic(
     camera: &CameraId,
 ) -> Result<Topic<[u8], FrameHeader>, TopicError> {
     let name = frames_service_name(camera);
-    let s = FRAME_SETTINGS;
+    let s = frame_settings();
     let pubsub = node
         .service_builder(&service_name(&name)?)
         .publish_subscribe::<[u8]>()

@@ -13,7 +13,10 @@ mod topic;
 pub use camera_id::{CameraId, CameraIdError};
 #[cfg(feature = "opencv")]
 pub use frames::FrameView;
-pub use frames::{FrameHeader, FrameLayoutError, PixelFormat, frames_service_name, frames_topic};
+pub use frames::{
+    DEFAULT_FRAME_READERS, FrameHeader, FrameLayoutError, PixelFormat, frame_readers,
+    frames_in_shared_memory, frames_service_name, frames_topic, set_frame_readers,
+};
 pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name};
 pub use topic::{
     MAX_MESSAGE_BUFFER, MIN_MESSAGE_BUFFER, Topic, TopicError, TopicPublisher, TopicSubscriber,

@@ -212,6 +212,11 @@ pub struct SourceConfig {
     /// The wait before the first reopen; it doubles with each attempt in a row.
     #[serde(default = "default_reopen_backoff")]
     pub reopen_backoff_secs: f64,
+    /// Processes beyond the pipeline's own that subscribe to its frames (a tool or a test
+    /// attached to `pitchcam/<camera>/frames`), 0 to 8: each costs two frames of shared
+    /// memory.
+    #[serde(default)]
+    pub extra_frame_readers: u32,
 }
 
 fn default_open_timeout() -> f64 {
@@ -825,6 +830,16 @@ impl PipelineConfig {
         (fps * self.supervisor.longest_stall_secs).ceil() as usize
     }
 
+    /// How many processes read a camera's frames: vision, the tracking worker and the
+    /// monitor when they run, and `source.extra_frame_readers` more (a tool or a test
+    /// attached to the frames). The frames service allows that many subscribers, and its
+    /// shared memory is sized for them.
+    pub fn frame_readers(&self) -> usize {
+        1 + usize::from(self.tracking.enabled)
+            + usize::from(self.monitor.enabled())
+            + self.source.extra_frame_readers as usize
+    }
+
     pub fn camera_id(&self) -> Result<CameraId, ConfigError> {
         CameraId::new(&self.camera).map_err(|e| ConfigError::Invalid {
             key: "camera",
@@ -915,6 +930,11 @@ impl PipelineConfig {
             ));
         }
         self.source.look.validate()?;
+        check_count(
+            "source.extra_frame_readers",
+            self.source.extra_frame_readers,
+            0..=8,
+        )?;
         if self.source.pace == Some(Pace::Source) && !self.source.is_live() {
             return Err(invalid(
                 "source.pace",
@@ -1225,6 +1245,19 @@ fps = 50
         assert_eq!(c.control.inverse_model, InverseModelKind::Rbf);
         assert_eq!(c.control.fallback, Fallback::Hand);
         assert!(c.camera_head.render_view);
+    }
+
+    #[test]
+    fn the_shipped_live_config_drives_a_visca_camera_from_a_live_source() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/live.toml");
+        let c = PipelineConfig::load(&path).unwrap();
+        assert!(c.source.is_live());
+        assert_eq!(c.source.pace(), Pace::Source);
+        assert_eq!(c.camera_head.backend, "visca");
+        assert!(!c.camera_head.render_view);
+        assert_eq!(c.control.mode, ImitationMode::Flow);
+        // What --print-config prints reads back as the same configuration.
+        assert_eq!(parse(&c.to_toml()).unwrap(), c);
     }
 
     #[test]

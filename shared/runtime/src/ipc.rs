@@ -81,10 +81,12 @@ pub struct Claim {
     /// Nodes of dead processes (a killed pipeline) whose resources were removed.
     pub dead_nodes_cleaned: u64,
     lock: Option<(PathBuf, Flock<File>)>,
+    prefix: String,
 }
 
 impl Drop for Claim {
     fn drop(&mut self) {
+        remove_counter_files_if_last(&self.prefix, &self.node);
         // Unlinked while still locked: a supervisor that opened the file meanwhile finds it
         // locked, then stale (and tries again on its next start).
         if let Some((path, lock)) = self.lock.take() {
@@ -136,10 +138,12 @@ pub fn claim_pipeline(camera: &str) -> Result<Claim, ClaimError> {
     let name = format!("pitchcam-run:{camera}");
     let node = node_with_prefix(&name, &prefix)?;
     let cleaned = node.try_cleanup_dead_nodes();
+    tighten_counter_files(&prefix);
     Ok(Claim {
         node,
         dead_nodes_cleaned: cleaned.cleanups,
         lock: Some((path, lock)),
+        prefix,
     })
 }
 
@@ -157,4 +161,99 @@ pub fn node_with_prefix(name: &str, prefix: &str) -> Result<Node<ipc::Service>, 
             name: name.to_owned(),
             source,
         })
+}
+
+/// Where iceoryx2 keeps its shared-memory segments on Linux.
+pub const SHM_DIR: &str = "/dev/shm";
+
+/// A frames publisher's memory that `/dev/shm` has no room for.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "shared memory: {what} needs {needed_mb:.1} MB in {dir}, which has {free_mb:.1} MB free (in a container, give it more with --shm-size; or fewer frame readers, or smaller frames)"
+)]
+pub struct ShmShortfall {
+    pub what: String,
+    pub dir: String,
+    pub needed_mb: f64,
+    pub free_mb: f64,
+}
+
+/// Checks that `dir` has `needed` bytes free for `what`, before iceoryx2 tries to map them
+/// (and fails deep inside with an enum, or later with a SIGBUS when a tmpfs runs out).
+pub fn check_shm_room(dir: &str, needed: u64, what: &str) -> Result<(), ShmShortfall> {
+    let Ok(s) = nix::sys::statvfs::statvfs(dir) else {
+        // No such file system to ask: iceoryx2 says what it finds.
+        return Ok(());
+    };
+    // Both u64 here; c_ulong and fsblkcnt_t are narrower on other targets.
+    #[allow(clippy::unnecessary_cast)]
+    let free = s.blocks_available() as u64 * s.fragment_size() as u64;
+    if needed > free {
+        return Err(ShmShortfall {
+            what: what.to_owned(),
+            dir: dir.to_owned(),
+            needed_mb: needed as f64 / 1e6,
+            free_mb: free as f64 / 1e6,
+        });
+    }
+    Ok(())
+}
+
+/// Makes every file this process creates from now on owner-only (umask 077): iceoryx2's
+/// shared-memory segments and management files among them, which would otherwise follow the
+/// user's umask (one of them was left world-writable, 0666).
+pub fn owner_only_files() {
+    nix::sys::stat::umask(nix::sys::stat::Mode::from_bits_truncate(0o077));
+}
+
+/// iceoryx2's per-prefix node counter, a 16-byte file it keeps on purpose across runs and
+/// creates readable and writable by everyone.
+fn counter_files(prefix: &str) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(SHM_DIR) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with(prefix) && name.ends_with(".global_mgmt")
+        })
+        .map(|e| e.path())
+        .collect()
+}
+
+/// Makes iceoryx2's node counter of `prefix` owner-only, like every other file of ours.
+pub fn tighten_counter_files(prefix: &str) {
+    use std::os::unix::fs::PermissionsExt as _;
+    for path in counter_files(prefix) {
+        if let Err(e) = std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)) {
+            tracing::debug!(path = %path.display(), error = %e, "cannot make it owner-only");
+        }
+    }
+}
+
+/// Removes iceoryx2's node counter of `prefix` when no node but `own` lives under it any
+/// more: nothing of a prefix outlives its last pipeline. (Its next node creates it anew.)
+pub fn remove_counter_files_if_last(prefix: &str, own: &Node<ipc::Service>) {
+    let Ok(config) = config_for(prefix) else {
+        return;
+    };
+    use iceoryx2::node::NodeView as _;
+    let own_id = *own.id();
+    let mut others = 0;
+    let listed = Node::<ipc::Service>::list(&config, |state| {
+        if let iceoryx2::node::NodeState::Alive(view) = state
+            && *view.id() != own_id
+        {
+            others += 1;
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    if listed.is_err() || others > 0 {
+        return;
+    }
+    for path in counter_files(prefix) {
+        let _ = std::fs::remove_file(&path);
+    }
 }

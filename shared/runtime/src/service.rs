@@ -79,6 +79,7 @@ impl ServiceContext {
         // Every process of a pipeline reads the same configuration, so every one opens the
         // message topics with the same buffer depth.
         pitchcam_messages::set_message_buffer(config.message_buffer());
+        pitchcam_messages::set_frame_readers(config.frame_readers());
         let node = crate::ipc::node(name)?;
         Ok(Self {
             name,
@@ -196,6 +197,7 @@ where
     F: FnOnce(&ServiceContext) -> Result<ServiceStats, E>,
 {
     let log = init_tracing();
+    crate::ipc::owner_only_files();
     let context = match load(name, &args, adjust) {
         Ok(c) => c,
         Err(e) => {
