@@ -361,6 +361,30 @@ fn a_visca_address_has_one_owner() {
     );
 }
 
+/// A camera process on `config`, alone, once it is ready for commands.
+fn start_camera(iso: &Isolation, config: &Path, stats: &Path) -> Child {
+    let mut process = iso
+        .command(&bin("pitchcam-camera"))
+        .arg("--config")
+        .arg(config)
+        .arg("--stats")
+        .arg(stats)
+        .arg("--announce-ready")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(process.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    if line.trim() != "ready" {
+        let out = process.wait_with_output().unwrap();
+        panic!("{} did not start: {}", config.display(), stderr(&out));
+    }
+    process
+}
+
 /// A controller in this test: commands published straight to a camera process's topic.
 struct Commands {
     publisher: pitchcam_messages::TopicPublisher<pitchcam_messages::PtzCommand, ()>,
@@ -468,22 +492,7 @@ fn a_real_protocol_head_is_kept_inside_its_range_and_its_reversals_slewed() {
         ),
     );
     let stats = iso.path("driver.stats.json");
-    let mut driver = iso
-        .command(&bin("pitchcam-camera"))
-        .arg("--config")
-        .arg(&config)
-        .arg("--stats")
-        .arg(&stats)
-        .arg("--announce-ready")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(driver.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert_eq!(line.trim(), "ready");
+    let driver = start_camera(&iso, &config, &stats);
     let mut commands = Commands::open(&iso, "viscalimits");
     // A reversal inside the range: right at 20 deg/s, then left at 20 deg/s.
     commands.pan(20.0, 0.4);
@@ -651,25 +660,7 @@ fn commands_that_are_not_finite_are_refused_and_the_pose_stays_finite() {
         };
         let config = iso.config(&format!("{camera}.toml"), &text);
         let stats = iso.path(&format!("{camera}.stats.json"));
-        let mut process = iso
-            .command(&bin("pitchcam-camera"))
-            .arg("--config")
-            .arg(&config)
-            .arg("--stats")
-            .arg(&stats)
-            .arg("--announce-ready")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(process.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        if line.trim() != "ready" {
-            let out = process.wait_with_output().unwrap();
-            panic!("{camera} did not start: {}", stderr(&out));
-        }
+        let process = start_camera(&iso, &config, &stats);
         let mut commands = Commands::open(&iso, camera);
         commands.pan(10.0, 0.2);
         for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {

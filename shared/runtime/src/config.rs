@@ -302,12 +302,12 @@ pub fn check_range(
     }
 }
 
-/// [`check_range`] for a count.
-pub fn check_count(
+/// [`check_range`] for a count or a duration in whole units, of any integer type.
+pub fn check_count<T: PartialOrd + std::fmt::Display + Copy>(
     key: &'static str,
-    value: u32,
-    range: std::ops::RangeInclusive<u32>,
-) -> Result<u32, ConfigError> {
+    value: T,
+    range: std::ops::RangeInclusive<T>,
+) -> Result<T, ConfigError> {
     if range.contains(&value) {
         Ok(value)
     } else {
@@ -697,7 +697,7 @@ impl SupervisorConfig {
             ("supervisor.drain_timeout_ms", self.drain_timeout_ms),
             ("supervisor.stop_timeout_ms", self.stop_timeout_ms),
         ] {
-            check_u64(key, value, 1..=600_000)?;
+            check_count(key, value, 1..=600_000)?;
         }
         check_count("supervisor.max_restarts", self.max_restarts, 0..=1000)?;
         check_range(
@@ -706,23 +706,6 @@ impl SupervisorConfig {
             0.1..=60.0,
         )?;
         Ok(())
-    }
-}
-
-/// [`check_count`] for a 64-bit count or duration.
-pub fn check_u64(
-    key: &'static str,
-    value: u64,
-    range: std::ops::RangeInclusive<u64>,
-) -> Result<u64, ConfigError> {
-    if range.contains(&value) {
-        Ok(value)
-    } else {
-        Err(ConfigError::Invalid {
-            key,
-            value: value.to_string(),
-            reason: format!("must be within {}..={}", range.start(), range.end()),
-        })
     }
 }
 
