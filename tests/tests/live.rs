@@ -238,3 +238,54 @@ fn a_stalled_grabber_drains_to_the_newest_frame() {
     assert!(dropped + missing >= 40, "{r}");
     assert!(dropped >= 5, "{r}");
 }
+
+/// A stream its source closes has ended (an SRT sender that finishes its clip): the run ends
+/// with it, exit 0, every frame it published commanded or counted.
+#[test]
+fn a_stream_that_ends_ends_the_run_cleanly() {
+    let _one = exclusive();
+    let iso = Isolation::new("liveend");
+    let port = free_udp_port();
+    let clip = iso.path("clip.ts");
+    let status = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-f", "lavfi", "-i"])
+        .arg("testsrc2=size=640x360:rate=25")
+        .args([
+            "-t", "4", "-pix_fmt", "yuv420p", "-c:v", "libx264", "-g", "25",
+        ])
+        .args(["-f", "mpegts", "-y"])
+        .arg(&clip)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut sender = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-re", "-i"])
+        .arg(&clip)
+        .args(["-c", "copy", "-f", "mpegts"])
+        .arg(format!("srt://127.0.0.1:{port}?mode=listener"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let config = iso.config(
+        "end.toml",
+        &live_config("liveend", port).replace(
+            &format!("udp://127.0.0.1:{port}"),
+            &format!("srt://127.0.0.1:{port}?mode=caller"),
+        ),
+    );
+    let (mut command, report, _) = iso.pipeline(&config);
+    let output = command.stdout(Stdio::null()).output().unwrap();
+    sender.wait().unwrap();
+    let err = stderr(&output);
+    let r = json(&report);
+    assert_eq!(output.status.code(), Some(0), "{r}\n{err}");
+    assert!(
+        err.contains("the stream ended: its source closed it"),
+        "{err}"
+    );
+    assert!(r["frames"]["published"].as_u64().unwrap() > 50, "{r}");
+    assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
+    assert_eq!(r["outcome"], "ok", "{r}");
+}

@@ -300,6 +300,7 @@ impl CameraLoop {
         self.stats.overflowed += self.upstream.overflowed_before(
             command.stamp.sequence,
             command.upstream_skipped_total,
+            u64::from(command.vision_pid) << 32 | u64::from(command.control_pid),
             self.stats.last_sequence,
         );
         self.stats.note_sequence(command.stamp.sequence);

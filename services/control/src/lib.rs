@@ -146,6 +146,8 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
             stats.overflowed += upstream.overflowed(&message, stats.last_sequence);
             let mut command = controller.command(&message);
             command.upstream_skipped_total = message.skipped_total + stats.overflowed;
+            command.vision_pid = message.publisher_pid;
+            command.control_pid = std::process::id();
             commands.send_value(command)?;
             if message.is_end_of_stream() {
                 stats.ended = true;

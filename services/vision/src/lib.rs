@@ -78,6 +78,7 @@ fn step(
             stamp: header.stamp,
             features_ns: monotonic_ns(),
             skipped_total: stats.skipped + stats.rejected,
+            publisher_pid: std::process::id(),
             flags: flags::END_OF_STREAM,
             ..Features::default()
         })?;
@@ -175,6 +176,7 @@ pub fn features_message(
         players_found: analysis.players_found,
         frame_produce_us: header.produce_us,
         frame_queue_us: header.queue_us,
+        publisher_pid: std::process::id(),
         ..Features::default()
     };
     if analysis.flow_valid {

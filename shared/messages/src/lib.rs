@@ -139,8 +139,12 @@ pub struct Features {
     /// How long the source took to make the frame (decode or render), us, from its header.
     pub frame_produce_us: u32,
     /// How long the frame waited in the source's queue before the grabber read it, us, from
-    /// its header. Version 3 adds it.
+    /// its header. Version 3 adds it, and the next fields.
     pub frame_queue_us: u32,
+    /// The process id of the vision worker that published this: `skipped_total` counts from
+    /// that process's start, so a consumer starts over when it changes.
+    pub publisher_pid: u32,
+    pub reserved: u32,
 }
 
 impl Default for Features {
@@ -175,6 +179,8 @@ impl Default for Features {
             hull: [[0.0; 2]; MAX_HULL_POINTS],
             frame_produce_us: 0,
             frame_queue_us: 0,
+            publisher_pid: 0,
+            reserved: 0,
         }
     }
 }
@@ -312,14 +318,18 @@ pub struct PtzCommand {
     /// [`flags`] bits.
     pub flags: u32,
     /// How long the frame waited in the source's queue before the grabber read it, us.
-    /// Version 4 adds it, and the next field.
+    /// Version 4 adds it, and the next fields.
     pub frame_queue_us: u32,
-    pub reserved: u32,
+    /// The process ids of the vision worker and the control process this command came
+    /// through: `upstream_skipped_total` counts from their starts.
+    pub vision_pid: u32,
     /// Frames the stages before the camera have accounted for so far without a command:
     /// vision's skips (`Features::skipped_total`) and the features control's buffer lost to
     /// overflow. A gap in the camera's sequences beyond what this grew by is its own
     /// buffer's overflow.
     pub upstream_skipped_total: u64,
+    pub control_pid: u32,
+    pub reserved: u32,
 }
 
 /// Where a PTZ head is, as it reports itself after applying the command of a frame: the
@@ -370,14 +380,15 @@ mod tests {
         assert_eq!(size_of::<PlayerBox>(), 16);
         assert_eq!(
             size_of::<Features>(),
-            16 + 4 * 8 + 4 * 19 + MAX_PLAYERS * 16 + 4 + MAX_HULL_POINTS * 8 + 8
+            16 + 4 * 8 + 4 * 19 + MAX_PLAYERS * 16 + 4 + MAX_HULL_POINTS * 8 + 8 + 8
         );
         assert_eq!(offset_of!(Features, pitch_fraction), 48);
         assert_eq!(offset_of!(Features, players), 48 + 4 * 19);
         assert_eq!(
             size_of::<PtzCommand>(),
-            16 + 8 + 8 + 4 + 4 + 8 + 8 + 4 * 4 + 8 + 8
+            16 + 8 + 8 + 4 + 4 + 8 + 8 + 4 * 4 + 8 + 8 + 8
         );
+        assert_eq!(offset_of!(PtzCommand, control_pid), 88);
         assert_eq!(offset_of!(PtzCommand, upstream_skipped_total), 80);
         assert_eq!(offset_of!(PtzCommand, pan_dps), 56);
         assert_eq!(size_of::<HeadPose>(), 16 + 4 * 4);

@@ -205,32 +205,45 @@ impl ServiceStats {
 
 /// A consumer's view of what its publisher's side accounted for: the running total of
 /// frames the stages upstream let go by without a message (vision's skips, an upstream
-/// buffer's overflow). A sequence gap beyond what that total grew by was lost in this
-/// consumer's own buffer: it overflowed while the consumer was slow or paused.
+/// buffer's overflow), and which upstream processes counted it. A sequence gap beyond what
+/// that total grew by was lost in this consumer's own buffer: it overflowed while the
+/// consumer was slow or paused.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Upstream {
-    last_total: Option<u64>,
+    last: Option<(u64, u64)>,
 }
 
 impl Upstream {
     /// The messages before this one that overflowed this consumer's buffer, given the last
-    /// sequence it processed and the message's upstream total (a total that went down is a
-    /// restarted upstream worker: what it let go by cannot be told, and nothing is counted).
-    pub fn overflowed_before(&mut self, sequence: u64, total: u64, last: Option<u64>) -> u64 {
-        let previous = self.last_total.replace(total);
-        let (Some(last), Some(previous)) = (last, previous) else {
+    /// sequence it processed, the message's upstream total and the upstream processes that
+    /// counted it (`incarnation`: their pids). Across a restart upstream nothing is counted:
+    /// what the dead process took is the report's `lost`, told from its sequences.
+    pub fn overflowed_before(
+        &mut self,
+        sequence: u64,
+        total: u64,
+        incarnation: u64,
+        last: Option<u64>,
+    ) -> u64 {
+        let previous = self.last.replace((incarnation, total));
+        let (Some(last), Some((was, previous))) = (last, previous) else {
             return 0;
         };
-        let gap = sequence.saturating_sub(last).saturating_sub(1);
-        match total.checked_sub(previous) {
-            Some(accounted) => gap.saturating_sub(accounted),
-            None => 0,
+        if was != incarnation {
+            return 0;
         }
+        let gap = sequence.saturating_sub(last).saturating_sub(1);
+        gap.saturating_sub(total.saturating_sub(previous))
     }
 
     /// [`Upstream::overflowed_before`] for a features message.
     pub fn overflowed(&mut self, features: &pitchcam_messages::Features, last: Option<u64>) -> u64 {
-        self.overflowed_before(features.stamp.sequence, features.skipped_total, last)
+        self.overflowed_before(
+            features.stamp.sequence,
+            features.skipped_total,
+            u64::from(features.publisher_pid),
+            last,
+        )
     }
 }
 
@@ -241,14 +254,16 @@ mod tests {
     #[test]
     fn a_gap_beyond_what_upstream_skipped_is_this_buffers_overflow() {
         let mut u = Upstream::default();
-        assert_eq!(u.overflowed_before(0, 0, None), 0);
+        assert_eq!(u.overflowed_before(0, 0, 7, None), 0);
         // 1..=4 skipped by vision (its total went from 0 to 4): no overflow here.
-        assert_eq!(u.overflowed_before(5, 4, Some(0)), 0);
+        assert_eq!(u.overflowed_before(5, 4, 7, Some(0)), 0);
         // 6..=15 missing and vision skipped only 2 of them: 8 overflowed here.
-        assert_eq!(u.overflowed_before(16, 6, Some(5)), 8);
-        // A restarted vision worker counts from 0 again: nothing can be told.
-        assert_eq!(u.overflowed_before(30, 1, Some(16)), 0);
-        assert_eq!(u.overflowed_before(31, 1, Some(30)), 0);
+        assert_eq!(u.overflowed_before(16, 6, 7, Some(5)), 8);
+        // A restarted vision worker (another pid) counts from 0 again: the frame its
+        // predecessor died with is not this buffer's.
+        assert_eq!(u.overflowed_before(18, 0, 9, Some(16)), 0);
+        assert_eq!(u.overflowed_before(19, 0, 9, Some(18)), 0);
+        assert_eq!(u.overflowed_before(22, 1, 9, Some(19)), 1);
     }
 
     #[test]
