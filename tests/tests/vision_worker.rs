@@ -58,6 +58,11 @@ fn the_worker_publishes_features_v2_and_refuses_bad_frames_without_stopping() {
         .unwrap();
     assert_eq!(ready.trim(), "ready");
 
+    // The worker created the frames service for its configuration's readers: this test opens
+    // it as every process of that pipeline would.
+    let pipeline = pitchcam_runtime::PipelineConfig::load(&config).unwrap();
+    pitchcam_messages::set_frame_readers(pipeline.frame_readers());
+    pitchcam_messages::set_message_buffer(pipeline.message_buffer());
     let node = pitchcam_runtime::ipc::node("visionworkertest").unwrap();
     let camera: CameraId = CAMERA.parse().unwrap();
     let frames = frames_topic(&node, &camera)

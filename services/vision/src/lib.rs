@@ -46,7 +46,8 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, VisionError> {
     let features = features_topic(&ctx.node, &ctx.camera)?.publisher()?;
     let mut vision = Vision::new(&ctx.config.vision)?;
     let mut stats = ServiceStats::new(ctx.name);
-    let mut refused = RateLimit::new(std::time::Duration::from_secs(1));
+    // One limit per kind of refusal: each kind is told at least once a second.
+    let mut refused = [RateLimit::new(std::time::Duration::from_secs(1)); 2];
     ctx.announce_ready();
     tracing::info!(frames = frames.name(), "waiting for frames");
     on_wakeups(frames.listener(), None, |_| {
@@ -62,7 +63,7 @@ fn step(
     features: &pitchcam_messages::TopicPublisher<Features, ()>,
     vision: &mut Vision,
     stats: &mut ServiceStats,
-    refused: &mut RateLimit,
+    refused: &mut [RateLimit; 2],
 ) -> Result<Flow, VisionError> {
     let Some(sample) = frames.receive_newest()? else {
         return Ok(Flow::Continue);
@@ -92,7 +93,7 @@ fn step(
             // skipped by the next frame's sequence gap); the stream goes on.
             stats.rejected += 1;
             stats.note_sequence(header.stamp.sequence);
-            if let Some(held) = refused.allow(received_ns) {
+            if let Some(held) = refused[0].allow(received_ns) {
                 tracing::warn!(error = %e, more_since_last = held, "frame refused");
             }
             return Ok(Flow::Continue);
@@ -101,7 +102,7 @@ fn step(
     if header.width < MIN_FRAME_SIDE_PX || header.height < MIN_FRAME_SIDE_PX {
         stats.rejected += 1;
         stats.note_sequence(header.stamp.sequence);
-        if let Some(held) = refused.allow(received_ns) {
+        if let Some(held) = refused[1].allow(received_ns) {
             tracing::warn!(
                 sequence = header.stamp.sequence,
                 width = header.width,

@@ -3,7 +3,7 @@
 //! bad stream cannot flood the log.
 
 /// Lets a repeated event through at most once every interval.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 pub struct RateLimit {
     every_ns: u64,
     last_ns: Option<u64>,
