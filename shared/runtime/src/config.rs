@@ -699,7 +699,8 @@ impl SupervisorConfig {
         ] {
             check_count(key, value, 1..=600_000)?;
         }
-        check_count("supervisor.max_restarts", self.max_restarts, 0..=1000)?;
+        // A soak asks for as many as 100000 in its window.
+        check_count("supervisor.max_restarts", self.max_restarts, 0..=1_000_000)?;
         check_range(
             "supervisor.longest_stall_secs",
             self.longest_stall_secs,
