@@ -4,7 +4,8 @@ use clap::Parser;
 use pitchcam_runtime::service::{ServiceArgs, run_service};
 
 /// Publishes frames from a video file, a stream or the simulator into shared memory
-/// (service `pitchcam/<camera>/frames`), paced at the source's frame rate.
+/// (service `pitchcam/<camera>/frames`): a live source at its own pace, stamped with its own
+/// clock; a file or the simulator at its frame rate (source.pace).
 #[derive(Debug, Parser)]
 #[command(name = "pitchcam-grabber", version)]
 struct Cli {
