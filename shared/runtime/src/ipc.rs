@@ -153,14 +153,18 @@ pub fn node_with_prefix(name: &str, prefix: &str) -> Result<Node<ipc::Service>, 
     let node_name = NodeName::new(name).map_err(|_| NodeSetupError::InvalidNodeName {
         name: name.to_owned(),
     })?;
-    NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&node_name)
         .config(&config)
         .create::<ipc::Service>()
         .map_err(|source| NodeSetupError::Create {
             name: name.to_owned(),
             source,
-        })
+        })?;
+    // The node counter a first node creates is world-writable: every process makes it
+    // owner-only, supervised or not.
+    tighten_counter_files(prefix);
+    Ok(node)
 }
 
 /// Where iceoryx2 keeps its shared-memory segments on Linux.
