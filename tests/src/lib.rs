@@ -226,3 +226,43 @@ pub fn python() -> PathBuf {
     assert!(out.status.success(), "python-env: {}", stderr(&out));
     PathBuf::from(stdout(&out).trim())
 }
+
+/// An H.264 test stream (`lavfi`, e.g. `testsrc=size=320x180:rate=25`) sent in real time as
+/// MPEG-TS over UDP to `url` for `secs`, encoded with `x264_args` (GOP, preset, tune).
+pub fn send_udp_stream(
+    lavfi: &str,
+    secs: u32,
+    x264_args: &[&str],
+    url: &str,
+) -> std::process::Child {
+    Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-re", "-f", "lavfi", "-i", lavfi])
+        .args([
+            "-t",
+            &secs.to_string(),
+            "-pix_fmt",
+            "yuv420p",
+            "-c:v",
+            "libx264",
+        ])
+        .args(x264_args)
+        .args(["-f", "mpegts", url])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("ffmpeg: {e}"))
+}
+
+impl Isolation {
+    /// [`Isolation::pipeline`] started, its stdout dropped and its stderr kept for the test;
+    /// returns the process and the report and latency CSV paths.
+    pub fn spawn_pipeline(&self, config: &Path) -> (std::process::Child, PathBuf, PathBuf) {
+        let (mut command, report, csv) = self.pipeline(config);
+        let child = command
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("pitchcam run: {e}"));
+        (child, report, csv)
+    }
+}

@@ -220,23 +220,12 @@ fn a_silent_udp_stream_fails_after_the_open_timeout_naming_it() {
 
 /// Sends an H.264 test stream over UDP (MPEG-TS) for `secs` seconds, in real time.
 fn send_udp(port: u16, secs: u32) -> std::process::Child {
-    std::process::Command::new("ffmpeg")
-        .args(["-loglevel", "error", "-re", "-f", "lavfi", "-i"])
-        .arg("testsrc=size=320x180:rate=25")
-        .args([
-            "-t",
-            &secs.to_string(),
-            "-pix_fmt",
-            "yuv420p",
-            "-c:v",
-            "libx264",
-        ])
-        .args(["-g", "12", "-tune", "zerolatency", "-f", "mpegts"])
-        .arg(format!("udp://127.0.0.1:{port}"))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap()
+    pitchcam_tests::send_udp_stream(
+        "testsrc=size=320x180:rate=25",
+        secs,
+        &["-g", "12", "-tune", "zerolatency"],
+        &format!("udp://127.0.0.1:{port}"),
+    )
 }
 
 #[test]

@@ -22,24 +22,12 @@ fn free_udp_port() -> u16 {
 
 /// An H.264 stream at 50 fps over UDP (MPEG-TS), in real time, for `secs`.
 fn send(port: u16, size: &str, secs: u32) -> Child {
-    Command::new("ffmpeg")
-        .args(["-loglevel", "error", "-re", "-f", "lavfi", "-i"])
-        .arg(format!("testsrc2=size={size}:rate=50"))
-        .args([
-            "-t",
-            &secs.to_string(),
-            "-pix_fmt",
-            "yuv420p",
-            "-c:v",
-            "libx264",
-        ])
-        .args(["-preset", "ultrafast", "-tune", "zerolatency", "-g", "50"])
-        .args(["-f", "mpegts"])
-        .arg(format!("udp://127.0.0.1:{port}?pkt_size=1316"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()
+    pitchcam_tests::send_udp_stream(
+        &format!("testsrc2=size={size}:rate=50"),
+        secs,
+        &["-preset", "ultrafast", "-tune", "zerolatency", "-g", "50"],
+        &format!("udp://127.0.0.1:{port}?pkt_size=1316"),
+    )
 }
 
 /// Two busy loops, one a core, killed when dropped.
@@ -182,12 +170,7 @@ fn a_stalled_grabber_drains_to_the_newest_frame() {
     let iso = Isolation::new("livestall");
     let port = free_udp_port();
     let config = iso.config("live.toml", &live_config("livestall", port));
-    let (mut command, report, csv) = iso.pipeline(&config);
-    let run = command
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (run, report, csv) = iso.spawn_pipeline(&config);
     std::thread::sleep(Duration::from_millis(500));
     let mut sender = send(port, "640x360", 12);
     let grabber = iso

@@ -32,12 +32,7 @@ fn a_1080p_pipeline_reserves_at_most_40_mb_owner_only_and_leaves_nothing() {
     let _one = exclusive();
     let iso = Isolation::new("shm1080");
     let config = iso.config("hd.toml", &sim_config("shm1080", 1920, 1080, 25.0, 125));
-    let (mut command, report, csv) = iso.pipeline(&config);
-    let run = command
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (run, report, csv) = iso.spawn_pipeline(&config);
     wait_for_commands(&csv, 20);
     let files = shm_files(&iso.prefix);
     let output = run.wait_with_output().unwrap();

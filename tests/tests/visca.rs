@@ -544,12 +544,7 @@ fn a_killed_camera_process_leaves_its_head_stopped() {
             head.addr
         ),
     );
-    let (mut command, report, csv) = iso.pipeline(&config);
-    let run = command
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (run, report, csv) = iso.spawn_pipeline(&config);
     pitchcam_tests::wait_for_commands(&csv, 50);
     // The pipeline's camera process, not the head's.
     let camera = iso

@@ -335,6 +335,12 @@ impl Grabber<'_> {
         let (dropped, missing) = (reader.dropped, reader.missing);
         self.stats.dropped_at_source = dropped;
         self.stats.missing_in_stream = missing;
+        let reanchors = reader.reanchors();
+        if reanchors > 0 {
+            self.stats
+                .extra
+                .insert("source_clock_reanchors".into(), reanchors as f64);
+        }
         let changes = self.source.format_changes();
         if changes > 0 {
             self.stats

@@ -187,11 +187,6 @@ impl FrameSource {
         }
     }
 
-    /// A GStreamer pipeline: its frames are captured when they arrive at the appsink.
-    pub fn is_gst(&self) -> bool {
-        matches!(self, Self::Video(v) if v.gst)
-    }
-
     /// A live stream, which is opened again when it stalls.
     pub fn is_stream(&self) -> bool {
         matches!(self, Self::Video(v) if v.stream)
