@@ -266,3 +266,74 @@ impl Isolation {
         (child, report, csv)
     }
 }
+
+/// Prometheus metrics scraped by the Python Prometheus client's OpenMetrics parser.
+pub mod metrics {
+    use std::collections::BTreeMap;
+    use std::path::Path;
+    use std::process::Command;
+
+    use serde_json::Value;
+
+    use super::{python, stderr, stdout};
+
+    /// One scrape: sample name and labels (sorted, `k=v,...`) to value, and the family types.
+    #[derive(Debug)]
+    pub struct Page {
+        pub samples: BTreeMap<(String, String), f64>,
+        pub families: BTreeMap<String, String>,
+    }
+
+    impl Page {
+        pub fn get(&self, name: &str, labels: &str) -> f64 {
+            *self
+                .samples
+                .get(&(name.to_owned(), labels.to_owned()))
+                .unwrap_or_else(|| panic!("no sample {name}{{{labels}}}"))
+        }
+    }
+
+    pub fn scrape(url: &str) -> Page {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/scrape.py");
+        let out = Command::new(python())
+            .arg(script)
+            .arg(url)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "scrape: {}", stderr(&out));
+        let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+        assert!(
+            v["content_type"]
+                .as_str()
+                .unwrap()
+                .starts_with("application/openmetrics-text"),
+            "{}",
+            v["content_type"]
+        );
+        let mut samples = BTreeMap::new();
+        for s in v["samples"].as_array().unwrap() {
+            let labels: BTreeMap<String, String> = s[1]
+                .as_object()
+                .unwrap()
+                .iter()
+                .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_owned()))
+                .collect();
+            let labels = labels
+                .iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect::<Vec<_>>()
+                .join(",");
+            samples.insert(
+                (s[0].as_str().unwrap().to_owned(), labels),
+                s[2].as_f64().unwrap(),
+            );
+        }
+        let families = v["families"]
+            .as_object()
+            .unwrap()
+            .iter()
+            .map(|(k, t)| (k.clone(), t.as_str().unwrap().to_owned()))
+            .collect();
+        Page { samples, families }
+    }
+}

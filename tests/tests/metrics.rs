@@ -5,74 +5,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
 
-use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
-use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
-use pitchcam_tests::{Isolation, json, python, sim_config, stderr, stdout};
-use serde_json::Value;
-
-/// One scrape: sample name and labels (sorted, `k=v,...`) to value, and the family types.
-struct Page {
-    samples: BTreeMap<(String, String), f64>,
-    families: BTreeMap<String, String>,
-}
-
-impl Page {
-    fn get(&self, name: &str, labels: &str) -> f64 {
-        *self
-            .samples
-            .get(&(name.to_owned(), labels.to_owned()))
-            .unwrap_or_else(|| panic!("no sample {name}{{{labels}}}"))
-    }
-}
-
-fn scrape(url: &str) -> Page {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/scrape.py");
-    let out = Command::new(python())
-        .arg(script)
-        .arg(url)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "scrape: {}", stderr(&out));
-    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
-    assert!(
-        v["content_type"]
-            .as_str()
-            .unwrap()
-            .starts_with("application/openmetrics-text"),
-        "{}",
-        v["content_type"]
-    );
-    let mut samples = BTreeMap::new();
-    for s in v["samples"].as_array().unwrap() {
-        let labels: BTreeMap<String, String> = s[1]
-            .as_object()
-            .unwrap()
-            .iter()
-            .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_owned()))
-            .collect();
-        let labels = labels
-            .iter()
-            .map(|(k, v)| format!("{k}={v}"))
-            .collect::<Vec<_>>()
-            .join(",");
-        samples.insert(
-            (s[0].as_str().unwrap().to_owned(), labels),
-            s[2].as_f64().unwrap(),
-        );
-    }
-    let families = v["families"]
-        .as_object()
-        .unwrap()
-        .iter()
-        .map(|(k, t)| (k.clone(), t.as_str().unwrap().to_owned()))
-        .collect();
-    Page { samples, families }
-}
+use pitchcam_tests::metrics::{Page, scrape};
+use pitchcam_tests::{Isolation, json, sim_config};
 
 const STAGES: [&str; 4] = ["vision", "control", "camera", "tracking"];
 

@@ -307,7 +307,7 @@ fn a_camera_attached_mid_run_gets_commands_and_detaching_it_leaves_the_pipeline_
 }
 
 #[test]
-fn the_camera_process_renders_the_robots_view_for_every_command() {
+fn the_camera_process_renders_the_robots_view_off_the_command_path() {
     let _one_at_a_time = pitchcam_tests::exclusive();
     let iso = Isolation::new("view");
     let text = sim_config("viewrun", 320, 180, 25.0, 100).replace(
@@ -322,12 +322,20 @@ fn the_camera_process_renders_the_robots_view_for_every_command() {
     assert_report_shape(&report);
     let received = report["frames"]["commands_received"].as_u64().unwrap();
     assert!(received > 90, "{report}");
-    assert_eq!(report["frames"]["robot_views"], received, "{report}");
-    // A second vision worker processed every view, or counted it as skipped.
+    // Every command's pose was rendered, or superseded by a newer one before the view's
+    // thread got to it.
     let f = &report["frames"];
+    let views = f["robot_views"].as_u64().unwrap();
+    assert_eq!(
+        views + f["robot_views_superseded"].as_u64().unwrap(),
+        received,
+        "{report}"
+    );
+    assert!(views > received / 2, "{report}");
+    // A second vision worker processed every view, or counted it as skipped.
     assert_eq!(
         f["robot_features"].as_u64().unwrap() + f["robot_skipped"].as_u64().unwrap(),
-        received,
+        views,
         "{report}"
     );
     assert!(

@@ -679,3 +679,96 @@ fn commands_that_are_not_finite_are_refused_and_the_pose_stays_finite() {
     }
     head.stop();
 }
+
+#[test]
+fn the_visca_links_health_is_on_the_metrics_page_while_the_run_goes_on() {
+    use pitchcam_tests::metrics::scrape;
+    let _one = exclusive();
+    let iso = Isolation::new("viscalink");
+    let head = Head::start(&iso, "linkhead");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let url = format!("http://127.0.0.1:{port}/metrics");
+    let config = iso.config(
+        "pipeline.toml",
+        &format!(
+            "{}[camera_head.visca]\naddr = \"{}\"\n",
+            sim_config("viscalink", 320, 180, 25.0, 300)
+                .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
+            head.addr
+        ),
+    );
+    let (mut command, report, _csv) = iso.pipeline(&config);
+    let mut run = command
+        .arg("--metrics")
+        .arg(format!("127.0.0.1:{port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::sync_channel(4);
+    let log = BufReader::new(run.stderr.take().unwrap());
+    std::thread::spawn(move || {
+        for line in log.lines().map_while(Result::ok) {
+            if line.contains("pipeline running") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(30)).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let counter = |page: &pitchcam_tests::metrics::Page, name: &str| {
+        page.get(&format!("pitchcam_visca_{name}_total"), "")
+    };
+    let age = |page: &pitchcam_tests::metrics::Page| {
+        page.get("pitchcam_visca_last_reply_age_seconds", "")
+    };
+    let answering = scrape(&url);
+    // The camera answers every poll (100 ms) and every drive.
+    assert!(age(&answering) < 0.5, "{}", age(&answering));
+    assert_eq!(counter(&answering, "timeouts"), 0.0);
+
+    // The head's process stopped: nothing answers.
+    let head_pid = Pid::from_raw(head.child.id() as i32);
+    kill(head_pid, Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let silent = scrape(&url);
+    kill(head_pid, Signal::SIGCONT).unwrap();
+    assert!(age(&silent) >= 1.0, "{}", age(&silent));
+    assert!(
+        counter(&silent, "retries") > counter(&answering, "retries"),
+        "retries {} then {}",
+        counter(&answering, "retries"),
+        counter(&silent, "retries")
+    );
+    // 100 ms per try, 4 tries: a message is given up every 0.4 s.
+    assert!(
+        counter(&silent, "timeouts") >= 2.0,
+        "{}",
+        counter(&silent, "timeouts")
+    );
+
+    std::thread::sleep(Duration::from_millis(1500));
+    let again = scrape(&url);
+    assert!(age(&again) < 0.5, "{}", age(&again));
+    assert!(run.wait().unwrap().success());
+    let (_, log) = head.stop();
+    let r = json(&report);
+    let link = &r["visca_link"];
+    assert!(
+        link["timeouts"].as_f64().unwrap() >= counter(&again, "timeouts"),
+        "{r}\n{log}"
+    );
+    eprintln!(
+        "answering: age {:.3} s; silent 1.5 s: age {:.3} s, retries {} -> {}, timeouts {}; again: age {:.3} s",
+        age(&answering),
+        age(&silent),
+        counter(&answering, "retries"),
+        counter(&silent, "retries"),
+        counter(&silent, "timeouts"),
+        age(&again)
+    );
+}

@@ -25,7 +25,7 @@ use pitchcam_ptz::driver::{Drive, DriverConfig};
 use pitchcam_ptz::guard::{Checked, CommandGuard};
 pub use pitchcam_ptz::visca;
 use pitchcam_ptz::{AxisLimits, CameraProfile, MotorLimits, PtzHead, PtzState};
-pub use view::RobotView;
+pub use view::{Rendered, RobotView, ViewThread};
 
 /// What can stop the camera process.
 #[derive(Debug, thiserror::Error)]
@@ -49,6 +49,12 @@ pub enum CameraError {
     OpenCv(#[from] opencv::Error),
     #[error("the latency recorder thread panicked")]
     Recorder,
+    #[error("cannot start the robot view's thread: {0}")]
+    ViewThread(std::io::Error),
+    #[error("the robot view's thread panicked")]
+    ViewPanicked,
+    #[error("the robot view's thread stopped")]
+    ViewStopped,
     #[error(transparent)]
     Profile(#[from] pitchcam_ptz::ProfileError),
     #[error("camera_head.visca.addr: the visca backend needs the camera's HOST:PORT")]
@@ -85,7 +91,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     let mut camera = CameraLoop::new(ctx, config)?;
     camera.pose = Some(pose_topic(node, &ctx.camera)?.publisher()?);
     if config.render_view {
-        camera.view = Some(RobotView::new(node, &ctx.config)?);
+        camera.view = Some(ViewThread::spawn(&ctx.config)?);
         tracing::info!(view = %config.view_camera, "rendering the robot's view");
     }
     ctx.announce_ready();
@@ -100,13 +106,12 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
         |wake| -> Result<Flow, CameraError> {
             if wake == Wake::Interval {
                 camera.log_interval();
+                camera.note_link();
+                ctx.publish_live(&camera.stats);
                 return Ok(Flow::Continue);
             }
             while let Some(command) = commands.receive_value()? {
                 if command.is_end_of_stream() {
-                    if let Some(view) = &camera.view {
-                        view.send_end_of_stream()?;
-                    }
                     camera.stats.ended = true;
                     ctx.publish_live(&camera.stats);
                     return Ok(Flow::Stop);
@@ -217,8 +222,7 @@ struct CameraLoop {
     recorder: Option<std::thread::JoinHandle<Result<Recorded, CameraError>>>,
     /// Rows the recorder could not take (its queue was full): missing from the log.
     rows_dropped: u64,
-    view: Option<RobotView>,
-    views_published: u64,
+    view: Option<ViewThread>,
     /// Where the head reports its pose after each command.
     pose: Option<TopicPublisher<HeadPose, ()>>,
 }
@@ -284,7 +288,6 @@ impl CameraLoop {
             recorder: Some(recorder),
             rows_dropped: 0,
             view: None,
-            views_published: 0,
             pose: None,
         })
     }
@@ -357,6 +360,7 @@ impl CameraLoop {
         let to_datagram = &mut self.to_datagram;
         self.backend
             .take_sent(&mut |s| to_datagram.record_between(s.capture_ns, s.sent_ns));
+        self.note_link();
         let pose = self.backend.pose();
         if let (Some(publisher), Some(state)) = (&self.pose, pose) {
             publisher.send_value(HeadPose {
@@ -367,10 +371,8 @@ impl CameraLoop {
                 flags: 0,
             })?;
         }
-        if let (Some(view), Some(state)) = (&mut self.view, pose)
-            && view.publish(command.stamp, state)?
-        {
-            self.views_published += 1;
+        if let (Some(view), Some(state)) = (&mut self.view, pose) {
+            view.hand(command.stamp, state)?;
         }
         self.interval.record_between(capture_ns, received_ns);
         tracing::trace!(
@@ -426,6 +428,16 @@ impl CameraLoop {
         self.interval = LatencyHistogram::new();
     }
 
+    /// Puts a real camera's link health where the live board (and `/metrics`) reads it.
+    fn note_link(&mut self) {
+        if let Some(link) = self.backend.link() {
+            self.stats.link_retries = link.retries;
+            self.stats.link_timeouts = link.timeouts;
+            self.stats.link_error_replies = link.error_replies;
+            self.stats.link_last_reply_ns = link.last_reply_ns;
+        }
+    }
+
     fn finish(mut self) -> Result<ServiceStats, CameraError> {
         drop(self.rows.take());
         let recorded = match self.recorder.take().map(|r| r.join()) {
@@ -434,8 +446,15 @@ impl CameraLoop {
             None => Recorded::new(""),
         };
         let mut stats = self.stats;
-        // What this process publishes: the robot's view frames, when it renders them.
-        stats.published = self.views_published;
+        // What this process publishes: the robot's view frames, when it renders them (and
+        // their end of stream, once the last pending pose is rendered).
+        if let Some(view) = self.view.take() {
+            let rendered = view.finish()?;
+            stats.published = rendered.published;
+            stats
+                .extra
+                .insert("views_superseded".into(), rendered.superseded as f64);
+        }
         recorded.put_into(&mut stats);
         let finished = self.backend.finish();
         if let Some(state) = finished.pose {

@@ -1,6 +1,15 @@
 //! The robot camera's own picture: the simulated world as the simulated head sees it,
 //! rendered straight into a loaned frame sample and published like any grabber's frames, with
 //! the stamp of the command that moved the head there.
+//!
+//! Rendering takes milliseconds, so it runs on a thread of its own ([`ViewThread`]), off the
+//! command path: every command still reaches the head at once, and the view renders the
+//! newest pose it was handed, counting the ones a newer pose superseded.
+
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+
+use crossbeam::channel::{self, Receiver, Sender, TrySendError};
 
 use pitchcam_messages::{
     CameraId, FrameHeader, FrameStamp, PixelFormat, TopicPublisher, frames_topic,
@@ -91,6 +100,141 @@ impl RobotView {
         )?;
         Ok(true)
     }
+}
+
+/// A pose to render, for the frame whose command put the head there.
+type Pending = (FrameStamp, PtzState);
+
+/// The robot's view on its own thread, with its own iceoryx2 node.
+#[derive(Debug)]
+pub struct ViewThread {
+    /// The newest pose not yet rendered; a newer one replaces it.
+    newest: Arc<Mutex<Option<Pending>>>,
+    /// Wakes the thread (one token at most: the pose itself is in `newest`).
+    wake: Option<Sender<()>>,
+    handle: Option<JoinHandle<Result<Rendered, CameraError>>>,
+    superseded: u64,
+}
+
+/// What the view thread did.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Rendered {
+    /// View frames published.
+    pub published: u64,
+    /// Poses replaced by a newer one before the thread got to them (the command still
+    /// reached the head; only its picture was not rendered).
+    pub superseded: u64,
+}
+
+impl ViewThread {
+    /// Starts the thread and waits until its publisher is open, so that a configuration it
+    /// cannot run with (no room in shared memory, a bad camera id) fails the start.
+    pub fn spawn(config: &PipelineConfig) -> Result<Self, CameraError> {
+        let newest: Arc<Mutex<Option<Pending>>> = Arc::default();
+        let (wake, woken) = channel::bounded::<()>(1);
+        let (opened, started) = channel::bounded::<Result<(), CameraError>>(1);
+        let config = config.clone();
+        let shared = Arc::clone(&newest);
+        let handle = std::thread::Builder::new()
+            .name("robot-view".into())
+            .spawn(move || render_loop(&config, &shared, &woken, &opened))
+            .map_err(CameraError::ViewThread)?;
+        match started.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                let _ = handle.join();
+                return Err(e);
+            }
+            Err(_) => {
+                return Err(match handle.join() {
+                    Ok(Err(e)) => e,
+                    _ => CameraError::ViewPanicked,
+                });
+            }
+        }
+        Ok(Self {
+            newest,
+            wake: Some(wake),
+            handle: Some(handle),
+            superseded: 0,
+        })
+    }
+
+    /// Hands the thread the head's pose after `stamp`'s command. Never waits for a render.
+    /// Fails only when the thread has stopped (its error comes back from [`Self::finish`]).
+    pub fn hand(&mut self, stamp: FrameStamp, ptz: PtzState) -> Result<(), CameraError> {
+        let replaced = self
+            .newest
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .replace((stamp, ptz));
+        if replaced.is_some() {
+            self.superseded += 1;
+        }
+        match self.wake.as_ref().map(|w| w.try_send(())) {
+            Some(Ok(()) | Err(TrySendError::Full(()))) => Ok(()),
+            _ => Err(self.stop_with_error()),
+        }
+    }
+
+    fn stop_with_error(&mut self) -> CameraError {
+        drop(self.wake.take());
+        match self.handle.take().map(JoinHandle::join) {
+            Some(Ok(Err(e))) => e,
+            Some(Err(_)) => CameraError::ViewPanicked,
+            _ => CameraError::ViewStopped,
+        }
+    }
+
+    /// Renders what is pending, tells the robot's vision that no more frames come, and
+    /// stops the thread.
+    pub fn finish(mut self) -> Result<Rendered, CameraError> {
+        drop(self.wake.take());
+        let mut rendered = match self.handle.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result?,
+            Some(Err(_)) => return Err(CameraError::ViewPanicked),
+            None => return Err(CameraError::ViewStopped),
+        };
+        rendered.superseded = self.superseded;
+        Ok(rendered)
+    }
+}
+
+fn render_loop(
+    config: &PipelineConfig,
+    newest: &Mutex<Option<Pending>>,
+    woken: &Receiver<()>,
+    opened: &Sender<Result<(), CameraError>>,
+) -> Result<Rendered, CameraError> {
+    let started = pitchcam_runtime::ipc::node("pitchcam-camera-view")
+        .map_err(CameraError::from)
+        .and_then(|node| RobotView::new(&node, config).map(|view| (node, view)));
+    let (_node, mut view) = match started {
+        Ok(started) => {
+            let _ = opened.send(Ok(()));
+            started
+        }
+        Err(e) => {
+            let _ = opened.send(Err(e));
+            return Ok(Rendered::default());
+        }
+    };
+    let mut rendered = Rendered::default();
+    // A closed channel is the end: the pose handed last is still rendered.
+    loop {
+        let more = woken.recv().is_ok();
+        let pending = newest.lock().unwrap_or_else(PoisonError::into_inner).take();
+        if let Some((stamp, ptz)) = pending
+            && view.publish(stamp, ptz)?
+        {
+            rendered.published += 1;
+        }
+        if !more {
+            break;
+        }
+    }
+    view.send_end_of_stream()?;
+    Ok(rendered)
 }
 
 #[cfg(test)]

@@ -124,6 +124,31 @@ pub fn render(report: &Report) -> Result<String, std::fmt::Error> {
         queue,
     );
 
+    if let Some(link) = &report.visca_link {
+        registry.register(
+            "visca_retries",
+            "VISCA messages sent again for want of a reply",
+            counter(link.retries),
+        );
+        registry.register(
+            "visca_timeouts",
+            "VISCA messages given up after their retries",
+            counter(link.timeouts),
+        );
+        registry.register(
+            "visca_error_replies",
+            "VISCA error replies from the camera",
+            counter(link.error_replies),
+        );
+        let age: Gauge<f64, std::sync::atomic::AtomicU64> = Gauge::default();
+        age.set(link.last_reply_age_secs);
+        registry.register(
+            "visca_last_reply_age_seconds",
+            "How long ago the VISCA camera last answered",
+            age,
+        );
+    }
+
     let input = Family::<StageLabel, Counter>::default();
     let processed = Family::<StageLabel, Counter>::default();
     let skipped = Family::<StageLabel, Counter>::default();

@@ -88,6 +88,10 @@ pub struct FrameCounts {
     pub camera_gaps: u64,
     /// Frames of the robot's own view the camera process rendered (`camera_head.render_view`).
     pub robot_views: u64,
+    /// Head poses whose view was not rendered because a newer pose came first (the view
+    /// renders on its own thread, the newest pose only; every command still moved the head).
+    #[serde(default)]
+    pub robot_views_superseded: u64,
     /// The robot's view frames its vision worker processed, and skipped for a newer one.
     #[serde(default)]
     pub robot_features: u64,
@@ -165,6 +169,45 @@ pub struct StageLatencies {
     pub commands_without_latency: u64,
 }
 
+/// A real camera's VISCA link health.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ViscaLink {
+    /// Messages sent again for want of a reply, messages given up after their retries,
+    /// and error replies, over every camera incarnation.
+    pub retries: u64,
+    pub timeouts: u64,
+    pub error_replies: u64,
+    /// How long before this report the camera last answered, s.
+    pub last_reply_age_secs: f64,
+}
+
+impl ViscaLink {
+    /// The link of the camera incarnations that drove a VISCA camera; `None` when none did.
+    fn of<'a>(incarnations: impl Iterator<Item = &'a ServiceStats>) -> Option<Self> {
+        let mut link: Option<Self> = None;
+        let mut last_reply_ns = 0;
+        for s in incarnations.filter(|s| s.link_last_reply_ns > 0) {
+            let l = link.get_or_insert(Self {
+                retries: 0,
+                timeouts: 0,
+                error_replies: 0,
+                last_reply_age_secs: 0.0,
+            });
+            l.retries += s.link_retries;
+            l.timeouts += s.link_timeouts;
+            l.error_replies += s.link_error_replies;
+            last_reply_ns = last_reply_ns.max(s.link_last_reply_ns);
+        }
+        link.map(|l| Self {
+            last_reply_age_secs: round(
+                pitchcam_runtime::monotonic_ns().saturating_sub(last_reply_ns) as f64 / 1e9,
+                3,
+            ),
+            ..l
+        })
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
     /// `ok`, `recovered` (frames lost to a fault the pipeline recovered from) or `failed`.
@@ -196,6 +239,10 @@ pub struct Report {
     #[serde(default)]
     pub head_backend: BTreeMap<String, f64>,
     pub processes: Vec<ProcessRecord>,
+    /// A real camera's VISCA link, as the camera processes' live boards have it: what the
+    /// driver counted over every incarnation, and how long ago the camera last answered.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub visca_link: Option<ViscaLink>,
     /// The camera processes' latency histograms, merged (`capture_to_command`,
     /// `stage_vision`...): what the metrics' histograms are read from. Not in the JSON.
     #[serde(skip)]
@@ -423,6 +470,9 @@ impl Report {
                 commands_received: received,
                 camera_gaps: sum(camera, |s| s.skipped),
                 robot_views: sum(camera, |s| s.published),
+                robot_views_superseded: sum(camera, |s| {
+                    s.extra.get("views_superseded").copied().unwrap_or(0.0) as u64
+                }),
                 robot_features: sum(robot_vision, |s| s.published),
                 robot_skipped: sum(robot_vision, |s| s.skipped),
                 anchors: sum(control, |s| {
@@ -493,6 +543,7 @@ impl Report {
                 counters
             },
             processes,
+            visca_link: ViscaLink::of(camera.iter().flat_map(|c| &c.incarnations)),
             histograms,
             live_pose: camera_last.and_then(|s| s.pose),
             source_queue_secs: grabber
@@ -573,8 +624,9 @@ impl Report {
         if f.robot_views > 0 {
             let _ = writeln!(
                 out,
-                "robot view: {} rendered, {} features, {} not processed (skipped or lost), {} registered to the frame",
+                "robot view: {} rendered ({} superseded by a newer pose), {} features, {} not processed (skipped or lost), {} registered to the frame",
                 f.robot_views,
+                f.robot_views_superseded,
                 f.robot_features,
                 f.robot_views.saturating_sub(f.robot_features),
                 f.anchors

@@ -22,7 +22,7 @@ pub const NO_SEQUENCE: u64 = u64::MAX;
 /// One process incarnation's counters, as it keeps them in shared memory.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::LiveCounters/v2")]
+#[type_name("pitchcam::LiveCounters/v3")]
 pub struct LiveCounters {
     /// Messages received, published, skipped for a newer one, refused as malformed.
     pub received: u64,
@@ -67,6 +67,12 @@ pub struct LiveCounters {
     /// short by a limit (a soft range limit, or the slew of a speed change).
     pub refused: u64,
     pub limited: u64,
+    /// Camera, VISCA: the link's retries, messages given up (timeouts), error replies, and
+    /// when the camera last answered (CLOCK_MONOTONIC ns; 0: no VISCA link).
+    pub link_retries: u64,
+    pub link_timeouts: u64,
+    pub link_error_replies: u64,
+    pub link_last_reply_ns: u64,
 }
 
 impl Default for LiveCounters {
@@ -97,6 +103,10 @@ impl Default for LiveCounters {
             duplicates: 0,
             refused: 0,
             limited: 0,
+            link_retries: 0,
+            link_timeouts: 0,
+            link_error_replies: 0,
+            link_last_reply_ns: 0,
         }
     }
 }

@@ -6,7 +6,7 @@ use std::net::{IpAddr, SocketAddr};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
-use crate::driver::{Drive, Driver, DriverConfig, DriverError, Sent};
+use crate::driver::{Drive, Driver, DriverConfig, DriverError, LinkHealth, Sent};
 use crate::endpoint::{Endpoint, EndpointError};
 use crate::head::{PtzHead, PtzState};
 use crate::profile::CameraProfile;
@@ -26,6 +26,10 @@ pub trait PtzBackend: Send {
     fn pose(&mut self) -> Option<PtzState>;
     /// The datagrams sent since the last call, with their frames' capture times.
     fn take_sent(&mut self, _f: &mut dyn FnMut(Sent)) {}
+    /// The link to a real camera (VISCA), as it stands; `None` for a simulated head.
+    fn link(&self) -> Option<LinkHealth> {
+        None
+    }
     /// Stops the head and lets it go.
     fn finish(self: Box<Self>) -> Finished;
 }
@@ -167,6 +171,10 @@ impl PtzBackend for ViscaCamera {
 
     fn pose(&mut self) -> Option<PtzState> {
         self.0.as_ref().and_then(Driver::pose)
+    }
+
+    fn link(&self) -> Option<LinkHealth> {
+        self.0.as_ref().map(Driver::link)
     }
 
     fn take_sent(&mut self, f: &mut dyn FnMut(Sent)) {

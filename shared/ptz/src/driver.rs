@@ -94,6 +94,17 @@ pub struct DriverReport {
     pub position_reads: u64,
 }
 
+/// The link to the camera as it stands, for a running driver: what its counters say so far,
+/// and when the camera last answered.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkHealth {
+    pub retries: u64,
+    pub timeouts: u64,
+    pub error_replies: u64,
+    /// When the last datagram came from the camera, CLOCK_MONOTONIC ns (0: none yet).
+    pub last_reply_ns: u64,
+}
+
 /// Why the driver cannot start.
 #[derive(Debug, thiserror::Error)]
 pub enum DriverError {
@@ -123,6 +134,7 @@ pub struct Driver {
     events: Sender<Event>,
     sent: Receiver<Sent>,
     pose: Arc<Mutex<Option<PtzState>>>,
+    link: Arc<Mutex<LinkHealth>>,
     socket: UdpSocket,
     thread: Option<JoinHandle<DriverReport>>,
     reader: Option<JoinHandle<()>>,
@@ -146,6 +158,11 @@ impl Driver {
         let (events, queue) = channel::bounded(QUEUE);
         let (sent_tx, sent) = channel::bounded(QUEUE * 4);
         let pose = Arc::new(Mutex::new(None));
+        // The RESET was answered just now.
+        let link = Arc::new(Mutex::new(LinkHealth {
+            last_reply_ns: monotonic_ns(),
+            ..LinkHealth::default()
+        }));
         let reader_socket = socket.try_clone().map_err(failed)?;
         let reader_events = events.clone();
         let reader = std::thread::Builder::new()
@@ -156,6 +173,7 @@ impl Driver {
             config,
             socket.try_clone().map_err(failed)?,
             pose.clone(),
+            link.clone(),
             sent_tx,
         );
         let thread = std::thread::Builder::new()
@@ -166,6 +184,7 @@ impl Driver {
             events,
             sent,
             pose,
+            link,
             socket,
             thread: Some(thread),
             reader: Some(reader),
@@ -186,6 +205,11 @@ impl Driver {
     /// The camera's position as last read back.
     pub fn pose(&self) -> Option<PtzState> {
         *self.pose.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// The link's health so far.
+    pub fn link(&self) -> LinkHealth {
+        *self.link.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
     /// The datagrams sent since the last call, each with its frame's capture time.
@@ -348,6 +372,9 @@ struct DriverState {
     config: DriverConfig,
     socket: UdpSocket,
     pose: Arc<Mutex<Option<PtzState>>>,
+    link: Arc<Mutex<LinkHealth>>,
+    /// When the camera last answered (CLOCK_MONOTONIC ns).
+    last_reply_ns: u64,
     sent: Sender<Sent>,
     report: DriverReport,
     sequence: u32,
@@ -383,6 +410,7 @@ impl DriverState {
         config: DriverConfig,
         socket: UdpSocket,
         pose: Arc<Mutex<Option<PtzState>>>,
+        link: Arc<Mutex<LinkHealth>>,
         sent: Sender<Sent>,
     ) -> Self {
         let now = Instant::now();
@@ -391,6 +419,8 @@ impl DriverState {
             config,
             socket,
             pose,
+            link,
+            last_reply_ns: monotonic_ns(),
             sent,
             report: DriverReport::default(),
             sequence: 0,
@@ -461,8 +491,20 @@ impl DriverState {
                 Ok(Event::Shutdown) | Err(RecvTimeoutError::Disconnected) => self.shut_down(),
                 Err(RecvTimeoutError::Timeout) => {}
             }
+            self.publish_link();
         }
         self.report
+    }
+
+    /// Hands the camera process the link's health (a copy under an uncontended lock).
+    fn publish_link(&self) {
+        let now = LinkHealth {
+            retries: self.report.retries,
+            timeouts: self.report.timeouts,
+            error_replies: self.report.error_replies,
+            last_reply_ns: self.last_reply_ns,
+        };
+        *self.link.lock().unwrap_or_else(PoisonError::into_inner) = now;
     }
 
     fn shut_down(&mut self) {
@@ -760,6 +802,8 @@ impl DriverState {
             tracing::debug!(len = bytes.len(), "VISCA: a malformed reply, ignored");
             return;
         };
+        // The camera is there, whatever it answered.
+        self.last_reply_ns = monotonic_ns();
         let Some(f) = &self.in_flight else {
             self.report.stale_replies += 1;
             return;

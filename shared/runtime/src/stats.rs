@@ -75,6 +75,16 @@ pub struct ServiceStats {
     pub refused: u64,
     #[serde(default)]
     pub limited: u64,
+    /// The camera's VISCA link: retries, timeouts, error replies, and when the camera last
+    /// answered (CLOCK_MONOTONIC ns; 0: no VISCA link). [`LiveCounters`] says more.
+    #[serde(default)]
+    pub link_retries: u64,
+    #[serde(default)]
+    pub link_timeouts: u64,
+    #[serde(default)]
+    pub link_error_replies: u64,
+    #[serde(default)]
+    pub link_last_reply_ns: u64,
 }
 
 impl ServiceStats {
@@ -156,6 +166,10 @@ impl ServiceStats {
             duplicates: self.duplicates,
             refused: self.refused,
             limited: self.limited,
+            link_retries: self.link_retries,
+            link_timeouts: self.link_timeouts,
+            link_error_replies: self.link_error_replies,
+            link_last_reply_ns: self.link_last_reply_ns,
         }
     }
 
@@ -185,6 +199,10 @@ impl ServiceStats {
         self.duplicates = live.duplicates;
         self.refused = live.refused;
         self.limited = live.limited;
+        self.link_retries = live.link_retries;
+        self.link_timeouts = live.link_timeouts;
+        self.link_error_replies = live.link_error_replies;
+        self.link_last_reply_ns = live.link_last_reply_ns;
         self
     }
 
