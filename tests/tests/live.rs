@@ -272,3 +272,44 @@ fn a_stream_that_ends_ends_the_run_cleanly() {
     assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
     assert_eq!(r["outcome"], "ok", "{r}");
 }
+
+/// A stream that changes its frame size mid-run (its sender restarted at 1920x1080 on the
+/// same address) keeps running: the grabber opens it again at the jump of its presentation
+/// times and rescales its frames to the size it publishes, instead of converting them at
+/// the old size (OpenCV's FFmpeg backend then fails every frame, "Slice parameters ... are
+/// invalid", and publishes the last good picture again and again).
+#[test]
+fn a_stream_that_changes_its_frame_size_keeps_running() {
+    let _one = exclusive();
+    let iso = Isolation::new("livesize");
+    let port = free_udp_port();
+    let config = iso.config("live.toml", &live_config("livesize", port));
+    let (run, report, csv) = iso.spawn_pipeline(&config);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut small = send(port, "1280x720", 5);
+    small.wait().unwrap();
+    let changed_ns = monotonic_ns();
+    let mut large = send(port, "1920x1080", 6);
+    large.wait().unwrap();
+    let output = run.wait_with_output().unwrap();
+    let err = stderr(&output);
+    let r = json(&report);
+    assert!(!err.contains("Slice parameters"), "frames converted at the old size:\n{err}");
+    assert_eq!(r["faults"]["source_discontinuity_reopens"], 1, "{r}\n{err}");
+    assert_eq!(r["faults"]["source_format_changes"], 1, "{r}\n{err}");
+    assert_eq!(r["width"], 1280, "{r}");
+    // The larger stream's frames were published and commanded: 6 s at 50 fps, less what
+    // the reopen took (FFmpeg probes the new stream for about a second) and the backlog
+    // the probe left, drained, and what a 2-core machine drops decoding 1080p50 and scaling
+    // it: 110 and 145 frames were left in two runs here.
+    let after = rows(&csv)
+        .iter()
+        .filter(|row| row.capture_ns > changed_ns)
+        .count();
+    assert!(after > 60, "{after} frames after the change: {r}\n{err}");
+    assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
+    eprintln!(
+        "changing stream: {after} frames commanded after the change to 1920x1080 (of 300 sent); {} published",
+        r["frames"]["published"]
+    );
+}

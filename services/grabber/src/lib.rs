@@ -152,6 +152,13 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         }
         Err(e) if e.exit_code() == EXIT_SOURCE_FAILED => {
             grabber.send_end_of_stream()?;
+            // What it counted (its source's reopens, size changes, clock re-anchors) is
+            // the report's even though it fails.
+            if let Some(path) = &ctx.stats_path
+                && let Err(e) = grabber.stats.write_json(path)
+            {
+                tracing::warn!(path = %path.display(), error = %e, "cannot write the stats");
+            }
         }
         Err(_) => {}
     }
@@ -299,6 +306,7 @@ impl Grabber<'_> {
         let Some(reader) = self.live.as_mut() else {
             return Ok(false);
         };
+        let source_config = &self.ctx.config.source;
         let camera = self.camera;
         // Both closures see the read's outcome: the first writes it, the second stamps it.
         let stamp = std::cell::Cell::new(None);
@@ -307,7 +315,7 @@ impl Grabber<'_> {
             w,
             h,
             |image| -> Result<bool, GrabberError> {
-                stamp.set(source.produce_live(reader, image)?);
+                stamp.set(source.produce_live(reader, source_config, image)?);
                 retrieved.set(monotonic_ns());
                 Ok(stamp.get().is_some())
             },
@@ -340,6 +348,12 @@ impl Grabber<'_> {
             self.stats
                 .extra
                 .insert("source_clock_reanchors".into(), reanchors as f64);
+        }
+        let reopened = self.source.discontinuity_reopens();
+        if reopened > 0 {
+            self.stats
+                .extra
+                .insert("source_discontinuity_reopens".into(), reopened as f64);
         }
         let changes = self.source.format_changes();
         if changes > 0 {

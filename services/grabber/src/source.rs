@@ -141,6 +141,8 @@ pub struct Video {
     no_pts: bool,
     /// Times a live source changed its frame size mid-run.
     format_changes: u64,
+    /// Times a live FFmpeg stream was opened again at a discontinuity.
+    discontinuity_reopens: u64,
 }
 
 impl FrameSource {
@@ -196,32 +198,7 @@ impl FrameSource {
     pub fn reopen(&mut self, config: &SourceConfig) -> Result<(), SourceError> {
         match self {
             Self::Sim { .. } => Ok(()),
-            Self::Video(v) => {
-                // The old capture lets go of its socket first (a UDP port would be in use).
-                v.capture.release().map_err(|source| SourceError::OpenCv {
-                    uri: v.uri.clone(),
-                    source,
-                })?;
-                let fresh = Video::open(&v.uri, config, v.stream)?;
-                if (fresh.native.width, fresh.native.height) != (v.native.width, v.native.height) {
-                    return Err(SourceError::SizeChanged {
-                        uri: v.uri.clone(),
-                        sequence: v.position,
-                        width: v.native.width,
-                        height: v.native.height,
-                        got_width: fresh.native.width,
-                        got_height: fresh.native.height,
-                    });
-                }
-                **v = Video {
-                    width: v.width,
-                    height: v.height,
-                    fps: v.fps,
-                    format_changes: v.format_changes,
-                    ..fresh
-                };
-                Ok(())
-            }
+            Self::Video(v) => v.reopen(config),
         }
     }
 
@@ -264,11 +241,21 @@ impl FrameSource {
     pub fn produce_live(
         &mut self,
         reader: &mut LiveReader,
+        config: &SourceConfig,
         dst: &mut Mat,
     ) -> Result<Option<Stamp>, SourceError> {
         match self {
             Self::Sim { .. } => Ok(None),
-            Self::Video(v) => v.produce_live(reader, dst),
+            Self::Video(v) => v.produce_live(reader, config, dst),
+        }
+    }
+
+    /// How many times a live FFmpeg stream was opened again at a discontinuity of its
+    /// presentation times (a new stream, perhaps of another size).
+    pub fn discontinuity_reopens(&self) -> u64 {
+        match self {
+            Self::Sim { .. } => 0,
+            Self::Video(v) => v.discontinuity_reopens,
         }
     }
 
@@ -499,7 +486,41 @@ impl Video {
             last_pts_ms: None,
             no_pts: false,
             format_changes: 0,
+            discontinuity_reopens: 0,
         })
+    }
+
+    /// Opens the stream again, publishing at the same size: a stream that comes back at
+    /// another frame size is rescaled to the published one, and the change counted.
+    fn reopen(&mut self, config: &SourceConfig) -> Result<(), SourceError> {
+        // The old capture lets go of its socket first (a UDP port would be in use).
+        self.capture
+            .release()
+            .map_err(|source| SourceError::OpenCv {
+                uri: self.uri.clone(),
+                source,
+            })?;
+        let fresh = Self::open(&self.uri, config, self.stream)?;
+        let mut format_changes = self.format_changes;
+        if fresh.native != self.native {
+            tracing::warn!(
+                uri = self.uri,
+                from = format!("{}x{}", self.native.width, self.native.height),
+                to = format!("{}x{}", fresh.native.width, fresh.native.height),
+                published = format!("{}x{}", self.width, self.height),
+                "the stream came back at another frame size: rescaled to the published size"
+            );
+            format_changes += 1;
+        }
+        *self = Self {
+            width: self.width,
+            height: self.height,
+            fps: self.fps,
+            format_changes,
+            discontinuity_reopens: self.discontinuity_reopens,
+            ..fresh
+        };
+        Ok(())
     }
 
     fn seek(&mut self, frame: u64) -> Result<(), SourceError> {
@@ -573,6 +594,7 @@ impl Video {
     fn produce_live(
         &mut self,
         reader: &mut LiveReader,
+        config: &SourceConfig,
         dst: &mut Mat,
     ) -> Result<Option<Stamp>, SourceError> {
         let uri = self.uri.clone();
@@ -591,7 +613,27 @@ impl Video {
             }
             let read_ns = monotonic_ns();
             let pts_ns = self.presentation_ns(read_ns)?;
-            let stamp = match reader.judge(pts_ns, read_ns) {
+            let reanchors = reader.reanchors();
+            let verdict = reader.judge(pts_ns, read_ns);
+            if reader.reanchors() != reanchors && !self.gst {
+                // A new presentation-time line: a new stream on the same address (an
+                // encoder restarted, a sender switched), which may be of another frame size.
+                // OpenCV's FFmpeg backend keeps converting at the size it opened with (its
+                // scaler is not set up again: the frames would freeze), so the stream is
+                // opened again, and probed afresh. GStreamer renegotiates by itself.
+                tracing::warn!(
+                    uri = self.uri,
+                    "the stream's presentation times jumped: a new stream, opened again"
+                );
+                self.discontinuity_reopens += 1;
+                if let Err(e) = self.reopen(config) {
+                    tracing::warn!(uri = self.uri, error = %e, "could not open the stream again");
+                    return Ok(None);
+                }
+                reader.reopened();
+                continue;
+            }
+            let stamp = match verdict {
                 Verdict::Drop(stamp) => {
                     tracing::trace!(
                         queued_us = stamp.queued_ns / 1000,

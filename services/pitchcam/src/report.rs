@@ -146,6 +146,13 @@ pub struct Faults {
     pub longest_command_gap_ms: f64,
     /// Times a live stream was opened again after a stall.
     pub source_reopens: u64,
+    /// Times a live stream's presentation times jumped (a new stream on the same address)
+    /// and it was opened again, and times it came with another frame size (rescaled to the
+    /// published one).
+    #[serde(default)]
+    pub source_discontinuity_reopens: u64,
+    #[serde(default)]
+    pub source_format_changes: u64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -420,6 +427,11 @@ impl Report {
         }
         faults.longest_command_gap_ms = round(gap_ns as f64 / 1e6, 1);
         faults.source_reopens = sum(grabber, |s| u64::from(s.reopens));
+        let extra = |key: &'static str| {
+            move |s: &ServiceStats| s.extra.get(key).copied().unwrap_or(0.0) as u64
+        };
+        faults.source_discontinuity_reopens = sum(grabber, extra("source_discontinuity_reopens"));
+        faults.source_format_changes = sum(grabber, extra("source_format_changes"));
 
         let failed = services.iter().any(|s| s.failed || s.source_failed) || processes.is_empty();
         let (outcome, exit_code) = if failed {
@@ -639,9 +651,11 @@ impl Report {
             .map_or("-".to_owned(), |ms| format!("{ms:.0} ms"));
         let _ = writeln!(
             out,
-            "faults: {restarts} restarts (longest, exit to first output: {longest}), longest gap between commands {:.1} ms, {} stream reopens; outcome {} (exit {})",
+            "faults: {restarts} restarts (longest, exit to first output: {longest}), longest gap between commands {:.1} ms, {} stream reopens (and {} at a new stream, {} sizes changed); outcome {} (exit {})",
             self.faults.longest_command_gap_ms,
             self.faults.source_reopens,
+            self.faults.source_discontinuity_reopens,
+            self.faults.source_format_changes,
             self.outcome,
             self.exit_code
         );
