@@ -294,7 +294,10 @@ fn a_stream_that_changes_its_frame_size_keeps_running() {
     let output = run.wait_with_output().unwrap();
     let err = stderr(&output);
     let r = json(&report);
-    assert!(!err.contains("Slice parameters"), "frames converted at the old size:\n{err}");
+    assert!(
+        !err.contains("Slice parameters"),
+        "frames converted at the old size:\n{err}"
+    );
     assert_eq!(r["faults"]["source_discontinuity_reopens"], 1, "{r}\n{err}");
     assert_eq!(r["faults"]["source_format_changes"], 1, "{r}\n{err}");
     assert_eq!(r["width"], 1280, "{r}");

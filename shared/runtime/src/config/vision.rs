@@ -1,0 +1,96 @@
+//! `[vision]`: the vision worker's parameters.
+
+use serde::{Deserialize, Serialize};
+
+use super::ConfigError;
+use super::check::{check_count, check_range, invalid};
+
+/// Vision: the pitch model, players, skin, camera motion and shots. The pitch colour is
+/// learnt from the picture, not configured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionConfig {
+    /// Frames are analysed at this width (height keeps the aspect ratio), decimated in place;
+    /// everything is reported in full-resolution pixels.
+    pub work_width: u32,
+    /// Most points KLT tracks at once.
+    pub max_points: u32,
+    /// Below this many tracked points, the whole image is seeded at once.
+    pub min_points: u32,
+    /// New points are sought in one of this many horizontal bands per frame, in turn.
+    pub seed_bands: u32,
+    /// Fewer tracked points than this make the flow estimate invalid.
+    pub min_flow_points: u32,
+    /// Regions shorter than this (working pixels) are never players.
+    pub min_player_height_px: f64,
+    /// Weight of each frame's pitch histogram in the recursively updated model, 0..1.
+    pub pitch_update_rate: f64,
+    /// A colour-histogram (Bhattacharyya) distance between consecutive frames above this is a
+    /// cut, 0..1.
+    pub cut_histogram_distance: f64,
+    /// A change of the visible pitch fraction above this between consecutive frames, with a
+    /// colour change, is a cut, 0..1.
+    pub cut_pitch_jump: f64,
+    /// A skin fraction above this makes a close-up, 0..1.
+    pub close_up_skin_fraction: f64,
+    pub opencv_threads: i32,
+}
+
+impl Default for VisionConfig {
+    fn default() -> Self {
+        Self {
+            work_width: 640,
+            max_points: 150,
+            min_points: 60,
+            seed_bands: 6,
+            min_flow_points: 8,
+            min_player_height_px: 6.0,
+            pitch_update_rate: 0.03,
+            cut_histogram_distance: 0.3,
+            cut_pitch_jump: 0.15,
+            close_up_skin_fraction: 0.012,
+            opencv_threads: 1,
+        }
+    }
+}
+
+impl VisionConfig {
+    /// Checks the section's values (`vision.*`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let v = self;
+        check_count("vision.work_width", v.work_width, 64..=3840)?;
+        if v.min_points > v.max_points || v.max_points == 0 {
+            return Err(invalid(
+                "vision.min_points",
+                v.min_points,
+                "must be at most vision.max_points, which must be positive",
+            ));
+        }
+        check_count("vision.max_points", v.max_points, 1..=10_000)?;
+        check_count(
+            "vision.min_flow_points",
+            v.min_flow_points,
+            1..=v.max_points.max(1),
+        )?;
+        check_count("vision.seed_bands", v.seed_bands, 1..=64)?;
+        check_range(
+            "vision.min_player_height_px",
+            v.min_player_height_px,
+            2.0..=500.0,
+        )?;
+        check_range("vision.pitch_update_rate", v.pitch_update_rate, 0.0..=1.0)?;
+        check_range(
+            "vision.cut_histogram_distance",
+            v.cut_histogram_distance,
+            0.01..=1.0,
+        )?;
+        check_range("vision.cut_pitch_jump", v.cut_pitch_jump, 0.01..=1.0)?;
+        check_range(
+            "vision.close_up_skin_fraction",
+            v.close_up_skin_fraction,
+            0.0..=1.0,
+        )?;
+        check_count("vision.opencv_threads", v.opencv_threads, 0..=64)?;
+        Ok(())
+    }
+}
