@@ -5,6 +5,7 @@
 mod analysis;
 mod colour;
 pub mod eval;
+pub mod field;
 mod motion;
 mod players;
 

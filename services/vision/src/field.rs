@@ -1,0 +1,872 @@
+//! Field registration: the pitch's line markings found in the frame give the camera's pose
+//! and the frame's homography from pitch metres to pixels.
+//!
+//! The model is the IFAB pitch, 105 x 68 m: touchlines, goal lines, halfway line, centre
+//! circle, penalty and goal areas, penalty arcs, sampled every [`MODEL_STEP_M`]. The camera is
+//! a pan-tilt-zoom head at a known mount position (the broadcast camera's, or the robot's own:
+//! the position is calibrated once, the pose changes every frame): pan about the vertical, tilt
+//! about its own horizontal axis, no roll, a horizontal field of view.
+//!
+//! Per frame: the markings are found as thin bright structures (a morphological top-hat of
+//! the grey image, at a working width of [`WORK_WIDTH`] pixels), and a distance transform of
+//! them gives every pixel its distance to the nearest marking. The pose that puts the model's
+//! points on the markings minimises those distances: Gauss-Newton with Levenberg damping from
+//! the previous frame's pose (constant velocity), with the distances truncated (a point whose
+//! marking is hidden by a player, or not found, does not pull). Without a pose to start from
+//! (the first frame, after a cut, after the registration was lost), a coarse grid search over
+//! pan, tilt and field of view finds one first.
+//!
+//! A registration is claimed only when enough model points are in view and most of them lie
+//! on a marking: a close-up or a crowd shot, where few or no markings show, claims none.
+
+use nalgebra::{Matrix3, Point3, Vector3};
+use opencv::core::{BORDER_CONSTANT, CV_8U, Mat, MatTraitConst, Point, Size};
+use opencv::imgproc;
+
+/// The pitch, metres (IFAB: the field of play of a stadium such as ours).
+pub const LENGTH_M: f64 = 105.0;
+pub const WIDTH_M: f64 = 68.0;
+const CENTRE_CIRCLE_RADIUS_M: f64 = 9.15;
+const PENALTY_AREA_DEPTH_M: f64 = 16.5;
+const PENALTY_AREA_HALF_WIDTH_M: f64 = 20.16;
+const GOAL_AREA_DEPTH_M: f64 = 5.5;
+const GOAL_AREA_HALF_WIDTH_M: f64 = 9.16;
+const PENALTY_SPOT_DISTANCE_M: f64 = 11.0;
+
+/// The model's points along the markings are this far apart, metres.
+pub const MODEL_STEP_M: f64 = 0.5;
+/// The markings are found, and the pose fitted, at this image width (pixels).
+pub const WORK_WIDTH: i32 = 480;
+/// Distances beyond this (working pixels) do not pull: the point's marking is hidden or not
+/// found.
+const TRUNCATE_PX: f64 = 4.0;
+/// The fit's first iterations look this far, then [`MID_TRUNCATE_PX`], then
+/// [`TRUNCATE_PX`]: from a search's coarse pose or a prediction, the markings pull from afar
+/// first, and only the near ones count at the end.
+const WIDE_TRUNCATE_PX: f64 = 32.0;
+const MID_TRUNCATE_PX: f64 = 12.0;
+/// The search's grid steps are this share of the view: within the reach of the fit.
+const SEARCH_STEP_OF_VIEW: f64 = 1.0 / 8.0;
+/// Grass: green above red and blue by this much (of 255).
+const GRASS_MARGIN: f64 = 8.0;
+/// A model point within this of a marking (working pixels) is an inlier.
+const INLIER_PX: f64 = 1.5;
+/// A registration needs this many model points in view, and this share of them on a
+/// marking.
+const MIN_VISIBLE_POINTS: usize = 80;
+const MIN_INLIER_SHARE: f64 = 0.5;
+/// The top-hat's response (grey levels) above which a pixel is a marking.
+const MARKING_RESPONSE: f64 = 25.0;
+
+/// A camera's pose: pan and tilt, degrees, and horizontal field of view, degrees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub pan_deg: f64,
+    pub tilt_deg: f64,
+    pub fov_deg: f64,
+}
+
+impl Pose {
+    fn to_vector(self) -> Vector3<f64> {
+        Vector3::new(self.pan_deg, self.tilt_deg, self.fov_deg)
+    }
+
+    fn from_vector(v: Vector3<f64>) -> Self {
+        Self {
+            pan_deg: v.x,
+            tilt_deg: v.y,
+            fov_deg: v.z,
+        }
+    }
+
+    /// Whether the pose is one a broadcast head can take.
+    fn plausible(self) -> bool {
+        self.pan_deg.is_finite()
+            && self.tilt_deg.is_finite()
+            && (-89.0..=10.0).contains(&self.tilt_deg)
+            && (1.0..=120.0).contains(&self.fov_deg)
+    }
+}
+
+/// How a frame was registered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RegistrationState {
+    /// Fitted to the frame's markings.
+    Registered,
+    /// Not fitted: the pose is the previous one carried forward (few markings in view).
+    Predicted,
+    /// No pose.
+    Lost,
+}
+
+impl RegistrationState {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Registered => "registered",
+            Self::Predicted => "predicted",
+            Self::Lost => "lost",
+        }
+    }
+}
+
+/// One frame's registration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Registration {
+    pub state: RegistrationState,
+    /// The pose (registered or predicted).
+    pub pose: Option<Pose>,
+    /// Pixels (full resolution, homogeneous) from pitch metres (x, y, 1).
+    pub image_from_pitch: Option<Matrix3<f64>>,
+    /// The fit's root-mean-square distance of the inlying model points to the markings,
+    /// full-resolution pixels.
+    pub rms_px: f64,
+    /// The share of the model points in view that lie on a marking.
+    pub inlier_share: f64,
+    /// Model points in view.
+    pub visible_points: u32,
+    /// Whether a full search ran on this frame.
+    pub searched: bool,
+}
+
+/// The pinhole camera of a pose at a mount position, for an image `width` x `height`.
+#[derive(Debug, Clone, Copy)]
+struct View {
+    rotation: Matrix3<f64>,
+    centre: Vector3<f64>,
+    focal: f64,
+    cx: f64,
+    cy: f64,
+}
+
+impl View {
+    /// `offset` moves the principal point: a working image scaled down by `s` from the full
+    /// one puts full pixel `x` at `(x + 0.5) / s - 0.5`, so its centre is `0.5 / s - 0.5`
+    /// off the half width.
+    fn new(mount: &Point3<f64>, pose: Pose, width: f64, height: f64, offset: f64) -> Self {
+        let (pan, tilt) = (pose.pan_deg.to_radians(), pose.tilt_deg.to_radians());
+        let forward = Vector3::new(pan.sin() * tilt.cos(), pan.cos() * tilt.cos(), tilt.sin());
+        let right = Vector3::new(pan.cos(), -pan.sin(), 0.0);
+        let down = -right.cross(&forward);
+        Self {
+            rotation: Matrix3::from_rows(&[
+                right.transpose(),
+                down.transpose(),
+                forward.transpose(),
+            ]),
+            centre: mount.coords,
+            focal: width / 2.0 / (pose.fov_deg.to_radians() / 2.0).tan(),
+            cx: width / 2.0 + offset,
+            cy: height / 2.0 + offset,
+        }
+    }
+
+    /// The pixel of a ground point, if it is in front of the camera.
+    fn project(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let c = self.rotation * (Vector3::new(x, y, 0.0) - self.centre);
+        (c.z > 1e-3).then(|| {
+            (
+                self.focal * c.x / c.z + self.cx,
+                self.focal * c.y / c.z + self.cy,
+            )
+        })
+    }
+
+    fn image_from_pitch(&self) -> Matrix3<f64> {
+        let r = self.rotation;
+        let t = -(r * self.centre);
+        let k = Matrix3::new(
+            self.focal, 0.0, self.cx, 0.0, self.focal, self.cy, 0.0, 0.0, 1.0,
+        );
+        k * Matrix3::from_columns(&[r.column(0).into_owned(), r.column(1).into_owned(), t])
+    }
+}
+
+/// The IFAB pitch's markings as points, metres.
+pub fn pitch_model(step_m: f64) -> Vec<[f64; 2]> {
+    let (hl, hw) = (LENGTH_M / 2.0, WIDTH_M / 2.0);
+    let mut segments: Vec<([f64; 2], [f64; 2])> = vec![
+        ([-hl, -hw], [hl, -hw]),
+        ([-hl, hw], [hl, hw]),
+        ([-hl, -hw], [-hl, hw]),
+        ([hl, -hw], [hl, hw]),
+        ([0.0, -hw], [0.0, hw]),
+    ];
+    for side in [-1.0, 1.0] {
+        let goal_x = side * hl;
+        for (depth, half) in [
+            (PENALTY_AREA_DEPTH_M, PENALTY_AREA_HALF_WIDTH_M),
+            (GOAL_AREA_DEPTH_M, GOAL_AREA_HALF_WIDTH_M),
+        ] {
+            let inner = goal_x - side * depth;
+            segments.push(([goal_x, -half], [inner, -half]));
+            segments.push(([goal_x, half], [inner, half]));
+            segments.push(([inner, -half], [inner, half]));
+        }
+    }
+    let mut points = Vec::new();
+    for (a, b) in segments {
+        let length = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+        let n = (length / step_m).round().max(1.0) as usize;
+        for i in 0..=n {
+            let t = i as f64 / n as f64;
+            points.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+        }
+    }
+    let circle_steps = (std::f64::consts::TAU * CENTRE_CIRCLE_RADIUS_M / step_m).round() as usize;
+    for i in 0..circle_steps {
+        let a = i as f64 / circle_steps as f64 * std::f64::consts::TAU;
+        points.push([
+            CENTRE_CIRCLE_RADIUS_M * a.cos(),
+            CENTRE_CIRCLE_RADIUS_M * a.sin(),
+        ]);
+    }
+    // The penalty arcs: the part of the 9.15 m circle round each spot outside its area.
+    for side in [-1.0f64, 1.0] {
+        let spot = side * (hl - PENALTY_SPOT_DISTANCE_M);
+        let area_edge = side * (hl - PENALTY_AREA_DEPTH_M);
+        for i in 0..circle_steps {
+            let a = i as f64 / circle_steps as f64 * std::f64::consts::TAU;
+            let x = spot + CENTRE_CIRCLE_RADIUS_M * a.cos();
+            if (x - area_edge) * side < 0.0 {
+                points.push([x, CENTRE_CIRCLE_RADIUS_M * a.sin()]);
+            }
+        }
+    }
+    points
+}
+
+/// Registers frames of one camera at a known mount.
+#[derive(Debug)]
+pub struct FieldRegistration {
+    mount: Point3<f64>,
+    model: Vec<[f64; 2]>,
+    small: Mat,
+    gray: Mat,
+    tophat: Mat,
+    markings: Mat,
+    grass: Mat,
+    channels: opencv::core::Vector<Mat>,
+    scratch: Mat,
+    inverted: Mat,
+    distance: Mat,
+    kernel: Mat,
+    /// The last two registered poses (the newest last), for a constant-velocity prediction.
+    previous: Vec<Pose>,
+    /// Frames since the last registration.
+    unregistered: u32,
+    /// The working image's principal point offset ([`View::new`]).
+    offset: f64,
+    /// The full search's grid (pan, tilt, fov), and the field of view's range.
+    search_fov: [f64; 2],
+}
+
+/// The pose's search ranges of the full search.
+const SEARCH_PAN_DEG: [f64; 2] = [-70.0, 70.0];
+const SEARCH_TILT_DEG: [f64; 2] = [-40.0, -2.0];
+
+impl FieldRegistration {
+    /// A camera at `mount` (metres: x along the pitch, y across it away from the main stand, z
+    /// up), whose horizontal field of view is within `fov_range_deg`.
+    pub fn new(mount: [f64; 3], fov_range_deg: [f64; 2]) -> opencv::Result<Self> {
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            Size::new(7, 7),
+            Point::new(-1, -1),
+        )?;
+        Ok(Self {
+            mount: Point3::new(mount[0], mount[1], mount[2]),
+            model: pitch_model(MODEL_STEP_M),
+            small: Mat::default(),
+            gray: Mat::default(),
+            tophat: Mat::default(),
+            markings: Mat::default(),
+            grass: Mat::default(),
+            channels: opencv::core::Vector::new(),
+            scratch: Mat::default(),
+            inverted: Mat::default(),
+            distance: Mat::default(),
+            kernel,
+            previous: Vec::new(),
+            unregistered: 0,
+            offset: 0.0,
+            search_fov: fov_range_deg,
+        })
+    }
+
+    /// Forgets the previous pose: the next frame is searched afresh (after a cut).
+    pub fn reset(&mut self) {
+        self.previous.clear();
+    }
+
+    /// Registers a BGR frame.
+    pub fn register(&mut self, frame: &Mat) -> opencv::Result<Registration> {
+        let scale = self.find_markings(frame)?;
+        let (w, h) = (self.distance.cols() as f64, self.distance.rows() as f64);
+        let predicted = match self.previous.as_slice() {
+            [] => None,
+            [only] => Some(*only),
+            [.., a, b] => Some(Pose::from_vector(b.to_vector() * 2.0 - a.to_vector())),
+        };
+        let mut searched = false;
+        let mut fit = match predicted {
+            // A prediction is within a few pixels: the wide reach is not needed.
+            Some(p) => self.refine_from(p, w, h, &[MID_TRUNCATE_PX, TRUNCATE_PX])?,
+            None => {
+                searched = true;
+                self.search(w, h)?
+            }
+        };
+        if !fit.claimed() && !searched {
+            // The prediction was too far off (a fast pan, a cut the caller missed).
+            searched = true;
+            fit = self.search(w, h)?;
+        }
+        let claimed = fit.claimed();
+        if claimed {
+            self.previous.push(fit.pose);
+            if self.previous.len() > 2 {
+                self.previous.remove(0);
+            }
+            self.unregistered = 0;
+        } else {
+            self.unregistered += 1;
+            // A pose not seen for a second is not one to start from.
+            if self.unregistered > 25 {
+                self.previous.clear();
+            }
+        }
+        let (state, pose) = if claimed {
+            (RegistrationState::Registered, Some(fit.pose))
+        } else if let Some(&last) = self.previous.last() {
+            (RegistrationState::Predicted, Some(last))
+        } else {
+            (RegistrationState::Lost, None)
+        };
+        let full = pose.map(|p| {
+            View::new(
+                &self.mount,
+                p,
+                frame.cols() as f64,
+                frame.rows() as f64,
+                0.0,
+            )
+            .image_from_pitch()
+        });
+        Ok(Registration {
+            state,
+            pose,
+            image_from_pitch: full,
+            rms_px: fit.rms * scale,
+            inlier_share: fit.inlier_share,
+            visible_points: fit.visible as u32,
+            searched,
+        })
+    }
+
+    /// Finds the markings of `frame` at the working width, and their distance transform.
+    /// Returns full-resolution pixels per working pixel.
+    fn find_markings(&mut self, frame: &Mat) -> opencv::Result<f64> {
+        let scale = frame.cols() as f64 / f64::from(WORK_WIDTH);
+        let size = Size::new(WORK_WIDTH, (f64::from(frame.rows()) / scale).round() as i32);
+        imgproc::resize(frame, &mut self.small, size, 0.0, 0.0, imgproc::INTER_AREA)?;
+        self.offset = 0.5 / scale - 0.5;
+        opencv::core::split(&self.small, &mut self.channels)?;
+        let (b, g, r) = (
+            self.channels.get(0)?,
+            self.channels.get(1)?,
+            self.channels.get(2)?,
+        );
+        // A white marking is bright in every channel; the grass, and the grass's noise, in
+        // green mostly: the markings are the thin bright structures (a top-hat) of the
+        // darker of red and blue.
+        opencv::core::min(&b, &r, &mut self.gray)?;
+        imgproc::morphology_ex(
+            &self.gray,
+            &mut self.tophat,
+            imgproc::MORPH_TOPHAT,
+            &self.kernel,
+            Point::new(-1, -1),
+            1,
+            BORDER_CONSTANT,
+            imgproc::morphology_default_border_value()?,
+        )?;
+        imgproc::threshold(
+            &self.tophat,
+            &mut self.markings,
+            MARKING_RESPONSE,
+            255.0,
+            imgproc::THRESH_BINARY,
+        )?;
+        // Markings lie on the grass: white structures of the stands, the boards and the
+        // crowd do not count. Grass is green above red and blue, in regions (opened, the
+        // crowd's green specks go); closed, it covers its lines.
+        opencv::core::max(&b, &r, &mut self.scratch)?;
+        opencv::core::subtract_def(&g, &self.scratch, &mut self.grass)?;
+        imgproc::threshold(
+            &self.grass.clone(),
+            &mut self.grass,
+            GRASS_MARGIN,
+            255.0,
+            imgproc::THRESH_BINARY,
+        )?;
+        for (op, iterations) in [(imgproc::MORPH_OPEN, 1), (imgproc::MORPH_CLOSE, 2)] {
+            imgproc::morphology_ex(
+                &self.grass.clone(),
+                &mut self.grass,
+                op,
+                &self.kernel,
+                Point::new(-1, -1),
+                iterations,
+                BORDER_CONSTANT,
+                imgproc::morphology_default_border_value()?,
+            )?;
+        }
+        opencv::core::bitwise_and_def(&self.markings.clone(), &self.grass, &mut self.markings)?;
+        // Distance to the nearest marking: the transform measures to the nearest zero.
+        opencv::core::bitwise_not_def(&self.markings, &mut self.inverted)?;
+        imgproc::distance_transform(
+            &self.inverted,
+            &mut self.distance,
+            imgproc::DIST_L2,
+            imgproc::DIST_MASK_PRECISE,
+            opencv::core::CV_32F,
+        )?;
+        debug_assert_eq!(self.markings.typ(), CV_8U);
+        Ok(scale)
+    }
+
+    /// The distance at a working pixel, bilinear; `None` outside the image.
+    fn distance_at(&self, x: f64, y: f64) -> Option<f64> {
+        let (w, h) = (self.distance.cols(), self.distance.rows());
+        if !(x >= 0.0 && y >= 0.0 && x < f64::from(w - 1) && y < f64::from(h - 1)) {
+            return None;
+        }
+        let (x0, y0) = (x.floor() as i32, y.floor() as i32);
+        let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
+        let at = |r: i32, c: i32| -> f64 {
+            self.distance
+                .at_2d::<f32>(r, c)
+                .map_or(f64::INFINITY, |v| f64::from(*v))
+        };
+        let top = at(y0, x0) * (1.0 - fx) + at(y0, x0 + 1) * fx;
+        let bottom = at(y0 + 1, x0) * (1.0 - fx) + at(y0 + 1, x0 + 1) * fx;
+        Some(top * (1.0 - fy) + bottom * fy)
+    }
+
+    /// The truncated chamfer cost of a pose: the mean squared truncated distance over the
+    /// model points in view, and how many there are.
+    fn cost(&self, pose: Pose, w: f64, h: f64, truncate: f64) -> (f64, usize) {
+        let view = View::new(&self.mount, pose, w, h, self.offset);
+        let (mut sum, mut n) = (0.0, 0usize);
+        for p in &self.model {
+            if let Some((x, y)) = view.project(p[0], p[1])
+                && let Some(d) = self.distance_at(x, y)
+            {
+                sum += d.min(truncate).powi(2);
+                n += 1;
+            }
+        }
+        if n == 0 {
+            (f64::INFINITY, 0)
+        } else {
+            (sum / n as f64, n)
+        }
+    }
+
+    /// The support of a pose: how many model points lie near a marking, each counted by
+    /// how near (1 on it, 0 at `reach` or beyond), less half the rest of those in view, over
+    /// every `stride`th model point.
+    fn support(&self, pose: Pose, w: f64, h: f64, reach: f64, stride: usize) -> f64 {
+        let view = View::new(&self.mount, pose, w, h, self.offset);
+        let (mut support, mut visible) = (0.0, 0.0);
+        for p in self.model.iter().step_by(stride) {
+            if let Some((x, y)) = view.project(p[0], p[1])
+                && let Some(d) = self.distance_at(x, y)
+            {
+                visible += 1.0;
+                if d < reach {
+                    support += 1.0 - (d / reach).powi(2);
+                }
+            }
+        }
+        // Points in view away from any marking count against: a wider view always has more
+        // points near one.
+        support - 0.5 * (visible - support)
+    }
+
+    /// A coarse grid search over the pose: the poses of most support, each refined, and the
+    /// best fit of them.
+    fn search(&self, w: f64, h: f64) -> opencv::Result<Fit> {
+        const CANDIDATES: usize = 16;
+        let mut candidates: Vec<(f64, Pose)> = Vec::new();
+        let [fov_lo, fov_hi] = self.search_fov;
+        let mut fov = fov_lo.max(1.0);
+        while fov <= fov_hi * 1.0001 {
+            let step = fov * SEARCH_STEP_OF_VIEW;
+            let mut tilt = SEARCH_TILT_DEG[0];
+            while tilt <= SEARCH_TILT_DEG[1] {
+                let mut pan = SEARCH_PAN_DEG[0];
+                while pan <= SEARCH_PAN_DEG[1] {
+                    let pose = Pose {
+                        pan_deg: pan,
+                        tilt_deg: tilt,
+                        fov_deg: fov,
+                    };
+                    let support = self.support(pose, w, h, WIDE_TRUNCATE_PX, 8);
+                    if candidates.len() < CANDIDATES || support > candidates[CANDIDATES - 1].0 {
+                        candidates.push((support, pose));
+                        candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
+                        candidates.truncate(CANDIDATES);
+                    }
+                    pan += step;
+                }
+                tilt += step * h / w;
+            }
+            fov *= 1.25;
+        }
+        let mut best: Option<Fit> = None;
+        for (_, pose) in candidates {
+            let fit = self.refine(pose, w, h)?;
+            if best.is_none_or(|b| fit.rank() > b.rank()) {
+                best = Some(fit);
+            }
+        }
+        Ok(best.unwrap_or(Fit {
+            pose: Pose {
+                pan_deg: 0.0,
+                tilt_deg: -12.0,
+                fov_deg: 30.0,
+            },
+            visible: 0,
+            inlier_share: 0.0,
+            rms: f64::INFINITY,
+        }))
+    }
+
+    /// Gauss-Newton with Levenberg damping on the truncated distances, from `start`: at
+    /// each reach in turn ([`WIDE_TRUNCATE_PX`], [`MID_TRUNCATE_PX`], [`TRUNCATE_PX`]) until
+    /// the pose stops moving.
+    fn refine(&self, start: Pose, w: f64, h: f64) -> opencv::Result<Fit> {
+        self.refine_from(
+            start,
+            w,
+            h,
+            &[WIDE_TRUNCATE_PX, MID_TRUNCATE_PX, TRUNCATE_PX],
+        )
+    }
+
+    /// [`Self::refine`] at the given reaches only.
+    fn refine_from(&self, start: Pose, w: f64, h: f64, reaches: &[f64]) -> opencv::Result<Fit> {
+        let mut pose = start;
+        for &truncate in reaches {
+            let mut lambda = 1e-4;
+            let mut cost = self.cost(pose, w, h, truncate).0;
+            let mut rejected = 0;
+            for _ in 0..12 {
+                let Some(step) = self.step(pose, w, h, truncate, lambda) else {
+                    break;
+                };
+                let candidate = Pose::from_vector(pose.to_vector() + step);
+                let new_cost = if candidate.plausible() {
+                    self.cost(candidate, w, h, truncate).0
+                } else {
+                    f64::INFINITY
+                };
+                tracing::trace!(truncate, cost, new_cost, lambda, ?candidate, "fit step");
+                if new_cost <= cost {
+                    pose = candidate;
+                    cost = new_cost;
+                    lambda = (lambda * 0.3).max(1e-7);
+                    rejected = 0;
+                    // A thousandth of a degree: far below what the pixels can tell.
+                    if step.norm() < 1e-3 {
+                        break;
+                    }
+                } else {
+                    lambda *= 10.0;
+                    rejected += 1;
+                    if rejected >= 4 {
+                        break;
+                    }
+                }
+            }
+        }
+        Ok(self.score(pose, w, h))
+    }
+
+    /// One damped Gauss-Newton step from `pose`: the residuals are the model points'
+    /// distances to the markings (those within `truncate`), their derivatives the distance's
+    /// gradient times the point's image motion per unit of pan, tilt and field of view.
+    fn step(&self, pose: Pose, w: f64, h: f64, truncate: f64, lambda: f64) -> Option<Vector3<f64>> {
+        const EPS: f64 = 1e-3;
+        let view = View::new(&self.mount, pose, w, h, self.offset);
+        let nudged: [View; 3] = std::array::from_fn(|k| {
+            let mut v = pose.to_vector();
+            v[k] += EPS;
+            View::new(&self.mount, Pose::from_vector(v), w, h, self.offset)
+        });
+        let mut jtj = Matrix3::<f64>::zeros();
+        let mut jtr = Vector3::<f64>::zeros();
+        for p in &self.model {
+            let Some((x, y)) = view.project(p[0], p[1]) else {
+                continue;
+            };
+            let Some(d) = self.distance_at(x, y).filter(|d| *d < truncate) else {
+                continue;
+            };
+            let (Some(xa), Some(xb), Some(ya), Some(yb)) = (
+                self.distance_at(x + 0.5, y),
+                self.distance_at(x - 0.5, y),
+                self.distance_at(x, y + 0.5),
+                self.distance_at(x, y - 0.5),
+            ) else {
+                continue;
+            };
+            let (gx, gy) = (xa - xb, ya - yb);
+            let mut j = Vector3::zeros();
+            for k in 0..3 {
+                if let Some((nx, ny)) = nudged[k].project(p[0], p[1]) {
+                    j[k] = (gx * (nx - x) + gy * (ny - y)) / EPS;
+                }
+            }
+            jtj += j * j.transpose();
+            jtr += j * d;
+        }
+        let mut damped = jtj;
+        for k in 0..3 {
+            damped[(k, k)] += lambda * (1.0 + jtj[(k, k)]);
+        }
+        damped.try_inverse().map(|inverse| -(inverse * jtr))
+    }
+
+    /// How well a pose fits: its inliers' RMS distance and the share of points in view that
+    /// lie on a marking.
+    fn score(&self, pose: Pose, w: f64, h: f64) -> Fit {
+        let view = View::new(&self.mount, pose, w, h, self.offset);
+        let (mut visible, mut inliers, mut sum) = (0usize, 0usize, 0.0);
+        for p in &self.model {
+            if let Some((x, y)) = view.project(p[0], p[1])
+                && let Some(d) = self.distance_at(x, y)
+            {
+                visible += 1;
+                if d <= INLIER_PX {
+                    inliers += 1;
+                    sum += d * d;
+                }
+            }
+        }
+        Fit {
+            pose,
+            visible,
+            inlier_share: if visible == 0 {
+                0.0
+            } else {
+                inliers as f64 / visible as f64
+            },
+            rms: if inliers == 0 {
+                f64::INFINITY
+            } else {
+                (sum / inliers as f64).sqrt()
+            },
+        }
+    }
+
+    /// The markings found on the last frame (working size), for the monitor and tests.
+    pub fn markings(&self) -> &Mat {
+        &self.markings
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Fit {
+    pose: Pose,
+    visible: usize,
+    inlier_share: f64,
+    rms: f64,
+}
+
+impl Fit {
+    /// Inlying points less outlying ones: a fit that explains more of the markings, and puts
+    /// fewer model points where there are none, ranks higher.
+    fn rank(&self) -> f64 {
+        let inliers = self.visible as f64 * self.inlier_share;
+        inliers - (self.visible as f64 - inliers)
+    }
+
+    fn claimed(&self) -> bool {
+        self.visible >= MIN_VISIBLE_POINTS && self.inlier_share >= MIN_INLIER_SHARE
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+    use opencv::core::{CV_8UC3, Scalar};
+    use pitchcam_sim::{PtzCamera, PtzState, SceneView, SimConfig};
+
+    const W: u32 = 960;
+    const H: u32 = 540;
+
+    fn scene(seed: u64) -> SceneView {
+        let mut sim = SimConfig::new(W, H, 25.0, seed);
+        sim.match_spec = "synthetic".into();
+        SceneView::new(&sim).unwrap()
+    }
+
+    fn main_mount() -> [f64; 3] {
+        let p = PtzCamera::main_broadcast(W, H).position_m;
+        [p.x, p.y, p.z]
+    }
+
+    /// Renders frame `frame` with the main camera at `ptz` and registers it.
+    fn register_at(
+        scene: &mut SceneView,
+        field: &mut FieldRegistration,
+        frame: u64,
+        ptz: PtzState,
+    ) -> Registration {
+        let mut camera = PtzCamera::main_broadcast(W, H);
+        camera.ptz = ptz;
+        let mut image =
+            Mat::new_rows_cols_with_default(H as i32, W as i32, CV_8UC3, Scalar::all(0.0)).unwrap();
+        scene.render(frame, &camera, &mut image).unwrap();
+        let started = std::time::Instant::now();
+        let r = field.register(&image).unwrap();
+        if !r.searched {
+            STEADY_NS.with(|v| v.borrow_mut().push(started.elapsed().as_nanos() as f64));
+        }
+        r
+    }
+
+    thread_local! {
+        /// How long each steady-path registration took (told, not asserted: speed is the
+        /// benchmark's).
+        static STEADY_NS: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+
+    /// The median and 95th percentile of each error, and its worst.
+    #[derive(Debug, Default)]
+    struct Errors {
+        pan: Vec<f64>,
+        tilt: Vec<f64>,
+        fov: Vec<f64>,
+    }
+
+    impl Errors {
+        fn add(&mut self, (pan, tilt, fov): (f64, f64, f64)) {
+            self.pan.push(pan);
+            self.tilt.push(tilt);
+            self.fov.push(fov);
+        }
+
+        fn quantile(v: &[f64], q: f64) -> f64 {
+            let mut v = v.to_vec();
+            v.sort_by(f64::total_cmp);
+            v[((v.len() - 1) as f64 * q).round() as usize]
+        }
+
+        /// Checks the targets (pan and tilt within 0.1 deg, the field of view within 0.5 %)
+        /// at the 95th percentile, and tells the figures.
+        fn check(&self, what: &str) {
+            let q = |v: &[f64]| {
+                (
+                    Self::quantile(v, 0.5),
+                    Self::quantile(v, 0.95),
+                    Self::quantile(v, 1.0),
+                )
+            };
+            let (pan, tilt, fov) = (q(&self.pan), q(&self.tilt), q(&self.fov));
+            eprintln!(
+                "{what}: pan error median {:.3} p95 {:.3} max {:.3} deg; tilt {:.3} {:.3} {:.3} deg; fov {:.2} {:.2} {:.2} %",
+                pan.0,
+                pan.1,
+                pan.2,
+                tilt.0,
+                tilt.1,
+                tilt.2,
+                fov.0 * 100.0,
+                fov.1 * 100.0,
+                fov.2 * 100.0
+            );
+            assert!(
+                pan.1 < 0.1 && tilt.1 < 0.1 && fov.1 < 0.005,
+                "{what}: {self:?}"
+            );
+        }
+    }
+
+    fn errors(r: &Registration, truth: PtzState) -> (f64, f64, f64) {
+        let p = r.pose.unwrap();
+        (
+            (p.pan_deg - truth.pan_deg).abs(),
+            (p.tilt_deg - truth.tilt_deg).abs(),
+            (p.fov_deg / truth.fov_deg - 1.0).abs(),
+        )
+    }
+
+    #[test]
+    fn a_pan_sweep_is_registered_frame_by_frame() {
+        let mut scene = scene(3);
+        let mut field = FieldRegistration::new(main_mount(), [8.0, 50.0]).unwrap();
+        let mut errs = Errors::default();
+        for i in 0..60u64 {
+            let truth = PtzState {
+                pan_deg: -25.0 + i as f64 * 0.8,
+                tilt_deg: -12.0 - (i as f64 * 0.1).sin(),
+                fov_deg: 30.0,
+            };
+            let r = register_at(&mut scene, &mut field, i, truth);
+            assert_eq!(r.state, RegistrationState::Registered, "frame {i}: {r:?}");
+            // A full search on the first frame only: the rest follow from the previous pose.
+            assert_eq!(r.searched, i == 0, "frame {i}");
+            errs.add(errors(&r, truth));
+        }
+        errs.check("pan sweep");
+        STEADY_NS.with(|v| {
+            let v = v.borrow();
+            eprintln!(
+                "steady path: median {:.2} ms, p95 {:.2} ms over {} frames",
+                Errors::quantile(&v, 0.5) / 1e6,
+                Errors::quantile(&v, 0.95) / 1e6,
+                v.len()
+            );
+        });
+    }
+
+    #[test]
+    fn a_zoom_is_registered_frame_by_frame() {
+        let mut scene = scene(4);
+        let mut field = FieldRegistration::new(main_mount(), [8.0, 50.0]).unwrap();
+        let mut errs = Errors::default();
+        for i in 0..50u64 {
+            let truth = PtzState {
+                pan_deg: 5.0,
+                tilt_deg: -11.0,
+                fov_deg: 40.0 * 0.98f64.powi(i as i32),
+            };
+            let r = register_at(&mut scene, &mut field, i, truth);
+            assert_eq!(r.state, RegistrationState::Registered, "frame {i}: {r:?}");
+            errs.add(errors(&r, truth));
+        }
+        errs.check("zoom");
+    }
+
+    #[test]
+    fn a_close_up_claims_no_registration() {
+        let mut scene = scene(5);
+        let mut field = FieldRegistration::new(main_mount(), [2.0, 50.0]).unwrap();
+        let r = register_at(
+            &mut scene,
+            &mut field,
+            0,
+            PtzState {
+                pan_deg: 3.0,
+                tilt_deg: -8.0,
+                fov_deg: 2.5,
+            },
+        );
+        assert_ne!(r.state, RegistrationState::Registered, "{r:?}");
+    }
+}
