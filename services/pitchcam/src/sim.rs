@@ -22,7 +22,8 @@ pub struct SceneArgs {
     /// Seed of every random process (match, operators, director, textures).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// "main" (the main camera, no cuts) or "broadcast" (the director's cut).
+    /// "main" (the main camera, no cuts), "broadcast" (the director's cut) or "master" (one
+    /// fixed wide camera, high on the main stand, that sees the whole pitch).
     #[arg(long, default_value = "main")]
     pub feed: String,
     /// "synthetic" (a seeded game) or "hawkeye:PATH" (replay a Hawk-Eye .centroids file and the

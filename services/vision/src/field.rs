@@ -854,6 +854,29 @@ mod tests {
     }
 
     #[test]
+    fn the_master_view_is_registered_from_its_mount() {
+        let mut sim = SimConfig::new(W, H, 25.0, 6);
+        sim.feed = "master".parse().unwrap();
+        let mut feed = pitchcam_sim::SimFeed::new(&sim).unwrap();
+        let p = PtzCamera::master(W, H).position_m;
+        let mut field = FieldRegistration::new([p.x, p.y, p.z], [40.0, 100.0]).unwrap();
+        let mut image =
+            Mat::new_rows_cols_with_default(H as i32, W as i32, CV_8UC3, Scalar::all(0.0)).unwrap();
+        let mut errs = Errors::default();
+        for frame in 0..20 {
+            let truth = feed.render(frame, &mut image).unwrap();
+            let r = field.register(&image).unwrap();
+            assert_eq!(
+                r.state,
+                RegistrationState::Registered,
+                "frame {frame}: {r:?}"
+            );
+            errs.add(errors(&r, truth.ptz()));
+        }
+        errs.check("master view");
+    }
+
+    #[test]
     fn a_close_up_claims_no_registration() {
         let mut scene = scene(5);
         let mut field = FieldRegistration::new(main_mount(), [2.0, 50.0]).unwrap();

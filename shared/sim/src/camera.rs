@@ -33,6 +33,24 @@ impl PtzCamera {
         }
     }
 
+    /// The master view: one fixed wide camera high on the main stand, on the halfway line,
+    /// 56 m behind the near touchline and 35 m up, that sees the whole pitch (its four corners
+    /// inside the image with a margin), as the fixed wide cameras of automatic production
+    /// systems do. One camera, not two halves side by side: one exact homography for the
+    /// whole pitch, and no seam for a player or the ball to cross.
+    pub fn master(width: u32, height: u32) -> Self {
+        Self {
+            position_m: Point3::new(0.0, -34.0 - 56.0, 35.0),
+            ptz: PtzState {
+                pan_deg: 0.0,
+                tilt_deg: -24.0,
+                fov_deg: 84.0,
+            },
+            width,
+            height,
+        }
+    }
+
     /// Focal length in pixels for the current field of view.
     pub fn focal_px(&self) -> f64 {
         focal_px(self.width, self.ptz.fov_deg)

@@ -39,7 +39,7 @@ pub enum SimError {
     Replay(#[from] ReplayError),
     #[error("unknown match {0:?}: expected \"synthetic\" or \"hawkeye:PATH\" (a .centroids file)")]
     UnknownMatch(String),
-    #[error("unknown feed {0:?}: expected \"main\" or \"broadcast\"")]
+    #[error("unknown feed {0:?}: expected \"main\", \"broadcast\" or \"master\"")]
     UnknownFeed(String),
     #[error("frame {asked} was asked after frame {current}: the simulation only goes forward")]
     Backwards { asked: u64, current: u64 },
@@ -83,6 +83,9 @@ pub enum FeedKind {
     Main,
     /// The director's cut between all cameras.
     Broadcast,
+    /// The master view: one fixed wide camera that sees the whole pitch
+    /// ([`PtzCamera::master`]).
+    Master,
 }
 
 impl FromStr for FeedKind {
@@ -91,6 +94,7 @@ impl FromStr for FeedKind {
         match s {
             "main" => Ok(Self::Main),
             "broadcast" => Ok(Self::Broadcast),
+            "master" => Ok(Self::Master),
             _ => Err(SimError::UnknownFeed(s.to_owned())),
         }
     }
@@ -388,7 +392,7 @@ impl SimFeed {
                 op.step(state, t, dt);
             }
             self.cut = match self.config.feed {
-                FeedKind::Main => false,
+                FeedKind::Main | FeedKind::Master => false,
                 FeedKind::Broadcast => self.director.step(state, t).1,
             };
         }
@@ -397,7 +401,7 @@ impl SimFeed {
 
     fn on_air(&self) -> CameraRole {
         match self.config.feed {
-            FeedKind::Main => CameraRole::Main,
+            FeedKind::Main | FeedKind::Master => CameraRole::Main,
             FeedKind::Broadcast => self.director.on_air(),
         }
     }
@@ -406,6 +410,19 @@ impl SimFeed {
     pub fn render(&mut self, frame: u64, dst: &mut Mat) -> Result<FrameTruth, SimError> {
         self.advance_to(frame)?;
         let t = frame as f64 / self.config.fps;
+        if self.config.feed == FeedKind::Master {
+            // A fixed camera: nothing moves it, nothing blurs.
+            let camera = PtzCamera::master(self.config.width, self.config.height);
+            let (state, rendered) = self.view.render(frame, &camera, dst)?;
+            return Ok(self.truth(
+                frame,
+                t,
+                ("master", ShotType::Wide),
+                &camera,
+                &state,
+                &rendered,
+            ));
+        }
         let role = self.on_air();
         let camera = self.camera(role).clone();
         let (state, rendered) = self.view.render(frame, &camera, dst)?;
@@ -415,14 +432,21 @@ impl SimFeed {
                 .renderer
                 .blur_motion(&camera, pan_dps, tilt_dps, dst)?;
         }
-        Ok(self.truth(frame, t, role, &camera, &state, &rendered))
+        Ok(self.truth(
+            frame,
+            t,
+            (role.name(), shot_type(role, &camera)),
+            &camera,
+            &state,
+            &rendered,
+        ))
     }
 
     fn truth(
         &self,
         frame: u64,
         t: f64,
-        role: CameraRole,
+        (name, shot): (&'static str, ShotType),
         camera: &PtzCamera,
         state: &MatchState,
         rendered: &RenderedScene,
@@ -449,12 +473,12 @@ impl SimFeed {
         FrameTruth {
             frame,
             time: round(t, 6),
-            camera: role.name(),
+            camera: name,
             pan_deg: round(ptz.pan_deg, 4),
             tilt_deg: round(ptz.tilt_deg, 4),
             fov_deg: round(ptz.fov_deg, 4),
             cut: self.cut && frame == self.frame,
-            shot: shot_type(role, camera),
+            shot,
             framed_width_m: round(framed_width_m(camera).unwrap_or(0.0), 3),
             image_from_pitch: {
                 let h = camera.image_from_pitch();

@@ -267,3 +267,50 @@ fn motion_blur_smears_along_the_pan_only() {
         "a still camera is not blurred"
     );
 }
+
+/// The master view sees the whole pitch: its four corners are inside the image with a
+/// margin, every player on the pitch is in view with a box, and its truth is the fixed
+/// camera's, frame after frame.
+#[test]
+fn the_master_view_sees_the_whole_pitch_from_a_fixed_camera() {
+    let (w, h) = (960u32, 540u32);
+    let camera = PtzCamera::master(w, h);
+    let (hl, hw) = (pitch::LENGTH_M / 2.0, pitch::WIDTH_M / 2.0);
+    for (x, y) in [(-hl, -hw), (hl, -hw), (-hl, hw), (hl, hw)] {
+        let p = camera.project(&Point3::new(x, y, 0.0)).unwrap();
+        assert!(
+            p.x > 0.02 * w as f64
+                && p.x < 0.98 * w as f64
+                && p.y > 0.02 * h as f64
+                && p.y < 0.98 * h as f64,
+            "corner ({x}, {y}) at {p}"
+        );
+    }
+    let mut config = SimConfig::new(w, h, 25.0, 8);
+    config.feed = "master".parse().unwrap();
+    let mut feed = SimFeed::new(&config).unwrap();
+    let mut img = blank(w, h);
+    let mut first = None;
+    for frame in 0..50 {
+        let truth = feed.render(frame, &mut img).unwrap();
+        assert_eq!(truth.camera, "master");
+        assert_eq!(truth.shot, pitchcam_sim::ShotType::Wide);
+        assert!(!truth.cut);
+        let pose = (
+            truth.pan_deg,
+            truth.tilt_deg,
+            truth.fov_deg,
+            truth.image_from_pitch,
+        );
+        assert_eq!(
+            *first.get_or_insert(pose),
+            pose,
+            "frame {frame}: the camera moved"
+        );
+        for p in &truth.players {
+            if p.x_m.abs() <= hl && p.y_m.abs() <= hw {
+                assert!(p.visible && p.bbox.is_some(), "frame {frame}: {p:?}");
+            }
+        }
+    }
+}

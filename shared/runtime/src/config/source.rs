@@ -61,7 +61,8 @@ pub struct SourceConfig {
     /// Seed of the simulator's random processes.
     #[serde(default)]
     pub seed: u64,
-    /// Simulator: `main` (the main camera, no cuts) or `broadcast` (the director's cut).
+    /// Simulator: `main` (the main camera, no cuts), `broadcast` (the director's cut) or
+    /// `master` (one fixed wide camera that sees the whole pitch).
     #[serde(default = "default_feed")]
     pub feed: String,
     /// Simulator: `synthetic` (a seeded game) or `hawkeye:PATH` (replay a Hawk-Eye
@@ -282,11 +283,11 @@ impl SourceConfig {
             }
             _ => {}
         }
-        if !["main", "broadcast"].contains(&self.feed.as_str()) {
+        if !["main", "broadcast", "master"].contains(&self.feed.as_str()) {
             return Err(invalid(
                 "source.feed",
                 format!("{:?}", self.feed),
-                "expected \"main\" or \"broadcast\"",
+                "expected \"main\", \"broadcast\" or \"master\"",
             ));
         }
         if self.match_spec != "synthetic" && !self.match_spec.starts_with("hawkeye:") {
