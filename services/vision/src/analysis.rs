@@ -20,6 +20,7 @@ use opencv::imgproc;
 use pitchcam_runtime::config::VisionConfig;
 
 use crate::colour::{ColourModel, HsvImage};
+use crate::field::{FieldRegistration, Registration};
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
 
@@ -98,6 +99,8 @@ pub struct FrameAnalysis {
     /// the share of tracked points that agreed on one motion (`None` without tracking).
     pub histogram_distance: f32,
     pub inlier_ratio: Option<f32>,
+    /// The frame registered to the pitch, when registration is on (`vision.mount_m`).
+    pub registration: Option<Registration>,
     /// Player boxes `[x0, y0, x1, y1]`, at most [`MAX_PLAYERS`] (nearest the camera first
     /// when there are more).
     pub players: Vec<[f32; 4]>,
@@ -135,12 +138,14 @@ pub struct Vision {
     hull_points: Vector<Point>,
     hull_poly: Vector<Point>,
     prev_pitch_fraction: Option<f32>,
+    /// The field registration, when the camera's mount is configured (`vision.mount_m`).
+    field: Option<FieldRegistration>,
     /// Nanoseconds each step took on the last frame, in [`STEPS`] order.
     step_ns: [u64; STEPS.len()],
 }
 
 /// The steps of [`Vision::process`], for the timing breakdown.
-pub const STEPS: [&str; 7] = [
+pub const STEPS: [&str; 8] = [
     "decimate+convert",
     "pitch",
     "players",
@@ -148,6 +153,7 @@ pub const STEPS: [&str; 7] = [
     "motion",
     "shots",
     "update",
+    "registration",
 ];
 
 /// Across a cut the tracked points agree on no motion: on four 4-minute clips of four looks,
@@ -202,6 +208,10 @@ impl Vision {
             hull_points: Vector::new(),
             hull_poly: Vector::new(),
             prev_pitch_fraction: None,
+            field: config
+                .mount_m
+                .map(|mount| FieldRegistration::new(mount, config.fov_range_deg))
+                .transpose()?,
             step_ns: [0; STEPS.len()],
         })
     }
@@ -428,6 +438,15 @@ impl Vision {
         // Shot type.
         out.framed_width_m = self.framed_width_m(&blobs, work);
         out.shot = self.classify(&out, work)?;
+        clock.mark(&mut self.step_ns, 6);
+        if let Some(field) = &mut self.field {
+            // After a cut the previous pose says nothing of this one: searched afresh.
+            if out.cut {
+                field.reset();
+            }
+            out.registration = Some(field.register(frame)?);
+        }
+        clock.mark(&mut self.step_ns, 7);
 
         out.players_found = blobs.len() as u32;
         // Nearest first (lowest feet) when there are more than the message holds.

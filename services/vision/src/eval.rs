@@ -13,6 +13,10 @@ use crate::FrameAnalysis;
 pub struct TruthFrame {
     pub frame: u64,
     pub camera: String,
+    #[serde(default)]
+    pub pan_deg: f64,
+    #[serde(default)]
+    pub tilt_deg: f64,
     pub fov_deg: f64,
     pub cut: bool,
     pub shot: String,
@@ -104,6 +108,127 @@ pub struct Scorer {
     shots: u64,
     confusion: std::collections::BTreeMap<(String, String), u64>,
     previous: Option<TruthFrame>,
+    registration: RegistrationScorer,
+}
+
+/// The field registration's scores, accumulated.
+#[derive(Debug, Default)]
+struct RegistrationScorer {
+    /// Wide and medium frames that show the pitch, and those registered.
+    pitch_frames: u64,
+    registered: u64,
+    reprojection_px: Vec<f64>,
+    pan_error_deg: Vec<f64>,
+    tilt_error_deg: Vec<f64>,
+    fov_error_rel: Vec<f64>,
+    /// Close-ups and out-of-field frames, and the registrations claimed on them.
+    no_pitch_frames: u64,
+    false_claims: u64,
+}
+
+/// How far each of a set of values went: median, 95th percentile and the worst.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Spread95 {
+    pub median: f64,
+    pub p95: f64,
+    pub max: f64,
+    pub count: usize,
+}
+
+fn spread95(values: &[f64]) -> Spread95 {
+    if values.is_empty() {
+        return Spread95::default();
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    Spread95 {
+        median: at(0.5),
+        p95: at(0.95),
+        max: at(1.0),
+        count: v.len(),
+    }
+}
+
+/// The field registration's scores on a clip.
+#[derive(Debug, Clone, Serialize)]
+pub struct RegistrationScores {
+    /// Of the wide and medium frames that show the pitch, the share registered.
+    pub registered_share: f64,
+    /// The truth's line points (every metre of the markings in view), reprojected with the
+    /// registered homography: their distance from where the truth puts them, pixels.
+    pub reprojection_px: Spread95,
+    pub pan_error_deg: Spread95,
+    pub tilt_error_deg: Spread95,
+    /// |fov / true fov - 1|.
+    pub fov_error_rel: Spread95,
+    /// Of the close-ups and out-of-field frames, the share with a registration claimed.
+    pub false_claims_share: f64,
+    pub pitch_frames: u64,
+    pub no_pitch_frames: u64,
+}
+
+impl RegistrationScorer {
+    fn add(&mut self, truth: &TruthFrame, r: &crate::field::Registration, width: u32, height: u32) {
+        use crate::field::RegistrationState;
+        let claimed = r.state == RegistrationState::Registered;
+        let truth_h = Matrix3::from_fn(|row, c| truth.image_from_pitch[row][c]);
+        let (w, h) = (f64::from(width), f64::from(height));
+        let project = |m: &Matrix3<f64>, p: [f64; 2]| {
+            let v = m * Vector3::new(p[0], p[1], 1.0);
+            (v.z > 1e-9).then(|| (v.x / v.z, v.y / v.z))
+        };
+        let in_view: Vec<[f64; 2]> = crate::field::pitch_model(1.0)
+            .into_iter()
+            .filter(|p| {
+                project(&truth_h, *p).is_some_and(|(x, y)| x >= 0.0 && y >= 0.0 && x < w && y < h)
+            })
+            .collect();
+        match truth.shot.as_str() {
+            "wide" | "medium" if in_view.len() >= 20 => {
+                self.pitch_frames += 1;
+                if !claimed {
+                    return;
+                }
+                self.registered += 1;
+                if let Some(ours) = r.image_from_pitch {
+                    for p in &in_view {
+                        if let (Some(a), Some(b)) = (project(&truth_h, *p), project(&ours, *p)) {
+                            self.reprojection_px
+                                .push(((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt());
+                        }
+                    }
+                }
+                if let Some(pose) = r.pose {
+                    self.pan_error_deg
+                        .push((pose.pan_deg - truth.pan_deg).abs());
+                    self.tilt_error_deg
+                        .push((pose.tilt_deg - truth.tilt_deg).abs());
+                    self.fov_error_rel
+                        .push((pose.fov_deg / truth.fov_deg - 1.0).abs());
+                }
+            }
+            "close-up" | "out-of-field" => {
+                self.no_pitch_frames += 1;
+                self.false_claims += u64::from(claimed);
+            }
+            _ => {}
+        }
+    }
+
+    fn finish(&self) -> RegistrationScores {
+        let share = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+        RegistrationScores {
+            registered_share: share(self.registered, self.pitch_frames),
+            reprojection_px: spread95(&self.reprojection_px),
+            pan_error_deg: spread95(&self.pan_error_deg),
+            tilt_error_deg: spread95(&self.tilt_error_deg),
+            fov_error_rel: spread95(&self.fov_error_rel),
+            false_claims_share: share(self.false_claims, self.no_pitch_frames),
+            pitch_frames: self.pitch_frames,
+            no_pitch_frames: self.no_pitch_frames,
+        }
+    }
 }
 
 /// One frame's scores, where they apply.
@@ -128,6 +253,9 @@ pub struct Scores {
     /// `[truth, found, frames]`.
     pub shot_confusion: Vec<(String, String, u64)>,
     pub frames: u64,
+    /// The field registration's, when it ran (`vision.mount_m`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub registration: Option<RegistrationScores>,
 }
 
 impl Scorer {
@@ -152,6 +280,9 @@ impl Scorer {
         };
         if truth.shot == "wide" {
             score.players = Some(self.score_players(truth, analysis, width, height));
+        }
+        if let Some(r) = &analysis.registration {
+            self.registration.add(truth, r, width, height);
         }
         if truth.cut {
             self.cuts_true.push(truth.frame);
@@ -337,6 +468,8 @@ impl Scorer {
                 .map(|((t, f), n)| (t.clone(), f.clone(), *n))
                 .collect(),
             frames: self.shots,
+            registration: (self.registration.pitch_frames + self.registration.no_pitch_frames > 0)
+                .then(|| self.registration.finish()),
         }
     }
 }

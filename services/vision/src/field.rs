@@ -256,9 +256,16 @@ pub struct FieldRegistration {
     unregistered: u32,
     /// The working image's principal point offset ([`View::new`]).
     offset: f64,
+    /// Frames to wait before the next full search after one that found nothing: a search
+    /// takes a frame's time many times over, so a view without markings (a close-up, the
+    /// crowd) is not searched on every frame.
+    search_backoff: u32,
     /// The full search's grid (pan, tilt, fov), and the field of view's range.
     search_fov: [f64; 2],
 }
+
+/// Frames between full searches while nothing is found.
+const SEARCH_BACKOFF_FRAMES: u32 = 10;
 
 /// The pose's search ranges of the full search.
 const SEARCH_PAN_DEG: [f64; 2] = [-70.0, 70.0];
@@ -289,6 +296,7 @@ impl FieldRegistration {
             previous: Vec::new(),
             unregistered: 0,
             offset: 0.0,
+            search_backoff: 0,
             search_fov: fov_range_deg,
         })
     }
@@ -308,19 +316,35 @@ impl FieldRegistration {
             [.., a, b] => Some(Pose::from_vector(b.to_vector() * 2.0 - a.to_vector())),
         };
         let mut searched = false;
+        let may_search = self.search_backoff == 0;
+        self.search_backoff = self.search_backoff.saturating_sub(1);
         let mut fit = match predicted {
             // A prediction is within a few pixels: the wide reach is not needed.
-            Some(p) => self.refine_from(p, w, h, &[MID_TRUNCATE_PX, TRUNCATE_PX])?,
-            None => {
+            Some(p) => Some(self.refine_from(p, w, h, &[MID_TRUNCATE_PX, TRUNCATE_PX])?),
+            None if may_search => {
                 searched = true;
-                self.search(w, h)?
+                Some(self.search(w, h)?)
             }
+            None => None,
         };
-        if !fit.claimed() && !searched {
+        if !fit.is_some_and(|f| f.claimed()) && !searched && may_search {
             // The prediction was too far off (a fast pan, a cut the caller missed).
             searched = true;
-            fit = self.search(w, h)?;
+            fit = Some(self.search(w, h)?);
         }
+        if searched && !fit.is_some_and(|f| f.claimed()) {
+            self.search_backoff = SEARCH_BACKOFF_FRAMES;
+        }
+        let fit = fit.unwrap_or(Fit {
+            pose: Pose {
+                pan_deg: 0.0,
+                tilt_deg: 0.0,
+                fov_deg: 0.0,
+            },
+            visible: 0,
+            inlier_share: 0.0,
+            rms: f64::INFINITY,
+        });
         let claimed = fit.claimed();
         if claimed {
             self.previous.push(fit.pose);

@@ -208,6 +208,24 @@ pub fn features_message(
         *slot = *p;
     }
     message.hull_count = analysis.hull.len().min(MAX_HULL_POINTS) as u32;
+    if let Some(r) = &analysis.registration {
+        use field::RegistrationState;
+        message.registration = match r.state {
+            RegistrationState::Registered => pitchcam_messages::registration::REGISTERED,
+            RegistrationState::Predicted => pitchcam_messages::registration::PREDICTED,
+            RegistrationState::Lost => pitchcam_messages::registration::LOST,
+        };
+        if let (Some(p), Some(h)) = (r.pose, r.image_from_pitch) {
+            message.pan_deg = p.pan_deg as f32;
+            message.tilt_deg = p.tilt_deg as f32;
+            message.fov_deg = p.fov_deg as f32;
+            for (i, v) in message.image_from_pitch.iter_mut().enumerate() {
+                *v = h[(i / 3, i % 3)] as f32;
+            }
+        }
+        message.registration_rms_px = r.rms_px as f32;
+        message.registration_inlier_share = r.inlier_share as f32;
+    }
     message.features_ns = monotonic_ns();
     message
 }

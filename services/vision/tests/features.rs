@@ -85,6 +85,8 @@ fn an_empty_pitch_has_no_players_and_its_region_is_the_grass() {
         let truth = TruthFrame {
             frame: i as u64 * 10,
             camera: "main".into(),
+            pan_deg: 0.0,
+            tilt_deg: -12.0,
             fov_deg: 30.0,
             cut: false,
             shot: "wide".into(),

@@ -56,6 +56,19 @@ pub const MAX_PLAYERS: usize = 32;
 /// Most corners of the pitch region's outline a [`Features`] message carries.
 pub const MAX_HULL_POINTS: usize = 16;
 
+/// How a frame was registered to the pitch, the wire values of
+/// [`Features::registration`].
+pub mod registration {
+    /// Registration is off (no mount configured), or vision has not tried.
+    pub const OFF: u32 = 0;
+    /// Fitted to the frame's line markings.
+    pub const REGISTERED: u32 = 1;
+    /// Not fitted: the previous pose carried forward (few markings in view).
+    pub const PREDICTED: u32 = 2;
+    /// No pose.
+    pub const LOST: u32 = 3;
+}
+
 /// Shot types, the wire values of [`Features::shot`].
 pub mod shot {
     /// Play from afar: 25 m of ground and more across the image centre.
@@ -84,7 +97,7 @@ pub struct PlayerBox {
 /// player boxes, the pitch outline, and vision's own timing.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::Features/v3")]
+#[type_name("pitchcam::Features/v4")]
 pub struct Features {
     pub stamp: FrameStamp,
     /// When vision received the frame (CLOCK_MONOTONIC ns).
@@ -144,7 +157,19 @@ pub struct Features {
     /// The process id of the vision worker that published this: `skipped_total` counts from
     /// that process's start, so a consumer starts over when it changes.
     pub publisher_pid: u32,
-    pub reserved: u32,
+    /// Version 4: the frame registered to the pitch from its line markings. A
+    /// [`registration`] value; the rest is valid when it is `REGISTERED` or `PREDICTED`.
+    pub registration: u32,
+    /// The camera's pose: pan and tilt, degrees, and horizontal field of view, degrees.
+    pub pan_deg: f32,
+    pub tilt_deg: f32,
+    pub fov_deg: f32,
+    /// Full-resolution pixels (homogeneous) from pitch metres (x, y, 1), row-major.
+    pub image_from_pitch: [f32; 9],
+    /// The fit's RMS distance of its inlying model points to the markings, pixels, and the
+    /// share of the model points in view that lie on a marking.
+    pub registration_rms_px: f32,
+    pub registration_inlier_share: f32,
 }
 
 impl Default for Features {
@@ -180,7 +205,13 @@ impl Default for Features {
             frame_produce_us: 0,
             frame_queue_us: 0,
             publisher_pid: 0,
-            reserved: 0,
+            registration: registration::OFF,
+            pan_deg: 0.0,
+            tilt_deg: 0.0,
+            fov_deg: 0.0,
+            image_from_pitch: [0.0; 9],
+            registration_rms_px: 0.0,
+            registration_inlier_share: 0.0,
         }
     }
 }

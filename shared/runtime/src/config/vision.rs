@@ -34,6 +34,11 @@ pub struct VisionConfig {
     /// A skin fraction above this makes a close-up, 0..1.
     pub close_up_skin_fraction: f64,
     pub opencv_threads: i32,
+    /// Field registration: where the camera is mounted, metres (x along the pitch from the
+    /// centre spot, y across it away from the main stand, z up). Unset: no registration.
+    pub mount_m: Option<[f64; 3]>,
+    /// The field of view's range the registration searches, degrees.
+    pub fov_range_deg: [f64; 2],
 }
 
 impl Default for VisionConfig {
@@ -50,6 +55,8 @@ impl Default for VisionConfig {
             cut_pitch_jump: 0.15,
             close_up_skin_fraction: 0.012,
             opencv_threads: 1,
+            mount_m: None,
+            fov_range_deg: [3.0, 60.0],
         }
     }
 }
@@ -91,6 +98,18 @@ impl VisionConfig {
             0.0..=1.0,
         )?;
         check_count("vision.opencv_threads", v.opencv_threads, 0..=64)?;
+        if let Some(m) = v.mount_m {
+            for (key, value, range) in [
+                ("vision.mount_m[0]", m[0], -500.0..=500.0),
+                ("vision.mount_m[1]", m[1], -500.0..=500.0),
+                ("vision.mount_m[2]", m[2], 0.5..=500.0),
+            ] {
+                check_range(key, value, range)?;
+            }
+        }
+        let [lo, hi] = v.fov_range_deg;
+        check_range("vision.fov_range_deg", lo, 1.0..=120.0)?;
+        check_range("vision.fov_range_deg", hi, lo..=120.0)?;
         Ok(())
     }
 }
