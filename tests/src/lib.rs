@@ -268,6 +268,7 @@ impl Isolation {
 }
 
 /// Prometheus metrics scraped by the Python Prometheus client's OpenMetrics parser.
+#[allow(clippy::unwrap_used, clippy::expect_used)] // a scrape that cannot be read should fail the test loudly
 pub mod metrics {
     use std::collections::BTreeMap;
     use std::path::Path;
