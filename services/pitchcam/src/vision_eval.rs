@@ -96,7 +96,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         None => None,
     };
     let mut vision = Vision::new(&config)?;
-    let mut scorer = Scorer::new();
+    let mut scorer = Scorer::new().with_ball(config.find_ball);
     let mut timing = LatencyHistogram::new();
     let mut frame = Mat::default();
     let (mut width, mut height) = (0, 0);

@@ -19,6 +19,7 @@ use opencv::core::{
 use opencv::imgproc;
 use pitchcam_runtime::config::VisionConfig;
 
+use crate::ball::{BallDetection, BallFinder};
 use crate::colour::{ColourModel, HsvImage};
 use crate::field::{FieldRegistration, Registration};
 use crate::motion::{MotionSettings, MotionTracker};
@@ -101,6 +102,8 @@ pub struct FrameAnalysis {
     pub inlier_ratio: Option<f32>,
     /// The frame registered to the pitch, when registration is on (`vision.mount_m`).
     pub registration: Option<Registration>,
+    /// The ball, when found (`vision.find_ball`).
+    pub ball: Option<BallDetection>,
     /// Player boxes `[x0, y0, x1, y1]`, at most [`MAX_PLAYERS`] (nearest the camera first
     /// when there are more).
     pub players: Vec<[f32; 4]>,
@@ -140,6 +143,8 @@ pub struct Vision {
     prev_pitch_fraction: Option<f32>,
     /// The field registration, when the camera's mount is configured (`vision.mount_m`).
     field: Option<FieldRegistration>,
+    /// The ball finder (`vision.find_ball`).
+    ball: Option<BallFinder>,
     /// Nanoseconds each step took on the last frame, in [`STEPS`] order.
     step_ns: [u64; STEPS.len()],
 }
@@ -153,7 +158,7 @@ pub const STEPS: [&str; 8] = [
     "motion",
     "shots",
     "update",
-    "registration",
+    "registration+ball",
 ];
 
 /// Across a cut the tracked points agree on no motion: on four 4-minute clips of four looks,
@@ -212,6 +217,7 @@ impl Vision {
                 .mount_m
                 .map(|mount| FieldRegistration::new(mount, config.fov_range_deg))
                 .transpose()?,
+            ball: config.find_ball.then(BallFinder::new),
             step_ns: [0; STEPS.len()],
         })
     }
@@ -445,6 +451,16 @@ impl Vision {
                 field.reset();
             }
             out.registration = Some(field.register(frame)?);
+        }
+        if let Some(ball) = &mut self.ball {
+            if out.cut {
+                ball.reset();
+            }
+            let h = out
+                .registration
+                .filter(|r| r.state == crate::field::RegistrationState::Registered)
+                .and_then(|r| r.image_from_pitch);
+            out.ball = ball.find(frame, h.as_ref())?;
         }
         clock.mark(&mut self.step_ns, 7);
 

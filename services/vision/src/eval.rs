@@ -22,6 +22,18 @@ pub struct TruthFrame {
     pub shot: String,
     pub image_from_pitch: [[f64; 3]; 3],
     pub players: Vec<TruthPerson>,
+    #[serde(default)]
+    pub ball: Option<TruthBall>,
+}
+
+/// Where the ball truly is: on the pitch (metres, `z_m` up) and in the image.
+#[derive(Debug, Clone, Deserialize)]
+pub struct TruthBall {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub bbox: Option<[f64; 4]>,
+    pub visible: bool,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -108,7 +120,90 @@ pub struct Scorer {
     shots: u64,
     confusion: std::collections::BTreeMap<(String, String), u64>,
     previous: Option<TruthFrame>,
+    /// Whether vision looks for the ball, so that a frame without one is scored.
+    finds_ball: bool,
     registration: RegistrationScorer,
+    ball: BallScorer,
+}
+
+/// A ball narrower than this (pixels) is not required to be found; one found there is not
+/// a false alarm either.
+pub const MIN_BALL_PX: f64 = 3.0;
+/// The ball is on the ground below this height, metres (its radius and a bounce).
+const GROUND_BALL_M: f64 = 0.25;
+
+/// The ball detector's scores, accumulated.
+#[derive(Debug, Default)]
+struct BallScorer {
+    /// Frames where it ran, and those with a ball to find.
+    frames: u64,
+    true_positives: u64,
+    false_positives: u64,
+    false_negatives: u64,
+    /// Pitch error of the balls found on the ground with a registered frame, metres.
+    ground_error_m: Vec<f64>,
+}
+
+/// The ball detector's scores on a clip.
+#[derive(Debug, Clone, Serialize)]
+pub struct BallScores {
+    /// On the frames where the ball is at least [`MIN_BALL_PX`] across.
+    pub detection: Detection,
+    /// On the ground (below 25 cm), found in a registered frame: metres from the truth.
+    pub ground_error_m: Spread95,
+    pub frames: u64,
+}
+
+impl BallScorer {
+    fn add(&mut self, truth: &TruthFrame, found: Option<&crate::ball::BallDetection>) {
+        self.frames += 1;
+        let truth_box = truth
+            .ball
+            .as_ref()
+            .filter(|b| b.visible)
+            .and_then(|b| b.bbox.map(|bx| (b, bx)));
+        let hit = |bx: [f64; 4], f: &crate::ball::BallDetection| {
+            let (cx, cy) = ((bx[0] + bx[2]) / 2.0, (bx[1] + bx[3]) / 2.0);
+            let reach = ((bx[2] - bx[0]) / 2.0).max(2.0);
+            ((f.x_px - cx).powi(2) + (f.y_px - cy).powi(2)).sqrt() <= reach + 1.0
+        };
+        match (truth_box, found) {
+            (Some((b, bx)), Some(f)) if hit(bx, f) => {
+                if bx[2] - bx[0] >= MIN_BALL_PX {
+                    self.true_positives += 1;
+                }
+                if b.z_m < GROUND_BALL_M
+                    && let Some(g) = f.ground_m
+                {
+                    self.ground_error_m
+                        .push(((g[0] - b.x_m).powi(2) + (g[1] - b.y_m).powi(2)).sqrt());
+                }
+            }
+            (Some((_, bx)), found) => {
+                if bx[2] - bx[0] >= MIN_BALL_PX {
+                    self.false_negatives += 1;
+                    self.false_positives += u64::from(found.is_some());
+                } else if found.is_some() {
+                    // A sub-3-pixel ball missed, and something else taken for it.
+                    self.false_positives += 1;
+                }
+            }
+            (None, Some(_)) => self.false_positives += 1,
+            (None, None) => {}
+        }
+    }
+
+    fn finish(&self) -> BallScores {
+        BallScores {
+            detection: Detection::from_counts(
+                self.true_positives,
+                self.false_positives,
+                self.false_negatives,
+            ),
+            ground_error_m: spread95(&self.ground_error_m),
+            frames: self.frames,
+        }
+    }
 }
 
 /// The field registration's scores, accumulated.
@@ -256,11 +351,20 @@ pub struct Scores {
     /// The field registration's, when it ran (`vision.mount_m`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub registration: Option<RegistrationScores>,
+    /// The ball detector's, when it ran (`vision.find_ball`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ball: Option<BallScores>,
 }
 
 impl Scorer {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A scorer of a vision that looks for the ball too (`vision.find_ball`).
+    pub fn with_ball(mut self, finds_ball: bool) -> Self {
+        self.finds_ball = finds_ball;
+        self
     }
 
     /// Scores one frame. `region` is vision's pitch region at the working size, `width` and
@@ -283,6 +387,9 @@ impl Scorer {
         }
         if let Some(r) = &analysis.registration {
             self.registration.add(truth, r, width, height);
+        }
+        if self.finds_ball {
+            self.ball.add(truth, analysis.ball.as_ref());
         }
         if truth.cut {
             self.cuts_true.push(truth.frame);
@@ -470,6 +577,7 @@ impl Scorer {
             frames: self.shots,
             registration: (self.registration.pitch_frames + self.registration.no_pitch_frames > 0)
                 .then(|| self.registration.finish()),
+            ball: self.finds_ball.then(|| self.ball.finish()),
         }
     }
 }

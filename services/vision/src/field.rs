@@ -521,7 +521,7 @@ impl FieldRegistration {
     /// A coarse grid search over the pose: the poses of most support, each refined, and the
     /// best fit of them.
     fn search(&self, w: f64, h: f64) -> opencv::Result<Fit> {
-        const CANDIDATES: usize = 16;
+        const CANDIDATES: usize = 32;
         let mut candidates: Vec<(f64, Pose)> = Vec::new();
         let [fov_lo, fov_hi] = self.search_fov;
         let mut fov = fov_lo.max(1.0);

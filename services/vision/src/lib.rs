@@ -3,6 +3,7 @@
 //! there is counted.
 
 mod analysis;
+pub mod ball;
 mod colour;
 pub mod eval;
 pub mod field;

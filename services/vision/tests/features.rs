@@ -92,6 +92,7 @@ fn an_empty_pitch_has_no_players_and_its_region_is_the_grass() {
             shot: "wide".into(),
             image_from_pitch: [0, 1, 2].map(|r| [0, 1, 2].map(|c| h[(r, c)])),
             players: Vec::new(),
+            ball: None,
         };
         scorer
             .add(&truth, &a, vision.pitch_region(), 1280, 720)

@@ -39,6 +39,8 @@ pub struct VisionConfig {
     pub mount_m: Option<[f64; 3]>,
     /// The field of view's range the registration searches, degrees.
     pub fov_range_deg: [f64; 2],
+    /// Find the ball (a small, bright, round blob) in every frame.
+    pub find_ball: bool,
 }
 
 impl Default for VisionConfig {
@@ -57,6 +59,7 @@ impl Default for VisionConfig {
             opencv_threads: 1,
             mount_m: None,
             fov_range_deg: [3.0, 60.0],
+            find_ball: false,
         }
     }
 }
