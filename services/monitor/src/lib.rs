@@ -32,6 +32,10 @@ use pitchcam_runtime::{ServiceStats, monotonic_ns};
 pub const HULL_BGR: [f64; 3] = [255.0, 0.0, 255.0];
 /// Player boxes from vision: yellow. Tracks: their team's colour (cyan, orange, white).
 pub const PLAYER_BGR: [f64; 3] = [0.0, 255.0, 255.0];
+/// The registered pitch model's markings (pink) and the ball's ring (red): colours no team
+/// and no other drawing has.
+pub const PITCH_MODEL_BGR: [f64; 3] = [160.0, 60.0, 255.0];
+pub const BALL_BGR: [f64; 3] = [0.0, 0.0, 255.0];
 
 /// What can stop the monitor.
 #[derive(Debug, thiserror::Error)]
@@ -257,6 +261,32 @@ fn text(img: &mut Mat, s: &str, at: Point, scale: f64) -> opencv::Result<()> {
 }
 
 /// Draws the overlay of frame `sequence` on `img` (the monitor's own copy of it).
+/// The registered pitch's markings, drawn where the frame's homography puts them.
+fn draw_pitch_model(img: &mut Mat, image_from_pitch: &[f32; 9], radius: i32) -> opencv::Result<()> {
+    let h = image_from_pitch.map(f64::from);
+    let (w, rows) = (f64::from(img.cols()), f64::from(img.rows()));
+    for p in pitchcam_vision::field::pitch_model(1.0) {
+        let z = h[6] * p[0] + h[7] * p[1] + h[8];
+        if z <= 1e-9 {
+            continue;
+        }
+        let x = (h[0] * p[0] + h[1] * p[1] + h[2]) / z;
+        let y = (h[3] * p[0] + h[4] * p[1] + h[5]) / z;
+        if (0.0..w).contains(&x) && (0.0..rows).contains(&y) {
+            imgproc::circle(
+                img,
+                Point::new(x.round() as i32, y.round() as i32),
+                radius.max(1),
+                scalar(PITCH_MODEL_BGR),
+                -1,
+                imgproc::LINE_8,
+                0,
+            )?;
+        }
+    }
+    Ok(())
+}
+
 fn draw(img: &mut Mat, seen: &Seen, sequence: u64) -> opencv::Result<()> {
     let (w, h) = (img.cols(), img.rows());
     let scale = (f64::from(w) / 1280.0).max(0.4);
@@ -275,6 +305,24 @@ fn draw(img: &mut Mat, seen: &Seen, sequence: u64) -> opencv::Result<()> {
                 scalar(HULL_BGR),
                 thick,
                 imgproc::LINE_8,
+                0,
+            )?;
+        }
+        if matches!(
+            f.registration,
+            pitchcam_messages::registration::REGISTERED
+                | pitchcam_messages::registration::PREDICTED
+        ) {
+            draw_pitch_model(img, &f.image_from_pitch, thick.max(2) / 2)?;
+        }
+        if f.flags & flags::BALL_SEEN != 0 {
+            imgproc::circle(
+                img,
+                Point::new(f.ball_x_px.round() as i32, f.ball_y_px.round() as i32),
+                (f.ball_radius_px.round() as i32 + 4).max(5),
+                scalar(BALL_BGR),
+                thick,
+                imgproc::LINE_AA,
                 0,
             )?;
         }

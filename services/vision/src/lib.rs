@@ -227,6 +227,17 @@ pub fn features_message(
         message.registration_rms_px = r.rms_px as f32;
         message.registration_inlier_share = r.inlier_share as f32;
     }
+    if let Some(b) = &analysis.ball {
+        message.flags |= flags::BALL_SEEN;
+        message.ball_x_px = b.x_px as f32;
+        message.ball_y_px = b.y_px as f32;
+        message.ball_radius_px = b.radius_px as f32;
+        if let Some([x, y]) = b.ground_m {
+            message.flags |= flags::BALL_ON_PITCH;
+            message.ball_x_m = x as f32;
+            message.ball_y_m = y as f32;
+        }
+    }
     message.features_ns = monotonic_ns();
     message
 }

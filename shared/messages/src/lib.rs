@@ -49,6 +49,10 @@ pub mod flags {
     pub const MOTION_VALID: u32 = 1 << 2;
     /// Features: a cut to another camera happened at this frame (no flow crosses it).
     pub const CUT: u32 = 1 << 3;
+    /// Features: the ball was found in the frame (`ball_*_px`); with
+    /// [`BALL_ON_PITCH`], placed on the pitch too (`ball_*_m`).
+    pub const BALL_SEEN: u32 = 1 << 4;
+    pub const BALL_ON_PITCH: u32 = 1 << 5;
 }
 
 /// Most player boxes a [`Features`] message carries.
@@ -170,6 +174,14 @@ pub struct Features {
     /// share of the model points in view that lie on a marking.
     pub registration_rms_px: f32,
     pub registration_inlier_share: f32,
+    /// The ball, with [`flags::BALL_SEEN`]: its centre and radius, full-resolution pixels;
+    /// with [`flags::BALL_ON_PITCH`], where it is on the pitch taking it to be on the
+    /// ground, metres.
+    pub ball_x_px: f32,
+    pub ball_y_px: f32,
+    pub ball_radius_px: f32,
+    pub ball_x_m: f32,
+    pub ball_y_m: f32,
 }
 
 impl Default for Features {
@@ -212,6 +224,11 @@ impl Default for Features {
             image_from_pitch: [0.0; 9],
             registration_rms_px: 0.0,
             registration_inlier_share: 0.0,
+            ball_x_px: 0.0,
+            ball_y_px: 0.0,
+            ball_radius_px: 0.0,
+            ball_x_m: 0.0,
+            ball_y_m: 0.0,
         }
     }
 }
