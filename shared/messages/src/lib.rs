@@ -182,6 +182,7 @@ pub struct Features {
     pub ball_radius_px: f32,
     pub ball_x_m: f32,
     pub ball_y_m: f32,
+    pub reserved: u32,
 }
 
 impl Default for Features {
@@ -229,6 +230,7 @@ impl Default for Features {
             ball_radius_px: 0.0,
             ball_x_m: 0.0,
             ball_y_m: 0.0,
+            reserved: 0,
         }
     }
 }
@@ -428,8 +430,10 @@ mod tests {
         assert_eq!(size_of::<PlayerBox>(), 16);
         assert_eq!(
             size_of::<Features>(),
-            16 + 4 * 8 + 4 * 19 + MAX_PLAYERS * 16 + 4 + MAX_HULL_POINTS * 8 + 8 + 8
+            16 + 4 * 8 + 4 * 19 + MAX_PLAYERS * 16 + 4 + MAX_HULL_POINTS * 8 + 8 + 8 + 4 * 19 + 4
         );
+        assert_eq!(offset_of!(Features, registration), 780);
+        assert_eq!(offset_of!(Features, image_from_pitch), 796);
         assert_eq!(offset_of!(Features, pitch_fraction), 48);
         assert_eq!(offset_of!(Features, players), 48 + 4 * 19);
         assert_eq!(
