@@ -2,7 +2,9 @@
 //! simulator's main-camera frames at 960x540 the way the grabber does, to a `pitchcam-vision`
 //! process configured with the camera's mount and the ball finder, and reads the features
 //! back: each frame registered to the pitch with the true pose, and the ball found where the
-//! truth has it and placed on the pitch.
+//! truth has it and placed on the pitch. A `pitchcam-tracking` process beside it tracks the
+//! players on the pitch through those registrations: its tracks carry positions in metres,
+//! where the truth has players.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
 
@@ -12,7 +14,8 @@ use std::time::{Duration, Instant};
 
 use opencv::core::Mat;
 use pitchcam_messages::{
-    CameraId, Features, FrameHeader, FrameStamp, features_topic, flags, frames_topic, registration,
+    CameraId, Features, FrameHeader, FrameStamp, Tracks, features_topic, flags, frames_topic,
+    registration, track_flags, tracks_topic,
 };
 use pitchcam_sim::{PtzCamera, SimConfig, SimFeed};
 use pitchcam_tests::{Isolation, bin, sim_config};
@@ -42,8 +45,29 @@ fn features_of(
     }
 }
 
+/// Waits (on the tracks topic's event) for the tracks of `sequence`.
+fn tracks_of(
+    tracks: &pitchcam_messages::TopicSubscriber<Tracks, ()>,
+    sequence: u64,
+    deadline: Instant,
+) -> Tracks {
+    loop {
+        while let Some(t) = tracks.receive_value().unwrap() {
+            if t.stamp.sequence == sequence {
+                return t;
+            }
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        assert!(
+            !left.is_zero(),
+            "no tracks of frame {sequence} before the deadline"
+        );
+        tracks.listener().timed_wait(|_| {}, left).unwrap();
+    }
+}
+
 #[test]
-fn a_vision_worker_registers_the_pitch_and_finds_the_ball_over_iceoryx2() {
+fn vision_registers_the_pitch_and_finds_the_ball_and_tracking_places_players_in_metres() {
     let iso = Isolation::new("pitchworker");
     // SAFETY: this test binary holds this one test: nothing else reads the environment.
     unsafe { std::env::set_var("PITCHCAM_IPC_PREFIX", &iso.prefix) };
@@ -71,6 +95,21 @@ fn a_vision_worker_registers_the_pitch_and_finds_the_ball_over_iceoryx2() {
         .read_line(&mut ready)
         .unwrap();
     assert_eq!(ready.trim(), "ready");
+    let mut tracking = iso
+        .command(&bin("pitchcam-tracking"))
+        .arg("--config")
+        .arg(&config)
+        .arg("--announce-ready")
+        .env("PITCHCAM_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut ready = String::new();
+    BufReader::new(tracking.stdout.take().unwrap())
+        .read_line(&mut ready)
+        .unwrap();
+    assert_eq!(ready.trim(), "ready");
     let pipeline = pitchcam_runtime::PipelineConfig::load(&config).unwrap();
     pitchcam_messages::set_frame_readers(pipeline.frame_readers());
     pitchcam_messages::set_message_buffer(pipeline.message_buffer());
@@ -84,10 +123,12 @@ fn a_vision_worker_registers_the_pitch_and_finds_the_ball_over_iceoryx2() {
         .unwrap()
         .subscriber()
         .unwrap();
+    let tracks = tracks_topic(&node, &camera).unwrap().subscriber().unwrap();
     let mut feed = SimFeed::new(&SimConfig::new(W, H, 25.0, 5)).unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
     let (mut registered, mut balls, mut with_ball, mut on_pitch) = (0, 0, 0, 0);
     let (mut worst_pan, mut worst_ground) = (0.0f64, 0.0f64);
+    let (mut reported, mut on_a_player) = (0u64, 0u64);
     for sequence in 0..40u64 {
         let mut truth = None;
         let sent = frames
@@ -110,8 +151,29 @@ fn a_vision_worker_registers_the_pitch_and_finds_the_ball_over_iceoryx2() {
             .unwrap();
         assert!(sent);
         let truth = truth.unwrap();
-        // One frame at a time: the worker takes each (none skipped, whatever a search costs).
+        // One frame at a time: the workers take each (none skipped, whatever a search costs).
         let f = features_of(&features, sequence, deadline);
+        let t = tracks_of(&tracks, sequence, deadline);
+        if sequence >= 10 {
+            for s in t.tracks() {
+                if s.flags & track_flags::REPORTED == 0 {
+                    continue;
+                }
+                assert!(
+                    s.flags & track_flags::PITCH_VALID != 0,
+                    "frame {sequence}: {s:?}"
+                );
+                reported += 1;
+                let nearest = truth
+                    .players
+                    .iter()
+                    .map(|p| (f64::from(s.pitch_x_m) - p.x_m).hypot(f64::from(s.pitch_y_m) - p.y_m))
+                    .fold(f64::INFINITY, f64::min);
+                if nearest < 1.5 {
+                    on_a_player += 1;
+                }
+            }
+        }
         if f.registration == registration::REGISTERED {
             registered += 1;
             worst_pan = worst_pan.max((f64::from(f.pan_deg) - truth.pan_deg).abs());
@@ -132,6 +194,12 @@ fn a_vision_worker_registers_the_pitch_and_finds_the_ball_over_iceoryx2() {
             }
         }
     }
+    eprintln!("tracks on the pitch: {on_a_player} of {reported} reported within 1.5 m of a player");
+    assert!(reported > 100, "{reported} tracks reported");
+    assert!(
+        on_a_player * 10 >= reported * 9,
+        "{on_a_player} of {reported}"
+    );
     eprintln!(
         "registered {registered} of 40 (worst pan error {worst_pan:.3} deg); ball found {balls} of {with_ball}, {on_pitch} placed on the pitch (worst {worst_ground:.2} m)"
     );
@@ -153,4 +221,6 @@ fn a_vision_worker_registers_the_pitch_and_finds_the_ball_over_iceoryx2() {
         .unwrap();
     let status = child.wait().unwrap();
     assert!(status.success(), "{status}");
+    let status = tracking.wait().unwrap();
+    assert!(status.success(), "tracking: {status}");
 }

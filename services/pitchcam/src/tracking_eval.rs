@@ -45,10 +45,13 @@ pub struct EvalArgs {
     #[arg(long)]
     pub mot_dir: Option<PathBuf>,
     /// What the particle filter keeps players in: "pitch" (the pitch plane, through each
-    /// frame's ground homography from the truth file, as a calibrated camera would give it)
+    /// frame's ground homography from the truth file, as a calibrated camera would give it),
+    /// "registered" (the pitch plane, through vision's own registration of each frame: needs
+    /// `vision.mount_m` in --config; a frame it could not register is tracked in the image)
     /// or "image" (image pixels, the camera's motion from vision compensated). With "pitch"
-    /// the report also scores the image-plane filter, as `particle_filter_image`.
-    #[arg(long, default_value = "pitch", value_parser = ["pitch", "image"])]
+    /// or "registered" the report also scores the image-plane filter, as
+    /// `particle_filter_image`.
+    #[arg(long, default_value = "pitch", value_parser = ["pitch", "registered", "image"])]
     pub ground: String,
     /// The Python with `trackeval` installed (default: $PITCHCAM_PYTHON, else .venv/bin/python
     /// under the current directory, as scripts/python-env makes it).
@@ -289,7 +292,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         }
     };
     let seq = "pitchcam";
-    let on_pitch = args.ground == "pitch";
+    let on_pitch = args.ground != "image";
+    let registered = args.ground == "registered";
+    if registered && vision_config.mount_m.is_none() {
+        bail!(
+            "--ground registered needs the camera's mount: set [vision] mount_m in the --config file"
+        );
+    }
     let names: &[&str] = if on_pitch {
         &["particle_filter", "baseline", "particle_filter_image"]
     } else {
@@ -403,7 +412,17 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             },
             _ => CameraMotion::NONE,
         };
-        let ground = if on_pitch {
+        let ground = if registered {
+            let h = analysis
+                .registration
+                .filter(|r| r.state != pitchcam_vision::field::RegistrationState::Lost)
+                .and_then(|r| r.image_from_pitch)
+                .and_then(|m| Homography::new([0, 1, 2].map(|r| [0, 1, 2].map(|c| m[(r, c)]))));
+            match h {
+                Some(h) => Ground::Pitch(h),
+                None => Ground::Image(motion),
+            }
+        } else if on_pitch {
             let h = truth
                 .image_from_pitch
                 .and_then(Homography::new)

@@ -15,7 +15,8 @@ use pitchcam_runtime::worker::{Flow, WaitError, on_any_wakeup};
 use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
 
 use crate::appearance::{BgrImage, GrassColour};
-use crate::filter::{CameraMotion, Detection, Tracker, TrackerConfig};
+use crate::filter::{CameraMotion, Detection, Ground, Tracker, TrackerConfig};
+use crate::ground::Homography;
 
 /// What can stop tracking.
 #[derive(Debug, thiserror::Error)]
@@ -159,7 +160,12 @@ impl TrackingStage {
         if width > 0.0 && height > 0.0 {
             self.tracker.set_view(width, height);
         }
-        self.tracker.step(&motion, &detections);
+        // A frame vision registered to the pitch is tracked on it, in metres, through its own
+        // homography (never the truth's); one without a registration, in the image.
+        match registered_ground(features) {
+            Some(h) if !cut => self.tracker.step_on(&Ground::Pitch(h), &detections),
+            _ => self.tracker.step(&motion, &detections),
+        }
         self.detections = detections;
         Ok(self.message(features, cut, colours_read))
     }
@@ -186,7 +192,11 @@ impl TrackingStage {
         {
             let b = t.bounds();
             let (_, v) = t.estimate();
+            let pitch = t.pitch_position();
             let mut bits = 0;
+            if pitch.is_some() {
+                bits |= track_flags::PITCH_VALID;
+            }
             if t.confirmed {
                 bits |= track_flags::CONFIRMED;
             }
@@ -203,8 +213,8 @@ impl TrackingStage {
                 y0: b.y0,
                 x1: b.x1,
                 y1: b.y1,
-                pitch_x_m: 0.0,
-                pitch_y_m: 0.0,
+                pitch_x_m: pitch.map_or(0.0, |p| p[0]),
+                pitch_y_m: pitch.map_or(0.0, |p| p[1]),
                 velocity_x_px: v[0],
                 velocity_y_px: v[1],
                 confidence: t.confidence(),
@@ -285,4 +295,18 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, TrackingError> {
         .insert("capture_to_tracks".into(), latency.summary());
     stats.histograms.insert("capture_to_tracks".into(), latency);
     Ok(stats)
+}
+
+/// The ground homography of a frame vision registered to the pitch (registered, or its pose
+/// predicted from the last one), when it can be inverted.
+fn registered_ground(features: &Features) -> Option<Homography> {
+    use pitchcam_messages::registration;
+    if !matches!(
+        features.registration,
+        registration::REGISTERED | registration::PREDICTED
+    ) {
+        return None;
+    }
+    let m = features.image_from_pitch.map(f64::from);
+    Homography::new([[m[0], m[1], m[2]], [m[3], m[4], m[5]], [m[6], m[7], m[8]]])
 }
