@@ -480,9 +480,21 @@ impl FieldRegistration {
     /// The truncated chamfer cost of a pose: the mean squared truncated distance over the
     /// model points in view, and how many there are.
     fn cost(&self, pose: Pose, w: f64, h: f64, truncate: f64) -> (f64, usize) {
+        self.cost_of(&self.model, pose, w, h, truncate)
+    }
+
+    /// [`Self::cost`] over `points` only.
+    fn cost_of(
+        &self,
+        points: &[[f64; 2]],
+        pose: Pose,
+        w: f64,
+        h: f64,
+        truncate: f64,
+    ) -> (f64, usize) {
         let view = View::new(&self.mount, pose, w, h, self.offset);
         let (mut sum, mut n) = (0.0, 0usize);
-        for p in &self.model {
+        for p in points {
             if let Some((x, y)) = view.project(p[0], p[1])
                 && let Some(d) = self.distance_at(x, y)
             {
@@ -582,17 +594,28 @@ impl FieldRegistration {
     /// [`Self::refine`] at the given reaches only.
     fn refine_from(&self, start: Pose, w: f64, h: f64, reaches: &[f64]) -> opencv::Result<Fit> {
         let mut pose = start;
+        let mut near = Vec::with_capacity(self.model.len());
         for &truncate in reaches {
+            // Only the model points in view, or near it, can pull: the others are left out
+            // of this reach's iterations (a step moves a point by less than the margin).
+            let view = View::new(&self.mount, pose, w, h, self.offset);
+            let margin = 2.0 * truncate + 16.0;
+            near.clear();
+            near.extend(self.model.iter().copied().filter(|p| {
+                view.project(p[0], p[1]).is_some_and(|(x, y)| {
+                    x > -margin && y > -margin && x < w + margin && y < h + margin
+                })
+            }));
             let mut lambda = 1e-4;
-            let mut cost = self.cost(pose, w, h, truncate).0;
+            let mut cost = self.cost_of(&near, pose, w, h, truncate).0;
             let mut rejected = 0;
             for _ in 0..12 {
-                let Some(step) = self.step(pose, w, h, truncate, lambda) else {
+                let Some(step) = self.step(&near, pose, w, h, truncate, lambda) else {
                     break;
                 };
                 let candidate = Pose::from_vector(pose.to_vector() + step);
                 let new_cost = if candidate.plausible() {
-                    self.cost(candidate, w, h, truncate).0
+                    self.cost_of(&near, candidate, w, h, truncate).0
                 } else {
                     f64::INFINITY
                 };
@@ -621,7 +644,15 @@ impl FieldRegistration {
     /// One damped Gauss-Newton step from `pose`: the residuals are the model points'
     /// distances to the markings (those within `truncate`), their derivatives the distance's
     /// gradient times the point's image motion per unit of pan, tilt and field of view.
-    fn step(&self, pose: Pose, w: f64, h: f64, truncate: f64, lambda: f64) -> Option<Vector3<f64>> {
+    fn step(
+        &self,
+        points: &[[f64; 2]],
+        pose: Pose,
+        w: f64,
+        h: f64,
+        truncate: f64,
+        lambda: f64,
+    ) -> Option<Vector3<f64>> {
         const EPS: f64 = 1e-3;
         let view = View::new(&self.mount, pose, w, h, self.offset);
         let nudged: [View; 3] = std::array::from_fn(|k| {
@@ -631,7 +662,7 @@ impl FieldRegistration {
         });
         let mut jtj = Matrix3::<f64>::zeros();
         let mut jtr = Vector3::<f64>::zeros();
-        for p in &self.model {
+        for p in points {
             let Some((x, y)) = view.project(p[0], p[1]) else {
                 continue;
             };
