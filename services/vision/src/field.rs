@@ -477,13 +477,8 @@ impl FieldRegistration {
         Some(top * (1.0 - fy) + bottom * fy)
     }
 
-    /// The truncated chamfer cost of a pose: the mean squared truncated distance over the
-    /// model points in view, and how many there are.
-    fn cost(&self, pose: Pose, w: f64, h: f64, truncate: f64) -> (f64, usize) {
-        self.cost_of(&self.model, pose, w, h, truncate)
-    }
-
-    /// [`Self::cost`] over `points` only.
+    /// The truncated chamfer cost of a pose: the mean squared truncated distance over those
+    /// of `points` in view, and how many there are.
     fn cost_of(
         &self,
         points: &[[f64; 2]],
