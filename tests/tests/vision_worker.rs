@@ -1,5 +1,5 @@
 //! The vision worker as a process, between real iceoryx2 services: this test publishes
-//! simulated frames (and malformed ones) the way the grabber does, and reads the Features/v2
+//! simulated frames (and malformed ones) the way the grabber does, and reads the Features
 //! messages back. Malformed frames are refused, counted once, and the stream goes on.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
