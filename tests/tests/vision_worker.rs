@@ -34,7 +34,7 @@ fn next_features(
 }
 
 #[test]
-fn the_worker_publishes_features_v2_and_refuses_bad_frames_without_stopping() {
+fn the_worker_publishes_features_and_refuses_bad_frames_without_stopping() {
     let iso = Isolation::new("visionworker");
     // SAFETY: this test binary holds this one test: nothing else reads the environment.
     unsafe { std::env::set_var("PITCHCAM_IPC_PREFIX", &iso.prefix) };
