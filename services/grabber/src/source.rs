@@ -615,12 +615,14 @@ impl Video {
             let pts_ns = self.presentation_ns(read_ns)?;
             let reanchors = reader.reanchors();
             let verdict = reader.judge(pts_ns, read_ns);
-            if reader.reanchors() != reanchors && !self.gst {
-                // A new presentation-time line: a new stream on the same address (an
-                // encoder restarted, a sender switched), which may be of another frame size.
-                // OpenCV's FFmpeg backend keeps converting at the size it opened with (its
-                // scaler is not set up again: the frames would freeze), so the stream is
-                // opened again, and probed afresh. GStreamer renegotiates by itself.
+            if reader.reanchors() != reanchors && self.connectionless() {
+                // A new presentation-time line on a connectionless stream (UDP, RTP): a new
+                // stream on the same address (an encoder restarted, a sender switched), which
+                // may be of another frame size. OpenCV's FFmpeg backend keeps converting at
+                // the size it opened with (its scaler is not set up again: the frames would
+                // freeze), so the stream is opened again, and probed afresh. A connection's
+                // new stream comes with a new connection (the old one ends, and a reopen
+                // after it is rescaled the same way); GStreamer renegotiates by itself.
                 tracing::warn!(
                     uri = self.uri,
                     "the stream's presentation times jumped: a new stream, opened again"
@@ -762,6 +764,11 @@ impl Video {
             self.format_changes += 1;
         }
         Ok(())
+    }
+
+    /// A stream without a connection, where a new sender can take over the address.
+    fn connectionless(&self) -> bool {
+        !self.gst && (self.uri.starts_with("udp://") || self.uri.starts_with("rtp://"))
     }
 
     fn scaled(&self) -> bool {
