@@ -260,7 +260,7 @@ pub struct FieldRegistration {
     /// takes a frame's time many times over, so a view without markings (a close-up, the
     /// crowd) is not searched on every frame.
     search_backoff: u32,
-    /// The full search's grid (pan, tilt, fov), and the field of view's range.
+    /// The range of fields of view the full search tries, degrees.
     search_fov: [f64; 2],
 }
 
