@@ -47,6 +47,9 @@ pub struct BallDetection {
 /// Finds the ball frame by frame.
 #[derive(Debug, Default)]
 pub struct BallFinder {
+    /// The darker of blue and green, then of all three channels, per pixel.
+    darker: Mat,
+    darkest: Mat,
     white: Mat,
     labels: Mat,
     stats: Mat,
@@ -78,12 +81,10 @@ impl BallFinder {
             self.channels.get(1)?,
             self.channels.get(2)?,
         );
-        let mut darkest = Mat::default();
-        opencv::core::min(&b, &g, &mut darkest)?;
-        let mut darkest3 = Mat::default();
-        opencv::core::min(&darkest, &r, &mut darkest3)?;
+        opencv::core::min(&b, &g, &mut self.darker)?;
+        opencv::core::min(&self.darker, &r, &mut self.darkest)?;
         imgproc::threshold(
-            &darkest3,
+            &self.darkest,
             &mut self.white,
             WHITE_LEVEL,
             255.0,

@@ -335,16 +335,7 @@ impl FieldRegistration {
         if searched && !fit.is_some_and(|f| f.claimed()) {
             self.search_backoff = SEARCH_BACKOFF_FRAMES;
         }
-        let fit = fit.unwrap_or(Fit {
-            pose: Pose {
-                pan_deg: 0.0,
-                tilt_deg: 0.0,
-                fov_deg: 0.0,
-            },
-            visible: 0,
-            inlier_share: 0.0,
-            rms: f64::INFINITY,
-        });
+        let fit = fit.unwrap_or(Fit::NONE);
         let claimed = fit.claimed();
         if claimed {
             self.previous.push(fit.pose);
@@ -424,10 +415,11 @@ impl FieldRegistration {
         // Markings lie on the grass: white structures of the stands, the boards and the
         // crowd do not count. Grass is green above red and blue, in regions (opened, the
         // crowd's green specks go); closed, it covers its lines.
-        opencv::core::max(&b, &r, &mut self.scratch)?;
-        opencv::core::subtract_def(&g, &self.scratch, &mut self.grass)?;
+        // Each step writes the other buffer of the pair (grass, scratch), then they swap.
+        opencv::core::max(&b, &r, &mut self.grass)?;
+        opencv::core::subtract_def(&g, &self.grass, &mut self.scratch)?;
         imgproc::threshold(
-            &self.grass.clone(),
+            &self.scratch,
             &mut self.grass,
             GRASS_MARGIN,
             255.0,
@@ -435,8 +427,8 @@ impl FieldRegistration {
         )?;
         for (op, iterations) in [(imgproc::MORPH_OPEN, 1), (imgproc::MORPH_CLOSE, 2)] {
             imgproc::morphology_ex(
-                &self.grass.clone(),
-                &mut self.grass,
+                &self.grass,
+                &mut self.scratch,
                 op,
                 &self.kernel,
                 Point::new(-1, -1),
@@ -444,8 +436,10 @@ impl FieldRegistration {
                 BORDER_CONSTANT,
                 imgproc::morphology_default_border_value()?,
             )?;
+            std::mem::swap(&mut self.grass, &mut self.scratch);
         }
-        opencv::core::bitwise_and_def(&self.markings.clone(), &self.grass, &mut self.markings)?;
+        opencv::core::bitwise_and_def(&self.markings, &self.grass, &mut self.scratch)?;
+        std::mem::swap(&mut self.markings, &mut self.scratch);
         // Distance to the nearest marking: the transform measures to the nearest zero.
         opencv::core::bitwise_not_def(&self.markings, &mut self.inverted)?;
         imgproc::distance_transform(
@@ -562,16 +556,7 @@ impl FieldRegistration {
                 best = Some(fit);
             }
         }
-        Ok(best.unwrap_or(Fit {
-            pose: Pose {
-                pan_deg: 0.0,
-                tilt_deg: -12.0,
-                fov_deg: 30.0,
-            },
-            visible: 0,
-            inlier_share: 0.0,
-            rms: f64::INFINITY,
-        }))
+        Ok(best.unwrap_or(Fit::NONE))
     }
 
     /// Gauss-Newton with Levenberg damping on the truncated distances, from `start`: at
@@ -736,6 +721,18 @@ struct Fit {
 }
 
 impl Fit {
+    /// No fit: nothing in view, never claimed.
+    const NONE: Self = Self {
+        pose: Pose {
+            pan_deg: 0.0,
+            tilt_deg: 0.0,
+            fov_deg: 0.0,
+        },
+        visible: 0,
+        inlier_share: 0.0,
+        rms: f64::INFINITY,
+    };
+
     /// Inlying points less outlying ones: a fit that explains more of the markings, and puts
     /// fewer model points where there are none, ranks higher.
     fn rank(&self) -> f64 {
