@@ -167,7 +167,12 @@ fn the_robot_films_a_new_match_on_its_own_from_the_master_views_tracks() {
     assert!(text.contains("mode = \"policy\""));
     let config = iso.config("autonomous.toml", &text);
     let (mut command, report, csv) = iso.pipeline(&config);
-    let out = command.args(["--frames", "375"]).output().unwrap();
+    // With the monitor on (recording its drawing), which judges the framing it draws too.
+    let out = command
+        .args(["--frames", "375", "--record"])
+        .arg(iso.path("monitor.mp4"))
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
     let r = json(&report);
     assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
@@ -190,6 +195,26 @@ fn the_robot_films_a_new_match_on_its_own_from_the_master_views_tracks() {
     // hand-written inverse model, a policy learnt from 300 s), 0.85-0.89 over 30 s with the
     // shipped configuration; a robot frozen at its start pose scores 0.67 on these 15 s.
     assert!(s["iou_mean"].as_f64().unwrap() > 0.78, "{s}");
+    // The framing error as the run's report gives it live (the camera judged each pose as
+    // it came): the same frames, the same figures as the offline score of its log.
+    let live = &r["framing"];
+    assert_eq!(live["frames"], s["frames"], "{live}");
+    for (l, o) in [
+        ("iou_mean", "iou_mean"),
+        ("good_share", "share_at_least_085"),
+    ] {
+        let (l, o) = (live[l].as_f64().unwrap(), s[o].as_f64().unwrap());
+        assert!(
+            (l - o).abs() < 0.001,
+            "live {l} against offline {o}: {live}"
+        );
+    }
+    // The monitor draws at its own rate (10 fps): a third of the frames or more, judged
+    // alike.
+    assert!(live["monitor_frames"].as_u64().unwrap() >= 100, "{live}");
+    let monitor = live["monitor_iou_mean"].as_f64().unwrap();
+    let offline = s["iou_mean"].as_f64().unwrap();
+    assert!((monitor - offline).abs() < 0.02, "{live}");
     // Quick pan reversals (within 0.5 s of the one before): the target is none the
     // cameraman does not make; 0 in 30 s runs here, 1 in this test's 15 s on a loaded CI
     // machine (4 a minute). More than that fails.

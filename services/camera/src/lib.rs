@@ -5,6 +5,7 @@
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender, TrySendError};
@@ -15,8 +16,10 @@ use pitchcam_messages::{
 use pitchcam_runtime::config::CameraHeadConfig;
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{ExitKind, ServiceContext};
+use pitchcam_runtime::stats::FramingCounts;
 use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_wakeups};
 use pitchcam_runtime::{LatencyHistogram, LatencySummary, ServiceStats, monotonic_ns};
+use pitchcam_sim::FramingJudge;
 
 mod view;
 
@@ -105,6 +108,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
         report_interval,
         |wake| -> Result<Flow, CameraError> {
             if wake == Wake::Interval {
+                camera.note_framing();
                 camera.log_interval();
                 camera.note_link();
                 ctx.publish_live(&camera.stats);
@@ -225,6 +229,9 @@ struct CameraLoop {
     view: Option<ViewThread>,
     /// Where the head reports its pose after each command.
     pose: Option<TopicPublisher<HeadPose, ()>>,
+    /// The framing so far, as the recorder judges it (a robot filming a simulated match on
+    /// its own).
+    framing: Arc<Mutex<FramingCounts>>,
 }
 
 impl CameraLoop {
@@ -258,9 +265,18 @@ impl CameraLoop {
         let (rows, queue) = channel::bounded(RECORDER_QUEUE);
         let checkpoint = ctx.stats_path.clone();
         let name = ctx.name;
+        let judge = FramingJudge::of_pipeline(&ctx.config)?;
+        if judge.is_some() {
+            tracing::info!("the robot's framing is judged against the simulated cameraman's");
+        }
+        let framing = Arc::new(Mutex::new(FramingCounts::default()));
+        let judged = Judging {
+            judge,
+            counts: Arc::clone(&framing),
+        };
         let recorder = std::thread::Builder::new()
             .name("latency-recorder".into())
-            .spawn(move || record(&queue, csv, checkpoint, name))
+            .spawn(move || record(&queue, csv, checkpoint, name, judged))
             .map_err(|source| CameraError::LatencyLog {
                 path: "(recorder thread)".into(),
                 source,
@@ -289,7 +305,13 @@ impl CameraLoop {
             rows_dropped: 0,
             view: None,
             pose: None,
+            framing,
         })
+    }
+
+    /// Brings the framing the recorder judged into the counters the live board shows.
+    fn note_framing(&mut self) {
+        self.stats.framing = *self.framing.lock().unwrap_or_else(PoisonError::into_inner);
     }
 
     fn apply(&mut self, command: &PtzCommand) -> Result<(), CameraError> {
@@ -383,6 +405,7 @@ impl CameraLoop {
         if let Some(state) = pose {
             self.stats.pose = Some([state.pan_deg, state.tilt_deg, state.fov_deg]);
         }
+        self.note_framing();
         if let Some(rows) = &self.rows {
             let row = Row {
                 command: *command,
@@ -417,12 +440,15 @@ impl CameraLoop {
             return;
         }
         let s = self.interval.summary();
+        let framing = &self.stats.framing;
         tracing::info!(
             frames = s.count,
             p50_us = s.p50,
             p99_us = s.p99,
             max_us = s.max,
             pan_deg = format!("{:.2}", self.stats.pose.map_or(f64::NAN, |p| p[0])),
+            framing_iou = format!("{:.3}", framing.last_iou.unwrap_or(f64::NAN)),
+            framing_iou_mean = format!("{:.3}", framing.iou_mean().unwrap_or(f64::NAN)),
             "capture to command"
         );
         self.interval = LatencyHistogram::new();
@@ -445,6 +471,7 @@ impl CameraLoop {
             Some(Err(_)) => return Err(CameraError::Recorder),
             None => Recorded::new(""),
         };
+        self.note_framing();
         let mut stats = self.stats;
         // What this process publishes: the robot's view frames, when it renders them (and
         // their end of stream, once the last pending pose is rendered).
@@ -616,7 +643,35 @@ fn open_log(
     Ok((name, w))
 }
 
-/// The recorder thread: records each row's latencies, writes its log line (flushed whenever
+/// The framing judge the recorder runs, if any, and where it puts what it judged.
+struct Judging {
+    judge: Option<FramingJudge>,
+    counts: Arc<Mutex<FramingCounts>>,
+}
+
+impl Judging {
+    fn judge(&mut self, row: &Row) {
+        let sequence = row.command.stamp.sequence;
+        if let Some(j) = self
+            .judge
+            .as_mut()
+            .and_then(|j| j.judge(sequence, row.pose))
+        {
+            tracing::trace!(
+                sequence,
+                iou = j.iou,
+                pan_error_deg = j.pan_error_deg,
+                "framing judged"
+            );
+            self.counts
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .add(j.iou, j.pan_error_deg);
+        }
+    }
+}
+
+/// The recorder thread: records each row's latencies, judges its framing, writes its log line (flushed whenever
 /// it has caught up, so a killed process loses no line it had written), and saves the
 /// histograms whenever it has caught up, at most every [`CHECKPOINT_EVERY`].
 fn record(
@@ -624,6 +679,7 @@ fn record(
     mut csv: Option<(String, BufWriter<File>)>,
     checkpoint: Option<PathBuf>,
     name: &str,
+    mut judging: Judging,
 ) -> Result<Recorded, CameraError> {
     let mut recorded = Recorded::new(name);
     // UTC of a capture, for lining the log up with a broadcast's as-run log: CLOCK_REALTIME
@@ -647,6 +703,7 @@ fn record(
         };
         if let Some(row) = row {
             recorded.add(&row);
+            judging.judge(&row);
             dirty = true;
             if let Some((path, w)) = &mut csv {
                 let c = &row.command;

@@ -20,13 +20,15 @@ use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use pitchcam_messages::{
-    Features, FrameView, PtzCommand, TopicError, Tracks, commands_topic, features_topic, flags,
-    frames_topic, shot, track_flags, tracks_topic,
+    Features, FrameView, HeadPose, PtzCommand, TopicError, Tracks, commands_topic, features_topic,
+    flags, frames_topic, pose_topic, shot, track_flags, tracks_topic,
 };
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{ExitKind, ServiceContext};
+use pitchcam_runtime::stats::{FramingCounts, GOOD_FRAMING_IOU};
 use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_any_wakeup};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
+use pitchcam_sim::{FramingJudge, PtzState};
 
 /// The pitch outline's colour (BGR): magenta, which nothing on a pitch is.
 pub const HULL_BGR: [f64; 3] = [255.0, 0.0, 255.0];
@@ -52,6 +54,8 @@ pub enum MonitorError {
     Serve { addr: String, reason: String },
     #[error("cannot record to {path}: OpenCV's video writer refused it")]
     Record { path: String },
+    #[error("the framing judge's simulator: {0}")]
+    Sim(#[from] pitchcam_sim::SimError),
 }
 
 impl ExitKind for MonitorError {}
@@ -207,6 +211,10 @@ struct Seen {
     /// Capture to command (at control's publication), the last 250, microseconds.
     latency_us: VecDeque<f64>,
     cuts_seen: u64,
+    /// The head's latest reported pose, and the framing judged so far (a robot filming a
+    /// simulated match on its own, against the cameraman).
+    pose: Option<HeadPose>,
+    framing: FramingCounts,
 }
 
 /// Messages kept per kind: more than vision runs ahead of a frame.
@@ -228,6 +236,21 @@ fn of_frame<T>(ring: &VecDeque<T>, sequence: u64, stamp: impl Fn(&T) -> u64) -> 
 }
 
 impl Seen {
+    /// Judges the head's latest pose, when it is newer than the last judged.
+    fn judge(&mut self, judge: &mut FramingJudge) {
+        let Some(p) = self.pose else {
+            return;
+        };
+        let state = PtzState {
+            pan_deg: f64::from(p.pan_deg),
+            tilt_deg: f64::from(p.tilt_deg),
+            fov_deg: f64::from(p.fov_deg),
+        };
+        if let Some(j) = judge.judge(p.stamp.sequence, state) {
+            self.framing.add(j.iou, j.pan_error_deg);
+        }
+    }
+
     fn p99_us(&self) -> Option<f64> {
         if self.latency_us.is_empty() {
             return None;
@@ -421,6 +444,22 @@ fn draw(img: &mut Mat, seen: &Seen, sequence: u64) -> opencv::Result<()> {
             0,
             0.2,
         )?;
+        if let (Some(last), Some(mean), Some(good)) = (
+            seen.framing.last_iou,
+            seen.framing.iou_mean(),
+            seen.framing.good_share(),
+        ) {
+            text(
+                img,
+                &format!(
+                    "framing IoU vs cameraman {last:.2}   mean {mean:.3} over {} frames, {:.0} % at {GOOD_FRAMING_IOU} or better",
+                    seen.framing.frames,
+                    good * 100.0
+                ),
+                Point::new(10, h - 12 - (28.0 * scale.max(0.6)).round() as i32),
+                0.6 * scale.max(0.6),
+            )?;
+        }
         let latency = c.command_ns.saturating_sub(c.stamp.capture_ns) as f64 / 1000.0;
         let p99 = seen
             .p99_us()
@@ -449,6 +488,13 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
     let features = features_topic(node, &ctx.camera)?.subscriber()?;
     let tracks = tracks_topic(node, &ctx.camera)?.subscriber()?;
     let commands = commands_topic(node, &ctx.camera)?.subscriber()?;
+    // A robot filming a simulated match on its own: its head's poses, judged against the
+    // cameraman's as they are drawn.
+    let mut judge = FramingJudge::of_pipeline(&ctx.config)?;
+    let poses = match judge {
+        Some(_) => Some(pose_topic(node, &ctx.camera)?.subscriber()?),
+        None => None,
+    };
     let latest = Arc::new(Latest::default());
     let server = match &config.listen {
         Some(addr) => {
@@ -511,6 +557,11 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
                     seen.command = Some(c);
                 }
             }
+            if let Some(poses) = &poses {
+                while let Some(p) = poses.receive_value()? {
+                    seen.pose = Some(p);
+                }
+            }
             // At each tick, the newest frame (when the last one taken is drawn).
             if wake == Wake::Interval
                 && pending.is_none()
@@ -567,6 +618,9 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
             }
             stats.note_sequence(sequence);
             stats.last_capture_ns = header.stamp.capture_ns;
+            if let Some(judge) = &mut judge {
+                seen.judge(judge);
+            }
             draw(&mut canvas, &seen, sequence)?;
             if server.is_some() {
                 opencv::imgcodecs::imencode(".jpg", &canvas, &mut jpeg, &quality)?;
@@ -606,5 +660,11 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
         .extra
         .insert("cuts_seen".into(), seen.cuts_seen as f64);
     stats.extra.insert("matched".into(), matched as f64);
+    if let Some(mean) = seen.framing.iou_mean() {
+        stats.extra.insert("framing_iou_mean".into(), mean);
+        stats
+            .extra
+            .insert("framing_frames".into(), seen.framing.frames as f64);
+    }
     Ok(stats)
 }

@@ -149,6 +149,37 @@ pub fn render(report: &Report) -> Result<String, std::fmt::Error> {
         );
     }
 
+    if let Some(fr) = &report.framing {
+        registry.register(
+            "framing_frames",
+            "Frames whose framing was judged against the simulated cameraman's",
+            counter(fr.frames),
+        );
+        for (name, help, value) in [
+            (
+                "framing_iou_mean",
+                "Footprint IoU of the robot's view against the simulated cameraman's, mean over the frames judged",
+                Some(fr.iou_mean),
+            ),
+            (
+                "framing_iou_last",
+                "Footprint IoU of the robot's view against the simulated cameraman's, the last frame judged",
+                fr.last_iou,
+            ),
+            (
+                "framing_good_share",
+                "The share of frames judged whose footprint IoU is 0.85 or better",
+                Some(fr.good_share),
+            ),
+        ] {
+            if let Some(v) = value {
+                let g: Gauge<f64, std::sync::atomic::AtomicU64> = Gauge::default();
+                g.set(v);
+                registry.register(name, help, g);
+            }
+        }
+    }
+
     let input = Family::<StageLabel, Counter>::default();
     let processed = Family::<StageLabel, Counter>::default();
     let skipped = Family::<StageLabel, Counter>::default();
@@ -348,5 +379,56 @@ impl MetricsServer {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::{ProcessRecord, ServiceRun};
+    use pitchcam_runtime::{PipelineConfig, ServiceStats};
+
+    fn value(page: &str, name: &str) -> Option<f64> {
+        page.lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse().ok())
+    }
+
+    #[test]
+    fn a_robots_framing_is_scraped_over_every_camera_incarnation_and_only_when_judged() {
+        let text = "camera = \"m\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\n";
+        let config = PipelineConfig::parse(text, std::path::Path::new("m.toml")).unwrap();
+        let mut first = ServiceStats::new("pitchcam-camera");
+        for iou in [0.9, 0.8, 0.95] {
+            first.framing.add(iou, 1.0);
+        }
+        let mut second = ServiceStats::new("pitchcam-camera");
+        second.framing.add(0.6, -3.0);
+        let camera = ServiceRun {
+            label: "pitchcam-camera".into(),
+            incarnations: vec![first, second],
+            ..ServiceRun::default()
+        };
+        let processes = vec![ProcessRecord {
+            name: "pitchcam-camera".into(),
+            pid: 1,
+            exit: "ok".into(),
+        }];
+        let report = Report::build(&config, &[camera], processes.clone(), Duration::ZERO);
+        let page = render(&report).unwrap();
+        assert_eq!(value(&page, "pitchcam_framing_frames_total"), Some(4.0));
+        let mean = value(&page, "pitchcam_framing_iou_mean").unwrap();
+        assert!((mean - 0.8125).abs() < 1e-4, "{page}");
+        assert_eq!(value(&page, "pitchcam_framing_iou_last"), Some(0.6));
+        assert_eq!(value(&page, "pitchcam_framing_good_share"), Some(0.5));
+        assert!(report.table().contains("framing: footprint IoU 0.812 mean"));
+
+        let unjudged = ServiceRun {
+            label: "pitchcam-camera".into(),
+            incarnations: vec![ServiceStats::new("pitchcam-camera")],
+            ..ServiceRun::default()
+        };
+        let report = Report::build(&config, &[unjudged], processes, Duration::ZERO);
+        assert!(!render(&report).unwrap().contains("framing"));
+        assert!(!report.table().contains("framing"));
     }
 }

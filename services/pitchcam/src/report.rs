@@ -215,6 +215,58 @@ impl ViscaLink {
     }
 }
 
+/// How the robot framed the match while it filmed on its own, against the simulated
+/// cameraman's picture of the same frames (footprint IoU on the pitch), over every camera
+/// incarnation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FramingLive {
+    /// Frames judged.
+    pub frames: u64,
+    pub iou_mean: f64,
+    /// The share of frames at `GOOD_FRAMING_IOU` (0.85) or better.
+    pub good_share: f64,
+    pub mean_abs_pan_error_deg: f64,
+    /// The last frame's IoU.
+    pub last_iou: Option<f64>,
+    /// The monitor's own judgement, over the frames it drew (its overlay shows it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub monitor_iou_mean: Option<f64>,
+    #[serde(default)]
+    pub monitor_frames: u64,
+}
+
+impl FramingLive {
+    /// The framing the camera incarnations judged; `None` when none judged a frame.
+    fn of<'a>(
+        incarnations: impl Iterator<Item = &'a ServiceStats>,
+        monitor: Option<&ServiceRun>,
+    ) -> Option<Self> {
+        let mut all = pitchcam_runtime::stats::FramingCounts::default();
+        for s in incarnations {
+            let f = &s.framing;
+            all.frames += f.frames;
+            all.good += f.good;
+            all.iou_sum += f.iou_sum;
+            all.abs_pan_error_sum_deg += f.abs_pan_error_sum_deg;
+            all.last_iou = f.last_iou.or(all.last_iou);
+        }
+        Some(Self {
+            frames: all.frames,
+            iou_mean: round(all.iou_mean()?, 4),
+            good_share: round(all.good_share()?, 4),
+            mean_abs_pan_error_deg: round(all.mean_abs_pan_error_deg()?, 3),
+            last_iou: all.last_iou.map(|v| round(v, 4)),
+            monitor_iou_mean: monitor
+                .and_then(|m| m.incarnations.last())
+                .and_then(|s| s.extra.get("framing_iou_mean"))
+                .map(|v| round(*v, 4)),
+            monitor_frames: sum(monitor, |s| {
+                s.extra.get("framing_frames").copied().unwrap_or(0.0) as u64
+            }),
+        })
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
     /// `ok`, `recovered` (frames lost to a fault the pipeline recovered from) or `failed`.
@@ -250,6 +302,9 @@ pub struct Report {
     /// driver counted over every incarnation, and how long ago the camera last answered.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub visca_link: Option<ViscaLink>,
+    /// A robot filming a simulated match on its own: its framing against the cameraman's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub framing: Option<FramingLive>,
     /// The camera processes' latency histograms, merged (`capture_to_command`,
     /// `stage_vision`...): what the metrics' histograms are read from. Not in the JSON.
     #[serde(skip)]
@@ -556,6 +611,7 @@ impl Report {
             },
             processes,
             visca_link: ViscaLink::of(camera.iter().flat_map(|c| &c.incarnations)),
+            framing: FramingLive::of(camera.iter().flat_map(|c| &c.incarnations), monitor),
             histograms,
             live_pose: camera_last.and_then(|s| s.pose),
             source_queue_secs: grabber
@@ -649,6 +705,17 @@ impl Report {
                 f.robot_features,
                 f.robot_views.saturating_sub(f.robot_features),
                 f.anchors
+            );
+        }
+        if let Some(fr) = &self.framing {
+            let _ = writeln!(
+                out,
+                "framing: footprint IoU {:.3} mean against the simulated cameraman over {} frames, {:.1} % at {} or better; pan error {:.2} deg mean",
+                fr.iou_mean,
+                fr.frames,
+                fr.good_share * 100.0,
+                pitchcam_runtime::stats::GOOD_FRAMING_IOU,
+                fr.mean_abs_pan_error_deg
             );
         }
         let restarts: u32 = self.faults.restarts.values().sum();

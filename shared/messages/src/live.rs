@@ -22,7 +22,7 @@ pub const NO_SEQUENCE: u64 = u64::MAX;
 /// One process incarnation's counters, as it keeps them in shared memory.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::LiveCounters/v3")]
+#[type_name("pitchcam::LiveCounters/v4")]
 pub struct LiveCounters {
     /// Messages received, published, skipped for a newer one, refused as malformed.
     pub received: u64,
@@ -73,6 +73,14 @@ pub struct LiveCounters {
     pub link_timeouts: u64,
     pub link_error_replies: u64,
     pub link_last_reply_ns: u64,
+    /// Camera, a robot filming a simulated match on its own: its poses judged against the
+    /// cameraman's (frames judged, those at the good IoU or better, the sum of their
+    /// footprint IoUs and of their pan errors' sizes, the last IoU; NaN before the first).
+    pub framing_frames: u64,
+    pub framing_good: u64,
+    pub framing_iou_sum: f64,
+    pub framing_abs_pan_error_sum_deg: f64,
+    pub framing_last_iou: f64,
 }
 
 impl Default for LiveCounters {
@@ -107,6 +115,11 @@ impl Default for LiveCounters {
             link_timeouts: 0,
             link_error_replies: 0,
             link_last_reply_ns: 0,
+            framing_frames: 0,
+            framing_good: 0,
+            framing_iou_sum: 0.0,
+            framing_abs_pan_error_sum_deg: 0.0,
+            framing_last_iou: f64::NAN,
         }
     }
 }

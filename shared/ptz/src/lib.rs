@@ -1,8 +1,9 @@
 //! A PTZ head and the ways to drive one: the motor model of the simulated head, camera
 //! profiles, VISCA over IP (the protocol, a driver for real cameras and an endpoint that
 //! lets VISCA controllers drive the simulated head), and the backend trait the camera
-//! process drives them through.
+//! process drives them through; and a view's footprint on the pitch ([`ground`]).
 
+pub mod ground;
 pub mod guard;
 pub mod head;
 pub mod profile;

@@ -85,6 +85,46 @@ pub struct ServiceStats {
     pub link_error_replies: u64,
     #[serde(default)]
     pub link_last_reply_ns: u64,
+    /// The camera's framing, judged against a simulated cameraman while it films.
+    #[serde(default)]
+    pub framing: FramingCounts,
+}
+
+/// The footprint IoU a framing counts as good at (the framing issue's live target).
+pub const GOOD_FRAMING_IOU: f64 = 0.85;
+
+/// A robot's framing, frame by frame, against a cameraman's: how many frames were judged,
+/// how many were good ([`GOOD_FRAMING_IOU`] or better), their IoUs and pan errors summed,
+/// and the last IoU.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct FramingCounts {
+    pub frames: u64,
+    pub good: u64,
+    pub iou_sum: f64,
+    pub abs_pan_error_sum_deg: f64,
+    pub last_iou: Option<f64>,
+}
+
+impl FramingCounts {
+    pub fn add(&mut self, iou: f64, pan_error_deg: f64) {
+        self.frames += 1;
+        self.good += u64::from(iou >= GOOD_FRAMING_IOU);
+        self.iou_sum += iou;
+        self.abs_pan_error_sum_deg += pan_error_deg.abs();
+        self.last_iou = Some(iou);
+    }
+
+    pub fn iou_mean(&self) -> Option<f64> {
+        (self.frames > 0).then(|| self.iou_sum / self.frames as f64)
+    }
+
+    pub fn good_share(&self) -> Option<f64> {
+        (self.frames > 0).then(|| self.good as f64 / self.frames as f64)
+    }
+
+    pub fn mean_abs_pan_error_deg(&self) -> Option<f64> {
+        (self.frames > 0).then(|| self.abs_pan_error_sum_deg / self.frames as f64)
+    }
 }
 
 impl ServiceStats {
@@ -170,6 +210,11 @@ impl ServiceStats {
             link_timeouts: self.link_timeouts,
             link_error_replies: self.link_error_replies,
             link_last_reply_ns: self.link_last_reply_ns,
+            framing_frames: self.framing.frames,
+            framing_good: self.framing.good,
+            framing_iou_sum: self.framing.iou_sum,
+            framing_abs_pan_error_sum_deg: self.framing.abs_pan_error_sum_deg,
+            framing_last_iou: self.framing.last_iou.unwrap_or(f64::NAN),
         }
     }
 
@@ -203,6 +248,16 @@ impl ServiceStats {
         self.link_timeouts = live.link_timeouts;
         self.link_error_replies = live.link_error_replies;
         self.link_last_reply_ns = live.link_last_reply_ns;
+        self.framing = FramingCounts {
+            frames: live.framing_frames,
+            good: live.framing_good,
+            iou_sum: live.framing_iou_sum,
+            abs_pan_error_sum_deg: live.framing_abs_pan_error_sum_deg,
+            last_iou: live
+                .framing_last_iou
+                .is_finite()
+                .then_some(live.framing_last_iou),
+        };
         self
     }
 

@@ -7,6 +7,7 @@ pub mod camera;
 pub mod cameraman;
 pub mod director;
 pub mod football;
+pub mod judge;
 pub mod pitch;
 pub mod render;
 pub mod replay;
@@ -18,6 +19,7 @@ pub use camera::{PtzCamera, PtzState, focal_px};
 pub use cameraman::{Operator, Style, Subject};
 pub use director::{CameraRole, Director};
 pub use football::{MatchState, Person, Side, SyntheticMatch};
+pub use judge::{FramingJudge, Judged};
 pub use pitch::{PitchLook, PitchTexture};
 pub use pitchcam_ptz::{AxisLimits, MotorLimits, PtzHead};
 pub use render::{

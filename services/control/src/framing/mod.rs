@@ -3,13 +3,13 @@
 //!
 //! - [`features`]: what a policy reads of a moment of play.
 //! - [`policy`]: the policies (KNN, autoregressive) and what they answer.
-//! - [`geometry`]: a camera's aim and footprint on the pitch.
+//! - [`geometry`]: a camera's aim and footprint on the pitch (`pitchcam_ptz::ground`).
 //! - [`file`]: the versioned policy file.
 //! - [`real`]: the real broadcast framings fitted from a tracking file of what the camera saw.
 
 pub mod features;
+pub use pitchcam_ptz::ground as geometry;
 pub mod file;
-pub mod geometry;
 pub mod policy;
 pub mod real;
 
