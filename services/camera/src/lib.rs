@@ -131,6 +131,18 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     camera.finish()
 }
 
+/// Puts the calling thread among the work that can wait (`priority.background_nice`,
+/// SCHED_OTHER), behind the process's command path.
+pub(crate) fn wait_behind_the_command_path(
+    thread: &str,
+    config: &pitchcam_runtime::PipelineConfig,
+) {
+    let nice = config.priority.background_nice;
+    if let Err(e) = pitchcam_runtime::sched::demote_this_thread(nice) {
+        tracing::warn!(thread, nice, error = %e, "cannot lower the thread's priority");
+    }
+}
+
 /// The simulated head's limits, from the configuration.
 pub fn motor_limits(config: &CameraHeadConfig) -> MotorLimits {
     MotorLimits {
@@ -274,9 +286,13 @@ impl CameraLoop {
             judge,
             counts: Arc::clone(&framing),
         };
+        let pipeline = ctx.config.clone();
         let recorder = std::thread::Builder::new()
             .name("latency-recorder".into())
-            .spawn(move || record(&queue, csv, checkpoint, name, judged))
+            .spawn(move || {
+                wait_behind_the_command_path("latency-recorder", &pipeline);
+                record(&queue, csv, checkpoint, name, judged)
+            })
             .map_err(|source| CameraError::LatencyLog {
                 path: "(recorder thread)".into(),
                 source,

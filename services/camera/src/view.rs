@@ -138,7 +138,11 @@ impl ViewThread {
         let shared = Arc::clone(&newest);
         let handle = std::thread::Builder::new()
             .name("robot-view".into())
-            .spawn(move || render_loop(&config, &shared, &woken, &opened))
+            .spawn(move || {
+                // The robot's view can wait for the command path.
+                crate::wait_behind_the_command_path("robot-view", &config);
+                render_loop(&config, &shared, &woken, &opened)
+            })
             .map_err(CameraError::ViewThread)?;
         match started.recv() {
             Ok(Ok(())) => {}

@@ -6,6 +6,7 @@ pub mod imitate;
 pub mod learn;
 pub mod metrics;
 pub mod plot;
+pub mod priority;
 pub mod report;
 pub mod sim;
 pub mod supervise;

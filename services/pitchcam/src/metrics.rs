@@ -412,6 +412,7 @@ mod tests {
             name: "pitchcam-camera".into(),
             pid: 1,
             exit: "ok".into(),
+            scheduling: String::new(),
         }];
         let report = Report::build(&config, &[camera], processes.clone(), Duration::ZERO);
         let page = render(&report).unwrap();

@@ -25,6 +25,10 @@ pub struct ProcessRecord {
     pub pid: u32,
     /// `ok`, or `error: ...` naming what went wrong.
     pub exit: String,
+    /// How the kernel scheduled it (`nice 0`, `fifo 10 on cpus 1`, `idle`), read back after
+    /// its start (`[priority]`).
+    #[serde(default)]
+    pub scheduling: String,
 }
 
 /// One service of a run, every process incarnation of it, as the supervisor saw them.
@@ -773,9 +777,17 @@ impl Report {
                 "capture -> tracks", s.p50, s.p90, s.p99, s.p999, s.max
             );
         }
-        let _ = writeln!(out, "{:<22} {:>9}  exit", "process", "pid");
+        let _ = writeln!(
+            out,
+            "{:<22} {:>9}  {:<16} exit",
+            "process", "pid", "scheduling"
+        );
         for p in &self.processes {
-            let _ = writeln!(out, "{:<22} {:>9}  {}", p.name, p.pid, p.exit);
+            let _ = writeln!(
+                out,
+                "{:<22} {:>9}  {:<16} {}",
+                p.name, p.pid, p.scheduling, p.exit
+            );
         }
         out
     }

@@ -19,6 +19,7 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pitchcam_messages::{CameraId, LiveBoard, LiveError, live_service_name};
 use pitchcam_runtime::ipc::{Claim, ClaimError};
+use pitchcam_runtime::sched::Placement;
 use pitchcam_runtime::service::EXIT_SOURCE_FAILED;
 use pitchcam_runtime::{PipelineConfig, ServiceStats, monotonic_ns};
 
@@ -161,6 +162,10 @@ struct Slot {
     restarted_at: Vec<Instant>,
     failed: bool,
     source_failed: bool,
+    /// How the process is to be scheduled (`[priority]`), and how the kernel scheduled its
+    /// last incarnation.
+    placement: Placement,
+    granted: String,
 }
 
 /// Everything a run needs besides the configuration.
@@ -430,7 +435,13 @@ impl Supervisor {
         let timeout = Duration::from_millis(self.config.supervisor.ready_timeout_ms);
         for spec in self.services.clone() {
             let slot = self.slots.len();
+            let placement = self
+                .config
+                .priority
+                .placement(crate::priority::role_of(&spec.label, &self.config));
             self.slots.push(Slot {
+                placement,
+                granted: String::new(),
                 name: spec.label,
                 binary: spec.binary,
                 args: spec.args,
@@ -485,6 +496,7 @@ impl Supervisor {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
         die_with_parent(&mut command);
+        crate::priority::place(&mut command, &self.slots[slot].placement);
         let mut child = command.spawn().map_err(|source| SuperviseError::Spawn {
             name: name.clone(),
             source,
@@ -495,6 +507,9 @@ impl Supervisor {
         tracing::debug!(name, pid, generation, "started");
         self.slots[slot].pid = pid;
         self.slots[slot].running = true;
+        // Set before its program started: what the kernel granted is there already.
+        self.slots[slot].granted =
+            crate::priority::granted(&name, pid, &self.slots[slot].placement);
         forward_output(
             &mut child,
             slot,
@@ -586,6 +601,7 @@ impl Supervisor {
             name: s.name.to_owned(),
             pid,
             exit: exit.clone(),
+            scheduling: s.granted.clone(),
         });
         exit
     }

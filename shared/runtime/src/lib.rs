@@ -8,6 +8,7 @@ pub mod files;
 pub mod ipc;
 pub mod latency;
 pub mod ratelimit;
+pub mod sched;
 pub mod service;
 pub mod stats;
 pub mod worker;

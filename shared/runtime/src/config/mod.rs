@@ -8,6 +8,7 @@ mod camera_head;
 mod check;
 mod control;
 mod monitor;
+mod priority;
 mod source;
 mod supervisor;
 mod tracking;
@@ -18,6 +19,7 @@ use check::invalid;
 pub use check::{check_count, check_range};
 pub use control::{ControlConfig, Fallback, FramingPolicyKind, ImitationMode, InverseModelKind};
 pub use monitor::{MetricsConfig, MonitorConfig};
+pub use priority::PriorityConfig;
 pub use source::{LookConfig, Pace, SourceConfig, SourceKind};
 pub use supervisor::SupervisorConfig;
 pub use tracking::TrackingConfig;
@@ -69,6 +71,8 @@ pub struct PipelineConfig {
     pub monitor: MonitorConfig,
     #[serde(default)]
     pub supervisor: SupervisorConfig,
+    #[serde(default)]
+    pub priority: PriorityConfig,
 }
 
 fn default_camera() -> String {
@@ -140,6 +144,7 @@ impl PipelineConfig {
         self.tracking.validate()?;
         self.metrics.validate()?;
         self.monitor.validate()?;
+        self.priority.validate()?;
         self.control.validate()?;
         self.camera_head.validate()?;
         let c = &self.control;

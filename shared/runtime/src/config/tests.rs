@@ -506,3 +506,44 @@ fn values_that_cannot_work_are_refused() {
         assert!(err.contains(key), "{to}: {err}");
     }
 }
+
+#[test]
+fn priority_values_are_checked_by_name() {
+    for (fragment, key) in [
+        ("command_path_nice = -21", "priority.command_path_nice"),
+        ("command_path_nice = 20", "priority.command_path_nice"),
+        (
+            "command_path_nice = 2147483647",
+            "priority.command_path_nice",
+        ),
+        ("background_nice = 20", "priority.background_nice"),
+        (
+            "command_path_nice = 5\nbackground_nice = 4",
+            "priority.background_nice",
+        ),
+        ("command_path_fifo = 100", "priority.command_path_fifo"),
+        (
+            "command_path_fifo = 4294967295",
+            "priority.command_path_fifo",
+        ),
+        ("command_path_fifo = -1", "command_path_fifo"),
+        ("command_path_cpus = [4096]", "priority.command_path_cpus"),
+        ("command_path_cpus = [0, 0]", "priority.command_path_cpus"),
+        ("command_path_cpus = [-1]", "command_path_cpus"),
+    ] {
+        let err = parse(&format!("{DEMO}\n[priority]\n{fragment}\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(key), "{fragment}: {err}");
+    }
+    let c = parse(&format!(
+        "{DEMO}\n[priority]\ncommand_path_nice = -5\ncommand_path_fifo = 10\ncommand_path_cpus = [0]\n"
+    ))
+    .unwrap();
+    assert_eq!(c.priority.command_path_fifo, 10);
+    let d = parse(DEMO).unwrap().priority;
+    assert_eq!(
+        (d.command_path_nice, d.background_nice, d.monitor_idle),
+        (0, 10, true)
+    );
+}

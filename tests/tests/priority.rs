@@ -1,0 +1,74 @@
+//! The command path first (`[priority]`): each process of a real pipeline is scheduled as
+//! configured, as the kernel reports it (read back from `/proc` into the report), and what
+//! needs a privilege this machine does not grant falls back with a warning.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
+
+use pitchcam_tests::*;
+
+fn run(iso: &Isolation, name: &str, priority: &str) -> (serde_json::Value, String) {
+    let text = format!(
+        "{}\n[priority]\n{priority}\n",
+        sim_config(name, 320, 180, 25.0, 50)
+    );
+    let config = iso.config(&format!("{name}.toml"), &text);
+    let (mut command, report, _) = iso.pipeline(&config);
+    let out = command
+        .arg("--record")
+        .arg(iso.path(&format!("{name}.mp4")))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    (json(&report), stderr(&out))
+}
+
+fn scheduling(report: &serde_json::Value) -> std::collections::BTreeMap<String, String> {
+    report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            (
+                p["name"].as_str().unwrap().to_owned(),
+                p["scheduling"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_command_path_runs_ahead_of_the_work_that_can_wait_and_the_monitor_runs_idle() {
+    let _one = exclusive();
+    let iso = Isolation::new("priority");
+    // Raising a nice level needs no privilege.
+    let (report, _) = run(
+        &iso,
+        "prionice",
+        "command_path_nice = 2\nbackground_nice = 12\n",
+    );
+    let s = scheduling(&report);
+    for p in [
+        "pitchcam-grabber",
+        "pitchcam-vision",
+        "pitchcam-control",
+        "pitchcam-camera",
+    ] {
+        assert_eq!(s[p], "nice 2", "{p}: {s:?}");
+    }
+    assert_eq!(s["pitchcam-tracking"], "nice 12", "{s:?}");
+    assert_eq!(s["pitchcam-monitor"], "idle", "{s:?}");
+
+    // SCHED_FIFO on one CPU: granted to a privileged user; otherwise the process runs as
+    // the kernel allowed, and the warning names what it needs.
+    let (report, err) = run(
+        &iso,
+        "priofifo",
+        "command_path_fifo = 5\ncommand_path_cpus = [0]\n",
+    );
+    let s = scheduling(&report);
+    if s["pitchcam-vision"].starts_with("fifo") {
+        assert_eq!(s["pitchcam-vision"], "fifo 5 on cpus 0", "{s:?}");
+        assert_eq!(s["pitchcam-tracking"], "nice 10", "{s:?}");
+    } else {
+        assert!(err.contains("SCHED_FIFO needs CAP_SYS_NICE"), "{err}");
+    }
+}
