@@ -5,6 +5,7 @@
 
 pub mod clock;
 pub mod live;
+pub mod raw;
 mod source;
 
 use std::time::Duration;

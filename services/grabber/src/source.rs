@@ -1,6 +1,6 @@
 //! Frame sources: the simulator, a video file or stream decoded by OpenCV's FFmpeg backend,
-//! or a GStreamer pipeline (capture cards, V4L2 devices, SRT, NDI...) through OpenCV's
-//! GStreamer backend.
+//! a GStreamer pipeline (capture cards, V4L2 devices, SRT, NDI...) through OpenCV's
+//! GStreamer backend, or raw frames in memory, delivered as a capture card would ([`crate::raw`]).
 
 use std::net::{TcpStream, ToSocketAddrs};
 use std::path::PathBuf;
@@ -16,6 +16,7 @@ use pitchcam_sim::{SimConfig, SimError, SimFeed};
 
 use crate::clock::Stamp;
 use crate::live::{LiveReader, Verdict};
+use crate::raw::RawFrames;
 
 /// Why a source cannot give frames.
 #[derive(Debug, thiserror::Error)]
@@ -87,6 +88,8 @@ pub enum SourceError {
     CannotOpenGst { pipeline: String },
     #[error("simulator: {0}")]
     Sim(#[from] SimError),
+    #[error(transparent)]
+    Raw(#[from] crate::raw::RawError),
     #[error("OpenCV error on {uri}: {source}")]
     OpenCv { uri: String, source: opencv::Error },
 }
@@ -109,6 +112,7 @@ pub enum FrameSource {
         fps: f64,
     },
     Video(Box<Video>),
+    Raw(Box<RawFrames>),
 }
 
 /// A decoded video: file or stream.
@@ -176,6 +180,14 @@ impl FrameSource {
             SourceKind::Gst(pipeline) => {
                 Ok(Self::Video(Box::new(Video::open_gst(&pipeline, config)?)))
             }
+            SourceKind::Raw(path) => {
+                let given = crate::raw::Given {
+                    width: config.width,
+                    height: config.height,
+                    fps: config.fps,
+                };
+                Ok(Self::Raw(Box::new(RawFrames::open(&path, given)?)))
+            }
         }
     }
 
@@ -184,7 +196,7 @@ impl FrameSource {
     /// live stream just goes on from where it is.
     pub fn seek(&mut self, frame: u64) -> Result<(), SourceError> {
         match self {
-            Self::Sim { .. } => Ok(()),
+            Self::Sim { .. } | Self::Raw(_) => Ok(()),
             Self::Video(v) => v.seek(frame),
         }
     }
@@ -197,7 +209,7 @@ impl FrameSource {
     /// Opens a stalled stream again.
     pub fn reopen(&mut self, config: &SourceConfig) -> Result<(), SourceError> {
         match self {
-            Self::Sim { .. } => Ok(()),
+            Self::Sim { .. } | Self::Raw(_) => Ok(()),
             Self::Video(v) => v.reopen(config),
         }
     }
@@ -207,6 +219,7 @@ impl FrameSource {
         match self {
             Self::Sim { .. } => "sim",
             Self::Video(v) => &v.uri,
+            Self::Raw(r) => &r.uri,
         }
     }
 
@@ -218,6 +231,7 @@ impl FrameSource {
         match self {
             Self::Sim { width, .. } => *width,
             Self::Video(v) => v.width,
+            Self::Raw(r) => r.width,
         }
     }
 
@@ -225,6 +239,7 @@ impl FrameSource {
         match self {
             Self::Sim { height, .. } => *height,
             Self::Video(v) => v.height,
+            Self::Raw(r) => r.height,
         }
     }
 
@@ -232,6 +247,7 @@ impl FrameSource {
         match self {
             Self::Sim { fps, .. } => *fps,
             Self::Video(v) => v.fps,
+            Self::Raw(r) => r.fps,
         }
     }
 
@@ -245,7 +261,7 @@ impl FrameSource {
         dst: &mut Mat,
     ) -> Result<Option<Stamp>, SourceError> {
         match self {
-            Self::Sim { .. } => Ok(None),
+            Self::Sim { .. } | Self::Raw(_) => Ok(None),
             Self::Video(v) => v.produce_live(reader, config, dst),
         }
     }
@@ -254,7 +270,7 @@ impl FrameSource {
     /// presentation times (a new stream, perhaps of another size).
     pub fn discontinuity_reopens(&self) -> u64 {
         match self {
-            Self::Sim { .. } => 0,
+            Self::Sim { .. } | Self::Raw(_) => 0,
             Self::Video(v) => v.discontinuity_reopens,
         }
     }
@@ -263,7 +279,7 @@ impl FrameSource {
     /// rescaled to the published size).
     pub fn format_changes(&self) -> u64 {
         match self {
-            Self::Sim { .. } => 0,
+            Self::Sim { .. } | Self::Raw(_) => 0,
             Self::Video(v) => v.format_changes,
         }
     }
@@ -276,6 +292,14 @@ impl FrameSource {
                 Ok(true)
             }
             Self::Video(v) => v.produce(sequence, dst),
+            Self::Raw(r) => {
+                r.produce(sequence, dst)
+                    .map_err(|source| SourceError::OpenCv {
+                        uri: r.uri.clone(),
+                        source,
+                    })?;
+                Ok(true)
+            }
         }
     }
 }

@@ -196,6 +196,10 @@ enum BenchCommands {
     /// image and on the pitch plane, with the colours read, against the greedy-overlap
     /// baseline in the same run.
     Tracking(pitchcam_bench::tracking::TrackingArgs),
+    /// N camera pipelines at once from raw: sources (a simulated clip held in memory,
+    /// delivered at the frame rate): capture to command, the share within budget, skips and
+    /// CPU per camera, against a frame copy measured in the same run.
+    Cameras(pitchcam_bench::cameras::CamerasArgs),
     /// The receiving side of `bench transport` (started by it).
     #[command(hide = true)]
     TransportPeer(pitchcam_bench::transport::PeerArgs),
@@ -232,6 +236,9 @@ fn main() -> ExitCode {
         }
         Commands::Bench(BenchCommands::Tracking(args)) => {
             pitchcam_bench::tracking::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::Cameras(args)) => {
+            pitchcam_bench::cameras::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Bench(BenchCommands::Vision(args)) => {
             pitchcam_bench::vision::run(&args).map(|()| ExitCode::SUCCESS)

@@ -309,6 +309,10 @@ pub struct Report {
     /// A robot filming a simulated match on its own: its framing against the cameraman's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub framing: Option<FramingLive>,
+    /// CPU time (user and system, seconds) per service, over the incarnations that ended
+    /// and said so (a killed process's is not known).
+    #[serde(default)]
+    pub cpu_secs: BTreeMap<String, f64>,
     /// The camera processes' latency histograms, merged (`capture_to_command`,
     /// `stage_vision`...): what the metrics' histograms are read from. Not in the JSON.
     #[serde(skip)]
@@ -616,6 +620,18 @@ impl Report {
             processes,
             visca_link: ViscaLink::of(camera.iter().flat_map(|c| &c.incarnations)),
             framing: FramingLive::of(camera.iter().flat_map(|c| &c.incarnations), monitor),
+            cpu_secs: services
+                .iter()
+                .filter_map(|run| {
+                    let secs: Vec<f64> = run
+                        .incarnations
+                        .iter()
+                        .filter_map(|s| s.extra.get("cpu_secs").copied())
+                        .collect();
+                    (!secs.is_empty())
+                        .then(|| (run.label.clone(), round(secs.iter().sum::<f64>(), 3)))
+                })
+                .collect(),
             histograms,
             live_pose: camera_last.and_then(|s| s.pose),
             source_queue_secs: grabber

@@ -215,6 +215,9 @@ where
     match run(&context) {
         Ok(mut stats) => {
             context.publish_live(&stats);
+            if let Some(cpu_secs) = cpu_secs() {
+                stats.extra.insert("cpu_secs".into(), cpu_secs);
+            }
             let dropped = log.dropped_lines();
             if dropped > 0 {
                 stats
@@ -285,4 +288,11 @@ fn load(
         context.live = Some(LiveWriter::open(&context.node, board)?);
     }
     Ok(context)
+}
+
+/// The CPU time this process has used, user and system, seconds (its every thread).
+fn cpu_secs() -> Option<f64> {
+    let usage = nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_SELF).ok()?;
+    let secs = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 / 1e6;
+    Some(secs(usage.user_time()) + secs(usage.system_time()))
 }

@@ -183,6 +183,9 @@ pub enum SourceKind {
     /// A GStreamer pipeline (`gst:PIPELINE`, or `v4l2:/dev/videoN` for `v4l2src`), opened
     /// through OpenCV's GStreamer backend; the grabber ends it with a BGR appsink.
     Gst(String),
+    /// Raw frames (`raw:PATH`: `.y4m`, `.uyvy`, `.nv12` or `.bgr`) loaded into memory once
+    /// and delivered at the frame rate, as a capture card would.
+    Raw(PathBuf),
 }
 
 impl SourceConfig {
@@ -206,6 +209,15 @@ impl SourceConfig {
             Ok(SourceKind::Sim)
         } else if let Some(path) = uri.strip_prefix("file:") {
             Ok(SourceKind::File(PathBuf::from(path)))
+        } else if let Some(path) = uri.strip_prefix("raw:") {
+            if path.trim().is_empty() {
+                return Err(ConfigError::Invalid {
+                    key: "source.uri",
+                    value: format!("{uri:?}"),
+                    reason: "raw: needs a file of raw frames, e.g. \"raw:match.y4m\"".into(),
+                });
+            }
+            Ok(SourceKind::Raw(PathBuf::from(path)))
         } else if let Some(pipeline) = uri.strip_prefix("gst:") {
             if pipeline.trim().is_empty() {
                 return Err(ConfigError::Invalid {
@@ -237,7 +249,7 @@ impl SourceConfig {
             Err(ConfigError::Invalid {
                 key: "source.uri",
                 value: format!("{uri:?}"),
-                reason: "unknown source: expected \"sim\", \"file:PATH\", \"gst:PIPELINE\", \"v4l2:/dev/videoN\" or a stream URL (rtsp://, udp://, http://, srt://...)".into(),
+                reason: "unknown source: expected \"sim\", \"file:PATH\", \"raw:PATH\", \"gst:PIPELINE\", \"v4l2:/dev/videoN\" or a stream URL (rtsp://, udp://, http://, srt://...)".into(),
             })
         }
     }

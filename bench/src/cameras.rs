@@ -1,0 +1,280 @@
+//! Cameras per machine: N pipelines at once (each `pitchcam run` with its own camera id,
+//! lock, processes and report), each fed by a `raw:` source (the same clip, rendered once by
+//! the simulator and held in memory, delivered at the frame rate as a capture card would), so
+//! that nothing but the pipelines works on the cores. Per camera: capture to command, the
+//! share within budget, what was skipped, and the CPU its processes used. In the same run, a
+//! frame copy at the frame rate on the bench's own thread: the floor of touching a frame
+//! once, under the same load.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use opencv::core::{CV_8UC3, Mat, MatTraitConstManual, Scalar};
+use pitchcam_runtime::LatencyHistogram;
+use pitchcam_sim::{SimConfig, SimFeed};
+use serde::Serialize;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct CamerasArgs {
+    /// Pipelines run at once (1..=8).
+    #[arg(long, default_value_t = 1)]
+    pub count: u32,
+    /// Frame size WIDTHxHEIGHT.
+    #[arg(long, default_value = "1920x1080")]
+    pub size: String,
+    /// Frames per second.
+    #[arg(long, default_value_t = 50.0)]
+    pub fps: f64,
+    /// Seconds each pipeline runs.
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Frames in the clip each raw source loops (rendered once by the simulator).
+    #[arg(long, default_value_t = 50)]
+    pub clip_frames: u32,
+    /// The latency budget, microseconds.
+    #[arg(long, default_value_t = 10_000)]
+    pub budget_us: u64,
+    /// Write the results as JSON to this file (before anything is printed).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct CameraResult {
+    pub camera: String,
+    pub capture_to_command_us: Percentiles,
+    /// Frames whose command came within the budget, of those published.
+    pub within_budget_share: f64,
+    /// Frames vision skipped for a newer one, and frames never commanded for any reason.
+    pub skipped: u64,
+    pub never_commanded: u64,
+    /// CPU time of the camera's processes over the run's length (1.0: one core).
+    pub cpu_share: f64,
+    pub cpu_share_by_process: std::collections::BTreeMap<String, f64>,
+    pub published: u64,
+    pub outcome: String,
+}
+
+#[derive(Debug, Serialize)]
+pub struct CopyPercentiles {
+    pub p50: f64,
+    pub p99: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct CamerasResult {
+    pub count: u32,
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    pub seconds: f64,
+    pub budget_us: u64,
+    pub cameras: Vec<CameraResult>,
+    /// A BGR frame copied on the bench's thread at the frame rate, during the run.
+    pub frame_copy_us: CopyPercentiles,
+    /// Each camera's capture to command p99 over the copy's p50.
+    pub p99_over_copy_p50: Vec<f64>,
+}
+
+fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = text
+        .split_once('x')
+        .context("--size: expected WIDTHxHEIGHT")?;
+    let (w, h): (u32, u32) = (w.parse()?, h.parse()?);
+    if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) || w % 2 != 0 || h % 2 != 0 {
+        bail!("--size {text}: each side must be even and within 16..=8192");
+    }
+    Ok((w, h))
+}
+
+fn check(args: &CamerasArgs) -> anyhow::Result<()> {
+    if !(1..=8).contains(&args.count) {
+        bail!("--count {}: must be within 1..=8", args.count);
+    }
+    if !(args.fps.is_finite() && args.fps > 0.0 && args.fps <= 240.0) {
+        bail!("--fps {}: must be within (0, 240]", args.fps);
+    }
+    if !(args.seconds.is_finite() && args.seconds >= 1.0 && args.seconds <= 3600.0) {
+        bail!("--seconds {}: must be within 1..=3600", args.seconds);
+    }
+    if !(1..=1000).contains(&args.clip_frames) {
+        bail!(
+            "--clip-frames {}: must be within 1..=1000",
+            args.clip_frames
+        );
+    }
+    if !(1..=10_000_000).contains(&args.budget_us) {
+        bail!(
+            "--budget-us {}: must be within 1..=10000000",
+            args.budget_us
+        );
+    }
+    Ok(())
+}
+
+/// Renders the clip the raw sources loop: the simulator's main camera, BGR, frame after frame.
+fn write_clip(path: &Path, w: u32, h: u32, fps: f64, frames: u32) -> anyhow::Result<()> {
+    let mut feed = SimFeed::new(&SimConfig::new(w, h, fps, 1))?;
+    let mut frame = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?,
+    );
+    for i in 0..frames {
+        feed.render(u64::from(i), &mut frame)?;
+        out.write_all(frame.data_bytes()?)?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
+fn pipeline_config(camera: &str, clip: &Path, w: u32, h: u32, args: &CamerasArgs) -> String {
+    let frames = (args.seconds * args.fps).round() as u64;
+    format!(
+        r#"# pitchcam bench cameras: one camera's pipeline (the command path only: no tracking).
+camera = "{camera}"
+budget_us = {budget}
+[source]
+uri = "raw:{clip}"
+width = {w}
+height = {h}
+fps = {fps}
+frames = {frames}
+[control]
+inverse_model = "hand"
+mode = "flow"
+[tracking]
+enabled = false
+[camera_head]
+report_interval_secs = 0.0
+"#,
+        budget = args.budget_us,
+        clip = clip.display(),
+        fps = args.fps,
+    )
+}
+
+pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
+    check(args)?;
+    let (w, h) = parse_size(&args.size)?;
+    let dir = tempfile::Builder::new()
+        .prefix("pitchcam-cameras-")
+        .tempdir()?;
+    let clip = dir.path().join("clip.bgr");
+    write_clip(&clip, w, h, args.fps, args.clip_frames)?;
+    let exe = std::env::current_exe().context("cannot find the pitchcam binary")?;
+    let id = std::process::id();
+    let mut children = Vec::new();
+    for i in 0..args.count {
+        let camera = format!("bench{id}cam{i}");
+        let config = dir.path().join(format!("{camera}.toml"));
+        std::fs::write(&config, pipeline_config(&camera, &clip, w, h, args))?;
+        let report = dir.path().join(format!("{camera}.json"));
+        let log = std::fs::File::create(dir.path().join(format!("{camera}.log")))?;
+        let child = Command::new(&exe)
+            .arg("run")
+            .arg("--config")
+            .arg(&config)
+            .arg("--report")
+            .arg(&report)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .context("cannot start pitchcam run")?;
+        children.push((camera, report, child));
+    }
+    // The floor, under the same load: a frame copied at the frame rate while they run.
+    let src = vec![7u8; w as usize * h as usize * 3];
+    let mut dst = vec![0u8; src.len()];
+    let mut copy = LatencyHistogram::new();
+    let interval = Duration::from_secs_f64(1.0 / args.fps);
+    let started = Instant::now();
+    let mut next = started;
+    let mut running = children.len();
+    while running > 0 {
+        let t = pitchcam_runtime::monotonic_ns();
+        dst.copy_from_slice(&src);
+        std::hint::black_box(&mut dst);
+        copy.record_between(t, pitchcam_runtime::monotonic_ns());
+        next += interval;
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        running = 0;
+        for (_, _, child) in &mut children {
+            if child.try_wait()?.is_none() {
+                running += 1;
+            }
+        }
+    }
+    let copy_summary = copy.summary();
+    let mut cameras = Vec::new();
+    for (camera, report, mut child) in children {
+        let status = child.wait()?;
+        let text = std::fs::read_to_string(&report).with_context(|| {
+            format!(
+                "camera {camera}: no report ({status}); its log is {}",
+                dir.path().join(format!("{camera}.log")).display()
+            )
+        })?;
+        let r: serde_json::Value = serde_json::from_str(&text)?;
+        let latency = &r["latency_us"]["capture_to_command"];
+        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+        let duration = f(&r["duration_secs"]).max(1e-9);
+        let cpu: std::collections::BTreeMap<String, f64> = r["cpu_secs"]
+            .as_object()
+            .map(|m| {
+                m.iter()
+                    .map(|(k, v)| (k.clone(), (f(v) / duration * 1000.0).round() / 1000.0))
+                    .collect()
+            })
+            .unwrap_or_default();
+        cameras.push(CameraResult {
+            camera,
+            capture_to_command_us: Percentiles {
+                p50: f(&latency["p50"]),
+                p99: f(&latency["p99"]),
+                p999: f(&latency["p999"]),
+            },
+            within_budget_share: f(&r["frames"]["within_budget_share"]),
+            skipped: r["frames"]["skipped"].as_u64().unwrap_or(0),
+            never_commanded: r["frames"]["never_commanded"].as_u64().unwrap_or(0),
+            cpu_share: (cpu.values().sum::<f64>() * 1000.0).round() / 1000.0,
+            cpu_share_by_process: cpu,
+            published: r["frames"]["published"].as_u64().unwrap_or(0),
+            outcome: r["outcome"].as_str().unwrap_or("").to_owned(),
+        });
+    }
+    let result = CamerasResult {
+        count: args.count,
+        width: w,
+        height: h,
+        fps: args.fps,
+        seconds: args.seconds,
+        budget_us: args.budget_us,
+        p99_over_copy_p50: cameras
+            .iter()
+            .map(|c| ((c.capture_to_command_us.p99 / copy_summary.p50) * 10.0).round() / 10.0)
+            .collect(),
+        cameras,
+        frame_copy_us: CopyPercentiles {
+            p50: copy_summary.p50,
+            p99: copy_summary.p99,
+        },
+    };
+    let text = serde_json::to_string_pretty(&result)?;
+    if let Some(path) = &args.json {
+        std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    // A closed stdout is not fatal: the results are in the file.
+    let _ = writeln!(std::io::stdout(), "{text}");
+    Ok(())
+}
