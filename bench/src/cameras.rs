@@ -1,5 +1,5 @@
-//! Cameras per machine: N pipelines at once (each `pitchcam run` with its own camera id,
-//! lock, processes and report), each fed by a `raw:` source (the same clip, rendered once by
+//! Cameras per machine: N pipelines at once (one `pitchcam run` with a configuration per
+//! camera: each its own camera id, lock, processes and report section), each fed by a `raw:` source (the same clip, rendered once by
 //! the simulator and held in memory, delivered at the frame rate as a capture card would), so
 //! that nothing but the pipelines works on the cores. Per camera: capture to command, the
 //! share within budget, what was skipped, and the CPU its processes used. In the same run, a
@@ -173,26 +173,27 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
     write_clip(&clip, w, h, args.fps, args.clip_frames)?;
     let exe = std::env::current_exe().context("cannot find the pitchcam binary")?;
     let id = std::process::id();
-    let mut children = Vec::new();
+    // One run, one supervisor per camera (`pitchcam run --config A --config B ...`).
+    let mut command = Command::new(&exe);
+    command.arg("run");
+    let mut names = Vec::new();
     for i in 0..args.count {
         let camera = format!("bench{id}cam{i}");
         let config = dir.path().join(format!("{camera}.toml"));
         std::fs::write(&config, pipeline_config(&camera, &clip, w, h, args))?;
-        let report = dir.path().join(format!("{camera}.json"));
-        let log = std::fs::File::create(dir.path().join(format!("{camera}.log")))?;
-        let child = Command::new(&exe)
-            .arg("run")
-            .arg("--config")
-            .arg(&config)
-            .arg("--report")
-            .arg(&report)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .context("cannot start pitchcam run")?;
-        children.push((camera, report, child));
+        command.arg("--config").arg(&config);
+        names.push(camera);
     }
+    let report = dir.path().join("report.json");
+    let log_path = dir.path().join("run.log");
+    let mut child = command
+        .arg("--report")
+        .arg(&report)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log_path)?)
+        .spawn()
+        .context("cannot start pitchcam run")?;
     // The floor, under the same load: a frame copied at the frame rate while they run.
     let src = vec![7u8; w as usize * h as usize * 3];
     let mut dst = vec![0u8; src.len()];
@@ -200,32 +201,36 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
     let interval = Duration::from_secs_f64(1.0 / args.fps);
     let started = Instant::now();
     let mut next = started;
-    let mut running = children.len();
-    while running > 0 {
+    loop {
         let t = pitchcam_runtime::monotonic_ns();
         dst.copy_from_slice(&src);
         std::hint::black_box(&mut dst);
         copy.record_between(t, pitchcam_runtime::monotonic_ns());
         next += interval;
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
-        running = 0;
-        for (_, _, child) in &mut children {
-            if child.try_wait()?.is_none() {
-                running += 1;
-            }
+        if child.try_wait()?.is_some() {
+            break;
         }
     }
     let copy_summary = copy.summary();
+    let status = child.wait()?;
+    let text = std::fs::read_to_string(&report).with_context(|| {
+        format!(
+            "no report ({status}); the run's log is {}",
+            log_path.display()
+        )
+    })?;
+    let all: serde_json::Value = serde_json::from_str(&text)?;
     let mut cameras = Vec::new();
-    for (camera, report, mut child) in children {
-        let status = child.wait()?;
-        let text = std::fs::read_to_string(&report).with_context(|| {
-            format!(
-                "camera {camera}: no report ({status}); its log is {}",
-                dir.path().join(format!("{camera}.log")).display()
-            )
-        })?;
-        let r: serde_json::Value = serde_json::from_str(&text)?;
+    for camera in names {
+        let section = all["cameras"]
+            .as_array()
+            .and_then(|c| c.iter().find(|c| c["camera"] == camera.as_str()))
+            .with_context(|| format!("camera {camera}: not in the run's report"))?;
+        let r = &section["report"];
+        if r.is_null() {
+            bail!("camera {camera}: {}", section["error"]);
+        }
         let latency = &r["latency_us"]["capture_to_command"];
         let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
         let duration = f(&r["duration_secs"]).max(1e-9);

@@ -8,6 +8,7 @@ pub mod metrics;
 pub mod plot;
 pub mod priority;
 pub mod report;
+pub mod several;
 pub mod sim;
 pub mod supervise;
 pub mod tracking_eval;

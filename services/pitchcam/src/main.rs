@@ -116,8 +116,10 @@ enum SimCommands {
 struct RunArgs {
     /// Pipeline configuration (TOML); see config/demo.toml (the simulator) and
     /// config/live.toml (a live stream driving a VISCA camera).
+    /// Given more than once, one pipeline per file runs at once (several cameras: each its
+    /// own camera id, source, processes and report section; one metrics page for all).
     #[arg(long, default_value = "config/demo.toml")]
-    config: PathBuf,
+    config: Vec<PathBuf>,
     /// Print the configuration as it resolves (the file, every default, and the options
     /// given here) as TOML, checked, and exit without running.
     #[arg(long)]
@@ -129,8 +131,9 @@ struct RunArgs {
     #[arg(long)]
     report: Option<PathBuf>,
     /// Frame source (overrides source.uri): "sim", "file:PATH", a stream URL (rtsp://...),
-    /// "gst:PIPELINE" (a GStreamer pipeline: decklinkvideosrc, v4l2src, srtsrc, NDI...) or
-    /// "v4l2:/dev/videoN".
+    /// "gst:PIPELINE" (a GStreamer pipeline: decklinkvideosrc, v4l2src, srtsrc, NDI...),
+    /// "v4l2:/dev/videoN", or "raw:PATH" (raw frames, .y4m/.uyvy/.nv12/.bgr, held in memory
+    /// and delivered at the frame rate, as a capture card).
     /// A video or stream named here keeps its own frame size and rate (the configuration's
     /// are for the simulator) unless --size or --fps is given too.
     #[arg(long)]
@@ -324,62 +327,65 @@ fn learn(args: &pitchcam::learn::LearnArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
-    let mut config = match PipelineConfig::load(&args.config) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("pitchcam: error: {e}");
+    let several = args.config.len() > 1;
+    if several {
+        let per_camera = [
+            ("--source", args.source.is_some()),
+            ("--size", args.size.is_some()),
+            ("--fps", args.fps.is_some()),
+            ("--camera", args.camera.is_some()),
+            ("--latency-csv", args.latency_csv.is_some()),
+            ("--monitor", args.monitor.is_some()),
+            ("--record", args.record.is_some()),
+        ];
+        if let Some((option, _)) = per_camera.iter().find(|(_, given)| *given) {
+            eprintln!(
+                "pitchcam: error: {option} is one camera's: with several --config, set it in that camera's configuration file"
+            );
             return Ok(ExitCode::from(2));
         }
-    };
-    if let Some(frames) = args.frames {
-        config.source.frames = Some(frames);
     }
-    if let Some(source) = args.source {
-        if source != "sim" {
-            (config.source.width, config.source.height, config.source.fps) = (None, None, None);
+    let mut configs = Vec::new();
+    for path in &args.config {
+        let mut config = match PipelineConfig::load(path) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("pitchcam: error: {e}");
+                return Ok(ExitCode::from(2));
+            }
+        };
+        apply_overrides(&args, &mut config);
+        if let Err(e) = config.validate() {
+            eprintln!("pitchcam: error: {}: {e}", path.display());
+            return Ok(ExitCode::from(2));
         }
-        config.source.uri = source;
-    }
-    if let Some((w, h)) = args.size {
-        (config.source.width, config.source.height) = (Some(w), Some(h));
-    }
-    if let Some(fps) = args.fps {
-        config.source.fps = Some(fps);
-    }
-    if let Some(pace) = args.pace {
-        config.source.pace = Some(pace);
-    }
-    if args.loop_video {
-        config.source.loop_video = true;
-    }
-    if let Some(camera) = args.camera {
-        config.camera = camera;
-    }
-    if let Some(budget) = args.budget_us {
-        config.budget_us = budget;
-    }
-    if let Some(addr) = args.metrics {
-        config.metrics.listen = Some(addr);
-    }
-    if let Some(addr) = args.monitor {
-        config.monitor.listen = Some(addr);
-    }
-    if let Some(path) = args.record {
-        config.monitor.record = Some(std::path::absolute(&path).unwrap_or(path));
-    }
-    if let Some(csv) = args.latency_csv {
-        config.camera_head.latency_csv = Some(std::path::absolute(&csv).unwrap_or(csv));
-    }
-    if let Err(e) = config.validate() {
-        eprintln!("pitchcam: error: {e}");
-        return Ok(ExitCode::from(2));
+        if let Some(other) = configs
+            .iter()
+            .find(|c: &&PipelineConfig| c.camera == config.camera)
+        {
+            eprintln!(
+                "pitchcam: error: {}: camera {:?} is already another configuration's: each camera needs its own id",
+                path.display(),
+                other.camera
+            );
+            return Ok(ExitCode::from(2));
+        }
+        configs.push(config);
     }
     if args.print_config {
-        config.source.pace = Some(config.source.pace());
-        pitchcam::print_quietly(&config.to_toml());
+        for mut config in configs {
+            config.source.pace = Some(config.source.pace());
+            pitchcam::print_quietly(&config.to_toml());
+        }
         return Ok(ExitCode::SUCCESS);
     }
-    let bin_dir = pitchcam::bin_dir(args.bin_dir)?;
+    let bin_dir = pitchcam::bin_dir(args.bin_dir.clone())?;
+    if several {
+        return run_several(&args, configs, RunOptions { bin_dir });
+    }
+    let Some(config) = configs.pop() else {
+        return Ok(ExitCode::from(2));
+    };
     let report = match Supervisor::new(config, RunOptions { bin_dir }).and_then(|s| s.run()) {
         Ok(report) => report,
         Err(e) => {
@@ -396,4 +402,85 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     pitchcam::print_quietly(&report.table());
     Ok(ExitCode::from(report.exit_code))
+}
+
+/// Several cameras at once, one pipeline each: one report with a section per camera, one
+/// metrics page for them all.
+fn run_several(
+    args: &RunArgs,
+    configs: Vec<PipelineConfig>,
+    options: RunOptions,
+) -> anyhow::Result<ExitCode> {
+    let listen = args
+        .metrics
+        .clone()
+        .or_else(|| configs.iter().find_map(|c| c.metrics.listen.clone()));
+    let metrics = match listen.as_deref().map(str::parse::<std::net::SocketAddr>) {
+        Some(Ok(addr)) => Some(addr),
+        Some(Err(e)) => {
+            eprintln!("pitchcam: error: --metrics {listen:?}: {e}");
+            return Ok(ExitCode::from(2));
+        }
+        None => None,
+    };
+    let linger = configs
+        .iter()
+        .map(|c| c.metrics.linger_secs)
+        .fold(0.0, f64::max);
+    let report = pitchcam::several::run(
+        configs,
+        &options,
+        metrics,
+        std::time::Duration::from_secs_f64(linger),
+    );
+    if let Some(path) = &args.report {
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, text)
+            .with_context(|| format!("cannot write report {}", path.display()))?;
+    }
+    pitchcam::print_quietly(&report.table());
+    Ok(ExitCode::from(report.exit_code))
+}
+
+/// The command line's options over a configuration file's values.
+fn apply_overrides(args: &RunArgs, config: &mut PipelineConfig) {
+    if let Some(frames) = args.frames {
+        config.source.frames = Some(frames);
+    }
+    if let Some(source) = &args.source {
+        if source != "sim" {
+            (config.source.width, config.source.height, config.source.fps) = (None, None, None);
+        }
+        config.source.uri = source.clone();
+    }
+    if let Some((w, h)) = args.size {
+        (config.source.width, config.source.height) = (Some(w), Some(h));
+    }
+    if let Some(fps) = args.fps {
+        config.source.fps = Some(fps);
+    }
+    if let Some(pace) = args.pace {
+        config.source.pace = Some(pace);
+    }
+    if args.loop_video {
+        config.source.loop_video = true;
+    }
+    if let Some(camera) = &args.camera {
+        config.camera = camera.clone();
+    }
+    if let Some(budget) = args.budget_us {
+        config.budget_us = budget;
+    }
+    if let Some(addr) = &args.metrics {
+        config.metrics.listen = Some(addr.clone());
+    }
+    if let Some(addr) = &args.monitor {
+        config.monitor.listen = Some(addr.clone());
+    }
+    if let Some(path) = &args.record {
+        config.monitor.record = Some(std::path::absolute(path).unwrap_or(path.clone()));
+    }
+    if let Some(csv) = &args.latency_csv {
+        config.camera_head.latency_csv = Some(std::path::absolute(csv).unwrap_or(csv.clone()));
+    }
 }

@@ -115,6 +115,10 @@ pub enum SuperviseError {
     Config(#[from] pitchcam_runtime::ConfigError),
     #[error("{0}")]
     Metrics(String),
+    #[error("the supervisor of camera {camera} panicked")]
+    Panicked { camera: String },
+    #[error("cannot start a supervisor's thread: {0}")]
+    Thread(std::io::Error),
 }
 
 /// What the supervisor is told.
@@ -168,6 +172,19 @@ struct Slot {
     granted: String,
 }
 
+/// A running supervisor's metrics page, on request (another thread's).
+#[derive(Debug, Clone)]
+pub struct Scraper(Sender<Event>);
+
+impl Scraper {
+    /// The page as it stands; `None` once the supervisor has stopped answering.
+    pub fn scrape(&self) -> Option<String> {
+        let (tx, rx) = channel::bounded(1);
+        self.0.send(Event::Scrape(tx)).ok()?;
+        rx.recv_timeout(Duration::from_secs(5)).ok()
+    }
+}
+
 /// Everything a run needs besides the configuration.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -194,6 +211,8 @@ pub struct Supervisor {
     started_unix_ns: u64,
     /// The stats files as last read, by path, with their modification times.
     stats_cache: Mutex<std::collections::HashMap<PathBuf, (std::time::SystemTime, ServiceStats)>>,
+    /// Whether it keeps a status line on the terminal.
+    status_line: bool,
 }
 
 /// The run folders live here, one per supervisor: `pitchcam-run-*`.
@@ -316,7 +335,24 @@ impl Supervisor {
             started: Instant::now(),
             started_unix_ns: unix_now_ns(),
             stats_cache: Mutex::default(),
+            status_line: true,
         })
+    }
+
+    /// Without a status line of its own (one of several pipelines in a run).
+    pub fn without_status_line(mut self) -> Self {
+        self.status_line = false;
+        self
+    }
+
+    /// The pipeline's camera id.
+    pub fn camera_name(&self) -> String {
+        self.config.camera.clone()
+    }
+
+    /// Asks this supervisor, while it runs, for its metrics page as it stands.
+    pub fn scraper(&self) -> Scraper {
+        Scraper(self.events_tx.clone())
     }
 
     /// Runs the pipeline to its end and returns the report.
@@ -350,9 +386,13 @@ impl Supervisor {
         };
         self.started = Instant::now();
         self.started_unix_ns = unix_now_ns();
-        let status = StatusLine::start(self.events_tx.clone());
+        let status = self
+            .status_line
+            .then(|| StatusLine::start(self.events_tx.clone()));
         let outcome = self.start_all().map(|()| self.supervise());
-        status.stop();
+        if let Some(status) = status {
+            status.stop();
+        }
         if outcome.is_err() {
             self.stop_all();
         }

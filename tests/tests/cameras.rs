@@ -1,0 +1,198 @@
+//! Several cameras in one run: one `pitchcam run` with a configuration per camera supervises
+//! a pipeline each; one metrics page (read by the Python client's OpenMetrics parser) shows
+//! every camera; a camera whose source fails ends alone, and the others run to their end;
+//! the report has a section per camera.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpListener;
+use std::process::Stdio;
+use std::time::Duration;
+
+use pitchcam_tests::metrics::scrape;
+use pitchcam_tests::*;
+
+#[test]
+fn several_cameras_run_at_once_and_a_failed_source_stops_only_its_own() {
+    let _one = exclusive();
+    let iso = Isolation::new("cameras");
+    const FRAMES: u64 = 150;
+    let a = iso.config("cama.toml", &sim_config("cama", 320, 180, 25.0, FRAMES));
+    let b = iso.config(
+        "camb.toml",
+        &sim_config("camb", 320, 180, 25.0, FRAMES).replace("seed = 7", "seed = 8"),
+    );
+    let missing = iso.path("no-such-clip.mp4");
+    let c = iso.config(
+        "camc.toml",
+        &format!(
+            "camera = \"camc\"\n[source]\nuri = \"file:{}\"\n",
+            missing.display()
+        ),
+    );
+    let port = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let report = iso.path("report.json");
+    let mut run = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), a.as_os_str()])
+        .args(["--config".as_ref(), b.as_os_str()])
+        .args(["--config".as_ref(), c.as_os_str()])
+        .arg("--report")
+        .arg(&report)
+        .arg("--metrics")
+        .arg(format!("127.0.0.1:{port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::sync_channel(16);
+    let log = BufReader::new(run.stderr.take().unwrap());
+    std::thread::spawn(move || {
+        for line in log.lines().map_while(Result::ok) {
+            if line.contains("pipeline running") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    // Both working cameras run (the third never starts: its file is missing).
+    for _ in 0..2 {
+        rx.recv_timeout(Duration::from_secs(30)).unwrap();
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    let page = scrape(&format!("http://127.0.0.1:{port}/metrics"));
+    for camera in ["cama", "camb"] {
+        let published = page.get(
+            "pitchcam_frames_published_total",
+            &format!("camera={camera}"),
+        );
+        assert!(
+            published > 0.0 && published < FRAMES as f64,
+            "{camera}: {published}"
+        );
+    }
+    let status = run.wait().unwrap();
+    let r = json(&report);
+    let cameras = r["cameras"].as_array().unwrap();
+    assert_eq!(cameras.len(), 3, "{r}");
+    let by_name = |name: &str| {
+        cameras
+            .iter()
+            .find(|c| c["camera"] == name)
+            .unwrap_or_else(|| panic!("no camera {name}: {r}"))
+    };
+    for camera in ["cama", "camb"] {
+        let c = &by_name(camera)["report"];
+        assert_eq!(c["outcome"], "ok", "{camera}: {c}");
+        assert_eq!(c["frames"]["published"], FRAMES, "{camera}: {c}");
+        assert_eq!(c["frames"]["unaccounted"], 0, "{camera}: {c}");
+    }
+    let failed = by_name("camc");
+    let said = failed["error"]
+        .as_str()
+        .map(str::to_owned)
+        .unwrap_or_else(|| {
+            failed["report"]["outcome"]
+                .as_str()
+                .unwrap_or_default()
+                .to_owned()
+        });
+    assert!(
+        said.contains("no-such-clip.mp4") || said == "failed",
+        "{failed}"
+    );
+    assert_eq!(r["outcome"], "failed", "{r}");
+    assert_eq!(status.code(), Some(4), "{r}");
+}
+
+#[test]
+fn one_cameras_options_are_refused_with_several_and_a_camera_id_twice() {
+    let iso = Isolation::new("camerasbad");
+    let a = iso.config("x1.toml", &sim_config("x1", 320, 180, 25.0, 10));
+    let b = iso.config("x2.toml", &sim_config("x2", 320, 180, 25.0, 10));
+    let out = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), a.as_os_str()])
+        .args(["--config".as_ref(), b.as_os_str()])
+        .args(["--source", "sim"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("--source is one camera's"),
+        "{}",
+        stderr(&out)
+    );
+    let out = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), a.as_os_str()])
+        .args(["--config".as_ref(), a.as_os_str()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("already another configuration's"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+/// `bench cameras` runs its pipelines and writes the JSON the issue asks for (no speed is
+/// judged here: that is the benchmark's, on a quiet machine).
+#[test]
+fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
+    let _one = exclusive();
+    let iso = Isolation::new("benchcameras");
+    let out_path = iso.path("cameras.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args([
+            "bench", "cameras", "--count", "2", "--size", "320x180", "--fps", "25",
+        ])
+        .args([
+            "--seconds",
+            "2",
+            "--clip-frames",
+            "10",
+            "--budget-us",
+            "40000",
+            "--json",
+        ])
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&out_path);
+    let cameras = r["cameras"].as_array().unwrap();
+    assert_eq!(cameras.len(), 2, "{r}");
+    for c in cameras {
+        for key in ["p50", "p99", "p999"] {
+            assert!(
+                c["capture_to_command_us"][key].as_f64().unwrap() > 0.0,
+                "{c}"
+            );
+        }
+        assert_eq!(c["published"], 50, "{c}");
+        assert!(
+            (0.0..=1.0).contains(&c["within_budget_share"].as_f64().unwrap()),
+            "{c}"
+        );
+        assert!(c["skipped"].is_u64(), "{c}");
+        // Vision, control, the camera and the grabber each used some CPU.
+        assert_eq!(
+            c["cpu_share_by_process"].as_object().unwrap().len(),
+            4,
+            "{c}"
+        );
+        assert!(c["cpu_share"].as_f64().unwrap() > 0.0, "{c}");
+    }
+    assert!(r["frame_copy_us"]["p50"].as_f64().unwrap() > 0.0, "{r}");
+    assert!(r["frame_copy_us"]["p99"].as_f64().unwrap() > 0.0, "{r}");
+}
