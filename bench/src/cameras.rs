@@ -223,14 +223,19 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
     let all: serde_json::Value = serde_json::from_str(&text)?;
     let mut cameras = Vec::new();
     for camera in names {
-        let section = all["cameras"]
-            .as_array()
-            .and_then(|c| c.iter().find(|c| c["camera"] == camera.as_str()))
-            .with_context(|| format!("camera {camera}: not in the run's report"))?;
-        let r = &section["report"];
-        if r.is_null() {
-            bail!("camera {camera}: {}", section["error"]);
-        }
+        // One camera's run reports it alone; several runs' report has a section each.
+        let r = if all["cameras"].is_null() {
+            &all
+        } else {
+            let section = all["cameras"]
+                .as_array()
+                .and_then(|c| c.iter().find(|c| c["camera"] == camera.as_str()))
+                .with_context(|| format!("camera {camera}: not in the run's report"))?;
+            if section["report"].is_null() {
+                bail!("camera {camera}: {}", section["error"]);
+            }
+            &section["report"]
+        };
         let latency = &r["latency_us"]["capture_to_command"];
         let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
         let duration = f(&r["duration_secs"]).max(1e-9);
