@@ -388,3 +388,26 @@ pub mod metrics {
         Page { samples, families }
     }
 }
+
+/// Watches a child's log (its stderr, taken): sends each of `patterns` on the channel when a
+/// line holding it comes.
+pub fn watch_log(
+    stderr: std::process::ChildStderr,
+    patterns: &'static [&'static str],
+) -> std::sync::mpsc::Receiver<&'static str> {
+    use std::io::BufRead;
+    let (tx, rx) = std::sync::mpsc::sync_channel(64);
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            for p in patterns {
+                if line.contains(p) {
+                    let _ = tx.send(*p);
+                }
+            }
+        }
+    });
+    rx
+}

@@ -5,7 +5,6 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
 
-use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
 use std::process::Stdio;
 use std::time::Duration;
@@ -51,15 +50,7 @@ fn several_cameras_run_at_once_and_a_failed_source_stops_only_its_own() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let (tx, rx) = std::sync::mpsc::sync_channel(16);
-    let log = BufReader::new(run.stderr.take().unwrap());
-    std::thread::spawn(move || {
-        for line in log.lines().map_while(Result::ok) {
-            if line.contains("pipeline running") {
-                let _ = tx.send(());
-            }
-        }
-    });
+    let rx = watch_log(run.stderr.take().unwrap(), &["pipeline running"]);
     // Both working cameras run (the third never starts: its file is missing).
     for _ in 0..2 {
         rx.recv_timeout(Duration::from_secs(30)).unwrap();

@@ -5,13 +5,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
 
-use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
 use std::process::Stdio;
 use std::time::Duration;
 
 use pitchcam_tests::metrics::{Page, scrape};
-use pitchcam_tests::{Isolation, json, sim_config};
+use pitchcam_tests::{Isolation, json, sim_config, watch_log};
 
 const STAGES: [&str; 4] = ["vision", "control", "camera", "tracking"];
 
@@ -38,24 +37,22 @@ fn metrics_scraped_during_a_run_only_grow_and_end_as_the_report() {
         .spawn()
         .unwrap();
     // The supervisor's log says when the pipeline runs and when the run is over.
-    let (tx, rx) = std::sync::mpsc::sync_channel(4);
-    let log = BufReader::new(run.stderr.take().unwrap());
-    std::thread::spawn(move || {
-        for line in log.lines().map_while(Result::ok) {
-            if line.contains("pipeline running") {
-                let _ = tx.send("running");
-            }
-            if line.contains("serving the run's last metrics") {
-                let _ = tx.send("over");
-            }
-        }
-    });
-    assert_eq!(rx.recv_timeout(Duration::from_secs(30)).unwrap(), "running");
+    let rx = watch_log(
+        run.stderr.take().unwrap(),
+        &["pipeline running", "serving the run's last metrics"],
+    );
+    assert_eq!(
+        rx.recv_timeout(Duration::from_secs(30)).unwrap(),
+        "pipeline running"
+    );
     std::thread::sleep(Duration::from_secs(2));
     let first = scrape(&url);
     std::thread::sleep(Duration::from_secs(2));
     let second = scrape(&url);
-    assert_eq!(rx.recv_timeout(Duration::from_secs(30)).unwrap(), "over");
+    assert_eq!(
+        rx.recv_timeout(Duration::from_secs(30)).unwrap(),
+        "serving the run's last metrics"
+    );
     let last = scrape(&url);
     assert!(run.wait().unwrap().success());
     let r = json(&report);

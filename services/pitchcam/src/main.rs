@@ -393,15 +393,24 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(pitchcam::report::EXIT_FAILED));
         }
     };
-    // The report is written before anything is printed: a closed stdout (`| head`) loses
-    // the table, never the report.
-    if let Some(path) = &args.report {
-        let text = serde_json::to_string_pretty(&report)?;
+    write_then_print(args.report.as_ref(), &report, &report.table())?;
+    Ok(ExitCode::from(report.exit_code))
+}
+
+/// The report is written before anything is printed: a closed stdout (`| head`) loses the
+/// table, never the report.
+fn write_then_print(
+    path: Option<&PathBuf>,
+    report: &impl serde::Serialize,
+    table: &str,
+) -> anyhow::Result<()> {
+    if let Some(path) = path {
+        let text = serde_json::to_string_pretty(report)?;
         std::fs::write(path, text)
             .with_context(|| format!("cannot write report {}", path.display()))?;
     }
-    pitchcam::print_quietly(&report.table());
-    Ok(ExitCode::from(report.exit_code))
+    pitchcam::print_quietly(table);
+    Ok(())
 }
 
 /// Several cameras at once, one pipeline each: one report with a section per camera, one
@@ -433,12 +442,7 @@ fn run_several(
         metrics,
         std::time::Duration::from_secs_f64(linger),
     );
-    if let Some(path) = &args.report {
-        let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text)
-            .with_context(|| format!("cannot write report {}", path.display()))?;
-    }
-    pitchcam::print_quietly(&report.table());
+    write_then_print(args.report.as_ref(), &report, &report.table())?;
     Ok(ExitCode::from(report.exit_code))
 }
 
