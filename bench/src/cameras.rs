@@ -281,10 +281,6 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
         },
     };
     let text = serde_json::to_string_pretty(&result)?;
-    if let Some(path) = &args.json {
-        std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    // A closed stdout is not fatal: the results are in the file.
-    let _ = writeln!(std::io::stdout(), "{text}");
+    crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }

@@ -89,9 +89,6 @@ pub fn run(args: &FramingArgs) -> anyhow::Result<()> {
         ball_aimed_view_and_footprint,
     };
     let text = serde_json::to_string_pretty(&result)?;
-    if let Some(path) = &args.json {
-        std::fs::write(path, &text)?;
-    }
-    println!("{text}");
+    crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }

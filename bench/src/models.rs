@@ -147,9 +147,6 @@ pub fn run(args: &ModelsArgs) -> anyhow::Result<()> {
         anchor_search_25_players,
     };
     let text = serde_json::to_string_pretty(&result)?;
-    println!("{text}");
-    if let Some(path) = &args.json {
-        std::fs::write(path, &text)?;
-    }
+    crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }

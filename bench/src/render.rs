@@ -73,10 +73,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         results.push(measure(width, height, target_ms, args.frames)?);
     }
     let text = serde_json::to_string_pretty(&results)?;
-    println!("{text}");
-    if let Some(path) = &args.json {
-        std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-    }
+    crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }
 

@@ -212,9 +212,6 @@ pub fn run(args: &TrackingArgs) -> anyhow::Result<()> {
         pitch_tracks: pitch.tracks().len(),
     };
     let text = serde_json::to_string_pretty(&result)?;
-    println!("{text}");
-    if let Some(path) = &args.json {
-        std::fs::write(path, &text)?;
-    }
+    crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }

@@ -141,10 +141,7 @@ pub fn run(args: &TransportArgs) -> anyhow::Result<()> {
         unix_socket: unix_socket.latency,
     };
     let text = serde_json::to_string_pretty(&result)?;
-    println!("{text}");
-    if let Some(path) = &args.json {
-        std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-    }
+    crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }
 

@@ -6,7 +6,6 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
 use opencv::core::{CV_8UC3, Mat, MatTraitConst, Scalar};
 use opencv::imgproc;
 use pitchcam_runtime::config::VisionConfig;
@@ -124,9 +123,6 @@ pub fn run(args: &VisionArgs) -> anyhow::Result<()> {
         full_resolution_hsv_ms,
     };
     let text = serde_json::to_string_pretty(&result)?;
-    println!("{text}");
-    if let Some(path) = &args.json {
-        std::fs::write(path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-    }
+    crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }

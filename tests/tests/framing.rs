@@ -217,9 +217,8 @@ fn the_robot_films_a_new_match_on_its_own_from_the_master_views_tracks() {
     assert!((monitor - offline).abs() < 0.02, "{live}");
     // Quick pan reversals (within 0.5 s of the one before): the target is none the
     // cameraman does not make; 0 in 30 s runs here, 1 in this test's 15 s on a loaded CI
-    // machine (4 a minute). More than that fails.
-    assert!(
-        s["robot"]["quick_reversals_per_min"].as_f64().unwrap() <= 4.0,
-        "{s}"
-    );
+    // machine. More than one fails.
+    let minutes = s["frames"].as_f64().unwrap() / 25.0 / 60.0;
+    let reversals = s["robot"]["quick_reversals_per_min"].as_f64().unwrap() * minutes;
+    assert!(reversals < 1.5, "{reversals} quick reversals: {s}");
 }
