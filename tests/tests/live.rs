@@ -119,7 +119,27 @@ fn loaded_stream(camera: &str, extra_args: &[&str]) {
     let err = stderr(&output);
     let r = json(&report);
     let rows = rows(&csv);
-    assert!(rows.len() > 1500, "{} rows: {r}\n{err}", rows.len());
+    // The stream is read at its own pace: the grabber publishes nearly every frame the sender
+    // sent (3000; the first keyframe may come up to a second after the start).
+    let published = r["frames"]["published"].as_u64().unwrap();
+    assert!(
+        published >= 2700,
+        "{published} frames published: {r}\n{err}"
+    );
+    // How many of them reach a command is the machine's speed: with both cores busy, vision
+    // gets a share of them and takes the newest frame each time, counting what it skipped
+    // (`unaccounted` below). A quarter is a floor that a stalled worker would not reach;
+    // the share itself (about half on this VM) is not the point of the test.
+    assert!(
+        rows.len() as u64 > published / 4,
+        "{} of {published} frames commanded: {r}\n{err}",
+        rows.len()
+    );
+    assert_eq!(
+        rows.len() as u64,
+        r["frames"]["commands_received"].as_u64().unwrap(),
+        "{r}"
+    );
     let ages: Vec<f64> = rows.iter().map(|r| r.frame_age_us).collect();
     let p50 = percentile(ages.clone(), 0.5);
     let p99 = percentile(ages, 0.99);
