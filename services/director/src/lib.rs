@@ -1,0 +1,17 @@
+//! The director: which camera is on air, cut the way a match director cuts.
+//!
+//! A hidden semi-Markov model. Its states are the cameras; each shot lasts a time drawn from
+//! the lengths seen of that camera's shots, and at a cut the next camera is drawn from the
+//! transitions seen from the one on air, given where the ball is along the pitch. Both are
+//! fitted by counting where the states are seen ([`DirectorModel::learn`]): the simulator's
+//! director's cut, and the real shot lengths of a broadcast ([`broadcast`]).
+
+pub mod broadcast;
+pub mod game;
+pub mod model;
+pub mod programme;
+pub mod score;
+
+pub use game::{ZONES, zone_of};
+pub use model::{DirectorModel, Labelled, ModelError, Profile, Provenance};
+pub use programme::{Director, OnAir};
