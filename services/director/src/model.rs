@@ -342,7 +342,16 @@ impl DirectorModel {
             path: path.to_owned(),
             detail,
         };
-        let header: Header = serde_json::from_slice(&bytes).map_err(|e| not(e.to_string()))?;
+        let header: Header = serde_json::from_slice(&bytes).map_err(|e| {
+            if e.is_eof() {
+                ModelError::Invalid {
+                    path: path.to_owned(),
+                    reason: format!("truncated or corrupt: {e}"),
+                }
+            } else {
+                not(e.to_string())
+            }
+        })?;
         if header.format.as_deref() != Some(FORMAT) {
             return Err(not(format!(
                 "its \"format\" is {:?}, not {FORMAT:?}",

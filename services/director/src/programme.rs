@@ -108,7 +108,11 @@ impl Director {
         };
         match next {
             Some((camera, probability)) => {
-                self.ends_s = t_s + self.profile.draw(camera, &mut self.rng).unwrap_or(MIN_SHOT_S);
+                self.ends_s = t_s
+                    + self
+                        .profile
+                        .draw(camera, &mut self.rng)
+                        .unwrap_or(MIN_SHOT_S);
                 self.on_air = OnAir {
                     camera: Some(camera),
                     since_s: t_s,

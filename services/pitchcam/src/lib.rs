@@ -1,6 +1,7 @@
 //! The `pitchcam` command line: `run` starts and supervises a pipeline and reports its
 //! latency; `bench` measures the transport.
 
+pub mod director;
 pub mod framing;
 pub mod imitate;
 pub mod learn;

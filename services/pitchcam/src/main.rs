@@ -54,6 +54,15 @@ enum Commands {
     /// previous view held), score a policy-mode run against the cameraman, and picture it.
     #[command(subcommand)]
     Framing(FramingCommands),
+    /// Learn the director (a hidden semi-Markov model over the broadcast cameras: shot
+    /// lengths per camera, cuts by the ball's zone) from the simulator's director's cut of
+    /// several matches and the main-camera runs of the first half of SkillCorner's broadcast
+    /// tracking, and write it to a director file.
+    LearnDirector(pitchcam::director::LearnDirectorArgs),
+    /// The director offline: score a director file against the simulator's director on
+    /// held-out matches and SkillCorner's held-out half, beside the baselines.
+    #[command(subcommand)]
+    Director(DirectorCommands),
     /// Imitate a cameraman from his video with the learnt inverse model, in the paper's `flow`
     /// mode and the drift-free `anchored` mode, through the real pipeline; score both against
     /// his ground truth, and plot and picture them.
@@ -70,6 +79,14 @@ enum Commands {
     /// Player tracking offline: score the particle filter with TrackEval.
     #[command(subcommand)]
     Tracking(TrackingCommands),
+}
+
+#[derive(Debug, Subcommand)]
+enum DirectorCommands {
+    /// Score a director file; print (and with --report write) the evaluation as JSON: the
+    /// learnt director and the baselines (always the main camera, the best fixed rotation),
+    /// each with agreement, cut_timing_within_1s, ks_simulator and ks_skillcorner.
+    Eval(pitchcam::director::DirectorEvalArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -281,6 +298,12 @@ fn main() -> ExitCode {
         }),
         Commands::Framing(FramingCommands::Score(args)) => {
             pitchcam::framing::score(&args).and_then(|r| print_report(&r, args.report.as_ref()))
+        }
+        Commands::LearnDirector(args) => {
+            pitchcam::director::learn(&args).and_then(|r| print_report(&r, None))
+        }
+        Commands::Director(DirectorCommands::Eval(args)) => {
+            pitchcam::director::eval(&args).and_then(|r| print_report(&r, args.report.as_ref()))
         }
         Commands::Framing(FramingCommands::Eval(args)) => {
             pitchcam::framing::eval(&args).and_then(|r| print_report(&r, args.report.as_ref()))

@@ -475,7 +475,9 @@ impl SimFeed {
         self.view.state_at(self.frame)
     }
 
-    fn on_air(&self) -> CameraRole {
+    /// The camera on air at the frame reached: the director's choice on a broadcast feed, the
+    /// main camera otherwise.
+    pub fn on_air(&self) -> CameraRole {
         match self.config.feed {
             FeedKind::Main | FeedKind::Master => CameraRole::Main,
             FeedKind::Broadcast => self.director.on_air(),

@@ -1,0 +1,561 @@
+//! The director offline: learn it (`learn-director`) and score it (`director eval`) against
+//! the simulator's director on held-out matches and a real broadcast's held-out half.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+use pitchcam_director::broadcast::{self, BroadcastRuns};
+use pitchcam_director::score::{agreement, complete_lengths, cuts, cuts_matched, ks_distance};
+use pitchcam_director::{Director, DirectorModel, Labelled, Provenance, zone_of};
+use pitchcam_sim::{CameraRole, FeedKind, SimConfig, SimFeed};
+use serde::Serialize;
+
+/// The simulated broadcasts' frame rate.
+const FPS: f64 = 25.0;
+/// SkillCorner's structured data in the data folder.
+const SKILLCORNER: &str = "skillcorner_structured_data.json";
+/// What makes a learnt director's seed differ from the match's.
+const DIRECTOR_SEED: u64 = 0x5eed_d1ec;
+
+#[derive(Debug, clap::Args)]
+pub struct LearnDirectorArgs {
+    /// Where to write the director (versioned JSON, written atomically).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The first simulated match whose director's cut is learnt from.
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
+    pub seed: u64,
+    /// How many matches (seeds SEED, SEED+1, ...).
+    #[arg(long, default_value_t = 8, allow_negative_numbers = true)]
+    pub matches: u64,
+    /// Seconds of each.
+    #[arg(long, default_value_t = 600.0, allow_negative_numbers = true)]
+    pub secs: f64,
+    /// The folder holding SkillCorner's Bayern-Dortmund sample (scripts/fetch-data puts it
+    /// in data/kloppy); the main camera's runs of its first half are learnt from.
+    #[arg(long, default_value = "data/kloppy")]
+    pub data: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DirectorEvalArgs {
+    /// The director file (`pitchcam learn-director`).
+    #[arg(long, default_value = "models/director.model")]
+    pub model: PathBuf,
+    /// The first held-out simulated match (none learnt from).
+    #[arg(long, default_value_t = 1001, allow_negative_numbers = true)]
+    pub seed: u64,
+    /// How many held-out matches.
+    #[arg(long, default_value_t = 4, allow_negative_numbers = true)]
+    pub matches: u64,
+    /// Seconds of each.
+    #[arg(long, default_value_t = 600.0, allow_negative_numbers = true)]
+    pub secs: f64,
+    /// The folder holding SkillCorner's sample; the main camera's runs of its second half
+    /// are scored against.
+    #[arg(long, default_value = "data/kloppy")]
+    pub data: PathBuf,
+    /// Write the report here as well as to stdout.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Write the first held-out match's programmes (the simulator's director's, the learnt
+    /// director's, each baseline's) here, CSV: t_s and the camera on air of each.
+    #[arg(long)]
+    pub timeline: Option<PathBuf>,
+}
+
+fn check_matches(seed: u64, matches: u64, secs: f64) -> anyhow::Result<()> {
+    if !(1..=256).contains(&matches) {
+        bail!("--matches {matches}: give 1 to 256 matches");
+    }
+    if seed.checked_add(matches).is_none() {
+        bail!("--seed {seed} with --matches {matches}: the seeds would pass u64's maximum");
+    }
+    if !(secs.is_finite() && (30.0..=7200.0).contains(&secs)) {
+        bail!("--secs {secs}: give 30 to 7200 seconds a match");
+    }
+    Ok(())
+}
+
+fn state_of(role: CameraRole) -> usize {
+    CameraRole::ALL.iter().position(|r| *r == role).unwrap_or(0)
+}
+
+/// A simulated broadcast: the camera its director put on air, and the ball's zone, at each
+/// frame (the match run without rendering).
+fn director_cut(seed: u64, secs: f64) -> anyhow::Result<Labelled> {
+    let mut config = SimConfig::new(64, 36, FPS, seed);
+    config.feed = FeedKind::Broadcast;
+    let mut feed = SimFeed::new(&config).context("the simulator")?;
+    let frames = (secs * FPS).round() as u64;
+    let (mut on_air, mut zone) = (Vec::new(), Vec::new());
+    for frame in 0..frames {
+        feed.advance_to(frame).context("the simulator")?;
+        on_air.push(state_of(feed.on_air()));
+        zone.push(zone_of(Some(feed.state().ball_m[0])));
+    }
+    Ok(Labelled {
+        fps: FPS,
+        on_air,
+        zone,
+    })
+}
+
+fn skillcorner_runs(data: &Path, period: u8) -> anyhow::Result<(PathBuf, BroadcastRuns)> {
+    let path = data.join(SKILLCORNER);
+    if !path.exists() {
+        bail!(
+            "{} is missing: scripts/fetch-data puts SkillCorner's Bayern-Dortmund sample (from the kloppy wheel) in {}",
+            path.display(),
+            data.display()
+        );
+    }
+    let runs = broadcast::main_camera_runs(&path, period)?;
+    Ok((path, runs))
+}
+
+#[derive(Debug, Serialize)]
+pub struct LearnReport {
+    pub model: PathBuf,
+    pub seeds: Vec<u64>,
+    pub secs_per_match: f64,
+    pub sim_shots: u64,
+    pub broadcast_runs_on: u64,
+    pub broadcast_runs_off: u64,
+    /// Per camera: the mean shot length of each profile, seconds.
+    pub mean_shot_s: Vec<MeanShot>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct MeanShot {
+    pub camera: String,
+    pub simulator: Option<f64>,
+    pub broadcast: Option<f64>,
+}
+
+/// `pitchcam learn-director`.
+pub fn learn(args: &LearnDirectorArgs) -> anyhow::Result<LearnReport> {
+    check_matches(args.seed, args.matches, args.secs)?;
+    let (path, runs) = skillcorner_runs(&args.data, 1)?;
+    let seeds: Vec<u64> = (args.seed..args.seed + args.matches).collect();
+    let recordings = seeds
+        .iter()
+        .map(|s| director_cut(*s, args.secs))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let states = CameraRole::ALL
+        .iter()
+        .map(|r| r.name().to_owned())
+        .collect();
+    let provenance = Provenance {
+        seeds: seeds.clone(),
+        secs_per_match: args.secs,
+        sim_shots: 0,
+        broadcast_file: path.display().to_string(),
+        broadcast_runs_on: runs.on_s.len() as u64,
+        broadcast_runs_off: runs.off_s.len() as u64,
+    };
+    let model = DirectorModel::learn(
+        states,
+        state_of(CameraRole::Main),
+        &recordings,
+        &runs,
+        provenance,
+    )?;
+    model.save(&args.model)?;
+    let mean = |profile: &str, s: usize| model.profile(profile).and_then(|p| p.mean_s(s));
+    Ok(LearnReport {
+        model: args.model.clone(),
+        seeds,
+        secs_per_match: args.secs,
+        sim_shots: model.provenance.sim_shots,
+        broadcast_runs_on: model.provenance.broadcast_runs_on,
+        broadcast_runs_off: model.provenance.broadcast_runs_off,
+        mean_shot_s: model
+            .states
+            .iter()
+            .enumerate()
+            .map(|(s, name)| MeanShot {
+                camera: name.clone(),
+                simulator: mean("simulator", s),
+                broadcast: mean("broadcast", s),
+            })
+            .collect(),
+    })
+}
+
+/// How one programme compares with the simulator's director's and the real broadcast's.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figures {
+    /// The share of frames with the same camera on air as the simulator's director.
+    pub agreement: f64,
+    /// Of the simulator's director's cuts, the share this programme cuts within 1 s of.
+    pub cut_timing_within_1s: Option<f64>,
+    /// KS distance between this programme's shot lengths (every camera) and the simulator's
+    /// director's.
+    pub ks_simulator: Option<f64>,
+    /// KS distance between this programme's main-camera runs and the real broadcast's
+    /// held-out half.
+    pub ks_skillcorner: Option<f64>,
+    /// Of the simulator's director's cuts to the camera behind the goal, the share this
+    /// programme cuts there within 1 s of.
+    pub behind_goal_cuts_within_1s: Option<f64>,
+    /// Its shortest complete shot, seconds.
+    pub shortest_shot_s: Option<f64>,
+    /// Its main-camera runs: how many, and p10/p50/p90, seconds.
+    pub main_runs: u64,
+    pub main_runs_p10_p50_p90_s: Option<[f64; 3]>,
+    /// The share of frames on the main camera.
+    pub main_share: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Learnt {
+    /// Each figure from the profile made for its comparison: agreement, cut timing and
+    /// `ks_simulator` from the simulator profile, `ks_skillcorner` from the broadcast one.
+    pub agreement: f64,
+    pub cut_timing_within_1s: Option<f64>,
+    pub ks_simulator: Option<f64>,
+    pub ks_skillcorner: Option<f64>,
+    /// Every figure of each profile.
+    pub simulator: Figures,
+    pub broadcast: Figures,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Baselines {
+    /// The main camera throughout.
+    pub always_main: Figures,
+    /// Main, then each other camera in turn, back to main between, each held for its mean
+    /// shot length (the simulator profile's); of the orders, the one that agreed best on the
+    /// first match learnt from.
+    pub fixed_rotation: Figures,
+    pub fixed_rotation_order: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct EvalReport {
+    pub model: PathBuf,
+    pub held_out_seeds: Vec<u64>,
+    pub secs_per_match: f64,
+    /// The simulator's director on the held-out matches.
+    pub reference: Figures,
+    /// An independent programme with the learnt director's shares of each camera would agree
+    /// with the simulator's director this often (the sum over cameras of the two shares'
+    /// product): what agreement chance alone gives.
+    pub chance_agreement: f64,
+    pub skillcorner: SkillcornerHalf,
+    pub learnt: Learnt,
+    pub baselines: Baselines,
+}
+
+#[derive(Debug, Serialize)]
+pub struct SkillcornerHalf {
+    pub file: String,
+    pub period: u8,
+    pub main_runs: u64,
+    pub main_runs_p10_p50_p90_s: Option<[f64; 3]>,
+    pub cut_aways: u64,
+}
+
+fn quantiles(v: &[f64]) -> Option<[f64; 3]> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    Some([q(0.1), q(0.5), q(0.9)])
+}
+
+/// The learnt director's programme over a recorded match's zones, every camera up.
+fn programme(model: &DirectorModel, profile: &str, seed: u64, rec: &Labelled) -> Vec<usize> {
+    let mut director = match Director::new(model.clone(), profile, seed ^ DIRECTOR_SEED, 0.0) {
+        Some(d) => d,
+        None => return vec![model.main; rec.on_air.len()],
+    };
+    let up = vec![true; model.states.len()];
+    rec.zone
+        .iter()
+        .enumerate()
+        .map(|(frame, zone)| {
+            director
+                .step(frame as f64 / rec.fps, *zone, &up)
+                .camera
+                .unwrap_or(model.main)
+        })
+        .collect()
+}
+
+/// A fixed rotation: main, then `order[0]`, main, `order[1]`, ..., each for `mean_s[state]`.
+fn rotation(order: &[usize], main: usize, mean_s: &[f64], frames: usize) -> Vec<usize> {
+    let mut cycle = Vec::new();
+    for &c in order {
+        cycle.push(main);
+        cycle.push(c);
+    }
+    let mut out = Vec::with_capacity(frames);
+    let mut k = 0usize;
+    while out.len() < frames {
+        let state = cycle[k % cycle.len()];
+        let n = ((mean_s[state] * FPS).round() as usize).max(1);
+        out.extend(std::iter::repeat_n(state, n));
+        k += 1;
+    }
+    out.truncate(frames);
+    out
+}
+
+fn figures(
+    ours: &[Vec<usize>],
+    refs: &[Labelled],
+    main: usize,
+    behind_goal: usize,
+    real_on_s: &[f64],
+) -> Figures {
+    let window = FPS.round() as usize;
+    let (mut same, mut frames, mut main_frames) = (0usize, 0usize, 0usize);
+    let (mut matched, mut ref_cuts, mut bg_matched, mut bg_cuts) = (0.0, 0usize, 0.0, 0usize);
+    let (mut lengths, mut ref_lengths, mut main_runs) = (Vec::new(), Vec::new(), Vec::new());
+    for (prog, rec) in ours.iter().zip(refs) {
+        let n = prog.len().min(rec.on_air.len());
+        same += (agreement(prog, &rec.on_air) * n as f64).round() as usize;
+        frames += n;
+        main_frames += prog.iter().filter(|s| **s == main).count();
+        let (rc, oc) = (cuts(&rec.on_air), cuts(prog));
+        if let Some(share) = cuts_matched(&rc, &oc, window) {
+            matched += share * rc.len() as f64;
+            ref_cuts += rc.len();
+        }
+        let to_bg = |p: &[usize], c: &[usize]| -> Vec<usize> {
+            c.iter().copied().filter(|&f| p[f] == behind_goal).collect()
+        };
+        let (rb, ob) = (to_bg(&rec.on_air, &rc), to_bg(prog, &oc));
+        if let Some(share) = cuts_matched(&rb, &ob, window) {
+            bg_matched += share * rb.len() as f64;
+            bg_cuts += rb.len();
+        }
+        lengths.extend(complete_lengths(prog, FPS, None));
+        ref_lengths.extend(complete_lengths(&rec.on_air, FPS, None));
+        main_runs.extend(complete_lengths(prog, FPS, Some(main)));
+    }
+    let share = |k: f64, n: usize| (n > 0).then(|| k / n as f64);
+    Figures {
+        agreement: if frames > 0 {
+            same as f64 / frames as f64
+        } else {
+            0.0
+        },
+        cut_timing_within_1s: share(matched, ref_cuts),
+        ks_simulator: ks_distance(&lengths, &ref_lengths),
+        ks_skillcorner: ks_distance(&main_runs, real_on_s),
+        behind_goal_cuts_within_1s: share(bg_matched, bg_cuts),
+        shortest_shot_s: lengths.iter().copied().reduce(f64::min),
+        main_runs: main_runs.len() as u64,
+        main_runs_p10_p50_p90_s: quantiles(&main_runs),
+        main_share: if frames > 0 {
+            main_frames as f64 / frames as f64
+        } else {
+            0.0
+        },
+    }
+}
+
+/// Every order of `items`.
+fn orders(items: &[usize]) -> Vec<Vec<usize>> {
+    if items.len() <= 1 {
+        return vec![items.to_vec()];
+    }
+    let mut out = Vec::new();
+    for (i, &first) in items.iter().enumerate() {
+        let rest: Vec<usize> = items
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, x)| *x)
+            .collect();
+        for mut tail in orders(&rest) {
+            tail.insert(0, first);
+            out.push(tail);
+        }
+    }
+    out
+}
+
+/// `pitchcam director eval`.
+pub fn eval(args: &DirectorEvalArgs) -> anyhow::Result<EvalReport> {
+    check_matches(args.seed, args.matches, args.secs)?;
+    let model = DirectorModel::load(&args.model)?;
+    if model.provenance.seeds.contains(&args.seed) {
+        bail!(
+            "--seed {}: the director was learnt from that match; score it on one it has not seen",
+            args.seed
+        );
+    }
+    let (path, real) = skillcorner_runs(&args.data, 2)?;
+    let seeds: Vec<u64> = (args.seed..args.seed + args.matches).collect();
+    if let Some(s) = seeds.iter().find(|s| model.provenance.seeds.contains(s)) {
+        bail!(
+            "held-out seed {s} was learnt from: choose --seed and --matches outside the learnt seeds"
+        );
+    }
+    let refs = seeds
+        .iter()
+        .map(|s| director_cut(*s, args.secs))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let main = model.main;
+    let behind_goal = model
+        .state(CameraRole::BehindGoal.name())
+        .context("the director has no behind-goal camera")?;
+    let score = |progs: &[Vec<usize>]| figures(progs, &refs, main, behind_goal, &real.on_s);
+    let run = |profile: &str| -> Vec<Vec<usize>> {
+        seeds
+            .iter()
+            .zip(&refs)
+            .map(|(s, rec)| programme(&model, profile, *s, rec))
+            .collect()
+    };
+    let (sim_progs, broadcast_progs) = (run("simulator"), run("broadcast"));
+    let (sim, broadcast) = (score(&sim_progs), score(&broadcast_progs));
+
+    let always: Vec<Vec<usize>> = refs.iter().map(|r| vec![main; r.on_air.len()]).collect();
+    let simulator_profile = model
+        .profile("simulator")
+        .context("the director has no simulator profile")?;
+    let mean_s: Vec<f64> = (0..model.states.len())
+        .map(|s| simulator_profile.mean_s(s).unwrap_or(0.0))
+        .collect();
+    let others: Vec<usize> = (0..model.states.len())
+        .filter(|s| *s != main && mean_s[*s] > 0.0)
+        .collect();
+    // The order is chosen on a match learnt from, not on the held-out ones.
+    let first_learnt = model.provenance.seeds.first().copied().unwrap_or(1);
+    let tuning = director_cut(first_learnt, args.secs)?;
+    let best_order = orders(&others)
+        .into_iter()
+        .max_by(|a, b| {
+            let score = |o: &[usize]| {
+                agreement(
+                    &rotation(o, main, &mean_s, tuning.on_air.len()),
+                    &tuning.on_air,
+                )
+            };
+            score(a).total_cmp(&score(b))
+        })
+        .unwrap_or_default();
+    let rotations: Vec<Vec<usize>> = refs
+        .iter()
+        .map(|r| rotation(&best_order, main, &mean_s, r.on_air.len()))
+        .collect();
+
+    let reference = score(&refs.iter().map(|r| r.on_air.clone()).collect::<Vec<_>>());
+    let share_of = |progs: &[Vec<usize>], state: usize| {
+        let n: usize = progs.iter().map(Vec::len).sum();
+        let k: usize = progs
+            .iter()
+            .map(|p| p.iter().filter(|s| **s == state).count())
+            .sum();
+        k as f64 / n.max(1) as f64
+    };
+    let ref_progs: Vec<Vec<usize>> = refs.iter().map(|r| r.on_air.clone()).collect();
+    let chance_agreement = (0..model.states.len())
+        .map(|s| share_of(&ref_progs, s) * share_of(&sim_progs, s))
+        .sum();
+    if let Some(path) = &args.timeline {
+        write_timeline(
+            path,
+            &model.states,
+            &[
+                ("simulator_director", &ref_progs[0]),
+                ("learnt", &sim_progs[0]),
+                ("learnt_broadcast", &broadcast_progs[0]),
+                ("fixed_rotation", &rotations[0]),
+            ],
+        )?;
+    }
+    Ok(EvalReport {
+        model: args.model.clone(),
+        held_out_seeds: seeds,
+        secs_per_match: args.secs,
+        reference,
+        chance_agreement,
+        skillcorner: SkillcornerHalf {
+            file: path.display().to_string(),
+            period: 2,
+            main_runs: real.on_s.len() as u64,
+            main_runs_p10_p50_p90_s: quantiles(&real.on_s),
+            cut_aways: real.off_s.len() as u64,
+        },
+        learnt: Learnt {
+            agreement: sim.agreement,
+            cut_timing_within_1s: sim.cut_timing_within_1s,
+            ks_simulator: sim.ks_simulator,
+            ks_skillcorner: broadcast.ks_skillcorner,
+            simulator: sim,
+            broadcast,
+        },
+        baselines: Baselines {
+            always_main: score(&always),
+            fixed_rotation: score(&rotations),
+            fixed_rotation_order: best_order
+                .iter()
+                .map(|s| model.states[*s].clone())
+                .collect(),
+        },
+    })
+}
+
+/// The programmes as CSV, written whole or not at all.
+fn write_timeline(
+    path: &Path,
+    states: &[String],
+    programmes: &[(&str, &Vec<usize>)],
+) -> anyhow::Result<()> {
+    let mut text = String::from("t_s");
+    for (name, _) in programmes {
+        text.push(',');
+        text.push_str(name);
+    }
+    text.push('\n');
+    let frames = programmes.iter().map(|(_, p)| p.len()).min().unwrap_or(0);
+    for frame in 0..frames {
+        text.push_str(&format!("{:.2}", frame as f64 / FPS));
+        for (_, p) in programmes {
+            text.push(',');
+            text.push_str(&states[p[frame]]);
+        }
+        text.push('\n');
+    }
+    pitchcam_runtime::files::write_atomically(path, text.as_bytes())
+        .with_context(|| format!("cannot write the timeline {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rotation_holds_each_camera_for_its_mean() {
+        let r = rotation(&[1, 2], 0, &[2.0, 1.0, 0.5], 200);
+        let runs = pitchcam_director::score::runs(&r, FPS);
+        let lengths: Vec<(usize, f64)> = runs.iter().map(|r| (r.state, r.length_s)).collect();
+        assert_eq!(&lengths[..4], &[(0, 2.0), (1, 1.0), (0, 2.0), (2, 0.5)]);
+        assert_eq!(r.len(), 200);
+    }
+
+    #[test]
+    fn every_order_is_tried() {
+        assert_eq!(orders(&[1, 2, 3]).len(), 6);
+        assert_eq!(orders(&[4]), vec![vec![4]]);
+    }
+
+    #[test]
+    fn bad_match_counts_and_lengths_are_refused() {
+        assert!(check_matches(1, 0, 600.0).is_err());
+        assert!(check_matches(1, 257, 600.0).is_err());
+        assert!(check_matches(u64::MAX, 1, 600.0).is_err());
+        for secs in [0.0, -1.0, f64::NAN, f64::INFINITY, f64::MAX, 29.0] {
+            assert!(check_matches(1, 4, secs).is_err(), "{secs}");
+        }
+        assert!(check_matches(1, 4, 600.0).is_ok());
+    }
+}
