@@ -182,3 +182,125 @@ fn a_director_file_of_another_version_or_corrupt_is_refused_by_name() {
     }
     assert!(!dir.path().join("x").exists());
 }
+
+/// The director live, beside three pipelines under one `pitchcam run`: the main camera (whose
+/// tracks tell the game), a tight one whose stream ends after 25 s, and a behind-goal one
+/// whose file is missing. It is killed once and started again. No camera is on air while
+/// its pipeline is down, no shot is under a second, and each cut is logged once.
+#[test]
+fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
+    let _one = pitchcam_tests::exclusive();
+    let iso = pitchcam_tests::Isolation::new("director");
+    let model = iso.path("director.model");
+    learn(&model, 1, 2);
+    const FPS: u64 = 25;
+    const TIGHT_SECS: u64 = 25;
+    // The master view: a fixed wide camera, registered to the pitch, the ball found.
+    let main = iso.config(
+        "main.toml",
+        &pitchcam_tests::sim_config("dmain", 640, 360, 25.0, 40 * FPS)
+            .replace("seed = 7\n", "seed = 7\nfeed = \"master\"\n")
+            .replace(
+                "[camera_head]",
+                "[vision]\nmount_m = [0.0, -90.0, 35.0]\nfov_range_deg = [40.0, 95.0]\nfixed_camera = true\nfind_ball = true\n[camera_head]",
+            ),
+    );
+    let tight = iso.config(
+        "tight.toml",
+        &pitchcam_tests::sim_config("dtight", 320, 180, 25.0, TIGHT_SECS * FPS)
+            .replace("seed = 7", "seed = 8")
+            .replace(
+                "[camera_head]",
+                "[tracking]\nenabled = false\n[camera_head]",
+            ),
+    );
+    let behind = iso.config(
+        "behind.toml",
+        &format!(
+            "camera = \"dbehind\"\n[source]\nuri = \"file:{}\"\n",
+            iso.path("no-such-clip.mp4").display()
+        ),
+    );
+    // The simulator profile's cut-aways last 2-5 s, its main shots 6-14 s: in 40 s, cuts.
+    let director = iso.config(
+        "director.toml",
+        &format!(
+            "model = \"{}\"\nprofile = \"simulator\"\nmaster = \"dmain\"\nseed = 3\nup_timeout_secs = 0.5\n\
+             [[camera]]\nid = \"dmain\"\nstate = \"main\"\n\
+             [[camera]]\nid = \"dtight\"\nstate = \"tight\"\n\
+             [[camera]]\nid = \"dbehind\"\nstate = \"behind-goal\"\n",
+            model.display()
+        ),
+    );
+    let (report, log) = (iso.path("report.json"), iso.path("programme.csv"));
+    let mut run = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), main.as_os_str()])
+        .args(["--config".as_ref(), tight.as_os_str()])
+        .args(["--config".as_ref(), behind.as_os_str()])
+        .args(["--director".as_ref(), director.as_os_str()])
+        .args(["--programme-log".as_ref(), log.as_os_str()])
+        .arg("--report")
+        .arg(&report)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr_pipe = run.stderr.take().unwrap();
+    let rx = pitchcam_tests::watch_log(stderr_pipe, &["director started"]);
+    rx.recv_timeout(std::time::Duration::from_secs(30)).unwrap();
+    let director_pid = iso
+        .find_process(
+            "pitchcam-director",
+            None,
+            std::time::Duration::from_secs(10),
+        )
+        .expect("no director process");
+    std::thread::sleep(std::time::Duration::from_secs(10));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(director_pid),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .unwrap();
+    let status = run.wait().unwrap();
+    let r = pitchcam_tests::json(&report);
+    // The missing file fails its own camera (exit 4), not the run's others.
+    assert_eq!(status.code(), Some(4), "{r}");
+    let d = &r["director"];
+    assert_eq!(d["restarts"], 1, "{d}");
+    assert!(d["error"].is_null(), "{d}");
+    let s = &d["stats"];
+    // The restarted director ran to the end of the run (the killed one wrote no statistics).
+    assert_eq!(s["on_air_while_down"], 0, "{d}");
+    assert_eq!(s["shots_under_1s"], 0, "{d}");
+    assert!(s["on_air_secs"].get("dbehind").is_none(), "{d}");
+    assert!(s["published"].as_u64().unwrap() > 100, "{d}");
+    // Its cuts, every incarnation's, each logged once under one header.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("monotonic_ns,"), "{text}");
+    let cuts: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(cuts.iter().all(|c| c.len() == 8), "{text}");
+    assert!(!text[1..].contains("monotonic_ns"), "{text}");
+    assert!(cuts.iter().all(|c| c[2] != "dbehind"), "{text}");
+    assert!(cuts.len() >= 3, "{text}\n{d}");
+    let times: Vec<u64> = cuts.iter().map(|c| c[0].parse().unwrap()).collect();
+    assert!(times.windows(2).all(|w| w[0] < w[1]), "{text}");
+    // The tight camera is never cut to after its stream ended (25 s after the main
+    // camera's first frame, which the first cut follows by less than a second).
+    let tight_end_ns = times[0] + (TIGHT_SECS + 1) * 1_000_000_000;
+    for (c, t) in cuts.iter().zip(&times) {
+        if c[2] == "dtight" {
+            assert!(*t < tight_end_ns, "cut to dtight after its end: {text}");
+        }
+    }
+    let went_down = s["went_down"]["dtight"].as_u64().unwrap_or(0);
+    assert!(went_down >= 1, "{d}");
+    // The game came from the master view's tracks: the ball's zone, on most steps.
+    let with_ball = s["steps_with_ball"].as_u64().unwrap();
+    assert!(
+        with_ball * 2 > s["tracks_received"].as_u64().unwrap(),
+        "{d}"
+    );
+}

@@ -7,7 +7,9 @@
 //! director's cut, and the real shot lengths of a broadcast ([`broadcast`]).
 
 pub mod broadcast;
+pub mod config;
 pub mod game;
+pub mod live;
 pub mod model;
 pub mod programme;
 pub mod score;

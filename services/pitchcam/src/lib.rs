@@ -12,6 +12,7 @@ pub mod report;
 pub mod several;
 pub mod sim;
 pub mod supervise;
+pub mod supervise_director;
 pub mod tracking_eval;
 pub mod vision_eval;
 

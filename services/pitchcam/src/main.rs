@@ -178,6 +178,14 @@ struct RunArgs {
     /// Write one CSV line per frame (sequence, latencies, head position) to this file.
     #[arg(long)]
     latency_csv: Option<PathBuf>,
+    /// Run the director beside the pipelines (see config/director.toml): it chooses the
+    /// camera on air among the run's cameras and publishes it on pitchcam/programme; the
+    /// report gets a director section.
+    #[arg(long)]
+    director: Option<PathBuf>,
+    /// With --director: log each cut of the programme to this file, CSV, as it happens.
+    #[arg(long, requires = "director")]
+    programme_log: Option<PathBuf>,
     /// Directory holding the service binaries (default: beside this executable).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -350,7 +358,8 @@ fn learn(args: &pitchcam::learn::LearnArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
-    let several = args.config.len() > 1;
+    // A director chooses between cameras: a run with one goes the several cameras' way.
+    let several = args.config.len() > 1 || args.director.is_some();
     if several {
         let per_camera = [
             ("--source", args.source.is_some()),
@@ -401,6 +410,32 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             pitchcam::print_quietly(&config.to_toml());
         }
         return Ok(ExitCode::SUCCESS);
+    }
+    if let Some(path) = &args.director {
+        let (director, _) = match pitchcam_director::config::DirectorConfig::load(path) {
+            Ok(d) => d,
+            Err(e) => {
+                eprintln!("pitchcam: error: {e}");
+                return Ok(ExitCode::from(2));
+            }
+        };
+        if let Some(c) = director
+            .cameras
+            .iter()
+            .find(|c| !configs.iter().any(|p| p.camera == c.id))
+        {
+            eprintln!(
+                "pitchcam: error: {}: camera {:?} is not one of the run's pipelines ({}); give its --config too",
+                path.display(),
+                c.id,
+                configs
+                    .iter()
+                    .map(|p| p.camera.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            return Ok(ExitCode::from(2));
+        }
     }
     let bin_dir = pitchcam::bin_dir(args.bin_dir.clone())?;
     if several {
@@ -459,11 +494,19 @@ fn run_several(
         .iter()
         .map(|c| c.metrics.linger_secs)
         .fold(0.0, f64::max);
+    let director = args
+        .director
+        .clone()
+        .map(|config| pitchcam::several::DirectorSetup {
+            config,
+            programme_log: args.programme_log.clone(),
+        });
     let report = pitchcam::several::run(
         configs,
         &options,
         metrics,
         std::time::Duration::from_secs_f64(linger),
+        director.as_ref(),
     );
     write_then_print(args.report.as_ref(), &report, &report.table())?;
     Ok(ExitCode::from(report.exit_code))

@@ -11,6 +11,7 @@ use serde::Serialize;
 
 use crate::report::{EXIT_FAILED, Report};
 use crate::supervise::{RunOptions, Scraper, SuperviseError, Supervisor};
+use crate::supervise_director::DirectorRun;
 use pitchcam_runtime::PipelineConfig;
 
 /// One camera's part of the run.
@@ -32,6 +33,16 @@ pub struct SeveralReport {
     /// The worst camera's exit code.
     pub exit_code: u8,
     pub cameras: Vec<CameraRun>,
+    /// The director, when the run had one (`--director`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub director: Option<DirectorRun>,
+}
+
+/// The director a run starts beside its pipelines.
+#[derive(Debug, Clone)]
+pub struct DirectorSetup {
+    pub config: std::path::PathBuf,
+    pub programme_log: Option<std::path::PathBuf>,
 }
 
 impl SeveralReport {
@@ -44,6 +55,9 @@ impl SeveralReport {
                 (None, None) => {}
             }
             out.push('\n');
+        }
+        if let Some(d) = &self.director {
+            out.push_str(&d.table());
         }
         out.push_str(&format!(
             "cameras: {}; outcome {} (exit {})\n",
@@ -62,48 +76,62 @@ pub fn run(
     options: &RunOptions,
     metrics: Option<std::net::SocketAddr>,
     linger: Duration,
+    director: Option<&DirectorSetup>,
 ) -> SeveralReport {
     let mut runs: Vec<CameraRun> = Vec::new();
     let last: Arc<Mutex<BTreeMap<String, String>>> = Arc::default();
-    let (results, server): (Vec<(String, Result<Report, SuperviseError>)>, _) = std::thread::scope(
-        |scope| {
-            // Each supervisor is made and run on its own thread (its children's death signal
-            // follows the thread that starts them); it hands its scraper back first.
-            let (ready_tx, ready) = crossbeam::channel::bounded(configs.len());
-            let mut handles = Vec::new();
-            for mut config in configs {
-                let camera = config.camera.clone();
-                // One page for them all, served here.
-                config.metrics.listen = None;
-                let (last, ready_tx) = (Arc::clone(&last), ready_tx.clone());
-                let spawned = std::thread::Builder::new()
-                    .name(format!("supervise-{camera}"))
-                    .spawn_scoped(scope, move || {
-                        let supervisor = match Supervisor::new(config, options.clone()) {
-                            Ok(s) => s.without_status_line(),
-                            Err(e) => {
-                                let _ = ready_tx.send(None);
-                                return Err(e);
-                            }
-                        };
-                        let _ =
-                            ready_tx.send(Some((supervisor.camera_name(), supervisor.scraper())));
-                        let result = supervisor.run();
-                        if let Ok(r) = &result
-                            && let Ok(page) = crate::metrics::render(r)
-                            && let Ok(mut l) = last.lock()
-                        {
-                            l.insert(r.camera.clone(), page);
+    let (stop_director, director_stop) = crossbeam::channel::bounded::<()>(1);
+    type Results = Vec<(String, Result<Report, SuperviseError>)>;
+    let (results, server, director_run): (Results, _, _) = std::thread::scope(|scope| {
+        let director_thread = director.map(|d| {
+            let director_stop = director_stop.clone();
+            std::thread::Builder::new()
+                .name("supervise-director".into())
+                .spawn_scoped(scope, move || {
+                    crate::supervise_director::run(
+                        &options.bin_dir,
+                        &d.config,
+                        d.programme_log.as_deref(),
+                        &director_stop,
+                    )
+                })
+        });
+        // Each supervisor is made and run on its own thread (its children's death signal
+        // follows the thread that starts them); it hands its scraper back first.
+        let (ready_tx, ready) = crossbeam::channel::bounded(configs.len());
+        let mut handles = Vec::new();
+        for mut config in configs {
+            let camera = config.camera.clone();
+            // One page for them all, served here.
+            config.metrics.listen = None;
+            let (last, ready_tx) = (Arc::clone(&last), ready_tx.clone());
+            let spawned = std::thread::Builder::new()
+                .name(format!("supervise-{camera}"))
+                .spawn_scoped(scope, move || {
+                    let supervisor = match Supervisor::new(config, options.clone()) {
+                        Ok(s) => s.without_status_line(),
+                        Err(e) => {
+                            let _ = ready_tx.send(None);
+                            return Err(e);
                         }
-                        result
-                    });
-                handles.push((camera, spawned));
-            }
-            drop(ready_tx);
-            // Each thread says once (a thread that could not start says nothing).
-            let started = handles.iter().filter(|(_, h)| h.is_ok()).count();
-            let scrapers: Vec<(String, Scraper)> = ready.iter().take(started).flatten().collect();
-            let server = metrics.and_then(|addr| {
+                    };
+                    let _ = ready_tx.send(Some((supervisor.camera_name(), supervisor.scraper())));
+                    let result = supervisor.run();
+                    if let Ok(r) = &result
+                        && let Ok(page) = crate::metrics::render(r)
+                        && let Ok(mut l) = last.lock()
+                    {
+                        l.insert(r.camera.clone(), page);
+                    }
+                    result
+                });
+            handles.push((camera, spawned));
+        }
+        drop(ready_tx);
+        // Each thread says once (a thread that could not start says nothing).
+        let started = handles.iter().filter(|(_, h)| h.is_ok()).count();
+        let scrapers: Vec<(String, Scraper)> = ready.iter().take(started).flatten().collect();
+        let server = metrics.and_then(|addr| {
             let last = Arc::clone(&last);
             let count = scrapers.len();
             match crate::metrics::MetricsServer::start(addr, move |reply| {
@@ -126,23 +154,33 @@ pub fn run(
                 }
             }
         });
-            let results = handles
-                .into_iter()
-                .map(|(camera, handle)| {
-                    let result = match handle {
-                        Ok(h) => h.join().unwrap_or_else(|_| {
-                            Err(SuperviseError::Panicked {
-                                camera: camera.clone(),
-                            })
-                        }),
-                        Err(e) => Err(SuperviseError::Thread(e)),
-                    };
-                    (camera, result)
-                })
-                .collect();
-            (results, server)
-        },
-    );
+        let results = handles
+            .into_iter()
+            .map(|(camera, handle)| {
+                let result = match handle {
+                    Ok(h) => h.join().unwrap_or_else(|_| {
+                        Err(SuperviseError::Panicked {
+                            camera: camera.clone(),
+                        })
+                    }),
+                    Err(e) => Err(SuperviseError::Thread(e)),
+                };
+                (camera, result)
+            })
+            .collect();
+        let _ = stop_director.send(());
+        let director_run = director_thread.map(|t| match t {
+            Ok(h) => h.join().unwrap_or_else(|_| DirectorRun {
+                error: Some("its supervising thread panicked".into()),
+                ..DirectorRun::default()
+            }),
+            Err(e) => DirectorRun {
+                error: Some(format!("cannot start its supervising thread: {e}")),
+                ..DirectorRun::default()
+            },
+        });
+        (results, server, director_run)
+    });
     if let Some(server) = server {
         if !linger.is_zero() {
             tracing::info!(
@@ -189,6 +227,7 @@ pub fn run(
         outcome: outcome.into(),
         exit_code,
         cameras: runs,
+        director: director_run,
     }
 }
 

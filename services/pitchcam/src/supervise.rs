@@ -978,7 +978,7 @@ impl StatusLine {
 /// thread that forks, so the supervisor starts its children from the thread that supervises
 /// them. If the supervisor died between the fork and the `prctl`, the child is already
 /// orphaned and does not start.
-fn die_with_parent(command: &mut Command) {
+pub(crate) fn die_with_parent(command: &mut Command) {
     use std::os::unix::process::CommandExt;
     let supervisor = nix::unistd::getpid();
     // SAFETY: the closure runs in the forked child before exec and only makes three system

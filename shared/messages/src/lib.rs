@@ -19,9 +19,10 @@ pub use frames::{
 };
 pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name};
 pub use topic::{
-    MAX_MESSAGE_BUFFER, MIN_MESSAGE_BUFFER, Topic, TopicError, TopicPublisher, TopicSubscriber,
-    commands_service_name, commands_topic, features_service_name, features_topic, message_buffer,
-    pose_service_name, pose_topic, set_message_buffer, tracks_service_name, tracks_topic,
+    MAX_MESSAGE_BUFFER, MIN_MESSAGE_BUFFER, PROGRAMME_SERVICE_NAME, Topic, TopicError,
+    TopicPublisher, TopicSubscriber, commands_service_name, commands_topic, features_service_name,
+    features_topic, message_buffer, pose_service_name, pose_topic, programme_topic,
+    set_message_buffer, tracks_service_name, tracks_topic,
 };
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -464,6 +465,47 @@ pub struct HeadPose {
     pub flags: u32,
 }
 
+/// Most cameras a director chooses between.
+pub const MAX_PROGRAMME_CAMERAS: usize = 16;
+
+/// The programme: which camera the director has on air, since when, and why. The director
+/// publishes one per step on `pitchcam/programme`.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("pitchcam::Programme/v1")]
+pub struct Programme {
+    /// The master view's frame whose tracks this step read (zeros when the step came from
+    /// the director's own clock, no tracks having come).
+    pub stamp: FrameStamp,
+    /// When the director published this message, and when the camera on air went on air
+    /// (CLOCK_MONOTONIC ns).
+    pub published_ns: u64,
+    pub since_ns: u64,
+    /// Cuts since the director started.
+    pub cuts_total: u64,
+    /// The camera on air: empty when no camera is up.
+    pub on_air: CameraId,
+    /// Its place in the director's camera list (`u32::MAX`: none).
+    pub camera_index: u32,
+    /// Why: the chance the director's model gave the cut to it, given the ball's zone
+    /// (`zone`, 0 at the left goal line; `u32::MAX`: the ball not seen).
+    pub probability: f32,
+    pub zone: u32,
+    /// [`programme_flags`] bits.
+    pub flags: u32,
+    /// Bit `i`: camera `i` of the director's list is up (its features and pose arriving).
+    pub up_mask: u32,
+    pub reserved: u32,
+}
+
+/// [`Programme::flags`] bits.
+pub mod programme_flags {
+    /// This step cut to the camera on air.
+    pub const CUT: u32 = 1 << 0;
+    /// The ball's zone came from the master view's tracks of this step.
+    pub const BALL_SEEN: u32 = 1 << 1;
+}
+
 impl Features {
     pub fn is_end_of_stream(&self) -> bool {
         self.flags & flags::END_OF_STREAM != 0
@@ -517,6 +559,9 @@ mod tests {
         assert_eq!(offset_of!(PtzCommand, upstream_skipped_total), 80);
         assert_eq!(offset_of!(PtzCommand, pan_dps), 56);
         assert_eq!(size_of::<HeadPose>(), 16 + 4 * 4);
+        assert_eq!(size_of::<Programme>(), 16 + 3 * 8 + 16 + 6 * 4);
+        assert_eq!(offset_of!(Programme, on_air), 40);
+        assert_eq!(offset_of!(Programme, up_mask), 72);
         assert_eq!(size_of::<TrackState>(), 4 * 12);
         assert_eq!(size_of::<BallTrack>(), 4 * 12);
         assert_eq!(size_of::<Tracks>(), 16 + 16 + 16 + MAX_TRACKS * 48 + 48);

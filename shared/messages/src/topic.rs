@@ -18,7 +18,7 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::service_name::ServiceName;
 
-use crate::{CameraId, Features, HeadPose, PtzCommand, Tracks};
+use crate::{CameraId, Features, HeadPose, Programme, PtzCommand, Tracks};
 
 /// What can go wrong while opening a topic or one of its ports.
 #[derive(Debug, thiserror::Error)]
@@ -224,6 +224,14 @@ pub fn pose_topic(
     camera: &CameraId,
 ) -> Result<Topic<HeadPose, ()>, TopicError> {
     small_topic(node, pose_service_name(camera))
+}
+
+/// Service name of the programme: the director's choice of camera, one for the production.
+pub const PROGRAMME_SERVICE_NAME: &str = "pitchcam/programme";
+
+/// Opens (or creates) the topic the director publishes the programme on.
+pub fn programme_topic(node: &Node<ipc::Service>) -> Result<Topic<Programme, ()>, TopicError> {
+    small_topic(node, PROGRAMME_SERVICE_NAME.to_owned())
 }
 
 impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<P, H> {

@@ -1,0 +1,154 @@
+//! The director's process in a run of several cameras: started with the pipelines, started
+//! again if it dies (its cut log carried on, its statistics added up), stopped with SIGTERM
+//! once every pipeline has ended, and reported.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use crossbeam::channel::{Receiver, bounded, select};
+use pitchcam_director::live::DirectorStats;
+use serde::Serialize;
+
+/// Times the director is started again before the run goes on without it.
+const RESTARTS: u32 = 3;
+
+/// What the run's director did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct DirectorRun {
+    pub config: PathBuf,
+    /// Its statistics, every incarnation's added up; `None` when none wrote any.
+    pub stats: Option<DirectorStats>,
+    pub restarts: u32,
+    /// Why it stopped for good before the end, if it did.
+    pub error: Option<String>,
+    /// Where each cut was logged.
+    pub programme_log: Option<PathBuf>,
+}
+
+impl DirectorRun {
+    pub fn table(&self) -> String {
+        let mut out = format!("director ({}):", self.config.display());
+        match &self.stats {
+            Some(s) => {
+                let on_air: Vec<String> = s
+                    .on_air_secs
+                    .iter()
+                    .map(|(c, secs)| format!("{c} {secs:.1} s"))
+                    .collect();
+                out.push_str(&format!(
+                    " {} cuts ({} for a camera down), on air: {}; none up {:.1} s; shortest shot {}; {} restarts",
+                    s.cuts,
+                    s.cuts_for_a_camera_down,
+                    on_air.join(", "),
+                    s.none_on_air_secs,
+                    s.shortest_shot_s
+                        .map_or_else(|| "-".into(), |v| format!("{v:.2} s")),
+                    self.restarts
+                ));
+            }
+            None => out.push_str(" no statistics"),
+        }
+        if let Some(e) = &self.error {
+            out.push_str(&format!("; error: {e}"));
+        }
+        out.push('\n');
+        out
+    }
+}
+
+/// Runs the director from `config` until `stop` says the pipelines have ended (or until it
+/// ends by itself, every camera's stream over), started again up to [`RESTARTS`] times.
+pub fn run(
+    bin_dir: &Path,
+    config: &Path,
+    programme_log: Option<&Path>,
+    stop: &Receiver<()>,
+) -> DirectorRun {
+    let mut run = DirectorRun {
+        config: config.to_owned(),
+        programme_log: programme_log.map(Path::to_owned),
+        ..DirectorRun::default()
+    };
+    let dir = match tempfile::tempdir() {
+        Ok(d) => d,
+        Err(e) => {
+            run.error = Some(format!("cannot make a folder for its statistics: {e}"));
+            return run;
+        }
+    };
+    for generation in 0.. {
+        let stats_path = dir.path().join(format!("director-{generation}.json"));
+        let mut command = Command::new(bin_dir.join("pitchcam-director"));
+        command
+            .arg("--config")
+            .arg(config)
+            .arg("--stats")
+            .arg(&stats_path)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null());
+        if let Some(log) = programme_log {
+            command.arg("--programme-log").arg(log);
+        }
+        crate::supervise::die_with_parent(&mut command);
+        let mut child = match command.spawn() {
+            Ok(c) => c,
+            Err(e) => {
+                run.error = Some(format!("cannot start pitchcam-director: {e}"));
+                return run;
+            }
+        };
+        let pid = child.id();
+        tracing::info!(pid, generation, "director started");
+        let (exited_tx, exited) = bounded(1);
+        let waiter = std::thread::spawn(move || {
+            let status = child.wait();
+            let _ = exited_tx.send(status);
+        });
+        let (status, stopping) = select! {
+            recv(exited) -> status => (status.ok(), false),
+            recv(stop) -> _ => {
+                let _ = nix::sys::signal::kill(
+                    nix::unistd::Pid::from_raw(pid as i32),
+                    nix::sys::signal::Signal::SIGTERM,
+                );
+                (exited.recv().ok(), true)
+            }
+        };
+        let _ = waiter.join();
+        if let Some(stats) = read_stats(&stats_path) {
+            match &mut run.stats {
+                Some(all) => all.merge(&stats),
+                None => run.stats = Some(stats),
+            }
+        }
+        let ok = matches!(&status, Some(Ok(s)) if s.success());
+        if stopping || ok {
+            if !ok {
+                run.error = Some(format!("pitchcam-director stopped with {status:?}"));
+            }
+            return run;
+        }
+        if run.restarts >= RESTARTS {
+            run.error = Some(format!(
+                "pitchcam-director exited ({status:?}) {} times; the run went on without it",
+                run.restarts + 1
+            ));
+            tracing::error!("the director failed for good; no programme from here on");
+            // Wait for the end all the same: the report is made then.
+            let _ = stop.recv();
+            return run;
+        }
+        run.restarts += 1;
+        tracing::warn!(
+            ?status,
+            restarts = run.restarts,
+            "the director exited; starting it again"
+        );
+    }
+    run
+}
+
+fn read_stats(path: &Path) -> Option<DirectorStats> {
+    let bytes = std::fs::read(path).ok()?;
+    serde_json::from_slice(&bytes).ok()
+}
