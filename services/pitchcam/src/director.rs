@@ -535,10 +535,10 @@ mod tests {
 
     #[test]
     fn a_rotation_holds_each_camera_for_its_mean() {
-        let r = rotation(&[1, 2], 0, &[2.0, 1.0, 0.5], 200);
+        let r = rotation(&[1, 2], 0, &[2.0, 1.0, 0.4], 200);
         let runs = pitchcam_director::score::runs(&r, FPS);
         let lengths: Vec<(usize, f64)> = runs.iter().map(|r| (r.state, r.length_s)).collect();
-        assert_eq!(&lengths[..4], &[(0, 2.0), (1, 1.0), (0, 2.0), (2, 0.5)]);
+        assert_eq!(&lengths[..4], &[(0, 2.0), (1, 1.0), (0, 2.0), (2, 0.4)]);
         assert_eq!(r.len(), 200);
     }
 
