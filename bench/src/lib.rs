@@ -2,6 +2,7 @@
 //! ratios, not absolute figures from a shared machine, carry the result.
 
 pub mod cameras;
+pub mod director;
 pub mod framing;
 pub mod models;
 pub mod render;

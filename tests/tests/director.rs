@@ -124,6 +124,23 @@ fn a_learnt_director_cuts_shots_of_the_lengths_it_saw_on_matches_it_never_saw() 
     assert_eq!(r["skillcorner"]["period"], 2);
     assert!(r["skillcorner"]["main_runs"].as_u64().unwrap() > 100, "{r}");
 
+    // The step's benchmark runs on it and says what it measured.
+    let bench = dir.path().join("bench.json");
+    let out = std::process::Command::new(bin("pitchcam"))
+        .args(["bench", "director", "--steps", "2000", "--model"])
+        .arg(&model)
+        .arg("--json")
+        .arg(&bench)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let b: serde_json::Value = serde_json::from_slice(&read(&bench)).unwrap();
+    assert_eq!(b["steps"], 2000, "{b}");
+    assert!(b["cuts"].as_u64().unwrap() > 0, "{b}");
+    for key in ["learnt_step", "rule_based_step"] {
+        assert!(b[key]["p99_us"].as_f64().unwrap() > 0.0, "{b}");
+    }
+
     // A match it learnt from is not held out.
     let out = eval(&model, 3, &dir.path().join("no.json"));
     assert!(!out.status.success());

@@ -367,7 +367,14 @@ fn run_with(
                     && let Some(log) = &mut log
                 {
                     let state = step.camera.map_or("", |s| states[s].as_str());
-                    log.cut(&message, state, if was_down { "down" } else { "drawn" })?;
+                    let why = if step.camera.is_none() {
+                        "none up"
+                    } else if was_down {
+                        "down"
+                    } else {
+                        "drawn"
+                    };
+                    log.cut(&message, state, why)?;
                 }
                 if step.cut {
                     tracing::info!(

@@ -62,6 +62,10 @@ pub struct DirectorEvalArgs {
     /// director's, each baseline's) here, CSV: t_s and the camera on air of each.
     #[arg(long)]
     pub timeline: Option<PathBuf>,
+    /// Plot the first held-out match's first five minutes here, PNG: the camera on air of
+    /// the simulator's director and of the learnt director (both profiles).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
 }
 
 fn check_matches(seed: u64, matches: u64, secs: f64) -> anyhow::Result<()> {
@@ -470,6 +474,32 @@ pub fn eval(args: &DirectorEvalArgs) -> anyhow::Result<EvalReport> {
                 ("learnt_broadcast", &broadcast_progs[0]),
                 ("fixed_rotation", &rotations[0]),
             ],
+        )?;
+    }
+    if let Some(path) = &args.plot {
+        use plotters::style::RGBColor;
+        crate::plot::timeline(
+            path,
+            &model.states,
+            &[
+                crate::plot::Programme {
+                    label: "simulator's director".into(),
+                    colour: RGBColor(0, 0, 0),
+                    on_air: &ref_progs[0],
+                },
+                crate::plot::Programme {
+                    label: "learnt (simulator profile)".into(),
+                    colour: RGBColor(214, 39, 40),
+                    on_air: &sim_progs[0],
+                },
+                crate::plot::Programme {
+                    label: "learnt (broadcast profile)".into(),
+                    colour: RGBColor(31, 119, 180),
+                    on_air: &broadcast_progs[0],
+                },
+            ],
+            FPS,
+            args.secs.min(300.0),
         )?;
     }
     Ok(EvalReport {

@@ -220,6 +220,9 @@ enum BenchCommands {
     /// The framing policy's step (KNN and autoregressive), what control does per tracks
     /// message in policy mode, beside the geometry of a camera aimed at the ball.
     Framing(pitchcam_bench::framing::FramingArgs),
+    /// One step of the learnt director (what pitchcam-director does per tracks message),
+    /// against the simulator's rule-based director's step, in the same run on one core.
+    Director(pitchcam_bench::director::DirectorArgs),
     /// The particle filter's time per frame for 25 players with 200 particles each, in the
     /// image and on the pitch plane, with the colours read, against the greedy-overlap
     /// baseline in the same run.
@@ -258,6 +261,9 @@ fn main() -> ExitCode {
         }
         Commands::Bench(BenchCommands::Models(args)) => {
             pitchcam_bench::models::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::Director(args)) => {
+            pitchcam_bench::director::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Bench(BenchCommands::Framing(args)) => {
             pitchcam_bench::framing::run(&args).map(|()| ExitCode::SUCCESS)

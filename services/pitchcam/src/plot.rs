@@ -201,3 +201,84 @@ pub fn framing(path: &Path, lines: &[Line]) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
+
+/// One programme of a timeline: its label, colour, and the camera on air per frame.
+#[derive(Debug)]
+pub struct Programme<'a> {
+    pub label: String,
+    pub colour: RGBColor,
+    pub on_air: &'a [usize],
+}
+
+/// Writes a PNG of the camera on air against time for each programme, over the first
+/// `secs` seconds at `fps`: one row per camera, each programme a step line offset a little
+/// within the row.
+pub fn timeline(
+    path: &Path,
+    cameras: &[String],
+    programmes: &[Programme<'_>],
+    fps: f64,
+    secs: f64,
+) -> anyhow::Result<()> {
+    font()?;
+    let root = BitMapBackend::new(path, (1600, 500)).into_drawing_area();
+    let draw = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
+    root.fill(&WHITE).map_err(|e| draw(&e))?;
+    let rows = cameras.len() as f64;
+    let names = cameras.to_vec();
+    let mut chart = ChartBuilder::on(&root)
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(110)
+        .build_cartesian_2d(0.0..secs, -0.5..rows - 0.5)
+        .map_err(|e| draw(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_labels(cameras.len())
+        .y_label_formatter(&move |y: &f64| {
+            let i = y.round();
+            if (y - i).abs() < 0.01 && i >= 0.0 {
+                names.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| draw(&e))?;
+    let frames = (secs * fps).round() as usize;
+    let lanes = programmes.len().max(1) as f64;
+    for (k, p) in programmes.iter().enumerate() {
+        let offset = (k as f64 - (lanes - 1.0) / 2.0) * 0.12;
+        let mut points = Vec::new();
+        for (f, &camera) in p.on_air.iter().take(frames).enumerate() {
+            let (t, y) = (f as f64 / fps, camera as f64 + offset);
+            if let Some(&(_, last_y)) = points.last()
+                && last_y != y
+            {
+                points.push((t, last_y));
+            }
+            points.push((t, y));
+        }
+        let colour = p.colour;
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(3)))
+            .map_err(|e| draw(&e))?
+            .label(p.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| draw(&e))?;
+    root.present()
+        .map_err(|e| draw(&e))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
