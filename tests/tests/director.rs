@@ -219,7 +219,10 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
             .replace("seed = 7\n", "seed = 7\nfeed = \"master\"\n")
             .replace(
                 "[camera_head]",
-                "[vision]\nmount_m = [0.0, -90.0, 35.0]\nfov_range_deg = [40.0, 95.0]\nfixed_camera = true\nfind_ball = true\n[camera_head]",
+                &format!(
+                    "[vision]\nmount_m = [0.0, -90.0, 35.0]\nfov_range_deg = [40.0, 95.0]\nfixed_camera = true\nfind_ball = true\n[monitor]\nrecord = \"{}\"\n[camera_head]",
+                    iso.path("main-monitor.mp4").display()
+                ),
             ),
     );
     let tight = iso.config(
@@ -314,6 +317,17 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     }
     let went_down = s["went_down"]["dtight"].as_u64().unwrap_or(0);
     assert!(went_down >= 1, "{d}");
+    // The main camera's monitor showed the programme, its tally lit while it was on air,
+    // and recorded it.
+    let main_frames = &r["cameras"][0]["report"]["frames"];
+    assert_eq!(r["cameras"][0]["camera"], "dmain", "{r}");
+    let (with, lit) = (
+        main_frames["monitor_with_programme"].as_u64().unwrap(),
+        main_frames["monitor_on_air"].as_u64().unwrap(),
+    );
+    assert!(with > 0 && lit > 0 && lit <= with, "{main_frames}");
+    assert!(lit < main_frames["monitor_drawn"].as_u64().unwrap(), "{main_frames}");
+    assert!(std::fs::metadata(iso.path("main-monitor.mp4")).unwrap().len() > 10_000);
     // The game came from the master view's tracks: the ball's zone, on most steps.
     let with_ball = s["steps_with_ball"].as_u64().unwrap();
     assert!(

@@ -20,8 +20,9 @@ use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use pitchcam_messages::{
-    Features, FrameView, HeadPose, PtzCommand, TopicError, Tracks, commands_topic, features_topic,
-    flags, frames_topic, pose_topic, shot, track_flags, tracks_topic,
+    CameraId, Features, FrameView, HeadPose, Programme, PtzCommand, TopicError, Tracks,
+    commands_topic, features_topic, flags, frames_topic, pose_topic, programme_topic, shot,
+    track_flags, tracks_topic,
 };
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{ExitKind, ServiceContext};
@@ -215,6 +216,24 @@ struct Seen {
     /// simulated match on its own, against the cameraman).
     pose: Option<HeadPose>,
     framing: FramingCounts,
+    /// The director's latest programme, and when it came (CLOCK_MONOTONIC ns).
+    programme: Option<(Programme, u64)>,
+}
+
+/// A programme older than this is not shown: the director is gone.
+const PROGRAMME_FRESH_NS: u64 = 1_000_000_000;
+
+/// The tally's colour (BGR): red, as a camera's on-air lamp.
+const TALLY_BGR: [f64; 3] = [0.0, 0.0, 230.0];
+
+impl Seen {
+    /// The programme as of `now_ns`, when the director still speaks.
+    fn programme(&self, now_ns: u64) -> Option<&Programme> {
+        self.programme
+            .as_ref()
+            .filter(|(_, at)| now_ns.saturating_sub(*at) <= PROGRAMME_FRESH_NS)
+            .map(|(p, _)| p)
+    }
 }
 
 /// Messages kept per kind: more than vision runs ahead of a frame.
@@ -278,6 +297,44 @@ fn text(img: &mut Mat, s: &str, at: Point, scale: f64) -> opencv::Result<()> {
             thick,
             imgproc::LINE_AA,
             false,
+        )?;
+    }
+    Ok(())
+}
+
+/// The programme on `img`: a red border and "ON AIR" when `camera` is on air, else which
+/// camera is.
+fn draw_programme(img: &mut Mat, programme: &Programme, camera: &CameraId) -> opencv::Result<()> {
+    let (w, h) = (img.cols(), img.rows());
+    let scale = (f64::from(w) / 1280.0).max(0.4);
+    let since_s = monotonic_ns().saturating_sub(programme.since_ns) as f64 / 1e9;
+    if programme.on_air == *camera {
+        let thick = ((8.0 * scale).round() as i32).max(3);
+        imgproc::rectangle(
+            img,
+            Rect::new(0, 0, w, h),
+            scalar(TALLY_BGR),
+            thick,
+            imgproc::LINE_8,
+            0,
+        )?;
+        text(
+            img,
+            &format!("ON AIR  {since_s:.1} s  p {:.2}", programme.probability),
+            Point::new(w - (330.0 * scale.max(0.6)) as i32, (40.0 * scale) as i32),
+            0.8 * scale.max(0.6),
+        )?;
+    } else {
+        let on_air = if programme.on_air.as_str().is_empty() {
+            "no camera"
+        } else {
+            programme.on_air.as_str()
+        };
+        text(
+            img,
+            &format!("programme: {on_air}  {since_s:.1} s"),
+            Point::new(w - (330.0 * scale.max(0.6)) as i32, (40.0 * scale) as i32),
+            0.6 * scale.max(0.6),
         )?;
     }
     Ok(())
@@ -495,6 +552,8 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
         Some(_) => Some(pose_topic(node, &ctx.camera)?.subscriber()?),
         None => None,
     };
+    // The director's programme, when a director runs: this camera's tally.
+    let programme = programme_topic(node)?.subscriber()?;
     let latest = Arc::new(Latest::default());
     let server = match &config.listen {
         Some(addr) => {
@@ -523,6 +582,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
     let mut jpeg = Vector::<u8>::new();
     ctx.announce_ready();
     let listeners = [features.listener(), tracks.listener(), commands.listener()];
+    let (mut with_programme, mut on_air) = (0u64, 0u64);
     let mut ended = false;
     let tracking = ctx.config.tracking.enabled;
     // The frame taken at the last tick, held (the frame subscriber may borrow one) until its
@@ -561,6 +621,9 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
                 while let Some(p) = poses.receive_value()? {
                     seen.pose = Some(p);
                 }
+            }
+            while let Some(p) = programme.receive_value()? {
+                seen.programme = Some((p, monotonic_ns()));
             }
             // At each tick, the newest frame (when the last one taken is drawn).
             if wake == Wake::Interval
@@ -622,6 +685,11 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
                 seen.judge(judge);
             }
             draw(&mut canvas, &seen, sequence)?;
+            if let Some(p) = seen.programme(monotonic_ns()) {
+                with_programme += 1;
+                on_air += u64::from(p.on_air == ctx.camera);
+                draw_programme(&mut canvas, p, &ctx.camera)?;
+            }
             if server.is_some() {
                 opencv::imgcodecs::imencode(".jpg", &canvas, &mut jpeg, &quality)?;
                 latest.publish(jpeg.to_vec());
@@ -660,6 +728,10 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
         .extra
         .insert("cuts_seen".into(), seen.cuts_seen as f64);
     stats.extra.insert("matched".into(), matched as f64);
+    stats
+        .extra
+        .insert("with_programme".into(), with_programme as f64);
+    stats.extra.insert("on_air".into(), on_air as f64);
     if let Some(mean) = seen.framing.iou_mean() {
         stats.extra.insert("framing_iou_mean".into(), mean);
         stats

@@ -32,6 +32,28 @@ fn font() -> anyhow::Result<()> {
         .map_err(|e| anyhow!(e))
 }
 
+/// The series' legend, in every plot's style.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+}
+
+/// Writes the finished plot to `path`.
+fn write(
+    root: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    path: &Path,
+) -> anyhow::Result<()> {
+    root.present()
+        .map_err(|e| anyhow!("plot {}: {e}", path.display()))
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// A panel: its label and the value it plots.
 type Axis = (&'static str, fn(&Pose) -> f64);
 
@@ -112,18 +134,9 @@ pub fn trajectories(
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .draw()
-            .map_err(|e| draw(&e))?;
+        legend(&mut chart).map_err(|e| draw(&e))?;
     }
-    root.present()
-        .map_err(|e| draw(&e))
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    write(&root, path)
 }
 
 /// One line of a framing plot: its label, colour, and (time, value) points per panel.
@@ -188,18 +201,9 @@ pub fn framing(path: &Path, lines: &[Line]) -> anyhow::Result<()> {
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .draw()
-            .map_err(|e| draw(&e))?;
+        legend(&mut chart).map_err(|e| draw(&e))?;
     }
-    root.present()
-        .map_err(|e| draw(&e))
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    write(&root, path)
 }
 
 /// One programme of a timeline: its label, colour, and the camera on air per frame.
@@ -270,15 +274,6 @@ pub fn timeline(
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3))
             });
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 15))
-        .draw()
-        .map_err(|e| draw(&e))?;
-    root.present()
-        .map_err(|e| draw(&e))
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    legend(&mut chart).map_err(|e| draw(&e))?;
+    write(&root, path)
 }

@@ -120,6 +120,12 @@ pub struct FrameCounts {
     /// frame's).
     #[serde(default)]
     pub monitor_matched: u64,
+    /// Of the frames the monitor drew, those drawn while a director's programme was known,
+    /// and of those, the ones with this camera on air (its tally lit).
+    #[serde(default)]
+    pub monitor_with_programme: u64,
+    #[serde(default)]
+    pub monitor_on_air: u64,
 }
 
 /// What became of one stage's input: published = processed + skipped + rejected + lost.
@@ -561,6 +567,12 @@ impl Report {
                 monitor_skipped: sum(monitor, |s| s.skipped),
                 monitor_matched: sum(monitor, |s| {
                     s.extra.get("matched").copied().unwrap_or(0.0) as u64
+                }),
+                monitor_with_programme: sum(monitor, |s| {
+                    s.extra.get("with_programme").copied().unwrap_or(0.0) as u64
+                }),
+                monitor_on_air: sum(monitor, |s| {
+                    s.extra.get("on_air").copied().unwrap_or(0.0) as u64
                 }),
             },
             stages,
