@@ -326,8 +326,16 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
         main_frames["monitor_on_air"].as_u64().unwrap(),
     );
     assert!(with > 0 && lit > 0 && lit <= with, "{main_frames}");
-    assert!(lit < main_frames["monitor_drawn"].as_u64().unwrap(), "{main_frames}");
-    assert!(std::fs::metadata(iso.path("main-monitor.mp4")).unwrap().len() > 10_000);
+    assert!(
+        lit < main_frames["monitor_drawn"].as_u64().unwrap(),
+        "{main_frames}"
+    );
+    assert!(
+        std::fs::metadata(iso.path("main-monitor.mp4"))
+            .unwrap()
+            .len()
+            > 10_000
+    );
     // The game came from the master view's tracks: the ball's zone, on most steps.
     let with_ball = s["steps_with_ball"].as_u64().unwrap();
     assert!(

@@ -772,3 +772,65 @@ fn the_visca_links_health_is_on_the_metrics_page_while_the_run_goes_on() {
         age(&again)
     );
 }
+
+/// The director's programme reaches the head's tally lamp: a camera process driving the
+/// simulated head over VISCA lights it when the programme puts its camera on air and puts it
+/// out when the programme cuts away, one tally command each.
+#[test]
+fn the_programme_lights_and_puts_out_the_heads_tally_over_visca() {
+    let _one = exclusive();
+    let iso = Isolation::new("viscatally");
+    let head = Head::start(&iso, "viscatallyhead");
+    let config = iso.config(
+        "driver.toml",
+        &format!(
+            "{}[camera_head.visca]\naddr = \"{}\"\n",
+            sim_config("viscatally", 320, 180, 25.0, 100)
+                .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
+            head.addr
+        ),
+    );
+    let stats = iso.path("driver.stats.json");
+    let driver = start_camera(&iso, &config, &stats);
+    let mut commands = Commands::open(&iso, "viscatally");
+    let node = pitchcam_runtime::ipc::node("test-director").unwrap();
+    let programme = pitchcam_messages::programme_topic(&node)
+        .unwrap()
+        .publisher()
+        .unwrap();
+    let on_air = |camera: &str| {
+        programme
+            .send_value(pitchcam_messages::Programme {
+                on_air: camera.parse().unwrap(),
+                published_ns: pitchcam_runtime::monotonic_ns(),
+                ..Default::default()
+            })
+            .unwrap();
+    };
+    commands.pan(5.0, 0.4);
+    on_air("viscatally");
+    commands.pan(5.0, 0.4);
+    // The same programme again changes nothing.
+    on_air("viscatally");
+    commands.pan(5.0, 0.4);
+    on_air("othercamera");
+    commands.pan(5.0, 0.4);
+    commands.end();
+    let out = driver.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (head_stats, log) = head.stop();
+    let d = json(&stats);
+    assert_eq!(d["extra"]["tally_changes"], 2.0, "{d}");
+    assert_eq!(d["extra"]["visca_tallies_sent"], 2.0, "{d}");
+    assert_eq!(
+        head_stats["extra"]["tally_changes"], 2.0,
+        "{head_stats}\n{log}"
+    );
+    assert_eq!(head_stats["extra"]["tally"], 0.0, "{head_stats}");
+    // On the wire: the lamp on, then off.
+    let on = log.find("81 01 7E 01 0A 00 02 FF").expect("no tally on");
+    let off = log.find("81 01 7E 01 0A 00 03 FF").expect("no tally off");
+    assert!(on < off, "{log}");
+    drop(programme);
+    std::mem::forget(node);
+}

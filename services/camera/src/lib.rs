@@ -11,7 +11,8 @@ use std::time::{Duration, Instant};
 use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender, TrySendError};
 
 use pitchcam_messages::{
-    HeadPose, PtzCommand, TopicError, TopicPublisher, commands_topic, pose_topic,
+    CameraId, HeadPose, Programme, PtzCommand, TopicError, TopicPublisher, TopicSubscriber,
+    commands_topic, pose_topic, programme_topic,
 };
 use pitchcam_runtime::config::CameraHeadConfig;
 use pitchcam_runtime::ipc::NodeSetupError;
@@ -89,6 +90,8 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
     let config = &ctx.config.camera_head;
     let node = &ctx.node;
     let commands = commands_topic(node, &ctx.camera)?.subscriber()?;
+    // The director's programme, when one runs: the head's tally lamp follows it.
+    let programme = programme_topic(node)?.subscriber()?;
     let report_interval = (config.report_interval_secs > 0.0)
         .then(|| Duration::from_secs_f64(config.report_interval_secs));
     let mut camera = CameraLoop::new(ctx, config)?;
@@ -125,6 +128,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, CameraError> {
                 }
                 ctx.publish_live(&camera.stats);
             }
+            camera.follow_programme(&programme, &ctx.camera)?;
             Ok(Flow::Continue)
         },
     )?;
@@ -244,6 +248,19 @@ struct CameraLoop {
     /// The framing so far, as the recorder judges it (a robot filming a simulated match on
     /// its own).
     framing: Arc<Mutex<FramingCounts>>,
+    tally: Tally,
+}
+
+/// The head's tally lamp as the programme says: lit while this camera is on air.
+#[derive(Debug, Default)]
+struct Tally {
+    /// What the lamp was last asked to show.
+    lit: Option<bool>,
+    /// Times it was switched, and programmes read.
+    changes: u64,
+    programmes: u64,
+    /// The head has no lamp (said once).
+    none: bool,
 }
 
 impl CameraLoop {
@@ -322,7 +339,41 @@ impl CameraLoop {
             view: None,
             pose: None,
             framing,
+            tally: Tally::default(),
         })
+    }
+
+    /// Reads the programmes that came and switches the tally lamp when this camera goes on
+    /// air or off it.
+    fn follow_programme(
+        &mut self,
+        programme: &TopicSubscriber<Programme, ()>,
+        camera: &CameraId,
+    ) -> Result<(), CameraError> {
+        let mut newest = None;
+        while let Some(p) = programme.receive_value()? {
+            newest = Some(p);
+            self.tally.programmes += 1;
+        }
+        let Some(p) = newest else {
+            return Ok(());
+        };
+        let on = p.on_air == *camera;
+        if self.tally.lit == Some(on) || self.tally.none {
+            return Ok(());
+        }
+        if self.backend.set_tally(on) {
+            self.tally.lit = Some(on);
+            self.tally.changes += 1;
+            tracing::info!(on, "tally");
+        } else {
+            self.tally.none = true;
+            tracing::info!(
+                backend = self.backend.name(),
+                "a director's programme came, but the head has no tally lamp this pitchcam drives"
+            );
+        }
+        Ok(())
     }
 
     /// Brings the framing the recorder judged into the counters the live board shows.
@@ -499,6 +550,14 @@ impl CameraLoop {
                 .insert("views_superseded".into(), rendered.superseded as f64);
         }
         recorded.put_into(&mut stats);
+        if self.tally.programmes > 0 {
+            stats
+                .extra
+                .insert("tally_changes".into(), self.tally.changes as f64);
+            stats
+                .extra
+                .insert("tally_programmes".into(), self.tally.programmes as f64);
+        }
         let finished = self.backend.finish();
         if let Some(state) = finished.pose {
             stats.extra.insert("pan_deg".into(), state.pan_deg);

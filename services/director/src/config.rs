@@ -190,7 +190,8 @@ mod tests {
         assert_eq!(c.up_timeout_secs, 0.5);
         assert_eq!(c.clock_step_ms, 100);
         assert_eq!(c.cameras.len(), 2);
-        assert!(config("seed = 18446744073709551615", TWO).is_ok());
+        // TOML's integers are i64: its largest is the largest seed a file can give.
+        assert!(config("seed = 9223372036854775807", TWO).is_ok());
     }
 
     #[test]
@@ -208,6 +209,7 @@ mod tests {
             ("clock_step_ms = -1", "clock_step_ms"),
             ("clock_step_ms = 18446744073709551615", "clock_step_ms"),
             ("seed = -1", "seed"),
+            ("seed = 18446744073709551615", "seed"),
         ] {
             let e = config(extra, TWO).unwrap_err();
             assert!(e.contains(key), "{extra}: {e}");
@@ -216,7 +218,7 @@ mod tests {
         assert!(e.contains("camera"), "{e}");
         let e = config("", &TWO.replace("\"tight\"\nstate", "\"main\"\nstate")).unwrap_err();
         assert!(e.contains("listed twice"), "{e}");
-        let e = config("", &TWO.replace("\"tight\"\n", "\"main\"\n")).unwrap_err();
+        let e = config("", &TWO.replace("state = \"tight\"", "state = \"main\"")).unwrap_err();
         assert!(e.contains("two cameras"), "{e}");
         let e = config("", &TWO.replace("id = \"main\"", "id = \"Main!\"")).unwrap_err();
         assert!(e.contains("camera[0].id"), "{e}");

@@ -622,7 +622,10 @@ impl Report {
                 let mut counters = BTreeMap::new();
                 for s in camera.iter().flat_map(|c| &c.incarnations) {
                     for (k, v) in &s.extra {
-                        if k.starts_with("visca_") || k == "watchdog_stops" {
+                        if k.starts_with("visca_")
+                            || k == "watchdog_stops"
+                            || k.starts_with("tally_")
+                        {
                             *counters.entry(k.clone()).or_insert(0.0) += v;
                         }
                     }

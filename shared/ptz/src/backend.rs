@@ -26,6 +26,10 @@ pub trait PtzBackend: Send {
     fn pose(&mut self) -> Option<PtzState>;
     /// The datagrams sent since the last call, with their frames' capture times.
     fn take_sent(&mut self, _f: &mut dyn FnMut(Sent)) {}
+    /// Lights (or puts out) the head's tally lamp; `false` when it has none to light.
+    fn set_tally(&mut self, _on: bool) -> bool {
+        false
+    }
     /// The link to a real camera (VISCA), as it stands; `None` for a simulated head.
     fn link(&self) -> Option<LinkHealth> {
         None
@@ -141,6 +145,8 @@ impl PtzBackend for ListeningHead {
             ]);
         }
         out.push(("watchdog_stops", self.head().watchdog_stops as f64));
+        out.push(("tally", f64::from(u8::from(self.head().tally))));
+        out.push(("tally_changes", self.head().tally_changes as f64));
         Finished {
             pose: Some(self.head().state(Instant::now())),
             counters: out,
@@ -183,6 +189,10 @@ impl PtzBackend for ViscaCamera {
         }
     }
 
+    fn set_tally(&mut self, on: bool) -> bool {
+        self.0.as_mut().is_some_and(|driver| driver.set_tally(on))
+    }
+
     fn finish(mut self: Box<Self>) -> Finished {
         let Some(driver) = self.0.take() else {
             return Finished::default();
@@ -201,6 +211,7 @@ impl PtzBackend for ViscaCamera {
             ("visca_error_replies", r.error_replies as f64),
             ("visca_stale_replies", r.stale_replies as f64),
             ("visca_position_reads", r.position_reads as f64),
+            ("visca_tallies_sent", r.tallies_sent as f64),
             ("watchdog_stops", r.watchdog_stops as f64),
         ];
         Finished { pose, counters }

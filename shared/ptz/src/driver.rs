@@ -92,6 +92,8 @@ pub struct DriverReport {
     pub stale_replies: u64,
     pub watchdog_stops: u64,
     pub position_reads: u64,
+    /// Tally commands sent (each a change of the lamp, or one again after a timeout).
+    pub tallies_sent: u64,
 }
 
 /// The link to the camera as it stands, for a running driver: what its counters say so far,
@@ -124,6 +126,7 @@ pub enum DriverError {
 
 enum Event {
     Drive(Drive),
+    Tally(bool),
     Reply(Vec<u8>),
     Shutdown,
 }
@@ -140,6 +143,8 @@ pub struct Driver {
     reader: Option<JoinHandle<()>>,
     /// Drives the driver's queue had no room for (it fell behind).
     pub dropped: u64,
+    /// Whether the camera's profile takes the tally command.
+    tally: bool,
 }
 
 /// Room for commands between the camera loop and the driver thread: it keeps only the
@@ -155,6 +160,7 @@ impl Driver {
         socket.connect(addr).map_err(failed)?;
         reset(&socket, &config)?;
         tracing::info!(%addr, profile = %config.profile.name, "VISCA camera answers");
+        let tally = config.profile.tally;
         let (events, queue) = channel::bounded(QUEUE);
         let (sent_tx, sent) = channel::bounded(QUEUE * 4);
         let pose = Arc::new(Mutex::new(None));
@@ -189,7 +195,23 @@ impl Driver {
             thread: Some(thread),
             reader: Some(reader),
             dropped: 0,
+            tally,
         })
+    }
+
+    /// Lights or puts out the camera's tally lamp (the newest wish wins); `false`, and
+    /// nothing sent, when its profile does not take the tally command.
+    pub fn set_tally(&mut self, on: bool) -> bool {
+        if !self.tally {
+            return false;
+        }
+        match self.events.try_send(Event::Tally(on)) {
+            Ok(()) => true,
+            Err(_) => {
+                self.dropped += 1;
+                false
+            }
+        }
     }
 
     /// Hands the driver a command (it never blocks: a driver that has fallen behind by
@@ -318,6 +340,7 @@ enum Kind {
     Position,
     ZoomPosition,
     Reset,
+    Tally(bool),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -390,6 +413,9 @@ struct DriverState {
     /// message was given up), so it is told again.
     sent_pan_tilt: Option<(PanTiltCodes, Instant)>,
     sent_zoom: Option<(ZoomCode, Instant)>,
+    /// The tally lamp as wanted, and as the camera was last told (`None`: not known).
+    tally_wanted: Option<bool>,
+    tally_told: Option<bool>,
     last_poll: Instant,
     /// Which message kind goes first next time, so none starves.
     turn: usize,
@@ -433,6 +459,8 @@ impl DriverState {
             // A camera found moving (a crashed driver's) is stopped first.
             sent_pan_tilt: None,
             sent_zoom: None,
+            tally_wanted: None,
+            tally_told: None,
             last_poll: long_ago,
             turn: 0,
             read_position: true,
@@ -487,6 +515,7 @@ impl DriverState {
             };
             match event {
                 Ok(Event::Drive(d)) => self.drive(d),
+                Ok(Event::Tally(on)) => self.tally_wanted = Some(on),
                 Ok(Event::Reply(bytes)) => self.reply(&bytes),
                 Ok(Event::Shutdown) | Err(RecvTimeoutError::Disconnected) => self.shut_down(),
                 Err(RecvTimeoutError::Timeout) => {}
@@ -605,7 +634,8 @@ impl DriverState {
     /// zoom: at once when what is wanted differs from what the camera was told (or that is
     /// not known), else at the keepalive while it moves. The position read: at its poll,
     /// but not while the stops of a shutdown are on their way.
-    fn due(&self) -> [Option<(Instant, Kind)>; 3] {
+    /// The tally: at once when what is wanted is not what the camera was told.
+    fn due(&self) -> [Option<(Instant, Kind)>; 4] {
         let keepalive = self.config.watchdog / 2;
         let at_once = self.last_send;
         let when = |told: Option<Instant>, same: bool, moving: bool| match told {
@@ -634,6 +664,9 @@ impl DriverState {
             pan_tilt_due.map(|t| (t, Kind::PanTilt(pan_tilt))),
             zoom_due.map(|t| (t, Kind::Zoom(zoom))),
             (!self.settled && !stopping).then(|| (self.last_poll + self.poll(), read)),
+            self.tally_wanted
+                .filter(|on| self.tally_told != Some(*on))
+                .map(|on| (at_once, Kind::Tally(on))),
         ]
     }
 
@@ -641,7 +674,7 @@ impl DriverState {
     fn next_deadline(&self, now: Instant) -> Option<Instant> {
         let ready = self.last_send + self.spacing();
         let sends = match &self.in_flight {
-            Some(f) => [Some(f.deadline), None, None],
+            Some(f) => [Some(f.deadline), None, None, None],
             None => self.due().map(|d| d.map(|(t, _)| t.max(ready))),
         };
         let watchdog = (!self.watchdog_tripped && self.desired != Drive::STOP)
@@ -667,6 +700,7 @@ impl DriverState {
         match kind {
             Kind::PanTilt(_) => self.sent_pan_tilt = None,
             Kind::Zoom(_) => self.sent_zoom = None,
+            Kind::Tally(_) => self.tally_told = None,
             _ => {}
         }
     }
@@ -731,6 +765,7 @@ impl DriverState {
             Kind::Zoom(code) => Message::Command(code.command()),
             Kind::Position => Message::Inquiry(Inquiry::PanTiltPosition),
             Kind::ZoomPosition => Message::Inquiry(Inquiry::ZoomPosition),
+            Kind::Tally(on) => Message::Command(Command::Tally(on)),
             Kind::Reset => {
                 self.sequence = 0;
                 let bytes = Datagram::encode(PayloadType::Control, 0, &control::RESET);
@@ -756,6 +791,10 @@ impl DriverState {
             Kind::Position | Kind::ZoomPosition => {
                 self.last_poll = now;
                 self.read_position = !self.read_position;
+            }
+            Kind::Tally(on) => {
+                self.tally_told = Some(on);
+                self.report.tallies_sent += 1;
             }
             Kind::Reset => {}
         }

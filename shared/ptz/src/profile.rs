@@ -61,6 +61,10 @@ pub struct CameraProfile {
     pub zoom_speeds_ups: Vec<f64>,
     /// The shortest time between two commands the camera takes.
     pub min_command_spacing_ms: f64,
+    /// Whether the camera takes the tally command (`81 01 7E 01 0A 00 0p FF`); a camera
+    /// not known to is never sent it.
+    #[serde(default)]
+    pub tally: bool,
 }
 
 impl CameraProfile {

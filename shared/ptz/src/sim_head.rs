@@ -51,6 +51,9 @@ pub struct ViscaHead {
     last_command: Instant,
     /// How often the watchdog stopped the head.
     pub watchdog_stops: u64,
+    /// The tally lamp, and how often it was switched.
+    pub tally: bool,
+    pub tally_changes: u64,
 }
 
 impl ViscaHead {
@@ -70,6 +73,8 @@ impl ViscaHead {
             watchdog,
             last_command: now,
             watchdog_stops: 0,
+            tally: false,
+            tally_changes: 0,
         }
     }
 
@@ -170,6 +175,15 @@ impl ViscaHead {
 
     /// Carries out a VISCA command; the error is the one VISCA replies with.
     pub fn command(&mut self, command: Command, now: Instant) -> Result<(), ErrorCode> {
+        // The lamp moves nothing: it neither feeds the watchdog nor waits for the motors.
+        if let Command::Tally(on) = command {
+            if on != self.tally {
+                self.tally = on;
+                self.tally_changes += 1;
+                tracing::debug!(on, "VISCA: tally");
+            }
+            return Ok(());
+        }
         self.advance(now);
         self.last_command = now;
         let limits = self.head.limits();
@@ -267,7 +281,7 @@ impl ViscaHead {
                     ups: p.zoom_ups(7),
                 };
             }
-            Command::InterfaceClear => {}
+            Command::InterfaceClear | Command::Tally(_) => {}
         }
         Ok(())
     }

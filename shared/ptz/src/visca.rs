@@ -193,6 +193,8 @@ pub enum Command {
     PresetRecall(u8),
     /// `81 01 00 01 FF` (or broadcast, `88 01 00 01 FF`).
     InterfaceClear,
+    /// `81 01 7E 01 0A 00 0p FF`: the tally lamp, on (p = 2) or off (3).
+    Tally(bool),
 }
 
 /// The inquiries pitchcam sends and its endpoint answers.
@@ -305,6 +307,9 @@ impl Message {
                     Command::PresetSet(p) => m.extend([0x04, 0x3F, 0x01, p]),
                     Command::PresetRecall(p) => m.extend([0x04, 0x3F, 0x02, p]),
                     Command::InterfaceClear => m.extend([0x00, 0x01]),
+                    Command::Tally(on) => {
+                        m.extend([0x7E, 0x01, 0x0A, 0x00, if on { 0x02 } else { 0x03 }]);
+                    }
                 }
             }
             Message::Inquiry(i) => {
@@ -401,6 +406,9 @@ impl Message {
             [0x01, 0x04, 0x3F, 0x01, p] => command(Command::PresetSet(*p)),
             [0x01, 0x04, 0x3F, 0x02, p] => command(Command::PresetRecall(*p)),
             [0x01, 0x00, 0x01] => command(Command::InterfaceClear),
+            [0x01, 0x7E, 0x01, 0x0A, 0x00, p @ (0x02 | 0x03)] => {
+                command(Command::Tally(*p == 0x02))
+            }
             [0x09, 0x06, 0x12] => Ok(Message::Inquiry(Inquiry::PanTiltPosition)),
             [0x09, 0x04, 0x47] => Ok(Message::Inquiry(Inquiry::ZoomPosition)),
             [0x09, 0x04, 0x00] => Ok(Message::Inquiry(Inquiry::Power)),
@@ -585,6 +593,8 @@ mod tests {
             ("81 01 04 3F 01 05 FF", Message::Command(PresetSet(5))),
             ("81 01 04 3F 02 0F FF", Message::Command(PresetRecall(15))),
             ("81 01 00 01 FF", Message::Command(InterfaceClear)),
+            ("81 01 7E 01 0A 00 02 FF", Message::Command(Tally(true))),
+            ("81 01 7E 01 0A 00 03 FF", Message::Command(Tally(false))),
             ("81 09 06 12 FF", Message::Inquiry(Inquiry::PanTiltPosition)),
             ("81 09 04 47 FF", Message::Inquiry(Inquiry::ZoomPosition)),
             ("81 09 04 00 FF", Message::Inquiry(Inquiry::Power)),
