@@ -141,6 +141,37 @@ fn a_learnt_director_cuts_shots_of_the_lengths_it_saw_on_matches_it_never_saw() 
         assert!(b[key]["p99_us"].as_f64().unwrap() > 0.0, "{b}");
     }
 
+    // Its programme, rendered: every frame from the camera it put on air.
+    let clip = dir.path().join("programme.mp4");
+    let out = std::process::Command::new(bin("pitchcam"))
+        .args([
+            "director", "clip", "--secs", "2", "--size", "320x180", "--model",
+        ])
+        .arg(&model)
+        .arg("--out")
+        .arg(&clip)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let probe = std::process::Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-count_frames",
+            "-show_entries",
+            "stream=nb_read_frames,width",
+        ])
+        .args(["-of", "csv=p=0"])
+        .arg(&clip)
+        .output()
+        .unwrap();
+    assert_eq!(
+        pitchcam_tests::stdout(&probe).trim(),
+        "320,50",
+        "{}",
+        stderr(&probe)
+    );
+
     // A match it learnt from is not held out.
     let out = eval(&model, 3, &dir.path().join("no.json"));
     assert!(!out.status.success());

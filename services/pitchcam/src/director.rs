@@ -589,3 +589,102 @@ mod tests {
         assert!(check_matches(1, 4, 600.0).is_ok());
     }
 }
+
+#[derive(Debug, clap::Args)]
+pub struct DirectorClipArgs {
+    /// The director file (`pitchcam learn-director`).
+    #[arg(long, default_value = "models/director.model")]
+    pub model: PathBuf,
+    /// Whose shot lengths: "broadcast" or "simulator".
+    #[arg(long, default_value = "broadcast")]
+    pub profile: String,
+    /// The simulated match (not one learnt from).
+    #[arg(long, default_value_t = 1001, allow_negative_numbers = true)]
+    pub seed: u64,
+    /// Seconds of it.
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
+    pub secs: f64,
+    /// The picture's size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "640x360", value_parser = crate::parse_size)]
+    pub size: (u32, u32),
+    /// The clip (H.264 MP4): the programme the learnt director cuts between the simulator's
+    /// cameras, each frame labelled with its camera and the simulator's director's choice.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `pitchcam director clip`: the learnt director's programme of a simulated match, rendered
+/// from the camera it puts on air at each frame; returns the frames written.
+pub fn clip(args: &DirectorClipArgs) -> anyhow::Result<u64> {
+    use opencv::core::{CV_8UC3, Mat, Point, Scalar, Size};
+    use opencv::prelude::{VideoWriterTrait, VideoWriterTraitConst};
+    if !(args.secs.is_finite() && (1.0..=3600.0).contains(&args.secs)) {
+        bail!("--secs {}: give 1 to 3600 seconds", args.secs);
+    }
+    let model = DirectorModel::load(&args.model)?;
+    if model.provenance.seeds.contains(&args.seed) {
+        bail!(
+            "--seed {}: the director was learnt from that match; film one it has not seen",
+            args.seed
+        );
+    }
+    let up = vec![true; model.states.len()];
+    let mut director = Director::new(model, &args.profile, args.seed ^ DIRECTOR_SEED, 0.0)
+        .with_context(|| {
+            format!(
+                "--profile {:?}: the director has no such profile",
+                args.profile
+            )
+        })?;
+    let (w, h) = args.size;
+    let mut sim = SimConfig::new(w, h, FPS, args.seed);
+    sim.feed = FeedKind::Broadcast;
+    let mut feed = SimFeed::new(&sim)?;
+    let mut view = pitchcam_sim::SceneView::new(&sim)?;
+    let out = args.out.to_string_lossy().into_owned();
+    let mut writer = opencv::videoio::VideoWriter::new(
+        &out,
+        opencv::videoio::VideoWriter::fourcc('a', 'v', 'c', '1')?,
+        FPS,
+        Size::new(w as i32, h as i32),
+        true,
+    )?;
+    if !writer.is_opened()? {
+        bail!("cannot write {out}: OpenCV's FFmpeg backend has no H.264 encoder for it");
+    }
+    let mut img = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
+    let frames = (args.secs * FPS).round() as u64;
+    let scale = (f64::from(w) / 1280.0).max(0.4);
+    for frame in 0..frames {
+        feed.advance_to(frame)?;
+        let zone = zone_of(Some(feed.state().ball_m[0]));
+        let on = director.step(frame as f64 / FPS, zone, &up);
+        let role = on
+            .camera
+            .and_then(|s| CameraRole::ALL.get(s).copied())
+            .unwrap_or(CameraRole::Main);
+        let camera = feed.camera(role).clone();
+        view.render(frame, &camera, &mut img)?;
+        let label = format!(
+            "learnt director: {}   (simulator's director: {})",
+            role.name(),
+            feed.on_air().name()
+        );
+        for (colour, thick) in [(0.0, 4), (255.0, 1)] {
+            opencv::imgproc::put_text(
+                &mut img,
+                &label,
+                Point::new(12, (32.0 * scale) as i32),
+                opencv::imgproc::FONT_HERSHEY_SIMPLEX,
+                0.8 * scale.max(0.6),
+                Scalar::all(colour),
+                thick,
+                opencv::imgproc::LINE_AA,
+                false,
+            )?;
+        }
+        writer.write(&img)?;
+    }
+    writer.release()?;
+    Ok(frames)
+}

@@ -87,6 +87,9 @@ enum DirectorCommands {
     /// learnt director and the baselines (always the main camera, the best fixed rotation),
     /// each with agreement, cut_timing_within_1s, ks_simulator and ks_skillcorner.
     Eval(pitchcam::director::DirectorEvalArgs),
+    /// Render the learnt director's programme of a simulated match: each frame from the
+    /// camera it puts on air, labelled with it and with the simulator's director's choice.
+    Clip(pitchcam::director::DirectorClipArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -315,6 +318,15 @@ fn main() -> ExitCode {
         }
         Commands::LearnDirector(args) => {
             pitchcam::director::learn(&args).and_then(|r| print_report(&r, None))
+        }
+        Commands::Director(DirectorCommands::Clip(args)) => {
+            pitchcam::director::clip(&args).map(|n| {
+                pitchcam::print_quietly(&format!(
+                    "pitchcam director clip: {n} frames -> {}\n",
+                    args.out.display()
+                ));
+                ExitCode::SUCCESS
+            })
         }
         Commands::Director(DirectorCommands::Eval(args)) => {
             pitchcam::director::eval(&args).and_then(|r| print_report(&r, args.report.as_ref()))
