@@ -86,6 +86,16 @@ pub struct Claim {
 
 impl Drop for Claim {
     fn drop(&mut self) {
+        // A worker killed during the run leaves its node behind, and with it a tag for each
+        // service it used: those of services that no live process touched again (the
+        // director's programme, when no director runs) are not cleaned by anyone else.
+        let cleaned = self.node.try_cleanup_dead_nodes();
+        if cleaned.cleanups > 0 {
+            tracing::debug!(
+                nodes = cleaned.cleanups,
+                "removed the shared-memory leftovers of processes that died during the run"
+            );
+        }
         remove_counter_files_if_last(&self.prefix, &self.node);
         // Unlinked while still locked: a supervisor that opened the file meanwhile finds it
         // locked, then stale (and tries again on its next start).
