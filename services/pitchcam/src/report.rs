@@ -385,13 +385,26 @@ impl Report {
             .map_or(0, |l| l + 1);
         let dropped_at_source = sum(grabber, |s| s.dropped_at_source);
         let missing_in_stream = sum(grabber, |s| s.missing_in_stream);
-        let features = sum(vision, |s| s.published);
+        let mut features = sum(vision, |s| s.published);
         let commands = sum(control, |s| s.published);
         let received = sum(camera, |s| s.received);
         let v_skipped = sum(vision, |s| s.skipped);
         let v_rejected = sum(vision, |s| s.rejected);
-        let v_lost = sequence_losses(vision, end).min(published);
+        let mut v_lost = sequence_losses(vision, end).min(published);
         let c_overflowed = sum(control, |s| s.overflowed);
+        // A vision worker killed between sending a frame's features and counting them on its
+        // board sent them all the same: control, which takes features one for one (not in
+        // policy mode, where it takes tracks), processed them. One frame at most per
+        // incarnation that did not end; what control did not get stays lost.
+        if config.control.mode != pitchcam_runtime::config::ImitationMode::Policy {
+            let killed = vision.map_or(0, |v| v.incarnations.iter().filter(|s| !s.ended).count());
+            let sent_uncounted = (commands + c_overflowed)
+                .saturating_sub(features)
+                .min(killed as u64)
+                .min(v_lost);
+            features += sent_uncounted;
+            v_lost -= sent_uncounted;
+        }
         let h_overflowed = sum(camera, |s| s.overflowed);
         let stages = vec![
             StageCounts {
