@@ -136,10 +136,18 @@ pub(crate) fn open_event(
     node: &Node<ipc::Service>,
     name: &str,
 ) -> Result<EventFactory<ipc::Service>, TopicError> {
+    open_event_with(node, name, 16)
+}
+
+fn open_event_with(
+    node: &Node<ipc::Service>,
+    name: &str,
+    max_listeners: usize,
+) -> Result<EventFactory<ipc::Service>, TopicError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(8)
-        .max_listeners(16)
+        .max_listeners(max_listeners)
         .open_or_create()
         .map_err(|source| TopicError::Event {
             name: name.to_owned(),
@@ -171,7 +179,14 @@ fn small_topic<P: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: String,
 ) -> Result<Topic<P, ()>, TopicError> {
-    let s = small_settings();
+    small_topic_with(node, name, small_settings())
+}
+
+fn small_topic_with<P: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: String,
+    s: TopicSettings,
+) -> Result<Topic<P, ()>, TopicError> {
     let pubsub = node
         .service_builder(&service_name(&name)?)
         .publish_subscribe::<P>()
@@ -186,7 +201,8 @@ fn small_topic<P: Debug + ZeroCopySend + 'static>(
             name: name.clone(),
             source,
         })?;
-    let event = open_event(node, &name)?;
+    // A listener a subscriber: as many as it may have.
+    let event = open_event_with(node, &name, s.max_subscribers.max(16))?;
     Ok(Topic {
         name,
         pubsub,
@@ -229,9 +245,21 @@ pub fn pose_topic(
 /// Service name of the programme: the director's choice of camera, one for the production.
 pub const PROGRAMME_SERVICE_NAME: &str = "pitchcam/programme";
 
-/// Opens (or creates) the topic the director publishes the programme on.
+/// Opens (or creates) the topic the director publishes the programme on. It is shared by
+/// every pipeline of a production, each of which may set its own [`message_buffer`]: its
+/// settings are fixed instead (whoever creates it, every other opens it), and a subscriber
+/// that falls behind loses the oldest programmes, the newest being what counts.
 pub fn programme_topic(node: &Node<ipc::Service>) -> Result<Topic<Programme, ()>, TopicError> {
-    small_topic(node, PROGRAMME_SERVICE_NAME.to_owned())
+    small_topic_with(
+        node,
+        PROGRAMME_SERVICE_NAME.to_owned(),
+        TopicSettings {
+            max_publishers: 2,
+            max_subscribers: 64,
+            subscriber_buffer: MIN_MESSAGE_BUFFER,
+            subscriber_max_borrowed: 2,
+        },
+    )
 }
 
 impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<P, H> {
