@@ -182,9 +182,10 @@ fn check_accounts(binary: &str, o: &Outcome) {
     };
     assert_eq!(o.code, Some(expected_code), "{binary}: {r}\n{}", o.log);
     assert_eq!(r["exit_code"], expected_code, "{binary}: {r}");
-    // Frames never commanded count as over budget.
+    // Frames never commanded count as over budget (a command counted but not yet logged
+    // when its camera was killed, the slack above, was received, and in time).
     assert!(
-        u(&f["over_budget"]) >= missing,
+        u(&f["over_budget"]) >= FRAMES - received && u(&f["over_budget"]) + slack >= missing,
         "{binary}: frames that never got a command must count as over budget: {r}"
     );
     let within = f["within_budget_share"].as_f64().unwrap();
