@@ -149,6 +149,45 @@ pub fn render(report: &Report) -> Result<String, std::fmt::Error> {
         );
     }
 
+    if let Some(b) = &report.bridge {
+        for (name, help, value) in [
+            (
+                "bridge_forwarded",
+                "Messages the bridge carried between iceoryx2 and Zenoh, both ways",
+                b.forwarded,
+            ),
+            (
+                "bridge_refused",
+                "Envelopes the bridge refused: another layout version, or not an envelope",
+                b.refused,
+            ),
+            (
+                "bridge_dropped_stale",
+                "Commands older than bridge.max_command_age_ms on arrival, dropped",
+                b.dropped_stale,
+            ),
+            (
+                "bridge_overflowed",
+                "Envelopes lost while the bridge's import queue was full",
+                b.overflowed,
+            ),
+            (
+                "bridge_link_losses",
+                "Times the bridge lost sight of every other bridge",
+                b.link_losses,
+            ),
+        ] {
+            registry.register(name, help, counter(value));
+        }
+        let up: Gauge = Gauge::default();
+        up.set(i64::from(b.link_up));
+        registry.register(
+            "bridge_link_up",
+            "1 while the bridge sees another bridge (or its router), else 0",
+            up,
+        );
+    }
+
     if let Some(fr) = &report.framing {
         registry.register(
             "framing_frames",

@@ -225,6 +225,61 @@ impl ViscaLink {
     }
 }
 
+/// The bridge to other hosts (`[bridge]`), over every incarnation of `pitchcam-bridge`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BridgeLink {
+    /// Messages carried, both ways (live, exact even for a killed bridge).
+    pub forwarded: u64,
+    /// Of those, sent out over Zenoh and published here from it, as each incarnation that
+    /// stopped cleanly said (a killed one's split is not known).
+    pub exported: u64,
+    pub imported: u64,
+    /// Envelopes refused: a layout of another version, or not an envelope.
+    pub refused: u64,
+    /// Commands older than `bridge.max_command_age_ms` on arrival, dropped.
+    pub dropped_stale: u64,
+    /// Envelopes the import queue lost while it was behind.
+    pub overflowed: u64,
+    /// Whether the last incarnation saw the other side when it last looked, and how many
+    /// times a link was lost.
+    pub link_up: bool,
+    pub link_losses: u64,
+    pub restarts: usize,
+    /// From the exporter reading a message from iceoryx2 to the importer holding it here,
+    /// microseconds: what the bridge adds (and the network between).
+    pub transit_us: Option<LatencySummary>,
+}
+
+impl BridgeLink {
+    fn of(run: Option<&ServiceRun>) -> Option<Self> {
+        let run = run?;
+        let extra = |s: &ServiceStats, k: &str| s.extra.get(k).copied().unwrap_or(0.0) as u64;
+        let mut transit = LatencyHistogram::new();
+        for s in &run.incarnations {
+            if let Some(h) = s.histograms.get("bridge_transit") {
+                transit.merge(h);
+            }
+        }
+        let last = run.incarnations.last();
+        Some(Self {
+            forwarded: sum(Some(run), |s| s.published),
+            exported: run.incarnations.iter().map(|s| extra(s, "exported")).sum(),
+            imported: run.incarnations.iter().map(|s| extra(s, "imported")).sum(),
+            refused: sum(Some(run), |s| s.rejected),
+            dropped_stale: sum(Some(run), |s| s.over_budget),
+            overflowed: sum(Some(run), |s| s.overflowed),
+            link_up: last.is_some_and(|s| {
+                s.link_last_reply_ns > 0
+                    && pitchcam_runtime::monotonic_ns().saturating_sub(s.link_last_reply_ns)
+                        < 1_000_000_000
+            }),
+            link_losses: sum(Some(run), |s| s.link_timeouts),
+            restarts: run.incarnations.len().saturating_sub(1),
+            transit_us: (!transit.is_empty()).then(|| transit.summary()),
+        })
+    }
+}
+
 /// How the robot framed the match while it filmed on its own, against the simulated
 /// cameraman's picture of the same frames (footprint IoU on the pitch), over every camera
 /// incarnation.
@@ -315,6 +370,9 @@ pub struct Report {
     /// A robot filming a simulated match on its own: its framing against the cameraman's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub framing: Option<FramingLive>,
+    /// The bridge to other hosts, when `[bridge]` carries topics.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<BridgeLink>,
     /// CPU time (user and system, seconds) per service, over the incarnations that ended
     /// and said so (a killed process's is not known).
     #[serde(default)]
@@ -648,6 +706,7 @@ impl Report {
             processes,
             visca_link: ViscaLink::of(camera.iter().flat_map(|c| &c.incarnations)),
             framing: FramingLive::of(camera.iter().flat_map(|c| &c.incarnations), monitor),
+            bridge: BridgeLink::of(find(crate::supervise::BRIDGE)),
             cpu_secs: services
                 .iter()
                 .filter_map(|run| {
@@ -728,6 +787,23 @@ impl Report {
                 out,
                 "source: {} frames dropped to keep up with it, {} missing from its stream (lost before the grabber)",
                 f.dropped_at_source, f.missing_in_stream
+            );
+        }
+        if let Some(b) = &self.bridge {
+            let _ = writeln!(
+                out,
+                "bridge: {} forwarded ({} exported, {} imported), {} refused, {} stale commands dropped, {} overflowed; link {} ({} losses, {} restarts); transit p50 {} us, p99 {} us",
+                b.forwarded,
+                b.exported,
+                b.imported,
+                b.refused,
+                b.dropped_stale,
+                b.overflowed,
+                if b.link_up { "up" } else { "down" },
+                b.link_losses,
+                b.restarts,
+                b.transit_us.map_or(f64::NAN, |t| t.p50),
+                b.transit_us.map_or(f64::NAN, |t| t.p99),
             );
         }
         if f.unaccounted != 0 {

@@ -38,6 +38,9 @@ pub const TRACKING: &str = "pitchcam-tracking";
 /// The monitor's name.
 pub const MONITOR: &str = "pitchcam-monitor";
 
+/// The bridge's name.
+pub const BRIDGE: &str = "pitchcam-bridge";
+
 /// One process to start: its report name, its binary, and its extra arguments.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceSpec {
@@ -65,11 +68,16 @@ impl ServiceSpec {
     }
 
     /// A pipeline's services in start order (each one's subscribers before their
-    /// publisher): the camera, control, tracking when `tracking.enabled`, the monitor when
+    /// publisher): the bridge when `[bridge]` carries topics, the camera, control, tracking when `tracking.enabled`, the monitor when
     /// `monitor.listen` or `monitor.record` is set, vision of the robot's view when the head
     /// renders it (and control imitates), vision, and the grabber.
     pub fn pipeline(config: &PipelineConfig) -> Vec<Self> {
-        let mut services = vec![Self::new("pitchcam-camera"), Self::new("pitchcam-control")];
+        let mut services = Vec::new();
+        // The bridge first: it subscribes to what it exports before anything is published.
+        if config.bridge.enabled() {
+            services.push(Self::new(BRIDGE));
+        }
+        services.extend([Self::new("pitchcam-camera"), Self::new("pitchcam-control")]);
         if config.tracking.enabled {
             services.push(Self::new(TRACKING));
         }
@@ -755,6 +763,19 @@ impl Supervisor {
                     // Killed processes are reaped by their waiter threads; wait for them.
                     stopping = Some(Instant::now());
                 }
+            }
+            // The stream is over and only the bridge runs: an import-only bridge has no end
+            // of its own to see, and nothing more will come for it to carry.
+            let running: Vec<&Slot> = self.slots.iter().filter(|s| s.running).collect();
+            if draining.is_some()
+                && stopping.is_none()
+                && !running.is_empty()
+                && running.iter().all(|s| s.binary == BRIDGE)
+            {
+                for s in running {
+                    let _ = kill(Pid::from_raw(s.pid as i32), Signal::SIGTERM);
+                }
+                stopping = Some(Instant::now());
             }
         }
     }

@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+mod bridge;
 mod camera_head;
 mod check;
 mod control;
@@ -14,6 +15,7 @@ mod supervisor;
 mod tracking;
 mod vision;
 
+pub use bridge::{BRIDGED_TOPICS, BridgeConfig, BridgeMode, BridgeRoute};
 pub use camera_head::{CameraHeadConfig, ViscaConfig};
 use check::invalid;
 pub use check::{check_count, check_range};
@@ -73,6 +75,8 @@ pub struct PipelineConfig {
     pub supervisor: SupervisorConfig,
     #[serde(default)]
     pub priority: PriorityConfig,
+    #[serde(default)]
+    pub bridge: BridgeConfig,
 }
 
 fn default_camera() -> String {
@@ -145,6 +149,7 @@ impl PipelineConfig {
         self.metrics.validate()?;
         self.monitor.validate()?;
         self.priority.validate()?;
+        self.bridge.validate()?;
         self.control.validate()?;
         self.camera_head.validate()?;
         let c = &self.control;
