@@ -1,6 +1,7 @@
 //! pitchcam benchmarks. Each writes JSON and measures its baseline in the same run, so that
 //! ratios, not absolute figures from a shared machine, carry the result.
 
+pub mod bridge;
 pub mod cameras;
 pub mod director;
 pub mod framing;

@@ -374,9 +374,7 @@ fn control_in_one_domain_drives_the_camera_in_another_and_survives_twenty_link_l
     // The camera ends on the stream's end, carried over; A's bridge is stopped by hand.
     let camera_status = camera.wait().unwrap();
     assert!(camera_status.success(), "{camera_status}: {}", camera_log());
-    let bridge_a_pid = bridge_a.0.as_ref().unwrap().id() as i32;
-    kill(Pid::from_raw(bridge_a_pid), Signal::SIGTERM).unwrap();
-    assert!(bridge_a.wait().unwrap().success());
+    stop_bridge(&mut bridge_a);
     let head_log = head.stop();
 
     // Every link loss: the head stopped by its watchdog within 250 ms.
@@ -518,6 +516,13 @@ fn count_commands(prefix: &str, camera: &str, secs: f64) -> u64 {
     n
 }
 
+/// Stops a bridge with SIGTERM; it must exit cleanly.
+fn stop_bridge(bridge: &mut ChildGuard) {
+    let pid = bridge.0.as_ref().unwrap().id() as i32;
+    kill(Pid::from_raw(pid), Signal::SIGTERM).unwrap();
+    assert!(bridge.wait().unwrap().success());
+}
+
 fn write(path: &Path, text: &str) {
     std::fs::write(path, text).unwrap();
 }
@@ -579,20 +584,27 @@ fn a_peer_without_credentials_is_refused_and_another_layout_version_is_refused_b
     let stop = Arc::new(AtomicBool::new(false));
     let publisher = publish_commands(iso_b.prefix.clone(), "sec", Arc::clone(&stop));
 
+    // B's bridge on `config`, for `secs`: the commands that reached A meanwhile.
+    let crossing = |config: &Path, stats: &Path, secs: f64| {
+        let mut bridge_b = iso_b.start_ready(
+            "pitchcam-bridge",
+            config,
+            &["--stats", stats.to_str().unwrap()],
+        );
+        let n = count_commands(&iso_a.prefix, "sec", secs);
+        stop_bridge(&mut bridge_b);
+        n
+    };
+    let auth = |password: &Path| {
+        format!(
+            "user = \"control\"\npassword_file = \"{}\"\n",
+            password.display()
+        )
+    };
+
     // Without credentials: refused; nothing arrives.
     let stats_b = iso_b.path("bridge-b.json");
-    let mut bridge_b = iso_b.start_ready(
-        "pitchcam-bridge",
-        &b_config("nocreds.toml", ""),
-        &["--stats", stats_b.to_str().unwrap()],
-    );
-    let without = count_commands(&iso_a.prefix, "sec", 3.0);
-    kill(
-        Pid::from_raw(bridge_b.0.as_ref().unwrap().id() as i32),
-        Signal::SIGTERM,
-    )
-    .unwrap();
-    assert!(bridge_b.wait().unwrap().success());
+    let without = crossing(&b_config("nocreds.toml", ""), &stats_b, 3.0);
     let b = json(&stats_b);
     assert_eq!(without, 0, "commands crossed without credentials");
     assert_eq!(b["extra"]["link_up"], 0.0, "{b}");
@@ -601,47 +613,13 @@ fn a_peer_without_credentials_is_refused_and_another_layout_version_is_refused_b
     // With a wrong password: refused too.
     let wrong = iso_b.path("wrong.password");
     write(&wrong, "guess\n");
-    let mut bridge_b = iso_b.start_ready(
-        "pitchcam-bridge",
-        &b_config(
-            "wrong.toml",
-            &format!(
-                "user = \"control\"\npassword_file = \"{}\"\n",
-                wrong.display()
-            ),
-        ),
-        &[],
-    );
-    let wrong_password = count_commands(&iso_a.prefix, "sec", 2.0);
-    kill(
-        Pid::from_raw(bridge_b.0.as_ref().unwrap().id() as i32),
-        Signal::SIGTERM,
-    )
-    .unwrap();
-    assert!(bridge_b.wait().unwrap().success());
+    let wrong_password = crossing(&b_config("wrong.toml", &auth(&wrong)), &stats_b, 2.0);
     assert_eq!(wrong_password, 0, "commands crossed with a wrong password");
 
     // With them: the commands cross.
     let password_b = iso_b.path("control.password");
     write(&password_b, "s3cret-control\n");
-    let mut bridge_b = iso_b.start_ready(
-        "pitchcam-bridge",
-        &b_config(
-            "creds.toml",
-            &format!(
-                "user = \"control\"\npassword_file = \"{}\"\n",
-                password_b.display()
-            ),
-        ),
-        &[],
-    );
-    let with = count_commands(&iso_a.prefix, "sec", 3.0);
-    kill(
-        Pid::from_raw(bridge_b.0.as_ref().unwrap().id() as i32),
-        Signal::SIGTERM,
-    )
-    .unwrap();
-    assert!(bridge_b.wait().unwrap().success());
+    let with = crossing(&b_config("creds.toml", &auth(&password_b)), &stats_b, 3.0);
     stop.store(true, Ordering::Relaxed);
     let sent = publisher.join().unwrap();
     assert!(
@@ -693,12 +671,7 @@ fn a_peer_without_credentials_is_refused_and_another_layout_version_is_refused_b
         std::thread::sleep(Duration::from_millis(500));
         session.close().wait().unwrap();
     }
-    kill(
-        Pid::from_raw(bridge_a.0.as_ref().unwrap().id() as i32),
-        Signal::SIGTERM,
-    )
-    .unwrap();
-    assert!(bridge_a.wait().unwrap().success());
+    stop_bridge(&mut bridge_a);
     let a = json(&stats_a);
     assert_eq!(a["rejected"], 3, "{a}");
     // What the counting saw, and the few that came before B's bridge was stopped.
@@ -765,4 +738,48 @@ fn a_bridge_configuration_that_cannot_work_is_refused_by_name() {
         err.contains("bridge.password_file /nonexistent/pw"),
         "{err}"
     );
+}
+
+#[test]
+fn the_bridge_benchmark_times_commands_both_ways_and_loses_none() {
+    let _one = exclusive();
+    let iso = Isolation::new("bbench");
+    let json_path = iso.path("bridge.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args([
+            "bench",
+            "bridge",
+            "--commands",
+            "200",
+            "--rate",
+            "200",
+            "--json",
+        ])
+        .arg(&json_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = json(&json_path);
+    for way in ["direct_us", "bridged_us"] {
+        assert_eq!(r[way]["count"], 200, "{r}");
+        assert!(r[way]["p50"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    assert_eq!(r["direct_lost"], 0, "{r}");
+    assert_eq!(r["bridged_lost"], 0, "{r}");
+    // Two bridges and Zenoh cannot be faster than iceoryx2 alone.
+    assert!(r["added_p50_us"].as_f64().unwrap() > 0.0, "{r}");
+    assert!(r["bridges_cpu_ms_per_1000"].as_f64().unwrap() > 0.0, "{r}");
+    // Refused by name: a rate that is no rate.
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args(["bench", "bridge", "--rate", "0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rate"));
 }

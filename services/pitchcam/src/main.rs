@@ -226,6 +226,9 @@ enum BenchCommands {
     /// One step of the learnt director (what pitchcam-director does per tracks message),
     /// against the simulator's rule-based director's step, in the same run on one core.
     Director(pitchcam_bench::director::DirectorArgs),
+    /// What pitchcam-bridge adds to a command's latency over loopback: a command through two
+    /// bridges and Zenoh, from one iceoryx2 prefix to another, against iceoryx2 alone.
+    Bridge(pitchcam_bench::bridge::BridgeArgs),
     /// The particle filter's time per frame for 25 players with 200 particles each, in the
     /// image and on the pitch plane, with the colours read, against the greedy-overlap
     /// baseline in the same run.
@@ -267,6 +270,9 @@ fn main() -> ExitCode {
         }
         Commands::Bench(BenchCommands::Director(args)) => {
             pitchcam_bench::director::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::Bridge(args)) => {
+            pitchcam_bench::bridge::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Bench(BenchCommands::Framing(args)) => {
             pitchcam_bench::framing::run(&args).map(|()| ExitCode::SUCCESS)

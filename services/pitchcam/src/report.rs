@@ -792,7 +792,7 @@ impl Report {
         if let Some(b) = &self.bridge {
             let _ = writeln!(
                 out,
-                "bridge: {} forwarded ({} exported, {} imported), {} refused, {} stale commands dropped, {} overflowed; link {} ({} losses, {} restarts); transit p50 {} us, p99 {} us",
+                "bridge: {} forwarded ({} exported, {} imported), {} refused, {} stale commands dropped, {} overflowed; link {} ({} losses, {} restarts){}",
                 b.forwarded,
                 b.exported,
                 b.imported,
@@ -802,8 +802,10 @@ impl Report {
                 if b.link_up { "up" } else { "down" },
                 b.link_losses,
                 b.restarts,
-                b.transit_us.map_or(f64::NAN, |t| t.p50),
-                b.transit_us.map_or(f64::NAN, |t| t.p99),
+                b.transit_us.map_or_else(String::new, |t| format!(
+                    "; transit p50 {} us, p99 {} us",
+                    t.p50, t.p99
+                )),
             );
         }
         if f.unaccounted != 0 {

@@ -645,6 +645,16 @@ impl Supervisor {
         if generation == s.generation {
             s.running = false;
         }
+        // A process killed leaves its node and its tags in the services it used: cleaned
+        // now, while those services are open, not at the end, when a tag of a service every
+        // process has closed can no longer be removed (the soak found one of the pose's).
+        if !matches!(&status, Ok(st) if st.success()) {
+            let (cleaned, failed) = self.claim.clean_dead_nodes();
+            if cleaned + failed > 0 {
+                tracing::debug!(cleaned, failed, "cleaned the nodes of dead processes");
+            }
+        }
+        let s = &mut self.slots[slot];
         self.records.push(ProcessRecord {
             name: s.name.to_owned(),
             pid,

@@ -84,6 +84,17 @@ pub struct Claim {
     prefix: String,
 }
 
+impl Claim {
+    /// Removes what processes that died left in shared memory: their nodes, and their ports
+    /// and tags in the services they used. Called when a worker dies, while the services it
+    /// used are still open (a tag of a service that is gone can no longer be cleaned);
+    /// returns the nodes removed and those that could not be.
+    pub fn clean_dead_nodes(&self) -> (u64, u64) {
+        let cleaned = self.node.try_cleanup_dead_nodes();
+        (cleaned.cleanups, cleaned.failed_cleanups)
+    }
+}
+
 impl Drop for Claim {
     fn drop(&mut self) {
         // A worker killed during the run leaves its node behind, and with it a tag for each
