@@ -834,3 +834,56 @@ fn the_programme_lights_and_puts_out_the_heads_tally_over_visca() {
     drop(programme);
     std::mem::forget(node);
 }
+
+/// A camera process that stops while its camera is on air puts the head's lamp out: its
+/// head no longer films for the programme. Stopped by SIGTERM (as the supervisor stops it),
+/// not by the end of the stream, so the lamp is put out on the way out, not by a programme.
+#[test]
+fn a_camera_stopped_on_air_puts_its_tally_out() {
+    let _one = exclusive();
+    let iso = Isolation::new("visctallstop");
+    let head = Head::start(&iso, "visctallstophead");
+    let config = iso.config(
+        "driver.toml",
+        &format!(
+            "{}[camera_head.visca]\naddr = \"{}\"\n",
+            sim_config("visctallstop", 320, 180, 25.0, 100)
+                .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
+            head.addr
+        ),
+    );
+    let stats = iso.path("driver.stats.json");
+    let driver = start_camera(&iso, &config, &stats);
+    let mut commands = Commands::open(&iso, "visctallstop");
+    let node = pitchcam_runtime::ipc::node("test-director").unwrap();
+    let programme = pitchcam_messages::programme_topic(&node)
+        .unwrap()
+        .publisher()
+        .unwrap();
+    commands.pan(5.0, 0.4);
+    programme
+        .send_value(pitchcam_messages::Programme {
+            on_air: "visctallstop".parse().unwrap(),
+            published_ns: pitchcam_runtime::monotonic_ns(),
+            ..Default::default()
+        })
+        .unwrap();
+    commands.pan(5.0, 0.4);
+    kill(Pid::from_raw(driver.id() as i32), Signal::SIGTERM).unwrap();
+    let out = driver.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (head_stats, log) = head.stop();
+    let d = json(&stats);
+    assert_eq!(d["extra"]["tally_off_at_stop"], 1.0, "{d}");
+    assert_eq!(d["extra"]["visca_tallies_sent"], 2.0, "{d}");
+    assert_eq!(
+        head_stats["extra"]["tally_changes"], 2.0,
+        "{head_stats}\n{log}"
+    );
+    assert_eq!(head_stats["extra"]["tally"], 0.0, "{head_stats}");
+    let on = log.find("81 01 7E 01 0A 00 02 FF").expect("no tally on");
+    let off = log.find("81 01 7E 01 0A 00 03 FF").expect("no tally off");
+    assert!(on < off, "{log}");
+    drop(programme);
+    std::mem::forget(node);
+}

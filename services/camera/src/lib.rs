@@ -550,6 +550,14 @@ impl CameraLoop {
                 .insert("views_superseded".into(), rendered.superseded as f64);
         }
         recorded.put_into(&mut stats);
+        // A camera that stops while on air puts its lamp out: the head no longer films for
+        // the programme.
+        if self.tally.lit == Some(true) && self.backend.set_tally(false) {
+            self.tally.lit = Some(false);
+            self.tally.changes += 1;
+            stats.extra.insert("tally_off_at_stop".into(), 1.0);
+            tracing::info!("tally put out: the camera process stops");
+        }
         if self.tally.programmes > 0 {
             stats
                 .extra

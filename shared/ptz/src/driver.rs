@@ -497,7 +497,10 @@ impl DriverState {
             self.tick(now);
             if let Some(by) = self.shutdown_by {
                 let stopped = self.stops_sent();
-                if (stopped && self.settled && self.in_flight.is_none()) || now >= by {
+                // The lamp as last wanted (put out by a camera process that stops on air).
+                let tally_told = self.tally_wanted.is_none_or(|w| self.tally_told == Some(w));
+                if (stopped && self.settled && tally_told && self.in_flight.is_none()) || now >= by
+                {
                     if !stopped {
                         tracing::warn!("VISCA: the camera did not confirm the stop at shutdown");
                     } else if !self.settled {
