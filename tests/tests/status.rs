@@ -53,6 +53,40 @@ fn without_a_terminal_the_status_comes_as_plain_lines() {
     );
 }
 
+/// Several cameras in one run: a status line per camera, each naming it; a camera whose
+/// pipeline could not start shows none (its error is in the table).
+#[test]
+fn several_cameras_show_a_status_line_each() {
+    let _one = exclusive();
+    let iso = Isolation::new("statusmany");
+    // 6.4 s: one round of lines (every 5 s) before the table.
+    let a = iso.config("a.toml", &sim_config("statusa", 320, 180, 25.0, 160));
+    let b = iso.config(
+        "b.toml",
+        &sim_config("statusb", 320, 180, 25.0, 160).replace("seed = 7", "seed = 8"),
+    );
+    let out = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), a.as_os_str()])
+        .args(["--config".as_ref(), b.as_os_str()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    for camera in ["statusa", "statusb"] {
+        let prefix = format!("pitchcam run: camera {camera}: ");
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&prefix))
+            .unwrap_or_else(|| panic!("no status line of {camera}: {text}"));
+        assert!(is_status(&line[prefix.len()..]), "{line}");
+    }
+    assert!(!text.contains('\u{1b}'), "{text:?}");
+}
+
 #[test]
 fn on_a_terminal_one_status_line_is_kept_refreshed() {
     let _one = exclusive();

@@ -11,6 +11,7 @@ pub mod priority;
 pub mod report;
 pub mod several;
 pub mod sim;
+pub mod status_line;
 pub mod supervise;
 pub mod supervise_director;
 pub mod tracking_eval;

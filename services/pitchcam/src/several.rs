@@ -1,7 +1,8 @@
 //! Several cameras in one run: one supervisor per pipeline (each its own camera id, source,
 //! topics, lock, processes and report), each on its own thread, so that a camera whose
 //! source fails ends alone while the others go on. One metrics page shows every camera
-//! (each sample labelled with its `camera`), and the run's report has a section per camera.
+//! (each sample labelled with its `camera`), the status shows a line per camera, and the
+//! run's report has a section per camera.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
@@ -10,6 +11,7 @@ use std::time::Duration;
 use serde::Serialize;
 
 use crate::report::{EXIT_FAILED, Report};
+use crate::status_line::StatusLine;
 use crate::supervise::{RunOptions, Scraper, SuperviseError, Supervisor};
 use crate::supervise_director::DirectorRun;
 use pitchcam_runtime::PipelineConfig;
@@ -131,6 +133,22 @@ pub fn run(
         // Each thread says once (a thread that could not start says nothing).
         let started = handles.iter().filter(|(_, h)| h.is_ok()).count();
         let scrapers: Vec<(String, Scraper)> = ready.iter().take(started).flatten().collect();
+        // One status line per camera; a camera whose supervisor has stopped answering has
+        // ended (its report is in the table at the end).
+        let status = {
+            let scrapers = scrapers.clone();
+            StatusLine::start(move || {
+                Some(
+                    scrapers
+                        .iter()
+                        .map(|(camera, s)| match s.status() {
+                            Some(line) => format!("camera {camera}: {line}"),
+                            None => format!("camera {camera}: ended, or not answering"),
+                        })
+                        .collect(),
+                )
+            })
+        };
         let server = metrics.and_then(|addr| {
             let last = Arc::clone(&last);
             let count = scrapers.len();
@@ -168,6 +186,7 @@ pub fn run(
                 (camera, result)
             })
             .collect();
+        status.stop();
         let _ = stop_director.send(());
         let director_run = director_thread.map(|t| match t {
             Ok(h) => h.join().unwrap_or_else(|_| DirectorRun {

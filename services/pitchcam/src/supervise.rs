@@ -24,6 +24,7 @@ use pitchcam_runtime::service::EXIT_SOURCE_FAILED;
 use pitchcam_runtime::{PipelineConfig, ServiceStats, monotonic_ns};
 
 use crate::report::{ProcessRecord, Report, ServiceRun};
+use crate::status_line::StatusLine;
 
 const GRABBER: &str = "pitchcam-grabber";
 const CAMERA: &str = "pitchcam-camera";
@@ -185,6 +186,14 @@ struct Slot {
 pub struct Scraper(Sender<Event>);
 
 impl Scraper {
+    /// The status line's figures as they stand; `None` once the supervisor has stopped
+    /// answering (or did not within 5 s).
+    pub fn status(&self) -> Option<String> {
+        let (tx, rx) = channel::bounded(1);
+        self.0.send(Event::Status(tx)).ok()?;
+        rx.recv_timeout(Duration::from_secs(5)).ok()
+    }
+
     /// The page as it stands; `None` once the supervisor has stopped answering.
     pub fn scrape(&self) -> Option<String> {
         let (tx, rx) = channel::bounded(1);
@@ -394,9 +403,10 @@ impl Supervisor {
         };
         self.started = Instant::now();
         self.started_unix_ns = unix_now_ns();
-        let status = self
-            .status_line
-            .then(|| StatusLine::start(self.events_tx.clone()));
+        let status = self.status_line.then(|| {
+            let scraper = self.scraper();
+            StatusLine::start(move || Some(scraper.status().into_iter().collect()))
+        });
         let outcome = self.start_all().map(|()| self.supervise());
         if let Some(status) = status {
             status.stop();
@@ -940,66 +950,6 @@ impl Supervisor {
             .collect();
         Report::build(&self.config, &services, self.records.clone(), elapsed)
             .started_at(self.started_unix_ns)
-    }
-}
-
-/// One status line while the pipeline runs: on a terminal, a line kept refreshed (indicatif)
-/// every half second; otherwise a plain line on stdout every 5 s. It asks the supervisor's
-/// event loop for the figures, as a scrape does.
-struct StatusLine {
-    stop: Option<Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl StatusLine {
-    fn start(events: Sender<Event>) -> Self {
-        let (stop, stopped) = channel::bounded::<()>(1);
-        let tty = std::io::IsTerminal::is_terminal(&std::io::stdout());
-        let thread = std::thread::spawn(move || {
-            let bar = tty.then(|| {
-                let bar = indicatif::ProgressBar::with_draw_target(
-                    None,
-                    indicatif::ProgressDrawTarget::stdout(),
-                );
-                if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg}") {
-                    bar.set_style(style);
-                }
-                bar
-            });
-            let every = if tty {
-                Duration::from_millis(500)
-            } else {
-                Duration::from_secs(5)
-            };
-            // Woken by the stop, or when the next line is due.
-            while let Err(channel::RecvTimeoutError::Timeout) = stopped.recv_timeout(every) {
-                let (tx, rx) = channel::bounded(1);
-                if events.send(Event::Status(tx)).is_err() {
-                    break;
-                }
-                let Ok(line) = rx.recv_timeout(Duration::from_secs(5)) else {
-                    continue;
-                };
-                match &bar {
-                    Some(b) => b.set_message(line),
-                    None => crate::print_quietly(&format!("pitchcam run: {line}\n")),
-                }
-            }
-            if let Some(b) = bar {
-                b.finish_and_clear();
-            }
-        });
-        Self {
-            stop: Some(stop),
-            thread: Some(thread),
-        }
-    }
-
-    fn stop(mut self) {
-        drop(self.stop.take());
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
