@@ -231,6 +231,73 @@ fn a_director_file_of_another_version_or_corrupt_is_refused_by_name() {
     assert!(!dir.path().join("x").exists());
 }
 
+/// A director learnt from the broadcast feed's pictures alone: vision's cuts, shot types
+/// and the registration's mount tell which camera was on air, scored against the
+/// simulator's truth; the file says so, and it is scored like any other.
+#[test]
+fn a_director_learns_which_camera_was_on_air_from_the_pictures() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("video.model");
+    let out = pitchcam(&[
+        "learn-director",
+        "--model",
+        model.to_str().unwrap(),
+        "--labels",
+        "video",
+        "--matches",
+        "1",
+        "--secs",
+        "60",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let video = &report["video"];
+    assert_eq!(video["frames"], 1500, "{report}");
+    let agreement = video["agreement_with_truth"].as_f64().unwrap();
+    assert!(agreement >= 0.9, "{report}");
+    let (seen, true_cuts) = (
+        video["cuts_seen"].as_u64().unwrap(),
+        video["cuts_true"].as_u64().unwrap(),
+    );
+    assert!(true_cuts >= 3 && seen.abs_diff(true_cuts) <= 1, "{report}");
+    // Every camera that was on air was told on most of its frames.
+    for camera in video["cameras"].as_array().unwrap() {
+        if camera["frames"].as_u64().unwrap() > 0 {
+            assert!(camera["recall"].as_f64().unwrap() >= 0.75, "{camera}");
+        }
+    }
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(file["provenance"]["labels"], "video 640x360", "{file}");
+    let scored = pitchcam(&[
+        "director",
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--matches",
+        "1",
+        "--secs",
+        "60",
+        "--report",
+        dir.path().join("r.json").to_str().unwrap(),
+    ]);
+    assert!(scored.status.success(), "{}", stderr(&scored));
+    for bad in ["10x10", "5000x5000"] {
+        let out = pitchcam(&[
+            "learn-director",
+            "--model",
+            dir.path().join("x").to_str().unwrap(),
+            "--labels",
+            "video",
+            "--video-size",
+            bad,
+        ]);
+        assert!(!out.status.success(), "--video-size {bad}");
+        assert!(stderr(&out).contains("--video-size"), "{}", stderr(&out));
+    }
+    assert!(!dir.path().join("x").exists());
+}
+
 /// The director live, beside three pipelines under one `pitchcam run`: the main camera (whose
 /// tracks tell the game), a tight one whose stream ends after 25 s, and a behind-goal one
 /// whose file is missing. It is killed once and started again. No camera is on air while

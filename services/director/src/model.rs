@@ -67,6 +67,14 @@ pub struct Provenance {
     pub broadcast_file: String,
     pub broadcast_runs_on: u64,
     pub broadcast_runs_off: u64,
+    /// What told the camera on air: `truth` (the simulator's), or `video WxH` (vision on
+    /// the broadcast feed's pictures). Files from before it say nothing: truth.
+    #[serde(default = "truth")]
+    pub labels: String,
+}
+
+fn truth() -> String {
+    "truth".into()
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

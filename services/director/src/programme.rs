@@ -167,6 +167,7 @@ mod tests {
             broadcast_file: String::new(),
             broadcast_runs_on: 1,
             broadcast_runs_off: 1,
+            labels: "truth".into(),
         };
         DirectorModel::learn(
             vec!["main".into(), "tight".into(), "behind-goal".into()],

@@ -35,6 +35,25 @@ pub struct LearnDirectorArgs {
     /// in data/kloppy); the main camera's runs of its first half are learnt from.
     #[arg(long, default_value = "data/kloppy")]
     pub data: PathBuf,
+    /// What tells which camera was on air: `truth`, the simulator's director's choice as its
+    /// ground truth says, or `video`, the broadcast feed's pictures alone (rendered at
+    /// --video-size and analysed by vision: its cuts, shot types and the registration's
+    /// mount). The ball's zone comes from the simulator's match either way.
+    #[arg(long, value_enum, default_value_t = LabelsFrom::Truth)]
+    pub labels: LabelsFrom,
+    /// The broadcast feed's size when --labels video, WIDTHxHEIGHT.
+    #[arg(long, default_value = "640x360", value_parser = crate::parse_size)]
+    pub video_size: (u32, u32),
+}
+
+/// Where the learnt cuts and cameras come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LabelsFrom {
+    /// The simulator's director's choice, from its ground truth.
+    Truth,
+    /// The broadcast feed's pictures, through vision.
+    Video,
 }
 
 #[derive(Debug, clap::Args)]
@@ -105,6 +124,196 @@ fn director_cut(seed: u64, secs: f64) -> anyhow::Result<Labelled> {
     })
 }
 
+/// One shot's frames, as vision saw them.
+#[derive(Debug, Default, Clone, Copy)]
+struct ShotVotes {
+    frames: u32,
+    wide: u32,
+    out_of_field: u32,
+    /// Frames registered from the main camera's mount, and from another (behind the goal).
+    on_main_mount: u32,
+    on_other_mount: u32,
+}
+
+impl ShotVotes {
+    fn add(&mut self, a: &pitchcam_vision::FrameAnalysis) {
+        use pitchcam_vision::Shot;
+        use pitchcam_vision::field::RegistrationState;
+        self.frames += 1;
+        match a.shot {
+            Shot::Wide => self.wide += 1,
+            Shot::OutOfField => self.out_of_field += 1,
+            Shot::Medium | Shot::CloseUp => {}
+        }
+        if let Some(r) = &a.registration
+            && r.state == RegistrationState::Registered
+        {
+            if r.mount == 0 {
+                self.on_main_mount += 1;
+            } else {
+                self.on_other_mount += 1;
+            }
+        }
+    }
+
+    /// The camera of a shot after one by `previous`: a director never cuts to the camera on
+    /// air, so a shot that looks like the last one's camera (a tight camera zoomed out
+    /// looks like the main one) is put down to the other camera it most looks like.
+    fn camera_after(&self, previous: Option<CameraRole>) -> CameraRole {
+        let first = self.camera();
+        if Some(first) != previous {
+            return first;
+        }
+        match first {
+            CameraRole::Main => CameraRole::Tight,
+            CameraRole::Tight | CameraRole::BehindGoal => CameraRole::Main,
+            CameraRole::Crowd if 2 * self.wide >= self.frames => CameraRole::Main,
+            CameraRole::Crowd => CameraRole::Tight,
+        }
+    }
+
+    /// The camera these frames were most likely filmed by: the crowd camera's pictures are
+    /// off the pitch; the behind-goal camera's register from its mount; the main camera's
+    /// are wide; the tight camera's are not.
+    fn camera(&self) -> CameraRole {
+        if 2 * self.out_of_field > self.frames {
+            CameraRole::Crowd
+        } else if self.on_other_mount > self.on_main_mount {
+            CameraRole::BehindGoal
+        } else if 2 * self.wide >= self.frames {
+            CameraRole::Main
+        } else {
+            CameraRole::Tight
+        }
+    }
+}
+
+/// What vision made of one simulated broadcast, beside its truth.
+struct SeenCut {
+    seen: Labelled,
+    truth: Vec<usize>,
+    cuts_seen: u64,
+}
+
+/// The vision settings of the simulated broadcast: the main camera's mount, and the
+/// behind-goal camera's searched after each cut (as `sim render --feed broadcast` writes
+/// them: an installer knows where the cameras stand).
+fn broadcast_vision(w: u32, h: u32) -> pitchcam_runtime::config::VisionConfig {
+    let mut v = pitchcam_runtime::config::VisionConfig::default();
+    let main = pitchcam_sim::Cameraman::Classic.camera(w, h);
+    let p = main.position_m;
+    v.mount_m = Some([p.x, p.y, p.z]);
+    let [lo, hi] = v.fov_range_deg;
+    v.fov_range_deg = [lo.min(main.ptz.fov_deg), hi.max(main.ptz.fov_deg * 1.1)];
+    v.other_mounts_m = pitchcam_sim::broadcast_mounts()
+        .into_iter()
+        .filter(|(role, _)| matches!(role, CameraRole::BehindGoal))
+        .map(|(_, p)| [p.x, p.y, p.z])
+        .collect();
+    v
+}
+
+/// A simulated broadcast seen as video: each frame rendered and analysed by vision, the
+/// frames between two of vision's cuts one shot, each shot put down to the camera its
+/// pictures point to ([`ShotVotes::camera`]). The simulator's choice is kept beside, to say
+/// how often the pictures told it.
+fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::Result<SeenCut> {
+    use opencv::core::{CV_8UC3, Mat, Scalar};
+    let mut config = SimConfig::new(w, h, FPS, seed);
+    config.feed = FeedKind::Broadcast;
+    let mut feed = SimFeed::new(&config).context("the simulator")?;
+    let mut vision = pitchcam_vision::Vision::new(&broadcast_vision(w, h))?;
+    let mut img = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
+    let frames = (secs * FPS).round() as usize;
+    let (mut truth, mut zone) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
+    // Each shot's first frame and votes.
+    let mut shots: Vec<(usize, ShotVotes)> = vec![(0, ShotVotes::default())];
+    for frame in 0..frames {
+        feed.render(frame as u64, &mut img)
+            .context("the simulator")?;
+        truth.push(state_of(feed.on_air()));
+        zone.push(zone_of(Some(feed.state().ball_m[0])));
+        let a = vision.process(&img)?;
+        if a.cut && frame > 0 {
+            shots.push((frame, ShotVotes::default()));
+        }
+        if let Some((_, votes)) = shots.last_mut() {
+            votes.add(&a);
+        }
+    }
+    let mut on_air = vec![state_of(CameraRole::Main); frames];
+    let mut previous = None;
+    for (i, (start, votes)) in shots.iter().enumerate() {
+        let end = shots.get(i + 1).map_or(frames, |(next, _)| *next);
+        let camera = votes.camera_after(previous);
+        on_air[*start..end].fill(state_of(camera));
+        previous = Some(camera);
+    }
+    Ok(SeenCut {
+        seen: Labelled {
+            fps: FPS,
+            on_air,
+            zone,
+        },
+        truth,
+        cuts_seen: shots.len() as u64 - 1,
+    })
+}
+
+/// How well the pictures told the camera on air.
+#[derive(Debug, Serialize)]
+pub struct VideoLabels {
+    pub size: String,
+    pub frames: u64,
+    /// Of the frames, the share whose camera the pictures told right.
+    pub agreement_with_truth: f64,
+    pub cuts_seen: u64,
+    pub cuts_true: u64,
+    /// Per camera: its frames on air (truth), and the share of them told right.
+    pub cameras: Vec<CameraTold>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct CameraTold {
+    pub camera: String,
+    pub frames: u64,
+    pub recall: Option<f64>,
+}
+
+fn video_labels(size: (u32, u32), seen: &[SeenCut]) -> VideoLabels {
+    let (mut right, mut total) = (0u64, 0u64);
+    let mut per = vec![(0u64, 0u64); CameraRole::ALL.len()];
+    let mut cuts_true = 0u64;
+    for s in seen {
+        for (ours, theirs) in s.seen.on_air.iter().zip(&s.truth) {
+            total += 1;
+            per[*theirs].0 += 1;
+            if ours == theirs {
+                right += 1;
+                per[*theirs].1 += 1;
+            }
+        }
+        cuts_true += cuts(&s.truth).len() as u64;
+    }
+    let share = |a: u64, b: u64| (b > 0).then(|| (a as f64 / b as f64 * 1000.0).round() / 1000.0);
+    VideoLabels {
+        size: format!("{}x{}", size.0, size.1),
+        frames: total,
+        agreement_with_truth: share(right, total).unwrap_or(0.0),
+        cuts_seen: seen.iter().map(|s| s.cuts_seen).sum(),
+        cuts_true,
+        cameras: CameraRole::ALL
+            .iter()
+            .zip(per)
+            .map(|(role, (frames, told))| CameraTold {
+                camera: role.name().to_owned(),
+                frames,
+                recall: share(told, frames),
+            })
+            .collect(),
+    }
+}
+
 fn skillcorner_runs(data: &Path, period: u8) -> anyhow::Result<(PathBuf, BroadcastRuns)> {
     let path = data.join(SKILLCORNER);
     if !path.exists() {
@@ -126,6 +335,10 @@ pub struct LearnReport {
     pub sim_shots: u64,
     pub broadcast_runs_on: u64,
     pub broadcast_runs_off: u64,
+    pub labels: LabelsFrom,
+    /// With --labels video: how well the pictures told the camera on air.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub video: Option<VideoLabels>,
     /// Per camera: the mean shot length of each profile, seconds.
     pub mean_shot_s: Vec<MeanShot>,
 }
@@ -142,10 +355,27 @@ pub fn learn(args: &LearnDirectorArgs) -> anyhow::Result<LearnReport> {
     check_matches(args.seed, args.matches, args.secs)?;
     let (path, runs) = skillcorner_runs(&args.data, 1)?;
     let seeds: Vec<u64> = (args.seed..args.seed + args.matches).collect();
-    let recordings = seeds
-        .iter()
-        .map(|s| director_cut(*s, args.secs))
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let (recordings, video) = match args.labels {
+        LabelsFrom::Truth => (
+            seeds
+                .iter()
+                .map(|s| director_cut(*s, args.secs))
+                .collect::<anyhow::Result<Vec<_>>>()?,
+            None,
+        ),
+        LabelsFrom::Video => {
+            let (w, h) = args.video_size;
+            if !(160..=3840).contains(&w) || !(90..=2160).contains(&h) {
+                bail!("--video-size {w}x{h}: give 160x90 to 3840x2160");
+            }
+            let seen = seeds
+                .iter()
+                .map(|s| director_cut_from_video(*s, args.secs, args.video_size))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let told = video_labels(args.video_size, &seen);
+            (seen.into_iter().map(|s| s.seen).collect(), Some(told))
+        }
+    };
     let states = CameraRole::ALL
         .iter()
         .map(|r| r.name().to_owned())
@@ -157,6 +387,10 @@ pub fn learn(args: &LearnDirectorArgs) -> anyhow::Result<LearnReport> {
         broadcast_file: path.display().to_string(),
         broadcast_runs_on: runs.on_s.len() as u64,
         broadcast_runs_off: runs.off_s.len() as u64,
+        labels: match args.labels {
+            LabelsFrom::Truth => "truth".into(),
+            LabelsFrom::Video => format!("video {}x{}", args.video_size.0, args.video_size.1),
+        },
     };
     let model = DirectorModel::learn(
         states,
@@ -174,6 +408,8 @@ pub fn learn(args: &LearnDirectorArgs) -> anyhow::Result<LearnReport> {
         sim_shots: model.provenance.sim_shots,
         broadcast_runs_on: model.provenance.broadcast_runs_on,
         broadcast_runs_off: model.provenance.broadcast_runs_off,
+        labels: args.labels,
+        video,
         mean_shot_s: model
             .states
             .iter()
