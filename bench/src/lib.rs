@@ -3,6 +3,7 @@
 
 pub mod bridge;
 pub mod cameras;
+pub mod decode;
 pub mod director;
 pub mod framing;
 pub mod models;

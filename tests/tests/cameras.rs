@@ -187,3 +187,42 @@ fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
     assert!(r["frame_copy_us"]["p50"].as_f64().unwrap() > 0.0, "{r}");
     assert!(r["frame_copy_us"]["p99"].as_f64().unwrap() > 0.0, "{r}");
 }
+
+/// `bench decode` decodes a clip it encodes into a sample-sized frame and splits the read
+/// into decode and retrieve, beside a frame copy and a YUV conversion (no speed judged);
+/// bad frame counts are refused.
+#[test]
+fn bench_decode_splits_a_read_into_decode_and_retrieve() {
+    let iso = Isolation::new("benchdecode");
+    let out_path = iso.path("decode.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args([
+            "bench", "decode", "--size", "320x180", "--frames", "20", "--json",
+        ])
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&out_path);
+    assert_eq!(r["frames"], 20, "{r}");
+    for key in [
+        "grab_ms",
+        "retrieve_ms",
+        "frame_copy_ms",
+        "yuv420_to_bgr_ms",
+    ] {
+        assert!(r[key]["p50"].as_f64().unwrap() > 0.0, "{key}: {r}");
+    }
+    let share = r["copy_share_of_retrieve_p50"].as_f64().unwrap();
+    assert!(share > 0.0 && share.is_finite(), "{r}");
+    for bad in ["0", "-1", "10001"] {
+        let out = iso
+            .command(&bin("pitchcam"))
+            .args(["bench", "decode", "--frames", bad])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "--frames {bad}");
+        assert!(stderr(&out).contains("--frames"), "{}", stderr(&out));
+    }
+}

@@ -237,6 +237,10 @@ enum BenchCommands {
     /// delivered at the frame rate): capture to command, the share within budget, skips and
     /// CPU per camera, against a frame copy measured in the same run.
     Cameras(pitchcam_bench::cameras::CamerasArgs),
+    /// Decoding a file into a frame's sample through OpenCV's FFmpeg backend, split into
+    /// decode and retrieve (conversion and OpenCV's copy into the sample), against a frame
+    /// copy and a YUV to BGR conversion measured in the same run.
+    Decode(pitchcam_bench::decode::DecodeArgs),
     /// The receiving side of `bench transport` (started by it).
     #[command(hide = true)]
     TransportPeer(pitchcam_bench::transport::PeerArgs),
@@ -279,6 +283,9 @@ fn main() -> ExitCode {
         }
         Commands::Bench(BenchCommands::Tracking(args)) => {
             pitchcam_bench::tracking::run(&args).map(|()| ExitCode::SUCCESS)
+        }
+        Commands::Bench(BenchCommands::Decode(args)) => {
+            pitchcam_bench::decode::run(&args).map(|()| ExitCode::SUCCESS)
         }
         Commands::Bench(BenchCommands::Cameras(args)) => {
             pitchcam_bench::cameras::run(&args).map(|()| ExitCode::SUCCESS)
