@@ -773,53 +773,101 @@ fn the_visca_links_health_is_on_the_metrics_page_while_the_run_goes_on() {
     );
 }
 
-/// The director's programme reaches the head's tally lamp: a camera process driving the
-/// simulated head over VISCA lights it when the programme puts its camera on air and puts it
-/// out when the programme cuts away, one tally command each.
-#[test]
-fn the_programme_lights_and_puts_out_the_heads_tally_over_visca() {
-    let _one = exclusive();
-    let iso = Isolation::new("viscatally");
-    let head = Head::start(&iso, "viscatallyhead");
-    let config = iso.config(
-        "driver.toml",
-        &format!(
-            "{}[camera_head.visca]\naddr = \"{}\"\n",
-            sim_config("viscatally", 320, 180, 25.0, 100)
-                .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
-            head.addr
-        ),
-    );
-    let stats = iso.path("driver.stats.json");
-    let driver = start_camera(&iso, &config, &stats);
-    let mut commands = Commands::open(&iso, "viscatally");
-    let node = pitchcam_runtime::ipc::node("test-director").unwrap();
-    let programme = pitchcam_messages::programme_topic(&node)
-        .unwrap()
-        .publisher()
-        .unwrap();
-    let on_air = |camera: &str| {
-        programme
+/// A camera process driving the simulated head over VISCA, a programme publisher beside it
+/// (the director's part), and what the head saw.
+struct TallyRig {
+    iso: Isolation,
+    head: Head,
+    driver: Child,
+    stats: PathBuf,
+    commands: Commands,
+    programme: pitchcam_messages::TopicPublisher<pitchcam_messages::Programme, ()>,
+    node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+impl TallyRig {
+    fn start(camera: &str, head: &str) -> Self {
+        let iso = Isolation::new(camera);
+        let head = Head::start(&iso, head);
+        let config = iso.config(
+            "driver.toml",
+            &format!(
+                "{}[camera_head.visca]\naddr = \"{}\"\n",
+                sim_config(camera, 320, 180, 25.0, 100)
+                    .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
+                head.addr
+            ),
+        );
+        let stats = iso.path("driver.stats.json");
+        let driver = start_camera(&iso, &config, &stats);
+        let commands = Commands::open(&iso, camera);
+        let node = pitchcam_runtime::ipc::node("test-director").unwrap();
+        let programme = pitchcam_messages::programme_topic(&node)
+            .unwrap()
+            .publisher()
+            .unwrap();
+        Self {
+            iso,
+            head,
+            driver,
+            stats,
+            commands,
+            programme,
+            node,
+        }
+    }
+
+    fn on_air(&self, camera: &str) {
+        self.programme
             .send_value(pitchcam_messages::Programme {
                 on_air: camera.parse().unwrap(),
                 published_ns: pitchcam_runtime::monotonic_ns(),
                 ..Default::default()
             })
             .unwrap();
-    };
-    commands.pan(5.0, 0.4);
-    on_air("viscatally");
-    commands.pan(5.0, 0.4);
+    }
+
+    /// Waits for the camera process, stops the head: the camera's statistics, the head's,
+    /// and the head's log of what came over the wire.
+    fn finish(self) -> (serde_json::Value, serde_json::Value, String) {
+        let Self {
+            iso,
+            head,
+            driver,
+            stats,
+            commands,
+            programme,
+            node,
+        } = self;
+        let out = driver.wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+        let (head_stats, log) = head.stop();
+        let d = json(&stats);
+        drop(programme);
+        std::mem::forget(node);
+        drop(commands);
+        drop(iso);
+        (d, head_stats, log)
+    }
+}
+
+/// The director's programme reaches the head's tally lamp: a camera process driving the
+/// simulated head over VISCA lights it when the programme puts its camera on air and puts it
+/// out when the programme cuts away, one tally command each.
+#[test]
+fn the_programme_lights_and_puts_out_the_heads_tally_over_visca() {
+    let _one = exclusive();
+    let mut rig = TallyRig::start("viscatally", "viscatallyhead");
+    rig.commands.pan(5.0, 0.4);
+    rig.on_air("viscatally");
+    rig.commands.pan(5.0, 0.4);
     // The same programme again changes nothing.
-    on_air("viscatally");
-    commands.pan(5.0, 0.4);
-    on_air("othercamera");
-    commands.pan(5.0, 0.4);
-    commands.end();
-    let out = driver.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    let (head_stats, log) = head.stop();
-    let d = json(&stats);
+    rig.on_air("viscatally");
+    rig.commands.pan(5.0, 0.4);
+    rig.on_air("othercamera");
+    rig.commands.pan(5.0, 0.4);
+    rig.commands.end();
+    let (d, head_stats, log) = rig.finish();
     assert_eq!(d["extra"]["tally_changes"], 2.0, "{d}");
     assert_eq!(d["extra"]["visca_tallies_sent"], 2.0, "{d}");
     assert_eq!(
@@ -831,8 +879,6 @@ fn the_programme_lights_and_puts_out_the_heads_tally_over_visca() {
     let on = log.find("81 01 7E 01 0A 00 02 FF").expect("no tally on");
     let off = log.find("81 01 7E 01 0A 00 03 FF").expect("no tally off");
     assert!(on < off, "{log}");
-    drop(programme);
-    std::mem::forget(node);
 }
 
 /// A camera process that stops while its camera is on air puts the head's lamp out: its
@@ -841,39 +887,12 @@ fn the_programme_lights_and_puts_out_the_heads_tally_over_visca() {
 #[test]
 fn a_camera_stopped_on_air_puts_its_tally_out() {
     let _one = exclusive();
-    let iso = Isolation::new("visctallstop");
-    let head = Head::start(&iso, "visctallstophead");
-    let config = iso.config(
-        "driver.toml",
-        &format!(
-            "{}[camera_head.visca]\naddr = \"{}\"\n",
-            sim_config("visctallstop", 320, 180, 25.0, 100)
-                .replace("[camera_head]\n", "[camera_head]\nbackend = \"visca\"\n"),
-            head.addr
-        ),
-    );
-    let stats = iso.path("driver.stats.json");
-    let driver = start_camera(&iso, &config, &stats);
-    let mut commands = Commands::open(&iso, "visctallstop");
-    let node = pitchcam_runtime::ipc::node("test-director").unwrap();
-    let programme = pitchcam_messages::programme_topic(&node)
-        .unwrap()
-        .publisher()
-        .unwrap();
-    commands.pan(5.0, 0.4);
-    programme
-        .send_value(pitchcam_messages::Programme {
-            on_air: "visctallstop".parse().unwrap(),
-            published_ns: pitchcam_runtime::monotonic_ns(),
-            ..Default::default()
-        })
-        .unwrap();
-    commands.pan(5.0, 0.4);
-    kill(Pid::from_raw(driver.id() as i32), Signal::SIGTERM).unwrap();
-    let out = driver.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    let (head_stats, log) = head.stop();
-    let d = json(&stats);
+    let mut rig = TallyRig::start("visctallstop", "visctallstophead");
+    rig.commands.pan(5.0, 0.4);
+    rig.on_air("visctallstop");
+    rig.commands.pan(5.0, 0.4);
+    kill(Pid::from_raw(rig.driver.id() as i32), Signal::SIGTERM).unwrap();
+    let (d, head_stats, log) = rig.finish();
     assert_eq!(d["extra"]["tally_off_at_stop"], 1.0, "{d}");
     assert_eq!(d["extra"]["visca_tallies_sent"], 2.0, "{d}");
     assert_eq!(
@@ -884,6 +903,4 @@ fn a_camera_stopped_on_air_puts_its_tally_out() {
     let on = log.find("81 01 7E 01 0A 00 02 FF").expect("no tally on");
     let off = log.find("81 01 7E 01 0A 00 03 FF").expect("no tally off");
     assert!(on < off, "{log}");
-    drop(programme);
-    std::mem::forget(node);
 }
