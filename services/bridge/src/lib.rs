@@ -13,6 +13,7 @@ pub mod link;
 pub mod routes;
 pub mod wire;
 
+use pitchcam_messages::clock::realtime_ns;
 use std::cell::{Cell, RefCell};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -80,13 +81,6 @@ fn zenoh_error(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BridgeEr
     }
 }
 
-/// CLOCK_REALTIME, ns since the Unix epoch.
-fn unix_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
-
 /// What both directions count, read by the main thread for the live board.
 #[derive(Debug, Default)]
 pub struct Counters {
@@ -146,7 +140,7 @@ impl<T: Bridged> Outbound for Export<T> {
             let sent = Sent {
                 received_mono_ns,
                 sent_mono_ns: monotonic_ns(),
-                sent_unix_ns: unix_ns(),
+                sent_unix_ns: realtime_ns(),
             };
             wire::encode(&value, sent, &mut buffer);
             match self.publisher.put(buffer.as_slice()).wait() {
@@ -233,7 +227,7 @@ impl<T: Bridged> Inbound for Import<T> {
                 return;
             }
         };
-        let (now_mono, now_unix) = (monotonic_ns(), unix_ns());
+        let (now_mono, now_unix) = (monotonic_ns(), realtime_ns());
         // The sender's monotonic clock onto ours, through the wall clocks both keep (NTP or
         // PTP across hosts; one clock on one host, where the offset is 0 to a microsecond).
         let offset = (now_mono as i128 - now_unix as i128)

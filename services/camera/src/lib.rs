@@ -2,6 +2,7 @@
 //! pipeline and where latency is measured: from the frame's capture to the command arriving
 //! here. It can attach to and detach from a running pipeline at any time.
 
+use pitchcam_messages::clock::realtime_ns;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -691,13 +692,6 @@ impl Recorded {
         stats.latency_us = self.stats.latency_us;
         stats.histograms = self.stats.histograms;
     }
-}
-
-/// CLOCK_REALTIME, ns since the Unix epoch (UTC).
-fn realtime_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Opens the per-frame log: a new file for a new run, the same file, appended to, for a

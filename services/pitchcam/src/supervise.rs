@@ -8,6 +8,7 @@
 //! Each process incarnation keeps its counters on a live board (an iceoryx2 blackboard) the
 //! supervisor created for it, so the report accounts for every frame even after a `kill -9`.
 
+use pitchcam_messages::clock::realtime_ns;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -270,13 +271,6 @@ fn clean_stale_run_dirs(dir: &Path) -> usize {
     removed
 }
 
-/// CLOCK_REALTIME now, ns since the Unix epoch.
-fn unix_now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
-
 /// Whether `pid` is a live `pitchcam` process (not a zombie, not a reused pid).
 fn supervisor_alive(pid: i32) -> bool {
     let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
@@ -350,7 +344,7 @@ impl Supervisor {
             services,
             claim,
             started: Instant::now(),
-            started_unix_ns: unix_now_ns(),
+            started_unix_ns: realtime_ns(),
             stats_cache: Mutex::default(),
             status_line: true,
         })
@@ -402,7 +396,7 @@ impl Supervisor {
             None => None,
         };
         self.started = Instant::now();
-        self.started_unix_ns = unix_now_ns();
+        self.started_unix_ns = realtime_ns();
         let status = self.status_line.then(|| {
             let scraper = self.scraper();
             StatusLine::start(move || Some(scraper.status().into_iter().collect()))

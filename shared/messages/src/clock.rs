@@ -1,5 +1,6 @@
 //! The one clock every pitchcam timestamp is taken from: CLOCK_MONOTONIC, which all processes
-//! on a machine share, so a latency is one subtraction between two processes' readings.
+//! on a machine share, so a latency is one subtraction between two processes' readings; and
+//! the wall clock, for what is read by people or by another machine.
 
 use nix::time::{ClockId, clock_gettime};
 
@@ -10,6 +11,14 @@ pub fn monotonic_ns() -> u64 {
     clock_gettime(ClockId::CLOCK_MONOTONIC)
         .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
         .unwrap_or(0)
+}
+
+/// Now, in CLOCK_REALTIME nanoseconds since the Unix epoch (UTC); 0 before 1970. Never for a
+/// latency: it jumps when the time is set.
+pub fn realtime_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 #[cfg(test)]
