@@ -121,12 +121,6 @@ pub enum ModelError {
     Learn(String),
 }
 
-#[derive(Debug, Deserialize)]
-struct Header {
-    format: Option<String>,
-    version: Option<u32>,
-}
-
 impl DirectorModel {
     /// Counts the shots and cuts of `recordings` (the camera on air per frame, and the ball's
     /// zone), and takes the broadcast profile from `broadcast`'s runs.
@@ -332,52 +326,33 @@ impl DirectorModel {
 
     /// Writes the file atomically: a temporary file beside it, synced, renamed over `path`.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        let error = |source| ModelError::Write {
+        pitchcam_runtime::files::save_json(path, self).map_err(|source| ModelError::Write {
             path: path.to_owned(),
             source,
-        };
-        let mut json = serde_json::to_vec(self).map_err(|e| error(std::io::Error::other(e)))?;
-        json.push(b'\n');
-        pitchcam_runtime::files::write_atomically(path, &json).map_err(error)
+        })
     }
 
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
-        let not = |detail: String| ModelError::NotADirector {
-            path: path.to_owned(),
-            detail,
-        };
-        let header: Header = serde_json::from_slice(&bytes).map_err(|e| {
-            if e.is_eof() {
-                ModelError::Invalid {
-                    path: path.to_owned(),
-                    reason: format!("truncated or corrupt: {e}"),
-                }
-            } else {
-                not(e.to_string())
-            }
-        })?;
-        if header.format.as_deref() != Some(FORMAT) {
-            return Err(not(format!(
-                "its \"format\" is {:?}, not {FORMAT:?}",
-                header.format
-            )));
-        }
-        if header.version != Some(VERSION) {
-            return Err(ModelError::Version {
-                path: path.to_owned(),
-                found: header.version.unwrap_or(0),
-            });
-        }
+        use pitchcam_runtime::files::{Refused, load_versioned};
         let invalid = |reason: String| ModelError::Invalid {
             path: path.to_owned(),
             reason,
         };
-        let model: Self = serde_json::from_slice(&bytes)
-            .map_err(|e| invalid(format!("truncated or corrupt: {e}")))?;
+        let model: Self = load_versioned(path, FORMAT, VERSION).map_err(|r| match r {
+            Refused::Read(source) => ModelError::Read {
+                path: path.to_owned(),
+                source,
+            },
+            Refused::OtherFormat(detail) => ModelError::NotADirector {
+                path: path.to_owned(),
+                detail,
+            },
+            Refused::Version(found) => ModelError::Version {
+                path: path.to_owned(),
+                found,
+            },
+            Refused::Corrupt(e) => invalid(format!("truncated or corrupt: {e}")),
+        })?;
         model.check().map_err(invalid)?;
         Ok(model)
     }

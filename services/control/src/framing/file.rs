@@ -60,12 +60,6 @@ pub enum PolicyFileError {
     },
 }
 
-#[derive(Debug, Deserialize)]
-struct Header {
-    format: Option<String>,
-    version: Option<u32>,
-}
-
 impl PolicyFile {
     /// Learns both policies from `samples` (sorted by run, then time).
     pub fn learn(provenance: Provenance, samples: Vec<Sample>) -> Self {
@@ -94,42 +88,26 @@ impl PolicyFile {
 
     /// Writes the file atomically: a temporary file beside it, synced, renamed over `path`.
     pub fn save(&self, path: &Path) -> Result<(), PolicyFileError> {
-        let error = |source| PolicyFileError::Write {
+        pitchcam_runtime::files::save_json(path, self).map_err(|source| PolicyFileError::Write {
             path: path.to_owned(),
             source,
-        };
-        let mut json = serde_json::to_vec(self).map_err(|e| error(std::io::Error::other(e)))?;
-        json.push(b'\n');
-        pitchcam_runtime::files::write_atomically(path, &json).map_err(error)
+        })
     }
 
     pub fn load(path: &Path) -> Result<Self, PolicyFileError> {
-        let bytes = std::fs::read(path).map_err(|source| PolicyFileError::Read {
-            path: path.to_owned(),
-            source,
+        use pitchcam_runtime::files::{Refused, load_versioned};
+        let file: PolicyFile = load_versioned(path, FORMAT, VERSION).map_err(|r| {
+            let path = path.to_owned();
+            match r {
+                Refused::Read(source) => PolicyFileError::Read { path, source },
+                Refused::OtherFormat(detail) => PolicyFileError::NotAPolicy { path, detail },
+                Refused::Version(found) => PolicyFileError::Version { path, found },
+                Refused::Corrupt(e) => PolicyFileError::Invalid {
+                    path,
+                    reason: format!("truncated or corrupt: {e}"),
+                },
+            }
         })?;
-        let not = |detail: String| PolicyFileError::NotAPolicy {
-            path: path.to_owned(),
-            detail,
-        };
-        let header: Header = serde_json::from_slice(&bytes).map_err(|e| not(e.to_string()))?;
-        if header.format.as_deref() != Some(FORMAT) {
-            return Err(not(format!(
-                "its \"format\" is {:?}, not {FORMAT:?}",
-                header.format
-            )));
-        }
-        if header.version != Some(VERSION) {
-            return Err(PolicyFileError::Version {
-                path: path.to_owned(),
-                found: header.version.unwrap_or(0),
-            });
-        }
-        let file: PolicyFile =
-            serde_json::from_slice(&bytes).map_err(|e| PolicyFileError::Invalid {
-                path: path.to_owned(),
-                reason: format!("truncated or corrupt: {e}"),
-            })?;
         let invalid = |reason: String| PolicyFileError::Invalid {
             path: path.to_owned(),
             reason,

@@ -408,13 +408,6 @@ pub enum ModelError {
     },
 }
 
-/// Just the header keys, read first so that a file of another version is told as such.
-#[derive(Debug, Deserialize)]
-struct Header {
-    format: Option<String>,
-    version: Option<u32>,
-}
-
 impl ModelFile {
     pub fn new(babbling: Babbling, samples: Vec<Sample>) -> Self {
         let (fx, fy, ix, iy) = training_sets(&samples);
@@ -445,14 +438,10 @@ impl ModelFile {
     /// Writes the file atomically: to a temporary file beside it, synced, then renamed over
     /// `path`, so that a reader sees the old file or the new one, never half of one.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        let write_error = |source| ModelError::Write {
+        pitchcam_runtime::files::save_json(path, self).map_err(|source| ModelError::Write {
             path: path.to_owned(),
             source,
-        };
-        let mut json =
-            serde_json::to_vec(self).map_err(|e| write_error(std::io::Error::other(e)))?;
-        json.push(b'\n');
-        pitchcam_runtime::files::write_atomically(path, &json).map_err(write_error)
+        })
     }
 
     pub fn load(path: &Path) -> Result<Self, ModelError> {
@@ -465,44 +454,25 @@ impl ModelFile {
 
     /// Parses a model file's bytes; `path` names it in errors.
     pub fn parse(bytes: &[u8], path: &Path) -> Result<Self, ModelError> {
+        use pitchcam_runtime::files::{Refused, parse_versioned};
         let path = path.to_owned();
-        let looks_like_model = bytes
-            .trim_ascii_start()
-            .starts_with(format!("{{\"format\":\"{FORMAT}\"").as_bytes());
-        let header: Header = match serde_json::from_slice(bytes) {
-            Ok(h) => h,
-            Err(e) if looks_like_model => {
-                return Err(ModelError::Corrupt {
-                    path,
-                    detail: e.to_string(),
-                });
-            }
-            Err(e) => {
-                return Err(ModelError::NotAModel {
-                    path,
-                    detail: e.to_string(),
-                });
-            }
-        };
-        if header.format.as_deref() != Some(FORMAT) {
-            return Err(ModelError::NotAModel {
-                path,
-                detail: format!("its \"format\" is {:?}, not {FORMAT:?}", header.format),
-            });
-        }
-        match header.version {
-            Some(VERSION) => {}
-            Some(found) => return Err(ModelError::Version { path, found }),
-            None => {
-                return Err(ModelError::Corrupt {
-                    path,
-                    detail: "no \"version\"".into(),
-                });
-            }
-        }
-        let file: ModelFile = serde_json::from_slice(bytes).map_err(|e| ModelError::Corrupt {
-            path: path.clone(),
-            detail: e.to_string(),
+        let file: ModelFile = parse_versioned(bytes, FORMAT, VERSION).map_err(|r| match r {
+            Refused::Read(source) => ModelError::Read {
+                path: path.clone(),
+                source,
+            },
+            Refused::OtherFormat(detail) => ModelError::NotAModel {
+                path: path.clone(),
+                detail,
+            },
+            Refused::Version(found) => ModelError::Version {
+                path: path.clone(),
+                found,
+            },
+            Refused::Corrupt(detail) => ModelError::Corrupt {
+                path: path.clone(),
+                detail,
+            },
         })?;
         file.check(&path)?;
         Ok(file)
