@@ -851,6 +851,17 @@ impl TallyRig {
     }
 }
 
+/// The head's lamp was lit once and put out once: two tally commands sent, both on the
+/// wire in that order, the lamp out at the end.
+fn lit_then_put_out(camera: &serde_json::Value, head: &serde_json::Value, log: &str) {
+    assert_eq!(camera["extra"]["visca_tallies_sent"], 2.0, "{camera}");
+    assert_eq!(head["extra"]["tally_changes"], 2.0, "{head}\n{log}");
+    assert_eq!(head["extra"]["tally"], 0.0, "{head}");
+    let on = log.find("81 01 7E 01 0A 00 02 FF").expect("no tally on");
+    let off = log.find("81 01 7E 01 0A 00 03 FF").expect("no tally off");
+    assert!(on < off, "{log}");
+}
+
 /// The director's programme reaches the head's tally lamp: a camera process driving the
 /// simulated head over VISCA lights it when the programme puts its camera on air and puts it
 /// out when the programme cuts away, one tally command each.
@@ -869,16 +880,7 @@ fn the_programme_lights_and_puts_out_the_heads_tally_over_visca() {
     rig.commands.end();
     let (d, head_stats, log) = rig.finish();
     assert_eq!(d["extra"]["tally_changes"], 2.0, "{d}");
-    assert_eq!(d["extra"]["visca_tallies_sent"], 2.0, "{d}");
-    assert_eq!(
-        head_stats["extra"]["tally_changes"], 2.0,
-        "{head_stats}\n{log}"
-    );
-    assert_eq!(head_stats["extra"]["tally"], 0.0, "{head_stats}");
-    // On the wire: the lamp on, then off.
-    let on = log.find("81 01 7E 01 0A 00 02 FF").expect("no tally on");
-    let off = log.find("81 01 7E 01 0A 00 03 FF").expect("no tally off");
-    assert!(on < off, "{log}");
+    lit_then_put_out(&d, &head_stats, &log);
 }
 
 /// A camera process that stops while its camera is on air puts the head's lamp out: its
@@ -894,13 +896,5 @@ fn a_camera_stopped_on_air_puts_its_tally_out() {
     kill(Pid::from_raw(rig.driver.id() as i32), Signal::SIGTERM).unwrap();
     let (d, head_stats, log) = rig.finish();
     assert_eq!(d["extra"]["tally_off_at_stop"], 1.0, "{d}");
-    assert_eq!(d["extra"]["visca_tallies_sent"], 2.0, "{d}");
-    assert_eq!(
-        head_stats["extra"]["tally_changes"], 2.0,
-        "{head_stats}\n{log}"
-    );
-    assert_eq!(head_stats["extra"]["tally"], 0.0, "{head_stats}");
-    let on = log.find("81 01 7E 01 0A 00 02 FF").expect("no tally on");
-    let off = log.find("81 01 7E 01 0A 00 03 FF").expect("no tally off");
-    assert!(on < off, "{log}");
+    lit_then_put_out(&d, &head_stats, &log);
 }
