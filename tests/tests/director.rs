@@ -314,7 +314,10 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     let main = iso.config(
         "main.toml",
         &pitchcam_tests::sim_config("dmain", 640, 360, 25.0, 40 * FPS)
-            .replace("seed = 7\n", "seed = 7\nfeed = \"master\"\n")
+            .replace(
+                "seed = 7\n",
+                "seed = 7\nfeed = \"master\"\nextra_frame_readers = 1\n",
+            )
             .replace(
                 "[camera_head]",
                 &format!(
@@ -326,7 +329,7 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     let tight = iso.config(
         "tight.toml",
         &pitchcam_tests::sim_config("dtight", 320, 180, 25.0, TIGHT_SECS * FPS)
-            .replace("seed = 7", "seed = 8")
+            .replace("seed = 7", "seed = 8\nextra_frame_readers = 1")
             .replace(
                 "[camera_head]",
                 "[tracking]\nenabled = false\n[camera_head]",
@@ -335,7 +338,7 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     let behind = iso.config(
         "behind.toml",
         &format!(
-            "camera = \"dbehind\"\n[source]\nuri = \"file:{}\"\n",
+            "camera = \"dbehind\"\n[source]\nuri = \"file:{}\"\nextra_frame_readers = 1\n",
             iso.path("no-such-clip.mp4").display()
         ),
     );
@@ -351,6 +354,7 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
         ),
     );
     let (report, log) = (iso.path("report.json"), iso.path("programme.csv"));
+    let recording = iso.path("programme.mkv");
     let mut run = iso
         .command(&bin("pitchcam"))
         .arg("run")
@@ -359,6 +363,7 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
         .args(["--config".as_ref(), behind.as_os_str()])
         .args(["--director".as_ref(), director.as_os_str()])
         .args(["--programme-log".as_ref(), log.as_os_str()])
+        .args(["--record-programme".as_ref(), recording.as_os_str()])
         .arg("--report")
         .arg(&report)
         .stdout(std::process::Stdio::null())
@@ -439,5 +444,28 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     assert!(
         with_ball * 2 > s["tracks_received"].as_u64().unwrap(),
         "{d}"
+    );
+    // The programme was recorded: the main camera's pictures and the tight camera's, cut
+    // from one to the other, never the missing camera's; every frame counted is in the file.
+    let rec = &r["programme_recording"];
+    assert!(rec["error"].is_null(), "{rec}");
+    let recorded = &rec["recorded"];
+    let written = recorded["frames_written"].as_u64().unwrap();
+    let by = recorded["frames_by_camera"].as_object().unwrap();
+    assert!(by["dmain"].as_u64().unwrap() > 0, "{rec}");
+    assert!(by["dtight"].as_u64().unwrap() > 0, "{rec}");
+    assert!(by.get("dbehind").is_none(), "{rec}");
+    assert!(recorded["cuts_followed"].as_u64().unwrap() >= 1, "{rec}");
+    let probe = std::process::Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-show_entries"])
+        .args(["stream=nb_read_frames,width", "-of", "csv=p=0"])
+        .arg(&recording)
+        .output()
+        .unwrap();
+    assert_eq!(
+        pitchcam_tests::stdout(&probe).trim(),
+        format!("640,{written}"),
+        "{}",
+        stderr(&probe)
     );
 }

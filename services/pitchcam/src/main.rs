@@ -189,6 +189,11 @@ struct RunArgs {
     /// With --director: log each cut of the programme to this file, CSV, as it happens.
     #[arg(long, requires = "director")]
     programme_log: Option<PathBuf>,
+    /// With --director: record the programme (the picture of the camera on air, cut as the
+    /// director cuts) to this file, H.264 (.mp4 or .mkv), at the first camera's size and
+    /// rate. Each camera's pipeline needs source.extra_frame_readers = 1.
+    #[arg(long, requires = "director")]
+    record_programme: Option<PathBuf>,
     /// Directory holding the service binaries (default: beside this executable).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -468,6 +473,15 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(2));
         }
     }
+    if args.record_programme.is_some()
+        && let Some(c) = configs.iter().find(|c| c.source.extra_frame_readers == 0)
+    {
+        eprintln!(
+            "pitchcam: error: --record-programme: camera {:?} has no room for the recorder among its frames' readers; set source.extra_frame_readers = 1 in its configuration",
+            c.camera
+        );
+        return Ok(ExitCode::from(2));
+    }
     let bin_dir = pitchcam::bin_dir(args.bin_dir.clone())?;
     if several {
         return run_several(&args, configs, RunOptions { bin_dir });
@@ -531,6 +545,7 @@ fn run_several(
         .map(|config| pitchcam::several::DirectorSetup {
             config,
             programme_log: args.programme_log.clone(),
+            record: args.record_programme.clone(),
         });
     let report = pitchcam::several::run(
         configs,

@@ -13,7 +13,7 @@ use serde::Serialize;
 use crate::report::{EXIT_FAILED, Report};
 use crate::status_line::StatusLine;
 use crate::supervise::{RunOptions, Scraper, SuperviseError, Supervisor};
-use crate::supervise_director::DirectorRun;
+use crate::supervise_director::{DirectorRun, RecordingRun};
 use pitchcam_runtime::PipelineConfig;
 
 /// One camera's part of the run.
@@ -38,6 +38,9 @@ pub struct SeveralReport {
     /// The director, when the run had one (`--director`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub director: Option<DirectorRun>,
+    /// The programme's recording, when the run made one (`--record-programme`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub programme_recording: Option<RecordingRun>,
 }
 
 /// The director a run starts beside its pipelines.
@@ -45,6 +48,8 @@ pub struct SeveralReport {
 pub struct DirectorSetup {
     pub config: std::path::PathBuf,
     pub programme_log: Option<std::path::PathBuf>,
+    /// Record the programme (the picture of the camera on air) here.
+    pub record: Option<std::path::PathBuf>,
 }
 
 impl SeveralReport {
@@ -60,6 +65,9 @@ impl SeveralReport {
         }
         if let Some(d) = &self.director {
             out.push_str(&d.table());
+        }
+        if let Some(r) = &self.programme_recording {
+            out.push_str(&r.table());
         }
         out.push_str(&format!(
             "cameras: {}; outcome {} (exit {})\n",
@@ -83,73 +91,90 @@ pub fn run(
     let mut runs: Vec<CameraRun> = Vec::new();
     let last: Arc<Mutex<BTreeMap<String, String>>> = Arc::default();
     let (stop_director, director_stop) = crossbeam::channel::bounded::<()>(1);
+    let (stop_recorder, recorder_stop) = crossbeam::channel::bounded::<()>(1);
+    let recording = director.and_then(|d| d.record.clone());
     type Results = Vec<(String, Result<Report, SuperviseError>)>;
-    let (results, server, director_run): (Results, _, _) = std::thread::scope(|scope| {
-        let director_thread = director.map(|d| {
-            let director_stop = director_stop.clone();
-            std::thread::Builder::new()
-                .name("supervise-director".into())
-                .spawn_scoped(scope, move || {
-                    crate::supervise_director::run(
-                        &options.bin_dir,
-                        &d.config,
-                        d.programme_log.as_deref(),
-                        &director_stop,
+    let (results, server, (director_run, recording_run)): (Results, _, _) = std::thread::scope(
+        |scope| {
+            let director_thread = director.map(|d| {
+                let director_stop = director_stop.clone();
+                std::thread::Builder::new()
+                    .name("supervise-director".into())
+                    .spawn_scoped(scope, move || {
+                        crate::supervise_director::run(
+                            &options.bin_dir,
+                            &d.config,
+                            d.programme_log.as_deref(),
+                            &director_stop,
+                        )
+                    })
+            });
+            let recorder_thread = recording.map(|out| {
+                let (recorder_stop, configs) = (recorder_stop.clone(), configs.clone());
+                std::thread::Builder::new()
+                    .name("supervise-recorder".into())
+                    .spawn_scoped(scope, move || {
+                        crate::supervise_director::record_programme(
+                            &options.bin_dir,
+                            &configs,
+                            &out,
+                            &recorder_stop,
+                        )
+                    })
+            });
+            // Each supervisor is made and run on its own thread (its children's death signal
+            // follows the thread that starts them); it hands its scraper back first.
+            let (ready_tx, ready) = crossbeam::channel::bounded(configs.len());
+            let mut handles = Vec::new();
+            for mut config in configs {
+                let camera = config.camera.clone();
+                // One page for them all, served here.
+                config.metrics.listen = None;
+                let (last, ready_tx) = (Arc::clone(&last), ready_tx.clone());
+                let spawned = std::thread::Builder::new()
+                    .name(format!("supervise-{camera}"))
+                    .spawn_scoped(scope, move || {
+                        let supervisor = match Supervisor::new(config, options.clone()) {
+                            Ok(s) => s.without_status_line(),
+                            Err(e) => {
+                                let _ = ready_tx.send(None);
+                                return Err(e);
+                            }
+                        };
+                        let _ =
+                            ready_tx.send(Some((supervisor.camera_name(), supervisor.scraper())));
+                        let result = supervisor.run();
+                        if let Ok(r) = &result
+                            && let Ok(page) = crate::metrics::render(r)
+                            && let Ok(mut l) = last.lock()
+                        {
+                            l.insert(r.camera.clone(), page);
+                        }
+                        result
+                    });
+                handles.push((camera, spawned));
+            }
+            drop(ready_tx);
+            // Each thread says once (a thread that could not start says nothing).
+            let started = handles.iter().filter(|(_, h)| h.is_ok()).count();
+            let scrapers: Vec<(String, Scraper)> = ready.iter().take(started).flatten().collect();
+            // One status line per camera; a camera whose supervisor has stopped answering has
+            // ended (its report is in the table at the end).
+            let status = {
+                let scrapers = scrapers.clone();
+                StatusLine::start(move || {
+                    Some(
+                        scrapers
+                            .iter()
+                            .map(|(camera, s)| match s.status() {
+                                Some(line) => format!("camera {camera}: {line}"),
+                                None => format!("camera {camera}: ended, or not answering"),
+                            })
+                            .collect(),
                     )
                 })
-        });
-        // Each supervisor is made and run on its own thread (its children's death signal
-        // follows the thread that starts them); it hands its scraper back first.
-        let (ready_tx, ready) = crossbeam::channel::bounded(configs.len());
-        let mut handles = Vec::new();
-        for mut config in configs {
-            let camera = config.camera.clone();
-            // One page for them all, served here.
-            config.metrics.listen = None;
-            let (last, ready_tx) = (Arc::clone(&last), ready_tx.clone());
-            let spawned = std::thread::Builder::new()
-                .name(format!("supervise-{camera}"))
-                .spawn_scoped(scope, move || {
-                    let supervisor = match Supervisor::new(config, options.clone()) {
-                        Ok(s) => s.without_status_line(),
-                        Err(e) => {
-                            let _ = ready_tx.send(None);
-                            return Err(e);
-                        }
-                    };
-                    let _ = ready_tx.send(Some((supervisor.camera_name(), supervisor.scraper())));
-                    let result = supervisor.run();
-                    if let Ok(r) = &result
-                        && let Ok(page) = crate::metrics::render(r)
-                        && let Ok(mut l) = last.lock()
-                    {
-                        l.insert(r.camera.clone(), page);
-                    }
-                    result
-                });
-            handles.push((camera, spawned));
-        }
-        drop(ready_tx);
-        // Each thread says once (a thread that could not start says nothing).
-        let started = handles.iter().filter(|(_, h)| h.is_ok()).count();
-        let scrapers: Vec<(String, Scraper)> = ready.iter().take(started).flatten().collect();
-        // One status line per camera; a camera whose supervisor has stopped answering has
-        // ended (its report is in the table at the end).
-        let status = {
-            let scrapers = scrapers.clone();
-            StatusLine::start(move || {
-                Some(
-                    scrapers
-                        .iter()
-                        .map(|(camera, s)| match s.status() {
-                            Some(line) => format!("camera {camera}: {line}"),
-                            None => format!("camera {camera}: ended, or not answering"),
-                        })
-                        .collect(),
-                )
-            })
-        };
-        let server = metrics.and_then(|addr| {
+            };
+            let server = metrics.and_then(|addr| {
             let last = Arc::clone(&last);
             let count = scrapers.len();
             match crate::metrics::MetricsServer::start(addr, move |reply| {
@@ -172,34 +197,46 @@ pub fn run(
                 }
             }
         });
-        let results = handles
-            .into_iter()
-            .map(|(camera, handle)| {
-                let result = match handle {
-                    Ok(h) => h.join().unwrap_or_else(|_| {
-                        Err(SuperviseError::Panicked {
-                            camera: camera.clone(),
-                        })
-                    }),
-                    Err(e) => Err(SuperviseError::Thread(e)),
-                };
-                (camera, result)
-            })
-            .collect();
-        status.stop();
-        let _ = stop_director.send(());
-        let director_run = director_thread.map(|t| match t {
-            Ok(h) => h.join().unwrap_or_else(|_| DirectorRun {
-                error: Some("its supervising thread panicked".into()),
-                ..DirectorRun::default()
-            }),
-            Err(e) => DirectorRun {
-                error: Some(format!("cannot start its supervising thread: {e}")),
-                ..DirectorRun::default()
-            },
-        });
-        (results, server, director_run)
-    });
+            let results = handles
+                .into_iter()
+                .map(|(camera, handle)| {
+                    let result = match handle {
+                        Ok(h) => h.join().unwrap_or_else(|_| {
+                            Err(SuperviseError::Panicked {
+                                camera: camera.clone(),
+                            })
+                        }),
+                        Err(e) => Err(SuperviseError::Thread(e)),
+                    };
+                    (camera, result)
+                })
+                .collect();
+            status.stop();
+            let _ = stop_director.send(());
+            let _ = stop_recorder.send(());
+            let recording_run = recorder_thread.map(|t| match t {
+                Ok(h) => h.join().unwrap_or_else(|_| RecordingRun {
+                    error: Some("its supervising thread panicked".into()),
+                    ..RecordingRun::default()
+                }),
+                Err(e) => RecordingRun {
+                    error: Some(format!("cannot start its supervising thread: {e}")),
+                    ..RecordingRun::default()
+                },
+            });
+            let director_run = director_thread.map(|t| match t {
+                Ok(h) => h.join().unwrap_or_else(|_| DirectorRun {
+                    error: Some("its supervising thread panicked".into()),
+                    ..DirectorRun::default()
+                }),
+                Err(e) => DirectorRun {
+                    error: Some(format!("cannot start its supervising thread: {e}")),
+                    ..DirectorRun::default()
+                },
+            });
+            (results, server, (director_run, recording_run))
+        },
+    );
     if let Some(server) = server {
         if !linger.is_zero() {
             tracing::info!(
@@ -247,6 +284,7 @@ pub fn run(
         exit_code,
         cameras: runs,
         director: director_run,
+        programme_recording: recording_run,
     }
 }
 

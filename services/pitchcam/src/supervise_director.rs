@@ -1,6 +1,7 @@
 //! The director's process in a run of several cameras: started with the pipelines, started
 //! again if it dies (its cut log carried on, its statistics added up), stopped with SIGTERM
-//! once every pipeline has ended, and reported.
+//! once every pipeline has ended, and reported; and beside it, when asked, the programme's
+//! recorder.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -151,4 +152,123 @@ pub fn run(
 fn read_stats(path: &Path) -> Option<DirectorStats> {
     let bytes = std::fs::read(path).ok()?;
     serde_json::from_slice(&bytes).ok()
+}
+
+/// What the run's programme recorder did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RecordingRun {
+    pub out: PathBuf,
+    /// What it recorded; `None` when it wrote no statistics.
+    pub recorded: Option<pitchcam_programme::Recorded>,
+    /// Why it stopped before the end, if it did.
+    pub error: Option<String>,
+}
+
+impl RecordingRun {
+    pub fn table(&self) -> String {
+        let mut out = format!("programme recording ({}):", self.out.display());
+        match &self.recorded {
+            Some(r) => {
+                let by: Vec<String> = r
+                    .frames_by_camera
+                    .iter()
+                    .map(|(c, n)| format!("{c} {n}"))
+                    .collect();
+                out.push_str(&format!(
+                    " {} frames ({}), {} cuts followed",
+                    r.frames_written,
+                    by.join(", "),
+                    r.cuts_followed
+                ));
+            }
+            None => out.push_str(" no statistics"),
+        }
+        if let Some(e) = &self.error {
+            out.push_str(&format!("; error: {e}"));
+        }
+        out.push('\n');
+        out
+    }
+}
+
+/// Records the programme of `configs`' cameras to `out` with `pitchcam-programme`, from the
+/// start until `stop` says the pipelines have ended (SIGTERM: the file is finished). It is
+/// not started again if it dies: a second recorder would overwrite the first's file.
+pub fn record_programme(
+    bin_dir: &Path,
+    configs: &[pitchcam_runtime::PipelineConfig],
+    out: &Path,
+    stop: &Receiver<()>,
+) -> RecordingRun {
+    let mut run = RecordingRun {
+        out: out.to_owned(),
+        ..RecordingRun::default()
+    };
+    let dir = match tempfile::tempdir() {
+        Ok(d) => d,
+        Err(e) => {
+            run.error = Some(format!("cannot make a folder for its files: {e}"));
+            return run;
+        }
+    };
+    let stats_path = dir.path().join("programme.json");
+    let mut command = Command::new(bin_dir.join("pitchcam-programme"));
+    for (i, config) in configs.iter().enumerate() {
+        let path = dir.path().join(format!("camera-{i}.toml"));
+        if let Err(e) = std::fs::write(&path, config.to_toml()) {
+            run.error = Some(format!("cannot write {}: {e}", path.display()));
+            return run;
+        }
+        command.arg("--config").arg(path);
+    }
+    // The first camera's picture size and rate.
+    let first = configs.first();
+    let (w, h) = first
+        .and_then(|c| c.source.width.zip(c.source.height))
+        .unwrap_or((1280, 720));
+    let fps = first.and_then(|c| c.source.fps).unwrap_or(25.0);
+    command
+        .arg("--out")
+        .arg(out)
+        .arg("--size")
+        .arg(format!("{w}x{h}"))
+        .arg("--fps")
+        .arg(fps.to_string())
+        .arg("--stats")
+        .arg(&stats_path)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null());
+    crate::supervise::die_with_parent(&mut command);
+    let mut child = match command.spawn() {
+        Ok(c) => c,
+        Err(e) => {
+            run.error = Some(format!("cannot start pitchcam-programme: {e}"));
+            return run;
+        }
+    };
+    let pid = child.id();
+    tracing::info!(pid, out = %out.display(), "programme recorder started");
+    let (exited_tx, exited) = bounded(1);
+    let waiter = std::thread::spawn(move || {
+        let status = child.wait();
+        let _ = exited_tx.send(status);
+    });
+    let status = select! {
+        recv(exited) -> status => status.ok(),
+        recv(stop) -> _ => {
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid as i32),
+                nix::sys::signal::Signal::SIGTERM,
+            );
+            exited.recv().ok()
+        }
+    };
+    let _ = waiter.join();
+    run.recorded = std::fs::read(&stats_path)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok());
+    if !matches!(&status, Some(Ok(s)) if s.success()) {
+        run.error = Some(format!("pitchcam-programme stopped with {status:?}"));
+    }
+    run
 }
