@@ -229,6 +229,44 @@ fn a_director_file_of_another_version_or_corrupt_is_refused_by_name() {
         assert!(stderr(&out).contains("--secs"), "{}", stderr(&out));
     }
     assert!(!dir.path().join("x").exists());
+
+    // Recording the programme needs room among each camera's frame readers: refused at
+    // start, naming the camera, when a pipeline leaves none.
+    let pipeline = |name: &str, extra: u32| {
+        let path = dir.path().join(format!("{name}.toml"));
+        let text = pitchcam_tests::sim_config(name, 320, 180, 25.0, 10).replace(
+            "seed = 7",
+            &format!("seed = 7\nextra_frame_readers = {extra}"),
+        );
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let (a, b) = (pipeline("reca", 1), pipeline("recb", 0));
+    let director = dir.path().join("director.toml");
+    std::fs::write(
+        &director,
+        format!(
+            "model = \"{}\"\nmaster = \"reca\"\n[[camera]]\nid = \"reca\"\nstate = \"main\"\n[[camera]]\nid = \"recb\"\nstate = \"tight\"\n",
+            model.display()
+        ),
+    )
+    .unwrap();
+    let recording = dir.path().join("programme.mkv");
+    let out = std::process::Command::new(bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), a.as_os_str()])
+        .args(["--config".as_ref(), b.as_os_str()])
+        .args(["--director".as_ref(), director.as_os_str()])
+        .args(["--record-programme".as_ref(), recording.as_os_str()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("\"recb\"") && err.contains("source.extra_frame_readers = 1"),
+        "{err}"
+    );
+    assert!(!recording.exists());
 }
 
 /// A director learnt from the broadcast feed's pictures alone: vision's cuts, shot types
