@@ -270,8 +270,9 @@ fn a_director_file_of_another_version_or_corrupt_is_refused_by_name() {
 }
 
 /// A director learnt from the broadcast feed's pictures alone: vision's cuts, shot types
-/// and the registration's mount tell which camera was on air, scored against the
-/// simulator's truth; the file says so, and it is scored like any other.
+/// and the registration's mount tell which camera was on air, and its ball on the pitch the
+/// zone, each scored against the simulator's truth; the file says so, and it is scored like
+/// any other.
 #[test]
 fn a_director_learns_which_camera_was_on_air_from_the_pictures() {
     let dir = tempfile::tempdir().unwrap();
@@ -298,6 +299,12 @@ fn a_director_learns_which_camera_was_on_air_from_the_pictures() {
         video["cuts_true"].as_u64().unwrap(),
     );
     assert!(true_cuts >= 3 && seen.abs_diff(true_cuts) <= 1, "{report}");
+    // The ball's zone, where vision placed the ball on the pitch, held while unseen.
+    assert!(video["zone_known"].as_f64().unwrap() >= 0.9, "{report}");
+    assert!(
+        video["zone_agreement_with_truth"].as_f64().unwrap() >= 0.8,
+        "{report}"
+    );
     // Every camera that was on air was told on most of its frames.
     for camera in video["cameras"].as_array().unwrap() {
         if camera["frames"].as_u64().unwrap() > 0 {

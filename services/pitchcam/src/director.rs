@@ -38,7 +38,7 @@ pub struct LearnDirectorArgs {
     /// What tells which camera was on air: `truth`, the simulator's director's choice as its
     /// ground truth says, or `video`, the broadcast feed's pictures alone (rendered at
     /// --video-size and analysed by vision: its cuts, shot types and the registration's
-    /// mount). The ball's zone comes from the simulator's match either way.
+    /// mount, and the ball's zone where vision places the ball on the pitch).
     #[arg(long, value_enum, default_value_t = LabelsFrom::Truth)]
     pub labels: LabelsFrom,
     /// The broadcast feed's size when --labels video, WIDTHxHEIGHT.
@@ -192,6 +192,7 @@ impl ShotVotes {
 struct SeenCut {
     seen: Labelled,
     truth: Vec<usize>,
+    truth_zone: Vec<Option<usize>>,
     cuts_seen: u64,
 }
 
@@ -205,6 +206,7 @@ fn broadcast_vision(w: u32, h: u32) -> pitchcam_runtime::config::VisionConfig {
     v.mount_m = Some([p.x, p.y, p.z]);
     let [lo, hi] = v.fov_range_deg;
     v.fov_range_deg = [lo.min(main.ptz.fov_deg), hi.max(main.ptz.fov_deg * 1.1)];
+    v.find_ball = true;
     v.other_mounts_m = pitchcam_sim::broadcast_mounts()
         .into_iter()
         .filter(|(role, _)| matches!(role, CameraRole::BehindGoal))
@@ -225,15 +227,21 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
     let mut vision = pitchcam_vision::Vision::new(&broadcast_vision(w, h))?;
     let mut img = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
     let frames = (secs * FPS).round() as usize;
-    let (mut truth, mut zone) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
+    let (mut truth, mut truth_zone) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
+    // The ball's zone as vision places it on the pitch, held while it is not seen.
+    let (mut zone, mut last_zone) = (Vec::with_capacity(frames), None);
     // Each shot's first frame and votes.
     let mut shots: Vec<(usize, ShotVotes)> = vec![(0, ShotVotes::default())];
     for frame in 0..frames {
         feed.render(frame as u64, &mut img)
             .context("the simulator")?;
         truth.push(state_of(feed.on_air()));
-        zone.push(zone_of(Some(feed.state().ball_m[0])));
+        truth_zone.push(zone_of(Some(feed.state().ball_m[0])));
         let a = vision.process(&img)?;
+        if let Some([x, _]) = a.ball.as_ref().and_then(|b| b.ground_m) {
+            last_zone = zone_of(Some(x));
+        }
+        zone.push(last_zone);
         if a.cut && frame > 0 {
             shots.push((frame, ShotVotes::default()));
         }
@@ -256,6 +264,7 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
             zone,
         },
         truth,
+        truth_zone,
         cuts_seen: shots.len() as u64 - 1,
     })
 }
@@ -269,6 +278,10 @@ pub struct VideoLabels {
     pub agreement_with_truth: f64,
     pub cuts_seen: u64,
     pub cuts_true: u64,
+    /// Of the frames, the share with a zone (the ball placed on the pitch once at least),
+    /// and the share whose zone is the truth's.
+    pub zone_known: f64,
+    pub zone_agreement_with_truth: f64,
     /// Per camera: its frames on air (truth), and the share of them told right.
     pub cameras: Vec<CameraTold>,
 }
@@ -284,7 +297,12 @@ fn video_labels(size: (u32, u32), seen: &[SeenCut]) -> VideoLabels {
     let (mut right, mut total) = (0u64, 0u64);
     let mut per = vec![(0u64, 0u64); CameraRole::ALL.len()];
     let mut cuts_true = 0u64;
+    let (mut zone_known, mut zone_right) = (0u64, 0u64);
     for s in seen {
+        for (ours, theirs) in s.seen.zone.iter().zip(&s.truth_zone) {
+            zone_known += u64::from(ours.is_some());
+            zone_right += u64::from(ours.is_some() && ours == theirs);
+        }
         for (ours, theirs) in s.seen.on_air.iter().zip(&s.truth) {
             total += 1;
             per[*theirs].0 += 1;
@@ -302,6 +320,8 @@ fn video_labels(size: (u32, u32), seen: &[SeenCut]) -> VideoLabels {
         agreement_with_truth: share(right, total).unwrap_or(0.0),
         cuts_seen: seen.iter().map(|s| s.cuts_seen).sum(),
         cuts_true,
+        zone_known: share(zone_known, total).unwrap_or(0.0),
+        zone_agreement_with_truth: share(zone_right, total).unwrap_or(0.0),
         cameras: CameraRole::ALL
             .iter()
             .zip(per)
