@@ -91,31 +91,15 @@ pub fn run(
             command.arg("--programme-log").arg(log);
         }
         crate::supervise::die_with_parent(&mut command);
-        let mut child = match command.spawn() {
+        let child = match command.spawn() {
             Ok(c) => c,
             Err(e) => {
                 run.error = Some(format!("cannot start pitchcam-director: {e}"));
                 return run;
             }
         };
-        let pid = child.id();
-        tracing::info!(pid, generation, "director started");
-        let (exited_tx, exited) = bounded(1);
-        let waiter = std::thread::spawn(move || {
-            let status = child.wait();
-            let _ = exited_tx.send(status);
-        });
-        let (status, stopping) = select! {
-            recv(exited) -> status => (status.ok(), false),
-            recv(stop) -> _ => {
-                let _ = nix::sys::signal::kill(
-                    nix::unistd::Pid::from_raw(pid as i32),
-                    nix::sys::signal::Signal::SIGTERM,
-                );
-                (exited.recv().ok(), true)
-            }
-        };
-        let _ = waiter.join();
+        tracing::info!(pid = child.id(), generation, "director started");
+        let (status, stopping) = wait_or_stop(child, stop);
         if let Some(stats) = read_stats(&stats_path) {
             match &mut run.stats {
                 Some(all) => all.merge(&stats),
@@ -147,6 +131,31 @@ pub fn run(
         );
     }
     run
+}
+
+/// Waits for `child` to exit, or for `stop`, then stops it with SIGTERM and waits for that:
+/// its exit status, and whether it was stopped.
+fn wait_or_stop(
+    mut child: std::process::Child,
+    stop: &Receiver<()>,
+) -> (Option<std::io::Result<std::process::ExitStatus>>, bool) {
+    let pid = child.id();
+    let (exited_tx, exited) = bounded(1);
+    let waiter = std::thread::spawn(move || {
+        let _ = exited_tx.send(child.wait());
+    });
+    let outcome = select! {
+        recv(exited) -> status => (status.ok(), false),
+        recv(stop) -> _ => {
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid as i32),
+                nix::sys::signal::Signal::SIGTERM,
+            );
+            (exited.recv().ok(), true)
+        }
+    };
+    let _ = waiter.join();
+    outcome
 }
 
 fn read_stats(path: &Path) -> Option<DirectorStats> {
@@ -239,31 +248,15 @@ pub fn record_programme(
         .stdin(Stdio::null())
         .stdout(Stdio::null());
     crate::supervise::die_with_parent(&mut command);
-    let mut child = match command.spawn() {
+    let child = match command.spawn() {
         Ok(c) => c,
         Err(e) => {
             run.error = Some(format!("cannot start pitchcam-programme: {e}"));
             return run;
         }
     };
-    let pid = child.id();
-    tracing::info!(pid, out = %out.display(), "programme recorder started");
-    let (exited_tx, exited) = bounded(1);
-    let waiter = std::thread::spawn(move || {
-        let status = child.wait();
-        let _ = exited_tx.send(status);
-    });
-    let status = select! {
-        recv(exited) -> status => status.ok(),
-        recv(stop) -> _ => {
-            let _ = nix::sys::signal::kill(
-                nix::unistd::Pid::from_raw(pid as i32),
-                nix::sys::signal::Signal::SIGTERM,
-            );
-            exited.recv().ok()
-        }
-    };
-    let _ = waiter.join();
+    tracing::info!(pid = child.id(), out = %out.display(), "programme recorder started");
+    let (status, _) = wait_or_stop(child, stop);
     run.recorded = std::fs::read(&stats_path)
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok());
