@@ -206,16 +206,20 @@ fn bench_decode_splits_a_read_into_decode_and_retrieve() {
     assert!(out.status.success(), "{}", stderr(&out));
     let r = json(&out_path);
     assert_eq!(r["frames"], 20, "{r}");
+    // Every read timed in each part (the summaries are in ms to 0.01: a small frame's copy
+    // may show as 0.00).
     for key in [
         "grab_ms",
         "retrieve_ms",
         "frame_copy_ms",
         "yuv420_to_bgr_ms",
     ] {
-        assert!(r[key]["p50"].as_f64().unwrap() > 0.0, "{key}: {r}");
+        assert_eq!(r[key]["count"], 20, "{key}: {r}");
+        assert!(r[key]["p50"].as_f64().unwrap() >= 0.0, "{key}: {r}");
     }
+    assert!(r["grab_ms"]["p50"].as_f64().unwrap() > 0.0, "{r}");
     let share = r["copy_share_of_retrieve_p50"].as_f64().unwrap();
-    assert!(share > 0.0 && share.is_finite(), "{r}");
+    assert!(share >= 0.0 && share.is_finite(), "{r}");
     for bad in ["0", "-1", "10001"] {
         let out = iso
             .command(&bin("pitchcam"))
