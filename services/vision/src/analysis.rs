@@ -24,6 +24,7 @@ use crate::colour::{ColourModel, HsvImage};
 use crate::field::{FieldRegistration, FixedCamera, HeadMount, Pose, Registration};
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
+use crate::reduce::{self, AreaMean};
 
 /// Most player boxes one frame reports.
 pub const MAX_PLAYERS: usize = pitchcam_messages::MAX_PLAYERS;
@@ -136,6 +137,7 @@ pub struct Vision {
     skin_mask: Mat,
     white_mask: Mat,
     gray: Mat,
+    area_mean: AreaMean,
     gray_full: Mat,
     flow_mask: Mat,
     contours: Vector<Vector<Point>>,
@@ -208,6 +210,7 @@ impl Vision {
             skin_mask: Mat::default(),
             white_mask: Mat::default(),
             gray: Mat::default(),
+            area_mean: AreaMean::default(),
             gray_full: Mat::default(),
             flow_mask: Mat::default(),
             contours: Vector::new(),
@@ -342,22 +345,27 @@ impl Vision {
         self.hsv.convert(small)?;
         // Optical flow wants averaged pixels: a decimated pixel keeps the full compression
         // and sensor noise of the one it was taken from, which moved the estimate by 0.15 px
-        // on a still camera. The gray image is area-reduced by a power of two instead
-        // (OpenCV's fast path), to the working width or above.
+        // on a still camera. The gray image is area-reduced by a whole factor instead, to
+        // the working width or above (OpenCV's vectorised halving; [`AreaMean`] for others).
         let flow_factor = flow_factor(full, work);
         let flow_size = Size::new(full.width / flow_factor, full.height / flow_factor);
         if flow_factor == 1 {
             imgproc::cvt_color(frame, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
         } else {
             imgproc::cvt_color(frame, &mut self.gray_full, imgproc::COLOR_BGR2GRAY, 0)?;
-            imgproc::resize(
-                &self.gray_full,
-                &mut self.gray,
-                flow_size,
-                0.0,
-                0.0,
-                imgproc::INTER_AREA,
-            )?;
+            if flow_factor == 2 {
+                imgproc::resize(
+                    &self.gray_full,
+                    &mut self.gray,
+                    flow_size,
+                    0.0,
+                    0.0,
+                    imgproc::INTER_AREA,
+                )?;
+            } else {
+                self.area_mean
+                    .reduce(&self.gray_full, flow_factor, &mut self.gray)?;
+            }
         }
         let pixels = (work.width * work.height) as f32;
         clock.mark(&mut self.step_ns, 0);
@@ -801,12 +809,39 @@ impl StepClock {
     }
 }
 
-/// The power of two by which the frame is area-reduced for optical flow: the largest that
-/// keeps the flow image at least as wide as the working width.
+/// The whole factor by which the frame is area-reduced for optical flow: the largest that
+/// divides both sides (OpenCV's fast path, each flow pixel the mean of a whole block) and
+/// keeps the flow image at least as wide as the working width. A 1280x720 frame is halved
+/// (640x360); a 1920x1080 one is divided by three, to the same 640x360.
 fn flow_factor(full: Size, work: Size) -> i32 {
-    let mut factor = 1;
-    while full.width / (factor * 2) >= work.width && full.height / (factor * 2) >= 16 {
-        factor *= 2;
+    (1..=reduce::MAX_FACTOR.min(full.width.max(1)))
+        .take_while(|f| full.width / f >= work.width && full.height / f >= 16)
+        .filter(|f| full.width % f == 0 && full.height % f == 0)
+        .last()
+        .unwrap_or(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flow_factor_divides_both_sides_down_to_the_working_width() {
+        let work = Size::new(640, 360);
+        let cases = [
+            ((1280, 720), 2),
+            ((1920, 1080), 3),
+            ((3840, 2160), 6),
+            ((640, 360), 1),
+            ((1000, 563), 1),
+            ((1440, 1080), 2),
+        ];
+        for ((w, h), want) in cases {
+            let got = flow_factor(Size::new(w, h), work);
+            assert_eq!(got, want, "{w}x{h}");
+        }
+        // Never below the working width, whatever the factors.
+        assert_eq!(flow_factor(Size::new(1290, 720), work), 2);
+        assert_eq!(flow_factor(Size::new(1279, 720), work), 1);
     }
-    factor
 }

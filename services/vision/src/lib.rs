@@ -9,6 +9,7 @@ pub mod eval;
 pub mod field;
 mod motion;
 mod players;
+mod reduce;
 
 use pitchcam_messages::{
     Features, FrameHeader, FrameView, PlayerBox, TopicError, features_topic, flags, frames_topic,

@@ -1,0 +1,200 @@
+//! A gray image area-reduced by a whole factor: each pixel the mean of a `factor x factor`
+//! block, as OpenCV's `INTER_AREA` makes it. OpenCV's halving has a vectorised path; its other
+//! whole factors do not (a 1080p frame divided by three took 2.7 ms where halving took 1.7 ms
+//! with the colour conversion). Here the rows are summed first (vectorised by the compiler),
+//! then each block's columns.
+
+use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar};
+
+/// The largest factor reduced: a block's sum times `2^24 / factor^2` fits a `u32`.
+pub const MAX_FACTOR: i32 = 32;
+
+/// The row of column sums, reused between frames.
+#[derive(Debug, Default)]
+pub struct AreaMean {
+    sums: Vec<u16>,
+}
+
+impl AreaMean {
+    /// Reduces `gray` (8-bit, one channel, continuous) by `factor` into `out` (made anew only
+    /// when its size differs). Rows and columns beyond a whole block are left out.
+    pub fn reduce(
+        &mut self,
+        gray: &impl MatTraitConst,
+        factor: i32,
+        out: &mut Mat,
+    ) -> opencv::Result<()> {
+        if gray.typ() != core::CV_8UC1
+            || !gray.is_continuous()
+            || !(1..=MAX_FACTOR).contains(&factor)
+        {
+            return Err(opencv::Error::new(
+                core::StsBadArg,
+                format!(
+                    "area mean wants a continuous 8-bit gray image and a factor 1-{MAX_FACTOR}, \
+                     got type {} (continuous: {}) and {factor}",
+                    gray.typ(),
+                    gray.is_continuous()
+                ),
+            ));
+        }
+        let f = factor as usize;
+        let (w, h) = (gray.cols() / factor, gray.rows() / factor);
+        if out.rows() != h || out.cols() != w || out.typ() != core::CV_8UC1 {
+            *out = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+        }
+        let data = gray.data_bytes()?;
+        let stride = gray.cols() as usize;
+        let used = w as usize * f;
+        self.sums.resize(used, 0);
+        for y in 0..h as usize {
+            let out_row = out.at_row_mut::<u8>(y as i32)?;
+            sum_rows(&data[y * f * stride..], stride, f, &mut self.sums);
+            match f {
+                2 => means_narrow::<2>(&self.sums, out_row),
+                3 => means_narrow::<3>(&self.sums, out_row),
+                4 => means_narrow::<4>(&self.sums, out_row),
+                _ => means_wide(&self.sums, f, out_row),
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Each column's sum down the `f` rows starting at `rows` (`stride` apart).
+fn sum_rows(rows: &[u8], stride: usize, f: usize, sums: &mut [u16]) {
+    let used = sums.len();
+    for (s, b) in sums.iter_mut().zip(&rows[..used]) {
+        *s = u16::from(*b);
+    }
+    for k in 1..f {
+        for (s, b) in sums.iter_mut().zip(&rows[k * stride..k * stride + used]) {
+            *s += u16::from(*b);
+        }
+    }
+}
+
+/// Each block of `F` column sums to its rounded mean by a 16-bit multiply (the high half of
+/// `n x ceil(2^16 / F^2)`, `n` the sum plus a half): exact for `F` 2, 3 and 4, where that
+/// multiplier's excess times the largest `n` stays under 2^16; vectorised by the compiler.
+fn means_narrow<const F: usize>(sums: &[u16], out: &mut [u8]) {
+    const { assert!(F >= 2 && F <= 4) };
+    let m = 65536u32.div_ceil((F * F) as u32);
+    let half = (F * F / 2) as u16;
+    for (o, block) in out.iter_mut().zip(sums.chunks_exact(F)) {
+        let n = block.iter().fold(half, |a, &s| a + s);
+        *o = ((u32::from(n) * m) >> 16) as u8;
+    }
+}
+
+/// Each block of `f` column sums to its rounded mean, for any factor: a multiply by
+/// `2^24 / f^2` and a shift (a block's sum, at most `255 f^2`, times it fits a `u32`; at most
+/// `255 f^4 / 2^25` off, 0.008 of a level for `f` = 32).
+fn means_wide(sums: &[u16], f: usize, out: &mut [u8]) {
+    let m = ((1u64 << 24) as f64 / (f * f) as f64).round() as u32;
+    for (o, block) in out.iter_mut().zip(sums.chunks_exact(f)) {
+        let sum: u32 = block.iter().map(|&s| u32::from(s)).sum();
+        *o = ((sum * m + (1 << 23)) >> 24) as u8;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::MatTrait;
+    use opencv::imgproc;
+
+    /// A gray image of seeded noise over a gradient, so that blocks differ.
+    fn image(w: i32, h: i32) -> Mat {
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        let mut state = 12345u32;
+        for y in 0..h {
+            for (x, px) in m.at_row_mut::<u8>(y).unwrap().iter_mut().enumerate() {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                *px = ((x as u32 * 2 + y as u32 + (state >> 26)) % 256) as u8;
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn each_pixel_is_within_one_level_of_opencv_inter_area() {
+        // Sides every factor divides (OpenCV's area otherwise spreads the remainder).
+        let g = image(240, 120);
+        for factor in [1, 2, 3, 4, 5, 6, 8] {
+            let size = core::Size::new(240 / factor, 120 / factor);
+            let mut want = Mat::default();
+            imgproc::resize(&g, &mut want, size, 0.0, 0.0, imgproc::INTER_AREA).unwrap();
+            let mut got = Mat::default();
+            AreaMean::default().reduce(&g, factor, &mut got).unwrap();
+            assert_eq!(got.size().unwrap(), size);
+            let (a, b) = (got.data_bytes().unwrap(), want.data_bytes().unwrap());
+            let worst = a.iter().zip(b).map(|(x, y)| x.abs_diff(*y)).max().unwrap();
+            assert!(worst <= 1, "factor {factor}: {worst} levels apart");
+        }
+    }
+
+    #[test]
+    fn the_narrow_means_are_exact_for_every_block_sum() {
+        fn check<const F: usize>() {
+            let area = (F * F) as u32;
+            for total in 0..=255 * area {
+                // A block whose first sum holds it all.
+                let mut sums = vec![0u16; F];
+                sums[0] = total as u16;
+                let mut out = [0u8];
+                means_narrow::<F>(&sums, &mut out);
+                assert_eq!(
+                    u32::from(out[0]),
+                    (total + area / 2) / area,
+                    "F {F}, sum {total}"
+                );
+            }
+        }
+        check::<2>();
+        check::<3>();
+        check::<4>();
+    }
+
+    #[test]
+    fn a_block_is_its_mean_and_the_rows_and_columns_past_whole_blocks_are_left_out() {
+        // 7x5 by 3: a 2x1 result from the top-left 6x3 pixels; the rest is 255.
+        let mut g =
+            Mat::new_rows_cols_with_default(5, 7, core::CV_8UC1, Scalar::all(255.0)).unwrap();
+        for y in 0..3 {
+            for x in 0..6 {
+                *g.at_2d_mut::<u8>(y, x).unwrap() =
+                    if x < 3 { (10 * (y * 3 + x)) as u8 } else { 7 };
+            }
+        }
+        let mut got = Mat::default();
+        AreaMean::default().reduce(&g, 3, &mut got).unwrap();
+        // The first block holds 0, 10, ..., 80: mean 40.
+        assert_eq!(got.data_bytes().unwrap(), &[40, 7]);
+    }
+
+    #[test]
+    fn other_formats_views_and_factors_are_refused() {
+        let colour =
+            Mat::new_rows_cols_with_default(8, 8, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+        assert!(
+            AreaMean::default()
+                .reduce(&colour, 2, &mut Mat::default())
+                .is_err()
+        );
+        let g = image(16, 16);
+        let view = Mat::roi(&g, core::Rect::new(0, 0, 8, 8)).unwrap();
+        assert!(
+            AreaMean::default()
+                .reduce(&view, 2, &mut Mat::default())
+                .is_err()
+        );
+        for factor in [0, -1, MAX_FACTOR + 1, i32::MAX] {
+            assert!(
+                AreaMean::default()
+                    .reduce(&g, factor, &mut Mat::default())
+                    .is_err()
+            );
+        }
+    }
+}
