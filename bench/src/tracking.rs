@@ -13,7 +13,7 @@ use std::time::Instant;
 use pitchcam_runtime::LatencyHistogram;
 use pitchcam_tracking::baseline::GreedyIou;
 use pitchcam_tracking::{
-    Appearance, BgrImage, CameraMotion, Detection, GrassColour, Ground, Homography, Tracker,
+    Appearance, CameraMotion, Detection, FrameImage, GrassColour, Ground, Homography, Tracker,
     TrackerConfig,
 };
 use rand::{Rng, SeedableRng};
@@ -116,11 +116,12 @@ pub fn run(args: &TrackingArgs) -> anyhow::Result<()> {
     pitch.set_view(1280.0, 720.0);
     let mut baseline = GreedyIou::default();
     let frame = vec![90u8; 1280 * 720 * 3];
-    let picture = BgrImage {
+    let picture = FrameImage {
         data: &frame,
         width: 1280,
         height: 720,
         stride_bytes: 1280 * 3,
+        format: pitchcam_messages::PixelFormat::Bgr8,
     };
     let grass = GrassColour::default();
     let (mut t_image, mut t_pitch, mut t_colours, mut t_baseline) = (

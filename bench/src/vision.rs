@@ -1,13 +1,16 @@
 //! Vision benchmark: `Vision::process` per frame on one OpenCV thread, on simulated frames of
 //! a given size (the main camera following play), with the time of each of its steps, and, in
 //! the same run, two baselines on the same frames: a plain frame copy and a BGR to HSV
-//! conversion at full resolution (the first step of a naive full-resolution pass).
+//! conversion at full resolution (the first step of a naive full-resolution pass). With
+//! `--pixel-format nv12` or `uyvy` each rendered frame is made a card's frame in that format
+//! first (outside the timing), and vision reads it as it lies.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use opencv::core::{CV_8UC3, Mat, MatTraitConst, Scalar};
 use opencv::imgproc;
+use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::VisionConfig;
 use pitchcam_runtime::{LatencyHistogram, LatencySummary};
 use pitchcam_sim::{SimConfig, SimFeed};
@@ -33,9 +36,20 @@ pub struct VisionArgs {
     /// Pipeline configuration whose [vision] section to use (default: the built-in one).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// The frames' pixel format: bgr, nv12 or uyvy (as a capture card's raw source publishes
+    /// them with source.pixel_format = "source").
+    #[arg(long, default_value = "bgr", value_parser = parse_pixel_format)]
+    pub pixel_format: PixelFormat,
     /// Write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+fn parse_pixel_format(text: &str) -> Result<PixelFormat, String> {
+    PixelFormat::ALL
+        .into_iter()
+        .find(|f| f.name() == text)
+        .ok_or_else(|| format!("unknown pixel format {text:?}: expected bgr, nv12 or uyvy"))
 }
 
 #[derive(Debug, Serialize)]
@@ -48,6 +62,7 @@ pub struct StepResult {
 pub struct VisionResult {
     pub width: u32,
     pub height: u32,
+    pub pixel_format: &'static str,
     pub target_ms: f64,
     pub vision_ms: LatencySummary,
     pub over_target: u64,
@@ -74,10 +89,12 @@ pub fn run(args: &VisionArgs) -> anyhow::Result<()> {
     let (mut copy, mut hsv) = (LatencyHistogram::new(), LatencyHistogram::new());
     let (mut copy_dst, mut hsv_dst) = (Mat::default(), Mat::default());
     let mut over_target = 0;
+    let mut picture = Mat::default();
     for index in 0..WARMUP_FRAMES + args.frames {
         feed.render(index, &mut frame)?;
+        pitchcam_messages::from_bgr(&frame, args.pixel_format, &mut picture)?;
         let start = Instant::now();
-        vision.process(&frame)?;
+        vision.process_frame(&picture, args.pixel_format)?;
         let vision_ns = start.elapsed().as_nanos() as u64;
         let start = Instant::now();
         frame.copy_to(&mut copy_dst)?;
@@ -103,6 +120,7 @@ pub fn run(args: &VisionArgs) -> anyhow::Result<()> {
     let result = VisionResult {
         width,
         height,
+        pixel_format: args.pixel_format.name(),
         target_ms: args.target_ms,
         vision_ms,
         over_target,

@@ -173,6 +173,7 @@ fn main() -> anyhow::Result<()> {
             height: Some(HEIGHT),
             fps: Some(50.0),
         },
+        pitchcam_runtime::config::FramePixels::Bgr,
     )?;
 
     let prefix = format!("pct_{}_alloc_", std::process::id());

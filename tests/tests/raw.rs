@@ -1,7 +1,8 @@
 //! `raw:` sources, as a capture card delivers: raw frames written by ffmpeg (y4m, UYVY, NV12)
 //! go through a real pipeline at the frame rate, looping, each frame accounted for; a file
 //! that is not what it says is refused naming the problem, and the run fails as a source
-//! failure.
+//! failure; published in their own format (`source.pixel_format = "source"`), NV12 and UYVY
+//! go through vision, tracking and the monitor as they lie.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
 
@@ -92,5 +93,130 @@ fn a_raw_file_that_is_not_what_it_says_is_refused_naming_it() {
     assert!(
         err.contains("short.uyvy") && err.contains("not a whole number of 320x180 UYVY frames"),
         "{err}"
+    );
+}
+
+/// A simulated match's frames as NV12 and as UYVY (`from_bgr`), `count` frames at `w` x `h`.
+fn match_as_yuv(w: u32, h: u32, count: u64) -> (Vec<u8>, Vec<u8>) {
+    use opencv::core::{CV_8UC3, Mat, MatTraitConstManual, Scalar};
+    use pitchcam_messages::{PixelFormat, from_bgr};
+    let mut feed =
+        pitchcam_sim::SimFeed::new(&pitchcam_sim::SimConfig::new(w, h, 25.0, 7)).unwrap();
+    let mut bgr =
+        Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0)).unwrap();
+    let (mut nv12, mut uyvy, mut out) = (Vec::new(), Vec::new(), Mat::default());
+    for frame in 0..count {
+        feed.render(frame, &mut bgr).unwrap();
+        from_bgr(&bgr, PixelFormat::Nv12, &mut out).unwrap();
+        nv12.extend_from_slice(out.data_bytes().unwrap());
+        from_bgr(&bgr, PixelFormat::Uyvy, &mut out).unwrap();
+        uyvy.extend_from_slice(out.data_bytes().unwrap());
+    }
+    (nv12, uyvy)
+}
+
+/// The mean blue, green and red of a video's first frames.
+fn mean_colour(video: &Path, frames: usize) -> [f64; 3] {
+    use opencv::core::{Mat, MatTraitConst};
+    use opencv::prelude::VideoCaptureTrait;
+    let mut capture =
+        opencv::videoio::VideoCapture::from_file(video, opencv::videoio::CAP_FFMPEG).unwrap();
+    let mut frame = Mat::default();
+    let mut sum = [0.0; 3];
+    for _ in 0..frames {
+        assert!(
+            capture.read(&mut frame).unwrap() && !frame.empty(),
+            "{}",
+            video.display()
+        );
+        let m = opencv::core::mean(&frame, &opencv::core::no_array()).unwrap();
+        for (s, c) in sum.iter_mut().zip([m[0], m[1], m[2]]) {
+            *s += c / frames as f64;
+        }
+    }
+    sum
+}
+
+#[test]
+fn frames_in_their_own_format_go_through_vision_tracking_and_the_monitor_as_they_lie() {
+    let _one = exclusive();
+    let iso = Isolation::new("rawown");
+    let (nv12, uyvy) = match_as_yuv(640, 360, 25);
+    let (nv12_path, uyvy_path) = (iso.path("match.nv12"), iso.path("match.uyvy"));
+    std::fs::write(&nv12_path, &nv12).unwrap();
+    std::fs::write(&uyvy_path, &uyvy).unwrap();
+    let mut colours = Vec::new();
+    for (name, path, pixels) in [
+        ("ownbgr", &nv12_path, "bgr"),
+        ("ownnv12", &nv12_path, "source"),
+        ("ownuyvy", &uyvy_path, "source"),
+    ] {
+        let text = format!(
+            "camera = \"{name}\"\nbudget_us = 40000\n[source]\nuri = \"raw:{}\"\nwidth = 640\nheight = 360\nfps = 25\nframes = 75\npixel_format = \"{pixels}\"\n[control]\ninverse_model = \"hand\"\nmode = \"flow\"\n[camera_head]\nreport_interval_secs = 0.0\n",
+            path.display()
+        );
+        let cfg = iso.config(&format!("{name}.toml"), &text);
+        let (mut command, report, _) = iso.pipeline(&cfg);
+        let recording = iso.path(&format!("{name}.mp4"));
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        command
+            .arg("--monitor")
+            .arg(format!("127.0.0.1:{port}"))
+            .arg("--record")
+            .arg(&recording);
+        let out = command.output().unwrap();
+        assert!(out.status.success(), "{name}: {}", stderr(&out));
+        let r = json(&report);
+        assert_eq!(r["frames"]["published"], 75, "{name}: {r}");
+        assert_eq!(r["frames"]["unaccounted"], 0, "{name}: {r}");
+        let stage = |s: &str| {
+            r["stages"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|x| x["stage"] == s)
+                .unwrap_or_else(|| panic!("{name}: no {s} stage in {r}"))
+                .clone()
+        };
+        let (vision, tracking) = (stage("vision"), stage("tracking"));
+        // Every frame vision took was analysed, none refused for its layout.
+        assert!(
+            vision["processed"].as_u64().unwrap() >= 60,
+            "{name}: {vision}"
+        );
+        assert_eq!(
+            vision["rejected"].as_u64().unwrap_or(0),
+            0,
+            "{name}: {vision}"
+        );
+        assert!(
+            tracking["processed"].as_u64().unwrap() >= 60,
+            "{name}: {tracking}"
+        );
+        // The players' colours were read from the frame in its own format.
+        let missed = r["frames"]["tracks_without_colours"].as_u64();
+        assert!(missed.is_some_and(|m| m <= 15), "{name}: {r}");
+        assert!(
+            r["frames"]["monitor_drawn"].as_u64().unwrap() >= 10,
+            "{name}: {r}"
+        );
+        colours.push((name, mean_colour(&recording, 10)));
+    }
+    // The monitor's picture of each is the same match, converted where it is shown: a frame
+    // read in the wrong layout would not be within a few grey levels of BGR's.
+    let (_, want) = colours[0];
+    for (name, got) in &colours[1..] {
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 4.0, "{name}: {got:?} against {want:?}");
+        }
+    }
+    // Grass green: the picture is colour, not luma shown as it lies.
+    assert!(
+        want[1] > want[0] + 20.0 && want[1] > want[2] + 20.0,
+        "{want:?}"
     );
 }

@@ -40,7 +40,7 @@ impl RobotView {
         let (width, height, fps) = (sim.width, sim.height, sim.fps);
         let scene = SceneView::new(&sim)?;
         let camera_id: CameraId = config.camera_head.view_camera.parse()?;
-        let frame_bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+        let frame_bytes = PixelFormat::Bgr8.frame_bytes(width as usize, height as usize);
         let frames = pitchcam_messages::frames_in_shared_memory();
         pitchcam_runtime::ipc::check_shm_room(
             pitchcam_runtime::ipc::SHM_DIR,

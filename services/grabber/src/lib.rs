@@ -10,7 +10,7 @@ mod source;
 
 use std::time::Duration;
 
-use pitchcam_messages::{FrameHeader, FrameStamp, PixelFormat, TopicError, frames_topic};
+use pitchcam_messages::{FrameHeader, FrameStamp, TopicError, frames_topic};
 use pitchcam_runtime::config::{ConfigError, Pace};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{EXIT_SOURCE_FAILED, ExitKind, ServiceContext};
@@ -59,7 +59,8 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
     opencv::core::set_num_threads(source_config.opencv_threads)?;
     let mut source = FrameSource::open(source_config)?;
     let (width, height, fps) = (source.width(), source.height(), source.fps());
-    let frame_bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+    let format = source.pixel_format();
+    let frame_bytes = format.frame_bytes(width as usize, height as usize);
     let start = ctx
         .resumed
         .and_then(|r| r.sequences())
@@ -94,7 +95,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
     let topic = frames_topic(&ctx.node, &ctx.camera)?;
     let publisher = topic.publisher(frame_bytes)?;
     let pace = source_config.pace();
-    tracing::info!(source = %source_config.uri, width, height, fps, pace = pace.name(), service = topic.name(), "grabbing");
+    tracing::info!(source = %source_config.uri, width, height, fps, pixel_format = format.name(), pace = pace.name(), service = topic.name(), "grabbing");
 
     let live = (pace == Pace::Source).then(|| LiveReader::new((1e9 / fps) as u64));
     let mut grabber = Grabber {
@@ -268,7 +269,8 @@ impl Grabber<'_> {
         let source = &mut *self.source;
         let simulated = source.is_simulated();
         let (camera, fps_millihertz) = (self.camera, self.fps_millihertz);
-        let sent = self.publisher.publish_bgr(
+        let sent = self.publisher.publish_frame(
+            source.pixel_format(),
             w,
             h,
             |image| -> Result<bool, GrabberError> { Ok(source.produce(sequence, image)?) },

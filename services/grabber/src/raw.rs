@@ -1,5 +1,7 @@
 //! A capture card's frames without the card (`raw:PATH`): raw frames loaded into memory once,
-//! converted to the published BGR once, and delivered at the frame rate by the grabber's
+//! converted to the published BGR once (or, with `source.pixel_format = "source"`, kept in
+//! the card's own NV12 or UYVY: a y4m's planar 4:2:0 is laid out as NV12 once, at load), and
+//! delivered at the frame rate by the grabber's
 //! clock (the card's), each stamped at its delivery as a card's DMA completion would be. A
 //! pipeline is then measured without rendering or decoding on its cores: a frame costs the
 //! grabber one copy into its shared-memory sample.
@@ -24,6 +26,8 @@ use opencv::core::{
     CV_8UC1, CV_8UC2, CV_8UC3, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual,
 };
 use opencv::imgproc;
+use pitchcam_messages::PixelFormat;
+use pitchcam_runtime::config::FramePixels;
 
 /// Why raw frames cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -62,6 +66,10 @@ pub enum RawError {
         config_width: u32,
         config_height: u32,
     },
+    #[error(
+        "raw frames {path}: interlaced frames are published as BGR only (their fields are line-doubled to full frames): set source.pixel_format = \"bgr\""
+    )]
+    InterlacedOwnFormat { path: PathBuf },
     #[error("raw frames {path}: OpenCV error converting them: {source}")]
     OpenCv {
         path: PathBuf,
@@ -109,11 +117,12 @@ pub enum FieldOrder {
     BottomFirst,
 }
 
-/// Frames in memory, as BGR, ready to be delivered.
+/// Frames in memory, in the format they are published in, ready to be delivered.
 pub struct RawFrames {
     pub uri: String,
-    /// Every frame's BGR, one after another.
-    bgr: Vec<u8>,
+    /// Every frame's bytes, one after another, in `format`.
+    frames: Vec<u8>,
+    pub format: PixelFormat,
     pub count: u64,
     pub width: u32,
     pub height: u32,
@@ -144,7 +153,9 @@ pub struct Given {
 }
 
 impl RawFrames {
-    pub fn open(path: &Path, given: Given) -> Result<Self, RawError> {
+    /// Loads the file, its frames made BGR or (`pixels` [`FramePixels::Source`]) kept in
+    /// their own format.
+    pub fn open(path: &Path, given: Given, pixels: FramePixels) -> Result<Self, RawError> {
         let bytes = std::fs::read(path).map_err(|source| RawError::Read {
             path: path.to_owned(),
             source,
@@ -206,22 +217,42 @@ impl RawFrames {
             path: path.to_owned(),
             source,
         };
-        let frame_bgr = width as usize * height as usize * 3;
+        let format = match (pixels, layout) {
+            (FramePixels::Bgr, _) | (FramePixels::Source, Layout::Bgr) => PixelFormat::Bgr8,
+            (FramePixels::Source, _) if fields.is_some() => {
+                return Err(RawError::InterlacedOwnFormat {
+                    path: path.to_owned(),
+                });
+            }
+            (FramePixels::Source, Layout::Uyvy) => PixelFormat::Uyvy,
+            (FramePixels::Source, Layout::Nv12 | Layout::I420 | Layout::Mono) => PixelFormat::Nv12,
+        };
+        let frame_out = format.frame_bytes(width as usize, height as usize);
         let per_frame = if fields.is_some() { 2 } else { 1 };
-        let mut bgr = vec![0u8; frame_bgr * frames.len() * per_frame];
+        let mut out = vec![0u8; frame_out * frames.len() * per_frame];
         let mut converted = Mat::default();
         for (i, frame) in frames.iter().enumerate() {
+            let at = i * per_frame * frame_out;
+            if format != PixelFormat::Bgr8 {
+                as_nv12_or_uyvy(
+                    layout,
+                    frame,
+                    width as usize,
+                    height as usize,
+                    &mut out[at..at + frame_out],
+                );
+                continue;
+            }
             to_bgr(layout, frame, width, height, &mut converted).map_err(cv)?;
-            let at = i * per_frame * frame_bgr;
             let data = converted.data_bytes().map_err(cv)?;
             match fields {
-                None => bgr[at..at + frame_bgr].copy_from_slice(data),
+                None => out[at..at + frame_out].copy_from_slice(data),
                 Some(order) => {
                     let (first, second) = match order {
                         FieldOrder::TopFirst => (0, 1),
                         FieldOrder::BottomFirst => (1, 0),
                     };
-                    let (a, b) = bgr[at..at + 2 * frame_bgr].split_at_mut(frame_bgr);
+                    let (a, b) = out[at..at + 2 * frame_out].split_at_mut(frame_out);
                     bob(data, width as usize, height as usize, first, a);
                     bob(data, width as usize, height as usize, second, b);
                 }
@@ -233,17 +264,19 @@ impl RawFrames {
         tracing::info!(
             path = %path.display(),
             format = layout.name(),
+            published = format.name(),
             width,
             height,
             fps,
             frames = count,
             interlaced = fields.is_some(),
-            memory_mb = (bgr.len() as f64 / 1e6).round(),
+            memory_mb = (out.len() as f64 / 1e6).round(),
             "raw frames loaded"
         );
         Ok(Self {
             uri: format!("raw:{}", path.display()),
-            bgr,
+            frames: out,
+            format,
             count,
             width,
             height,
@@ -252,11 +285,15 @@ impl RawFrames {
         })
     }
 
-    /// Delivers frame `sequence` (looping) into `dst`, the frame's sample: one copy.
+    /// Delivers frame `sequence` (looping) into `dst`, the frame's sample in [`Self::format`]:
+    /// one copy.
     pub fn produce(&self, sequence: u64, dst: &mut Mat) -> opencv::Result<()> {
-        let n = self.width as usize * self.height as usize * 3;
+        let n = self
+            .format
+            .frame_bytes(self.width as usize, self.height as usize);
         let at = (sequence % self.count) as usize * n;
-        dst.data_bytes_mut()?.copy_from_slice(&self.bgr[at..at + n]);
+        dst.data_bytes_mut()?
+            .copy_from_slice(&self.frames[at..at + n]);
         Ok(())
     }
 }
@@ -269,6 +306,31 @@ fn bob(frame: &[u8], w: usize, h: usize, parity: usize, out: &mut [u8]) {
         // The field's line at or above y (the top line for the bottom field's first).
         let source = ((y & !1) + parity).min(h - 1);
         out[y * row..(y + 1) * row].copy_from_slice(&frame[source * row..(source + 1) * row]);
+    }
+}
+
+/// Lays one frame of `layout` (not BGR) out in the format it is published in: UYVY as it is,
+/// NV12 as it is, planar 4:2:0 with its U and V planes interleaved into NV12's, mono with
+/// neutral chroma (128).
+fn as_nv12_or_uyvy(layout: Layout, frame: &[u8], w: usize, h: usize, out: &mut [u8]) {
+    match layout {
+        Layout::Uyvy | Layout::Nv12 => out.copy_from_slice(frame),
+        Layout::I420 => {
+            let (luma, chroma) = frame.split_at(w * h);
+            let (u, v) = chroma.split_at(w * h / 4);
+            let (out_luma, out_uv) = out.split_at_mut(w * h);
+            out_luma.copy_from_slice(luma);
+            for ((pair, u), v) in out_uv.chunks_exact_mut(2).zip(u).zip(v) {
+                pair[0] = *u;
+                pair[1] = *v;
+            }
+        }
+        Layout::Mono => {
+            let (out_luma, out_uv) = out.split_at_mut(w * h);
+            out_luma.copy_from_slice(&frame[..w * h]);
+            out_uv.fill(128);
+        }
+        Layout::Bgr => unreachable!("BGR frames are published as BGR"),
     }
 }
 
@@ -425,7 +487,12 @@ mod tests {
         let (w, h) = (8u32, 4u32);
         let n = (w * h * 3) as usize;
         let bytes: Vec<u8> = (0..3 * n).map(|i| (i / n * 50 + i % 7) as u8).collect();
-        let raw = RawFrames::open(&write(&d, "a.bgr", &bytes), given(w, h, 50.0)).unwrap();
+        let raw = RawFrames::open(
+            &write(&d, "a.bgr", &bytes),
+            given(w, h, 50.0),
+            FramePixels::Bgr,
+        )
+        .unwrap();
         assert_eq!((raw.count, raw.fps), (3, 50.0));
         let mut dst = Mat::new_rows_cols_with_default(4, 8, CV_8UC3, 0.into()).unwrap();
         for sequence in [0u64, 2, 4] {
@@ -444,8 +511,18 @@ mod tests {
         let uyvy: Vec<u8> = (0..w * h / 2).flat_map(|_| [u, y, v, y]).collect();
         let mut nv12 = vec![y; (w * h) as usize];
         nv12.extend((0..w * h / 4).flat_map(|_| [u, v]));
-        let a = RawFrames::open(&write(&d, "a.uyvy", &uyvy), given(w, h, 25.0)).unwrap();
-        let b = RawFrames::open(&write(&d, "a.nv12", &nv12), given(w, h, 25.0)).unwrap();
+        let a = RawFrames::open(
+            &write(&d, "a.uyvy", &uyvy),
+            given(w, h, 25.0),
+            FramePixels::Bgr,
+        )
+        .unwrap();
+        let b = RawFrames::open(
+            &write(&d, "a.nv12", &nv12),
+            given(w, h, 25.0),
+            FramePixels::Bgr,
+        )
+        .unwrap();
         let mut da = Mat::new_rows_cols_with_default(8, 16, CV_8UC3, 0.into()).unwrap();
         let mut db = da.clone();
         a.produce(0, &mut da).unwrap();
@@ -456,6 +533,76 @@ mod tests {
         }
         // Green above blue and red: V and U below 128.
         assert!(pa[1] > pa[0] && pa[1] > pa[2], "{:?}", &pa[..3]);
+    }
+
+    /// Kept in their own format, NV12 and UYVY frames are delivered as they lie, a y4m's
+    /// 4:2:0 as the same frame in NV12, a mono y4m with neutral chroma; interlaced ones are
+    /// refused, naming the setting.
+    #[test]
+    fn own_format_frames_are_delivered_as_they_lie() {
+        let d = tmp("own");
+        let (w, h) = (8u32, 4u32);
+        let luma: Vec<u8> = (0..w * h).map(|i| (i * 3) as u8).collect();
+        let (u, v): (Vec<u8>, Vec<u8>) = (0..w * h / 4).map(|i| (i as u8, 200 - i as u8)).unzip();
+        let mut nv12 = luma.clone();
+        nv12.extend(u.iter().zip(&v).flat_map(|(a, b)| [*a, *b]));
+        let uyvy: Vec<u8> = (0..w * h * 2).map(|i| (i * 7) as u8).collect();
+        let mut i420 = luma.clone();
+        i420.extend(&u);
+        i420.extend(&v);
+        let y4m_420 = {
+            let mut out =
+                format!("YUV4MPEG2 W{w} H{h} F25:1 Ip A1:1 C420jpeg\nFRAME\n").into_bytes();
+            out.extend(&i420);
+            out
+        };
+        let mut mono_nv12 = luma.clone();
+        mono_nv12.extend(std::iter::repeat_n(128u8, (w * h / 2) as usize));
+        for (name, bytes, format, want) in [
+            ("a.nv12", &nv12, PixelFormat::Nv12, &nv12),
+            ("a.uyvy", &uyvy, PixelFormat::Uyvy, &uyvy),
+            ("c.y4m", &y4m_420, PixelFormat::Nv12, &nv12),
+            (
+                "m.y4m",
+                &y4m_file(w, h, "p", std::slice::from_ref(&luma)),
+                PixelFormat::Nv12,
+                &mono_nv12,
+            ),
+        ] {
+            let given = if name.ends_with("y4m") {
+                Given::default()
+            } else {
+                given(w, h, 25.0)
+            };
+            let raw = RawFrames::open(&write(&d, name, bytes), given, FramePixels::Source).unwrap();
+            assert_eq!(raw.format, format, "{name}");
+            let rows = format.rows(h as usize) as i32;
+            let typ = pitchcam_messages::mat_type(format);
+            let mut dst = Mat::new_rows_cols_with_default(rows, w as i32, typ, 0.into()).unwrap();
+            raw.produce(0, &mut dst).unwrap();
+            assert_eq!(dst.data_bytes().unwrap(), &want[..], "{name}");
+        }
+        // BGR stays BGR.
+        let bgr = vec![9u8; (w * h * 3) as usize];
+        let raw = RawFrames::open(
+            &write(&d, "a.bgr", &bgr),
+            given(w, h, 25.0),
+            FramePixels::Source,
+        )
+        .unwrap();
+        assert_eq!(raw.format, PixelFormat::Bgr8);
+        let interlaced = write(
+            &d,
+            "i.y4m",
+            &y4m_file(w, h, "t", std::slice::from_ref(&luma)),
+        );
+        let err = RawFrames::open(&interlaced, Given::default(), FramePixels::Source)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("interlaced") && err.contains("source.pixel_format"),
+            "{err}"
+        );
     }
 
     fn y4m_file(w: u32, h: u32, interlace: &str, frames: &[Vec<u8>]) -> Vec<u8> {
@@ -483,7 +630,7 @@ mod tests {
                 &format!("i{order}.y4m"),
                 &y4m_file(w, h, order, std::slice::from_ref(&frame)),
             );
-            let raw = RawFrames::open(&p, Given::default()).unwrap();
+            let raw = RawFrames::open(&p, Given::default(), FramePixels::Bgr).unwrap();
             assert_eq!((raw.count, raw.fps), (2, 50.0), "{order}");
             let mut dst = Mat::new_rows_cols_with_default(6, 4, CV_8UC3, 0.into()).unwrap();
             for (sequence, level) in [(0, first), (1, second)] {
@@ -496,7 +643,7 @@ mod tests {
             }
         }
         let progressive = write(&d, "p.y4m", &y4m_file(w, h, "p", &[frame.clone(), frame]));
-        let raw = RawFrames::open(&progressive, Given::default()).unwrap();
+        let raw = RawFrames::open(&progressive, Given::default(), FramePixels::Bgr).unwrap();
         assert_eq!((raw.count, raw.fps), (2, 25.0));
     }
 
@@ -530,18 +677,18 @@ mod tests {
             ),
         ] {
             let p = write(&d, name, &bytes);
-            let err = RawFrames::open(&p, given(16, 8, 25.0))
+            let err = RawFrames::open(&p, given(16, 8, 25.0), FramePixels::Bgr)
                 .unwrap_err()
                 .to_string();
             assert!(err.contains(want) && err.contains(name), "{name}: {err}");
         }
         let p = write(&d, "nosize.nv12", &[0u8; 192]);
-        let err = RawFrames::open(&p, Given::default())
+        let err = RawFrames::open(&p, Given::default(), FramePixels::Bgr)
             .unwrap_err()
             .to_string();
         assert!(err.contains("needs source.width"), "{err}");
         let p = write(&d, "other.y4m", &y4m_file(4, 6, "p", &[f]));
-        let err = RawFrames::open(&p, given(16, 8, 25.0))
+        let err = RawFrames::open(&p, given(16, 8, 25.0), FramePixels::Bgr)
             .unwrap_err()
             .to_string();
         assert!(err.contains("4x6") && err.contains("16x8"), "{err}");

@@ -10,6 +10,7 @@ use opencv::core::{Mat, MatTrait, MatTraitConst, Size};
 use opencv::imgproc;
 use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
 use opencv::videoio::{self, VideoCapture};
+use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::{SourceConfig, SourceKind};
 use pitchcam_runtime::monotonic_ns;
 use pitchcam_sim::{SimConfig, SimError, SimFeed};
@@ -186,7 +187,11 @@ impl FrameSource {
                     height: config.height,
                     fps: config.fps,
                 };
-                Ok(Self::Raw(Box::new(RawFrames::open(&path, given)?)))
+                Ok(Self::Raw(Box::new(RawFrames::open(
+                    &path,
+                    given,
+                    config.pixel_format,
+                )?)))
             }
         }
     }
@@ -248,6 +253,14 @@ impl FrameSource {
             Self::Sim { fps, .. } => *fps,
             Self::Video(v) => v.fps,
             Self::Raw(r) => r.fps,
+        }
+    }
+
+    /// The pixel format the frames are published in: BGR, or a raw source's own.
+    pub fn pixel_format(&self) -> PixelFormat {
+        match self {
+            Self::Sim { .. } | Self::Video(_) => PixelFormat::Bgr8,
+            Self::Raw(r) => r.format,
         }
     }
 

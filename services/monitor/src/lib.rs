@@ -656,7 +656,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, MonitorError> {
             // Copied out of shared memory at once: the sample goes back before any drawing.
             let copied = match FrameView::new(sample)? {
                 Ok(view) => {
-                    view.image().copy_to(&mut canvas)?;
+                    view.to_bgr(&mut canvas)?;
                     true
                 }
                 Err(e) => {

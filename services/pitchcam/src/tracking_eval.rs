@@ -19,8 +19,8 @@ use pitchcam_runtime::config::{TrackingConfig, VisionConfig};
 use pitchcam_runtime::{LatencyHistogram, LatencySummary};
 use pitchcam_tracking::baseline::{GreedyIou, iou};
 use pitchcam_tracking::{
-    BallConfig, BallEstimate, BallSighting, BallStatus, BallTracker, BallView, BgrImage,
-    CameraMotion, Detection, GrassColour, Ground, Homography, Tracker,
+    BallConfig, BallEstimate, BallSighting, BallStatus, BallTracker, BallView, CameraMotion,
+    Detection, FrameImage, GrassColour, Ground, Homography, Tracker,
 };
 use pitchcam_vision::Vision;
 use pitchcam_vision::eval::{Spread95, TruthBall};
@@ -498,11 +498,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         if !frame.is_continuous() {
             bail!("{uri}: the decoder gave a frame with padded rows");
         }
-        let image = BgrImage {
+        let image = FrameImage {
             data: frame.data_bytes()?,
             width: width as usize,
             height: height as usize,
             stride_bytes: width as usize * 3,
+            format: pitchcam_messages::PixelFormat::Bgr8,
         };
         // Both trackers take the same boxes: vision's, tightened to the player's pixels.
         let boxes: Vec<[f32; 4]> = analysis

@@ -13,7 +13,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::VideoWriter;
 use pitchcam_messages::{
-    CameraId, FrameView, TopicError, TopicSubscriber, frames_topic, programme_topic,
+    CameraId, FrameView, PixelFormat, TopicError, TopicSubscriber, frames_topic, programme_topic,
     set_frame_readers,
 };
 use pitchcam_runtime::PipelineConfig;
@@ -130,6 +130,7 @@ pub fn run(options: &RecordOptions) -> Result<Recorded, RecordError> {
             path: options.out.clone(),
         });
     }
+    let mut converted = Mat::default();
     let mut picture =
         Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
     let mut recorded = Recorded {
@@ -164,7 +165,14 @@ pub fn run(options: &RecordOptions) -> Result<Recorded, RecordError> {
                 recorded.frames_refused += 1;
                 continue;
             };
-            draw(view.image(), &camera.name, &mut picture)?;
+            // A card's own format is made BGR first (the writer takes BGR).
+            let frame = if view.format() == PixelFormat::Bgr8 {
+                view.image()
+            } else {
+                view.to_bgr(&mut converted)?;
+                &converted
+            };
+            draw(frame, &camera.name, &mut picture)?;
             writer.write(&picture)?;
             if last_written.is_some_and(|l| l != index) {
                 recorded.cuts_followed += 1;

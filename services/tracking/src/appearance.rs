@@ -3,8 +3,10 @@
 //! cross keep their identities by their colours; two of the same team by their motion.
 //!
 //! The histogram has hue bins for coloured pixels and lightness bins for the others (white,
-//! grey and black kits have no hue). It reads the frame where it lies (BGR bytes with a row
-//! stride, as the shared-memory sample holds it).
+//! grey and black kits have no hue). It reads the frame where it lies (its bytes with a row
+//! stride, as the shared-memory sample holds them: BGR, NV12 or UYVY).
+
+use pitchcam_messages::PixelFormat;
 
 /// Hue bins of a colour histogram.
 const HUE_BINS: usize = 12;
@@ -70,13 +72,28 @@ pub fn bhattacharyya(a: &Histogram, b: &Histogram) -> f32 {
         .min(1.0)
 }
 
-/// A BGR frame as it lies in memory.
+/// A frame as it lies in memory, in its pixel format: each pixel read is made BGR where it
+/// is read (only the players' boxes are), never the whole frame.
 #[derive(Debug, Clone, Copy)]
-pub struct BgrImage<'a> {
+pub struct FrameImage<'a> {
     pub data: &'a [u8],
     pub width: usize,
     pub height: usize,
     pub stride_bytes: usize,
+    pub format: PixelFormat,
+}
+
+/// One pixel's 8-bit BT.601 (limited range) Y, U, V as BGR, with the coefficients OpenCV's
+/// `YUV2BGR_NV12` and `YUV2BGR_UYVY` use.
+fn yuv_to_bgr(y: u8, u: u8, v: u8) -> [u8; 3] {
+    let luma = (f32::from(y) - 16.0).max(0.0) * 1.164;
+    let (u, v) = (f32::from(u) - 128.0, f32::from(v) - 128.0);
+    let channel = |c: f32| (c + 0.5).clamp(0.0, 255.0) as u8;
+    [
+        channel(luma + 2.018 * u),
+        channel(luma - 0.813 * v - 0.391 * u),
+        channel(luma + 1.596 * v),
+    ]
 }
 
 /// What is grass: pixels of this hue range (degrees) and at least this saturation are left
@@ -118,7 +135,29 @@ fn hsv(b: u8, g: u8, r: u8) -> (f32, f32, f32) {
     (hue, saturation, value)
 }
 
-impl<'a> BgrImage<'a> {
+impl<'a> FrameImage<'a> {
+    /// The pixel at column `x`, row `y`, as BGR; `None` outside the data.
+    fn pixel(&self, x: usize, y: usize) -> Option<[u8; 3]> {
+        let row = y * self.stride_bytes;
+        match self.format {
+            PixelFormat::Bgr8 => {
+                let p = self.data.get(row + 3 * x..row + 3 * x + 3)?;
+                Some([p[0], p[1], p[2]])
+            }
+            PixelFormat::Nv12 => {
+                let luma = *self.data.get(row + x)?;
+                let at = (self.height + y / 2) * self.stride_bytes + (x & !1);
+                let uv = self.data.get(at..at + 2)?;
+                Some(yuv_to_bgr(luma, uv[0], uv[1]))
+            }
+            PixelFormat::Uyvy => {
+                let at = row + (x / 2) * 4;
+                let q = self.data.get(at..at + 4)?;
+                Some(yuv_to_bgr(q[1 + 2 * (x & 1)], q[0], q[2]))
+            }
+        }
+    }
+
     /// The colours inside a player's box: the shirt from 15 % to 45 % of its height, the
     /// shorts from 47 % to 62 %, both over the middle half of its width (the arms and the
     /// grass at the sides left out). `None` for a box not inside the image or under 4 pixels
@@ -159,9 +198,8 @@ impl<'a> BgrImage<'a> {
         let mut columns = [0u16; 256];
         let mut rows = [0u16; 512];
         for y in y0..y1 {
-            let row = y * self.stride_bytes;
             for x in x0..x1 {
-                let Some(p) = self.data.get(row + 3 * x..row + 3 * x + 3) else {
+                let Some(p) = self.pixel(x, y) else {
                     continue;
                 };
                 let (hue, saturation, _) = hsv(p[0], p[1], p[2]);
@@ -212,9 +250,8 @@ impl<'a> BgrImage<'a> {
         let (y0, y1) = (clip(y0.floor(), self.height), clip(y1.ceil(), self.height));
         let mut count = 0u32;
         for y in y0..y1 {
-            let row = y * self.stride_bytes;
             for x in x0..x1 {
-                let Some(p) = self.data.get(row + 3 * x..row + 3 * x + 3) else {
+                let Some(p) = self.pixel(x, y) else {
                     continue;
                 };
                 let (hue, saturation, value) = hsv(p[0], p[1], p[2]);
@@ -270,14 +307,101 @@ mod tests {
     }
 
     fn read(data: &[u8], bbox: [f32; 4]) -> Appearance {
-        BgrImage {
+        FrameImage {
             data,
             width: 40,
             height: 40,
             stride_bytes: 120,
+            format: PixelFormat::Bgr8,
         }
         .appearance(bbox, &GrassColour::default())
         .unwrap()
+    }
+
+    /// BGR bytes (`w` x `h`) as NV12 or UYVY, BT.601 limited range, chroma averaged over the
+    /// pixels that share it.
+    fn as_yuv(bgr: &[u8], w: usize, h: usize, format: PixelFormat) -> Vec<u8> {
+        let yuv = |x: usize, y: usize| {
+            let p = &bgr[(y * w + x) * 3..(y * w + x) * 3 + 3];
+            let (b, g, r) = (f32::from(p[0]), f32::from(p[1]), f32::from(p[2]));
+            [
+                16.0 + 0.257 * r + 0.504 * g + 0.098 * b,
+                128.0 - 0.148 * r - 0.291 * g + 0.439 * b,
+                128.0 + 0.439 * r - 0.368 * g - 0.071 * b,
+            ]
+        };
+        let byte = |v: f32| (v + 0.5).clamp(0.0, 255.0) as u8;
+        let mut out = Vec::new();
+        match format {
+            PixelFormat::Nv12 => {
+                out.extend(
+                    (0..h)
+                        .flat_map(|y| (0..w).map(move |x| (x, y)))
+                        .map(|(x, y)| byte(yuv(x, y)[0])),
+                );
+                for y in (0..h).step_by(2) {
+                    for x in (0..w).step_by(2) {
+                        let four = [yuv(x, y), yuv(x + 1, y), yuv(x, y + 1), yuv(x + 1, y + 1)];
+                        let mean = |k: usize| four.iter().map(|p| p[k]).sum::<f32>() / 4.0;
+                        out.extend([byte(mean(1)), byte(mean(2))]);
+                    }
+                }
+            }
+            PixelFormat::Uyvy => {
+                for y in 0..h {
+                    for x in (0..w).step_by(2) {
+                        let (a, b) = (yuv(x, y), yuv(x + 1, y));
+                        out.extend([
+                            byte((a[1] + b[1]) / 2.0),
+                            byte(a[0]),
+                            byte((a[2] + b[2]) / 2.0),
+                            byte(b[0]),
+                        ]);
+                    }
+                }
+            }
+            PixelFormat::Bgr8 => out.extend_from_slice(bgr),
+        }
+        out
+    }
+
+    #[test]
+    fn a_player_in_nv12_or_uyvy_reads_as_in_bgr() {
+        let (bgr, bbox) = image([30, 30, 200], [240, 240, 240]);
+        let from = |format: PixelFormat| {
+            let data = as_yuv(&bgr, 40, 40, format);
+            let image = FrameImage {
+                data: &data,
+                width: 40,
+                height: 40,
+                stride_bytes: format.row_bytes(40),
+                format,
+            };
+            let grass = GrassColour::default();
+            (
+                image.appearance(bbox, &grass).unwrap(),
+                image.refine(bbox, &grass),
+            )
+        };
+        let (want, want_box) = from(PixelFormat::Bgr8);
+        for format in [PixelFormat::Nv12, PixelFormat::Uyvy] {
+            let (got, got_box) = from(format);
+            assert!(
+                got.similarity(&want) > 0.95,
+                "{format:?}: {}",
+                got.similarity(&want)
+            );
+            for (a, b) in got_box.iter().zip(want_box) {
+                assert!(
+                    (a - b).abs() <= 1.0,
+                    "{format:?}: {got_box:?} against {want_box:?}"
+                );
+            }
+        }
+        // The conversion itself: grass green stays green, white stays white.
+        let [b, g, r] = yuv_to_bgr(105, 112, 100);
+        assert!(g > b && g > r, "{:?}", [b, g, r]);
+        assert_eq!(yuv_to_bgr(235, 128, 128), [255, 255, 255]);
     }
 
     #[test]
@@ -303,11 +427,12 @@ mod tests {
                 data[(y * 40 + x) * 3..(y * 40 + x) * 3 + 3].copy_from_slice(&[20, 70, 25]);
             }
         }
-        let img = BgrImage {
+        let img = FrameImage {
             data: &data,
             width: 40,
             height: 40,
             stride_bytes: 120,
+            format: PixelFormat::Bgr8,
         };
         // Vision's box: wide and low, shadow and all.
         let refined = img.refine([7.0, 2.0, 37.0, 21.0], &GrassColour::default());
@@ -322,11 +447,12 @@ mod tests {
     #[test]
     fn boxes_outside_the_image_or_too_small_say_nothing() {
         let (red, _) = image([30, 30, 200], [240, 240, 240]);
-        let img = BgrImage {
+        let img = FrameImage {
             data: &red,
             width: 40,
             height: 40,
             stride_bytes: 120,
+            format: PixelFormat::Bgr8,
         };
         assert!(
             img.appearance([0.0, 0.0, 5.0, 3.0], &GrassColour::default())

@@ -10,7 +10,7 @@ pub mod baseline;
 pub mod filter;
 pub mod ground;
 
-pub use appearance::{Appearance, BgrImage, GrassColour};
+pub use appearance::{Appearance, FrameImage, GrassColour};
 pub use ball::{BallConfig, BallEstimate, BallSighting, BallStatus, BallTracker, BallView};
 pub use filter::{CameraMotion, Detection, Ground, Track, Tracker, TrackerConfig, team};
 pub use ground::Homography;

@@ -14,7 +14,7 @@ use pitchcam_runtime::service::{ExitKind, ServiceContext};
 use pitchcam_runtime::worker::{Flow, WaitError, on_any_wakeup};
 use pitchcam_runtime::{LatencyHistogram, ServiceStats, monotonic_ns};
 
-use crate::appearance::{BgrImage, GrassColour};
+use crate::appearance::{FrameImage, GrassColour};
 use crate::ball::{BallConfig, BallEstimate, BallSighting, BallStatus, BallTracker, BallView};
 use crate::filter::{CameraMotion, Detection, Ground, Tracker, TrackerConfig};
 use crate::ground::Homography;
@@ -128,15 +128,16 @@ impl TrackingStage {
             Some(sample) => {
                 let header = *sample.user_header();
                 let payload = sample.payload();
-                if header.validate(payload.len()).is_ok()
+                if let Ok(format) = header.validate(payload.len())
                     && header.width == features.image_width
                     && header.height == features.image_height
                 {
-                    let image = BgrImage {
+                    let image = FrameImage {
                         data: payload,
                         width: header.width as usize,
                         height: header.height as usize,
                         stride_bytes: header.stride_bytes as usize,
+                        format,
                     };
                     for d in &mut detections {
                         let [x0, y0, x1, y1] = image.refine([d.x0, d.y0, d.x1, d.y1], &grass);

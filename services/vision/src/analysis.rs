@@ -17,6 +17,7 @@ use opencv::core::{
     self, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector,
 };
 use opencv::imgproc;
+use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::VisionConfig;
 
 use crate::ball::{BallDetection, BallFinder};
@@ -139,6 +140,11 @@ pub struct Vision {
     gray: Mat,
     area_mean: AreaMean,
     gray_full: Mat,
+    /// The working size's luma and chroma of a frame in NV12 or UYVY.
+    small_yuv: Mat,
+    /// The whole frame in BGR, for the registration and the ball finder, when it came in
+    /// another format.
+    full_bgr: Mat,
     flow_mask: Mat,
     contours: Vector<Vector<Point>>,
     learn_mask: Mat,
@@ -212,6 +218,8 @@ impl Vision {
             gray: Mat::default(),
             area_mean: AreaMean::default(),
             gray_full: Mat::default(),
+            small_yuv: Mat::default(),
+            full_bgr: Mat::default(),
             flow_mask: Mat::default(),
             contours: Vector::new(),
             learn_mask: Mat::default(),
@@ -273,14 +281,157 @@ impl Vision {
         &self.region
     }
 
-    /// The working size for a frame of `full` size: `work_width` wide at most, same aspect.
-    fn work_size(&self, full: Size) -> Size {
+    /// The working size for a frame of `full` size: `work_width` wide at most, same aspect;
+    /// even both ways for a format whose chroma two pixels share.
+    fn work_size(&self, full: Size, format: PixelFormat) -> Size {
         let w = (self.config.work_width as i32).min(full.width).max(16);
         let h = ((full.height as f64 * w as f64 / full.width as f64).round() as i32).max(1);
-        Size::new(w, h)
+        match format {
+            PixelFormat::Bgr8 => Size::new(w, h),
+            PixelFormat::Nv12 | PixelFormat::Uyvy => Size::new(w & !1, (h & !1).max(2)),
+        }
     }
 
-    /// Analyses one full-resolution BGR frame.
+    /// Step one for a BGR frame: decimated to the working size and made HSV; gray for the
+    /// flow.
+    fn take_bgr(&mut self, frame: &Mat, work: Size, flow_factor: i32) -> opencv::Result<()> {
+        // A frame already at the working size is read where it lies.
+        let small = if work == frame.size()? {
+            frame
+        } else {
+            imgproc::resize(
+                frame,
+                &mut self.small,
+                work,
+                0.0,
+                0.0,
+                imgproc::INTER_NEAREST,
+            )?;
+            &self.small
+        };
+        self.hsv.convert(small)?;
+        // Optical flow wants averaged pixels: a decimated pixel keeps the full compression
+        // and sensor noise of the one it was taken from, which moved the estimate by 0.15 px
+        // on a still camera. The gray image is area-reduced by a whole factor instead, to
+        // the working width or above (OpenCV's vectorised halving; [`AreaMean`] for others).
+        if flow_factor == 1 {
+            imgproc::cvt_color(frame, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
+        } else {
+            imgproc::cvt_color(frame, &mut self.gray_full, imgproc::COLOR_BGR2GRAY, 0)?;
+            self.reduce_gray(flow_factor)?;
+        }
+        Ok(())
+    }
+
+    /// `gray_full` area-reduced by `flow_factor` (2 or more) into `gray`.
+    fn reduce_gray(&mut self, flow_factor: i32) -> opencv::Result<()> {
+        reduce_luma(
+            &self.gray_full,
+            flow_factor,
+            &mut self.area_mean,
+            &mut self.gray,
+        )
+    }
+
+    /// Step one for an NV12 frame: the luma plane is the flow's gray as it lies; the working
+    /// size's luma and chroma are picked out (nearest, as for BGR) into a small NV12 image,
+    /// and only that is converted to colour.
+    fn take_nv12(
+        &mut self,
+        frame: &Mat,
+        full: Size,
+        work: Size,
+        flow_factor: i32,
+    ) -> opencv::Result<()> {
+        let luma = Mat::roi(frame, Rect::new(0, 0, full.width, full.height))?;
+        let chroma = Mat::roi(
+            frame,
+            Rect::new(0, full.height, full.width, full.height / 2),
+        )?;
+        let chroma = chroma.reshape(2, full.height / 2)?;
+        let rows = work.height * 3 / 2;
+        if self.small_yuv.rows() != rows || self.small_yuv.cols() != work.width {
+            self.small_yuv =
+                Mat::new_rows_cols_with_default(rows, work.width, core::CV_8UC1, Scalar::all(0.0))?;
+        }
+        {
+            let mut small_luma = Mat::roi_mut(
+                &mut self.small_yuv,
+                Rect::new(0, 0, work.width, work.height),
+            )?;
+            imgproc::resize(
+                &luma,
+                &mut small_luma,
+                work,
+                0.0,
+                0.0,
+                imgproc::INTER_NEAREST,
+            )?;
+        }
+        {
+            let mut small_chroma = Mat::roi_mut(
+                &mut self.small_yuv,
+                Rect::new(0, work.height, work.width, work.height / 2),
+            )?;
+            // Written in place: the ROI already has the size and type resize makes.
+            let mut small_chroma = small_chroma.reshape_mut(2, work.height / 2)?;
+            let half = Size::new(work.width / 2, work.height / 2);
+            imgproc::resize(
+                &chroma,
+                &mut small_chroma,
+                half,
+                0.0,
+                0.0,
+                imgproc::INTER_NEAREST,
+            )?;
+        }
+        imgproc::cvt_color(
+            &self.small_yuv,
+            &mut self.small,
+            imgproc::COLOR_YUV2BGR_NV12,
+            0,
+        )?;
+        self.hsv.convert(&self.small)?;
+        if flow_factor == 1 {
+            luma.copy_to(&mut self.gray)?;
+        } else {
+            reduce_luma(&luma, flow_factor, &mut self.area_mean, &mut self.gray)?;
+        }
+        Ok(())
+    }
+
+    /// Step one for a UYVY frame: each two pixels' `U Y0 V Y1` picked out whole (nearest)
+    /// to the working size and converted to colour there; the luma, every second byte,
+    /// taken out at full size for the flow.
+    fn take_uyvy(
+        &mut self,
+        frame: &Mat,
+        full: Size,
+        work: Size,
+        flow_factor: i32,
+    ) -> opencv::Result<()> {
+        let pairs = frame.reshape(4, full.height)?;
+        let half = Size::new(work.width / 2, work.height);
+        imgproc::resize(
+            &pairs,
+            &mut self.small_yuv,
+            half,
+            0.0,
+            0.0,
+            imgproc::INTER_NEAREST,
+        )?;
+        let small_uyvy = self.small_yuv.reshape(2, work.height)?;
+        imgproc::cvt_color(&small_uyvy, &mut self.small, imgproc::COLOR_YUV2BGR_UYVY, 0)?;
+        self.hsv.convert(&self.small)?;
+        if flow_factor == 1 {
+            core::extract_channel(frame, &mut self.gray, 1)?;
+        } else {
+            core::extract_channel(frame, &mut self.gray_full, 1)?;
+            self.reduce_gray(flow_factor)?;
+        }
+        Ok(())
+    }
+
     /// Runs the field registration's full searches (a fixed camera's calibrations) on a thread
     /// of their own, off the frame path (the live worker; offline evaluation keeps them
     /// inline, where its results do not depend on timing).
@@ -322,50 +473,32 @@ impl Vision {
         }
     }
 
+    /// Analyses one full-resolution BGR frame.
     pub fn process(&mut self, frame: &Mat) -> opencv::Result<FrameAnalysis> {
+        self.process_frame(frame, PixelFormat::Bgr8)
+    }
+
+    /// Analyses one full-resolution frame in `format`, laid out as [`PixelFormat`] says (the
+    /// `Mat` a frame view shows). NV12 and UYVY are read as they lie: luma for the flow, and
+    /// only the working size's pixels of luma and chroma converted to colour. The field
+    /// registration and the ball finder read the full frame in BGR: with either on, a frame
+    /// in another format is converted to BGR whole for them.
+    pub fn process_frame(
+        &mut self,
+        frame: &Mat,
+        format: PixelFormat,
+    ) -> opencv::Result<FrameAnalysis> {
         let mut clock = StepClock::start();
         self.step_ns = [0; STEPS.len()];
-        let full = frame.size()?;
-        let work = self.work_size(full);
+        let full = Size::new(frame.cols(), format.height_of_rows(frame.rows()));
+        let work = self.work_size(full, format);
         let scale = full.width as f32 / work.width as f32;
-        // A frame already at the working size is read where it lies.
-        let small = if work == full {
-            frame
-        } else {
-            imgproc::resize(
-                frame,
-                &mut self.small,
-                work,
-                0.0,
-                0.0,
-                imgproc::INTER_NEAREST,
-            )?;
-            &self.small
-        };
-        self.hsv.convert(small)?;
-        // Optical flow wants averaged pixels: a decimated pixel keeps the full compression
-        // and sensor noise of the one it was taken from, which moved the estimate by 0.15 px
-        // on a still camera. The gray image is area-reduced by a whole factor instead, to
-        // the working width or above (OpenCV's vectorised halving; [`AreaMean`] for others).
         let flow_factor = flow_factor(full, work);
         let flow_size = Size::new(full.width / flow_factor, full.height / flow_factor);
-        if flow_factor == 1 {
-            imgproc::cvt_color(frame, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
-        } else {
-            imgproc::cvt_color(frame, &mut self.gray_full, imgproc::COLOR_BGR2GRAY, 0)?;
-            if flow_factor == 2 {
-                imgproc::resize(
-                    &self.gray_full,
-                    &mut self.gray,
-                    flow_size,
-                    0.0,
-                    0.0,
-                    imgproc::INTER_AREA,
-                )?;
-            } else {
-                self.area_mean
-                    .reduce(&self.gray_full, flow_factor, &mut self.gray)?;
-            }
+        match format {
+            PixelFormat::Bgr8 => self.take_bgr(frame, work, flow_factor)?,
+            PixelFormat::Nv12 => self.take_nv12(frame, full, work, flow_factor)?,
+            PixelFormat::Uyvy => self.take_uyvy(frame, full, work, flow_factor)?,
         }
         let pixels = (work.width * work.height) as f32;
         clock.mark(&mut self.step_ns, 0);
@@ -537,6 +670,7 @@ impl Vision {
                     .iter()
                     .map(|b| [b.x0 * scale, b.y0 * scale, b.x1 * scale, b.y1 * scale]),
             );
+            let frame = full_bgr(frame, format, &mut self.full_bgr)?;
             let registration = match field {
                 Field::Moving(field) => field.register(frame, &self.people)?,
                 Field::Fixed(field) => field.register(frame, &self.people)?,
@@ -564,6 +698,12 @@ impl Vision {
                 .registration
                 .filter(|r| r.state == crate::field::RegistrationState::Registered)
                 .and_then(|r| r.image_from_pitch);
+            // Converted once a frame, for the registration or here.
+            let frame = if format == PixelFormat::Bgr8 || self.field.is_none() {
+                full_bgr(frame, format, &mut self.full_bgr)?
+            } else {
+                &self.full_bgr
+            };
             out.ball = ball.find(frame, h.as_ref())?;
         }
         clock.mark(&mut self.step_ns, 7);
@@ -807,6 +947,35 @@ impl StepClock {
         steps[step] += (now - self.0).as_nanos() as u64;
         self.0 = now;
     }
+}
+
+/// A one-channel image at full size area-reduced by `factor` (2 or more) into `out`:
+/// OpenCV's vectorised halving, or [`AreaMean`] for other factors.
+fn reduce_luma(
+    luma: &(impl MatTraitConst + core::ToInputArray),
+    factor: i32,
+    area_mean: &mut AreaMean,
+    out: &mut Mat,
+) -> opencv::Result<()> {
+    if factor == 2 {
+        let half = Size::new(luma.cols() / 2, luma.rows() / 2);
+        imgproc::resize(luma, out, half, 0.0, 0.0, imgproc::INTER_AREA)
+    } else {
+        area_mean.reduce(luma, factor, out)
+    }
+}
+
+/// The frame in BGR: itself, or converted whole into `scratch`.
+fn full_bgr<'a>(
+    frame: &'a Mat,
+    format: PixelFormat,
+    scratch: &'a mut Mat,
+) -> opencv::Result<&'a Mat> {
+    if format == PixelFormat::Bgr8 {
+        return Ok(frame);
+    }
+    pitchcam_messages::to_bgr(frame, format, scratch)?;
+    Ok(scratch)
 }
 
 /// The whole factor by which the frame is area-reduced for optical flow: the largest that

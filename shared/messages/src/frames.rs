@@ -9,19 +9,71 @@ use iceoryx2::sample::Sample;
 use crate::topic::{TopicSettings, open_event, service_name};
 use crate::{CameraId, FrameStamp, Topic, TopicError, TopicPublisher, TopicSubscriber, flags};
 
-/// Pixel layouts a frame may have.
+/// Pixel layouts a frame may have: BGR, which every reader takes, or a capture card's own
+/// (8-bit 4:2:0 NV12, 8-bit 4:2:2 UYVY), published as they arrive.
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PixelFormat {
     /// 8-bit blue, green, red, interleaved (OpenCV's `CV_8UC3`).
     Bgr8 = 1,
+    /// A plane of 8-bit luma (`height` rows), then one of interleaved U and V at half width
+    /// and half height (`height / 2` rows of `width` bytes): OpenCV's `CV_8UC1` of
+    /// `height * 3 / 2` rows. Width and height even.
+    Nv12 = 2,
+    /// 8-bit 4:2:2, interleaved `U Y0 V Y1` for each two pixels (OpenCV's `CV_8UC2`). Width
+    /// even.
+    Uyvy = 3,
 }
 
 impl PixelFormat {
-    /// Bytes per pixel.
-    pub const fn bytes_per_pixel(self) -> usize {
+    pub const ALL: [PixelFormat; 3] = [PixelFormat::Bgr8, PixelFormat::Nv12, PixelFormat::Uyvy];
+
+    /// Bytes of one row of `width` pixels (of the luma plane, for NV12).
+    pub const fn row_bytes(self, width: usize) -> usize {
         match self {
-            PixelFormat::Bgr8 => 3,
+            PixelFormat::Bgr8 => width * 3,
+            PixelFormat::Nv12 => width,
+            PixelFormat::Uyvy => width * 2,
+        }
+    }
+
+    /// Rows of `row_bytes` a frame of `height` takes (with its chroma plane, for NV12).
+    pub const fn rows(self, height: usize) -> usize {
+        match self {
+            PixelFormat::Nv12 => height * 3 / 2,
+            PixelFormat::Bgr8 | PixelFormat::Uyvy => height,
+        }
+    }
+
+    /// The picture's height from the rows of its `Mat` (for NV12, two thirds of them).
+    pub const fn height_of_rows(self, rows: i32) -> i32 {
+        match self {
+            PixelFormat::Nv12 => rows * 2 / 3,
+            PixelFormat::Bgr8 | PixelFormat::Uyvy => rows,
+        }
+    }
+
+    /// Bytes of a whole frame, rows packed.
+    pub const fn frame_bytes(self, width: usize, height: usize) -> usize {
+        self.row_bytes(width) * self.rows(height)
+    }
+
+    /// Whether a frame of this size can be laid out: chroma shared by two columns (and, for
+    /// NV12, two rows) needs them even.
+    pub const fn fits(self, width: u32, height: u32) -> bool {
+        match self {
+            PixelFormat::Bgr8 => true,
+            PixelFormat::Nv12 => width.is_multiple_of(2) && height.is_multiple_of(2),
+            PixelFormat::Uyvy => width.is_multiple_of(2),
+        }
+    }
+
+    /// The name configurations and reports use.
+    pub const fn name(self) -> &'static str {
+        match self {
+            PixelFormat::Bgr8 => "bgr",
+            PixelFormat::Nv12 => "nv12",
+            PixelFormat::Uyvy => "uyvy",
         }
     }
 
@@ -29,6 +81,8 @@ impl PixelFormat {
     pub const fn from_wire(value: u32) -> Option<Self> {
         match value {
             1 => Some(PixelFormat::Bgr8),
+            2 => Some(PixelFormat::Nv12),
+            3 => Some(PixelFormat::Uyvy),
             _ => None,
         }
     }
@@ -86,6 +140,16 @@ pub enum FrameLayoutError {
         expected: usize,
         actual: usize,
     },
+    /// A size the pixel format cannot lay out (odd where chroma is shared).
+    #[error(
+        "frame {sequence}: {format} cannot be {width}x{height} (chroma shared by two pixels needs even sides)"
+    )]
+    OddSize {
+        sequence: u64,
+        format: &'static str,
+        width: u32,
+        height: u32,
+    },
     /// A zero width or height.
     #[error("frame {sequence}: empty frame {width}x{height}")]
     Empty {
@@ -117,7 +181,15 @@ impl FrameHeader {
                 height: self.height,
             });
         }
-        let row_bytes = self.width as usize * format.bytes_per_pixel();
+        if !format.fits(self.width, self.height) {
+            return Err(FrameLayoutError::OddSize {
+                sequence,
+                format: format.name(),
+                width: self.width,
+                height: self.height,
+            });
+        }
+        let row_bytes = format.row_bytes(self.width as usize);
         if (self.stride_bytes as usize) < row_bytes {
             return Err(FrameLayoutError::StrideTooShort {
                 sequence,
@@ -125,7 +197,7 @@ impl FrameHeader {
                 row_bytes,
             });
         }
-        let expected = self.stride_bytes as usize * self.height as usize;
+        let expected = self.stride_bytes as usize * format.rows(self.height as usize);
         if payload_len != expected {
             return Err(FrameLayoutError::WrongPayloadSize {
                 sequence,
@@ -289,13 +361,16 @@ impl TopicSubscriber<[u8], FrameHeader> {
 /// Frames written and read in place through OpenCV: the one way a frame gets into shared
 /// memory, and the one way a worker looks at it.
 #[cfg(feature = "opencv")]
-pub use bgr::FrameView;
+pub use bgr::{FrameView, from_bgr, mat_type, to_bgr};
 
 #[cfg(feature = "opencv")]
 mod bgr {
     use std::ffi::c_void;
 
-    use opencv::core::{CV_8UC3, Mat};
+    use opencv::core::{
+        CV_8UC1, CV_8UC2, CV_8UC3, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual,
+    };
+    use opencv::imgproc;
 
     use iceoryx2::prelude::ipc;
     use iceoryx2::sample::Sample;
@@ -316,7 +391,34 @@ mod bgr {
             write: impl FnOnce(&mut Mat) -> Result<bool, E>,
             header: impl FnOnce() -> FrameHeader,
         ) -> Result<bool, E> {
-            let bytes = width as usize * height as usize * PixelFormat::Bgr8.bytes_per_pixel();
+            self.publish_frame(PixelFormat::Bgr8, width, height, write, header)
+        }
+
+        /// [`Self::publish_bgr`] for a frame of any [`PixelFormat`]: `write` gets the `Mat`
+        /// [`FrameView::image`] will show (for NV12 one channel of `height * 3 / 2` rows, for
+        /// UYVY two channels). A size the format cannot lay out is refused before the loan.
+        pub fn publish_frame<E: From<TopicError> + From<opencv::Error>>(
+            &self,
+            format: PixelFormat,
+            width: u32,
+            height: u32,
+            write: impl FnOnce(&mut Mat) -> Result<bool, E>,
+            header: impl FnOnce() -> FrameHeader,
+        ) -> Result<bool, E> {
+            if !format.fits(width, height) {
+                return Err(E::from(opencv::Error::new(
+                    opencv::core::StsBadSize,
+                    format!(
+                        "{} cannot be {width}x{height}: its sides must be even",
+                        format.name()
+                    ),
+                )));
+            }
+            let (row, rows) = (
+                format.row_bytes(width as usize),
+                format.rows(height as usize),
+            );
+            let bytes = row * rows;
             let mut sample =
                 self.publisher
                     .loan_slice_uninit(bytes)
@@ -332,11 +434,11 @@ mod bgr {
                 // the frame; OpenCV's renderers and decoders write every pixel of their output.
                 let mut image = unsafe {
                     Mat::new_rows_cols_with_data_unsafe(
-                        height as i32,
+                        rows as i32,
                         width as i32,
-                        CV_8UC3,
+                        mat_type(format),
                         payload.as_mut_ptr().cast::<c_void>(),
-                        width as usize * 3,
+                        row,
                     )
                 }?;
                 write(&mut image)?
@@ -351,13 +453,76 @@ mod bgr {
             *sample.user_header_mut() = FrameHeader {
                 width,
                 height,
-                stride_bytes: width * 3,
-                pixel_format: PixelFormat::Bgr8 as u32,
+                stride_bytes: row as u32,
+                pixel_format: format as u32,
                 published_ns: crate::clock::monotonic_ns(),
                 ..base
             };
             self.send(sample)?;
             Ok(true)
+        }
+    }
+
+    /// The OpenCV type of a frame's `Mat` in `format` (see [`PixelFormat`]).
+    pub fn mat_type(format: PixelFormat) -> i32 {
+        match format {
+            PixelFormat::Bgr8 => CV_8UC3,
+            PixelFormat::Nv12 => CV_8UC1,
+            PixelFormat::Uyvy => CV_8UC2,
+        }
+    }
+
+    /// `bgr` (8-bit, continuous, even sides) made a frame in `format` into `out`, laid out
+    /// as a frame view shows it: NV12 from OpenCV's I420 (BT.601), its U and V planes
+    /// interleaved; UYVY with that 4:2:0 chroma, each row's from its pair of rows (a card's
+    /// 4:2:2 carries each row's own). For tests, benchmarks and tools that make a card's
+    /// frames from rendered ones; not on any frame path.
+    pub fn from_bgr(bgr: &Mat, format: PixelFormat, out: &mut Mat) -> opencv::Result<()> {
+        let (w, h) = (bgr.cols() as usize, bgr.rows() as usize);
+        if format == PixelFormat::Bgr8 {
+            return bgr.copy_to(out);
+        }
+        let mut i420 = Mat::default();
+        imgproc::cvt_color(bgr, &mut i420, imgproc::COLOR_BGR2YUV_I420, 0)?;
+        let data = i420.data_bytes()?;
+        let (luma, chroma) = data.split_at(w * h);
+        let (u, v) = chroma.split_at(w * h / 4);
+        *out = Mat::new_rows_cols_with_default(
+            format.rows(h) as i32,
+            w as i32,
+            mat_type(format),
+            opencv::core::Scalar::all(0.0),
+        )?;
+        let bytes = out.data_bytes_mut()?;
+        match format {
+            PixelFormat::Nv12 => {
+                let (out_luma, out_uv) = bytes.split_at_mut(w * h);
+                out_luma.copy_from_slice(luma);
+                for ((pair, u), v) in out_uv.chunks_exact_mut(2).zip(u).zip(v) {
+                    pair.copy_from_slice(&[*u, *v]);
+                }
+            }
+            PixelFormat::Uyvy => {
+                for (y, row) in bytes.chunks_exact_mut(2 * w).enumerate() {
+                    for (k, quad) in row.chunks_exact_mut(4).enumerate() {
+                        let c = (y / 2) * (w / 2) + k;
+                        let l = y * w + 2 * k;
+                        quad.copy_from_slice(&[u[c], luma[l], v[c], luma[l + 1]]);
+                    }
+                }
+            }
+            PixelFormat::Bgr8 => unreachable!("returned above"),
+        }
+        Ok(())
+    }
+
+    /// Converts a frame's `Mat` in `format` to BGR into `out` (a copy for BGR): for readers
+    /// that draw on or encode the picture, off the command path.
+    pub fn to_bgr(image: &Mat, format: PixelFormat, out: &mut Mat) -> opencv::Result<()> {
+        match format {
+            PixelFormat::Bgr8 => image.copy_to(out),
+            PixelFormat::Nv12 => imgproc::cvt_color(image, out, imgproc::COLOR_YUV2BGR_NV12, 0),
+            PixelFormat::Uyvy => imgproc::cvt_color(image, out, imgproc::COLOR_YUV2BGR_UYVY, 0),
         }
     }
 
@@ -368,6 +533,7 @@ mod bgr {
     pub struct FrameView<'a> {
         image: Mat,
         header: FrameHeader,
+        format: PixelFormat,
         _sample: std::marker::PhantomData<&'a [u8]>,
     }
 
@@ -379,17 +545,18 @@ mod bgr {
         ) -> Result<Result<Self, FrameLayoutError>, opencv::Error> {
             let header = *sample.user_header();
             let payload = sample.payload();
-            if let Err(e) = header.validate(payload.len()) {
-                return Ok(Err(e));
-            }
-            // SAFETY: `validate` checked that the payload holds `height` rows of
-            // `stride_bytes` of BGR pixels; the Mat only reads that memory, and the view
-            // borrows the sample for as long as the Mat lives.
+            let format = match header.validate(payload.len()) {
+                Ok(format) => format,
+                Err(e) => return Ok(Err(e)),
+            };
+            // SAFETY: `validate` checked that the payload holds the format's rows of
+            // `stride_bytes`; the Mat only reads that memory, and the view borrows the sample
+            // for as long as the Mat lives.
             let image = unsafe {
                 Mat::new_rows_cols_with_data_unsafe(
-                    header.height as i32,
+                    format.rows(header.height as usize) as i32,
                     header.width as i32,
-                    CV_8UC3,
+                    mat_type(format),
                     payload.as_ptr().cast_mut().cast::<c_void>(),
                     header.stride_bytes as usize,
                 )
@@ -397,6 +564,7 @@ mod bgr {
             Ok(Ok(Self {
                 image,
                 header,
+                format,
                 _sample: std::marker::PhantomData,
             }))
         }
@@ -405,8 +573,18 @@ mod bgr {
             &self.header
         }
 
+        /// The frame as it lies, in its [`Self::format`] (see [`PixelFormat`]).
         pub fn image(&self) -> &Mat {
             &self.image
+        }
+
+        pub fn format(&self) -> PixelFormat {
+            self.format
+        }
+
+        /// The picture as BGR into `out` (converted, or copied for BGR).
+        pub fn to_bgr(&self, out: &mut Mat) -> opencv::Result<()> {
+            to_bgr(&self.image, self.format, out)
         }
     }
 }

@@ -11,12 +11,12 @@ pub mod live;
 mod topic;
 
 pub use camera_id::{CameraId, CameraIdError};
-#[cfg(feature = "opencv")]
-pub use frames::FrameView;
 pub use frames::{
     DEFAULT_FRAME_READERS, FrameHeader, FrameLayoutError, PixelFormat, frame_readers,
     frames_in_shared_memory, frames_service_name, frames_topic, set_frame_readers,
 };
+#[cfg(feature = "opencv")]
+pub use frames::{FrameView, from_bgr, mat_type, to_bgr};
 pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name};
 pub use topic::{
     MAX_MESSAGE_BUFFER, MIN_MESSAGE_BUFFER, PROGRAMME_SERVICE_NAME, Topic, TopicError,
@@ -640,6 +640,51 @@ mod tests {
             unknown.validate(1920 * 360),
             Err(FrameLayoutError::UnknownPixelFormat { value: 99, .. })
         ));
+    }
+
+    #[test]
+    fn nv12_and_uyvy_frames_hold_their_planes_and_want_even_sides() {
+        let mut nv12 = header(640, 360, 640);
+        nv12.pixel_format = PixelFormat::Nv12 as u32;
+        assert_eq!(nv12.validate(640 * 540), Ok(PixelFormat::Nv12));
+        assert!(matches!(
+            nv12.validate(640 * 360),
+            Err(FrameLayoutError::WrongPayloadSize {
+                expected: 345_600,
+                ..
+            })
+        ));
+        let mut uyvy = header(640, 360, 1280);
+        uyvy.pixel_format = PixelFormat::Uyvy as u32;
+        assert_eq!(uyvy.validate(1280 * 360), Ok(PixelFormat::Uyvy));
+        uyvy.stride_bytes = 1279;
+        assert!(matches!(
+            uyvy.validate(1279 * 360),
+            Err(FrameLayoutError::StrideTooShort {
+                row_bytes: 1280,
+                ..
+            })
+        ));
+        for (format, w, h) in [
+            (PixelFormat::Nv12, 641, 360),
+            (PixelFormat::Nv12, 640, 361),
+            (PixelFormat::Uyvy, 641, 360),
+        ] {
+            let odd = FrameHeader {
+                pixel_format: format as u32,
+                ..header(w, h, format.row_bytes(w as usize) as u32)
+            };
+            let bytes = format.row_bytes(w as usize) * format.rows(h as usize);
+            assert!(
+                matches!(odd.validate(bytes), Err(FrameLayoutError::OddSize { .. })),
+                "{format:?} {w}x{h}"
+            );
+        }
+        // UYVY takes an odd height; every format round-trips its wire value.
+        assert!(PixelFormat::Uyvy.fits(640, 361));
+        for format in PixelFormat::ALL {
+            assert_eq!(PixelFormat::from_wire(format as u32), Some(format));
+        }
     }
 
     #[test]

@@ -35,6 +35,19 @@ impl Pace {
     }
 }
 
+/// The pixel format the grabber publishes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FramePixels {
+    /// BGR, converted from what the source gives once, where it arrives.
+    #[default]
+    Bgr,
+    /// The source's own format, as it lies (a `raw:` NV12 or UYVY file; a y4m's 4:2:0 is laid
+    /// out as NV12 once at load): no whole-frame conversion on the frame path; readers that
+    /// want BGR convert.
+    Source,
+}
+
 /// The grabber's source of frames.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -96,6 +109,10 @@ pub struct SourceConfig {
     /// memory.
     #[serde(default)]
     pub extra_frame_readers: u32,
+    /// `bgr` (the default) or `source` ([`FramePixels`]: a `raw:` source's NV12 or UYVY
+    /// published as it lies).
+    #[serde(default)]
+    pub pixel_format: FramePixels,
 }
 
 fn default_open_timeout() -> f64 {
@@ -330,6 +347,13 @@ impl SourceConfig {
             self.extra_frame_readers,
             0..=8,
         )?;
+        if self.pixel_format == FramePixels::Source && !matches!(kind, SourceKind::Raw(_)) {
+            return Err(invalid(
+                "source.pixel_format",
+                "\"source\"",
+                "only a raw: source publishes its own pixel format (files, streams, GStreamer and the simulator decode to BGR): use \"bgr\"",
+            ));
+        }
         if self.pace == Some(Pace::Source) && !self.is_live() {
             return Err(invalid(
                 "source.pace",

@@ -547,3 +547,26 @@ fn priority_values_are_checked_by_name() {
         (0, 10, true)
     );
 }
+
+#[test]
+fn the_source_pixel_format_is_published_by_raw_sources_only() {
+    // Through the whole configuration's parse, as a file gives it.
+    let with = |uri: &str, pixels: &str| {
+        let text = DEMO.replace(
+            "uri = \"sim\"\n",
+            &format!("uri = \"{uri}\"\npixel_format = \"{pixels}\"\n"),
+        );
+        parse(&text).map(|c| c.source.pixel_format)
+    };
+    assert_eq!(with("raw:a.nv12", "source").unwrap(), FramePixels::Source);
+    assert_eq!(with("raw:a.nv12", "bgr").unwrap(), FramePixels::Bgr);
+    for uri in ["sim", "file:a.mp4", "rtsp://cam/s", "gst:videotestsrc"] {
+        let err = with(uri, "source").unwrap_err().to_string();
+        assert!(
+            err.contains("source.pixel_format") && err.contains("raw:"),
+            "{uri}: {err}"
+        );
+    }
+    let err = with("raw:a.nv12", "yuv").unwrap_err().to_string();
+    assert!(err.contains("pixel_format") || err.contains("yuv"), "{err}");
+}
