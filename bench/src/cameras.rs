@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use opencv::core::{CV_8UC3, Mat, MatTraitConstManual, Scalar};
+use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::LatencyHistogram;
 use pitchcam_sim::{SimConfig, SimFeed};
 use serde::Serialize;
@@ -37,6 +38,10 @@ pub struct CamerasArgs {
     /// The latency budget, microseconds.
     #[arg(long, default_value_t = 10_000)]
     pub budget_us: u64,
+    /// The clip's pixel format: bgr, or nv12 or uyvy published as they lie
+    /// (source.pixel_format = "source").
+    #[arg(long, default_value = "bgr", value_parser = crate::parse_pixel_format)]
+    pub pixel_format: PixelFormat,
     /// Write the results as JSON to this file (before anything is printed).
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -76,6 +81,7 @@ pub struct CamerasResult {
     pub count: u32,
     pub width: u32,
     pub height: u32,
+    pub pixel_format: &'static str,
     pub fps: f64,
     pub seconds: f64,
     pub budget_us: u64,
@@ -122,16 +128,25 @@ fn check(args: &CamerasArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Renders the clip the raw sources loop: the simulator's main camera, BGR, frame after frame.
-fn write_clip(path: &Path, w: u32, h: u32, fps: f64, frames: u32) -> anyhow::Result<()> {
+/// Renders the clip the raw sources loop: the simulator's main camera, frame after frame, in
+/// `format`.
+fn write_clip(
+    path: &Path,
+    (w, h): (u32, u32),
+    fps: f64,
+    frames: u32,
+    format: PixelFormat,
+) -> anyhow::Result<()> {
     let mut feed = SimFeed::new(&SimConfig::new(w, h, fps, 1))?;
     let mut frame = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
+    let mut picture = Mat::default();
     let mut out = std::io::BufWriter::new(
         std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?,
     );
     for i in 0..frames {
         feed.render(u64::from(i), &mut frame)?;
-        out.write_all(frame.data_bytes()?)?;
+        pitchcam_messages::from_bgr(&frame, format, &mut picture)?;
+        out.write_all(picture.data_bytes()?)?;
     }
     out.flush()?;
     Ok(())
@@ -149,6 +164,7 @@ width = {w}
 height = {h}
 fps = {fps}
 frames = {frames}
+pixel_format = "{pixels}"
 [control]
 inverse_model = "hand"
 mode = "flow"
@@ -160,6 +176,11 @@ report_interval_secs = 0.0
         budget = args.budget_us,
         clip = clip.display(),
         fps = args.fps,
+        pixels = if args.pixel_format == PixelFormat::Bgr8 {
+            "bgr"
+        } else {
+            "source"
+        },
     )
 }
 
@@ -169,8 +190,10 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
     let dir = tempfile::Builder::new()
         .prefix("pitchcam-cameras-")
         .tempdir()?;
-    let clip = dir.path().join("clip.bgr");
-    write_clip(&clip, w, h, args.fps, args.clip_frames)?;
+    let clip = dir
+        .path()
+        .join(format!("clip.{}", args.pixel_format.name()));
+    write_clip(&clip, (w, h), args.fps, args.clip_frames, args.pixel_format)?;
     let exe = std::env::current_exe().context("cannot find the pitchcam binary")?;
     let id = std::process::id();
     // One run, one supervisor per camera (`pitchcam run --config A --config B ...`).
@@ -267,6 +290,7 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
         count: args.count,
         width: w,
         height: h,
+        pixel_format: args.pixel_format.name(),
         fps: args.fps,
         seconds: args.seconds,
         budget_us: args.budget_us,

@@ -38,18 +38,11 @@ pub struct VisionArgs {
     pub config: Option<PathBuf>,
     /// The frames' pixel format: bgr, nv12 or uyvy (as a capture card's raw source publishes
     /// them with source.pixel_format = "source").
-    #[arg(long, default_value = "bgr", value_parser = parse_pixel_format)]
+    #[arg(long, default_value = "bgr", value_parser = crate::parse_pixel_format)]
     pub pixel_format: PixelFormat,
     /// Write the results as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
-}
-
-fn parse_pixel_format(text: &str) -> Result<PixelFormat, String> {
-    PixelFormat::ALL
-        .into_iter()
-        .find(|f| f.name() == text)
-        .ok_or_else(|| format!("unknown pixel format {text:?}: expected bgr, nv12 or uyvy"))
 }
 
 #[derive(Debug, Serialize)]

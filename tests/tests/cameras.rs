@@ -141,51 +141,54 @@ fn one_cameras_options_are_refused_with_several_and_a_camera_id_twice() {
 fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
     let _one = exclusive();
     let iso = Isolation::new("benchcameras");
-    let out_path = iso.path("cameras.json");
-    let out = iso
-        .command(&bin("pitchcam"))
-        .args([
-            "bench", "cameras", "--count", "2", "--size", "320x180", "--fps", "25",
-        ])
-        .args([
-            "--seconds",
-            "2",
-            "--clip-frames",
-            "10",
-            "--budget-us",
-            "40000",
-            "--json",
-        ])
-        .arg(&out_path)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    let r = json(&out_path);
-    let cameras = r["cameras"].as_array().unwrap();
-    assert_eq!(cameras.len(), 2, "{r}");
-    for c in cameras {
-        for key in ["p50", "p99", "p999"] {
+    // BGR, and NV12 published as it lies.
+    for (pixels, count) in [("bgr", 2), ("nv12", 1)] {
+        let out_path = iso.path(&format!("cameras-{pixels}.json"));
+        let out = iso
+            .command(&bin("pitchcam"))
+            .args(["bench", "cameras", "--count", &count.to_string()])
+            .args(["--size", "320x180", "--fps", "25", "--pixel-format", pixels])
+            .args([
+                "--seconds",
+                "2",
+                "--clip-frames",
+                "10",
+                "--budget-us",
+                "40000",
+                "--json",
+            ])
+            .arg(&out_path)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{pixels}: {}", stderr(&out));
+        let r = json(&out_path);
+        assert_eq!(r["pixel_format"], pixels, "{r}");
+        let cameras = r["cameras"].as_array().unwrap();
+        assert_eq!(cameras.len(), count, "{r}");
+        for c in cameras {
+            for key in ["p50", "p99", "p999"] {
+                assert!(
+                    c["capture_to_command_us"][key].as_f64().unwrap() > 0.0,
+                    "{c}"
+                );
+            }
+            assert_eq!(c["published"], 50, "{pixels}: {c}");
             assert!(
-                c["capture_to_command_us"][key].as_f64().unwrap() > 0.0,
+                (0.0..=1.0).contains(&c["within_budget_share"].as_f64().unwrap()),
                 "{c}"
             );
+            assert!(c["skipped"].is_u64(), "{c}");
+            // Vision, control, the camera and the grabber each used some CPU.
+            assert_eq!(
+                c["cpu_share_by_process"].as_object().unwrap().len(),
+                4,
+                "{c}"
+            );
+            assert!(c["cpu_share"].as_f64().unwrap() > 0.0, "{c}");
         }
-        assert_eq!(c["published"], 50, "{c}");
-        assert!(
-            (0.0..=1.0).contains(&c["within_budget_share"].as_f64().unwrap()),
-            "{c}"
-        );
-        assert!(c["skipped"].is_u64(), "{c}");
-        // Vision, control, the camera and the grabber each used some CPU.
-        assert_eq!(
-            c["cpu_share_by_process"].as_object().unwrap().len(),
-            4,
-            "{c}"
-        );
-        assert!(c["cpu_share"].as_f64().unwrap() > 0.0, "{c}");
+        assert!(r["frame_copy_us"]["p50"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["frame_copy_us"]["p99"].as_f64().unwrap() > 0.0, "{r}");
     }
-    assert!(r["frame_copy_us"]["p50"].as_f64().unwrap() > 0.0, "{r}");
-    assert!(r["frame_copy_us"]["p99"].as_f64().unwrap() > 0.0, "{r}");
 }
 
 /// `bench decode` decodes a clip it encodes into a sample-sized frame and splits the read
