@@ -40,7 +40,7 @@ pub struct CamerasArgs {
     pub budget_us: u64,
     /// The clip's pixel format: bgr, or nv12 or uyvy published as they lie
     /// (source.pixel_format = "source").
-    #[arg(long, default_value = "bgr", value_parser = crate::parse_pixel_format)]
+    #[arg(long, default_value = "bgr", value_parser = PixelFormat::from_name)]
     pub pixel_format: PixelFormat,
     /// Write the results as JSON to this file (before anything is printed).
     #[arg(long)]

@@ -23,11 +23,3 @@ pub fn write_then_print(path: Option<&std::path::Path>, text: &str) -> anyhow::R
     let _ = writeln!(std::io::stdout(), "{text}");
     Ok(())
 }
-
-/// A `--pixel-format` argument: `bgr`, `nv12` or `uyvy`.
-pub fn parse_pixel_format(text: &str) -> Result<pitchcam_messages::PixelFormat, String> {
-    pitchcam_messages::PixelFormat::ALL
-        .into_iter()
-        .find(|f| f.name() == text)
-        .ok_or_else(|| format!("unknown pixel format {text:?}: expected bgr, nv12 or uyvy"))
-}

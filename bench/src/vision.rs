@@ -38,7 +38,7 @@ pub struct VisionArgs {
     pub config: Option<PathBuf>,
     /// The frames' pixel format: bgr, nv12 or uyvy (as a capture card's raw source publishes
     /// them with source.pixel_format = "source").
-    #[arg(long, default_value = "bgr", value_parser = crate::parse_pixel_format)]
+    #[arg(long, default_value = "bgr", value_parser = PixelFormat::from_name)]
     pub pixel_format: PixelFormat,
     /// Write the results as JSON to this file.
     #[arg(long)]

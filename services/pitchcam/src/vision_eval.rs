@@ -9,6 +9,7 @@ use anyhow::{Context, bail};
 use opencv::core::{Mat, MatTraitConst};
 use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
 use opencv::videoio::{self, VideoCapture};
+use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::VisionConfig;
 use pitchcam_runtime::{LatencyHistogram, LatencySummary};
 use pitchcam_vision::Vision;
@@ -34,6 +35,11 @@ pub struct EvalArgs {
     /// share) and the true cut. The pitch fraction over time is the paper's figure 6.
     #[arg(long)]
     pub series: Option<PathBuf>,
+    /// The pixel format vision reads each decoded frame in: bgr, or nv12 or uyvy (each frame
+    /// made a capture card's frame first, outside the timing), as a raw source publishes them
+    /// with source.pixel_format = "source".
+    #[arg(long, default_value = "bgr", value_parser = PixelFormat::from_name)]
+    pub pixel_format: PixelFormat,
 }
 
 #[derive(Debug, Serialize)]
@@ -44,6 +50,7 @@ pub struct EvalReport {
     pub ms_per_frame: LatencySummary,
     pub width: u32,
     pub height: u32,
+    pub pixel_format: &'static str,
     pub video: String,
 }
 
@@ -99,6 +106,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     let mut scorer = Scorer::new().with_ball(config.find_ball);
     let mut timing = LatencyHistogram::new();
     let mut frame = Mat::default();
+    let mut converted = Mat::default();
     let (mut width, mut height) = (0, 0);
     for (index, line) in truth_reader.lines().enumerate() {
         let line = line.with_context(|| format!("cannot read {}", truth_file.display()))?;
@@ -118,8 +126,14 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             );
         }
         (width, height) = (frame.cols() as u32, frame.rows() as u32);
+        let picture = if args.pixel_format == PixelFormat::Bgr8 {
+            &frame
+        } else {
+            pitchcam_messages::from_bgr(&frame, args.pixel_format, &mut converted)?;
+            &converted
+        };
         let start = Instant::now();
-        let analysis = vision.process(&frame)?;
+        let analysis = vision.process_frame(picture, args.pixel_format)?;
         timing.record_ns(start.elapsed().as_nanos() as u64);
         let score = scorer.add(&truth, &analysis, vision.pitch_region(), width, height)?;
         if let Some(w) = &mut series {
@@ -167,6 +181,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         ms_per_frame: timing.summary_ms(),
         width,
         height,
+        pixel_format: args.pixel_format.name(),
         video: uri,
     })
 }

@@ -402,7 +402,7 @@ impl Vision {
 
     /// Step one for a UYVY frame: each two pixels' `U Y0 V Y1` picked out whole (nearest)
     /// to the working size and converted to colour there; the luma, every second byte,
-    /// taken out at full size for the flow.
+    /// area-reduced where it lies for the flow.
     fn take_uyvy(
         &mut self,
         frame: &Mat,
@@ -423,12 +423,9 @@ impl Vision {
         let small_uyvy = self.small_yuv.reshape(2, work.height)?;
         imgproc::cvt_color(&small_uyvy, &mut self.small, imgproc::COLOR_YUV2BGR_UYVY, 0)?;
         self.hsv.convert(&self.small)?;
-        if flow_factor == 1 {
-            core::extract_channel(frame, &mut self.gray, 1)?;
-        } else {
-            core::extract_channel(frame, &mut self.gray_full, 1)?;
-            self.reduce_gray(flow_factor)?;
-        }
+        // The luma, channel 1 of the two, area-reduced where it lies.
+        self.area_mean
+            .reduce_channel(frame, 1, flow_factor, &mut self.gray)?;
         Ok(())
     }
 

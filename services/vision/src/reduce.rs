@@ -24,37 +24,56 @@ impl AreaMean {
         factor: i32,
         out: &mut Mat,
     ) -> opencv::Result<()> {
-        if gray.typ() != core::CV_8UC1
-            || !gray.is_continuous()
+        self.reduce_channel(gray, 0, factor, out)
+    }
+
+    /// [`Self::reduce`] of one channel of an interleaved 8-bit image (one or two channels:
+    /// UYVY's luma is channel 1 of its two), read where it lies.
+    pub fn reduce_channel(
+        &mut self,
+        image: &impl MatTraitConst,
+        channel: usize,
+        factor: i32,
+        out: &mut Mat,
+    ) -> opencv::Result<()> {
+        let channels = image.channels() as usize;
+        if image.depth() != core::CV_8U
+            || !(1..=2).contains(&channels)
+            || channel >= channels
+            || !image.is_continuous()
             || !(1..=MAX_FACTOR).contains(&factor)
         {
             return Err(opencv::Error::new(
                 core::StsBadArg,
                 format!(
-                    "area mean wants a continuous 8-bit gray image and a factor 1-{MAX_FACTOR}, \
-                     got type {} (continuous: {}) and {factor}",
-                    gray.typ(),
-                    gray.is_continuous()
+                    "area mean wants a continuous 8-bit image of one or two channels, a channel \
+                     of it and a factor 1-{MAX_FACTOR}, got type {} (continuous: {}), channel \
+                     {channel} and {factor}",
+                    image.typ(),
+                    image.is_continuous()
                 ),
             ));
         }
         let f = factor as usize;
-        let (w, h) = (gray.cols() / factor, gray.rows() / factor);
+        let (w, h) = (image.cols() / factor, image.rows() / factor);
         if out.rows() != h || out.cols() != w || out.typ() != core::CV_8UC1 {
             *out = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
         }
-        let data = gray.data_bytes()?;
-        let stride = gray.cols() as usize;
-        let used = w as usize * f;
-        self.sums.resize(used, 0);
+        let data = image.data_bytes()?;
+        let stride = image.cols() as usize * channels;
+        self.sums.resize(w as usize * f * channels, 0);
         for y in 0..h as usize {
             let out_row = out.at_row_mut::<u8>(y as i32)?;
             sum_rows(&data[y * f * stride..], stride, f, &mut self.sums);
-            match f {
-                2 => means_narrow::<2>(&self.sums, out_row),
-                3 => means_narrow::<3>(&self.sums, out_row),
-                4 => means_narrow::<4>(&self.sums, out_row),
-                _ => means_wide(&self.sums, f, out_row),
+            let sums = &self.sums;
+            match (f, channels) {
+                (2, 1) => means_narrow::<2, 1>(sums, 0, out_row),
+                (3, 1) => means_narrow::<3, 1>(sums, 0, out_row),
+                (4, 1) => means_narrow::<4, 1>(sums, 0, out_row),
+                (2, 2) => means_narrow::<2, 2>(sums, channel, out_row),
+                (3, 2) => means_narrow::<3, 2>(sums, channel, out_row),
+                (4, 2) => means_narrow::<4, 2>(sums, channel, out_row),
+                _ => means_wide(sums, f, channels, channel, out_row),
             }
         }
         Ok(())
@@ -74,26 +93,29 @@ fn sum_rows(rows: &[u8], stride: usize, f: usize, sums: &mut [u16]) {
     }
 }
 
-/// Each block of `F` column sums to its rounded mean by a 16-bit multiply (the high half of
-/// `n x ceil(2^16 / F^2)`, `n` the sum plus a half): exact for `F` 2, 3 and 4, where that
-/// multiplier's excess times the largest `n` stays under 2^16; vectorised by the compiler.
-fn means_narrow<const F: usize>(sums: &[u16], out: &mut [u8]) {
-    const { assert!(F >= 2 && F <= 4) };
+/// Each block of `F` pixels' column sums (`C` interleaved channels a pixel, `channel` the one
+/// read) to its rounded mean by a 16-bit multiply (the high half of `n x ceil(2^16 / F^2)`,
+/// `n` the sum plus a half): exact for `F` 2, 3 and 4, where that multiplier's excess times
+/// the largest `n` stays under 2^16; unrolled by the compiler.
+fn means_narrow<const F: usize, const C: usize>(sums: &[u16], channel: usize, out: &mut [u8]) {
+    const { assert!(F >= 2 && F <= 4 && C >= 1) };
     let m = 65536u32.div_ceil((F * F) as u32);
     let half = (F * F / 2) as u16;
-    for (o, block) in out.iter_mut().zip(sums.chunks_exact(F)) {
-        let n = block.iter().fold(half, |a, &s| a + s);
+    for (o, block) in out.iter_mut().zip(sums.chunks_exact(F * C)) {
+        let n = (0..F).fold(half, |a, k| a + block[k * C + channel]);
         *o = ((u32::from(n) * m) >> 16) as u8;
     }
 }
 
-/// Each block of `f` column sums to its rounded mean, for any factor: a multiply by
+/// Each block of `f` pixels' column sums to its rounded mean, for any factor: a multiply by
 /// `2^24 / f^2` and a shift (a block's sum, at most `255 f^2`, times it fits a `u32`; at most
 /// `255 f^4 / 2^25` off, 0.008 of a level for `f` = 32).
-fn means_wide(sums: &[u16], f: usize, out: &mut [u8]) {
+fn means_wide(sums: &[u16], f: usize, channels: usize, channel: usize, out: &mut [u8]) {
     let m = ((1u64 << 24) as f64 / (f * f) as f64).round() as u32;
-    for (o, block) in out.iter_mut().zip(sums.chunks_exact(f)) {
-        let sum: u32 = block.iter().map(|&s| u32::from(s)).sum();
+    for (o, block) in out.iter_mut().zip(sums.chunks_exact(f * channels)) {
+        let sum: u32 = (0..f)
+            .map(|k| u32::from(block[k * channels + channel]))
+            .sum();
         *o = ((sum * m + (1 << 23)) >> 24) as u8;
     }
 }
@@ -143,7 +165,7 @@ mod tests {
                 let mut sums = vec![0u16; F];
                 sums[0] = total as u16;
                 let mut out = [0u8];
-                means_narrow::<F>(&sums, &mut out);
+                means_narrow::<F, 1>(&sums, 0, &mut out);
                 assert_eq!(
                     u32::from(out[0]),
                     (total + area / 2) / area,
@@ -171,6 +193,38 @@ mod tests {
         AreaMean::default().reduce(&g, 3, &mut got).unwrap();
         // The first block holds 0, 10, ..., 80: mean 40.
         assert_eq!(got.data_bytes().unwrap(), &[40, 7]);
+    }
+
+    #[test]
+    fn one_channel_of_two_is_reduced_as_that_channel_alone() {
+        // UYVY-like: channel 1 the image, channel 0 noise that must not leak in.
+        let g = image(240, 120);
+        let mut pairs =
+            Mat::new_rows_cols_with_default(120, 240, core::CV_8UC2, Scalar::all(0.0)).unwrap();
+        for (k, b) in pairs.data_bytes_mut().unwrap().iter_mut().enumerate() {
+            *b = if k % 2 == 1 {
+                g.data_bytes().unwrap()[k / 2]
+            } else {
+                (k * 37 % 251) as u8
+            };
+        }
+        for factor in [1, 2, 3, 4, 5] {
+            let (mut want, mut got) = (Mat::default(), Mat::default());
+            AreaMean::default().reduce(&g, factor, &mut want).unwrap();
+            AreaMean::default()
+                .reduce_channel(&pairs, 1, factor, &mut got)
+                .unwrap();
+            assert_eq!(
+                got.data_bytes().unwrap(),
+                want.data_bytes().unwrap(),
+                "factor {factor}"
+            );
+        }
+        assert!(
+            AreaMean::default()
+                .reduce_channel(&pairs, 2, 2, &mut Mat::default())
+                .is_err()
+        );
     }
 
     #[test]

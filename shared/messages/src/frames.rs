@@ -77,6 +77,14 @@ impl PixelFormat {
         }
     }
 
+    /// The format [`Self::name`] names (`bgr`, `nv12`, `uyvy`), for command lines.
+    pub fn from_name(text: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name() == text)
+            .ok_or_else(|| format!("unknown pixel format {text:?}: expected bgr, nv12 or uyvy"))
+    }
+
     /// Decodes the wire value.
     pub const fn from_wire(value: u32) -> Option<Self> {
         match value {
