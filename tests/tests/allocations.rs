@@ -138,6 +138,8 @@ struct Counts {
     grabber: u64,
     vision_receive: u64,
     vision: u64,
+    /// Vision's analysis of the same frames given as NV12 (a card's own format).
+    vision_nv12: u64,
     control: u64,
 }
 
@@ -186,6 +188,8 @@ fn main() -> anyhow::Result<()> {
     let mut vision = Vision::new(&VisionConfig::default())?;
     // As the worker does: the registration's full search runs on its own thread.
     vision.search_in_background()?;
+    let mut vision_nv12 = Vision::new(&VisionConfig::default())?;
+    let mut nv12 = Mat::default();
     let control_config = ControlConfig::default();
     let mut controller = Controller::new(
         Inverse::from_config(&control_config)?,
@@ -244,6 +248,10 @@ fn main() -> anyhow::Result<()> {
             ))
         });
         let features = features?;
+        pitchcam_messages::from_bgr(&rendered, pitchcam_messages::PixelFormat::Nv12, &mut nv12)?;
+        let (analysed, vision_nv12_count) =
+            counted(|| vision_nv12.process_frame(&nv12, pitchcam_messages::PixelFormat::Nv12));
+        analysed?;
         let (command, control) = counted(|| controller.command(&features));
         if command.stamp.sequence == sequence {
             commands += 1;
@@ -252,15 +260,17 @@ fn main() -> anyhow::Result<()> {
             counts.grabber += grabber;
             counts.vision_receive += vision_receive;
             counts.vision += vision_count;
+            counts.vision_nv12 += vision_nv12_count;
             counts.control += control;
         }
     }
     let per_frame = |n: u64| n as f64 / FRAMES as f64;
     println!(
-        "allocations per frame over {FRAMES} frames of {WIDTH}x{HEIGHT} after {WARMUP} of warm-up: grabber {:.2}, vision receive {:.2}, vision {:.1}, control {:.2} ({commands} commands)",
+        "allocations per frame over {FRAMES} frames of {WIDTH}x{HEIGHT} after {WARMUP} of warm-up: grabber {:.2}, vision receive {:.2}, vision {:.1} (from NV12 {:.1}), control {:.2} ({commands} commands)",
         per_frame(counts.grabber),
         per_frame(counts.vision_receive),
         per_frame(counts.vision),
+        per_frame(counts.vision_nv12),
         per_frame(counts.control),
     );
     anyhow::ensure!(

@@ -50,5 +50,9 @@ fn vision_eval_scores_a_clip_in_each_pixel_format() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("unknown pixel format \"yuv\""), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("unknown pixel format \"yuv\""),
+        "{}",
+        stderr(&out)
+    );
 }

@@ -59,11 +59,15 @@ impl AreaMean {
         if out.rows() != h || out.cols() != w || out.typ() != core::CV_8UC1 {
             *out = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
         }
+        if w == 0 || h == 0 {
+            return Ok(());
+        }
         let data = image.data_bytes()?;
         let stride = image.cols() as usize * channels;
         self.sums.resize(w as usize * f * channels, 0);
-        for y in 0..h as usize {
-            let out_row = out.at_row_mut::<u8>(y as i32)?;
+        // `out` is made here, continuous: its rows one after another.
+        let out_rows = out.data_bytes_mut()?.chunks_exact_mut(w as usize);
+        for (y, out_row) in out_rows.enumerate() {
             sum_rows(&data[y * f * stride..], stride, f, &mut self.sums);
             let sums = &self.sums;
             match (f, channels) {
@@ -250,5 +254,9 @@ mod tests {
                     .is_err()
             );
         }
+        // A factor larger than the image leaves nothing: an empty result, not a panic.
+        let mut out = Mat::default();
+        AreaMean::default().reduce(&g, 32, &mut out).unwrap();
+        assert_eq!((out.rows(), out.cols()), (0, 0));
     }
 }
