@@ -412,16 +412,16 @@ fn a_controller_paused_past_its_buffer_counts_the_overflow_apart() {
     check_accounts("pitchcam-control", &o);
     let r = &o.report;
     let f = &r["frames"];
-    // 75 frames came in the 3 s; the buffer held 64 of them.
+    // 75 frames came in the 3 s; the buffer held 64 of them. The burst of commands control
+    // then sends may overflow the camera's buffer too (once, on a loaded machine): each
+    // stage's count is its own, and they add up to the run's.
     let overflowed = u(&f["overflowed"]);
-    assert!((5..=20).contains(&overflowed), "{r}");
-    let control = r["stages"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["stage"] == "control")
-        .unwrap();
-    assert_eq!(u(&control["overflowed"]), overflowed, "{r}");
+    let stages = r["stages"].as_array().unwrap();
+    let stage = |name: &str| stages.iter().find(|s| s["stage"] == name).unwrap();
+    let control = u(&stage("control")["overflowed"]);
+    assert!((5..=20).contains(&control), "{r}");
+    let by_stage: u64 = stages.iter().map(|s| u(&s["overflowed"])).sum();
+    assert_eq!(by_stage, overflowed, "{r}");
     assert_eq!(u(&f["lost"]), 0, "{r}");
     assert_eq!(f["unaccounted"], 0, "{r}");
     assert_eq!(

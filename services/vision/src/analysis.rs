@@ -26,6 +26,7 @@ use crate::field::{FieldRegistration, FixedCamera, HeadMount, Pose, Registration
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
 use crate::reduce::{self, AreaMean};
+use crate::yuv::YuvPicker;
 
 /// Most player boxes one frame reports.
 pub const MAX_PLAYERS: usize = pitchcam_messages::MAX_PLAYERS;
@@ -140,8 +141,8 @@ pub struct Vision {
     gray: Mat,
     area_mean: AreaMean,
     gray_full: Mat,
-    /// The working size's luma and chroma of a frame in NV12 or UYVY.
-    small_yuv: Mat,
+    /// Picks the working size's pixels of a frame in NV12 or UYVY.
+    yuv: YuvPicker,
     /// The whole frame in BGR, for the registration and the ball finder, when it came in
     /// another format.
     full_bgr: Mat,
@@ -218,7 +219,7 @@ impl Vision {
             gray: Mat::default(),
             area_mean: AreaMean::default(),
             gray_full: Mat::default(),
-            small_yuv: Mat::default(),
+            yuv: YuvPicker::default(),
             full_bgr: Mat::default(),
             flow_mask: Mat::default(),
             contours: Vector::new(),
@@ -281,15 +282,11 @@ impl Vision {
         &self.region
     }
 
-    /// The working size for a frame of `full` size: `work_width` wide at most, same aspect;
-    /// even both ways for a format whose chroma two pixels share.
-    fn work_size(&self, full: Size, format: PixelFormat) -> Size {
+    /// The working size for a frame of `full` size: `work_width` wide at most, same aspect.
+    fn work_size(&self, full: Size) -> Size {
         let w = (self.config.work_width as i32).min(full.width).max(16);
         let h = ((full.height as f64 * w as f64 / full.width as f64).round() as i32).max(1);
-        match format {
-            PixelFormat::Bgr8 => Size::new(w, h),
-            PixelFormat::Nv12 | PixelFormat::Uyvy => Size::new(w & !1, (h & !1).max(2)),
-        }
+        Size::new(w, h)
     }
 
     /// Step one for a BGR frame: decimated to the working size and made HSV; gray for the
@@ -333,99 +330,33 @@ impl Vision {
         )
     }
 
-    /// Step one for an NV12 frame: the luma plane is the flow's gray as it lies; the working
-    /// size's luma and chroma are picked out (nearest, as for BGR) into a small NV12 image,
-    /// and only that is converted to colour.
-    fn take_nv12(
+    /// Step one for an NV12 or UYVY frame: the working size's pixels picked and made BGR one
+    /// by one ([`YuvPicker`]: the very image the BGR path gets from the frame converted whole,
+    /// without converting the whole), then HSV; the flow's gray is the luma, area-reduced
+    /// where it lies (NV12's plane; UYVY's every second byte).
+    fn take_yuv(
         &mut self,
         frame: &Mat,
+        format: PixelFormat,
         full: Size,
         work: Size,
         flow_factor: i32,
     ) -> opencv::Result<()> {
-        let luma = Mat::roi(frame, Rect::new(0, 0, full.width, full.height))?;
-        let chroma = Mat::roi(
-            frame,
-            Rect::new(0, full.height, full.width, full.height / 2),
-        )?;
-        let chroma = chroma.reshape(2, full.height / 2)?;
-        let rows = work.height * 3 / 2;
-        if self.small_yuv.rows() != rows || self.small_yuv.cols() != work.width {
-            self.small_yuv =
-                Mat::new_rows_cols_with_default(rows, work.width, core::CV_8UC1, Scalar::all(0.0))?;
-        }
-        {
-            let mut small_luma = Mat::roi_mut(
-                &mut self.small_yuv,
-                Rect::new(0, 0, work.width, work.height),
-            )?;
-            imgproc::resize(
-                &luma,
-                &mut small_luma,
-                work,
-                0.0,
-                0.0,
-                imgproc::INTER_NEAREST,
-            )?;
-        }
-        {
-            let mut small_chroma = Mat::roi_mut(
-                &mut self.small_yuv,
-                Rect::new(0, work.height, work.width, work.height / 2),
-            )?;
-            // Written in place: the ROI already has the size and type resize makes.
-            let mut small_chroma = small_chroma.reshape_mut(2, work.height / 2)?;
-            let half = Size::new(work.width / 2, work.height / 2);
-            imgproc::resize(
-                &chroma,
-                &mut small_chroma,
-                half,
-                0.0,
-                0.0,
-                imgproc::INTER_NEAREST,
-            )?;
-        }
-        imgproc::cvt_color(
-            &self.small_yuv,
-            &mut self.small,
-            imgproc::COLOR_YUV2BGR_NV12,
-            0,
-        )?;
+        self.yuv.pick(frame, format, full, work, &mut self.small)?;
         self.hsv.convert(&self.small)?;
-        if flow_factor == 1 {
-            luma.copy_to(&mut self.gray)?;
-        } else {
-            reduce_luma(&luma, flow_factor, &mut self.area_mean, &mut self.gray)?;
+        match format {
+            PixelFormat::Nv12 => {
+                let luma = Mat::roi(frame, Rect::new(0, 0, full.width, full.height))?;
+                if flow_factor == 1 {
+                    luma.copy_to(&mut self.gray)?;
+                } else {
+                    reduce_luma(&luma, flow_factor, &mut self.area_mean, &mut self.gray)?;
+                }
+            }
+            _ => self
+                .area_mean
+                .reduce_channel(frame, 1, flow_factor, &mut self.gray)?,
         }
-        Ok(())
-    }
-
-    /// Step one for a UYVY frame: each two pixels' `U Y0 V Y1` picked out whole (nearest)
-    /// to the working size and converted to colour there; the luma, every second byte,
-    /// area-reduced where it lies for the flow.
-    fn take_uyvy(
-        &mut self,
-        frame: &Mat,
-        full: Size,
-        work: Size,
-        flow_factor: i32,
-    ) -> opencv::Result<()> {
-        let pairs = frame.reshape(4, full.height)?;
-        let half = Size::new(work.width / 2, work.height);
-        imgproc::resize(
-            &pairs,
-            &mut self.small_yuv,
-            half,
-            0.0,
-            0.0,
-            imgproc::INTER_NEAREST,
-        )?;
-        let small_uyvy = self.small_yuv.reshape(2, work.height)?;
-        imgproc::cvt_color(&small_uyvy, &mut self.small, imgproc::COLOR_YUV2BGR_UYVY, 0)?;
-        self.hsv.convert(&self.small)?;
-        // The luma, channel 1 of the two, area-reduced where it lies.
-        self.area_mean
-            .reduce_channel(frame, 1, flow_factor, &mut self.gray)?;
         Ok(())
     }
 
@@ -477,7 +408,8 @@ impl Vision {
 
     /// Analyses one full-resolution frame in `format`, laid out as [`PixelFormat`] says (the
     /// `Mat` a frame view shows). NV12 and UYVY are read as they lie: luma for the flow, and
-    /// only the working size's pixels of luma and chroma converted to colour. The field
+    /// only the working size's pixels made colour (the same pixels, the same colours, as the
+    /// frame converted whole would give). The field
     /// registration and the ball finder read the full frame in BGR: with either on, a frame
     /// in another format is converted to BGR whole for them.
     pub fn process_frame(
@@ -488,14 +420,15 @@ impl Vision {
         let mut clock = StepClock::start();
         self.step_ns = [0; STEPS.len()];
         let full = Size::new(frame.cols(), format.height_of_rows(frame.rows()));
-        let work = self.work_size(full, format);
+        let work = self.work_size(full);
         let scale = full.width as f32 / work.width as f32;
         let flow_factor = flow_factor(full, work);
         let flow_size = Size::new(full.width / flow_factor, full.height / flow_factor);
         match format {
             PixelFormat::Bgr8 => self.take_bgr(frame, work, flow_factor)?,
-            PixelFormat::Nv12 => self.take_nv12(frame, full, work, flow_factor)?,
-            PixelFormat::Uyvy => self.take_uyvy(frame, full, work, flow_factor)?,
+            PixelFormat::Nv12 | PixelFormat::Uyvy => {
+                self.take_yuv(frame, format, full, work, flow_factor)?
+            }
         }
         let pixels = (work.width * work.height) as f32;
         clock.mark(&mut self.step_ns, 0);

@@ -10,6 +10,7 @@ pub mod field;
 mod motion;
 mod players;
 mod reduce;
+mod yuv;
 
 use pitchcam_messages::{
     Features, FrameHeader, FrameView, PlayerBox, TopicError, features_topic, flags, frames_topic,

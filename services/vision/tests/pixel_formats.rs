@@ -121,3 +121,41 @@ fn nv12_and_uyvy_score_as_bgr_at_720p() {
 fn nv12_and_uyvy_score_as_bgr_at_1080p() {
     check(1920, 1080);
 }
+
+/// Read as it lies, a card's frame gives vision the same colours as the frame converted to
+/// BGR whole: the pitch, the players, the skin and the shot agree exactly, frame by frame;
+/// only the flow, on luma rather than on the gray of the converted BGR, may differ a little.
+#[test]
+fn a_cards_frame_reads_as_the_same_frame_converted_whole() {
+    let (w, h) = (1280, 720);
+    let mut sim = SimConfig::new(w, h, 25.0, 5);
+    sim.feed = FeedKind::Broadcast;
+    let mut image =
+        Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0)).unwrap();
+    for format in [PixelFormat::Nv12, PixelFormat::Uyvy] {
+        let mut feed = SimFeed::new(&sim).unwrap();
+        let mut own = Vision::new(&VisionConfig::default()).unwrap();
+        let mut whole = Vision::new(&VisionConfig::default()).unwrap();
+        let mut converted = Mat::default();
+        for frame in 0..40 {
+            feed.render(frame, &mut image).unwrap();
+            let picture = convert(&image, format);
+            pitchcam_messages::to_bgr(&picture, format, &mut converted).unwrap();
+            let a = own.process_frame(&picture, format).unwrap();
+            let b = whole.process(&converted).unwrap();
+            let name = format.name();
+            assert_eq!(a.pitch_fraction, b.pitch_fraction, "{name} frame {frame}");
+            assert_eq!(a.players, b.players, "{name} frame {frame}");
+            assert_eq!(a.skin_fraction, b.skin_fraction, "{name} frame {frame}");
+            assert_eq!(a.shot, b.shot, "{name} frame {frame}");
+            assert_eq!(a.cut, b.cut, "{name} frame {frame}");
+            assert!(
+                (a.flow_dx_px - b.flow_dx_px).abs() < 0.3
+                    && (a.flow_dy_px - b.flow_dy_px).abs() < 0.3,
+                "{name} frame {frame}: flow {:?} against {:?}",
+                (a.flow_dx_px, a.flow_dy_px),
+                (b.flow_dx_px, b.flow_dy_px)
+            );
+        }
+    }
+}

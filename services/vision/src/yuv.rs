@@ -1,0 +1,203 @@
+//! The working size's pixels of a frame in a capture card's format (NV12, UYVY), picked by
+//! nearest neighbour as OpenCV's `INTER_NEAREST` picks them and made BGR one by one with
+//! OpenCV's own BT.601 fixed-point conversion: the same small image the BGR path gets from
+//! the frame converted whole and then decimated, without converting the whole frame. Each
+//! picked pixel keeps its own chroma sample (picking from a decimated 4:2:0 image instead
+//! would share one chroma sample between four working pixels, which lost a close-up's skin
+//! on the dull yellow look).
+
+use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar, Size};
+use pitchcam_messages::PixelFormat;
+
+/// OpenCV's `ITUR_BT_601_*` coefficients (`color_yuv.simd.hpp`), in 1/2^20.
+const SHIFT: u32 = 20;
+const CY: i32 = 1_220_542;
+const CUB: i32 = 2_116_026;
+const CUG: i32 = -409_993;
+const CVG: i32 = -852_492;
+const CVR: i32 = 1_673_527;
+
+/// OpenCV's `YUV2BGR_NV12` / `YUV2BGR_UYVY` of one pixel, as tables of each term: luma
+/// `max(0, y - 16) CY` with the rounding half, and each chroma's share of each channel.
+#[derive(Debug)]
+struct Tables {
+    y: [i32; 256],
+    ub: [i32; 256],
+    ug: [i32; 256],
+    vg: [i32; 256],
+    vr: [i32; 256],
+}
+
+impl Tables {
+    fn new() -> Self {
+        let mut t = Self {
+            y: [0; 256],
+            ub: [0; 256],
+            ug: [0; 256],
+            vg: [0; 256],
+            vr: [0; 256],
+        };
+        for i in 0..256 {
+            let c = i as i32 - 128;
+            t.y[i] = (i as i32 - 16).max(0) * CY + (1 << (SHIFT - 1));
+            t.ub[i] = CUB * c;
+            t.ug[i] = CUG * c;
+            t.vg[i] = CVG * c;
+            t.vr[i] = CVR * c;
+        }
+        t
+    }
+
+    #[inline(always)]
+    fn bgr(&self, y: u8, u: u8, v: u8) -> [u8; 3] {
+        let y = self.y[y as usize];
+        let channel = |c: i32| ((y + c) >> SHIFT).clamp(0, 255) as u8;
+        [
+            channel(self.ub[u as usize]),
+            channel(self.vg[v as usize] + self.ug[u as usize]),
+            channel(self.vr[v as usize]),
+        ]
+    }
+}
+
+impl Default for Tables {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The source index `INTER_NEAREST` takes for each of `dst` indices from `src`.
+fn nearest(src: i32, dst: i32, out: &mut Vec<usize>) {
+    let scale = f64::from(src) / f64::from(dst);
+    out.clear();
+    out.extend((0..dst).map(|d| ((f64::from(d) * scale).floor() as i32).min(src - 1) as usize));
+}
+
+/// The picked columns and rows, kept between frames.
+#[derive(Debug, Default)]
+pub struct YuvPicker {
+    columns: Vec<usize>,
+    rows: Vec<usize>,
+    tables: Box<Tables>,
+}
+
+impl YuvPicker {
+    /// `frame` (the `Mat` a frame view shows for `format`, `full` its picture size) picked to
+    /// `work` as BGR into `out` (made anew only when its size differs).
+    pub fn pick(
+        &mut self,
+        frame: &Mat,
+        format: PixelFormat,
+        full: Size,
+        work: Size,
+        out: &mut Mat,
+    ) -> opencv::Result<()> {
+        if format == PixelFormat::Bgr8 || !frame.is_continuous() {
+            return Err(opencv::Error::new(
+                core::StsBadArg,
+                format!(
+                    "yuv picker wants a continuous NV12 or UYVY frame, got {}",
+                    format.name()
+                ),
+            ));
+        }
+        if out.size()? != work || out.typ() != core::CV_8UC3 {
+            *out = Mat::new_rows_cols_with_default(
+                work.height,
+                work.width,
+                core::CV_8UC3,
+                Scalar::all(0.0),
+            )?;
+        }
+        nearest(full.width, work.width, &mut self.columns);
+        nearest(full.height, work.height, &mut self.rows);
+        let data = frame.data_bytes()?;
+        let tables = &self.tables;
+        let (w, h) = (full.width as usize, full.height as usize);
+        let out_rows = out
+            .data_bytes_mut()?
+            .chunks_exact_mut(work.width as usize * 3);
+        for (out_row, &y) in out_rows.zip(&self.rows) {
+            match format {
+                PixelFormat::Nv12 => {
+                    let luma = &data[y * w..(y + 1) * w];
+                    let chroma = &data[(h + y / 2) * w..(h + y / 2 + 1) * w];
+                    for (px, &x) in out_row.chunks_exact_mut(3).zip(&self.columns) {
+                        let c = x & !1;
+                        px.copy_from_slice(&tables.bgr(luma[x], chroma[c], chroma[c + 1]));
+                    }
+                }
+                PixelFormat::Uyvy => {
+                    let row = &data[y * 2 * w..(y + 1) * 2 * w];
+                    for (px, &x) in out_row.chunks_exact_mut(3).zip(&self.columns) {
+                        let q = &row[(x / 2) * 4..(x / 2) * 4 + 4];
+                        px.copy_from_slice(&tables.bgr(q[1 + 2 * (x & 1)], q[0], q[2]));
+                    }
+                }
+                PixelFormat::Bgr8 => unreachable!("refused above"),
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::imgproc;
+
+    /// A frame of seeded noise over gradients, as BGR.
+    fn frame(w: i32, h: i32) -> Mat {
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+        let mut state = 99u32;
+        for (i, b) in m.data_bytes_mut().unwrap().iter_mut().enumerate() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            *b = ((i / 3 % w as usize) as u32 + (i % 3) as u32 * 60 + (state >> 27)) as u8;
+        }
+        m
+    }
+
+    /// The picked image is exactly OpenCV's whole-frame conversion, then nearest decimation.
+    #[test]
+    fn picking_equals_converting_whole_then_decimating() {
+        for (w, h, ww, wh) in [
+            (96, 54, 32, 18),
+            (1920, 1080, 640, 360),
+            (1280, 720, 640, 360),
+            (100, 60, 64, 38),
+        ] {
+            let bgr = frame(w, h);
+            for format in [PixelFormat::Nv12, PixelFormat::Uyvy] {
+                let mut yuv = Mat::default();
+                pitchcam_messages::from_bgr(&bgr, format, &mut yuv).unwrap();
+                let mut whole = Mat::default();
+                pitchcam_messages::to_bgr(&yuv, format, &mut whole).unwrap();
+                let mut want = Mat::default();
+                let work = Size::new(ww, wh);
+                imgproc::resize(&whole, &mut want, work, 0.0, 0.0, imgproc::INTER_NEAREST).unwrap();
+                let mut got = Mat::default();
+                YuvPicker::default()
+                    .pick(&yuv, format, Size::new(w, h), work, &mut got)
+                    .unwrap();
+                let (a, b) = (got.data_bytes().unwrap(), want.data_bytes().unwrap());
+                let worst = a.iter().zip(b).map(|(x, y)| x.abs_diff(*y)).max().unwrap();
+                assert_eq!(
+                    worst, 0,
+                    "{format:?} {w}x{h} -> {ww}x{wh}: {worst} levels apart"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn bgr_and_views_are_refused() {
+        let bgr = frame(16, 16);
+        let mut out = Mat::default();
+        let size = Size::new(16, 16);
+        assert!(
+            YuvPicker::default()
+                .pick(&bgr, PixelFormat::Bgr8, size, size, &mut out)
+                .is_err()
+        );
+    }
+}
