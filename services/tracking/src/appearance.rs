@@ -6,7 +6,7 @@
 //! grey and black kits have no hue). It reads the frame where it lies (its bytes with a row
 //! stride, as the shared-memory sample holds them: BGR, NV12 or UYVY).
 
-use pitchcam_messages::PixelFormat;
+use pitchcam_messages::{PixelFormat, bt601};
 
 /// Hue bins of a colour histogram.
 const HUE_BINS: usize = 12;
@@ -83,19 +83,6 @@ pub struct FrameImage<'a> {
     pub format: PixelFormat,
 }
 
-/// One pixel's 8-bit BT.601 (limited range) Y, U, V as BGR, with the coefficients OpenCV's
-/// `YUV2BGR_NV12` and `YUV2BGR_UYVY` use.
-fn yuv_to_bgr(y: u8, u: u8, v: u8) -> [u8; 3] {
-    let luma = (f32::from(y) - 16.0).max(0.0) * 1.164;
-    let (u, v) = (f32::from(u) - 128.0, f32::from(v) - 128.0);
-    let channel = |c: f32| (c + 0.5).clamp(0.0, 255.0) as u8;
-    [
-        channel(luma + 2.018 * u),
-        channel(luma - 0.813 * v - 0.391 * u),
-        channel(luma + 1.596 * v),
-    ]
-}
-
 /// What is grass: pixels of this hue range (degrees) and at least this saturation are left
 /// out of a player's colours. The default is any green.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -148,12 +135,12 @@ impl<'a> FrameImage<'a> {
                 let luma = *self.data.get(row + x)?;
                 let at = (self.height + y / 2) * self.stride_bytes + (x & !1);
                 let uv = self.data.get(at..at + 2)?;
-                Some(yuv_to_bgr(luma, uv[0], uv[1]))
+                Some(bt601::to_bgr(luma, uv[0], uv[1]))
             }
             PixelFormat::Uyvy => {
                 let at = row + (x / 2) * 4;
                 let q = self.data.get(at..at + 4)?;
-                Some(yuv_to_bgr(q[1 + 2 * (x & 1)], q[0], q[2]))
+                Some(bt601::to_bgr(q[1 + 2 * (x & 1)], q[0], q[2]))
             }
         }
     }
@@ -399,9 +386,9 @@ mod tests {
             }
         }
         // The conversion itself: grass green stays green, white stays white.
-        let [b, g, r] = yuv_to_bgr(105, 112, 100);
+        let [b, g, r] = bt601::to_bgr(105, 112, 100);
         assert!(g > b && g > r, "{:?}", [b, g, r]);
-        assert_eq!(yuv_to_bgr(235, 128, 128), [255, 255, 255]);
+        assert_eq!(bt601::to_bgr(235, 128, 128), [255, 255, 255]);
     }
 
     #[test]

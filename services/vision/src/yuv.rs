@@ -9,13 +9,7 @@
 use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar, Size};
 use pitchcam_messages::PixelFormat;
 
-/// OpenCV's `ITUR_BT_601_*` coefficients (`color_yuv.simd.hpp`), in 1/2^20.
-const SHIFT: u32 = 20;
-const CY: i32 = 1_220_542;
-const CUB: i32 = 2_116_026;
-const CUG: i32 = -409_993;
-const CVG: i32 = -852_492;
-const CVR: i32 = 1_673_527;
+use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
 
 /// OpenCV's `YUV2BGR_NV12` / `YUV2BGR_UYVY` of one pixel, as tables of each term: luma
 /// `max(0, y - 16) CY` with the rounding half, and each chroma's share of each channel.

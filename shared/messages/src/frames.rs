@@ -96,6 +96,30 @@ impl PixelFormat {
     }
 }
 
+/// OpenCV's `ITUR_BT_601_*` coefficients (`color_yuv.simd.hpp`), in 1/2^`BT601_SHIFT`: the
+/// fixed point its `YUV2BGR_NV12` and `YUV2BGR_UYVY` use.
+pub mod bt601 {
+    pub const SHIFT: u32 = 20;
+    pub const CY: i32 = 1_220_542;
+    pub const CUB: i32 = 2_116_026;
+    pub const CUG: i32 = -409_993;
+    pub const CVG: i32 = -852_492;
+    pub const CVR: i32 = 1_673_527;
+
+    /// One pixel's 8-bit Y, U, V as BGR, exactly as OpenCV converts it.
+    #[inline]
+    pub fn to_bgr(y: u8, u: u8, v: u8) -> [u8; 3] {
+        let y = (i32::from(y) - 16).max(0) * CY + (1 << (SHIFT - 1));
+        let (u, v) = (i32::from(u) - 128, i32::from(v) - 128);
+        let channel = |c: i32| ((y + c) >> SHIFT).clamp(0, 255) as u8;
+        [
+            channel(CUB * u),
+            channel(CVG * v + CUG * u),
+            channel(CVR * v),
+        ]
+    }
+}
+
 /// The user header of a frame sample; the payload is the pixel bytes.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]

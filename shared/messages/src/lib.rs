@@ -12,7 +12,7 @@ mod topic;
 
 pub use camera_id::{CameraId, CameraIdError};
 pub use frames::{
-    DEFAULT_FRAME_READERS, FrameHeader, FrameLayoutError, PixelFormat, frame_readers,
+    DEFAULT_FRAME_READERS, FrameHeader, FrameLayoutError, PixelFormat, bt601, frame_readers,
     frames_in_shared_memory, frames_service_name, frames_topic, set_frame_readers,
 };
 #[cfg(feature = "opencv")]
