@@ -13,16 +13,15 @@
 //! Buffers are allocated on the first frame and reused (OpenCV's own functions may still
 //! allocate inside).
 
-use opencv::core::{
-    self, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector,
-};
+use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector};
 use opencv::imgproc;
 use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::VisionConfig;
 
 use crate::ball::{BallDetection, BallFinder};
-use crate::colour::{ColourModel, HsvImage};
+use crate::colour::ColourModel;
 use crate::field::{FieldRegistration, FixedCamera, HeadMount, Pose, Registration};
+use crate::hs::{self, ColourCounts, HsBins, Likelihoods, Verdicts};
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
 use crate::reduce::{self, AreaMean};
@@ -131,7 +130,10 @@ pub struct FrameAnalysis {
 pub struct Vision {
     config: VisionConfig,
     small: Mat,
-    hsv: HsvImage,
+    hsv: Mat,
+    /// The hue-saturation bins of the colour passes, and the last pass's counts.
+    bins: HsBins,
+    colour_counts: ColourCounts,
     likelihood: Mat,
     pitch_mask: Mat,
     region: Mat,
@@ -152,7 +154,8 @@ pub struct Vision {
     frame_hist: Mat,
     prev_hist: Mat,
     pitch: ColourModel,
-    skin: ColourModel,
+    /// The skin-colour prior's likelihood per bin.
+    skin: Likelihoods,
     players: PlayerFinder,
     motion: MotionTracker,
     blobs: Vec<Blob>,
@@ -196,6 +199,8 @@ const SKIN_THRESHOLD: f64 = 120.0;
 /// this (OpenCV hue units, degrees / 2) where they blend into it.
 const WHITE_MAX_SATURATION: f64 = 40.0;
 const LINE_HUE_SPREAD: f64 = 10.0;
+/// Grey line markings are at least this much brighter (value, of 255) than the grass.
+const LINE_BRIGHTER: f64 = 20.0;
 /// The pitch colour learnt at start must be at least this saturated (0..1) and cover this
 /// much of the lower image.
 const MIN_GRASS_SATURATION: f64 = 0.2;
@@ -209,7 +214,9 @@ impl Vision {
         Ok(Self {
             config: config.clone(),
             small: Mat::default(),
-            hsv: HsvImage::new(),
+            hsv: Mat::default(),
+            bins: HsBins::default(),
+            colour_counts: ColourCounts::default(),
             likelihood: Mat::default(),
             pitch_mask: Mat::default(),
             region: Mat::default(),
@@ -227,7 +234,7 @@ impl Vision {
             frame_hist: Mat::default(),
             prev_hist: Mat::default(),
             pitch: ColourModel::new(),
-            skin: ColourModel::skin_prior()?,
+            skin: ColourModel::skin_prior()?.likelihoods()?,
             players: PlayerFinder::new(config.min_player_height_px as f32)?,
             motion: MotionTracker::new(MotionSettings {
                 max_points: config.max_points,
@@ -306,7 +313,7 @@ impl Vision {
             )?;
             &self.small
         };
-        self.hsv.convert(small)?;
+        imgproc::cvt_color(small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
         // Optical flow wants averaged pixels: a decimated pixel keeps the full compression
         // and sensor noise of the one it was taken from, which moved the estimate by 0.15 px
         // on a still camera. The gray image is area-reduced by a whole factor instead, to
@@ -343,7 +350,7 @@ impl Vision {
         flow_factor: i32,
     ) -> opencv::Result<()> {
         self.yuv.pick(frame, format, full, work, &mut self.small)?;
-        self.hsv.convert(&self.small)?;
+        imgproc::cvt_color(&self.small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
         match format {
             PixelFormat::Nv12 => {
                 let luma = Mat::roi(frame, Rect::new(0, 0, full.width, full.height))?;
@@ -439,15 +446,20 @@ impl Vision {
             self.learn_pitch(work)?;
         }
         let mut out = FrameAnalysis::default();
-        if self.pitch.is_learnt() {
-            self.pitch
-                .back_project(&self.hsv.images, &mut self.likelihood)?;
+        // The pitch and skin colours, and the counts of the cut and line tests, in one pass.
+        let pitch = if self.pitch.is_learnt() {
+            self.pitch.likelihoods()?
         } else {
             // No pitch colour known yet: nothing is pitch.
-            self.likelihood = Mat::zeros_size(work, core::CV_8UC1)?.to_mat()?;
-        }
-        self.threshold_pitch()?;
-        out.pitch_colour_fraction = core::count_non_zero(&self.pitch_mask)? as f32 / pixels;
+            Likelihoods::NONE
+        };
+        self.colour_counts = self.bins.pitch_and_skin(
+            &self.hsv,
+            &Verdicts::new(&pitch, PITCH_THRESHOLD, &self.skin, SKIN_THRESHOLD),
+            &mut self.pitch_mask,
+            &mut self.skin_mask,
+        )?;
+        out.pitch_colour_fraction = self.colour_counts.pitch_pixels as f32 / pixels;
         self.find_pitch_region(work)?;
         out.pitch_fraction = core::count_non_zero(&self.region)? as f32 / pixels;
         clock.mark(&mut self.step_ns, 1);
@@ -457,28 +469,14 @@ impl Vision {
         // Line-marking colour, relative to the grass: of the grass's hue (a thin line blends
         // into the grass around it: not pitch, yet grass-hued), or grey and brighter than the
         // grass. Players always show colours far from the grass's hue: shirt, skin, kit.
-        let grass = core::mean(&self.hsv.mat, &self.pitch_mask)?;
-        let (hue, value) = (grass[0], grass[2]);
-        let bright = (value + 20.0).min(250.0);
-        core::in_range(
-            &self.hsv.mat,
-            &Scalar::new((hue - LINE_HUE_SPREAD).max(0.0), 0.0, 0.0, 0.0),
-            &Scalar::new((hue + LINE_HUE_SPREAD).min(180.0), 255.0, 255.0, 0.0),
+        hs::line_colour_mask(
+            &self.hsv,
+            self.colour_counts.pitch_mean(),
+            LINE_HUE_SPREAD,
+            WHITE_MAX_SATURATION,
+            LINE_BRIGHTER,
             &mut self.white_mask,
         )?;
-        core::in_range(
-            &self.hsv.mat,
-            &Scalar::new(0.0, 0.0, bright, 0.0),
-            &Scalar::new(180.0, WHITE_MAX_SATURATION, 255.0, 0.0),
-            &mut self.likelihood,
-        )?;
-        core::bitwise_or(
-            &self.likelihood,
-            &self.white_mask,
-            &mut self.learn_mask,
-            &core::no_array(),
-        )?;
-        core::swap(&mut self.learn_mask, &mut self.white_mask)?;
         self.players
             .find(&self.region, &self.pitch_mask, &self.white_mask, &mut blobs)?;
         self.region.copy_to(&mut self.track_mask)?;
@@ -499,16 +497,7 @@ impl Vision {
         }
 
         clock.mark(&mut self.step_ns, 2);
-        // Skin, off the pitch colour.
-        self.skin
-            .back_project(&self.hsv.images, &mut self.likelihood)?;
-        imgproc::threshold(
-            &self.likelihood,
-            &mut self.skin_mask,
-            SKIN_THRESHOLD,
-            255.0,
-            imgproc::THRESH_BINARY,
-        )?;
+        // Skin (masked in the colour pass above), off the pitch colour.
         // Inside the pitch region (the crowd's faces are not a close-up), off the grass: the
         // player finder's candidates.
         core::bitwise_and(
@@ -572,11 +561,8 @@ impl Vision {
             clock.mark(&mut self.step_ns, 5);
             // The pitch model follows the light: the pitch region without the players.
             if out.pitch_fraction > 0.15 {
-                self.pitch.update(
-                    &self.hsv.images,
-                    &self.track_mask,
-                    self.config.pitch_update_rate,
-                )?;
+                self.pitch
+                    .update(&self.hsv, &self.track_mask, self.config.pitch_update_rate)?;
             }
         }
 
@@ -731,13 +717,12 @@ impl Vision {
     /// Learns the pitch colour from the pixels of `self.learn_mask`; `false` (and nothing
     /// learnt) when their dominant colour is not grass.
     fn learn_pitch_from_mask(&mut self) -> opencv::Result<bool> {
-        if !self.pitch.learn(&self.hsv.images, &self.learn_mask)? {
+        if !self.pitch.learn(&self.hsv, &self.learn_mask)? {
             return Ok(false);
         }
         // Grass is a saturated colour covering most of the region. A picture whose dominant
         // colour is not (a crowd shot, a studio) teaches nothing: the next frame is tried.
-        self.pitch
-            .back_project(&self.hsv.images, &mut self.likelihood)?;
+        self.pitch.back_project(&self.hsv, &mut self.likelihood)?;
         self.threshold_pitch()?;
         let region = core::count_non_zero(&self.learn_mask)? as f64;
         let mut inside = Mat::default();
@@ -809,15 +794,7 @@ impl Vision {
     /// Bhattacharyya distance between this frame's and the previous frame's coarse
     /// hue-saturation histograms (0 the same, 1 disjoint).
     fn frame_histogram_distance(&mut self) -> opencv::Result<f64> {
-        imgproc::calc_hist(
-            &self.hsv.images,
-            &Vector::from_slice(&[0, 1]),
-            &core::no_array(),
-            &mut self.frame_hist,
-            &Vector::from_slice(&[16, 8]),
-            &Vector::from_slice(&[0.0f32, 180.0, 0.0, 256.0]),
-            false,
-        )?;
+        self.colour_counts.coarse_into(&mut self.frame_hist)?;
         let distance = if self.prev_hist.empty() {
             0.0
         } else {

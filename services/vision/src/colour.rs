@@ -3,12 +3,14 @@
 //! without players (so it follows lighting drift and a cut to another camera), and a fixed
 //! skin-colour prior.
 
-use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Scalar, Size, Vector};
+use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Scalar, Size};
 use opencv::imgproc;
 
+use crate::hs::{HsBins, Likelihoods};
+
 /// Histogram bins: hue (OpenCV's 0..180) and saturation (0..256).
-pub const HUE_BINS: i32 = 30;
-pub const SAT_BINS: i32 = 32;
+const HUE_BINS: i32 = crate::hs::HUE_BINS as i32;
+const SAT_BINS: i32 = crate::hs::SAT_BINS as i32;
 
 /// A hue-saturation histogram, kept normalised to a peak of 255 so that back-projection
 /// gives a likelihood in grey levels.
@@ -18,19 +20,10 @@ pub struct ColourModel {
     fresh: Mat,
     scratch: Mat,
     learnt: bool,
+    bins: HsBins,
     /// The mode's bins and the flood fill's stack, reused.
     keep: Vec<bool>,
     stack: Vec<(usize, usize)>,
-}
-
-fn channels() -> Vector<i32> {
-    Vector::from_slice(&[0, 1])
-}
-fn hist_size() -> Vector<i32> {
-    Vector::from_slice(&[HUE_BINS, SAT_BINS])
-}
-fn ranges() -> Vector<f32> {
-    Vector::from_slice(&[0.0, 180.0, 0.0, 256.0])
 }
 
 impl ColourModel {
@@ -40,6 +33,7 @@ impl ColourModel {
             fresh: Mat::default(),
             scratch: Mat::default(),
             learnt: false,
+            bins: HsBins::default(),
             keep: Vec::with_capacity((HUE_BINS * SAT_BINS) as usize),
             stack: Vec::with_capacity(8 * (HUE_BINS * SAT_BINS) as usize),
         }
@@ -103,16 +97,8 @@ impl ColourModel {
     /// Histogram of `hsv` where `mask` is set, reduced to its dominant mode: the bins connected
     /// to the peak that hold at least `floor` of it. What is not connected to the peak (line
     /// markings, players, boards) is dropped. Leaves the result in `self.fresh`, peak 1.
-    fn dominant_mode(&mut self, hsv: &Vector<Mat>, mask: &Mat, floor: f32) -> opencv::Result<bool> {
-        imgproc::calc_hist(
-            hsv,
-            &channels(),
-            mask,
-            &mut self.scratch,
-            &hist_size(),
-            &ranges(),
-            false,
-        )?;
+    fn dominant_mode(&mut self, hsv: &Mat, mask: &Mat, floor: f32) -> opencv::Result<bool> {
+        self.bins.histogram(hsv, mask, &mut self.scratch)?;
         let mut peak = 0.0;
         let mut at = Point::default();
         core::min_max_loc(
@@ -200,7 +186,7 @@ impl ColourModel {
     }
 
     /// Learns the model from scratch from the masked pixels.
-    pub fn learn(&mut self, hsv: &Vector<Mat>, mask: &Mat) -> opencv::Result<bool> {
+    pub fn learn(&mut self, hsv: &Mat, mask: &Mat) -> opencv::Result<bool> {
         if !self.dominant_mode(hsv, mask, 0.03)? {
             return Ok(false);
         }
@@ -211,7 +197,7 @@ impl ColourModel {
     }
 
     /// Blends in the masked pixels' histogram with weight `rate` (0..1).
-    pub fn update(&mut self, hsv: &Vector<Mat>, mask: &Mat, rate: f64) -> opencv::Result<()> {
+    pub fn update(&mut self, hsv: &Mat, mask: &Mat, rate: f64) -> opencv::Result<()> {
         if !self.learnt {
             self.learn(hsv, mask)?;
             return Ok(());
@@ -240,53 +226,18 @@ impl ColourModel {
         Ok(())
     }
 
+    /// The model's likelihood of each hue-saturation bin, 0..255.
+    pub fn likelihoods(&self) -> opencv::Result<Likelihoods> {
+        Likelihoods::of_histogram(&self.hist)
+    }
+
     /// Back-projects the model: each pixel's likelihood, 0..255.
-    pub fn back_project(&self, hsv: &Vector<Mat>, out: &mut Mat) -> opencv::Result<()> {
-        imgproc::calc_back_project(hsv, &channels(), &self.hist, out, &ranges(), 1.0)
+    pub fn back_project(&self, hsv: &Mat, out: &mut Mat) -> opencv::Result<()> {
+        self.bins.back_project(hsv, &self.likelihoods()?, out)
     }
 }
 
 impl Default for ColourModel {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-/// An HSV image kept as the one element of a `Vector<Mat>`, the form OpenCV's histogram
-/// functions take (a lone `Mat` would be read as a list of rows). `mat` is a second header
-/// over the same pixels: converting into it writes in place, with no copy.
-#[derive(Debug)]
-pub struct HsvImage {
-    pub images: Vector<Mat>,
-    pub mat: Mat,
-}
-
-impl HsvImage {
-    pub fn new() -> Self {
-        Self {
-            images: Vector::new(),
-            mat: Mat::default(),
-        }
-    }
-
-    /// Converts `bgr` into the HSV image, allocating only when the size changes.
-    pub fn convert(&mut self, bgr: &Mat) -> opencv::Result<()> {
-        if self.mat.size()? != bgr.size()? || self.images.is_empty() {
-            self.images.clear();
-            self.images.push(Mat::new_rows_cols_with_default(
-                bgr.rows(),
-                bgr.cols(),
-                core::CV_8UC3,
-                Scalar::all(0.0),
-            )?);
-            // A header sharing the vector's pixels (Mat's C++ copy is shallow).
-            self.mat = self.images.get(0)?;
-        }
-        imgproc::cvt_color(bgr, &mut self.mat, imgproc::COLOR_BGR2HSV, 0)
-    }
-}
-
-impl Default for HsvImage {
     fn default() -> Self {
         Self::new()
     }

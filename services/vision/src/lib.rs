@@ -7,6 +7,7 @@ pub mod ball;
 mod colour;
 pub mod eval;
 pub mod field;
+mod hs;
 mod motion;
 mod players;
 mod reduce;

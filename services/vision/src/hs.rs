@@ -1,0 +1,598 @@
+//! The hue-saturation work on the working-size HSV image, in plain passes over its bytes: the
+//! pitch and skin masks, the frame's coarse histogram, the grass's mean colour and the
+//! line-marking mask in one or two passes where OpenCV took one call (and one pass) each,
+//! with the same results to the bit. Each function says which OpenCV calls it stands for;
+//! the tests hold them to those calls.
+//!
+//! Bins are OpenCV's uniform ones: value `j` of a channel over `[0, high)` with `n` bins falls
+//! in bin `floor(j * n / high)` (`calcHist`'s lookup table), values at or above `high` in none.
+//! A likelihood is a histogram bin rounded to the nearest level, halves to even, and clamped
+//! (`saturate_cast<uchar>`, as `calcBackProject` writes it).
+
+use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar};
+
+/// Histogram bins of the colour models: hue (OpenCV's 0..180) and saturation (0..256).
+pub const HUE_BINS: usize = 30;
+pub const SAT_BINS: usize = 32;
+/// The frame's coarse histogram, for cuts.
+pub const COARSE_HUE_BINS: usize = 16;
+pub const COARSE_SAT_BINS: usize = 8;
+/// OpenCV's hue range (degrees / 2) and saturation range.
+pub const HUE_RANGE: f64 = 180.0;
+pub const SAT_RANGE: f64 = 256.0;
+
+/// The bin of each 8-bit value of one channel, as `calcHist`'s lookup table has it:
+/// `bins` uniform bins over `[0, high)`, `None` at or above `high`.
+fn uniform_bins(bins: usize, high: f64) -> [Option<u16>; 256] {
+    let a = bins as f64 / high;
+    let mut table = [None; 256];
+    for (j, slot) in table.iter_mut().enumerate() {
+        if (j as f64) < high {
+            *slot = Some(((j as f64 * a).floor() as i64).clamp(0, bins as i64 - 1) as u16);
+        }
+    }
+    table
+}
+
+/// A pixel's bin in a hue x saturation histogram (row per hue bin) as one index, without a
+/// branch: `hue[h] + sat[s]`, below [`Self::BINS`] for a pixel in a bin, at or above it (up to
+/// twice it) for one in none, so that a table of `2 * BINS + 1` entries takes every pixel.
+#[derive(Debug, Clone)]
+struct BinIndex<const HUE: usize, const SAT: usize> {
+    hue: [u16; 256],
+    sat: [u16; 256],
+}
+
+impl<const HUE: usize, const SAT: usize> BinIndex<HUE, SAT> {
+    const BINS: usize = HUE * SAT;
+    /// Entries a table indexed by [`Self::of`] needs.
+    const SLOTS: usize = 2 * Self::BINS + 1;
+
+    fn new() -> Self {
+        let none = Self::BINS as u16;
+        let (hue_bins, sat_bins) = (uniform_bins(HUE, HUE_RANGE), uniform_bins(SAT, SAT_RANGE));
+        Self {
+            hue: hue_bins.map(|b| b.map_or(none, |b| b * SAT as u16)),
+            sat: sat_bins.map(|b| b.unwrap_or(none)),
+        }
+    }
+
+    #[inline(always)]
+    fn of(&self, h: u8, s: u8) -> usize {
+        usize::from(self.hue[h as usize] + self.sat[s as usize])
+    }
+}
+
+/// Counts into `N` slots.
+struct Counts<const N: usize>([u32; N]);
+
+impl<const N: usize> Counts<N> {
+    fn new() -> Self {
+        Self([0; N])
+    }
+
+    #[inline(always)]
+    fn add(&mut self, slot: usize) {
+        self.0[slot] += 1;
+    }
+
+    /// The first `bins` slots.
+    fn total(self, bins: usize) -> impl Iterator<Item = u32> {
+        self.0.into_iter().take(bins)
+    }
+}
+
+type FineIndex = BinIndex<HUE_BINS, SAT_BINS>;
+type CoarseIndex = BinIndex<COARSE_HUE_BINS, COARSE_SAT_BINS>;
+const FINE_SLOTS: usize = FineIndex::SLOTS;
+const COARSE_SLOTS: usize = CoarseIndex::SLOTS;
+
+/// A hue-saturation table of likelihoods, one level per bin, from a histogram's bins.
+#[derive(Debug, Clone)]
+pub struct Likelihoods(pub [u8; HUE_BINS * SAT_BINS]);
+
+impl Likelihoods {
+    /// Nothing likely: a model not learnt yet.
+    pub const NONE: Self = Self([0; HUE_BINS * SAT_BINS]);
+
+    /// From a `HUE_BINS` x `SAT_BINS` `CV_32F` histogram (row per hue bin).
+    pub fn of_histogram(hist: &Mat) -> opencv::Result<Self> {
+        let mut table = [0u8; HUE_BINS * SAT_BINS];
+        if hist.rows() as usize != HUE_BINS
+            || hist.cols() as usize != SAT_BINS
+            || hist.typ() != core::CV_32FC1
+            || !hist.is_continuous()
+        {
+            return Err(opencv::Error::new(
+                core::StsBadArg,
+                format!(
+                    "a colour model's histogram must be {HUE_BINS}x{SAT_BINS} floats, got {}x{} of type {}",
+                    hist.rows(),
+                    hist.cols(),
+                    hist.typ()
+                ),
+            ));
+        }
+        for (slot, &v) in table.iter_mut().zip(hist.data_typed::<f32>()?) {
+            // `as` takes NaN to 0, as OpenCV's rounding and saturation do.
+            *slot = v.round_ties_even().clamp(0.0, 255.0) as u8;
+        }
+        Ok(Self(table))
+    }
+}
+
+/// The working image's colour bins, made once.
+#[derive(Debug, Clone)]
+pub struct HsBins {
+    fine: FineIndex,
+    coarse: CoarseIndex,
+}
+
+impl Default for HsBins {
+    fn default() -> Self {
+        Self {
+            fine: FineIndex::new(),
+            coarse: CoarseIndex::new(),
+        }
+    }
+}
+
+/// A likelihood table extended over [`BinIndex`]'s slots: nothing likely outside a bin.
+fn by_slot(model: &Likelihoods) -> [u8; FINE_SLOTS] {
+    let mut table = [0u8; FINE_SLOTS];
+    table[..model.0.len()].copy_from_slice(&model.0);
+    table
+}
+
+/// What one pass over the frame counted besides its masks.
+#[derive(Debug, Clone)]
+pub struct ColourCounts {
+    /// Pixels of pitch colour.
+    pub pitch_pixels: u64,
+    /// Sum of the pitch-colour pixels' hue, saturation and value.
+    pub pitch_sum: [u64; 3],
+    /// The frame's coarse hue-saturation histogram (row per hue bin).
+    pub coarse: [u32; COARSE_HUE_BINS * COARSE_SAT_BINS],
+}
+
+impl Default for ColourCounts {
+    fn default() -> Self {
+        Self {
+            pitch_pixels: 0,
+            pitch_sum: [0; 3],
+            coarse: [0; COARSE_HUE_BINS * COARSE_SAT_BINS],
+        }
+    }
+}
+
+impl ColourCounts {
+    /// The pitch colour's mean hue, saturation and value, as `cv::mean` under the pitch mask
+    /// gives it (zero for an empty mask).
+    pub fn pitch_mean(&self) -> [f64; 3] {
+        let scale = if self.pitch_pixels == 0 {
+            0.0
+        } else {
+            1.0 / self.pitch_pixels as f64
+        };
+        self.pitch_sum.map(|s| s as f64 * scale)
+    }
+
+    /// The coarse histogram as a `CV_32F` matrix, for `compareHist`.
+    pub fn coarse_into(&self, out: &mut Mat) -> opencv::Result<()> {
+        ensure(
+            out,
+            COARSE_HUE_BINS as i32,
+            COARSE_SAT_BINS as i32,
+            core::CV_32FC1,
+        )?;
+        for (slot, &n) in out.data_typed_mut::<f32>()?.iter_mut().zip(&self.coarse) {
+            *slot = n as f32;
+        }
+        Ok(())
+    }
+}
+
+/// `out` as a continuous `rows` x `cols` matrix of `typ`, made anew only when it is not one.
+pub fn ensure(out: &mut Mat, rows: i32, cols: i32, typ: i32) -> opencv::Result<()> {
+    if out.rows() != rows || out.cols() != cols || out.typ() != typ || !out.is_continuous() {
+        *out = Mat::new_rows_cols_with_default(rows, cols, typ, Scalar::all(0.0))?;
+    }
+    Ok(())
+}
+
+/// An 8-bit threshold as `cv::threshold(THRESH_BINARY)` applies it: above its floor.
+fn level(threshold: f64) -> u8 {
+    threshold.floor().clamp(0.0, 255.0) as u8
+}
+
+/// The HSV image's bytes, checked.
+fn hsv_bytes(hsv: &Mat) -> opencv::Result<&[u8]> {
+    if hsv.typ() != core::CV_8UC3 || !hsv.is_continuous() {
+        return Err(opencv::Error::new(
+            core::StsBadArg,
+            format!(
+                "the HSV image must be continuous 8-bit, 3 channels, got type {}",
+                hsv.typ()
+            ),
+        ));
+    }
+    hsv.data_bytes()
+}
+
+/// Each bin's verdict for the colour pass: bit 0 pitch colour, bit 1 skin colour (each model's
+/// likelihood above its threshold, as `cv::threshold(THRESH_BINARY)` applies it: above its
+/// floor).
+#[derive(Debug, Clone)]
+pub struct Verdicts([u8; FINE_SLOTS]);
+
+impl Verdicts {
+    pub fn new(pitch: &Likelihoods, pitch_above: f64, skin: &Likelihoods, skin_above: f64) -> Self {
+        let (pitch_level, skin_level) = (level(pitch_above), level(skin_above));
+        let mut verdict = [0u8; FINE_SLOTS];
+        for (bin, v) in verdict.iter_mut().enumerate().take(HUE_BINS * SAT_BINS) {
+            *v = u8::from(pitch.0[bin] > pitch_level) | (u8::from(skin.0[bin] > skin_level) << 1);
+        }
+        Self(verdict)
+    }
+}
+
+impl HsBins {
+    /// The pitch and skin masks of `hsv` and the frame's counts, in one pass. Stands for, per
+    /// model, `calcBackProject` then `threshold(THRESH_BINARY, 255)`; for `countNonZero` and
+    /// `mean` of the pitch mask; and for the frame's coarse `calcHist`.
+    pub fn pitch_and_skin(
+        &self,
+        hsv: &Mat,
+        verdicts: &Verdicts,
+        pitch_mask: &mut Mat,
+        skin_mask: &mut Mat,
+    ) -> opencv::Result<ColourCounts> {
+        let (rows, cols) = (hsv.rows(), hsv.cols());
+        ensure(pitch_mask, rows, cols, core::CV_8UC1)?;
+        ensure(skin_mask, rows, cols, core::CV_8UC1)?;
+        let verdict = &verdicts.0;
+        let mut coarse = Counts::<COARSE_SLOTS>::new();
+        // Sums kept in registers (an array of them was kept in memory, a chain of stores).
+        let (mut pitch_pixels, mut sum_h, mut sum_s, mut sum_v) = (0u64, 0u64, 0u64, 0u64);
+        let pixels = hsv_bytes(hsv)?.chunks_exact(3);
+        let masks = pitch_mask
+            .data_bytes_mut()?
+            .iter_mut()
+            .zip(skin_mask.data_bytes_mut()?.iter_mut());
+        for (px, (pitch_out, skin_out)) in pixels.zip(masks) {
+            let (h, s, v) = (px[0], px[1], px[2]);
+            let verdict = verdict[self.fine.of(h, s)];
+            let pitch = 0u8.wrapping_sub(verdict & 1);
+            *pitch_out = pitch;
+            *skin_out = 0u8.wrapping_sub(verdict >> 1);
+            pitch_pixels += u64::from(verdict & 1);
+            sum_h += u64::from(h & pitch);
+            sum_s += u64::from(s & pitch);
+            sum_v += u64::from(v & pitch);
+            coarse.add(self.coarse.of(h, s));
+        }
+        let mut counts = ColourCounts {
+            pitch_pixels,
+            pitch_sum: [sum_h, sum_s, sum_v],
+            ..ColourCounts::default()
+        };
+        for (slot, n) in counts
+            .coarse
+            .iter_mut()
+            .zip(coarse.total(CoarseIndex::BINS))
+        {
+            *slot = n;
+        }
+        Ok(counts)
+    }
+
+    /// One model's likelihood of each pixel, 0..255: `calcBackProject` of its histogram.
+    pub fn back_project(
+        &self,
+        hsv: &Mat,
+        model: &Likelihoods,
+        out: &mut Mat,
+    ) -> opencv::Result<()> {
+        ensure(out, hsv.rows(), hsv.cols(), core::CV_8UC1)?;
+        let table = by_slot(model);
+        for (px, o) in hsv_bytes(hsv)?
+            .chunks_exact(3)
+            .zip(out.data_bytes_mut()?.iter_mut())
+        {
+            *o = table[self.fine.of(px[0], px[1])];
+        }
+        Ok(())
+    }
+
+    /// The `HUE_BINS` x `SAT_BINS` histogram of the pixels of `hsv` where `mask` is set, into
+    /// `out` (`CV_32F`): `calcHist` with a mask.
+    pub fn histogram(&self, hsv: &Mat, mask: &Mat, out: &mut Mat) -> opencv::Result<()> {
+        if mask.typ() != core::CV_8UC1
+            || !mask.is_continuous()
+            || mask.rows() != hsv.rows()
+            || mask.cols() != hsv.cols()
+        {
+            return Err(opencv::Error::new(
+                core::StsBadArg,
+                "a histogram's mask must be a continuous 8-bit image of the HSV image's size",
+            ));
+        }
+        let mut counts = Counts::<FINE_SLOTS>::new();
+        for (px, &m) in hsv_bytes(hsv)?.chunks_exact(3).zip(mask.data_bytes()?) {
+            // Masked-out pixels go to a slot past every bin.
+            let slot = if m != 0 {
+                self.fine.of(px[0], px[1])
+            } else {
+                FINE_SLOTS - 1
+            };
+            counts.add(slot);
+        }
+        ensure(out, HUE_BINS as i32, SAT_BINS as i32, core::CV_32FC1)?;
+        for (slot, n) in out
+            .data_typed_mut::<f32>()?
+            .iter_mut()
+            .zip(counts.total(FineIndex::BINS))
+        {
+            *slot = n as f32;
+        }
+        Ok(())
+    }
+}
+
+/// An `inRange` bound of doubles as OpenCV applies it to 8-bit pixels: each rounded (halves to
+/// even), an empty range where low exceeds high or the range misses 0..255 altogether.
+fn range_bounds(low: [f64; 3], high: [f64; 3]) -> ([i32; 3], [i32; 3]) {
+    let (mut lo, mut hi) = ([0i32; 3], [0i32; 3]);
+    for k in 0..3 {
+        let (l, h) = (round_to_int(low[k]), round_to_int(high[k]));
+        (lo[k], hi[k]) = if l > h || l > 255 || h < 0 {
+            (1, 0)
+        } else {
+            (l.clamp(0, 255), h.clamp(0, 255))
+        };
+    }
+    (lo, hi)
+}
+
+/// `saturate_cast<int>(double)`: nearest, halves to even.
+fn round_to_int(v: f64) -> i32 {
+    if v.is_nan() {
+        0
+    } else {
+        v.round_ties_even().clamp(i32::MIN as f64, i32::MAX as f64) as i32
+    }
+}
+
+/// Line-marking colour relative to the grass's mean colour `grass` (HSV): of the grass's hue
+/// within `hue_spread`, or grey (saturation at most `max_saturation`) and at least `brighter`
+/// above the grass's value (capped at 250). Stands for the two `inRange` calls and their
+/// `bitwise_or`.
+pub fn line_colour_mask(
+    hsv: &Mat,
+    grass: [f64; 3],
+    hue_spread: f64,
+    max_saturation: f64,
+    brighter: f64,
+    out: &mut Mat,
+) -> opencv::Result<()> {
+    let (hue, value) = (grass[0], grass[2]);
+    let (hue_lo, hue_hi) = range_bounds(
+        [(hue - hue_spread).max(0.0), 0.0, 0.0],
+        [(hue + hue_spread).min(HUE_RANGE), 255.0, 255.0],
+    );
+    let (grey_lo, grey_hi) = range_bounds(
+        [0.0, 0.0, (value + brighter).min(250.0)],
+        [HUE_RANGE, max_saturation, 255.0],
+    );
+    let inside = |px: &[u8], lo: &[i32; 3], hi: &[i32; 3]| {
+        (0..3).all(|k| (lo[k]..=hi[k]).contains(&i32::from(px[k])))
+    };
+    ensure(out, hsv.rows(), hsv.cols(), core::CV_8UC1)?;
+    for (px, o) in hsv_bytes(hsv)?
+        .chunks_exact(3)
+        .zip(out.data_bytes_mut()?.iter_mut())
+    {
+        let line = inside(px, &hue_lo, &hue_hi) || inside(px, &grey_lo, &grey_hi);
+        *o = if line { 255 } else { 0 };
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{Vector, no_array};
+    use opencv::imgproc;
+
+    /// A seeded HSV-like image: hue 0..180 (and a few out of range), any saturation and value.
+    fn image(rows: i32, cols: i32, seed: u32) -> Mat {
+        let mut m =
+            Mat::new_rows_cols_with_default(rows, cols, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+        let mut state = seed;
+        for (i, b) in m.data_bytes_mut().unwrap().iter_mut().enumerate() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let r = (state >> 24) as u8;
+            *b = if i % 3 == 0 && r < 250 { r % 180 } else { r };
+        }
+        m
+    }
+
+    /// A histogram with fractional, tied-half, negative and saturating bins.
+    fn histogram() -> Mat {
+        let mut h = Mat::new_rows_cols_with_default(
+            HUE_BINS as i32,
+            SAT_BINS as i32,
+            core::CV_32FC1,
+            Scalar::all(0.0),
+        )
+        .unwrap();
+        for (i, v) in h.data_typed_mut::<f32>().unwrap().iter_mut().enumerate() {
+            *v = match i % 7 {
+                0 => 40.5,
+                1 => 41.5,
+                2 => 300.0,
+                3 => -3.0,
+                _ => (i as f32 * 37.3) % 260.0,
+            };
+        }
+        h
+    }
+
+    fn opencv_back_project(hsv: &Mat, hist: &Mat) -> Mat {
+        let images = Vector::<Mat>::from_iter([hsv.clone()]);
+        let mut out = Mat::default();
+        imgproc::calc_back_project(
+            &images,
+            &Vector::from_slice(&[0, 1]),
+            hist,
+            &mut out,
+            &Vector::from_slice(&[0.0f32, 180.0, 0.0, 256.0]),
+            1.0,
+        )
+        .unwrap();
+        out
+    }
+
+    fn opencv_histogram(hsv: &Mat, mask: &impl core::ToInputArray, bins: [i32; 2]) -> Mat {
+        let images = Vector::<Mat>::from_iter([hsv.clone()]);
+        let mut out = Mat::default();
+        imgproc::calc_hist(
+            &images,
+            &Vector::from_slice(&[0, 1]),
+            mask,
+            &mut out,
+            &Vector::from_slice(&bins),
+            &Vector::from_slice(&[0.0f32, 180.0, 0.0, 256.0]),
+            false,
+        )
+        .unwrap();
+        out
+    }
+
+    fn threshold(m: &Mat, above: f64) -> Mat {
+        let mut out = Mat::default();
+        imgproc::threshold(m, &mut out, above, 255.0, imgproc::THRESH_BINARY).unwrap();
+        out
+    }
+
+    fn same_bytes(a: &Mat, b: &Mat, what: &str) {
+        assert_eq!(a.size().unwrap(), b.size().unwrap(), "{what}: size");
+        assert_eq!(a.typ(), b.typ(), "{what}: type");
+        let differ = a
+            .data_bytes()
+            .unwrap()
+            .iter()
+            .zip(b.data_bytes().unwrap())
+            .filter(|(x, y)| x != y)
+            .count();
+        assert_eq!(differ, 0, "{what}: {differ} bytes differ from OpenCV's");
+    }
+
+    #[test]
+    fn one_pass_gives_what_opencv_gives_call_by_call() {
+        let bins = HsBins::default();
+        let hist = histogram();
+        let model = Likelihoods::of_histogram(&hist).unwrap();
+        let mut skin_hist = Mat::default();
+        core::flip(&hist, &mut skin_hist, 0).unwrap();
+        let skin = Likelihoods::of_histogram(&skin_hist).unwrap();
+        for (rows, cols, seed) in [(360, 640, 1), (37, 53, 2), (1, 1, 3)] {
+            let hsv = image(rows, cols, seed);
+            let (mut pitch_mask, mut skin_mask) = (Mat::default(), Mat::default());
+            let counts = bins
+                .pitch_and_skin(
+                    &hsv,
+                    &Verdicts::new(&model, 40.0, &skin, 120.5),
+                    &mut pitch_mask,
+                    &mut skin_mask,
+                )
+                .unwrap();
+            let want_pitch = threshold(&opencv_back_project(&hsv, &hist), 40.0);
+            same_bytes(&pitch_mask, &want_pitch, "pitch mask");
+            same_bytes(
+                &skin_mask,
+                &threshold(&opencv_back_project(&hsv, &skin_hist), 120.5),
+                "skin mask",
+            );
+            assert_eq!(
+                counts.pitch_pixels,
+                core::count_non_zero(&want_pitch).unwrap() as u64
+            );
+            let mean = core::mean(&hsv, &want_pitch).unwrap();
+            let got = counts.pitch_mean();
+            for k in 0..3 {
+                assert_eq!(got[k].to_bits(), mean[k].to_bits(), "mean channel {k}");
+            }
+            let mut coarse = Mat::default();
+            counts.coarse_into(&mut coarse).unwrap();
+            same_bytes(
+                &coarse,
+                &opencv_histogram(&hsv, &no_array(), [16, 8]),
+                "coarse histogram",
+            );
+            let mut projected = Mat::default();
+            bins.back_project(&hsv, &model, &mut projected).unwrap();
+            same_bytes(
+                &projected,
+                &opencv_back_project(&hsv, &hist),
+                "back-projection",
+            );
+            let mut masked = Mat::default();
+            bins.histogram(&hsv, &want_pitch, &mut masked).unwrap();
+            same_bytes(
+                &masked,
+                &opencv_histogram(&hsv, &want_pitch, [30, 32]),
+                "masked histogram",
+            );
+        }
+    }
+
+    #[test]
+    fn line_colour_mask_is_opencvs_two_ranges() {
+        let hsv = image(90, 160, 7);
+        // Fractional, tied-half and out-of-range means.
+        for grass in [
+            [40.3, 120.0, 90.0],
+            [35.5, 10.0, 230.5],
+            [4.5, 0.0, 0.0],
+            [178.0, 255.0, 255.0],
+            [0.0, 0.0, 0.0],
+        ] {
+            let mut got = Mat::default();
+            line_colour_mask(&hsv, grass, 10.0, 40.0, 20.0, &mut got).unwrap();
+            let (hue, value) = (grass[0], grass[2]);
+            let (mut a, mut b, mut want) = (Mat::default(), Mat::default(), Mat::default());
+            core::in_range(
+                &hsv,
+                &Scalar::new((hue - 10.0).max(0.0), 0.0, 0.0, 0.0),
+                &Scalar::new((hue + 10.0).min(180.0), 255.0, 255.0, 0.0),
+                &mut a,
+            )
+            .unwrap();
+            core::in_range(
+                &hsv,
+                &Scalar::new(0.0, 0.0, (value + 20.0).min(250.0), 0.0),
+                &Scalar::new(180.0, 40.0, 255.0, 0.0),
+                &mut b,
+            )
+            .unwrap();
+            core::bitwise_or(&a, &b, &mut want, &no_array()).unwrap();
+            same_bytes(&got, &want, &format!("line mask for {grass:?}"));
+        }
+    }
+
+    #[test]
+    fn bad_images_are_refused() {
+        let bins = HsBins::default();
+        let model = Likelihoods([0; HUE_BINS * SAT_BINS]);
+        let gray = Mat::new_rows_cols_with_default(4, 4, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        let mut out = Mat::default();
+        assert!(bins.back_project(&gray, &model, &mut out).is_err());
+        let hsv = image(4, 4, 1);
+        let small = Mat::new_rows_cols_with_default(2, 2, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        assert!(bins.histogram(&hsv, &small, &mut out).is_err());
+        let wrong =
+            Mat::new_rows_cols_with_default(3, 3, core::CV_32FC1, Scalar::all(0.0)).unwrap();
+        assert!(Likelihoods::of_histogram(&wrong).is_err());
+    }
+}
