@@ -108,22 +108,46 @@ impl YuvPicker {
         let data = frame.data_bytes()?;
         let tables = &self.tables;
         let (w, h) = (full.width as usize, full.height as usize);
+        // A whole factor (1920 to 640: every third column) is read in pairs of working
+        // pixels at fixed offsets, without a column table; the last column of an odd working
+        // width, and other factors, by the table.
+        let step = match w / work.width as usize {
+            f @ (2 | 3) if f * work.width as usize == w => f,
+            _ => 0,
+        };
+        let paired = if step == 0 {
+            0
+        } else {
+            work.width as usize & !1
+        };
         let out_rows = out
             .data_bytes_mut()?
             .chunks_exact_mut(work.width as usize * 3);
         for (out_row, &y) in out_rows.zip(&self.rows) {
+            let (pairs, rest) = out_row.split_at_mut(paired * 3);
+            let columns = &self.columns[paired..];
             match format {
                 PixelFormat::Nv12 => {
                     let luma = &data[y * w..(y + 1) * w];
                     let chroma = &data[(h + y / 2) * w..(h + y / 2 + 1) * w];
-                    for (px, &x) in out_row.chunks_exact_mut(3).zip(&self.columns) {
+                    match step {
+                        2 => nv12_pairs::<2>(tables, luma, chroma, pairs),
+                        3 => nv12_pairs::<3>(tables, luma, chroma, pairs),
+                        _ => {}
+                    }
+                    for (px, &x) in rest.chunks_exact_mut(3).zip(columns) {
                         let c = x & !1;
                         px.copy_from_slice(&tables.bgr(luma[x], chroma[c], chroma[c + 1]));
                     }
                 }
                 PixelFormat::Uyvy => {
                     let row = &data[y * 2 * w..(y + 1) * 2 * w];
-                    for (px, &x) in out_row.chunks_exact_mut(3).zip(&self.columns) {
+                    match step {
+                        2 => uyvy_pairs::<2>(tables, row, pairs),
+                        3 => uyvy_pairs::<3>(tables, row, pairs),
+                        _ => {}
+                    }
+                    for (px, &x) in rest.chunks_exact_mut(3).zip(columns) {
                         let q = &row[(x / 2) * 4..(x / 2) * 4 + 4];
                         px.copy_from_slice(&tables.bgr(q[1 + 2 * (x & 1)], q[0], q[2]));
                     }
@@ -132,6 +156,32 @@ impl YuvPicker {
             }
         }
         Ok(())
+    }
+}
+
+/// Working pixels two at a time from an NV12 row of luma and its chroma row, every `STEP`th
+/// column: the pair's first at the chunk's start, its second `STEP` columns on, each with the
+/// chroma pair of its own even column.
+fn nv12_pairs<const STEP: usize>(tables: &Tables, luma: &[u8], chroma: &[u8], out: &mut [u8]) {
+    let second = STEP & !1;
+    for ((l, c), o) in luma
+        .chunks_exact(2 * STEP)
+        .zip(chroma.chunks_exact(2 * STEP))
+        .zip(out.chunks_exact_mut(6))
+    {
+        o[..3].copy_from_slice(&tables.bgr(l[0], c[0], c[1]));
+        o[3..].copy_from_slice(&tables.bgr(l[STEP], c[second], c[second + 1]));
+    }
+}
+
+/// Working pixels two at a time from a UYVY row (`U Y0 V Y1` for each two columns), every
+/// `STEP`th column.
+fn uyvy_pairs<const STEP: usize>(tables: &Tables, row: &[u8], out: &mut [u8]) {
+    let quad = STEP / 2 * 4;
+    let luma = quad + 1 + 2 * (STEP & 1);
+    for (q, o) in row.chunks_exact(4 * STEP).zip(out.chunks_exact_mut(6)) {
+        o[..3].copy_from_slice(&tables.bgr(q[1], q[0], q[2]));
+        o[3..].copy_from_slice(&tables.bgr(q[luma], q[quad], q[quad + 2]));
     }
 }
 
@@ -159,6 +209,10 @@ mod tests {
             (1920, 1080, 640, 360),
             (1280, 720, 640, 360),
             (100, 60, 64, 38),
+            // Whole factors read in pairs, with an odd working width's last column.
+            (1926, 1080, 642, 360),
+            (1282, 720, 641, 360),
+            (66, 36, 33, 18),
         ] {
             let bgr = frame(w, h);
             for format in [PixelFormat::Nv12, PixelFormat::Uyvy] {
