@@ -384,16 +384,24 @@ pub fn line_colour_mask(
         [0.0, 0.0, (value + brighter).min(250.0)],
         [HUE_RANGE, max_saturation, 255.0],
     );
-    let inside = |px: &[u8], lo: &[i32; 3], hi: &[i32; 3]| {
-        (0..3).all(|k| (lo[k]..=hi[k]).contains(&i32::from(px[k])))
-    };
+    // Per channel, a bit for each range the value lies in (bit 0 the grass hue's, bit 1 the
+    // grey's): a pixel is in a range when all three channels have its bit.
+    let mut channels = [[0u8; 256]; 3];
+    for (k, table) in channels.iter_mut().enumerate() {
+        for (value, bits) in table.iter_mut().enumerate() {
+            let value = value as i32;
+            let within = |lo: &[i32; 3], hi: &[i32; 3]| u8::from((lo[k]..=hi[k]).contains(&value));
+            *bits = within(&hue_lo, &hue_hi) | (within(&grey_lo, &grey_hi) << 1);
+        }
+    }
+    let [hue_bits, sat_bits, value_bits] = &channels;
     ensure(out, hsv.rows(), hsv.cols(), core::CV_8UC1)?;
     for (px, o) in hsv_bytes(hsv)?
         .chunks_exact(3)
         .zip(out.data_bytes_mut()?.iter_mut())
     {
-        let line = inside(px, &hue_lo, &hue_hi) || inside(px, &grey_lo, &grey_hi);
-        *o = if line { 255 } else { 0 };
+        let bits = hue_bits[px[0] as usize] & sat_bits[px[1] as usize] & value_bits[px[2] as usize];
+        *o = 0u8.wrapping_sub(u8::from(bits != 0));
     }
     Ok(())
 }
