@@ -133,6 +133,7 @@ pub struct Vision {
     hsv: Mat,
     /// The hue-saturation bins of the colour passes, and the last pass's counts.
     bins: HsBins,
+    verdicts: Verdicts,
     colour_counts: ColourCounts,
     likelihood: Mat,
     pitch_mask: Mat,
@@ -216,6 +217,7 @@ impl Vision {
             small: Mat::default(),
             hsv: Mat::default(),
             bins: HsBins::default(),
+            verdicts: Verdicts::default(),
             colour_counts: ColourCounts::default(),
             likelihood: Mat::default(),
             pitch_mask: Mat::default(),
@@ -453,9 +455,16 @@ impl Vision {
             // No pitch colour known yet: nothing is pitch.
             Likelihoods::NONE
         };
+        self.verdicts.fill(
+            &self.bins,
+            &pitch,
+            PITCH_THRESHOLD,
+            &self.skin,
+            SKIN_THRESHOLD,
+        );
         self.colour_counts = self.bins.pitch_and_skin(
             &self.hsv,
-            &Verdicts::new(&pitch, PITCH_THRESHOLD, &self.skin, SKIN_THRESHOLD),
+            &self.verdicts,
             &mut self.pitch_mask,
             &mut self.skin_mask,
         )?;

@@ -85,7 +85,6 @@ impl<const N: usize> Counts<N> {
 type FineIndex = BinIndex<HUE_BINS, SAT_BINS>;
 type CoarseIndex = BinIndex<COARSE_HUE_BINS, COARSE_SAT_BINS>;
 const FINE_SLOTS: usize = FineIndex::SLOTS;
-const COARSE_SLOTS: usize = CoarseIndex::SLOTS;
 
 /// A hue-saturation table of likelihoods, one level per bin, from a histogram's bins.
 #[derive(Debug, Clone)]
@@ -121,18 +120,69 @@ impl Likelihoods {
     }
 }
 
+/// A byte for each (hue, saturation) value pair, at `h << 8 | s`: one load a pixel where
+/// two bin lookups and their sum were.
+#[derive(Clone)]
+struct ByValue(Box<[u8; 1 << 16]>);
+
+impl ByValue {
+    fn zeroed() -> Self {
+        Self(Box::new([0; 1 << 16]))
+    }
+
+    #[inline(always)]
+    fn at(&self, h: u8, s: u8) -> u8 {
+        self.0[usize::from(h) << 8 | usize::from(s)]
+    }
+
+    /// Fills each hue value's row from `of(hue bin slot + saturation bin slot)` of `index`,
+    /// a row made once for each hue bin and copied to its other hue values.
+    fn fill<const H: usize, const S: usize>(
+        &mut self,
+        index: &BinIndex<H, S>,
+        of: impl Fn(usize) -> u8,
+    ) {
+        let mut previous = None;
+        for h in 0..256usize {
+            let base = index.hue[h];
+            let start = h << 8;
+            match previous {
+                Some((b, row)) if b == base => self.0.copy_within(row..row + 256, start),
+                _ => {
+                    for (slot, &sat) in self.0[start..start + 256].iter_mut().zip(&index.sat) {
+                        *slot = of(usize::from(base + sat));
+                    }
+                }
+            }
+            previous = Some((base, start));
+        }
+    }
+}
+
+impl std::fmt::Debug for ByValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ByValue(..)")
+    }
+}
+
+/// The frame's coarse histogram has a slot more than its bins, for pixels in none.
+const COARSE_NONE: usize = COARSE_HUE_BINS * COARSE_SAT_BINS;
+
 /// The working image's colour bins, made once.
 #[derive(Debug, Clone)]
 pub struct HsBins {
     fine: FineIndex,
-    coarse: CoarseIndex,
+    /// Each value pair's coarse bin, [`COARSE_NONE`] for none.
+    coarse: ByValue,
 }
 
 impl Default for HsBins {
     fn default() -> Self {
+        let mut coarse = ByValue::zeroed();
+        coarse.fill(&CoarseIndex::new(), |slot| slot.min(COARSE_NONE) as u8);
         Self {
             fine: FineIndex::new(),
-            coarse: CoarseIndex::new(),
+            coarse,
         }
     }
 }
@@ -219,20 +269,33 @@ fn hsv_bytes(hsv: &Mat) -> opencv::Result<&[u8]> {
     hsv.data_bytes()
 }
 
-/// Each bin's verdict for the colour pass: bit 0 pitch colour, bit 1 skin colour (each model's
-/// likelihood above its threshold, as `cv::threshold(THRESH_BINARY)` applies it: above its
-/// floor).
+/// Each (hue, saturation) value pair's verdict for the colour pass: bit 0 pitch colour, bit 1
+/// skin colour (each model's likelihood above its threshold, as `cv::threshold(THRESH_BINARY)`
+/// applies it: above its floor). Refilled each frame, never made anew.
 #[derive(Debug, Clone)]
-pub struct Verdicts([u8; FINE_SLOTS]);
+pub struct Verdicts(ByValue);
+
+impl Default for Verdicts {
+    fn default() -> Self {
+        Self(ByValue::zeroed())
+    }
+}
 
 impl Verdicts {
-    pub fn new(pitch: &Likelihoods, pitch_above: f64, skin: &Likelihoods, skin_above: f64) -> Self {
+    pub fn fill(
+        &mut self,
+        bins: &HsBins,
+        pitch: &Likelihoods,
+        pitch_above: f64,
+        skin: &Likelihoods,
+        skin_above: f64,
+    ) {
         let (pitch_level, skin_level) = (level(pitch_above), level(skin_above));
-        let mut verdict = [0u8; FINE_SLOTS];
-        for (bin, v) in verdict.iter_mut().enumerate().take(HUE_BINS * SAT_BINS) {
+        let mut by_bin = [0u8; FINE_SLOTS];
+        for (bin, v) in by_bin.iter_mut().enumerate().take(HUE_BINS * SAT_BINS) {
             *v = u8::from(pitch.0[bin] > pitch_level) | (u8::from(skin.0[bin] > skin_level) << 1);
         }
-        Self(verdict)
+        self.0.fill(&bins.fine, |slot| by_bin[slot]);
     }
 }
 
@@ -250,8 +313,7 @@ impl HsBins {
         let (rows, cols) = (hsv.rows(), hsv.cols());
         ensure(pitch_mask, rows, cols, core::CV_8UC1)?;
         ensure(skin_mask, rows, cols, core::CV_8UC1)?;
-        let verdict = &verdicts.0;
-        let mut coarse = Counts::<COARSE_SLOTS>::new();
+        let mut coarse = Counts::<{ COARSE_NONE + 1 }>::new();
         // Sums kept in registers (an array of them was kept in memory, a chain of stores).
         let (mut pitch_pixels, mut sum_h, mut sum_s, mut sum_v) = (0u64, 0u64, 0u64, 0u64);
         let pixels = hsv_bytes(hsv)?.chunks_exact(3);
@@ -261,7 +323,7 @@ impl HsBins {
             .zip(skin_mask.data_bytes_mut()?.iter_mut());
         for (px, (pitch_out, skin_out)) in pixels.zip(masks) {
             let (h, s, v) = (px[0], px[1], px[2]);
-            let verdict = verdict[self.fine.of(h, s)];
+            let verdict = verdicts.0.at(h, s);
             let pitch = 0u8.wrapping_sub(verdict & 1);
             *pitch_out = pitch;
             *skin_out = 0u8.wrapping_sub(verdict >> 1);
@@ -269,18 +331,14 @@ impl HsBins {
             sum_h += u64::from(h & pitch);
             sum_s += u64::from(s & pitch);
             sum_v += u64::from(v & pitch);
-            coarse.add(self.coarse.of(h, s));
+            coarse.add(usize::from(self.coarse.at(h, s)));
         }
         let mut counts = ColourCounts {
             pitch_pixels,
             pitch_sum: [sum_h, sum_s, sum_v],
             ..ColourCounts::default()
         };
-        for (slot, n) in counts
-            .coarse
-            .iter_mut()
-            .zip(coarse.total(CoarseIndex::BINS))
-        {
+        for (slot, n) in counts.coarse.iter_mut().zip(coarse.total(COARSE_NONE)) {
             *slot = n;
         }
         Ok(counts)
@@ -507,13 +565,10 @@ mod tests {
         for (rows, cols, seed) in [(360, 640, 1), (37, 53, 2), (1, 1, 3)] {
             let hsv = image(rows, cols, seed);
             let (mut pitch_mask, mut skin_mask) = (Mat::default(), Mat::default());
+            let mut verdicts = Verdicts::default();
+            verdicts.fill(&bins, &model, 40.0, &skin, 120.5);
             let counts = bins
-                .pitch_and_skin(
-                    &hsv,
-                    &Verdicts::new(&model, 40.0, &skin, 120.5),
-                    &mut pitch_mask,
-                    &mut skin_mask,
-                )
+                .pitch_and_skin(&hsv, &verdicts, &mut pitch_mask, &mut skin_mask)
                 .unwrap();
             let want_pitch = threshold(&opencv_back_project(&hsv, &hist), 40.0);
             same_bytes(&pitch_mask, &want_pitch, "pitch mask");
