@@ -324,19 +324,14 @@ impl Vision {
             imgproc::cvt_color(frame, &mut self.gray, imgproc::COLOR_BGR2GRAY, 0)?;
         } else {
             imgproc::cvt_color(frame, &mut self.gray_full, imgproc::COLOR_BGR2GRAY, 0)?;
-            self.reduce_gray(flow_factor)?;
+            reduce_luma(
+                &self.gray_full,
+                flow_factor,
+                &mut self.area_mean,
+                &mut self.gray,
+            )?;
         }
         Ok(())
-    }
-
-    /// `gray_full` area-reduced by `flow_factor` (2 or more) into `gray`.
-    fn reduce_gray(&mut self, flow_factor: i32) -> opencv::Result<()> {
-        reduce_luma(
-            &self.gray_full,
-            flow_factor,
-            &mut self.area_mean,
-            &mut self.gray,
-        )
     }
 
     /// Step one for an NV12 or UYVY frame: the working size's pixels picked and made BGR one
@@ -580,6 +575,11 @@ impl Vision {
         out.framed_width_m = self.framed_width_m(&blobs, work);
         out.shot = self.classify(&out, work)?;
         clock.mark(&mut self.step_ns, 6);
+        // The registration and the ball finder read the whole frame in BGR: a frame in another
+        // format is converted once for both.
+        if format != PixelFormat::Bgr8 && (self.field.is_some() || self.ball.is_some()) {
+            pitchcam_messages::to_bgr(frame, format, &mut self.full_bgr)?;
+        }
         if let Some(field) = &mut self.field {
             // After a cut the previous pose says nothing of this one: searched afresh.
             if out.cut {
@@ -595,7 +595,7 @@ impl Vision {
                     .iter()
                     .map(|b| [b.x0 * scale, b.y0 * scale, b.x1 * scale, b.y1 * scale]),
             );
-            let frame = full_bgr(frame, format, &mut self.full_bgr)?;
+            let frame = bgr_frame(frame, format, &self.full_bgr);
             let registration = match field {
                 Field::Moving(field) => field.register(frame, &self.people)?,
                 Field::Fixed(field) => field.register(frame, &self.people)?,
@@ -623,13 +623,7 @@ impl Vision {
                 .registration
                 .filter(|r| r.state == crate::field::RegistrationState::Registered)
                 .and_then(|r| r.image_from_pitch);
-            // Converted once a frame, for the registration or here.
-            let frame = if format == PixelFormat::Bgr8 || self.field.is_none() {
-                full_bgr(frame, format, &mut self.full_bgr)?
-            } else {
-                &self.full_bgr
-            };
-            out.ball = ball.find(frame, h.as_ref())?;
+            out.ball = ball.find(bgr_frame(frame, format, &self.full_bgr), h.as_ref())?;
         }
         clock.mark(&mut self.step_ns, 7);
 
@@ -881,17 +875,13 @@ fn reduce_luma(
     }
 }
 
-/// The frame in BGR: itself, or converted whole into `scratch`.
-fn full_bgr<'a>(
-    frame: &'a Mat,
-    format: PixelFormat,
-    scratch: &'a mut Mat,
-) -> opencv::Result<&'a Mat> {
+/// The frame itself when it is BGR, else its conversion `full_bgr`.
+fn bgr_frame<'a>(frame: &'a Mat, format: PixelFormat, full_bgr: &'a Mat) -> &'a Mat {
     if format == PixelFormat::Bgr8 {
-        return Ok(frame);
+        frame
+    } else {
+        full_bgr
     }
-    pitchcam_messages::to_bgr(frame, format, scratch)?;
-    Ok(scratch)
 }
 
 /// The whole factor by which the frame is area-reduced for optical flow: the largest that
