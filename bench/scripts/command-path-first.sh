@@ -35,13 +35,27 @@ run() { # NAME CONFIG MONITOR(0|1)
     if [ "$monitor" = 1 ]; then kill "$browser" 2>/dev/null || true; wait "$browser" 2>/dev/null || true; fi
 }
 
+# CONFIG with its [priority] table (if any) replaced by PRIORITY's lines: a second [priority]
+# table would be refused as a duplicate.
+with_priority() { # OUT PRIORITY
+    python3 - "$base" "$1" "$2" <<'PY'
+import re, sys
+base, out, priority = sys.argv[1:]
+lines, skipping = [], False
+for line in open(base):
+    if re.match(r"\s*\[", line):
+        skipping = re.match(r"\s*\[priority\]\s*(#.*)?$", line) is not None
+    if not skipping:
+        lines.append(line)
+open(out, "w").write("".join(lines) + "\n[priority]\n" + priority + "\n")
+PY
+}
+
 flat="$work/flat.toml"
-cat "$base" > "$flat"
-printf '\n[priority]\ncommand_path_nice = 0\nbackground_nice = 0\nmonitor_idle = false\n' >> "$flat"
+with_priority "$flat" $'command_path_nice = 0\nbackground_nice = 0\nmonitor_idle = false'
 
 fifo="$work/fifo.toml"
-cat "$base" > "$fifo"
-printf '\n[priority]\ncommand_path_fifo = 10\n' >> "$fifo"
+with_priority "$fifo" 'command_path_fifo = 10'
 
 run alone "$base" 0
 run watched "$base" 1
