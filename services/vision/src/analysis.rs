@@ -131,7 +131,8 @@ pub struct Vision {
     config: VisionConfig,
     small: Mat,
     hsv: Mat,
-    /// The hue-saturation bins of the colour passes, and the last pass's counts.
+    /// The hue-saturation bins of the colour passes and of the pitch model, and the last
+    /// pass's counts.
     bins: HsBins,
     verdicts: Verdicts,
     colour_counts: ColourCounts,
@@ -565,8 +566,12 @@ impl Vision {
             clock.mark(&mut self.step_ns, 5);
             // The pitch model follows the light: the pitch region without the players.
             if out.pitch_fraction > 0.15 {
-                self.pitch
-                    .update(&self.hsv, &self.track_mask, self.config.pitch_update_rate)?;
+                self.pitch.update(
+                    &self.bins,
+                    &self.hsv,
+                    &self.track_mask,
+                    self.config.pitch_update_rate,
+                )?;
             }
         }
 
@@ -720,12 +725,13 @@ impl Vision {
     /// Learns the pitch colour from the pixels of `self.learn_mask`; `false` (and nothing
     /// learnt) when their dominant colour is not grass.
     fn learn_pitch_from_mask(&mut self) -> opencv::Result<bool> {
-        if !self.pitch.learn(&self.hsv, &self.learn_mask)? {
+        if !self.pitch.learn(&self.bins, &self.hsv, &self.learn_mask)? {
             return Ok(false);
         }
         // Grass is a saturated colour covering most of the region. A picture whose dominant
         // colour is not (a crowd shot, a studio) teaches nothing: the next frame is tried.
-        self.pitch.back_project(&self.hsv, &mut self.likelihood)?;
+        self.pitch
+            .back_project(&self.bins, &self.hsv, &mut self.likelihood)?;
         self.threshold_pitch()?;
         let region = core::count_non_zero(&self.learn_mask)? as f64;
         let mut inside = Mat::default();

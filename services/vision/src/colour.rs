@@ -20,7 +20,6 @@ pub struct ColourModel {
     fresh: Mat,
     scratch: Mat,
     learnt: bool,
-    bins: HsBins,
     /// The mode's bins and the flood fill's stack, reused.
     keep: Vec<bool>,
     stack: Vec<(usize, usize)>,
@@ -33,7 +32,6 @@ impl ColourModel {
             fresh: Mat::default(),
             scratch: Mat::default(),
             learnt: false,
-            bins: HsBins::default(),
             keep: Vec::with_capacity((HUE_BINS * SAT_BINS) as usize),
             stack: Vec::with_capacity(8 * (HUE_BINS * SAT_BINS) as usize),
         }
@@ -97,8 +95,14 @@ impl ColourModel {
     /// Histogram of `hsv` where `mask` is set, reduced to its dominant mode: the bins connected
     /// to the peak that hold at least `floor` of it. What is not connected to the peak (line
     /// markings, players, boards) is dropped. Leaves the result in `self.fresh`, peak 1.
-    fn dominant_mode(&mut self, hsv: &Mat, mask: &Mat, floor: f32) -> opencv::Result<bool> {
-        self.bins.histogram(hsv, mask, &mut self.scratch)?;
+    fn dominant_mode(
+        &mut self,
+        bins: &HsBins,
+        hsv: &Mat,
+        mask: &Mat,
+        floor: f32,
+    ) -> opencv::Result<bool> {
+        bins.histogram(hsv, mask, &mut self.scratch)?;
         let mut peak = 0.0;
         let mut at = Point::default();
         core::min_max_loc(
@@ -186,8 +190,8 @@ impl ColourModel {
     }
 
     /// Learns the model from scratch from the masked pixels.
-    pub fn learn(&mut self, hsv: &Mat, mask: &Mat) -> opencv::Result<bool> {
-        if !self.dominant_mode(hsv, mask, 0.03)? {
+    pub fn learn(&mut self, bins: &HsBins, hsv: &Mat, mask: &Mat) -> opencv::Result<bool> {
+        if !self.dominant_mode(bins, hsv, mask, 0.03)? {
             return Ok(false);
         }
         self.fresh
@@ -197,12 +201,18 @@ impl ColourModel {
     }
 
     /// Blends in the masked pixels' histogram with weight `rate` (0..1).
-    pub fn update(&mut self, hsv: &Mat, mask: &Mat, rate: f64) -> opencv::Result<()> {
+    pub fn update(
+        &mut self,
+        bins: &HsBins,
+        hsv: &Mat,
+        mask: &Mat,
+        rate: f64,
+    ) -> opencv::Result<()> {
         if !self.learnt {
-            self.learn(hsv, mask)?;
+            self.learn(bins, hsv, mask)?;
             return Ok(());
         }
-        if !self.dominant_mode(hsv, mask, 0.03)? {
+        if !self.dominant_mode(bins, hsv, mask, 0.03)? {
             return Ok(());
         }
         core::add_weighted(
@@ -232,8 +242,8 @@ impl ColourModel {
     }
 
     /// Back-projects the model: each pixel's likelihood, 0..255.
-    pub fn back_project(&self, hsv: &Mat, out: &mut Mat) -> opencv::Result<()> {
-        self.bins.back_project(hsv, &self.likelihoods()?, out)
+    pub fn back_project(&self, bins: &HsBins, hsv: &Mat, out: &mut Mat) -> opencv::Result<()> {
+        bins.back_project(hsv, &self.likelihoods()?, out)
     }
 }
 

@@ -63,25 +63,6 @@ impl<const HUE: usize, const SAT: usize> BinIndex<HUE, SAT> {
     }
 }
 
-/// Counts into `N` slots.
-struct Counts<const N: usize>([u32; N]);
-
-impl<const N: usize> Counts<N> {
-    fn new() -> Self {
-        Self([0; N])
-    }
-
-    #[inline(always)]
-    fn add(&mut self, slot: usize) {
-        self.0[slot] += 1;
-    }
-
-    /// The first `bins` slots.
-    fn total(self, bins: usize) -> impl Iterator<Item = u32> {
-        self.0.into_iter().take(bins)
-    }
-}
-
 type FineIndex = BinIndex<HUE_BINS, SAT_BINS>;
 type CoarseIndex = BinIndex<COARSE_HUE_BINS, COARSE_SAT_BINS>;
 const FINE_SLOTS: usize = FineIndex::SLOTS;
@@ -313,7 +294,7 @@ impl HsBins {
         let (rows, cols) = (hsv.rows(), hsv.cols());
         ensure(pitch_mask, rows, cols, core::CV_8UC1)?;
         ensure(skin_mask, rows, cols, core::CV_8UC1)?;
-        let mut coarse = Counts::<{ COARSE_NONE + 1 }>::new();
+        let mut coarse = [0u32; COARSE_NONE + 1];
         // Sums kept in registers (an array of them was kept in memory, a chain of stores).
         let (mut pitch_pixels, mut sum_h, mut sum_s, mut sum_v) = (0u64, 0u64, 0u64, 0u64);
         let pixels = hsv_bytes(hsv)?.chunks_exact(3);
@@ -331,14 +312,14 @@ impl HsBins {
             sum_h += u64::from(h & pitch);
             sum_s += u64::from(s & pitch);
             sum_v += u64::from(v & pitch);
-            coarse.add(usize::from(self.coarse.at(h, s)));
+            coarse[usize::from(self.coarse.at(h, s))] += 1;
         }
         let mut counts = ColourCounts {
             pitch_pixels,
             pitch_sum: [sum_h, sum_s, sum_v],
             ..ColourCounts::default()
         };
-        for (slot, n) in counts.coarse.iter_mut().zip(coarse.total(COARSE_NONE)) {
+        for (slot, n) in counts.coarse.iter_mut().zip(coarse) {
             *slot = n;
         }
         Ok(counts)
@@ -375,7 +356,7 @@ impl HsBins {
                 "a histogram's mask must be a continuous 8-bit image of the HSV image's size",
             ));
         }
-        let mut counts = Counts::<FINE_SLOTS>::new();
+        let mut counts = [0u32; FINE_SLOTS];
         for (px, &m) in hsv_bytes(hsv)?.chunks_exact(3).zip(mask.data_bytes()?) {
             // Masked-out pixels go to a slot past every bin.
             let slot = if m != 0 {
@@ -383,14 +364,10 @@ impl HsBins {
             } else {
                 FINE_SLOTS - 1
             };
-            counts.add(slot);
+            counts[slot] += 1;
         }
         ensure(out, HUE_BINS as i32, SAT_BINS as i32, core::CV_32FC1)?;
-        for (slot, n) in out
-            .data_typed_mut::<f32>()?
-            .iter_mut()
-            .zip(counts.total(FineIndex::BINS))
-        {
+        for (slot, n) in out.data_typed_mut::<f32>()?.iter_mut().zip(counts) {
             *slot = n as f32;
         }
         Ok(())
