@@ -524,7 +524,7 @@ impl Supervisor {
             .path()
             .join(format!("{name}-{generation}.json"));
         let board_name = live_service_name(&self.camera, slot, generation);
-        let board = LiveBoard::create(&self.claim.node, &board_name)?;
+        let board = LiveBoard::create(self.claim.node(), &board_name)?;
         let mut command = Command::new(self.options.bin_dir.join(self.slots[slot].binary));
         command
             .args(&self.slots[slot].args)
