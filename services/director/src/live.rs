@@ -1,17 +1,22 @@
 //! The director live (`pitchcam-director`): it reads the master view's tracks for the game
 //! and every camera's features and pose to know which pipelines are up, steps the learnt
 //! director on each tracks message (and on its own clock when none come), and publishes the
-//! programme on `pitchcam/programme`. Each cut goes to the programme log as it happens.
+//! programme on `pitchcam/programme`. Each cut goes to the programme log as it happens. It
+//! opens a pipeline's topics as that pipeline made them, once it has, and never makes them
+//! itself: a camera whose topics are not there yet is down.
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use iceoryx2::node::Node;
+use iceoryx2::prelude::ipc;
 use pitchcam_messages::clock::monotonic_ns;
 use pitchcam_messages::{
-    CameraId, Features, FrameStamp, HeadPose, Programme, TopicError, TopicSubscriber, ball_flags,
-    ball_state, features_topic, pose_topic, programme_flags, programme_topic, tracks_topic,
+    CameraId, Features, FrameStamp, HeadPose, Programme, Topic, TopicError, TopicSubscriber,
+    Tracks, ball_flags, ball_state, open_made_features_topic, open_made_pose_topic,
+    open_made_tracks_topic, programme_flags, programme_topic,
 };
 use pitchcam_runtime::worker::{Ended, Flow, WaitError, on_any_wakeup};
 use serde::{Deserialize, Serialize};
@@ -73,10 +78,48 @@ pub struct DirectorStats {
     pub ended: String,
 }
 
-/// A camera's features and pose subscribers.
+/// A camera's features and pose subscribers (and their topics, which they need open).
 struct Ports {
     features: TopicSubscriber<Features, ()>,
     pose: TopicSubscriber<HeadPose, ()>,
+    _topics: (Topic<Features, ()>, Topic<HeadPose, ()>),
+}
+
+impl Ports {
+    /// A camera's ports, once its pipeline has made both topics. The director never makes a
+    /// pipeline's topics: it does not know the pipeline's frame rate, which sizes their
+    /// buffers, and a pipeline faster than what it would make them for could not open them.
+    fn open(node: &Node<ipc::Service>, camera: &CameraId) -> Result<Option<Self>, TopicError> {
+        let Some(features) = open_made_features_topic(node, camera)? else {
+            return Ok(None);
+        };
+        let Some(pose) = open_made_pose_topic(node, camera)? else {
+            return Ok(None);
+        };
+        Ok(Some(Self {
+            features: features.subscriber()?,
+            pose: pose.subscriber()?,
+            _topics: (features, pose),
+        }))
+    }
+}
+
+/// The master view's tracks subscriber, and its topic.
+struct TracksPort {
+    tracks: TopicSubscriber<Tracks, ()>,
+    _topic: Topic<Tracks, ()>,
+}
+
+impl TracksPort {
+    fn open(node: &Node<ipc::Service>, camera: &CameraId) -> Result<Option<Self>, TopicError> {
+        let Some(topic) = open_made_tracks_topic(node, camera)? else {
+            return Ok(None);
+        };
+        Ok(Some(Self {
+            tracks: topic.subscriber()?,
+            _topic: topic,
+        }))
+    }
 }
 
 /// What the director knows of a camera: when its features and pose last came.
@@ -217,14 +260,8 @@ fn run_with(
         })?;
     let mut watched = Vec::new();
     let mut ports = Vec::new();
-    let mut topics = Vec::new();
     for (entry, id) in config.cameras.iter().zip(&ids) {
-        let features = features_topic(&node, id)?;
-        let pose = pose_topic(&node, id)?;
-        ports.push(Ports {
-            features: features.subscriber()?,
-            pose: pose.subscriber()?,
-        });
+        ports.push(Ports::open(&node, id)?);
         watched.push(Watched {
             id: *id,
             state: model.state(&entry.state).unwrap_or(model.main),
@@ -233,15 +270,13 @@ fn run_with(
             ended: false,
             was_up: false,
         });
-        topics.push((features, pose));
     }
     let master = config
         .cameras
         .iter()
         .position(|c| c.id == config.master)
         .unwrap_or(0);
-    let tracks_topic = tracks_topic(&node, &ids[master])?;
-    let tracks = tracks_topic.subscriber()?;
+    let mut tracks = TracksPort::open(&node, &ids[master])?;
     let programme_topic = programme_topic(&node)?;
     let publisher = programme_topic.publisher()?;
     let mut log = log.map(Log::open).transpose()?;
@@ -259,18 +294,49 @@ fn run_with(
     let mut last_step_ns = start_ns;
     let mut shot_started_ns = start_ns;
 
-    let mut listeners = vec![tracks.listener()];
-    for p in &ports {
-        listeners.push(p.features.listener());
-        listeners.push(p.pose.listener());
-    }
-    let ended = {
-        on_any_wakeup::<LiveError>(
+    // A topic not made yet when the director starts (its pipeline is not up) is looked for
+    // at each step; once one is open, the wait starts again with its listener too.
+    let clock_step_ns = config.clock_step_ms * 1_000_000;
+    let ended = loop {
+        let mut listeners = Vec::new();
+        if let Some(t) = &tracks {
+            listeners.push(t.tracks.listener());
+        }
+        for p in ports.iter().flatten() {
+            listeners.push(p.features.listener());
+            listeners.push(p.pose.listener());
+        }
+        let mut made = (Vec::new(), None);
+        let mut last_look_ns = 0;
+        let ended = on_any_wakeup::<LiveError>(
             &listeners,
             Some(Duration::from_millis(config.clock_step_ms)),
             |_| {
+                let missing = tracks.is_none() || ports.iter().any(Option::is_none);
+                let looked_ns = monotonic_ns();
+                if missing && looked_ns.saturating_sub(last_look_ns) >= clock_step_ns {
+                    last_look_ns = looked_ns;
+                    for (i, p) in ports.iter().enumerate() {
+                        if p.is_none()
+                            && let Some(opened) = Ports::open(&node, &ids[i])?
+                        {
+                            made.0.push((i, opened));
+                        }
+                    }
+                    if tracks.is_none() {
+                        made.1 = TracksPort::open(&node, &ids[master])?;
+                    }
+                    if !made.0.is_empty() || made.1.is_some() {
+                        return Ok(Flow::Stop);
+                    }
+                }
                 let now_ns = monotonic_ns();
-                while let Some(t) = tracks.receive_value()? {
+                while let Some(t) = tracks
+                    .as_ref()
+                    .map(|t| t.tracks.receive_value())
+                    .transpose()?
+                    .flatten()
+                {
                     stats.tracks_received += 1;
                     stamp = t.stamp;
                     let ball = &t.ball;
@@ -284,7 +350,9 @@ fn run_with(
                     ball_fresh = seen;
                 }
                 for (w, p) in watched.iter_mut().zip(&ports) {
-                    w.drain(p, now_ns)?;
+                    if let Some(p) = p {
+                        w.drain(p, now_ns)?;
+                    }
                 }
                 // Which states are up: a state is filmed by one camera at most.
                 let mut up_state = vec![false; n_states];
@@ -390,13 +458,24 @@ fn run_with(
                 }
                 Ok(Flow::Continue)
             },
-        )?
+        )?;
+        let (cameras, master_tracks) = made;
+        if cameras.is_empty() && master_tracks.is_none() {
+            break ended;
+        }
+        for (i, opened) in cameras {
+            tracing::info!(camera = %ids[i], "the camera's pipeline is up: its topics are open");
+            ports[i] = Some(opened);
+        }
+        if master_tracks.is_some() {
+            tracing::info!(camera = %ids[master], "the master view's tracks are open");
+            tracks = master_tracks;
+        }
     };
     stats.ended = match ended {
         Ended::Terminated => "terminated".into(),
         Ended::Stopped => "every camera ended".into(),
     };
-    drop(topics);
     Ok(stats)
 }
 

@@ -21,8 +21,9 @@ pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name
 pub use topic::{
     MAX_MESSAGE_BUFFER, MIN_MESSAGE_BUFFER, PROGRAMME_SERVICE_NAME, Topic, TopicError,
     TopicPublisher, TopicSubscriber, commands_service_name, commands_topic, features_service_name,
-    features_topic, message_buffer, pose_service_name, pose_topic, programme_topic,
-    set_message_buffer, tracks_service_name, tracks_topic,
+    features_topic, message_buffer, open_made_features_topic, open_made_pose_topic,
+    open_made_tracks_topic, pose_service_name, pose_topic, programme_topic, set_message_buffer,
+    tracks_service_name, tracks_topic,
 };
 
 use iceoryx2::prelude::ZeroCopySend;

@@ -210,6 +210,73 @@ fn small_topic_with<P: Debug + ZeroCopySend + 'static>(
     })
 }
 
+/// Opens a small topic as the process that made it made it, or `None` while it (or its
+/// wake-up event) does not exist yet: for an observer of a pipeline that does not know its
+/// frame rate, and so the buffer its topics were made with (the director). Made by such an
+/// observer, a topic would have the fewest buffered messages, and a faster pipeline asking
+/// for more could not open it.
+fn open_made_small_topic<P: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: String,
+) -> Result<Option<Topic<P, ()>>, TopicError> {
+    use iceoryx2::service::builder::event::EventOpenError;
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+    let pubsub = match node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<P>()
+        .open()
+    {
+        Ok(p) => p,
+        Err(PublishSubscribeOpenError::DoesNotExist) => return Ok(None),
+        Err(e) => {
+            return Err(TopicError::PublishSubscribe {
+                name,
+                source: PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(e),
+            });
+        }
+    };
+    let event = match node.service_builder(&service_name(&name)?).event().open() {
+        Ok(e) => e,
+        Err(EventOpenError::DoesNotExist) => return Ok(None),
+        Err(e) => {
+            return Err(TopicError::Event {
+                name,
+                source: EventOpenOrCreateError::EventOpenError(e),
+            });
+        }
+    };
+    Ok(Some(Topic {
+        name,
+        pubsub,
+        event,
+    }))
+}
+
+/// A camera's features topic as its pipeline made it, `None` until it has
+/// ([`open_made_small_topic`]).
+pub fn open_made_features_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Option<Topic<Features, ()>>, TopicError> {
+    open_made_small_topic(node, features_service_name(camera))
+}
+
+/// A camera head's pose topic as its pipeline made it, `None` until it has.
+pub fn open_made_pose_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Option<Topic<HeadPose, ()>>, TopicError> {
+    open_made_small_topic(node, pose_service_name(camera))
+}
+
+/// A camera's tracks topic as its pipeline made it, `None` until it has.
+pub fn open_made_tracks_topic(
+    node: &Node<ipc::Service>,
+    camera: &CameraId,
+) -> Result<Option<Topic<Tracks, ()>>, TopicError> {
+    open_made_small_topic(node, tracks_service_name(camera))
+}
+
 /// Opens (or creates) the topic a camera's vision features travel on.
 pub fn features_topic(
     node: &Node<ipc::Service>,
