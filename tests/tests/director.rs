@@ -343,10 +343,10 @@ fn a_director_learns_which_camera_was_on_air_from_the_pictures() {
     assert!(!dir.path().join("x").exists());
 }
 
-/// The director live, beside three pipelines under one `pitchcam run`: the main camera (whose
-/// tracks tell the game), a tight one whose stream ends after 25 s, and a behind-goal one
-/// whose file is missing. It is killed once and started again. No camera is on air while
-/// its pipeline is down, no shot is under a second, and each cut is logged once.
+/// The director live, beside three pipelines under one `pitchcam run`: the main camera
+/// (whose tracks tell the game), a tight one at 50 fps whose stream ends after 25 s, and a
+/// behind-goal one whose file is missing. It is killed once and started again. No camera is
+/// on air while its pipeline is down, no shot is under a second, and each cut is logged once.
 #[test]
 fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     let _one = pitchcam_tests::exclusive();
@@ -373,7 +373,7 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     );
     let tight = iso.config(
         "tight.toml",
-        &pitchcam_tests::sim_config("dtight", 320, 180, 25.0, TIGHT_SECS * FPS)
+        &pitchcam_tests::sim_config("dtight", 320, 180, 50.0, TIGHT_SECS * 50)
             .replace("seed = 7", "seed = 8\nextra_frame_readers = 1")
             .replace(
                 "[camera_head]",
@@ -464,7 +464,7 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
         }
     }
     let went_down = s["went_down"]["dtight"].as_u64().unwrap_or(0);
-    assert!(went_down >= 1, "{d}");
+    assert!(went_down >= 1, "{d}\n{text}\n{}", r["cameras"][1]);
     // The main camera's monitor showed the programme, its tally lit while it was on air,
     // and recorded it.
     let main_frames = &r["cameras"][0]["report"]["frames"];
@@ -501,6 +501,15 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     assert!(by["dtight"].as_u64().unwrap() > 0, "{rec}");
     assert!(by.get("dbehind").is_none(), "{rec}");
     assert!(recorded["cuts_followed"].as_u64().unwrap() >= 1, "{rec}");
+    // The file keeps the cameras' clock at the first camera's 25 fps: the tight camera's
+    // 50 fps give one frame in two while it is on air, and the file lasts the capture
+    // time it spans (within a frame either way).
+    assert!(recorded["frames_dropped"].as_u64().unwrap() > 0, "{rec}");
+    let span = recorded["span_s"].as_f64().unwrap();
+    assert!(
+        (written as f64 - (span * 25.0 + 1.0)).abs() <= 1.0,
+        "{written} frames for {span} s: {rec}"
+    );
     let probe = std::process::Command::new("ffprobe")
         .args(["-v", "error", "-count_frames", "-show_entries"])
         .args(["stream=nb_read_frames,width", "-of", "csv=p=0"])

@@ -184,9 +184,11 @@ impl RecordingRun {
                     .map(|(c, n)| format!("{c} {n}"))
                     .collect();
                 out.push_str(&format!(
-                    " {} frames ({}), {} cuts followed",
+                    " {} frames ({}; {} holding the picture before, {} dropped), {} cuts followed",
                     r.frames_written,
                     by.join(", "),
+                    r.frames_repeated,
+                    r.frames_dropped,
                     r.cuts_followed
                 ));
             }
