@@ -324,14 +324,17 @@ pub fn remove_leftovers_if_unused(prefix: &str) -> usize {
     if listed.is_err() || live > 0 {
         return 0;
     }
-    let root = PathBuf::from(std::ffi::OsStr::from_bytes(
-        config.global.root_path().as_bytes(),
-    ));
+    let root = std_path(config.global.root_path());
     let mut removed = 0;
     for dir in [PathBuf::from(SHM_DIR), root] {
         removed += remove_prefixed(&dir, prefix, checked);
     }
     removed
+}
+
+/// An iceoryx2 path as the standard library's.
+fn std_path(path: &iceoryx2::prelude::Path) -> PathBuf {
+    PathBuf::from(std::ffi::OsStr::from_bytes(path.as_bytes()))
 }
 
 /// Removes the static configurations of services whose creator died while making them, and
@@ -348,8 +351,10 @@ pub fn remove_services_hung_in_creation(prefix: &str) -> usize {
         return 0;
     };
     let global = &config.global;
-    let dir = |p: iceoryx2::prelude::Path| PathBuf::from(std::ffi::OsStr::from_bytes(p.as_bytes()));
-    let (node_dir, service_dir) = (dir(global.node_dir()), dir(global.service_dir()));
+    let (node_dir, service_dir) = (
+        std_path(&global.node_dir()),
+        std_path(&global.service_dir()),
+    );
     let text = |f: &FileName| String::from_utf8_lossy(f.as_bytes()).into_owned();
     let tag_suffix = text(&global.node.service_tag_suffix);
     let config_suffix = text(&global.service.static_config_storage_suffix);
@@ -558,20 +563,7 @@ mod tests {
         // What iceoryx2 leaves of a creator killed before its last step: the static
         // configuration written but still owner-writable (locked).
         let config = config_for(&prefix).unwrap();
-        let services = PathBuf::from(std::ffi::OsStr::from_bytes(
-            config.global.service_dir().as_bytes(),
-        ));
-        let made: Vec<PathBuf> = std::fs::read_dir(&services)
-            .unwrap()
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| {
-                p.file_name()
-                    .unwrap()
-                    .to_string_lossy()
-                    .starts_with(&prefix)
-            })
-            .collect();
+        let made = files_of(&prefix, &[std_path(&config.global.service_dir())]);
         assert_eq!(made.len(), 1, "{made:?}");
         std::fs::set_permissions(&made[0], std::fs::Permissions::from_mode(0o600)).unwrap();
 
@@ -605,17 +597,16 @@ mod tests {
         drop(service);
         drop(node);
         remove_leftovers_if_unused(&prefix);
-        let left: Vec<_> = [SHM_DIR, "/tmp/iceoryx2"]
-            .iter()
-            .flat_map(|d| walk(Path::new(d)))
-            .filter(|p| {
-                p.file_name()
-                    .unwrap()
-                    .to_string_lossy()
-                    .starts_with(&prefix)
-            })
-            .collect();
+        let left = files_of(&prefix, &[SHM_DIR.into(), "/tmp/iceoryx2".into()]);
         assert_eq!(left, Vec::<PathBuf>::new());
+    }
+
+    /// The files named `prefix*` under `dirs`, at any depth.
+    fn files_of(prefix: &str, dirs: &[PathBuf]) -> Vec<PathBuf> {
+        dirs.iter()
+            .flat_map(|d| walk(d))
+            .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with(prefix))
+            .collect()
     }
 
     fn walk(dir: &Path) -> Vec<PathBuf> {
