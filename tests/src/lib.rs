@@ -194,14 +194,14 @@ impl Isolation {
         }
     }
 
-    /// iceoryx2 files of this prefix still present. The 16-byte node-id counter
-    /// (`*.global_mgmt`) is kept by iceoryx2 by design and is not a leak.
+    /// iceoryx2 files of this prefix still present, iceoryx2's 16-byte node counter
+    /// (`*.global_mgmt`) among them: a supervisor removes every file of its prefix once no
+    /// process lives under it.
     pub fn leftovers(&self) -> Vec<PathBuf> {
         let mut found = Vec::new();
         for root in ["/dev/shm", "/tmp/iceoryx2"] {
             collect(Path::new(root), &self.prefix, &mut found);
         }
-        found.retain(|p| !p.to_string_lossy().ends_with(".global_mgmt"));
         found
     }
 }

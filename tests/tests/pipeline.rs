@@ -352,3 +352,67 @@ fn the_camera_process_renders_the_robots_view_off_the_command_path() {
         "shared-memory files left behind"
     );
 }
+
+/// A pipeline killed while a process made one of its services leaves that service half-made
+/// (iceoryx2 writes its configuration locked and makes it read-only when done), and every
+/// later open of it waits and is refused (`HangsInCreation`). The next run under the prefix
+/// starts anyway, and leaves no file behind: with no process left under the prefix, the
+/// supervisor clears it first.
+#[test]
+fn a_service_left_half_made_by_a_killed_pipeline_does_not_stop_the_next_run() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let _one_at_a_time = pitchcam_tests::exclusive();
+    let iso = Isolation::new("halfmade");
+    let camera = pitchcam_messages::CameraId::new("halftest").unwrap();
+    // The pose service's configuration file, as a process made it, left locked and stale.
+    let services = std::path::Path::new("/tmp/iceoryx2/services");
+    let before: Vec<_> = std::fs::read_dir(services).map_or(Vec::new(), |d| {
+        d.flatten().map(|e| e.path()).collect::<Vec<_>>()
+    });
+    let node = pitchcam_runtime::ipc::node_with_prefix("halfmade-test", &iso.prefix).unwrap();
+    let topic = pitchcam_messages::pose_topic(&node, &camera).unwrap();
+    let made: Vec<_> = std::fs::read_dir(services)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            !before.contains(p)
+                && p.file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .starts_with(&iso.prefix)
+        })
+        .collect();
+    assert!(
+        !made.is_empty(),
+        "no service file under {}",
+        services.display()
+    );
+    let kept: Vec<Vec<u8>> = made.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    drop(topic);
+    drop(node);
+    for (path, bytes) in made.iter().zip(&kept) {
+        std::fs::write(path, bytes).unwrap();
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).unwrap();
+        std::fs::File::open(path)
+            .unwrap()
+            .set_modified(std::time::SystemTime::now() - Duration::from_secs(60))
+            .unwrap();
+    }
+
+    let config = iso.config("half.toml", &sim_config("halftest", 320, 180, 25.0, 50));
+    let (mut command, report_path, csv) = iso.pipeline(&config);
+    let output = command.output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("removed the shared-memory files of processes that died"),
+        "{}",
+        stderr(&output)
+    );
+    assert_every_frame_reached_the_camera(&json(&report_path), &csv, 50);
+    assert_eq!(
+        iso.leftovers(),
+        Vec::<std::path::PathBuf>::new(),
+        "shared-memory files left behind"
+    );
+}
