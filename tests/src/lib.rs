@@ -194,10 +194,19 @@ impl Isolation {
         }
     }
 
-    /// iceoryx2 files of this prefix still present, iceoryx2's 16-byte node counter
-    /// (`*.global_mgmt`) among them: a supervisor removes every file of its prefix once no
-    /// process lives under it.
+    /// iceoryx2 files of this prefix still present but its 16-byte node counter
+    /// (`*.global_mgmt`), which iceoryx2 keeps on purpose: what processes run without a
+    /// supervisor must not leave.
     pub fn leftovers(&self) -> Vec<PathBuf> {
+        let mut found = self.all_leftovers();
+        found.retain(|p| !p.to_string_lossy().ends_with(".global_mgmt"));
+        found
+    }
+
+    /// Every iceoryx2 file of this prefix still present, the node counter among them: what a
+    /// supervised run must leave none of (its supervisor removes every file of its prefix once
+    /// no process lives under it).
+    pub fn all_leftovers(&self) -> Vec<PathBuf> {
         let mut found = Vec::new();
         for root in ["/dev/shm", "/tmp/iceoryx2"] {
             collect(Path::new(root), &self.prefix, &mut found);

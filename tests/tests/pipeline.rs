@@ -164,7 +164,7 @@ fn sim_pipeline_turns_every_frame_into_a_command() {
     );
     assert_every_frame_reached_the_camera(&report, &csv, 300);
     assert_eq!(
-        iso.leftovers(),
+        iso.all_leftovers(),
         Vec::<std::path::PathBuf>::new(),
         "shared-memory files left behind"
     );
@@ -216,7 +216,7 @@ fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
     assert_eq!(report["fps"], 25.0);
     assert_every_frame_reached_the_camera(&report, &csv, 100);
     assert_eq!(
-        iso.leftovers(),
+        iso.all_leftovers(),
         Vec::<std::path::PathBuf>::new(),
         "shared-memory files left behind"
     );
@@ -300,7 +300,7 @@ fn a_camera_attached_mid_run_gets_commands_and_detaching_it_leaves_the_pipeline_
     assert_report_shape(&report);
     assert_every_frame_reached_the_camera(&report, &csv, 300);
     assert_eq!(
-        iso.leftovers(),
+        iso.all_leftovers(),
         Vec::<std::path::PathBuf>::new(),
         "shared-memory files left behind"
     );
@@ -347,7 +347,7 @@ fn the_camera_process_renders_the_robots_view_off_the_command_path() {
         "{report}"
     );
     assert_eq!(
-        iso.leftovers(),
+        iso.all_leftovers(),
         Vec::<std::path::PathBuf>::new(),
         "shared-memory files left behind"
     );
@@ -411,7 +411,7 @@ fn a_service_left_half_made_by_a_killed_pipeline_does_not_stop_the_next_run() {
     );
     assert_every_frame_reached_the_camera(&json(&report_path), &csv, 50);
     assert_eq!(
-        iso.leftovers(),
+        iso.all_leftovers(),
         Vec::<std::path::PathBuf>::new(),
         "shared-memory files left behind"
     );
