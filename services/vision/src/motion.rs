@@ -7,7 +7,8 @@
 //! pyramid is kept, so each frame's pyramid is built once.
 
 use opencv::core::{
-    self, Mat, MatTraitConst, Point, Point2f, Rect, Scalar, Size, TermCriteria, Vector,
+    self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Point2f, Rect, Scalar,
+    Size, TermCriteria, Vector,
 };
 use opencv::{imgproc, video};
 
@@ -57,6 +58,9 @@ pub struct MotionTracker {
     status: Vector<u8>,
     errors: Vector<f32>,
     seed_mask: Mat,
+    /// OpenCV's filled disc of [`SEED_GAP_PX`], row by row, stamped around each tracked
+    /// point into the seed mask (learnt from `imgproc::circle` at the first seeding).
+    disc: Vec<(i32, i32, i32)>,
     band: u32,
     /// Matched pairs of this frame (previous, next), working pixels.
     pairs: Vec<([f32; 2], [f32; 2])>,
@@ -85,6 +89,7 @@ impl MotionTracker {
             status: Vector::new(),
             errors: Vector::new(),
             seed_mask: Mat::default(),
+            disc: Vec::new(),
             band: 0,
             pairs: Vec::new(),
             inlier_flags: Vec::new(),
@@ -148,6 +153,18 @@ impl MotionTracker {
             1e-4,
         )?;
         let (cols, rows) = (gray.cols() as f32, gray.rows() as f32);
+        if track_mask.size()? != gray.size()? || track_mask.typ() != core::CV_8UC1 {
+            return Err(opencv::Error::new(
+                core::StsUnmatchedSizes,
+                format!(
+                    "the track mask ({:?}, type {}) is not a one-byte image of the flow image's size ({:?})",
+                    track_mask.size()?,
+                    track_mask.typ(),
+                    gray.size()?
+                ),
+            ));
+        }
+        let (mask_cols, mask) = (track_mask.cols(), track_mask.data_bytes()?);
         self.pairs.clear();
         self.kept.clear();
         for i in 0..self.points.len() {
@@ -161,7 +178,7 @@ impl MotionTracker {
             self.pairs.push(([p.x, p.y], [q.x, q.y]));
             // A point that moved onto a player or off the pitch is not tracked further (it
             // still counts this once: it was on the pitch in the previous frame).
-            if *track_mask.at_2d::<u8>(q.y as i32, q.x as i32)? != 0 {
+            if mask[(q.y as i32 * mask_cols + q.x as i32) as usize] != 0 {
                 self.kept.push(q);
             }
         }
@@ -293,16 +310,15 @@ impl MotionTracker {
             return Ok(());
         }
         track_mask.copy_to(&mut self.seed_mask)?;
+        if self.disc.is_empty() {
+            self.disc = disc_rows(SEED_GAP_PX)?;
+        }
+        // No new corner within the gap of a tracked one: the disc's pixels cleared, as
+        // `imgproc::circle` would (filled, 8-connected), without a call per point.
+        let (cols, rows) = (self.seed_mask.cols(), self.seed_mask.rows());
+        let mask = self.seed_mask.data_bytes_mut()?;
         for p in &self.points {
-            imgproc::circle(
-                &mut self.seed_mask,
-                Point::new(p.x as i32, p.y as i32),
-                6,
-                Scalar::all(0.0),
-                -1,
-                imgproc::LINE_8,
-                0,
-            )?;
+            clear_disc(mask, cols, rows, &self.disc, p.x as i32, p.y as i32);
         }
         let gray_roi = Mat::roi(gray, roi)?;
         let mask_roi = Mat::roi(&self.seed_mask, roi)?;
@@ -327,6 +343,58 @@ impl MotionTracker {
                 .push(Point2f::new(p.x + roi.x as f32, p.y + roi.y as f32));
         }
         Ok(())
+    }
+}
+
+/// How near a tracked point no new corner is seeded, working pixels.
+const SEED_GAP_PX: i32 = 6;
+
+/// The rows of OpenCV's filled disc of `radius` (`imgproc::circle`, thickness -1, LINE_8):
+/// each `(dy, dx0, dx1)`, the pixels `dx0..=dx1` of row `dy` about the centre. Drawn once
+/// into a small image and read back, so the disc is OpenCV's own to the pixel; a row that is
+/// not one run is refused.
+fn disc_rows(radius: i32) -> opencv::Result<Vec<(i32, i32, i32)>> {
+    let side = 2 * radius + 3;
+    let centre = radius + 1;
+    let mut image = Mat::new_rows_cols_with_default(side, side, core::CV_8UC1, Scalar::all(0.0))?;
+    imgproc::circle(
+        &mut image,
+        Point::new(centre, centre),
+        radius,
+        Scalar::all(255.0),
+        -1,
+        imgproc::LINE_8,
+        0,
+    )?;
+    let bytes = image.data_bytes()?;
+    let mut out = Vec::new();
+    for (y, row) in bytes.chunks_exact(side as usize).enumerate() {
+        let set: Vec<i32> = (0..side).filter(|&x| row[x as usize] != 0).collect();
+        let (Some(&x0), Some(&x1)) = (set.first(), set.last()) else {
+            continue;
+        };
+        if set.len() as i32 != x1 - x0 + 1 {
+            return Err(opencv::Error::new(
+                core::StsInternal,
+                format!("OpenCV's disc of radius {radius} has a row that is not one run"),
+            ));
+        }
+        out.push((y as i32 - centre, x0 - centre, x1 - centre));
+    }
+    Ok(out)
+}
+
+/// Clears `disc`'s pixels about (`cx`, `cy`) in a continuous one-byte image of `cols` x
+/// `rows`, clipped to it as OpenCV clips a drawing.
+fn clear_disc(mask: &mut [u8], cols: i32, rows: i32, disc: &[(i32, i32, i32)], cx: i32, cy: i32) {
+    for &(dy, dx0, dx1) in disc {
+        let y = cy + dy;
+        let (x0, x1) = ((cx + dx0).max(0), (cx + dx1).min(cols - 1));
+        if y < 0 || y >= rows || x0 > x1 {
+            continue;
+        }
+        let row = (y * cols) as usize;
+        mask[row + x0 as usize..=row + x1 as usize].fill(0);
     }
 }
 
@@ -400,6 +468,38 @@ fn solve_similarity_iter(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_disc_clears_what_opencvs_circle_clears_wherever_its_centre_lies() {
+        let disc = disc_rows(SEED_GAP_PX).unwrap();
+        assert_eq!(disc.len(), 2 * SEED_GAP_PX as usize + 1, "{disc:?}");
+        let (cols, rows) = (23, 17);
+        // Centres inside, on and beyond every edge, as tracked points near a border give.
+        for cy in -8..rows + 8 {
+            for cx in -8..cols + 8 {
+                let mut want =
+                    Mat::new_rows_cols_with_default(rows, cols, core::CV_8UC1, Scalar::all(255.0))
+                        .unwrap();
+                let mut got = want.clone();
+                imgproc::circle(
+                    &mut want,
+                    Point::new(cx, cy),
+                    SEED_GAP_PX,
+                    Scalar::all(0.0),
+                    -1,
+                    imgproc::LINE_8,
+                    0,
+                )
+                .unwrap();
+                clear_disc(got.data_bytes_mut().unwrap(), cols, rows, &disc, cx, cy);
+                assert_eq!(
+                    got.data_bytes().unwrap(),
+                    want.data_bytes().unwrap(),
+                    "centre ({cx}, {cy})"
+                );
+            }
+        }
+    }
 
     #[test]
     fn similarity_is_recovered_exactly_from_clean_pairs() {
