@@ -8,7 +8,8 @@
 //! any row should be.
 
 use opencv::core::{
-    self, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector,
+    self, Mat, MatExprTraitConst, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Rect,
+    Scalar, Size, Vector,
 };
 use opencv::imgproc;
 
@@ -53,7 +54,8 @@ pub struct PlayerFinder {
     parts: Vector<Vector<Point>>,
     part: Mat,
     own: Mat,
-    blob: Mat,
+    /// The region's own pixels inside its bounding box, row by row (255 or 0).
+    blob: Vec<u8>,
     pieces: Vec<Blob>,
     best: Vec<Blob>,
     fit_rows: Vec<(f32, f32)>,
@@ -85,7 +87,7 @@ impl PlayerFinder {
             parts: Vector::new(),
             part: Mat::default(),
             own: Mat::default(),
-            blob: Mat::default(),
+            blob: Vec::new(),
             pieces: Vec::new(),
             best: Vec::new(),
             fit_rows: Vec::new(),
@@ -156,7 +158,7 @@ impl PlayerFinder {
         )?;
         self.accepted.clear();
         for i in 0..self.contours.len() {
-            let rect = imgproc::bounding_rect(&self.contours.get(i)?)?;
+            let rect = points_bounds(self.contours.get(i)?.as_slice());
             let (w, h) = (rect.width as f32, rect.height as f32);
             if h < self.min_height_px {
                 continue;
@@ -173,25 +175,16 @@ impl PlayerFinder {
                 0,
                 Point::new(0, 0),
             )?;
-            {
-                let mut own = Mat::roi_mut(&mut self.own, rect)?;
-                core::bitwise_and(
-                    &Mat::roi(&self.opened, rect)?,
-                    &own,
-                    &mut self.blob,
-                    &core::no_array(),
-                )?;
-                // Cleared again for the next region.
-                own.set_to(&Scalar::all(0.0), &core::no_array())?;
-            }
-            let filled = core::count_non_zero(&self.blob)? as f32;
-            core::bitwise_and(
-                &self.blob,
-                &Mat::roi(white, rect)?,
-                &mut self.eroded,
-                &core::no_array(),
-            )?;
-            let line_like = core::count_non_zero(&self.eroded)? as f32 > 0.6 * filled;
+            let (filled, white_px) = own_pixels(
+                self.own.data_bytes_mut()?,
+                self.opened.data_bytes()?,
+                white.data_bytes()?,
+                self.opened.cols() as usize,
+                rect,
+                &mut self.blob,
+            );
+            let filled = filled as f32;
+            let line_like = white_px as f32 > 0.6 * filled;
             let too_tall = self
                 .scale
                 .is_some_and(|s| h > 1.6 * s.height_at(rect.y as f32 + h).max(self.min_height_px));
@@ -199,7 +192,8 @@ impl PlayerFinder {
             // touchline) stands against the boards: only his legs are inside the region. A
             // short region touching the edge above it is grown to a player's height.
             let cx = rect.x + rect.width / 2;
-            let at_edge = rect.y < 2 || *region.at_2d::<u8>(rect.y - 2, cx)? == 0;
+            let at_edge = rect.y < 2
+                || region.data_bytes()?[((rect.y - 2) * region.cols() + cx) as usize] == 0;
             if at_edge && let Some(s) = self.scale {
                 let expected = s.height_at(rect.y as f32 + h).max(self.min_height_px);
                 if (0.2 * expected..0.6 * expected).contains(&h)
@@ -233,8 +227,7 @@ impl PlayerFinder {
     /// white shorts) are joined again, and each piece of a player's shape is grown back by
     /// the erosion.
     fn resolve(&mut self, rect: Rect, white: &Mat) -> opencv::Result<()> {
-        core::bitwise_not(&Mat::roi(white, rect)?, &mut self.eroded, &core::no_array())?;
-        core::bitwise_and(&self.blob, &self.eroded, &mut self.part, &core::no_array())?;
+        self.part_from_blob(white, rect)?;
         let min_part = self.min_height_px * 0.6;
         let mut best_count = 0;
         self.best.clear();
@@ -266,7 +259,7 @@ impl PlayerFinder {
             let grow = iterations as f32;
             self.pieces.clear();
             for p in &self.parts {
-                let r = imgproc::bounding_rect(&p)?;
+                let r = points_bounds(p.as_slice());
                 self.pieces.push(Blob {
                     x0: (rect.x as f32 + r.x as f32 - grow).max(rect.x as f32),
                     y0: (rect.y as f32 + r.y as f32 - grow).max(rect.y as f32),
@@ -308,6 +301,33 @@ impl PlayerFinder {
         Ok(())
     }
 
+    /// `self.part`: the region's own pixels (`self.blob`, inside `rect`) without those of
+    /// line-marking colour (`white`, the whole working image).
+    fn part_from_blob(&mut self, white: &Mat, rect: Rect) -> opencv::Result<()> {
+        if self.part.rows() != rect.height || self.part.cols() != rect.width {
+            self.part = Mat::new_rows_cols_with_default(
+                rect.height,
+                rect.width,
+                core::CV_8UC1,
+                Scalar::all(0.0),
+            )?;
+        }
+        let (cols, w) = (white.cols() as usize, rect.width as usize);
+        let white = white.data_bytes()?;
+        let part = self.part.data_bytes_mut()?;
+        for (r, (out, own)) in part
+            .chunks_exact_mut(w)
+            .zip(self.blob.chunks_exact(w))
+            .enumerate()
+        {
+            let at = (rect.y as usize + r) * cols + rect.x as usize;
+            for ((o, &b), &line) in out.iter_mut().zip(own).zip(&white[at..at + w]) {
+                *o = b & !line;
+            }
+        }
+        Ok(())
+    }
+
     /// Counts the pieces that fit a player; when more than `best_count`, they become the best
     /// pieces so far. Returns the count.
     fn keep_if_best(&mut self, best_count: &mut usize) -> usize {
@@ -335,7 +355,11 @@ impl PlayerFinder {
     fn split_columns(&mut self, rect: Rect) -> opencv::Result<()> {
         self.pieces.clear();
         // Only where the pixels left are at least one and a half players wide.
-        let inner = imgproc::bounding_rect(&self.part)?;
+        let inner = set_bounds(
+            self.part.data_bytes()?,
+            rect.width as usize,
+            Rect::new(0, 0, rect.width, rect.height),
+        );
         let Some(scale) = self.scale else {
             return Ok(());
         };
@@ -347,10 +371,13 @@ impl PlayerFinder {
         {
             return Ok(());
         }
+        // The set pixels of each column, counted over the region's rows.
         self.columns.clear();
-        for c in 0..rect.width {
-            let column = Mat::roi(&self.part, Rect::new(c, 0, 1, rect.height))?;
-            self.columns.push(core::count_non_zero(&column)? as f32);
+        self.columns.resize(rect.width as usize, 0.0);
+        for row in self.part.data_bytes()?.chunks_exact(rect.width as usize) {
+            for (count, &p) in self.columns.iter_mut().zip(row) {
+                *count += f32::from(u8::from(p != 0));
+            }
         }
         let mut cuts = vec![0usize, self.columns.len()];
         for _ in 0..2 {
@@ -405,7 +432,7 @@ impl PlayerFinder {
                 continue;
             }
             // The bounding box of a binary image's set pixels.
-            let found = imgproc::bounding_rect(&Mat::roi(&self.part, roi)?)?;
+            let found = set_bounds(self.part.data_bytes()?, rect.width as usize, roi);
             if found.width > 0 && found.height > 0 {
                 self.pieces[i] = Blob {
                     x0: p.x0,
@@ -465,6 +492,74 @@ impl PlayerFinder {
             },
         });
     }
+}
+
+/// The bounding box of `points`, as `imgproc::bounding_rect` gives it (an empty box for none).
+fn points_bounds(points: &[Point]) -> Rect {
+    let Some(first) = points.first() else {
+        return Rect::default();
+    };
+    let (mut x0, mut y0, mut x1, mut y1) = (first.x, first.y, first.x, first.y);
+    for p in points {
+        (x0, x1) = (x0.min(p.x), x1.max(p.x));
+        (y0, y1) = (y0.min(p.y), y1.max(p.y));
+    }
+    Rect::new(x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+}
+
+/// The bounding box, relative to `roi`, of the set pixels inside `roi` of a continuous
+/// one-byte image `cols` wide, as `imgproc::bounding_rect` gives it for that part of the
+/// image (an empty box at the origin for none).
+fn set_bounds(image: &[u8], cols: usize, roi: Rect) -> Rect {
+    let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, -1, -1);
+    for y in 0..roi.height {
+        let at = (roi.y + y) as usize * cols + roi.x as usize;
+        let row = &image[at..at + roi.width as usize];
+        let (Some(first), Some(last)) = (
+            row.iter().position(|&p| p != 0),
+            row.iter().rposition(|&p| p != 0),
+        ) else {
+            continue;
+        };
+        (x0, x1) = (x0.min(first as i32), x1.max(last as i32));
+        (y0, y1) = (y0.min(y), y1.max(y));
+    }
+    if y1 < 0 {
+        return Rect::default();
+    }
+    Rect::new(x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+}
+
+/// Counts a region's own pixels (`opened` where its filled contour, drawn into `own`, is
+/// set) inside its bounding box `rect`, and those of them marked in `white`; the pixels go
+/// to `blob` (row by row, `rect`'s width) and `own` is cleared again inside `rect` for the
+/// next region. The three images are continuous, one byte a pixel, `cols` wide.
+fn own_pixels(
+    own: &mut [u8],
+    opened: &[u8],
+    white: &[u8],
+    cols: usize,
+    rect: Rect,
+    blob: &mut Vec<u8>,
+) -> (u32, u32) {
+    let (x, w) = (rect.x as usize, rect.width as usize);
+    blob.clear();
+    let (mut filled, mut white_px) = (0, 0);
+    for y in rect.y as usize..(rect.y + rect.height) as usize {
+        let span = y * cols + x..y * cols + x + w;
+        for ((o, &p), &line) in own[span.clone()]
+            .iter_mut()
+            .zip(&opened[span.clone()])
+            .zip(&white[span])
+        {
+            let b = p & *o;
+            blob.push(b);
+            filled += u32::from(b != 0);
+            white_px += u32::from(b & line != 0);
+            *o = 0;
+        }
+    }
+    (filled, white_px)
 }
 
 /// Whether a piece has a single player's shape, and his height at its row when the scale is
@@ -551,5 +646,123 @@ fn to_blob(r: Rect) -> Blob {
         y0: r.y as f32,
         x1: (r.x + r.width) as f32,
         y1: (r.y + r.height) as f32,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A seeded binary image (0 or 255), set where a draw falls under `density` of 256.
+    fn mask(rows: i32, cols: i32, density: u8, seed: u32) -> Mat {
+        let mut m =
+            Mat::new_rows_cols_with_default(rows, cols, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        let mut state = seed;
+        for b in m.data_bytes_mut().unwrap() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            *b = if ((state >> 24) as u8) < density {
+                255
+            } else {
+                0
+            };
+        }
+        m
+    }
+
+    #[test]
+    fn the_bounds_of_points_and_of_set_pixels_are_opencvs() {
+        for seed in 0..40 {
+            // Sparse to dense, down to images with one set pixel or none.
+            let density = [0, 1, 3, 40, 128, 250][seed as usize % 6];
+            let image = mask(19, 27, density, seed);
+            for roi in [
+                Rect::new(0, 0, 27, 19),
+                Rect::new(3, 5, 11, 7),
+                Rect::new(26, 18, 1, 1),
+            ] {
+                let want = imgproc::bounding_rect(&Mat::roi(&image, roi).unwrap()).unwrap();
+                let got = set_bounds(image.data_bytes().unwrap(), 27, roi);
+                assert_eq!(got, want, "seed {seed}, {roi:?}");
+            }
+            let mut contours = Vector::<Vector<Point>>::new();
+            imgproc::find_contours(
+                &image,
+                &mut contours,
+                imgproc::RETR_EXTERNAL,
+                imgproc::CHAIN_APPROX_SIMPLE,
+                Point::new(0, 0),
+            )
+            .unwrap();
+            for contour in &contours {
+                let want = imgproc::bounding_rect(&contour).unwrap();
+                assert_eq!(points_bounds(contour.as_slice()), want, "seed {seed}");
+            }
+        }
+        assert_eq!(points_bounds(&[]), Rect::default());
+    }
+
+    #[test]
+    fn a_regions_own_pixels_are_counted_as_opencvs_masks_count_them() {
+        let (rows, cols) = (31, 37);
+        for seed in 0..20 {
+            let opened = mask(rows, cols, 160, seed);
+            let white = mask(rows, cols, 70, seed + 100);
+            let region = mask(rows, cols, 200, seed + 200);
+            let rect = Rect::new(seed as i32 % 7, 2 + seed as i32 % 5, 23, 17);
+            let mut own = region.clone();
+            let (filled, white_px) = own_pixels(
+                own.data_bytes_mut().unwrap(),
+                opened.data_bytes().unwrap(),
+                white.data_bytes().unwrap(),
+                cols as usize,
+                rect,
+                &mut Vec::new(),
+            );
+            let mut blob = Mat::default();
+            let (mut and_white, mut part) = (Mat::default(), Mat::default());
+            core::bitwise_and(
+                &Mat::roi(&opened, rect).unwrap(),
+                &Mat::roi(&region, rect).unwrap(),
+                &mut blob,
+                &core::no_array(),
+            )
+            .unwrap();
+            core::bitwise_and(
+                &blob,
+                &Mat::roi(&white, rect).unwrap(),
+                &mut and_white,
+                &core::no_array(),
+            )
+            .unwrap();
+            assert_eq!(filled as i32, core::count_non_zero(&blob).unwrap());
+            assert_eq!(white_px as i32, core::count_non_zero(&and_white).unwrap());
+            // `own` is cleared inside the box only.
+            let cleared = Mat::roi(&own, rect).unwrap();
+            assert_eq!(core::count_non_zero(&cleared).unwrap(), 0, "seed {seed}");
+            let outside = core::count_non_zero(&own).unwrap();
+            let inside = core::count_non_zero(&Mat::roi(&region, rect).unwrap()).unwrap();
+            assert_eq!(
+                outside,
+                core::count_non_zero(&region).unwrap() - inside,
+                "seed {seed}"
+            );
+            // The finder's part (its pixels off the line marking) from those pixels.
+            let mut not_white = Mat::default();
+            core::bitwise_not(
+                &Mat::roi(&white, rect).unwrap(),
+                &mut not_white,
+                &core::no_array(),
+            )
+            .unwrap();
+            core::bitwise_and(&blob, &not_white, &mut part, &core::no_array()).unwrap();
+            let mut finder = PlayerFinder::new(5.0).unwrap();
+            finder.blob = blob.data_bytes().unwrap().to_vec();
+            finder.part_from_blob(&white, rect).unwrap();
+            assert_eq!(
+                finder.part.data_bytes().unwrap(),
+                part.data_bytes().unwrap(),
+                "seed {seed}"
+            );
+        }
     }
 }
