@@ -13,7 +13,9 @@
 //! Buffers are allocated on the first frame and reused (OpenCV's own functions may still
 //! allocate inside).
 
-use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Rect, Scalar, Size, Vector};
+use opencv::core::{
+    self, Mat, MatTrait, MatTraitConst, MatTraitManual, Point, Rect, Scalar, Size, Vector,
+};
 use opencv::imgproc;
 use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::VisionConfig;
@@ -485,20 +487,20 @@ impl Vision {
         self.players
             .find(&self.region, &self.pitch_mask, &self.white_mask, &mut blobs)?;
         self.region.copy_to(&mut self.track_mask)?;
+        let (cols, rows) = (self.track_mask.cols(), self.track_mask.rows());
+        let track_mask = self.track_mask.data_bytes_mut()?;
         for b in &blobs {
-            imgproc::rectangle(
-                &mut self.track_mask,
+            clear_rect(
+                track_mask,
+                cols,
+                rows,
                 Rect::new(
                     b.x0 as i32 - 2,
                     b.y0 as i32 - 2,
                     b.width() as i32 + 4,
                     b.height() as i32 + 4,
                 ),
-                Scalar::all(0.0),
-                -1,
-                imgproc::LINE_8,
-                0,
-            )?;
+            );
         }
 
         clock.mark(&mut self.step_ns, 2);
@@ -773,8 +775,9 @@ impl Vision {
         let min_area = PITCH_REGION_MIN * (work.width * work.height) as f64;
         self.edge_points.clear();
         for contour in &self.contours {
-            if imgproc::contour_area(&contour, false)? >= min_area {
-                for p in &contour {
+            let points = contour.as_slice();
+            if contour_area(points) >= min_area {
+                for &p in points {
                     self.edge_points.push(p);
                 }
             }
@@ -902,9 +905,95 @@ fn flow_factor(full: Size, work: Size) -> i32 {
         .unwrap_or(1)
 }
 
+/// Clears the pixels of `rect` in a continuous one-byte image of `cols` x `rows`, clipped to
+/// it: what `imgproc::rectangle` fills (thickness -1) for a box of positive sides.
+fn clear_rect(image: &mut [u8], cols: i32, rows: i32, rect: Rect) {
+    let (x0, x1) = (rect.x.max(0), (rect.x + rect.width).min(cols));
+    let (y0, y1) = (rect.y.max(0), (rect.y + rect.height).min(rows));
+    if x0 >= x1 {
+        return;
+    }
+    for y in y0..y1 {
+        let at = (y * cols) as usize;
+        image[at + x0 as usize..at + x1 as usize].fill(0);
+    }
+}
+
+/// The area inside a closed contour, as `imgproc::contour_area` (not oriented) computes it:
+/// the shoelace sum in the same order, in `f64`.
+fn contour_area(points: &[Point]) -> f64 {
+    let Some(&last) = points.last() else {
+        return 0.0;
+    };
+    if points.len() < 3 {
+        return 0.0;
+    }
+    let mut prev = last;
+    let mut area = 0.0;
+    for &p in points {
+        area += f64::from(prev.x as f32) * f64::from(p.y as f32)
+            - f64::from(prev.y as f32) * f64::from(p.x as f32);
+        prev = p;
+    }
+    (area * 0.5).abs()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use opencv::core::MatTraitConstManual;
+
+    #[test]
+    fn a_cleared_box_is_what_opencvs_filled_rectangle_clears() {
+        let (cols, rows) = (29, 21);
+        let mut state = 7u32;
+        let mut draw = |n: i32| {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 16) as i32 % n
+        };
+        for _ in 0..400 {
+            // Boxes inside, across and beyond every edge.
+            let rect = Rect::new(draw(45) - 8, draw(37) - 8, 1 + draw(20), 1 + draw(20));
+            let mut want =
+                Mat::new_rows_cols_with_default(rows, cols, core::CV_8UC1, Scalar::all(255.0))
+                    .unwrap();
+            let mut got = want.clone();
+            imgproc::rectangle(&mut want, rect, Scalar::all(0.0), -1, imgproc::LINE_8, 0).unwrap();
+            clear_rect(got.data_bytes_mut().unwrap(), cols, rows, rect);
+            assert_eq!(
+                got.data_bytes().unwrap(),
+                want.data_bytes().unwrap(),
+                "{rect:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_contours_area_is_opencvs() {
+        let mut image =
+            Mat::new_rows_cols_with_default(90, 120, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        let mut state = 11u32;
+        for b in image.data_bytes_mut().unwrap() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            *b = if (state >> 24) < 150 { 255 } else { 0 };
+        }
+        let mut contours = Vector::<Vector<Point>>::new();
+        imgproc::find_contours(
+            &image,
+            &mut contours,
+            imgproc::RETR_LIST,
+            imgproc::CHAIN_APPROX_SIMPLE,
+            Point::new(0, 0),
+        )
+        .unwrap();
+        assert!(contours.len() > 20, "{} contours", contours.len());
+        for contour in &contours {
+            let want = imgproc::contour_area(&contour, false).unwrap();
+            assert_eq!(contour_area(contour.as_slice()).to_bits(), want.to_bits());
+        }
+        assert_eq!(contour_area(&[]), 0.0);
+        assert_eq!(contour_area(&[Point::new(3, 4), Point::new(9, 1)]), 0.0);
+    }
 
     #[test]
     fn flow_factor_divides_both_sides_down_to_the_working_width() {
