@@ -15,7 +15,9 @@
 //! A ball on the ground sits on its shadow.
 
 use nalgebra::{Matrix3, Vector3};
-use opencv::core::{CV_32S, Mat, MatExprTraitConst, MatTrait, MatTraitConst, Rect, Vector};
+use opencv::core::{
+    CV_32S, Mat, MatExprTraitConst, MatTrait, MatTraitConst, MatTraitConstManual, Rect, Vector,
+};
 use opencv::imgproc;
 
 /// A ball's diameter, metres (FIFA size 5: 68-70 cm round).
@@ -243,8 +245,14 @@ impl BallFinder {
         )?;
         let pitch_from_image = image_from_pitch.and_then(|h| h.try_inverse());
         let mut best: Option<(f64, BallDetection)> = None;
+        let (stats, centroids) = (
+            self.stats.data_typed::<i32>()?,
+            self.centroids.data_typed::<f64>()?,
+        );
+        let stat_cols = self.stats.cols();
         for label in 1..n {
-            let stat = |k: i32| self.stats.at_2d::<i32>(label, k).copied();
+            let stat =
+                |k: i32| -> opencv::Result<i32> { Ok(stats[(label * stat_cols + k) as usize]) };
             let (x, y, w, h, area) = (
                 stat(imgproc::CC_STAT_LEFT)?,
                 stat(imgproc::CC_STAT_TOP)?,
@@ -261,8 +269,10 @@ impl BallFinder {
             if fill < MIN_FILL || aspect > MAX_ASPECT {
                 continue;
             }
-            let cx = *self.centroids.at_2d::<f64>(label, 0)?;
-            let cy = *self.centroids.at_2d::<f64>(label, 1)?;
+            let (cx, cy) = (
+                centroids[2 * label as usize],
+                centroids[2 * label as usize + 1],
+            );
             let diameter = (wf + hf) / 2.0;
             let ground = pitch_from_image.and_then(|inv| {
                 // The ball's foot: its lowest point, taken to touch the ground. Its ray meets
@@ -347,6 +357,7 @@ impl BallFinder {
 fn stands_apart(mask: &Mat, b: Rect) -> opencv::Result<bool> {
     {
         let (cols, rows) = (mask.cols(), mask.rows());
+        let bytes = mask.data_bytes()?;
         let (mut ring, mut white) = (0, 0);
         let pad = 2;
         for yy in (b.y - pad)..(b.y + b.height + pad) {
@@ -356,7 +367,7 @@ fn stands_apart(mask: &Mat, b: Rect) -> opencv::Result<bool> {
                     continue;
                 }
                 ring += 1;
-                if *mask.at_2d::<u8>(yy, xx)? > 0 {
+                if bytes[(yy * cols + xx) as usize] > 0 {
                     white += 1;
                 }
             }

@@ -3,7 +3,9 @@
 //! without players (so it follows lighting drift and a cut to another camera), and a fixed
 //! skin-colour prior.
 
-use opencv::core::{self, Mat, MatTrait, MatTraitConst, Point, Scalar, Size};
+use opencv::core::{
+    self, Mat, MatTrait, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Scalar, Size,
+};
 use opencv::imgproc;
 
 use crate::hs::{HsBins, Likelihoods};
@@ -70,21 +72,25 @@ impl ColourModel {
     /// The fraction of the histogram's bins above a tenth of its peak: small for one colour
     /// (grass, even striped and noisy), large for a picture of many (a crowd).
     pub fn spread(&self) -> opencv::Result<f64> {
-        let mut above = 0;
-        for h in 0..HUE_BINS {
-            for s in 0..SAT_BINS {
-                above += (*self.hist.at_2d::<f32>(h, s)? > 25.5) as u32;
-            }
-        }
+        let above = self
+            .hist
+            .data_typed::<f32>()?
+            .iter()
+            .filter(|&&v| v > 25.5)
+            .count();
         Ok(above as f64 / (HUE_BINS * SAT_BINS) as f64)
     }
 
     /// The model's mean saturation, 0..1 (weighted by the histogram).
     pub fn mean_saturation(&self) -> opencv::Result<f64> {
         let (mut sum, mut weight) = (0.0f64, 0.0f64);
-        for h in 0..HUE_BINS {
-            for s in 0..SAT_BINS {
-                let w = *self.hist.at_2d::<f32>(h, s)? as f64;
+        for row in self
+            .hist
+            .data_typed::<f32>()?
+            .chunks_exact(SAT_BINS as usize)
+        {
+            for (s, &w) in row.iter().enumerate() {
+                let w = w as f64;
                 sum += w * (s as f64 + 0.5) / SAT_BINS as f64;
                 weight += w;
             }
@@ -125,8 +131,9 @@ impl ColourModel {
         stack.clear();
         stack.push((at.y as usize, at.x as usize));
         let limit = peak as f32 * floor;
+        let scratch = self.scratch.data_typed::<f32>()?;
         while let Some((r, c)) = stack.pop() {
-            if keep[r * cols + c] || *self.scratch.at_2d::<f32>(r as i32, c as i32)? < limit {
+            if keep[r * cols + c] || scratch[r * cols + c] < limit {
                 continue;
             }
             keep[r * cols + c] = true;
@@ -157,15 +164,15 @@ impl ColourModel {
             )?;
         }
         let inv = 1.0 / peak as f32;
-        for r in 0..rows {
-            for c in 0..cols {
-                let v = if keep[r * cols + c] {
-                    *self.scratch.at_2d::<f32>(r as i32, c as i32)? * inv
-                } else {
-                    0.0
-                };
-                *self.fresh.at_2d_mut::<f32>(r as i32, c as i32)? = v;
-            }
+        let scratch = self.scratch.data_typed::<f32>()?;
+        for ((fresh, &v), &kept) in self
+            .fresh
+            .data_typed_mut::<f32>()?
+            .iter_mut()
+            .zip(scratch)
+            .zip(keep.iter())
+        {
+            *fresh = if kept { v * inv } else { 0.0 };
         }
         // A little blur lets the model accept neighbouring shades the sample did not show.
         imgproc::gaussian_blur(
