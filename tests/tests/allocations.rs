@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use opencv::core::{CV_8UC3, Mat, MatTraitConst, MatTraitConstManual, Scalar};
 use pitchcam_control::{Controller, Inverse};
 use pitchcam_grabber::raw::{Given, RawFrames};
-use pitchcam_messages::{CameraId, Features, FrameHeader, FrameStamp, FrameView, frames_topic};
+use pitchcam_messages::{CameraId, Features, FrameHeader, FrameStamp, frames_topic};
 use pitchcam_runtime::config::{CameraHeadConfig, ControlConfig, VisionConfig};
 use pitchcam_runtime::monotonic_ns;
 use pitchcam_sim::{SimConfig, SimFeed};
@@ -227,7 +227,7 @@ fn main() -> anyhow::Result<()> {
             let sample = subscriber
                 .receive_newest()?
                 .ok_or_else(|| anyhow::anyhow!("frame {sequence} did not arrive"))?;
-            let view = FrameView::new(&sample)??;
+            let view = subscriber.view(&sample)??;
             anyhow::ensure!(
                 view.image().cols() == WIDTH as i32,
                 "a frame of another size"
@@ -284,17 +284,17 @@ fn main() -> anyhow::Result<()> {
         "control allocated {} times",
         counts.control
     );
-    // The grabber's frame: iceoryx2 0.10's slice loan allocates once inside iceoryx2, and
-    // the OpenCV `Mat` header over the sample is one C++ object; nothing else. The receive:
-    // the header over the received sample.
+    // The grabber's frame: iceoryx2 0.10's slice loan allocates once inside iceoryx2;
+    // nothing else (the OpenCV `Mat` header over each sample slot is made once and kept by
+    // the publisher). The receive: nothing (the subscriber keeps its headers likewise).
     anyhow::ensure!(
-        counts.grabber <= 2 * FRAMES,
-        "the grabber allocated {} times, more than the loan and the header",
+        counts.grabber <= FRAMES,
+        "the grabber allocated {} times, more than iceoryx2's loan",
         counts.grabber
     );
     anyhow::ensure!(
-        counts.vision_receive <= FRAMES,
-        "vision's receive allocated {} times, more than the header",
+        counts.vision_receive == 0,
+        "vision's receive allocated {} times",
         counts.vision_receive
     );
     // Vision allocates on every frame (the target is zero, missed): the OpenCV binding boxes

@@ -14,8 +14,7 @@ mod reduce;
 mod yuv;
 
 use pitchcam_messages::{
-    Features, FrameHeader, FrameView, PlayerBox, TopicError, features_topic, flags, frames_topic,
-    pose_topic,
+    Features, FrameHeader, PlayerBox, TopicError, features_topic, flags, frames_topic, pose_topic,
 };
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::ratelimit::RateLimit;
@@ -150,7 +149,7 @@ fn step(
         return Ok(Flow::Stop);
     }
     let received_ns = monotonic_ns();
-    let view = match FrameView::new(&sample)? {
+    let view = match frames.view(&sample)? {
         Ok(view) => view,
         Err(e) => {
             // A malformed frame is refused and counted (once: as rejected, not also as

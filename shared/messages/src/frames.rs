@@ -338,6 +338,8 @@ impl Topic<[u8], FrameHeader> {
             name: self.name.clone(),
             publisher,
             notifier: self.notifier()?,
+            #[cfg(feature = "opencv")]
+            headers: Default::default(),
         })
     }
 }
@@ -390,6 +392,8 @@ impl TopicSubscriber<[u8], FrameHeader> {
     }
 }
 
+#[cfg(feature = "opencv")]
+pub(crate) use bgr::SlotHeaders;
 /// Frames written and read in place through OpenCV: the one way a frame gets into shared
 /// memory, and the one way a worker looks at it.
 #[cfg(feature = "opencv")]
@@ -404,11 +408,96 @@ mod bgr {
     };
     use opencv::imgproc;
 
+    use std::cell::RefMut;
+
     use iceoryx2::prelude::ipc;
     use iceoryx2::sample::Sample;
 
-    use super::{FrameLayoutError, TopicError, TopicPublisher};
+    use super::{FrameLayoutError, TopicError, TopicPublisher, TopicSubscriber};
     use crate::{FrameHeader, PixelFormat};
+
+    /// Where a frame's `Mat` header points and how it lays the bytes out.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    struct HeaderKey {
+        data: usize,
+        rows: i32,
+        cols: i32,
+        typ: i32,
+        step: usize,
+    }
+
+    impl HeaderKey {
+        fn of(image: &Mat) -> opencv::Result<Self> {
+            Ok(Self {
+                data: image.data() as usize,
+                rows: image.rows(),
+                cols: image.cols(),
+                typ: image.typ(),
+                step: image.step1(0)? * image.elem_size1(),
+            })
+        }
+    }
+
+    /// The `Mat` headers over one port's shared-memory frames, one per place a frame lay,
+    /// made once and used again for every frame that lies there with the same layout. A
+    /// header is a C++ allocation, and a port reuses a handful of sample slots, so the frame
+    /// path would otherwise allocate one a frame.
+    #[derive(Debug, Default)]
+    pub(crate) struct SlotHeaders {
+        kept: Vec<(HeaderKey, Mat)>,
+    }
+
+    impl SlotHeaders {
+        /// Headers kept, oldest dropped first: more than a frame port's slots (two for each
+        /// reader and one being written, [`super::frames_in_shared_memory`]) for any
+        /// pipeline we run; with more, a header is made a frame, as without the cache.
+        const KEPT: usize = 32;
+
+        /// The header over `key`'s bytes, made the first time.
+        ///
+        /// # Safety
+        /// `key.data` must point to `key.rows` rows of `key.step` bytes, valid (and, if the
+        /// header is written through, writable) for as long as the header is used; a kept
+        /// header is only handed out again for memory that lies at the same place.
+        unsafe fn header(&mut self, key: HeaderKey) -> opencv::Result<&mut Mat> {
+            // SAFETY: the caller's promise, passed on.
+            let at = unsafe { self.slot(key) }?;
+            Ok(&mut self.kept[at].1)
+        }
+
+        /// Where in `kept` the header over `key`'s bytes is, made the first time.
+        ///
+        /// # Safety
+        /// As [`Self::header`].
+        unsafe fn slot(&mut self, key: HeaderKey) -> opencv::Result<usize> {
+            let at = match self.kept.iter().position(|(k, _)| *k == key) {
+                Some(at) => at,
+                None => {
+                    // SAFETY: the caller's promise above.
+                    let image = unsafe {
+                        Mat::new_rows_cols_with_data_unsafe(
+                            key.rows,
+                            key.cols,
+                            key.typ,
+                            key.data as *mut c_void,
+                            key.step,
+                        )
+                    }?;
+                    if self.kept.len() == Self::KEPT {
+                        self.kept.remove(0);
+                    }
+                    self.kept.push((key, image));
+                    self.kept.len() - 1
+                }
+            };
+            Ok(at)
+        }
+
+        /// Drops the header kept for `key`, if any (a writer replaced it).
+        fn forget(&mut self, key: HeaderKey) {
+            self.kept.retain(|(k, _)| *k != key);
+        }
+    }
 
     impl TopicPublisher<[u8], FrameHeader> {
         /// Loans a `width` x `height` BGR frame, lets `write` fill it through an OpenCV `Mat`
@@ -460,20 +549,37 @@ mod bgr {
                         source,
                     })?;
             let written = {
-                let payload = sample.payload_mut();
+                let key = HeaderKey {
+                    data: sample.payload_mut().as_mut_ptr() as usize,
+                    rows: rows as i32,
+                    cols: width as i32,
+                    typ: mat_type(format),
+                    step: row,
+                };
+                let mut headers = self.headers.borrow_mut();
                 // SAFETY: the Mat header borrows the loaned sample's `bytes` bytes for this block
                 // only, and the sample is sent (assumed initialised) only if `write` says it wrote
                 // the frame; OpenCV's renderers and decoders write every pixel of their output.
-                let mut image = unsafe {
-                    Mat::new_rows_cols_with_data_unsafe(
-                        rows as i32,
-                        width as i32,
-                        mat_type(format),
-                        payload.as_mut_ptr().cast::<c_void>(),
-                        row,
-                    )
-                }?;
-                write(&mut image)?
+                let image = unsafe { headers.header(key) }?;
+                let written = write(image)?;
+                // A writer that gave the Mat a buffer of its own wrote the frame there, not
+                // into the sample: the header is made again next time, and the frame refused.
+                if HeaderKey::of(image)? != key {
+                    headers.forget(key);
+                    if !written {
+                        return Ok(false);
+                    }
+                    return Err(E::from(opencv::Error::new(
+                        opencv::core::StsAssert,
+                        format!(
+                            "the frame for {} was written outside its shared-memory sample \
+                             (the writer replaced the {width}x{height} {} image)",
+                            self.name,
+                            format.name()
+                        ),
+                    )));
+                }
+                written
             };
             if !written {
                 return Ok(false);
@@ -563,10 +669,44 @@ mod bgr {
     /// the `Mat` cannot outlive the memory it reads.
     #[derive(Debug)]
     pub struct FrameView<'a> {
-        image: Mat,
+        image: ViewImage<'a>,
         header: FrameHeader,
         format: PixelFormat,
         _sample: std::marker::PhantomData<&'a [u8]>,
+    }
+
+    /// A view's header: its own, or one its subscriber keeps for the sample's slot.
+    #[derive(Debug)]
+    enum ViewImage<'a> {
+        Own(Mat),
+        Kept(RefMut<'a, Mat>),
+    }
+
+    impl TopicSubscriber<[u8], FrameHeader> {
+        /// [`FrameView::new`] with a header this subscriber made once for the sample's slot
+        /// and keeps: no allocation a frame. A second view held at once gets its own.
+        pub fn view<'a>(
+            &'a self,
+            sample: &'a Sample<ipc::Service, [u8], FrameHeader>,
+        ) -> Result<Result<FrameView<'a>, FrameLayoutError>, opencv::Error> {
+            let Ok(mut headers) = self.headers.try_borrow_mut() else {
+                return FrameView::new(sample);
+            };
+            let (key, header, format) = match FrameView::layout(sample) {
+                Ok(layout) => layout,
+                Err(e) => return Ok(Err(e)),
+            };
+            // SAFETY: `layout` checked that the payload holds the key's rows; the Mat only
+            // reads that memory, and the view borrows the sample for as long as it lives.
+            let at = unsafe { headers.slot(key) }?;
+            let image = RefMut::map(headers, |h| &mut h.kept[at].1);
+            Ok(Ok(FrameView {
+                image: ViewImage::Kept(image),
+                header,
+                format,
+                _sample: std::marker::PhantomData,
+            }))
+        }
     }
 
     impl<'a> FrameView<'a> {
@@ -575,30 +715,45 @@ mod bgr {
         pub fn new(
             sample: &'a Sample<ipc::Service, [u8], FrameHeader>,
         ) -> Result<Result<Self, FrameLayoutError>, opencv::Error> {
-            let header = *sample.user_header();
-            let payload = sample.payload();
-            let format = match header.validate(payload.len()) {
-                Ok(format) => format,
+            let (key, header, format) = match Self::layout(sample) {
+                Ok(layout) => layout,
                 Err(e) => return Ok(Err(e)),
             };
-            // SAFETY: `validate` checked that the payload holds the format's rows of
+            // SAFETY: `layout` checked that the payload holds the format's rows of
             // `stride_bytes`; the Mat only reads that memory, and the view borrows the sample
             // for as long as the Mat lives.
             let image = unsafe {
                 Mat::new_rows_cols_with_data_unsafe(
-                    format.rows(header.height as usize) as i32,
-                    header.width as i32,
-                    mat_type(format),
-                    payload.as_ptr().cast_mut().cast::<c_void>(),
-                    header.stride_bytes as usize,
+                    key.rows,
+                    key.cols,
+                    key.typ,
+                    key.data as *mut c_void,
+                    key.step,
                 )
             }?;
             Ok(Ok(Self {
-                image,
+                image: ViewImage::Own(image),
                 header,
                 format,
                 _sample: std::marker::PhantomData,
             }))
+        }
+
+        /// The sample's header checked against its payload, and where its image lies.
+        fn layout(
+            sample: &Sample<ipc::Service, [u8], FrameHeader>,
+        ) -> Result<(HeaderKey, FrameHeader, PixelFormat), FrameLayoutError> {
+            let header = *sample.user_header();
+            let payload = sample.payload();
+            let format = header.validate(payload.len())?;
+            let key = HeaderKey {
+                data: payload.as_ptr() as usize,
+                rows: format.rows(header.height as usize) as i32,
+                cols: header.width as i32,
+                typ: mat_type(format),
+                step: header.stride_bytes as usize,
+            };
+            Ok((key, header, format))
         }
 
         pub fn header(&self) -> &FrameHeader {
@@ -607,7 +762,10 @@ mod bgr {
 
         /// The frame as it lies, in its [`Self::format`] (see [`PixelFormat`]).
         pub fn image(&self) -> &Mat {
-            &self.image
+            match &self.image {
+                ViewImage::Own(image) => image,
+                ViewImage::Kept(image) => image,
+            }
         }
 
         pub fn format(&self) -> PixelFormat {
@@ -616,7 +774,7 @@ mod bgr {
 
         /// The picture as BGR into `out` (converted, or copied for BGR).
         pub fn to_bgr(&self, out: &mut Mat) -> opencv::Result<()> {
-            to_bgr(&self.image, self.format, out)
+            to_bgr(self.image(), self.format, out)
         }
     }
 }
@@ -694,5 +852,127 @@ mod tests {
         }
         writer.join().unwrap();
         assert!(received > 0);
+    }
+
+    /// The headers kept per sample slot, through a real publisher and subscriber: each frame
+    /// is read back as written whichever slot it lay in, its `Mat` over the sample itself; a
+    /// frame of another size in a slot gets a header of its size; a second view held at
+    /// once gets its own; and a writer that replaces the `Mat` is refused by name, its
+    /// header made again for the next frame.
+    #[cfg(feature = "opencv")]
+    #[test]
+    fn kept_headers_show_each_frame_where_it_lies() {
+        use opencv::core::{CV_8UC3, Mat, MatTrait, MatTraitConst, MatTraitConstManual, Scalar};
+
+        #[derive(Debug)]
+        enum Failed {
+            Topic(#[allow(dead_code)] TopicError),
+            OpenCv(opencv::Error),
+        }
+        impl From<TopicError> for Failed {
+            fn from(e: TopicError) -> Self {
+                Self::Topic(e)
+            }
+        }
+        impl From<opencv::Error> for Failed {
+            fn from(e: opencv::Error) -> Self {
+                Self::OpenCv(e)
+            }
+        }
+
+        let prefix = format!("pcm_headers_{}_", std::process::id());
+        let camera: CameraId = "headers".parse().unwrap();
+        let node = node(&prefix, "both");
+        let topic = frames_topic(&node, &camera).unwrap();
+        let subscriber = topic.subscriber().unwrap();
+        let publisher = topic.publisher(8 * 6 * 3).unwrap();
+        let publish = |sequence: u64, width: u32, height: u32| {
+            publisher
+                .publish_bgr::<Failed>(
+                    width,
+                    height,
+                    |image| {
+                        image.set_to(&Scalar::all(sequence as f64), &opencv::core::no_array())?;
+                        Ok(true)
+                    },
+                    || FrameHeader {
+                        stamp: FrameStamp {
+                            sequence,
+                            capture_ns: 1,
+                        },
+                        ..FrameHeader::default()
+                    },
+                )
+                .unwrap()
+        };
+        let mut places = std::collections::BTreeSet::new();
+        let mut held = None;
+        for sequence in 0..40u64 {
+            // Every fifth frame smaller: the same slots with another layout.
+            let (width, height) = if sequence % 5 == 4 { (4, 2) } else { (8, 6) };
+            // Every other frame is written while the reader still holds the one before, so
+            // it lies in another slot.
+            if sequence % 2 == 0 {
+                drop(held.take());
+            }
+            assert!(publish(sequence, width, height));
+            // Let go before the receive: a frame reader borrows one sample at a time.
+            drop(held.take());
+            let sample = subscriber.receive_newest().unwrap().unwrap();
+            {
+                let view = subscriber.view(&sample).unwrap().unwrap();
+                let image = view.image();
+                assert_eq!((image.cols(), image.rows()), (width as i32, height as i32));
+                assert_eq!(image.data(), sample.payload().as_ptr(), "frame {sequence}");
+                assert!(
+                    image
+                        .data_bytes()
+                        .unwrap()
+                        .iter()
+                        .all(|&b| b == sequence as u8),
+                    "frame {sequence} read back wrong"
+                );
+                places.insert(image.data() as usize);
+                // A second view while the first is held: a header of its own, the same
+                // pixels.
+                let second = subscriber.view(&sample).unwrap().unwrap();
+                assert_eq!(second.image().data(), image.data());
+            }
+            held = Some(sample);
+        }
+        drop(held);
+        assert!(places.len() > 1, "every frame lay in one slot: {places:?}");
+        // A writer that gives the frame a buffer of its own.
+        let refused = publisher.publish_bgr::<Failed>(
+            8,
+            6,
+            |image| {
+                *image = Mat::new_rows_cols_with_default(6, 8, CV_8UC3, Scalar::all(7.0))?;
+                Ok(true)
+            },
+            FrameHeader::default,
+        );
+        let Err(Failed::OpenCv(e)) = refused else {
+            panic!("a replaced Mat was not refused: {refused:?}");
+        };
+        let message = e.to_string();
+        assert!(
+            message.contains("written outside its shared-memory sample"),
+            "{message}"
+        );
+        // The slot's header is made again: the next frames are written into their samples.
+        for sequence in 100..110u64 {
+            assert!(publish(sequence, 8, 6));
+            let sample = subscriber.receive_newest().unwrap().unwrap();
+            let view = subscriber.view(&sample).unwrap().unwrap();
+            assert!(
+                view.image()
+                    .data_bytes()
+                    .unwrap()
+                    .iter()
+                    .all(|&b| b == sequence as u8),
+                "frame {sequence} after the refusal"
+            );
+        }
     }
 }

@@ -366,6 +366,8 @@ impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<P
             name: self.name.clone(),
             subscriber,
             listener,
+            #[cfg(feature = "opencv")]
+            headers: Default::default(),
         })
     }
 }
@@ -386,6 +388,8 @@ impl<P: Debug + ZeroCopySend + 'static> Topic<P, ()> {
             name: self.name.clone(),
             publisher,
             notifier: self.notifier()?,
+            #[cfg(feature = "opencv")]
+            headers: Default::default(),
         })
     }
 }
@@ -396,6 +400,9 @@ pub struct TopicPublisher<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + 
     pub(crate) name: String,
     pub(crate) publisher: Publisher<ipc::Service, P, H>,
     pub(crate) notifier: Notifier<ipc::Service>,
+    /// The `Mat` headers over the frames it loans (frame topics only).
+    #[cfg(feature = "opencv")]
+    pub(crate) headers: std::cell::RefCell<crate::frames::SlotHeaders>,
 }
 
 impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicPublisher<P, H> {
@@ -447,6 +454,9 @@ pub struct TopicSubscriber<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug +
     pub(crate) name: String,
     pub(crate) subscriber: Subscriber<ipc::Service, P, H>,
     pub(crate) listener: Listener<ipc::Service>,
+    /// The `Mat` headers over the frames it receives (frame topics only).
+    #[cfg(feature = "opencv")]
+    pub(crate) headers: std::cell::RefCell<crate::frames::SlotHeaders>,
 }
 
 impl<P: IceoryxSend + Debug + ?Sized + 'static, H: Debug + ZeroCopySend> TopicSubscriber<P, H> {
