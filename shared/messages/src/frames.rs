@@ -427,6 +427,24 @@ mod bgr {
     }
 
     impl HeaderKey {
+        /// A new header over the key's bytes.
+        ///
+        /// # Safety
+        /// As [`SlotHeaders::header`]: `self.data` points to `self.rows` rows of `self.step`
+        /// bytes, valid for as long as the header is used.
+        unsafe fn new_header(self) -> opencv::Result<Mat> {
+            // SAFETY: the caller's promise above.
+            unsafe {
+                Mat::new_rows_cols_with_data_unsafe(
+                    self.rows,
+                    self.cols,
+                    self.typ,
+                    self.data as *mut c_void,
+                    self.step,
+                )
+            }
+        }
+
         fn of(image: &Mat) -> opencv::Result<Self> {
             Ok(Self {
                 data: image.data() as usize,
@@ -474,15 +492,7 @@ mod bgr {
                 Some(at) => at,
                 None => {
                     // SAFETY: the caller's promise above.
-                    let image = unsafe {
-                        Mat::new_rows_cols_with_data_unsafe(
-                            key.rows,
-                            key.cols,
-                            key.typ,
-                            key.data as *mut c_void,
-                            key.step,
-                        )
-                    }?;
+                    let image = unsafe { key.new_header() }?;
                     if self.kept.len() == Self::KEPT {
                         self.kept.remove(0);
                     }
@@ -722,15 +732,7 @@ mod bgr {
             // SAFETY: `layout` checked that the payload holds the format's rows of
             // `stride_bytes`; the Mat only reads that memory, and the view borrows the sample
             // for as long as the Mat lives.
-            let image = unsafe {
-                Mat::new_rows_cols_with_data_unsafe(
-                    key.rows,
-                    key.cols,
-                    key.typ,
-                    key.data as *mut c_void,
-                    key.step,
-                )
-            }?;
+            let image = unsafe { key.new_header() }?;
             Ok(Ok(Self {
                 image: ViewImage::Own(image),
                 header,
