@@ -430,7 +430,7 @@ mod bgr {
         /// A new header over the key's bytes.
         ///
         /// # Safety
-        /// As [`SlotHeaders::header`]: `self.data` points to `self.rows` rows of `self.step`
+        /// As [`SlotHeaders::slot`]: `self.data` points to `self.rows` rows of `self.step`
         /// bytes, valid for as long as the header is used.
         unsafe fn new_header(self) -> opencv::Result<Mat> {
             // SAFETY: the caller's promise above.
@@ -471,22 +471,12 @@ mod bgr {
         /// pipeline we run; with more, a header is made a frame, as without the cache.
         const KEPT: usize = 32;
 
-        /// The header over `key`'s bytes, made the first time.
+        /// Where in `kept` the header over `key`'s bytes is, made the first time.
         ///
         /// # Safety
         /// `key.data` must point to `key.rows` rows of `key.step` bytes, valid (and, if the
         /// header is written through, writable) for as long as the header is used; a kept
         /// header is only handed out again for memory that lies at the same place.
-        unsafe fn header(&mut self, key: HeaderKey) -> opencv::Result<&mut Mat> {
-            // SAFETY: the caller's promise, passed on.
-            let at = unsafe { self.slot(key) }?;
-            Ok(&mut self.kept[at].1)
-        }
-
-        /// Where in `kept` the header over `key`'s bytes is, made the first time.
-        ///
-        /// # Safety
-        /// As [`Self::header`].
         unsafe fn slot(&mut self, key: HeaderKey) -> opencv::Result<usize> {
             let at = match self.kept.iter().position(|(k, _)| *k == key) {
                 Some(at) => at,
@@ -501,11 +491,6 @@ mod bgr {
                 }
             };
             Ok(at)
-        }
-
-        /// Drops the header kept for `key`, if any (a writer replaced it).
-        fn forget(&mut self, key: HeaderKey) {
-            self.kept.retain(|(k, _)| *k != key);
         }
     }
 
@@ -570,12 +555,12 @@ mod bgr {
                 // SAFETY: the Mat header borrows the loaned sample's `bytes` bytes for this block
                 // only, and the sample is sent (assumed initialised) only if `write` says it wrote
                 // the frame; OpenCV's renderers and decoders write every pixel of their output.
-                let image = unsafe { headers.header(key) }?;
-                let written = write(image)?;
+                let at = unsafe { headers.slot(key) }?;
+                let written = write(&mut headers.kept[at].1)?;
                 // A writer that gave the Mat a buffer of its own wrote the frame there, not
                 // into the sample: the header is made again next time, and the frame refused.
-                if HeaderKey::of(image)? != key {
-                    headers.forget(key);
+                if HeaderKey::of(&headers.kept[at].1)? != key {
+                    headers.kept.remove(at);
                     if !written {
                         return Ok(false);
                     }
