@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use pitchcam_director::{Director, DirectorModel, zone_of};
+use pitchcam_director::{Director, DirectorModel};
 use serde::Serialize;
 
 use crate::models::{Timing, time};
@@ -38,9 +38,10 @@ pub struct DirectorResult {
     pub learnt_over_rule_based_p50: f64,
 }
 
-/// The ball's x at step `i`: play swinging from end to end.
-fn ball_x(i: usize) -> f64 {
-    50.0 * (i as f64 * 0.04 * 0.05).sin()
+/// The ball at step `i`: play swinging from end to end along the middle, into each penalty
+/// area and out.
+fn ball_at(i: usize) -> [f64; 2] {
+    [50.0 * (i as f64 * 0.04 * 0.05).sin(), 0.0]
 }
 
 pub fn run(args: &DirectorArgs) -> anyhow::Result<()> {
@@ -59,7 +60,7 @@ pub fn run(args: &DirectorArgs) -> anyhow::Result<()> {
         .ok_or_else(|| anyhow::anyhow!("the director file has no broadcast profile"))?;
     let mut cuts = 0usize;
     let learnt_step = time(args.steps, |i| {
-        let on = director.step(i as f64 * 0.04, zone_of(Some(ball_x(i))), &up);
+        let on = director.step(i as f64 * 0.04, Some(ball_at(i)), &up);
         cuts += usize::from(on.cut);
         on.probability
     });
@@ -71,7 +72,7 @@ pub fn run(args: &DirectorArgs) -> anyhow::Result<()> {
         carrier: None,
     };
     let rule_based_step = time(args.steps, |i| {
-        state.ball_m[0] = ball_x(i);
+        [state.ball_m[0], state.ball_m[1]] = ball_at(i);
         let (role, cut) = rules.step(&state, i as f64 * 0.04);
         f64::from(u8::from(cut)) + role.name().len() as f64
     });

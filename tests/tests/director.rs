@@ -121,6 +121,27 @@ fn a_learnt_director_cuts_shots_of_the_lengths_it_saw_on_matches_it_never_saw() 
             < 1e-9,
         "{r}"
     );
+    // The simulator's director cuts behind the goal as play enters the left area, more
+    // often than not; so does the learnt director on the simulator's profile, from the main
+    // camera (on air about 80 % of the time); the rotation and the main camera throughout
+    // do so by chance or never. The real broadcast seldom cut away at an entry (2 of 12
+    // in its first half): its profile seldom does.
+    assert!(r["reference"]["area_cuts"].as_u64().unwrap() >= 4, "{r}");
+    let area = f(&learnt["area_cuts_within_1s"]);
+    assert!(area >= 0.5, "{r}");
+    assert!(
+        area > f(&r["baselines"]["fixed_rotation"]["area_cuts_within_1s"]) + 0.3,
+        "{r}"
+    );
+    assert_eq!(
+        f(&r["baselines"]["always_main"]["area_cuts_within_1s"]),
+        0.0
+    );
+    assert!(
+        learnt["broadcast"]["own_area_cuts"].as_u64().unwrap()
+            < learnt["simulator"]["own_area_cuts"].as_u64().unwrap(),
+        "{r}"
+    );
     assert_eq!(r["skillcorner"]["period"], 2);
     assert!(r["skillcorner"]["main_runs"].as_u64().unwrap() > 100, "{r}");
 
@@ -187,7 +208,7 @@ fn a_director_file_of_another_version_or_corrupt_is_refused_by_name() {
     let cases = [
         (
             "version.model",
-            text.replacen("\"version\":1", "\"version\":7", 1),
+            text.replacen("\"version\":2", "\"version\":7", 1),
             "format version 7",
         ),
         ("cut.model", text[..text.len() / 2].to_owned(), "corrupt"),

@@ -13,7 +13,8 @@ use crate::DirectorModel;
 pub struct DirectorConfig {
     /// The director file (`pitchcam learn-director`).
     pub model: PathBuf,
-    /// Whose shot lengths: `broadcast` (a real broadcast's) or `simulator`.
+    /// Whose shot lengths and cuts at play entering a penalty area: `broadcast` (a real
+    /// broadcast's) or `simulator`.
     #[serde(default = "default_profile")]
     pub profile: String,
     /// The camera whose tracks tell the game (the ball's zone): one of `camera`.

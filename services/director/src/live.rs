@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, DirectorConfig};
 use crate::model::MIN_SHOT_S;
-use crate::{Director, zone_of};
+use crate::programme::{Director, Why};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
@@ -288,7 +288,7 @@ fn run_with(
     let timeout_ns = (config.up_timeout_secs * 1e9) as u64;
     let mut stats = DirectorStats::default();
     let mut stamp = FrameStamp::default();
-    let mut zone = None;
+    let mut ball = None;
     let mut ball_fresh = false;
     let mut on_air: Option<usize> = None;
     let mut last_step_ns = start_ns;
@@ -339,14 +339,10 @@ fn run_with(
                 {
                     stats.tracks_received += 1;
                     stamp = t.stamp;
-                    let ball = &t.ball;
+                    let b = &t.ball;
                     let seen =
-                        ball.state != ball_state::LOST && ball.flags & ball_flags::PITCH_VALID != 0;
-                    zone = if seen {
-                        zone_of(Some(f64::from(ball.pitch_x_m)))
-                    } else {
-                        None
-                    };
+                        b.state != ball_state::LOST && b.flags & ball_flags::PITCH_VALID != 0;
+                    ball = seen.then(|| [f64::from(b.pitch_x_m), f64::from(b.pitch_y_m)]);
                     ball_fresh = seen;
                 }
                 for (w, p) in watched.iter_mut().zip(&ports) {
@@ -380,7 +376,7 @@ fn run_with(
                 }
                 last_step_ns = now_ns;
                 let was_down = on_air.is_some_and(|i| up_mask & (1 << i) == 0);
-                let step = director.step(now_ns as f64 / 1e9, zone, &up_state);
+                let step = director.step(now_ns as f64 / 1e9, ball, &up_state);
                 stats.steps += 1;
                 if ball_fresh {
                     stats.steps_with_ball += 1;
@@ -416,6 +412,9 @@ fn run_with(
                 if ball_fresh {
                     flags |= programme_flags::BALL_SEEN;
                 }
+                if step.cut && matches!(step.why, Why::PlayEntered(_)) {
+                    flags |= programme_flags::PLAY_ENTERED_AREA;
+                }
                 let message = Programme {
                     stamp,
                     published_ns: monotonic_ns(),
@@ -435,20 +434,14 @@ fn run_with(
                     && let Some(log) = &mut log
                 {
                     let state = step.camera.map_or("", |s| states[s].as_str());
-                    let why = if step.camera.is_none() {
-                        "none up"
-                    } else if was_down {
-                        "down"
-                    } else {
-                        "drawn"
-                    };
-                    log.cut(&message, state, why)?;
+                    log.cut(&message, state, step.why.name())?;
                 }
                 if step.cut {
                     tracing::info!(
                         on_air = %message.on_air,
                         probability = step.probability,
                         zone = ?step.zone,
+                        why = step.why.name(),
                         "cut"
                     );
                 }

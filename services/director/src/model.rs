@@ -1,5 +1,11 @@
 //! The director's model, learnt by counting, and its file (versioned JSON written
 //! atomically, as the other models' files are).
+//!
+//! Two things end a shot: its length, drawn from those seen of its camera, or play entering a
+//! penalty area, which a director may cut on at once. The cuts seen at an entry are counted
+//! apart ([`AreaCuts`]), and the shots they ended are lengths not reached (censored): each
+//! camera's lengths are weighed as the Kaplan-Meier estimate weighs them, so that a shot cut
+//! short by play does not make the camera's shots look short.
 
 use std::path::{Path, PathBuf};
 
@@ -7,51 +13,218 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::broadcast::BroadcastRuns;
-use crate::game::ZONES;
+use crate::game::{AREAS, AreaWatch, ZONES, zone_of};
 use crate::score::runs;
 
 /// The file format's name, first key of every director file.
 pub const FORMAT: &str = "pitchcam-director";
 /// The file format's version: a file of another version is refused, not guessed at.
-pub const VERSION: u32 = 1;
+/// 2: cuts at play entering a penalty area, and weighed shot lengths.
+pub const VERSION: u32 = 2;
 /// No shot is held for less than this, seconds.
 pub const MIN_SHOT_S: f64 = 1.0;
 /// The weight, in cuts, of the transitions pooled over every zone in each zone's estimate.
 const POOLED_WEIGHT: f64 = 2.0;
+/// A cut this soon after play entered a penalty area is put down to the entry, seconds.
+pub const AREA_CUT_WINDOW_S: f64 = 0.5;
+/// Entries a camera must have been seen on air at before its cuts there are followed.
+const AREA_MIN_ENTRIES: u64 = 3;
 
-/// A recording the director learns from: the camera on air and the ball's zone, one entry
-/// per frame at `fps`.
+/// A recording the director learns from: the camera on air and where the ball is on the
+/// pitch (`[x, y]` metres, `None` when not seen), one entry per frame at `fps`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Labelled {
     pub fps: f64,
     pub on_air: Vec<usize>,
-    pub zone: Vec<Option<usize>>,
+    pub ball: Vec<Option<[f64; 2]>>,
 }
 
-/// How long each camera's shots last: the lengths seen, seconds, sorted, per state.
+impl Labelled {
+    /// The ball's zone at each frame.
+    pub fn zones(&self) -> impl Iterator<Item = Option<usize>> + '_ {
+        self.ball.iter().map(|b| zone_of(b.map(|b| b[0])))
+    }
+}
+
+/// How long each camera's shots last, and what play entering a penalty area does: per state,
+/// the lengths seen (seconds, sorted) and the weight of each (the Kaplan-Meier estimate's
+/// mass, summing to 1; equal when no shot of the camera was cut short by play), and the cuts
+/// seen at an entry, one [`AreaCuts`] per area of [`AREAS`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Profile {
     pub name: String,
     pub shot_lengths_s: Vec<Vec<f64>>,
+    pub shot_weights: Vec<Vec<f64>>,
+    /// Per state: the shots cut short by play entering an area (lengths not reached).
+    pub shots_cut_by_play: Vec<u64>,
+    pub area_cuts: Vec<AreaCuts>,
 }
 
 impl Profile {
-    /// A shot length for `state`, drawn from the lengths seen (their distribution, linearly
-    /// interpolated), never under [`MIN_SHOT_S`]; `None` when none was seen.
-    pub fn draw(&self, state: usize, rng: &mut impl Rng) -> Option<f64> {
-        let seen = self.shot_lengths_s.get(state)?;
-        let last = seen.len().checked_sub(1)?;
-        let at = rng.r#gen::<f64>() * last as f64;
-        let (i, frac) = (at.floor() as usize, at.fract());
-        let next = seen[(i + 1).min(last)];
-        Some((seen[i] + (next - seen[i]) * frac).max(MIN_SHOT_S))
+    /// A profile of shots each seen to its end (`complete[state]`, seconds) and of shots cut
+    /// short at a length (`cut_short[state]`, seconds), with play entering the areas as
+    /// `entries` saw it.
+    pub(crate) fn weighed(
+        name: &str,
+        complete: Vec<Vec<f64>>,
+        cut_short: &[Vec<f64>],
+        entries: &[SeenEntry],
+    ) -> Self {
+        let n = complete.len();
+        let mut shot_lengths_s = Vec::with_capacity(n);
+        let mut shot_weights = Vec::with_capacity(n);
+        for (state, lengths) in complete.into_iter().enumerate() {
+            let (l, w) = kaplan_meier(lengths, cut_short.get(state).map_or(&[], |c| c));
+            shot_lengths_s.push(l);
+            shot_weights.push(w);
+        }
+        Self {
+            name: name.into(),
+            shot_lengths_s,
+            shot_weights,
+            shots_cut_by_play: (0..n)
+                .map(|s| cut_short.get(s).map_or(0, |c| c.len() as u64))
+                .collect(),
+            area_cuts: (0..AREAS.len())
+                .map(|area| AreaCuts::count(area, n, entries))
+                .collect(),
+        }
     }
 
-    /// The mean length of `state`'s shots seen, seconds.
+    /// The camera to cut to from `from` as play enters `area`, and the chance of a cut to it:
+    /// when a cut at an entry was seen more often than not with `from` on air for `on_air_s`
+    /// (at least [`AREA_MIN_ENTRIES`] entries seen), the camera most cut to (the first of
+    /// equals).
+    pub fn area_cut(&self, from: usize, area: usize, on_air_s: f64) -> Option<(usize, f64)> {
+        let cuts = self.area_cuts.get(area)?;
+        let entries = *cuts.entries.get(from)?;
+        if on_air_s < cuts.after_s || entries < AREA_MIN_ENTRIES {
+            return None;
+        }
+        let row = &cuts.cuts[from];
+        let cut: f64 = row.iter().sum();
+        if cut / (entries as f64) < 0.5 {
+            return None;
+        }
+        let (to, count) = row.iter().enumerate().filter(|(to, _)| *to != from).fold(
+            None,
+            |best: Option<(usize, f64)>, (to, c)| match best {
+                Some((_, b)) if b >= *c => best,
+                _ => Some((to, *c)),
+            },
+        )?;
+        Some((to, count / entries as f64))
+    }
+
+    /// A shot length for `state`, drawn from the lengths seen (their weighed distribution,
+    /// linearly interpolated between lengths), never under [`MIN_SHOT_S`]; `None` when none
+    /// was seen. With equal weights, the lengths are the distribution's quantiles at even
+    /// steps from 0 to 1.
+    pub fn draw(&self, state: usize, rng: &mut impl Rng) -> Option<f64> {
+        let seen = self.shot_lengths_s.get(state)?;
+        let weights = self.shot_weights.get(state)?;
+        let last = seen.len().checked_sub(1)?;
+        let roll = rng.r#gen::<f64>();
+        if last == 0 {
+            return Some(seen[0].max(MIN_SHOT_S));
+        }
+        // Length i sits at the cumulative weight through it, the first at 0 and the last at 1.
+        let first = weights[0];
+        let span = (1.0 - first).max(f64::MIN_POSITIVE);
+        let mut length = seen[last];
+        let mut cumulative = first;
+        for i in 0..last {
+            let next = cumulative + weights[i + 1];
+            let (at, to) = ((cumulative - first) / span, (next - first) / span);
+            if roll < to || i + 1 == last {
+                let frac = if to > at {
+                    ((roll - at) / (to - at)).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                length = seen[i] + (seen[i + 1] - seen[i]) * frac;
+                break;
+            }
+            cumulative = next;
+        }
+        Some(length.max(MIN_SHOT_S))
+    }
+
+    /// The mean length of `state`'s shots, seconds (weighed).
     pub fn mean_s(&self, state: usize) -> Option<f64> {
         let seen = self.shot_lengths_s.get(state)?;
-        (!seen.is_empty()).then(|| seen.iter().sum::<f64>() / seen.len() as f64)
+        let weights = self.shot_weights.get(state)?;
+        (!seen.is_empty()).then(|| seen.iter().zip(weights).map(|(l, w)| l * w).sum::<f64>())
     }
+}
+
+/// The Kaplan-Meier estimate of a length's distribution from `complete` lengths and lengths
+/// `cut_short` (only known to be longer), by redistribution to the right: each length starts
+/// with an equal weight, and a length cut short hands its weight on equally to every length
+/// above it. The complete lengths, sorted, and their weights, summing to 1 (the weight of
+/// lengths cut short above the longest complete one is shared out in proportion).
+fn kaplan_meier(mut complete: Vec<f64>, cut_short: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    complete.sort_by(f64::total_cmp);
+    if complete.is_empty() {
+        return (complete, Vec::new());
+    }
+    // (length, cut short), ascending; at a tie the complete length comes first.
+    let mut all: Vec<(f64, bool)> = complete.iter().map(|l| (*l, false)).collect();
+    all.extend(cut_short.iter().map(|l| (*l, true)));
+    all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut weight = vec![1.0 / all.len() as f64; all.len()];
+    for i in 0..all.len() {
+        if all[i].1 && i + 1 < all.len() {
+            let share = weight[i] / (all.len() - i - 1) as f64;
+            weight[i] = 0.0;
+            for w in &mut weight[i + 1..] {
+                *w += share;
+            }
+        }
+    }
+    let kept: Vec<f64> = all
+        .iter()
+        .zip(&weight)
+        .filter(|((_, cut), _)| !cut)
+        .map(|(_, w)| *w)
+        .collect();
+    let total: f64 = kept.iter().sum();
+    (complete, kept.iter().map(|w| w / total).collect())
+}
+
+/// The cuts seen as play entered one penalty area.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AreaCuts {
+    /// The area, one of [`AREAS`].
+    pub area: String,
+    /// The shortest time a camera had been on air when a cut at an entry was seen, seconds
+    /// (never under [`MIN_SHOT_S`]); entries earlier in a shot are not counted.
+    pub after_s: f64,
+    /// Per camera on air: the entries seen with it on air for at least `after_s`.
+    pub entries: Vec<u64>,
+    /// `[from][to]`: of those entries, the ones cut from to `to` within
+    /// [`AREA_CUT_WINDOW_S`]; a cut away to a camera not known (the broadcast's) counts an
+    /// equal share to each camera but `from`.
+    pub cuts: Vec<Vec<f64>>,
+}
+
+/// Play entering an area, seen in a recording.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SeenEntry {
+    pub area: usize,
+    /// The camera on air, and how long it had been, seconds.
+    pub from: usize,
+    pub on_air_s: f64,
+    pub cut: SeenCut,
+}
+
+/// What followed an entry within [`AREA_CUT_WINDOW_S`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum SeenCut {
+    None,
+    To(usize),
+    /// A cut away to a camera not known.
+    Away,
 }
 
 /// Where the model was learnt from.
@@ -86,11 +259,12 @@ pub struct DirectorModel {
     pub states: Vec<String>,
     pub main: usize,
     pub provenance: Provenance,
-    /// Cuts counted, `[from][zone][to]`; zone `ZONES` is a ball not seen.
+    /// Cuts at a shot's end counted, `[from][zone][to]`; zone `ZONES` is a ball not seen.
     pub transition_counts: Vec<Vec<Vec<u64>>>,
-    /// `simulator`: every camera's shot lengths from the simulator's director's cut;
-    /// `broadcast`: the main camera's from the broadcast's main-camera runs and every other
-    /// camera's from its cut-aways.
+    /// `simulator`: every camera's shot lengths and cuts at play entering an area from the
+    /// simulator's director's cut; `broadcast`: the main camera's lengths from the
+    /// broadcast's main-camera runs and every other camera's from its cut-aways, and the
+    /// cuts away from the main camera as play entered an area.
     pub profiles: Vec<Profile>,
 }
 
@@ -139,14 +313,16 @@ impl DirectorModel {
         }
         let mut counts = vec![vec![vec![0u64; n]; ZONES + 1]; n];
         let mut lengths = vec![Vec::new(); n];
+        let mut cut_short = vec![Vec::new(); n];
         let mut shots = 0u64;
+        let mut entries = Vec::new();
         for rec in recordings {
-            if !(rec.fps.is_finite() && rec.fps > 0.0) || rec.zone.len() != rec.on_air.len() {
+            if !(rec.fps.is_finite() && rec.fps > 0.0) || rec.ball.len() != rec.on_air.len() {
                 return Err(ModelError::Learn(format!(
-                    "a recording at {} fps has {} frames on air and {} zones",
+                    "a recording at {} fps has {} frames on air and {} of the ball",
                     rec.fps,
                     rec.on_air.len(),
-                    rec.zone.len()
+                    rec.ball.len()
                 )));
             }
             if let Some(bad) = rec.on_air.iter().find(|s| **s >= n) {
@@ -154,21 +330,31 @@ impl DirectorModel {
                     "a recording puts state {bad} on air, of {n}"
                 )));
             }
+            let seen = area_entries(rec);
+            let zones: Vec<Option<usize>> = rec.zones().collect();
             let shots_here = runs(&rec.on_air, rec.fps);
             let mut frame = 0usize;
             for (i, run) in shots_here.iter().enumerate() {
                 frame += run.frames;
+                let by_play = seen.iter().any(|e| e.cut_at == Some(frame));
                 // The recording cuts the first and last shots short: their lengths are not
                 // the director's.
                 if i > 0 && i + 1 < shots_here.len() {
-                    lengths[run.state].push(run.length_s);
+                    if by_play {
+                        cut_short[run.state].push(run.length_s);
+                    } else {
+                        lengths[run.state].push(run.length_s);
+                    }
                     shots += 1;
                 }
-                if let Some(next) = shots_here.get(i + 1) {
-                    let zone = rec.zone[frame].unwrap_or(ZONES);
+                if let Some(next) = shots_here.get(i + 1)
+                    && !by_play
+                {
+                    let zone = zones[frame].unwrap_or(ZONES);
                     counts[run.state][zone][next.state] += 1;
                 }
             }
+            entries.extend(seen);
         }
         if shots == 0 {
             return Err(ModelError::Learn(
@@ -180,26 +366,46 @@ impl DirectorModel {
                 "the broadcast has no complete run on and off its main camera".into(),
             ));
         }
-        let sorted = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v
-        };
-        let simulator = Profile {
-            name: "simulator".into(),
-            shot_lengths_s: lengths.into_iter().map(sorted).collect(),
-        };
-        let broadcast = Profile {
-            name: "broadcast".into(),
-            shot_lengths_s: (0..n)
+        let seen: Vec<SeenEntry> = entries
+            .iter()
+            .map(|e| SeenEntry {
+                area: e.area,
+                from: e.from,
+                on_air_s: e.on_air_s,
+                cut: e.cut_at.map_or(SeenCut::None, |_| SeenCut::To(e.to)),
+            })
+            .collect();
+        let simulator = Profile::weighed("simulator", lengths, &cut_short, &seen);
+        let broadcast_entries: Vec<SeenEntry> = broadcast
+            .entries
+            .iter()
+            .map(|e| SeenEntry {
+                area: e.area,
+                from: main,
+                on_air_s: e.on_air_s,
+                cut: if e.cut_away {
+                    SeenCut::Away
+                } else {
+                    SeenCut::None
+                },
+            })
+            .collect();
+        // The broadcast's runs are whole runs, none taken as cut short: what the camera cut
+        // to at an entry is not known, nor how long its run would have been.
+        let broadcast = Profile::weighed(
+            "broadcast",
+            (0..n)
                 .map(|s| {
-                    sorted(if s == main {
+                    if s == main {
                         broadcast.on_s.clone()
                     } else {
                         broadcast.off_s.clone()
-                    })
+                    }
                 })
                 .collect(),
-        };
+            &[],
+            &broadcast_entries,
+        );
         let model = Self {
             format: FORMAT.into(),
             version: VERSION,
@@ -288,6 +494,44 @@ impl DirectorModel {
             ));
         }
         for p in &self.profiles {
+            if p.area_cuts.len() != AREAS.len()
+                || p.area_cuts.iter().zip(AREAS).any(|(a, name)| {
+                    a.area != name
+                        || !(a.after_s.is_finite() && a.after_s >= MIN_SHOT_S)
+                        || a.entries.len() != n
+                        || a.cuts.len() != n
+                        || a.cuts.iter().any(|r| {
+                            r.len() != n || r.iter().any(|c| !(c.is_finite() && *c >= 0.0))
+                        })
+                        || a.cuts
+                            .iter()
+                            .zip(&a.entries)
+                            .any(|(r, e)| r.iter().sum::<f64>() > *e as f64 + 1e-6)
+                })
+            {
+                return Err(format!(
+                    "profile {:?}: the area cuts are not one per area ({AREAS:?}) of {n} cameras, each waiting at least {MIN_SHOT_S} s and cutting at most at the entries seen",
+                    p.name
+                ));
+            }
+            if p.shot_weights.len() != n || p.shots_cut_by_play.len() != n {
+                return Err(format!(
+                    "profile {:?} has shot weights or cut-short counts not for {n} cameras",
+                    p.name
+                ));
+            }
+            for (s, (l, w)) in p.shot_lengths_s.iter().zip(&p.shot_weights).enumerate() {
+                let sum: f64 = w.iter().sum();
+                if l.len() != w.len()
+                    || w.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+                    || (!w.is_empty() && (sum - 1.0).abs() > 1e-6)
+                {
+                    return Err(format!(
+                        "profile {:?}: {}'s shot weights are not one per length, non-negative, summing to 1",
+                        p.name, self.states[s]
+                    ));
+                }
+            }
             if p.shot_lengths_s.len() != n {
                 return Err(format!(
                     "profile {:?} has shot lengths for {} cameras, not {n}",
@@ -355,5 +599,93 @@ impl DirectorModel {
         })?;
         model.check().map_err(invalid)?;
         Ok(model)
+    }
+}
+
+/// Play entering an area in a recording, and the cut made at it if one was.
+#[derive(Debug, Clone, Copy)]
+struct AreaEntry {
+    area: usize,
+    /// The camera on air as play entered, and how long it had been on air, seconds.
+    from: usize,
+    on_air_s: f64,
+    /// The frame of the cut put down to the entry (the first within [`AREA_CUT_WINDOW_S`])
+    /// and the camera cut to.
+    cut_at: Option<usize>,
+    to: usize,
+}
+
+/// Every entry of play into a penalty area in `rec`, after its first frame.
+fn area_entries(rec: &Labelled) -> Vec<AreaEntry> {
+    let window = (AREA_CUT_WINDOW_S * rec.fps).round() as usize;
+    let mut watch = AreaWatch::default();
+    let mut shot_start = 0usize;
+    let mut out = Vec::new();
+    for (frame, ball) in rec.ball.iter().enumerate() {
+        if let Some(area) = watch.step(*ball).filter(|_| frame > 0) {
+            out.push(entry_at(rec, area, frame, shot_start, window));
+        }
+        if frame > 0 && rec.on_air[frame] != rec.on_air[frame - 1] {
+            shot_start = frame;
+        }
+    }
+    out
+}
+
+fn entry_at(
+    rec: &Labelled,
+    area: usize,
+    frame: usize,
+    shot_start: usize,
+    window: usize,
+) -> AreaEntry {
+    let from = rec.on_air[frame - 1];
+    let end = (frame + window).min(rec.on_air.len() - 1);
+    let cut_at = (frame..=end).find(|&f| rec.on_air[f] != rec.on_air[f - 1]);
+    AreaEntry {
+        area,
+        from,
+        on_air_s: (frame - shot_start) as f64 / rec.fps,
+        cut_at,
+        to: cut_at.map_or(from, |f| rec.on_air[f]),
+    }
+}
+
+impl AreaCuts {
+    fn count(area: usize, n: usize, entries: &[SeenEntry]) -> Self {
+        let here = || entries.iter().filter(move |e| e.area == area && e.from < n);
+        let after_s = here()
+            .filter(|e| e.cut != SeenCut::None)
+            .map(|e| e.on_air_s)
+            .fold(f64::INFINITY, f64::min);
+        let after_s = if after_s.is_finite() {
+            after_s.max(MIN_SHOT_S)
+        } else {
+            MIN_SHOT_S
+        };
+        let mut counted = vec![0u64; n];
+        let mut cuts = vec![vec![0.0f64; n]; n];
+        for e in here().filter(|e| e.on_air_s >= after_s) {
+            counted[e.from] += 1;
+            match e.cut {
+                SeenCut::None => {}
+                SeenCut::To(to) if to < n => cuts[e.from][to] += 1.0,
+                SeenCut::To(_) => {}
+                SeenCut::Away => {
+                    let share = 1.0 / (n - 1).max(1) as f64;
+                    for (to, c) in cuts[e.from].iter_mut().enumerate() {
+                        if to != e.from {
+                            *c += share;
+                        }
+                    }
+                }
+            }
+        }
+        Self {
+            area: AREAS[area].into(),
+            after_s,
+            entries: counted,
+            cuts,
+        }
     }
 }

@@ -3,7 +3,36 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::game::{AreaWatch, zone_of};
 use crate::model::{DirectorModel, MIN_SHOT_S, Profile};
+
+/// Why the camera on air is on air.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Why {
+    /// The programme opened on it.
+    Opening,
+    /// The shot before reached its drawn length.
+    ShotEnded,
+    /// Play entered a penalty area (an index of [`crate::game::AREAS`]).
+    PlayEntered(usize),
+    /// The camera on air before went down.
+    CameraDown,
+    /// No camera is up.
+    NoneUp,
+}
+
+impl Why {
+    pub fn name(self) -> &'static str {
+        match self {
+            Why::Opening => "opening",
+            Why::ShotEnded => "drawn",
+            Why::PlayEntered(0) => "play entered the left area",
+            Why::PlayEntered(_) => "play entered the right area",
+            Why::CameraDown => "down",
+            Why::NoneUp => "none up",
+        }
+    }
+}
 
 /// The camera on air after a step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -14,11 +43,12 @@ pub struct OnAir {
     pub since_s: f64,
     /// Whether this step cut to it.
     pub cut: bool,
-    /// Why: the chance the model gave the cut to it from the camera before, given the
-    /// ball's zone (1 for the first shot, and for the only camera up).
+    /// The chance the model gave the cut to it from the camera before, given the ball's
+    /// zone or play entering an area (1 for the first shot, and for the only camera up).
     pub probability: f64,
     /// The ball's zone the cut was chosen in.
     pub zone: Option<usize>,
+    pub why: Why,
 }
 
 /// The director: which camera is on air, frame by frame.
@@ -29,6 +59,7 @@ pub struct Director {
     rng: ChaCha8Rng,
     on_air: OnAir,
     ends_s: f64,
+    areas: AreaWatch,
 }
 
 impl Director {
@@ -46,8 +77,10 @@ impl Director {
                 cut: true,
                 probability: 1.0,
                 zone: None,
+                why: Why::Opening,
             },
             ends_s,
+            areas: AreaWatch::default(),
             model,
             profile,
         })
@@ -61,17 +94,30 @@ impl Director {
         self.on_air
     }
 
-    /// The camera on air at `t_s` (steps go forward in time), with the ball in `zone` and
-    /// `up[c]` whether camera `c`'s pipeline runs: a shot ends when its drawn length is
-    /// reached, or at once when its camera goes down; the next is drawn from the model's
+    /// The camera on air at `t_s` (steps go forward in time), with the ball at `ball`
+    /// (`[x, y]` metres on the pitch, `None`: not seen) and `up[c]` whether camera `c`'s
+    /// pipeline runs. A shot ends when its drawn length is reached, when play enters a
+    /// penalty area and the model cuts there more often than not ([`DirectorModel::area_cut`]),
+    /// or at once when its camera goes down; at its end the next is drawn from the model's
     /// transitions among the cameras up. No shot of a camera that stays up is cut before
     /// [`MIN_SHOT_S`].
-    pub fn step(&mut self, t_s: f64, zone: Option<usize>, up: &[bool]) -> OnAir {
+    pub fn step(&mut self, t_s: f64, ball: Option<[f64; 2]>, up: &[bool]) -> OnAir {
         let is_up = |c: usize| up.get(c).copied().unwrap_or(false);
+        let zone = zone_of(ball.map(|b| b[0]));
+        let entered = self.areas.step(ball);
         self.on_air.cut = false;
         let current = self.on_air.camera;
         let down = current.is_none_or(|c| !is_up(c));
-        if !down && (t_s < self.ends_s || t_s - self.on_air.since_s < MIN_SHOT_S) {
+        let on_air_s = t_s - self.on_air.since_s;
+        if !down
+            && let (Some(from), Some(area)) = (current, entered)
+            && let Some((to, chance)) = self.profile.area_cut(from, area, on_air_s)
+            && is_up(to)
+            && !self.profile.shot_lengths_s[to].is_empty()
+        {
+            return self.put_on_air(to, t_s, current, chance, zone, Why::PlayEntered(area));
+        }
+        if !down && (t_s < self.ends_s || on_air_s < MIN_SHOT_S) {
             return self.on_air;
         }
         let from = current.unwrap_or(self.model.main);
@@ -108,18 +154,12 @@ impl Director {
         };
         match next {
             Some((camera, probability)) => {
-                self.ends_s = t_s
-                    + self
-                        .profile
-                        .draw(camera, &mut self.rng)
-                        .unwrap_or(MIN_SHOT_S);
-                self.on_air = OnAir {
-                    camera: Some(camera),
-                    since_s: t_s,
-                    cut: current != Some(camera),
-                    probability,
-                    zone,
+                let why = if down {
+                    Why::CameraDown
+                } else {
+                    Why::ShotEnded
                 };
+                self.put_on_air(camera, t_s, current, probability, zone, why);
             }
             None if down => {
                 self.on_air = OnAir {
@@ -128,12 +168,39 @@ impl Director {
                     cut: current.is_some(),
                     probability: 1.0,
                     zone,
+                    why: Why::NoneUp,
                 };
             }
             None => {
                 self.ends_s = t_s + self.profile.draw(from, &mut self.rng).unwrap_or(MIN_SHOT_S);
             }
         }
+        self.on_air
+    }
+
+    /// Puts `camera` on air at `t_s` for a length drawn from its shots.
+    fn put_on_air(
+        &mut self,
+        camera: usize,
+        t_s: f64,
+        current: Option<usize>,
+        probability: f64,
+        zone: Option<usize>,
+        why: Why,
+    ) -> OnAir {
+        self.ends_s = t_s
+            + self
+                .profile
+                .draw(camera, &mut self.rng)
+                .unwrap_or(MIN_SHOT_S);
+        self.on_air = OnAir {
+            camera: Some(camera),
+            since_s: t_s,
+            cut: current != Some(camera),
+            probability,
+            zone,
+            why,
+        };
         self.on_air
     }
 }
@@ -144,23 +211,32 @@ mod tests {
     use crate::broadcast::BroadcastRuns;
     use crate::model::{Labelled, Provenance};
 
+    /// The ball in `zone`, by the touchline (outside the penalty areas).
+    fn in_zone(zone: usize) -> Option<[f64; 2]> {
+        Some([-52.5 + 10.5 * (zone as f64 + 0.5), 30.0])
+    }
+
     /// A model learnt from a made-up cut: main 4 s, then behind-goal (state 2) when the ball
     /// is in zone 0 and tight (state 1) elsewhere, 2 s each, back to main.
     fn model() -> DirectorModel {
         let fps = 10.0;
-        let (mut on_air, mut zone) = (Vec::new(), Vec::new());
+        let (mut on_air, mut ball) = (Vec::new(), Vec::new());
         for k in 0..200 {
             let left = k % 2 == 0;
             for _ in 0..40 {
                 on_air.push(0);
-                zone.push(Some(if left { 0 } else { 5 }));
+                ball.push(in_zone(if left { 0 } else { 5 }));
             }
             for _ in 0..20 {
                 on_air.push(if left { 2 } else { 1 });
-                zone.push(Some(if left { 0 } else { 5 }));
+                ball.push(in_zone(if left { 0 } else { 5 }));
             }
         }
-        let provenance = Provenance {
+        learnt(Labelled { fps, on_air, ball })
+    }
+
+    fn provenance() -> Provenance {
+        Provenance {
             seeds: vec![],
             secs_per_match: 0.0,
             sim_shots: 0,
@@ -168,16 +244,20 @@ mod tests {
             broadcast_runs_on: 1,
             broadcast_runs_off: 1,
             labels: "truth".into(),
-        };
+        }
+    }
+
+    fn learnt(rec: Labelled) -> DirectorModel {
         DirectorModel::learn(
             vec!["main".into(), "tight".into(), "behind-goal".into()],
             0,
-            &[Labelled { fps, on_air, zone }],
+            &[rec],
             &BroadcastRuns {
                 on_s: vec![9.0, 10.0],
                 off_s: vec![3.0],
+                entries: Vec::new(),
             },
-            provenance,
+            provenance(),
         )
         .unwrap()
     }
@@ -205,8 +285,8 @@ mod tests {
         let mut on_air = Vec::new();
         for frame in 0..3000 {
             let t = f64::from(frame) * 0.1;
-            let zone = Some(if t < 150.0 { 0 } else { 5 });
-            on_air.push(d.step(t, zone, &up).camera.unwrap());
+            let ball = in_zone(if t < 150.0 { 0 } else { 5 });
+            on_air.push(d.step(t, ball, &up).camera.unwrap());
         }
         let runs = crate::score::runs(&on_air, 10.0);
         for r in &runs[..runs.len() - 1] {
@@ -227,15 +307,185 @@ mod tests {
         let up = [true, false, false];
         for frame in 0..600 {
             let t = f64::from(frame) * 0.1;
-            assert_eq!(d.step(t, Some(5), &up).camera, Some(0));
+            assert_eq!(d.step(t, in_zone(5), &up).camera, Some(0));
         }
         // The main camera goes down mid-shot: the cut is at once, to a camera up.
-        let on = d.step(60.0, Some(5), &[false, true, false]);
+        let on = d.step(60.0, in_zone(5), &[false, true, false]);
         assert_eq!(on.camera, Some(1));
         assert!(on.cut);
-        let none = d.step(60.1, Some(5), &[false, false, false]);
+        assert_eq!(on.why, Why::CameraDown);
+        let none = d.step(60.1, in_zone(5), &[false, false, false]);
         assert_eq!(none.camera, None);
-        let back = d.step(60.2, Some(5), &[true, false, false]);
+        let back = d.step(60.2, in_zone(5), &[true, false, false]);
         assert_eq!(back.camera, Some(0));
+    }
+
+    /// A made-up cut where play enters the left area during each main shot of 8 s, 3 s into
+    /// it; at three entries of four the director cuts behind the goal (state 2) at once, for
+    /// 2 s; the other main shots end at 8 s, cut to tight (state 1) for 2 s.
+    fn area_model() -> DirectorModel {
+        let fps = 10.0;
+        let (mut on_air, mut ball) = (Vec::new(), Vec::new());
+        let outside = Some([-30.0, 0.0]);
+        let inside = Some([-45.0, 0.0]);
+        for k in 0..100 {
+            let cut_there = k % 4 != 3;
+            for f in 0..80 {
+                if cut_there && f >= 30 {
+                    break;
+                }
+                on_air.push(0);
+                ball.push(if f < 30 { outside } else { inside });
+            }
+            for f in 0..20 {
+                on_air.push(if cut_there { 2 } else { 1 });
+                ball.push(if cut_there && f < 10 { inside } else { outside });
+            }
+        }
+        learnt(Labelled { fps, on_air, ball })
+    }
+
+    #[test]
+    fn cuts_at_play_entering_an_area_are_learnt_apart() {
+        let m = area_model();
+        let sim = m.profile("simulator").unwrap();
+        let left = &sim.area_cuts[0];
+        assert!((left.after_s - 3.0).abs() < 1e-9, "{}", left.after_s);
+        // The first main shot opens the recording: its entry is counted, its length is not.
+        assert_eq!(left.entries[0], 100);
+        assert_eq!(left.cuts[0][2], 75.0);
+        assert_eq!(sim.area_cuts[1].entries.iter().sum::<u64>(), 0);
+        let (to, chance) = sim.area_cut(0, 0, 3.0).unwrap();
+        assert_eq!(to, 2);
+        assert!((chance - 0.75).abs() < 0.01, "{chance}");
+        assert_eq!(
+            sim.area_cut(0, 0, 2.9),
+            None,
+            "a shot younger than any cut there"
+        );
+        assert_eq!(
+            sim.area_cut(1, 0, 5.0),
+            None,
+            "never seen on air at an entry"
+        );
+        // The broadcast's profile has the broadcast's entries: none here, so no cut.
+        let broadcast = m.profile("broadcast").unwrap();
+        assert_eq!(broadcast.area_cut(0, 0, 3.0), None);
+        // The main shots cut by play are not counted as cuts at a shot's end: those all go
+        // to the tight camera.
+        assert_eq!(m.transition(0, Some(2))[1], 1.0);
+        // Nor do they make the main camera's shots look short: its complete shots are 8 s.
+        assert_eq!(sim.shots_cut_by_play[0], 74);
+        assert!((sim.mean_s(0).unwrap() - 8.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_broadcasts_cut_aways_at_an_entry_are_its_profiles() {
+        use crate::broadcast::BroadcastEntry;
+        let entry = |cut_away| BroadcastEntry {
+            area: 1,
+            on_air_s: 4.0,
+            cut_away,
+        };
+        let runs = |entries| BroadcastRuns {
+            on_s: vec![9.0, 10.0],
+            off_s: vec![3.0],
+            entries,
+        };
+        let learn = |runs: &BroadcastRuns| {
+            DirectorModel::learn(
+                vec!["main".into(), "tight".into(), "behind-goal".into()],
+                0,
+                &[Labelled {
+                    fps: 10.0,
+                    on_air: [1; 20].into_iter().chain([0; 50]).chain([1; 20]).collect(),
+                    ball: vec![in_zone(5); 90],
+                }],
+                runs,
+                provenance(),
+            )
+            .unwrap()
+        };
+        // Cut away at 3 entries of 5: a cut, shared between the two other cameras.
+        let m = learn(&runs(vec![
+            entry(true),
+            entry(true),
+            entry(false),
+            entry(true),
+            entry(false),
+        ]));
+        let b = m.profile("broadcast").unwrap();
+        assert_eq!(b.area_cuts[1].entries, vec![5, 0, 0]);
+        assert_eq!(b.area_cuts[1].cuts[0], vec![0.0, 1.5, 1.5]);
+        assert_eq!(b.area_cut(0, 1, 4.0), Some((1, 0.3)));
+        assert_eq!(m.profile("simulator").unwrap().area_cut(0, 1, 4.0), None);
+        // Cut away at 2 of 5: no cut.
+        let m = learn(&runs(vec![
+            entry(true),
+            entry(true),
+            entry(false),
+            entry(false),
+            entry(false),
+        ]));
+        assert_eq!(m.profile("broadcast").unwrap().area_cut(0, 1, 4.0), None);
+    }
+
+    #[test]
+    fn play_entering_the_area_is_cut_to_once_the_shot_is_old_enough() {
+        let up = [true; 3];
+        let (outside, inside) = (Some([-30.0, 0.0]), Some([-45.0, 0.0]));
+        let mut d = Director::new(area_model(), "simulator", 3, 0.0).unwrap();
+        d.step(0.0, outside, &up);
+        // 2 s into the opening shot (younger than 3 s): no cut.
+        let young = d.step(2.0, inside, &up);
+        assert_eq!((young.camera, young.cut), (Some(0), false));
+        // Out and in again at 3.5 s: cut behind the goal, saying why.
+        d.step(3.4, outside, &up);
+        let cut = d.step(3.5, inside, &up);
+        assert_eq!(
+            (cut.camera, cut.cut, cut.why),
+            (Some(2), true, Why::PlayEntered(0))
+        );
+        assert!((cut.probability - 0.75).abs() < 0.01);
+        // The behind-goal camera down: no cut to it at an entry.
+        let mut d = Director::new(area_model(), "simulator", 3, 0.0).unwrap();
+        d.step(3.4, outside, &up);
+        let held = d.step(3.5, inside, &[true, true, false]);
+        assert_eq!((held.camera, held.cut), (Some(0), false));
+    }
+
+    #[test]
+    fn kaplan_meier_hands_a_cut_short_shots_weight_to_longer_ones() {
+        let mut m = area_model();
+        let p = m
+            .profiles
+            .iter_mut()
+            .find(|p| p.name == "simulator")
+            .unwrap();
+        // Lengths 1, 2, 3 s seen to their end; one cut short at 1.5 s: 1 s keeps 1/4, the
+        // quarter of the cut-short one goes a half each to 2 and 3 s.
+        *p = Profile::weighed("simulator", vec![vec![3.0, 1.0, 2.0]], &[vec![1.5]], &[]);
+        assert_eq!(p.shot_lengths_s[0], vec![1.0, 2.0, 3.0]);
+        let w = &p.shot_weights[0];
+        assert!(
+            (w[0] - 0.25).abs() < 1e-12 && (w[1] - 0.375).abs() < 1e-12,
+            "{w:?}"
+        );
+        assert!((p.mean_s(0).unwrap() - (0.25 + 0.75 + 1.125)).abs() < 1e-12);
+        // Draws follow the weights, each length at its cumulative weight.
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let n = 40_000;
+        let under_2 = (0..n)
+            .filter(|_| p.draw(0, &mut rng).unwrap() < 2.0)
+            .count();
+        let share = under_2 as f64 / n as f64;
+        // Length i sits at (C_i - w_0) / (1 - w_0): 2 s at 0.375 / 0.75 = 0.5.
+        assert!((share - 0.5).abs() < 0.01, "{share}");
+        // Equal weights draw as before: the lengths are quantiles at even steps.
+        let even = Profile::weighed("x", vec![vec![1.0, 2.0, 3.0, 4.0, 5.0]], &[], &[]);
+        let under_2 = (0..n)
+            .filter(|_| even.draw(0, &mut rng).unwrap() < 2.0)
+            .count();
+        assert!((under_2 as f64 / n as f64 - 0.25).abs() < 0.01);
     }
 }

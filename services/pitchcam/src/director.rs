@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, bail};
 use pitchcam_director::broadcast::{self, BroadcastRuns};
 use pitchcam_director::score::{agreement, complete_lengths, cuts, cuts_matched, ks_distance};
-use pitchcam_director::{Director, DirectorModel, Labelled, Provenance, zone_of};
+use pitchcam_director::{
+    AREA_CUT_WINDOW_S, AreaWatch, Director, DirectorModel, LEFT_AREA, Labelled, Provenance, zone_of,
+};
 use pitchcam_sim::{CameraRole, FeedKind, SimConfig, SimFeed};
 use serde::Serialize;
 
@@ -14,6 +16,8 @@ use serde::Serialize;
 const FPS: f64 = 25.0;
 /// SkillCorner's structured data in the data folder.
 const SKILLCORNER: &str = "skillcorner_structured_data.json";
+/// SkillCorner's match data beside it: the ball's object.
+const SKILLCORNER_MATCH: &str = "skillcorner_match_data.json";
 /// What makes a learnt director's seed differ from the match's.
 const DIRECTOR_SEED: u64 = 0x5eed_d1ec;
 
@@ -104,23 +108,28 @@ fn state_of(role: CameraRole) -> usize {
     CameraRole::ALL.iter().position(|r| *r == role).unwrap_or(0)
 }
 
-/// A simulated broadcast: the camera its director put on air, and the ball's zone, at each
-/// frame (the match run without rendering).
+/// The ball on the pitch, `[x, y]` metres.
+fn ball_of(state: &pitchcam_sim::MatchState) -> [f64; 2] {
+    [state.ball_m[0], state.ball_m[1]]
+}
+
+/// A simulated broadcast: the camera its director put on air, and the ball on the pitch, at
+/// each frame (the match run without rendering).
 fn director_cut(seed: u64, secs: f64) -> anyhow::Result<Labelled> {
     let mut config = SimConfig::new(64, 36, FPS, seed);
     config.feed = FeedKind::Broadcast;
     let mut feed = SimFeed::new(&config).context("the simulator")?;
     let frames = (secs * FPS).round() as u64;
-    let (mut on_air, mut zone) = (Vec::new(), Vec::new());
+    let (mut on_air, mut ball) = (Vec::new(), Vec::new());
     for frame in 0..frames {
         feed.advance_to(frame).context("the simulator")?;
         on_air.push(state_of(feed.on_air()));
-        zone.push(zone_of(Some(feed.state().ball_m[0])));
+        ball.push(Some(ball_of(feed.state())));
     }
     Ok(Labelled {
         fps: FPS,
         on_air,
-        zone,
+        ball,
     })
 }
 
@@ -228,8 +237,8 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
     let mut img = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
     let frames = (secs * FPS).round() as usize;
     let (mut truth, mut truth_zone) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
-    // The ball's zone as vision places it on the pitch, held while it is not seen.
-    let (mut zone, mut last_zone) = (Vec::with_capacity(frames), None);
+    // The ball where vision places it on the pitch, held while it is not seen.
+    let (mut ball, mut last_ball) = (Vec::with_capacity(frames), None);
     // Each shot's first frame and votes.
     let mut shots: Vec<(usize, ShotVotes)> = vec![(0, ShotVotes::default())];
     for frame in 0..frames {
@@ -238,10 +247,10 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
         truth.push(state_of(feed.on_air()));
         truth_zone.push(zone_of(Some(feed.state().ball_m[0])));
         let a = vision.process(&img)?;
-        if let Some([x, _]) = a.ball.as_ref().and_then(|b| b.ground_m) {
-            last_zone = zone_of(Some(x));
+        if let Some(at) = a.ball.as_ref().and_then(|b| b.ground_m) {
+            last_ball = Some(at);
         }
-        zone.push(last_zone);
+        ball.push(last_ball);
         if a.cut && frame > 0 {
             shots.push((frame, ShotVotes::default()));
         }
@@ -261,7 +270,7 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
         seen: Labelled {
             fps: FPS,
             on_air,
-            zone,
+            ball,
         },
         truth,
         truth_zone,
@@ -299,9 +308,9 @@ fn video_labels(size: (u32, u32), seen: &[SeenCut]) -> VideoLabels {
     let mut cuts_true = 0u64;
     let (mut zone_known, mut zone_right) = (0u64, 0u64);
     for s in seen {
-        for (ours, theirs) in s.seen.zone.iter().zip(&s.truth_zone) {
+        for (ours, theirs) in s.seen.zones().zip(&s.truth_zone) {
             zone_known += u64::from(ours.is_some());
-            zone_right += u64::from(ours.is_some() && ours == theirs);
+            zone_right += u64::from(ours.is_some() && ours == *theirs);
         }
         for (ours, theirs) in s.seen.on_air.iter().zip(&s.truth) {
             total += 1;
@@ -343,8 +352,34 @@ fn skillcorner_runs(data: &Path, period: u8) -> anyhow::Result<(PathBuf, Broadca
             data.display()
         );
     }
-    let runs = broadcast::main_camera_runs(&path, period)?;
+    let runs = broadcast::main_camera_runs(&path, period, Some(skillcorner_ball(data)?))?;
     Ok((path, runs))
+}
+
+/// The ball's trackable object in SkillCorner's match data beside the tracking file.
+fn skillcorner_ball(data: &Path) -> anyhow::Result<u64> {
+    #[derive(serde::Deserialize)]
+    struct Ball {
+        trackable_object: u64,
+    }
+    #[derive(serde::Deserialize)]
+    struct MatchData {
+        ball: Ball,
+    }
+    let path = data.join(SKILLCORNER_MATCH);
+    let bytes = std::fs::read(&path).with_context(|| {
+        format!(
+            "{}: cannot read SkillCorner's match data (scripts/fetch-data puts it there)",
+            path.display()
+        )
+    })?;
+    let m: MatchData = serde_json::from_slice(&bytes).with_context(|| {
+        format!(
+            "{}: not SkillCorner match data with the ball's object",
+            path.display()
+        )
+    })?;
+    Ok(m.ball.trackable_object)
 }
 
 #[derive(Debug, Serialize)]
@@ -459,6 +494,16 @@ pub struct Figures {
     /// Of the simulator's director's cuts to the camera behind the goal, the share this
     /// programme cuts there within 1 s of.
     pub behind_goal_cuts_within_1s: Option<f64>,
+    /// Of those cuts, the ones the simulator's director made as play entered the left
+    /// penalty area (within [`AREA_CUT_WINDOW_S`] of it): how many, and the share this
+    /// programme cuts behind the goal within 1 s of.
+    pub area_cuts: u64,
+    pub area_cuts_within_1s: Option<f64>,
+    /// This programme's cuts behind the goal as play entered the area (within
+    /// [`AREA_CUT_WINDOW_S`]), and of them the share the simulator's director made within
+    /// 1 s of.
+    pub own_area_cuts: u64,
+    pub own_area_cuts_matched: Option<f64>,
     /// Its shortest complete shot, seconds.
     pub shortest_shot_s: Option<f64>,
     /// Its main-camera runs: how many, and p10/p50/p90, seconds.
@@ -470,12 +515,14 @@ pub struct Figures {
 
 #[derive(Debug, Serialize)]
 pub struct Learnt {
-    /// Each figure from the profile made for its comparison: agreement, cut timing and
-    /// `ks_simulator` from the simulator profile, `ks_skillcorner` from the broadcast one.
+    /// Each figure from the profile made for its comparison: agreement, cut timing,
+    /// `ks_simulator` and the cuts as play entered the area from the simulator profile,
+    /// `ks_skillcorner` from the broadcast one.
     pub agreement: f64,
     pub cut_timing_within_1s: Option<f64>,
     pub ks_simulator: Option<f64>,
     pub ks_skillcorner: Option<f64>,
+    pub area_cuts_within_1s: Option<f64>,
     /// Every figure of each profile.
     pub simulator: Figures,
     pub broadcast: Figures,
@@ -527,19 +574,19 @@ fn quantiles(v: &[f64]) -> Option<[f64; 3]> {
     Some([q(0.1), q(0.5), q(0.9)])
 }
 
-/// The learnt director's programme over a recorded match's zones, every camera up.
+/// The learnt director's programme over a recorded match's play, every camera up.
 fn programme(model: &DirectorModel, profile: &str, seed: u64, rec: &Labelled) -> Vec<usize> {
     let mut director = match Director::new(model.clone(), profile, seed ^ DIRECTOR_SEED, 0.0) {
         Some(d) => d,
         None => return vec![model.main; rec.on_air.len()],
     };
     let up = vec![true; model.states.len()];
-    rec.zone
+    rec.ball
         .iter()
         .enumerate()
-        .map(|(frame, zone)| {
+        .map(|(frame, ball)| {
             director
-                .step(frame as f64 / rec.fps, *zone, &up)
+                .step(frame as f64 / rec.fps, *ball, &up)
                 .camera
                 .unwrap_or(model.main)
         })
@@ -575,6 +622,9 @@ fn figures(
     let window = FPS.round() as usize;
     let (mut same, mut frames, mut main_frames) = (0usize, 0usize, 0usize);
     let (mut matched, mut ref_cuts, mut bg_matched, mut bg_cuts) = (0.0, 0usize, 0.0, 0usize);
+    let (mut area_matched, mut area_cuts) = (0.0, 0usize);
+    let (mut own_matched, mut own_area_cuts) = (0.0, 0usize);
+    let area_window = (AREA_CUT_WINDOW_S * FPS).round() as usize;
     let (mut lengths, mut ref_lengths, mut main_runs) = (Vec::new(), Vec::new(), Vec::new());
     for (prog, rec) in ours.iter().zip(refs) {
         let n = prog.len().min(rec.on_air.len());
@@ -594,6 +644,22 @@ fn figures(
             bg_matched += share * rb.len() as f64;
             bg_cuts += rb.len();
         }
+        let entries = left_area_entries(rec);
+        let at_entry = |c: &[usize]| -> Vec<usize> {
+            c.iter()
+                .copied()
+                .filter(|&f| entries.iter().any(|&e| f >= e && f <= e + area_window))
+                .collect()
+        };
+        let (ra, oa) = (at_entry(&rb), at_entry(&ob));
+        if let Some(share) = cuts_matched(&ra, &ob, window) {
+            area_matched += share * ra.len() as f64;
+            area_cuts += ra.len();
+        }
+        if let Some(share) = cuts_matched(&oa, &rb, window) {
+            own_matched += share * oa.len() as f64;
+            own_area_cuts += oa.len();
+        }
         lengths.extend(complete_lengths(prog, FPS, None));
         ref_lengths.extend(complete_lengths(&rec.on_air, FPS, None));
         main_runs.extend(complete_lengths(prog, FPS, Some(main)));
@@ -609,6 +675,10 @@ fn figures(
         ks_simulator: ks_distance(&lengths, &ref_lengths),
         ks_skillcorner: ks_distance(&main_runs, real_on_s),
         behind_goal_cuts_within_1s: share(bg_matched, bg_cuts),
+        area_cuts: area_cuts as u64,
+        area_cuts_within_1s: share(area_matched, area_cuts),
+        own_area_cuts: own_area_cuts as u64,
+        own_area_cuts_matched: share(own_matched, own_area_cuts),
         shortest_shot_s: lengths.iter().copied().reduce(f64::min),
         main_runs: main_runs.len() as u64,
         main_runs_p10_p50_p90_s: quantiles(&main_runs),
@@ -618,6 +688,18 @@ fn figures(
             0.0
         },
     }
+}
+
+/// The frames at which play enters the left penalty area (the one in front of the
+/// behind-goal camera) in `rec`.
+fn left_area_entries(rec: &Labelled) -> Vec<usize> {
+    let mut watch = AreaWatch::default();
+    rec.ball
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| watch.step(**b) == Some(LEFT_AREA))
+        .map(|(f, _)| f)
+        .collect()
 }
 
 /// Every order of `items`.
@@ -776,6 +858,7 @@ pub fn eval(args: &DirectorEvalArgs) -> anyhow::Result<EvalReport> {
             cut_timing_within_1s: sim.cut_timing_within_1s,
             ks_simulator: sim.ks_simulator,
             ks_skillcorner: broadcast.ks_skillcorner,
+            area_cuts_within_1s: sim.area_cuts_within_1s,
             simulator: sim,
             broadcast,
         },
@@ -851,7 +934,8 @@ pub struct DirectorClipArgs {
     /// The director file (`pitchcam learn-director`).
     #[arg(long, default_value = "models/director.model")]
     pub model: PathBuf,
-    /// Whose shot lengths: "broadcast" or "simulator".
+    /// Whose shot lengths and cuts at play entering a penalty area: "broadcast" or
+    /// "simulator".
     #[arg(long, default_value = "broadcast")]
     pub profile: String,
     /// The simulated match (not one learnt from).
@@ -913,8 +997,8 @@ pub fn clip(args: &DirectorClipArgs) -> anyhow::Result<u64> {
     let scale = (f64::from(w) / 1280.0).max(0.4);
     for frame in 0..frames {
         feed.advance_to(frame)?;
-        let zone = zone_of(Some(feed.state().ball_m[0]));
-        let on = director.step(frame as f64 / FPS, zone, &up);
+        let ball = ball_of(feed.state());
+        let on = director.step(frame as f64 / FPS, Some(ball), &up);
         let role = on
             .camera
             .and_then(|s| CameraRole::ALL.get(s).copied())

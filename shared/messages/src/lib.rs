@@ -489,7 +489,8 @@ pub struct Programme {
     /// Its place in the director's camera list (`u32::MAX`: none).
     pub camera_index: u32,
     /// Why: the chance the director's model gave the cut to it, given the ball's zone
-    /// (`zone`, 0 at the left goal line; `u32::MAX`: the ball not seen).
+    /// (`zone`, 0 at the left goal line; `u32::MAX`: the ball not seen) or play entering a
+    /// penalty area ([`programme_flags::PLAY_ENTERED_AREA`]).
     pub probability: f32,
     pub zone: u32,
     /// [`programme_flags`] bits.
@@ -505,6 +506,8 @@ pub mod programme_flags {
     pub const CUT: u32 = 1 << 0;
     /// The ball's zone came from the master view's tracks of this step.
     pub const BALL_SEEN: u32 = 1 << 1;
+    /// This step's cut was made as play entered a penalty area.
+    pub const PLAY_ENTERED_AREA: u32 = 1 << 2;
 }
 
 impl Features {
