@@ -544,3 +544,152 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
         stderr(&probe)
     );
 }
+
+/// Play entering the left penalty area, live: `pitchcam-director` on its simulator profile
+/// (learnt to cut behind the goal there), fed over real iceoryx2 by this test as two
+/// pipelines would feed it (the master view's tracks, each camera's features and pose). Once
+/// the main camera has been on air for longer than the shortest time a cut at an entry was
+/// learnt after, the ball is moved into the area: the director cuts behind the goal at the
+/// next tracks message, says why in its programme and its log, and the flag is set.
+#[test]
+fn the_director_live_cuts_behind_the_goal_as_play_enters_the_area() {
+    use pitchcam_messages::{
+        CameraId, Features, HeadPose, Tracks, ball_flags, ball_state, programme_flags,
+    };
+    let _one = pitchcam_tests::exclusive();
+    let iso = pitchcam_tests::Isolation::new("dirarea");
+    let model = iso.path("director.model");
+    learn(&model, 1, 4);
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&model).unwrap()).unwrap();
+    let sim = m["profiles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "simulator")
+        .unwrap();
+    let after_s = sim["area_cuts"][0]["after_s"].as_f64().unwrap();
+    let shortest_main_s = sim["shot_lengths_s"][0][0].as_f64().unwrap();
+    // Entering 0.5 s after `after_s` is well inside the main camera's shortest shot.
+    assert!(
+        after_s + 1.5 < shortest_main_s,
+        "{after_s} {shortest_main_s}"
+    );
+    let config = iso.config(
+        "director.toml",
+        &format!(
+            "model = \"{}\"\nprofile = \"simulator\"\nmaster = \"amain\"\nseed = 3\nup_timeout_secs = 0.5\nclock_step_ms = 100\n[[camera]]\nid = \"amain\"\nstate = \"main\"\n[[camera]]\nid = \"abehind\"\nstate = \"behind-goal\"\n",
+            model.display()
+        ),
+    );
+    let node = pitchcam_runtime::ipc::node_with_prefix("test-pipelines", &iso.prefix).unwrap();
+    let cameras: Vec<CameraId> = ["amain", "abehind"].map(|c| c.parse().unwrap()).into();
+    let features: Vec<_> = cameras
+        .iter()
+        .map(|c| {
+            pitchcam_messages::features_topic(&node, c)
+                .unwrap()
+                .publisher()
+                .unwrap()
+        })
+        .collect();
+    let poses: Vec<_> = cameras
+        .iter()
+        .map(|c| {
+            pitchcam_messages::pose_topic(&node, c)
+                .unwrap()
+                .publisher()
+                .unwrap()
+        })
+        .collect();
+    let tracks = pitchcam_messages::tracks_topic(&node, &cameras[0])
+        .unwrap()
+        .publisher()
+        .unwrap();
+    let programme = pitchcam_messages::programme_topic(&node)
+        .unwrap()
+        .subscriber()
+        .unwrap();
+    let (log, stats) = (iso.path("programme.csv"), iso.path("director.stats.json"));
+    let director = iso
+        .command(&bin("pitchcam-director"))
+        .args(["--config", config.to_str().unwrap()])
+        .args(["--programme-log", log.to_str().unwrap()])
+        .args(["--stats", stats.to_str().unwrap()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ball_at = |x: f32| {
+        let mut t = Tracks::default();
+        t.ball.state = ball_state::SEEN;
+        t.ball.flags = ball_flags::PITCH_VALID;
+        t.ball.pitch_x_m = x;
+        t.ball.pitch_y_m = 3.0;
+        t
+    };
+    let (mut sequence, mut entered_ns, mut cut) = (0u64, None, None);
+    let mut last = pitchcam_messages::Programme::default();
+    let started = std::time::Instant::now();
+    while cut.is_none() && started.elapsed().as_secs() < 40 {
+        std::thread::sleep(std::time::Duration::from_millis(40));
+        sequence += 1;
+        let now = pitchcam_runtime::monotonic_ns();
+        let stamp = pitchcam_messages::FrameStamp {
+            sequence,
+            capture_ns: now,
+        };
+        for (f, p) in features.iter().zip(&poses) {
+            f.send_value(Features {
+                stamp,
+                ..Features::default()
+            })
+            .unwrap();
+            p.send_value(HeadPose {
+                stamp,
+                ..HeadPose::default()
+            })
+            .unwrap();
+        }
+        while let Some(p) = programme.receive_value().unwrap() {
+            if entered_ns.is_some() && p.flags & programme_flags::CUT != 0 {
+                cut = Some(p);
+            }
+            last = p;
+        }
+        let main_for_s = now.saturating_sub(last.since_ns) as f64 / 1e9;
+        let on_main = last.on_air.to_string() == "amain";
+        if entered_ns.is_none() && on_main && main_for_s > after_s + 0.5 {
+            entered_ns = Some(now);
+        }
+        let mut t = ball_at(if entered_ns.is_some() { -45.0 } else { -30.0 });
+        t.stamp = stamp;
+        tracks.send_value(t).unwrap();
+    }
+    // The streams end: the director stops on its own and writes its statistics.
+    for f in &features {
+        f.send_value(Features {
+            flags: pitchcam_messages::flags::END_OF_STREAM,
+            ..Features::default()
+        })
+        .unwrap();
+    }
+    let out = director.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let cut = cut.unwrap_or_else(|| panic!("no cut after play entered the area: {last:?}"));
+    let entered_ns = entered_ns.unwrap();
+    assert_eq!(cut.on_air.to_string(), "abehind", "{cut:?}");
+    assert_ne!(cut.flags & programme_flags::PLAY_ENTERED_AREA, 0, "{cut:?}");
+    // At the first tracks message with the ball in the area (sent 40 ms apart).
+    let after_ms = cut.published_ns.saturating_sub(entered_ns) as f64 / 1e6;
+    assert!(after_ms < 100.0, "{after_ms} ms");
+    assert!(cut.probability >= 0.5, "{cut:?}");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.ends_with(",play entered the left area"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(line.contains(",abehind,behind-goal,"), "{line}");
+    let s = pitchcam_tests::json(&stats);
+    assert_eq!(s["on_air_while_down"], 0, "{s}");
+    drop((features, poses, tracks, programme));
+    std::mem::forget(node);
+}
