@@ -14,6 +14,10 @@ pub struct DirectorArgs {
     /// The director file (`pitchcam learn-director --model PATH`).
     #[arg(long, default_value = "models/director.model")]
     pub model: PathBuf,
+    /// Whose shot lengths and cuts at play entering a penalty area: "broadcast" (which does
+    /// not cut at an entry) or "simulator" (which does).
+    #[arg(long, default_value = "broadcast")]
+    pub profile: String,
     /// Steps timed (25 a second of play).
     #[arg(long, default_value_t = 100_000)]
     pub steps: usize,
@@ -27,10 +31,11 @@ pub struct DirectorArgs {
 
 #[derive(Debug, Serialize)]
 pub struct DirectorResult {
+    pub profile: String,
     pub steps: usize,
     pub cuts: usize,
     pub target_us: f64,
-    /// One step of the learnt director (broadcast profile), cuts included.
+    /// One step of the learnt director (of `profile`), cuts included.
     pub learnt_step: Timing,
     /// One step of the simulator's rule-based director.
     pub rule_based_step: Timing,
@@ -56,8 +61,8 @@ pub fn run(args: &DirectorArgs) -> anyhow::Result<()> {
     );
     let model = DirectorModel::load(&args.model)?;
     let up = vec![true; model.states.len()];
-    let mut director = Director::new(model, "broadcast", 1, 0.0)
-        .ok_or_else(|| anyhow::anyhow!("the director file has no broadcast profile"))?;
+    let mut director = Director::new(model, &args.profile, 1, 0.0)
+        .ok_or_else(|| anyhow::anyhow!("the director file has no {:?} profile", args.profile))?;
     let mut cuts = 0usize;
     let learnt_step = time(args.steps, |i| {
         let on = director.step(i as f64 * 0.04, Some(ball_at(i)), &up);
@@ -77,6 +82,7 @@ pub fn run(args: &DirectorArgs) -> anyhow::Result<()> {
         f64::from(u8::from(cut)) + role.name().len() as f64
     });
     let result = DirectorResult {
+        profile: args.profile.clone(),
         steps: args.steps,
         cuts,
         target_us: args.target_us,

@@ -567,7 +567,7 @@ fn the_director_live_cuts_behind_the_goal_as_play_enters_the_area() {
         .iter()
         .find(|p| p["name"] == "simulator")
         .unwrap();
-    let after_s = sim["area_cuts"][0]["after_s"].as_f64().unwrap();
+    let after_s = sim["area_cuts"][0]["after_s"][0].as_f64().unwrap();
     let shortest_main_s = sim["shot_lengths_s"][0][0].as_f64().unwrap();
     // Entering 0.5 s after `after_s` is well inside the main camera's shortest shot.
     assert!(

@@ -26,7 +26,7 @@ pub const MIN_SHOT_S: f64 = 1.0;
 /// The weight, in cuts, of the transitions pooled over every zone in each zone's estimate.
 const POOLED_WEIGHT: f64 = 2.0;
 /// A cut this soon after play entered a penalty area is put down to the entry, seconds.
-pub const AREA_CUT_WINDOW_S: f64 = 0.5;
+pub const AREA_CUT_WINDOW_S: f64 = 0.2;
 /// Entries a camera must have been seen on air at before its cuts there are followed.
 const AREA_MIN_ENTRIES: u64 = 3;
 
@@ -78,32 +78,66 @@ impl Profile {
             shot_lengths_s.push(l);
             shot_weights.push(w);
         }
-        Self {
+        let mut profile = Self {
             name: name.into(),
             shot_lengths_s,
             shot_weights,
             shots_cut_by_play: (0..n)
                 .map(|s| cut_short.get(s).map_or(0, |c| c.len() as u64))
                 .collect(),
-            area_cuts: (0..AREAS.len())
-                .map(|area| AreaCuts::count(area, n, entries))
-                .collect(),
+            area_cuts: Vec::new(),
+        };
+        profile.area_cuts = (0..AREAS.len())
+            .map(|area| AreaCuts::count(area, n, entries, &profile))
+            .collect();
+        profile
+    }
+
+    /// The chance that a shot of `state` on air for `on_air_s` ends within the next
+    /// [`AREA_CUT_WINDOW_S`] by its length alone: of the weight of lengths over `on_air_s`,
+    /// the share not over `on_air_s + AREA_CUT_WINDOW_S` (1 past the longest seen).
+    pub fn ends_by_length_soon(&self, state: usize, on_air_s: f64) -> f64 {
+        let (Some(lengths), Some(weights)) =
+            (self.shot_lengths_s.get(state), self.shot_weights.get(state))
+        else {
+            return 1.0;
+        };
+        let over = |t: f64| -> f64 {
+            lengths
+                .iter()
+                .zip(weights)
+                .filter(|(l, _)| **l > t)
+                .map(|(_, w)| *w)
+                .sum()
+        };
+        let alive = over(on_air_s);
+        if alive <= 0.0 {
+            return 1.0;
         }
+        ((alive - over(on_air_s + AREA_CUT_WINDOW_S)) / alive).clamp(0.0, 1.0)
     }
 
     /// The camera to cut to from `from` as play enters `area`, and the chance of a cut to it:
-    /// when a cut at an entry was seen more often than not with `from` on air for `on_air_s`
-    /// (at least [`AREA_MIN_ENTRIES`] entries seen), the camera most cut to (the first of
-    /// equals).
+    /// when play entering cut `from` (on air for `on_air_s`) more often than not (at least
+    /// [`AREA_MIN_ENTRIES`] entries seen), the camera most cut to (the first of equals).
+    /// The chance play entering cuts is what the entries' cuts show beyond those the shots'
+    /// lengths would have made anyway: with `c` cuts seen at `n` entries where `e` were
+    /// expected by length alone, `(c - e) / (n - e)`.
     pub fn area_cut(&self, from: usize, area: usize, on_air_s: f64) -> Option<(usize, f64)> {
         let cuts = self.area_cuts.get(area)?;
-        let entries = *cuts.entries.get(from)?;
-        if on_air_s < cuts.after_s || entries < AREA_MIN_ENTRIES {
+        let entries = *cuts.entries.get(from)? as f64;
+        if on_air_s < *cuts.after_s.get(from)? || entries < AREA_MIN_ENTRIES as f64 {
             return None;
         }
         let row = &cuts.cuts[from];
-        let cut: f64 = row.iter().sum();
-        if cut / (entries as f64) < 0.5 {
+        let seen: f64 = row.iter().sum();
+        let expected = cuts.by_length[from].min(seen);
+        let chance = if entries - expected > 0.0 {
+            (seen - expected) / (entries - expected)
+        } else {
+            0.0
+        };
+        if chance < 0.5 {
             return None;
         }
         let (to, count) = row.iter().enumerate().filter(|(to, _)| *to != from).fold(
@@ -113,7 +147,7 @@ impl Profile {
                 _ => Some((to, *c)),
             },
         )?;
-        Some((to, count / entries as f64))
+        Some((to, chance * count / seen))
     }
 
     /// A shot length for `state`, drawn from the lengths seen (their weighed distribution,
@@ -197,15 +231,19 @@ fn kaplan_meier(mut complete: Vec<f64>, cut_short: &[f64]) -> (Vec<f64>, Vec<f64
 pub struct AreaCuts {
     /// The area, one of [`AREAS`].
     pub area: String,
-    /// The shortest time a camera had been on air when a cut at an entry was seen, seconds
-    /// (never under [`MIN_SHOT_S`]); entries earlier in a shot are not counted.
-    pub after_s: f64,
-    /// Per camera on air: the entries seen with it on air for at least `after_s`.
+    /// Per camera on air: the shortest time it had been on air when a cut from it at an
+    /// entry was seen, seconds (never under [`MIN_SHOT_S`]; [`MIN_SHOT_S`] when none was);
+    /// entries earlier in its shots are not counted.
+    pub after_s: Vec<f64>,
+    /// Per camera on air: the entries seen with it on air for at least its `after_s`.
     pub entries: Vec<u64>,
     /// `[from][to]`: of those entries, the ones cut from to `to` within
     /// [`AREA_CUT_WINDOW_S`]; a cut away to a camera not known (the broadcast's) counts an
     /// equal share to each camera but `from`.
     pub cuts: Vec<Vec<f64>>,
+    /// Per camera on air: the cuts its shots' lengths alone would have made within
+    /// [`AREA_CUT_WINDOW_S`] of those entries ([`Profile::ends_by_length_soon`], summed).
+    pub by_length: Vec<f64>,
 }
 
 /// Play entering an area, seen in a recording.
@@ -497,9 +535,14 @@ impl DirectorModel {
             if p.area_cuts.len() != AREAS.len()
                 || p.area_cuts.iter().zip(AREAS).any(|(a, name)| {
                     a.area != name
-                        || !(a.after_s.is_finite() && a.after_s >= MIN_SHOT_S)
+                        || a.after_s.len() != n
+                        || a.after_s
+                            .iter()
+                            .any(|t| !(t.is_finite() && *t >= MIN_SHOT_S))
                         || a.entries.len() != n
                         || a.cuts.len() != n
+                        || a.by_length.len() != n
+                        || a.by_length.iter().any(|e| !(e.is_finite() && *e >= 0.0))
                         || a.cuts.iter().any(|r| {
                             r.len() != n || r.iter().any(|c| !(c.is_finite() && *c >= 0.0))
                         })
@@ -652,21 +695,25 @@ fn entry_at(
 }
 
 impl AreaCuts {
-    fn count(area: usize, n: usize, entries: &[SeenEntry]) -> Self {
+    fn count(area: usize, n: usize, entries: &[SeenEntry], lengths: &Profile) -> Self {
         let here = || entries.iter().filter(move |e| e.area == area && e.from < n);
-        let after_s = here()
-            .filter(|e| e.cut != SeenCut::None)
-            .map(|e| e.on_air_s)
-            .fold(f64::INFINITY, f64::min);
-        let after_s = if after_s.is_finite() {
-            after_s.max(MIN_SHOT_S)
-        } else {
-            MIN_SHOT_S
-        };
+        let mut after_s = vec![f64::INFINITY; n];
+        for e in here().filter(|e| e.cut != SeenCut::None) {
+            after_s[e.from] = after_s[e.from].min(e.on_air_s);
+        }
+        for t in &mut after_s {
+            *t = if t.is_finite() {
+                t.max(MIN_SHOT_S)
+            } else {
+                MIN_SHOT_S
+            };
+        }
         let mut counted = vec![0u64; n];
         let mut cuts = vec![vec![0.0f64; n]; n];
-        for e in here().filter(|e| e.on_air_s >= after_s) {
+        let mut by_length = vec![0.0f64; n];
+        for e in here().filter(|e| e.on_air_s >= after_s[e.from]) {
             counted[e.from] += 1;
+            by_length[e.from] += lengths.ends_by_length_soon(e.from, e.on_air_s);
             match e.cut {
                 SeenCut::None => {}
                 SeenCut::To(to) if to < n => cuts[e.from][to] += 1.0,
@@ -686,6 +733,7 @@ impl AreaCuts {
             after_s,
             entries: counted,
             cuts,
+            by_length,
         }
     }
 }

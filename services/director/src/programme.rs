@@ -350,7 +350,8 @@ mod tests {
         let m = area_model();
         let sim = m.profile("simulator").unwrap();
         let left = &sim.area_cuts[0];
-        assert!((left.after_s - 3.0).abs() < 1e-9, "{}", left.after_s);
+        assert!((left.after_s[0] - 3.0).abs() < 1e-9, "{:?}", left.after_s);
+        assert_eq!(left.after_s[1], MIN_SHOT_S, "no cut from tight seen");
         // The first main shot opens the recording: its entry is counted, its length is not.
         assert_eq!(left.entries[0], 100);
         assert_eq!(left.cuts[0][2], 75.0);
@@ -428,6 +429,39 @@ mod tests {
             entry(false),
         ]));
         assert_eq!(m.profile("broadcast").unwrap().area_cut(0, 1, 4.0), None);
+    }
+
+    #[test]
+    fn an_entry_just_before_a_shots_end_is_not_taken_for_its_cause() {
+        // Main 4 s, tight 2 s; play enters the left area 1.9 s into each tight shot, and the
+        // shot ends 0.1 s later, at its length, as every tight shot does.
+        let (mut on_air, mut ball) = (Vec::new(), Vec::new());
+        for _ in 0..50 {
+            for _ in 0..40 {
+                on_air.push(0);
+                ball.push(Some([-30.0, 0.0]));
+            }
+            for f in 0..20 {
+                on_air.push(1);
+                ball.push(Some(if f < 19 { [-30.0, 0.0] } else { [-45.0, 0.0] }));
+            }
+        }
+        let m = learnt(Labelled {
+            fps: 10.0,
+            on_air,
+            ball,
+        });
+        let sim = m.profile("simulator").unwrap();
+        let left = &sim.area_cuts[0];
+        // Every entry was followed by a cut within the window (but the recording's last)...
+        assert_eq!(left.cuts[1][0], left.entries[1] as f64 - 1.0);
+        assert!(left.entries[1] >= 48, "{left:?}");
+        // ...which the tight shots' length alone explains: no cut for play entering.
+        assert!(
+            (left.by_length[1] - left.entries[1] as f64).abs() < 1e-9,
+            "{left:?}"
+        );
+        assert_eq!(sim.area_cut(1, 0, 1.9), None);
     }
 
     #[test]
