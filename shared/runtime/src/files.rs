@@ -8,12 +8,15 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 /// Writes `bytes` to `path` atomically: to a temporary file beside it, synced, then renamed
-/// over `path`, so that a reader sees the old file or the new one, never half of one.
+/// over `path`, so that a reader sees the old file or the new one, never half of one. A
+/// folder of `path` that does not exist yet is made (a model learnt for minutes is not lost
+/// to a `models/` not made beforehand).
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
+    std::fs::create_dir_all(dir)?;
     let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
     tmp.write_all(bytes)?;
     tmp.as_file().sync_all()?;
@@ -89,6 +92,16 @@ pub fn parse_versioned<T: DeserializeOwned>(
 #[cfg(test)]
 mod tests {
     #[test]
+    fn a_missing_folder_is_made_and_a_file_in_the_way_is_an_error() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let path = dir.path().join("models/new/f");
+        super::write_atomically(&path, b"x").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(std::fs::read(&path).ok().as_deref(), Some(&b"x"[..]));
+        let blocked = dir.path().join("models/new/f/g");
+        assert!(super::write_atomically(&blocked, b"y").is_err());
+    }
+
+    #[test]
     fn a_file_is_replaced_whole_and_nothing_else_is_left() {
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let path = dir.path().join("f");
@@ -100,8 +113,6 @@ mod tests {
             std::fs::read_dir(dir.path()).map(Iterator::count).ok(),
             Some(1)
         );
-        // Into a folder that does not exist: an error, and nothing written.
-        assert!(super::write_atomically(&dir.path().join("no/f"), b"x").is_err());
     }
 
     #[test]
