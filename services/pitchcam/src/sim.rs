@@ -22,8 +22,9 @@ pub struct SceneArgs {
     /// Seed of every random process (match, operators, director, textures).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// "main" (the main camera, no cuts), "broadcast" (the director's cut) or "master" (one
-    /// fixed wide camera, high on the main stand, that sees the whole pitch).
+    /// "main" (the main camera, no cuts), "broadcast" (the director's cut), "master" (one
+    /// fixed wide camera, high on the main stand, that sees the whole pitch), or "tight",
+    /// "behind-goal", "crowd" (that broadcast camera alone, as its operator films it).
     #[arg(long, default_value = "main")]
     pub feed: String,
     /// The main camera's operator: "classic" (40 m back, 15 m up, wide: 14-42 deg) or
@@ -182,12 +183,17 @@ fn write_world(scene: &SceneArgs, frames: u64, clip: &Path) -> anyhow::Result<Pa
     // A fixed mount (the main camera's head, the master camera) is known, as an installer
     // measures it: the field registration starts from it. The broadcast feed cuts between
     // cameras on several mounts: the main camera's is its own, the behind-goal camera's is
-    // searched after each cut too. (The tight camera's is left out: its close-ups show too
-    // few lines to register, and a claim on one counts as false.)
+    // searched after each cut too. The behind-goal camera's own feed has its mount. (The
+    // tight camera's is left out: its close-ups show too few lines to register, and a claim
+    // on one counts as false; the crowd camera sees no pitch.)
     let cameraman: pitchcam_sim::Cameraman = scene.cameraman.parse()?;
+    let (w, h) = scene.size;
     let mount = match scene.feed.as_str() {
-        "main" | "broadcast" => Some(cameraman.camera(scene.size.0, scene.size.1)),
-        "master" => Some(pitchcam_sim::PtzCamera::master(scene.size.0, scene.size.1)),
+        "main" | "broadcast" => Some(cameraman.camera(w, h)),
+        "master" => Some(pitchcam_sim::PtzCamera::master(w, h)),
+        "behind-goal" => {
+            pitchcam_sim::broadcast_camera(pitchcam_sim::CameraRole::BehindGoal, w, h, cameraman)
+        }
         _ => None,
     };
     if scene.feed == "broadcast" {

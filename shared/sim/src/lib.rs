@@ -41,7 +41,9 @@ pub enum SimError {
     Replay(#[from] ReplayError),
     #[error("unknown match {0:?}: expected \"synthetic\" or \"hawkeye:PATH\" (a .centroids file)")]
     UnknownMatch(String),
-    #[error("unknown feed {0:?}: expected \"main\", \"broadcast\" or \"master\"")]
+    #[error(
+        "unknown feed {0:?}: expected \"main\", \"broadcast\", \"master\", \"tight\", \"behind-goal\" or \"crowd\""
+    )]
     UnknownFeed(String),
     #[error("unknown cameraman {0:?}: expected \"classic\" or \"broadcast\"")]
     UnknownCameraman(String),
@@ -90,6 +92,9 @@ pub enum FeedKind {
     /// The master view: one fixed wide camera that sees the whole pitch
     /// ([`PtzCamera::master`]).
     Master,
+    /// One other broadcast camera only (tight, behind-goal or crowd), as its operator films:
+    /// its picture, no cuts.
+    Camera(CameraRole),
 }
 
 impl FromStr for FeedKind {
@@ -99,6 +104,9 @@ impl FromStr for FeedKind {
             "main" => Ok(Self::Main),
             "broadcast" => Ok(Self::Broadcast),
             "master" => Ok(Self::Master),
+            "tight" => Ok(Self::Camera(CameraRole::Tight)),
+            "behind-goal" => Ok(Self::Camera(CameraRole::BehindGoal)),
+            "crowd" => Ok(Self::Camera(CameraRole::Crowd)),
             _ => Err(SimError::UnknownFeed(s.to_owned())),
         }
     }
@@ -327,6 +335,20 @@ pub struct SimFeed {
     cut: bool,
 }
 
+/// The broadcast camera of `role` as it starts, at `width` x `height`: its mount and first
+/// pose.
+pub fn broadcast_camera(
+    role: CameraRole,
+    width: u32,
+    height: u32,
+    cameraman: Cameraman,
+) -> Option<PtzCamera> {
+    broadcast_cameras(width, height, 0, cameraman)
+        .into_iter()
+        .find(|(r, _)| *r == role)
+        .map(|(_, op)| op.camera)
+}
+
 /// Where each of the broadcast feed's cameras stands, metres: the stadium's mounts, as an
 /// installer measures them.
 pub fn broadcast_mounts() -> Vec<(CameraRole, Point3<f64>)> {
@@ -463,7 +485,7 @@ impl SimFeed {
                 op.step(state, t, dt);
             }
             self.cut = match self.config.feed {
-                FeedKind::Main | FeedKind::Master => false,
+                FeedKind::Main | FeedKind::Master | FeedKind::Camera(_) => false,
                 FeedKind::Broadcast => self.director.step(state, t).1,
             };
         }
@@ -476,10 +498,11 @@ impl SimFeed {
     }
 
     /// The camera on air at the frame reached: the director's choice on a broadcast feed, the
-    /// main camera otherwise.
+    /// feed's own camera on one camera's feed, the main camera otherwise.
     pub fn on_air(&self) -> CameraRole {
         match self.config.feed {
             FeedKind::Main | FeedKind::Master => CameraRole::Main,
+            FeedKind::Camera(role) => role,
             FeedKind::Broadcast => self.director.on_air(),
         }
     }

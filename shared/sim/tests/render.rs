@@ -228,6 +228,52 @@ fn the_director_cuts_between_cameras_and_flags_each_cut() {
     assert!(cameras.len() >= 3, "{cameras:?}");
 }
 
+/// A one-camera feed shows that camera alone, never cutting: its pictures are the ones the
+/// broadcast feed shows while the director has that camera on air (same match, same
+/// operators), and every feed the configuration names is one the simulator has.
+#[test]
+fn a_single_cameras_feed_is_the_broadcasts_picture_of_that_camera() {
+    use pitchcam_sim::CameraRole;
+    for name in pitchcam_runtime::config::SIM_FEEDS {
+        name.parse::<FeedKind>()
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+    assert!("behind".parse::<FeedKind>().is_err());
+    let feed_of = |kind| {
+        let mut config = SimConfig::new(320, 180, 25.0, 3);
+        config.feed = kind;
+        SimFeed::new(&config).unwrap()
+    };
+    let mut broadcast = feed_of(FeedKind::Broadcast);
+    let mut one = [CameraRole::Tight, CameraRole::BehindGoal, CameraRole::Crowd]
+        .map(|role| (role, feed_of(FeedKind::Camera(role))));
+    let (mut a, mut b) = (blank(320, 180), blank(320, 180));
+    let mut compared = std::collections::BTreeMap::new();
+    for frame in 0..(90 * 25) {
+        let on_air = broadcast.render(frame, &mut a).unwrap();
+        for (role, feed) in &mut one {
+            let t = feed.render(frame, &mut b).unwrap();
+            assert_eq!(t.camera, role.name(), "frame {frame}");
+            assert!(!t.cut, "frame {frame}: a one-camera feed cut");
+            if on_air.camera == role.name() {
+                assert_eq!(
+                    a.data_bytes().unwrap(),
+                    b.data_bytes().unwrap(),
+                    "frame {frame}: {} differs from the broadcast's",
+                    role.name()
+                );
+                *compared.entry(role.name()).or_insert(0) += 1;
+            }
+        }
+    }
+    // Seed 3's 90 s put the tight and behind-goal cameras on air (see the test above).
+    assert!(
+        compared.get("tight").is_some_and(|n| *n > 25),
+        "{compared:?}"
+    );
+    assert!(compared.len() >= 2, "{compared:?}");
+}
+
 #[test]
 fn motion_blur_smears_along_the_pan_only() {
     let look = SceneLook {

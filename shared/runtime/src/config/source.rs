@@ -74,8 +74,9 @@ pub struct SourceConfig {
     /// Seed of the simulator's random processes.
     #[serde(default)]
     pub seed: u64,
-    /// Simulator: `main` (the main camera, no cuts), `broadcast` (the director's cut) or
-    /// `master` (one fixed wide camera that sees the whole pitch).
+    /// Simulator: one of [`SIM_FEEDS`]: `main` (the main camera, no cuts), `broadcast` (the
+    /// director's cut), `master` (one fixed wide camera that sees the whole pitch), or
+    /// `tight`, `behind-goal`, `crowd` (that broadcast camera alone, as its operator films).
     #[serde(default = "default_feed")]
     pub feed: String,
     /// Simulator: the main camera's operator: `classic` (40 m back, 15 m up, framing wide:
@@ -175,6 +176,16 @@ impl LookConfig {
         Ok(())
     }
 }
+
+/// The simulator's feeds by name (`source.feed`).
+pub const SIM_FEEDS: [&str; 6] = [
+    "main",
+    "broadcast",
+    "master",
+    "tight",
+    "behind-goal",
+    "crowd",
+];
 
 fn default_feed() -> String {
     "main".into()
@@ -327,11 +338,11 @@ impl SourceConfig {
                 "expected \"classic\" or \"broadcast\"",
             ));
         }
-        if !["main", "broadcast", "master"].contains(&self.feed.as_str()) {
+        if !SIM_FEEDS.contains(&self.feed.as_str()) {
             return Err(invalid(
                 "source.feed",
                 format!("{:?}", self.feed),
-                "expected \"main\", \"broadcast\" or \"master\"",
+                "expected \"main\", \"broadcast\", \"master\", \"tight\", \"behind-goal\" or \"crowd\"",
             ));
         }
         if self.match_spec != "synthetic" && !self.match_spec.starts_with("hawkeye:") {

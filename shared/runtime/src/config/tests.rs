@@ -60,6 +60,34 @@ fn the_autonomous_example_films_from_the_master_view_through_the_policy() {
 }
 
 #[test]
+fn the_director_examples_film_the_simulators_tight_and_behind_goal_cameras() {
+    for (file, feed, camera) in [
+        ("director-tight.toml", "tight", "tight"),
+        ("director-behind.toml", "behind-goal", "behind"),
+    ] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config")
+            .join(file);
+        let c = PipelineConfig::load(&path).unwrap();
+        assert_eq!(c.source.feed, feed, "{file}");
+        assert_eq!(c.camera.to_string(), camera, "{file}");
+        assert_eq!(c.source.extra_frame_readers, 1, "{file}");
+    }
+    // Every simulator feed is taken; another is refused by name.
+    for feed in SIM_FEEDS {
+        parse(&format!("camera = \"c\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\npace = \"timer\"\nfeed = \"{feed}\"\n"))
+            .unwrap_or_else(|e| panic!("{feed}: {e}"));
+    }
+    let e = parse("camera = \"c\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\npace = \"timer\"\nfeed = \"behind\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("source.feed") && e.contains("behind-goal"),
+        "{e}"
+    );
+}
+
+#[test]
 fn control_values_are_range_checked_and_combinations_checked() {
     for (key, value) in [
         ("anchor_gain_per_sec", "-1.0"),
