@@ -374,7 +374,7 @@ impl DirectorModel {
             let mut frame = 0usize;
             for (i, run) in shots_here.iter().enumerate() {
                 frame += run.frames;
-                let by_play = seen.iter().any(|e| e.cut_at == Some(frame));
+                let by_play = seen.iter().any(|(_, cut_at)| *cut_at == Some(frame));
                 // The recording cuts the first and last shots short: their lengths are not
                 // the director's.
                 if i > 0 && i + 1 < shots_here.len() {
@@ -392,7 +392,7 @@ impl DirectorModel {
                     counts[run.state][zone][next.state] += 1;
                 }
             }
-            entries.extend(seen);
+            entries.extend(seen.into_iter().map(|(entry, _)| entry));
         }
         if shots == 0 {
             return Err(ModelError::Learn(
@@ -404,16 +404,7 @@ impl DirectorModel {
                 "the broadcast has no complete run on and off its main camera".into(),
             ));
         }
-        let seen: Vec<SeenEntry> = entries
-            .iter()
-            .map(|e| SeenEntry {
-                area: e.area,
-                from: e.from,
-                on_air_s: e.on_air_s,
-                cut: e.cut_at.map_or(SeenCut::None, |_| SeenCut::To(e.to)),
-            })
-            .collect();
-        let simulator = Profile::weighed("simulator", lengths, &cut_short, &seen);
+        let simulator = Profile::weighed("simulator", lengths, &cut_short, &entries);
         let broadcast_entries: Vec<SeenEntry> = broadcast
             .entries
             .iter()
@@ -645,21 +636,9 @@ impl DirectorModel {
     }
 }
 
-/// Play entering an area in a recording, and the cut made at it if one was.
-#[derive(Debug, Clone, Copy)]
-struct AreaEntry {
-    area: usize,
-    /// The camera on air as play entered, and how long it had been on air, seconds.
-    from: usize,
-    on_air_s: f64,
-    /// The frame of the cut put down to the entry (the first within [`AREA_CUT_WINDOW_S`])
-    /// and the camera cut to.
-    cut_at: Option<usize>,
-    to: usize,
-}
-
-/// Every entry of play into a penalty area in `rec`, after its first frame.
-fn area_entries(rec: &Labelled) -> Vec<AreaEntry> {
+/// Every entry of play into a penalty area in `rec`, after its first frame, with the frame of
+/// the cut put down to it (the first within [`AREA_CUT_WINDOW_S`]) if one was.
+fn area_entries(rec: &Labelled) -> Vec<(SeenEntry, Option<usize>)> {
     let window = (AREA_CUT_WINDOW_S * rec.fps).round() as usize;
     let mut watch = AreaWatch::default();
     let mut shot_start = 0usize;
@@ -681,17 +660,16 @@ fn entry_at(
     frame: usize,
     shot_start: usize,
     window: usize,
-) -> AreaEntry {
-    let from = rec.on_air[frame - 1];
+) -> (SeenEntry, Option<usize>) {
     let end = (frame + window).min(rec.on_air.len() - 1);
     let cut_at = (frame..=end).find(|&f| rec.on_air[f] != rec.on_air[f - 1]);
-    AreaEntry {
+    let entry = SeenEntry {
         area,
-        from,
+        from: rec.on_air[frame - 1],
         on_air_s: (frame - shot_start) as f64 / rec.fps,
-        cut_at,
-        to: cut_at.map_or(from, |f| rec.on_air[f]),
-    }
+        cut: cut_at.map_or(SeenCut::None, |f| SeenCut::To(rec.on_air[f])),
+    };
+    (entry, cut_at)
 }
 
 impl AreaCuts {
