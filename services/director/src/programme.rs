@@ -97,7 +97,7 @@ impl Director {
     /// The camera on air at `t_s` (steps go forward in time), with the ball at `ball`
     /// (`[x, y]` metres on the pitch, `None`: not seen) and `up[c]` whether camera `c`'s
     /// pipeline runs. A shot ends when its drawn length is reached, when play enters a
-    /// penalty area and the model cuts there more often than not ([`DirectorModel::area_cut`]),
+    /// penalty area and the profile cuts there more often than not ([`Profile::area_cut`]),
     /// or at once when its camera goes down; at its end the next is drawn from the model's
     /// transitions among the cameras up. No shot of a camera that stays up is cut before
     /// [`MIN_SHOT_S`].
