@@ -1,11 +1,7 @@
 //! The game state the director's choices depend on: where the ball is along the pitch, and
 //! play entering a penalty area.
 
-/// The pitch's length, metres (x from -52.5 at the left goal line to 52.5).
-const LENGTH_M: f64 = 105.0;
-/// A penalty area's depth from its goal line and half its width, metres.
-const PENALTY_AREA_DEPTH_M: f64 = 16.5;
-const PENALTY_AREA_HALF_WIDTH_M: f64 = 20.16;
+use pitchcam_messages::pitch::{End, LENGTH_M, penalty_area_of};
 
 /// The penalty areas, by the goal they are in front of.
 pub const AREAS: [&str; 2] = ["left", "right"];
@@ -25,17 +21,10 @@ pub fn zone_of(ball_x_m: Option<f64>) -> Option<usize> {
 
 /// The penalty area (an index of [`AREAS`]) the ball (`[x, y]`, metres) is in, if any.
 pub fn area_of(ball_m: [f64; 2]) -> Option<usize> {
-    let [x, y] = ball_m;
-    if !(x.is_finite() && y.is_finite()) || y.abs() >= PENALTY_AREA_HALF_WIDTH_M {
-        return None;
-    }
-    if x < -LENGTH_M / 2.0 + PENALTY_AREA_DEPTH_M {
-        Some(LEFT_AREA)
-    } else if x > LENGTH_M / 2.0 - PENALTY_AREA_DEPTH_M {
-        Some(1)
-    } else {
-        None
-    }
+    penalty_area_of(ball_m).map(|end| match end {
+        End::Left => LEFT_AREA,
+        End::Right => 1,
+    })
 }
 
 /// Follows the ball from step to step and tells when play enters a penalty area. A ball not

@@ -8,6 +8,7 @@ mod camera_id;
 pub mod clock;
 mod frames;
 pub mod live;
+pub mod pitch;
 mod topic;
 
 pub use camera_id::{CameraId, CameraIdError};

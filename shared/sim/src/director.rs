@@ -10,7 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::football::MatchState;
-use crate::pitch::{LENGTH_M, PENALTY_AREA_DEPTH_M, PENALTY_AREA_HALF_WIDTH_M};
+use pitchcam_messages::pitch::{End, penalty_area_of};
+
+use crate::pitch::LENGTH_M;
 
 /// The chance of a cut behind the goal when play enters the left penalty area on the wide shot.
 pub const AREA_CUT_CHANCE: f64 = 0.7;
@@ -20,8 +22,7 @@ pub const AREA_CUT_AFTER_S: f64 = 2.0;
 /// Whether the ball (`[x, y]`, metres) is in the left penalty area, the one in front of the
 /// behind-goal camera.
 pub fn in_left_penalty_area(ball_m: [f64; 2]) -> bool {
-    ball_m[0] < -LENGTH_M / 2.0 + PENALTY_AREA_DEPTH_M
-        && ball_m[1].abs() < PENALTY_AREA_HALF_WIDTH_M
+    penalty_area_of(ball_m) == Some(End::Left)
 }
 
 /// The broadcast cameras.

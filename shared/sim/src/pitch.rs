@@ -6,20 +6,14 @@ use opencv::imgproc;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Pitch length and width, metres.
-pub const LENGTH_M: f64 = 105.0;
-pub const WIDTH_M: f64 = 68.0;
+/// The pitch's size and markings, metres: the one pitch every process knows.
+pub use pitchcam_messages::pitch::{
+    CENTRE_CIRCLE_RADIUS_M, CORNER_ARC_RADIUS_M, GOAL_AREA_DEPTH_M, GOAL_AREA_HALF_WIDTH_M,
+    GOAL_HALF_WIDTH_M, LENGTH_M, PENALTY_AREA_DEPTH_M, PENALTY_AREA_HALF_WIDTH_M,
+    PENALTY_SPOT_DISTANCE_M, WIDTH_M,
+};
 /// Line width, metres (FIFA: at most 12 cm).
 pub const LINE_WIDTH_M: f64 = 0.12;
-pub const CENTRE_CIRCLE_RADIUS_M: f64 = 9.15;
-pub const PENALTY_AREA_DEPTH_M: f64 = 16.5;
-pub const PENALTY_AREA_HALF_WIDTH_M: f64 = 20.16;
-pub const GOAL_AREA_DEPTH_M: f64 = 5.5;
-pub const GOAL_AREA_HALF_WIDTH_M: f64 = 9.16;
-pub const PENALTY_SPOT_DISTANCE_M: f64 = 11.0;
-pub const CORNER_ARC_RADIUS_M: f64 = 1.0;
-/// Goal mouth half width, metres.
-pub const GOAL_HALF_WIDTH_M: f64 = 3.66;
 
 /// How the grass looks.
 #[derive(Debug, Clone, Copy, PartialEq)]

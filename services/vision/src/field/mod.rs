@@ -31,18 +31,12 @@ use opencv::core::{
 };
 use opencv::imgproc;
 
-/// The pitch, metres (IFAB: the field of play of a stadium such as ours).
-pub const LENGTH_M: f64 = 105.0;
-pub const WIDTH_M: f64 = 68.0;
-const CENTRE_CIRCLE_RADIUS_M: f64 = 9.15;
-const PENALTY_AREA_DEPTH_M: f64 = 16.5;
-const PENALTY_AREA_HALF_WIDTH_M: f64 = 20.16;
-const GOAL_AREA_DEPTH_M: f64 = 5.5;
-const GOAL_AREA_HALF_WIDTH_M: f64 = 9.16;
-const PENALTY_SPOT_DISTANCE_M: f64 = 11.0;
-
-/// Half the goal's width, metres (7.32 m between the posts).
-const GOAL_HALF_WIDTH_M: f64 = 3.66;
+use pitchcam_messages::pitch::{
+    CENTRE_CIRCLE_RADIUS_M, GOAL_AREA_DEPTH_M, GOAL_AREA_HALF_WIDTH_M, GOAL_HALF_WIDTH_M,
+    PENALTY_AREA_DEPTH_M, PENALTY_AREA_HALF_WIDTH_M, PENALTY_SPOT_DISTANCE_M,
+};
+/// The pitch, metres.
+pub use pitchcam_messages::pitch::{LENGTH_M, WIDTH_M};
 
 /// Where the pitch's markings meet or end in a dot, metres: the corners, the junctions of
 /// the lines, the goal posts and the spots. Far away, where a line is a pixel wide, each is a
