@@ -11,6 +11,7 @@ mod hs;
 mod motion;
 mod players;
 mod reduce;
+mod regions;
 mod yuv;
 
 use pitchcam_messages::{

@@ -8,10 +8,11 @@
 //! any row should be.
 
 use opencv::core::{
-    self, Mat, MatExprTraitConst, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Rect,
-    Scalar, Size, Vector,
+    self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Rect, Scalar, Size,
 };
 use opencv::imgproc;
+
+use crate::regions::Regions;
 
 /// A player region, in working pixels: `[x0, y0, x1, y1]`, feet at the bottom centre.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -50,10 +51,11 @@ pub struct PlayerFinder {
     candidates: Mat,
     opened: Mat,
     eroded: Mat,
-    contours: Vector<Vector<Point>>,
-    parts: Vector<Vector<Point>>,
+    /// The candidates' outer regions.
+    regions: Regions,
+    /// The pieces of a region taken apart.
+    parts: Regions,
     part: Mat,
-    own: Mat,
     /// The region's own pixels inside its bounding box, row by row (255 or 0).
     blob: Vec<u8>,
     pieces: Vec<Blob>,
@@ -83,10 +85,9 @@ impl PlayerFinder {
             candidates: Mat::default(),
             opened: Mat::default(),
             eroded: Mat::default(),
-            contours: Vector::new(),
-            parts: Vector::new(),
+            regions: Regions::default(),
+            parts: Regions::default(),
             part: Mat::default(),
-            own: Mat::default(),
             blob: Vec::new(),
             pieces: Vec::new(),
             best: Vec::new(),
@@ -146,40 +147,21 @@ impl PlayerFinder {
             core::BORDER_CONSTANT,
             imgproc::morphology_default_border_value()?,
         )?;
-        if self.own.size()? != self.opened.size()? {
-            self.own = Mat::zeros_size(self.opened.size()?, core::CV_8UC1)?.to_mat()?;
-        }
-        imgproc::find_contours(
-            &self.opened,
-            &mut self.contours,
-            imgproc::RETR_EXTERNAL,
-            imgproc::CHAIN_APPROX_SIMPLE,
-            Point::new(0, 0),
-        )?;
+        let cols = self.opened.cols() as usize;
+        self.regions.find(self.opened.data_bytes()?, cols);
         self.accepted.clear();
-        for i in 0..self.contours.len() {
-            let rect = points_bounds(self.contours.get(i)?.as_slice());
+        for i in 0..self.regions.len() {
+            let rect = self.regions.bounds(i);
             let (w, h) = (rect.width as f32, rect.height as f32);
             if h < self.min_height_px {
                 continue;
             }
             // This region's own pixels: its bounding box may hold a neighbour's too.
-            imgproc::draw_contours(
-                &mut self.own,
-                &self.contours,
-                i as i32,
-                Scalar::all(255.0),
-                imgproc::FILLED,
-                imgproc::LINE_8,
-                &core::no_array(),
-                0,
-                Point::new(0, 0),
-            )?;
             let (filled, white_px) = own_pixels(
-                self.own.data_bytes_mut()?,
-                self.opened.data_bytes()?,
+                &self.regions,
+                i,
                 white.data_bytes()?,
-                self.opened.cols() as usize,
+                cols,
                 rect,
                 &mut self.blob,
             );
@@ -246,20 +228,15 @@ impl PlayerFinder {
                     imgproc::morphology_default_border_value()?,
                 )?;
             }
-            imgproc::find_contours(
-                &self.eroded,
-                &mut self.parts,
-                imgproc::RETR_EXTERNAL,
-                imgproc::CHAIN_APPROX_SIMPLE,
-                Point::new(0, 0),
-            )?;
-            if self.parts.is_empty() {
+            self.parts
+                .find(self.eroded.data_bytes()?, self.eroded.cols() as usize);
+            if self.parts.len() == 0 {
                 break;
             }
             let grow = iterations as f32;
             self.pieces.clear();
-            for p in &self.parts {
-                let r = points_bounds(p.as_slice());
+            for p in 0..self.parts.len() {
+                let r = self.parts.bounds(p);
                 self.pieces.push(Blob {
                     x0: (rect.x as f32 + r.x as f32 - grow).max(rect.x as f32),
                     y0: (rect.y as f32 + r.y as f32 - grow).max(rect.y as f32),
@@ -494,19 +471,6 @@ impl PlayerFinder {
     }
 }
 
-/// The bounding box of `points`, as `imgproc::bounding_rect` gives it (an empty box for none).
-fn points_bounds(points: &[Point]) -> Rect {
-    let Some(first) = points.first() else {
-        return Rect::default();
-    };
-    let (mut x0, mut y0, mut x1, mut y1) = (first.x, first.y, first.x, first.y);
-    for p in points {
-        (x0, x1) = (x0.min(p.x), x1.max(p.x));
-        (y0, y1) = (y0.min(p.y), y1.max(p.y));
-    }
-    Rect::new(x0, y0, x1 - x0 + 1, y1 - y0 + 1)
-}
-
 /// The bounding box, relative to `roi`, of the set pixels inside `roi` of a continuous
 /// one-byte image `cols` wide, as `imgproc::bounding_rect` gives it for that part of the
 /// image (an empty box at the origin for none).
@@ -530,34 +494,31 @@ fn set_bounds(image: &[u8], cols: usize, roi: Rect) -> Rect {
     Rect::new(x0, y0, x1 - x0 + 1, y1 - y0 + 1)
 }
 
-/// Counts a region's own pixels (`opened` where its filled contour, drawn into `own`, is
-/// set) inside its bounding box `rect`, and those of them marked in `white`; the pixels go
-/// to `blob` (row by row, `rect`'s width) and `own` is cleared again inside `rect` for the
-/// next region. The three images are continuous, one byte a pixel, `cols` wide.
+/// Writes region `i`'s own pixels (of `regions`, found in an image `cols` wide) to `blob`,
+/// row by row inside its bounding box `rect` (255 or 0), and counts them and those of them
+/// marked in `white` (the whole image, continuous, one byte a pixel).
 fn own_pixels(
-    own: &mut [u8],
-    opened: &[u8],
+    regions: &Regions,
+    i: usize,
     white: &[u8],
     cols: usize,
     rect: Rect,
     blob: &mut Vec<u8>,
 ) -> (u32, u32) {
-    let (x, w) = (rect.x as usize, rect.width as usize);
+    let w = rect.width as usize;
     blob.clear();
+    blob.resize(w * rect.height as usize, 0);
     let (mut filled, mut white_px) = (0, 0);
-    for y in rect.y as usize..(rect.y + rect.height) as usize {
-        let span = y * cols + x..y * cols + x + w;
-        for ((o, &p), &line) in own[span.clone()]
-            .iter_mut()
-            .zip(&opened[span.clone()])
-            .zip(&white[span])
-        {
-            let b = p & *o;
-            blob.push(b);
-            filled += u32::from(b != 0);
-            white_px += u32::from(b & line != 0);
-            *o = 0;
-        }
+    for (y, x0, x1) in regions.runs(i) {
+        let at = (y - rect.y) as usize * w;
+        let (from, to) = ((x0 - rect.x) as usize, (x1 - rect.x) as usize);
+        blob[at + from..at + to].fill(255);
+        let row = y as usize * cols;
+        filled += (x1 - x0) as u32;
+        white_px += white[row + x0 as usize..row + x1 as usize]
+            .iter()
+            .filter(|&&p| p != 0)
+            .count() as u32;
     }
     (filled, white_px)
 }
@@ -652,6 +613,7 @@ fn to_blob(r: Rect) -> Blob {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use opencv::core::{MatExprTraitConst, Vector};
 
     /// A seeded binary image (0 or 255), set where a draw falls under `density` of 256.
     fn mask(rows: i32, cols: i32, density: u8, seed: u32) -> Mat {
@@ -684,45 +646,62 @@ mod tests {
                 let got = set_bounds(image.data_bytes().unwrap(), 27, roi);
                 assert_eq!(got, want, "seed {seed}, {roi:?}");
             }
+        }
+    }
+
+    #[test]
+    fn a_regions_own_pixels_are_counted_as_opencvs_masks_count_them() {
+        let (rows, cols) = (31, 37);
+        let mut regions = Regions::default();
+        for seed in 0..20 {
+            let opened = mask(rows, cols, 160, seed);
+            let white = mask(rows, cols, 70, seed + 100);
+            regions.find(opened.data_bytes().unwrap(), cols as usize);
+            assert!(regions.len() > 0, "seed {seed}");
+            // The region's pixels as OpenCV gave them: its external contour filled, and
+            // the set pixels under it.
             let mut contours = Vector::<Vector<Point>>::new();
             imgproc::find_contours(
-                &image,
+                &opened,
                 &mut contours,
                 imgproc::RETR_EXTERNAL,
                 imgproc::CHAIN_APPROX_SIMPLE,
                 Point::new(0, 0),
             )
             .unwrap();
-            for contour in &contours {
-                let want = imgproc::bounding_rect(&contour).unwrap();
-                assert_eq!(points_bounds(contour.as_slice()), want, "seed {seed}");
-            }
-        }
-        assert_eq!(points_bounds(&[]), Rect::default());
-    }
-
-    #[test]
-    fn a_regions_own_pixels_are_counted_as_opencvs_masks_count_them() {
-        let (rows, cols) = (31, 37);
-        for seed in 0..20 {
-            let opened = mask(rows, cols, 160, seed);
-            let white = mask(rows, cols, 70, seed + 100);
-            let region = mask(rows, cols, 200, seed + 200);
-            let rect = Rect::new(seed as i32 % 7, 2 + seed as i32 % 5, 23, 17);
-            let mut own = region.clone();
+            let i = seed as usize % regions.len();
+            let mut filled_contour = Mat::zeros(rows, cols, core::CV_8UC1)
+                .unwrap()
+                .to_mat()
+                .unwrap();
+            imgproc::draw_contours(
+                &mut filled_contour,
+                &contours,
+                i as i32,
+                Scalar::all(255.0),
+                imgproc::FILLED,
+                imgproc::LINE_8,
+                &core::no_array(),
+                0,
+                Point::new(0, 0),
+            )
+            .unwrap();
+            let rect = imgproc::bounding_rect(&contours.get(i).unwrap()).unwrap();
+            assert_eq!(regions.bounds(i), rect, "seed {seed}");
+            let mut own = Vec::new();
             let (filled, white_px) = own_pixels(
-                own.data_bytes_mut().unwrap(),
-                opened.data_bytes().unwrap(),
+                &regions,
+                i,
                 white.data_bytes().unwrap(),
                 cols as usize,
                 rect,
-                &mut Vec::new(),
+                &mut own,
             );
-            let mut blob = Mat::default();
-            let (mut and_white, mut part) = (Mat::default(), Mat::default());
+            let (mut blob, mut and_white, mut part) =
+                (Mat::default(), Mat::default(), Mat::default());
             core::bitwise_and(
                 &Mat::roi(&opened, rect).unwrap(),
-                &Mat::roi(&region, rect).unwrap(),
+                &Mat::roi(&filled_contour, rect).unwrap(),
                 &mut blob,
                 &core::no_array(),
             )
@@ -734,18 +713,9 @@ mod tests {
                 &core::no_array(),
             )
             .unwrap();
+            assert_eq!(own, blob.data_bytes().unwrap(), "seed {seed}");
             assert_eq!(filled as i32, core::count_non_zero(&blob).unwrap());
             assert_eq!(white_px as i32, core::count_non_zero(&and_white).unwrap());
-            // `own` is cleared inside the box only.
-            let cleared = Mat::roi(&own, rect).unwrap();
-            assert_eq!(core::count_non_zero(&cleared).unwrap(), 0, "seed {seed}");
-            let outside = core::count_non_zero(&own).unwrap();
-            let inside = core::count_non_zero(&Mat::roi(&region, rect).unwrap()).unwrap();
-            assert_eq!(
-                outside,
-                core::count_non_zero(&region).unwrap() - inside,
-                "seed {seed}"
-            );
             // The finder's part (its pixels off the line marking) from those pixels.
             let mut not_white = Mat::default();
             core::bitwise_not(
