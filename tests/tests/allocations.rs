@@ -299,17 +299,17 @@ fn main() -> anyhow::Result<()> {
     );
     // Vision allocates on every frame (the target is zero, missed): the OpenCV binding boxes
     // each array argument of each call (one `_InputArray` or `_OutputArray` per argument),
-    // and the pitch region's contours and each player region taken apart still go through
-    // OpenCV. About 400 a frame from either format since the player finder labels its regions
-    // itself (830 from BGR and 786 from NV12 before); more than 500 is that work undone.
+    // and the pitch region's contours still go through OpenCV. About 285 a frame from BGR and
+    // 309 from NV12 since the player finder labels and erodes its regions itself (830 and 786
+    // before, 403 and 392 with the regions alone); more than 380 is that work undone.
     anyhow::ensure!(
         counts.vision > 0,
         "vision allocated nothing: the count is broken"
     );
     for (format, count) in [("BGR", counts.vision), ("NV12", counts.vision_nv12)] {
         anyhow::ensure!(
-            per_frame(count) <= 500.0,
-            "vision allocated {:.1} times a frame from {format}, more than 500",
+            per_frame(count) <= 380.0,
+            "vision allocated {:.1} times a frame from {format}, more than 380",
             per_frame(count)
         );
     }

@@ -7,9 +7,7 @@
 //! (foot row, height) of the confident blobs, smoothed over frames, says how tall a player at
 //! any row should be.
 
-use opencv::core::{
-    self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Rect, Scalar, Size,
-};
+use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, Point, Rect, Size};
 use opencv::imgproc;
 
 use crate::regions::Regions;
@@ -50,12 +48,15 @@ pub struct PlayerFinder {
     inverse: Mat,
     candidates: Mat,
     opened: Mat,
-    eroded: Mat,
     /// The candidates' outer regions.
     regions: Regions,
     /// The pieces of a region taken apart.
     parts: Regions,
-    part: Mat,
+    /// A region taken apart: its pixels off the line marking, row by row inside its box,
+    /// then eroded, and the erosion's rows.
+    part: Vec<u8>,
+    eroded: Vec<u8>,
+    row_min: Vec<u8>,
     /// The region's own pixels inside its bounding box, row by row (255 or 0).
     blob: Vec<u8>,
     pieces: Vec<Blob>,
@@ -84,10 +85,11 @@ impl PlayerFinder {
             inverse: Mat::default(),
             candidates: Mat::default(),
             opened: Mat::default(),
-            eroded: Mat::default(),
             regions: Regions::default(),
             parts: Regions::default(),
-            part: Mat::default(),
+            part: Vec::new(),
+            eroded: Vec::new(),
+            row_min: Vec::new(),
             blob: Vec::new(),
             pieces: Vec::new(),
             best: Vec::new(),
@@ -215,21 +217,15 @@ impl PlayerFinder {
         self.best.clear();
         self.pieces.clear();
         for iterations in 0..=3 {
-            if iterations == 0 {
-                self.part.copy_to(&mut self.eroded)?;
-            } else {
-                imgproc::erode(
-                    &self.part,
-                    &mut self.eroded,
-                    &self.kernel,
-                    Point::new(-1, -1),
-                    iterations,
-                    core::BORDER_CONSTANT,
-                    imgproc::morphology_default_border_value()?,
-                )?;
-            }
-            self.parts
-                .find(self.eroded.data_bytes()?, self.eroded.cols() as usize);
+            let w = rect.width as usize;
+            erode(
+                &self.part,
+                w,
+                iterations,
+                &mut self.row_min,
+                &mut self.eroded,
+            );
+            self.parts.find(&self.eroded, w);
             if self.parts.len() == 0 {
                 break;
             }
@@ -281,18 +277,13 @@ impl PlayerFinder {
     /// `self.part`: the region's own pixels (`self.blob`, inside `rect`) without those of
     /// line-marking colour (`white`, the whole working image).
     fn part_from_blob(&mut self, white: &Mat, rect: Rect) -> opencv::Result<()> {
-        if self.part.rows() != rect.height || self.part.cols() != rect.width {
-            self.part = Mat::new_rows_cols_with_default(
-                rect.height,
-                rect.width,
-                core::CV_8UC1,
-                Scalar::all(0.0),
-            )?;
-        }
+        self.part.clear();
+        self.part
+            .resize(rect.width as usize * rect.height as usize, 0);
         let (cols, w) = (white.cols() as usize, rect.width as usize);
         let white = white.data_bytes()?;
-        let part = self.part.data_bytes_mut()?;
-        for (r, (out, own)) in part
+        for (r, (out, own)) in self
+            .part
             .chunks_exact_mut(w)
             .zip(self.blob.chunks_exact(w))
             .enumerate()
@@ -333,7 +324,7 @@ impl PlayerFinder {
         self.pieces.clear();
         // Only where the pixels left are at least one and a half players wide.
         let inner = set_bounds(
-            self.part.data_bytes()?,
+            &self.part,
             rect.width as usize,
             Rect::new(0, 0, rect.width, rect.height),
         );
@@ -351,7 +342,7 @@ impl PlayerFinder {
         // The set pixels of each column, counted over the region's rows.
         self.columns.clear();
         self.columns.resize(rect.width as usize, 0.0);
-        for row in self.part.data_bytes()?.chunks_exact(rect.width as usize) {
+        for row in self.part.chunks_exact(rect.width as usize) {
             for (count, &p) in self.columns.iter_mut().zip(row) {
                 *count += f32::from(u8::from(p != 0));
             }
@@ -409,7 +400,7 @@ impl PlayerFinder {
                 continue;
             }
             // The bounding box of a binary image's set pixels.
-            let found = set_bounds(self.part.data_bytes()?, rect.width as usize, roi);
+            let found = set_bounds(&self.part, rect.width as usize, roi);
             if found.width > 0 && found.height > 0 {
                 self.pieces[i] = Blob {
                     x0: p.x0,
@@ -468,6 +459,40 @@ impl PlayerFinder {
                 offset: 0.8 * old.offset + 0.2 * fitted.offset,
             },
         });
+    }
+}
+
+/// `image` (one byte a pixel, `cols` wide) eroded `iterations` times by a 3x3 square, into
+/// `out`: each pixel the least of the square `2 * iterations + 1` wide about it, clipped at
+/// the image's edges, as `imgproc::erode` with a 3x3 `MORPH_RECT` kernel and the default
+/// border gives it (OpenCV widens a rectangular kernel rather than repeating it; beyond the
+/// edge counts as set). `row_min` holds the pass along the rows.
+fn erode(image: &[u8], cols: usize, iterations: i32, row_min: &mut Vec<u8>, out: &mut Vec<u8>) {
+    let r = iterations.max(0) as usize;
+    let rows = image.len() / cols.max(1);
+    out.clear();
+    if r == 0 || cols == 0 {
+        out.extend_from_slice(image);
+        return;
+    }
+    out.resize(image.len(), 0);
+    row_min.clear();
+    row_min.resize(image.len(), 0);
+    for (src, dst) in image.chunks_exact(cols).zip(row_min.chunks_exact_mut(cols)) {
+        for (x, d) in dst.iter_mut().enumerate() {
+            let span = &src[x.saturating_sub(r)..(x + r + 1).min(cols)];
+            *d = span.iter().copied().min().unwrap_or(0);
+        }
+    }
+    for y in 0..rows {
+        let (top, bottom) = (y.saturating_sub(r), (y + r + 1).min(rows));
+        let dst = &mut out[y * cols..(y + 1) * cols];
+        dst.copy_from_slice(&row_min[top * cols..(top + 1) * cols]);
+        for row in row_min[(top + 1) * cols..bottom * cols].chunks_exact(cols) {
+            for (d, &p) in dst.iter_mut().zip(row) {
+                *d = (*d).min(p);
+            }
+        }
     }
 }
 
@@ -613,7 +638,7 @@ fn to_blob(r: Rect) -> Blob {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{MatExprTraitConst, Vector};
+    use opencv::core::{MatExprTraitConst, MatTraitManual, Scalar, Vector};
 
     /// A seeded binary image (0 or 255), set where a draw falls under `density` of 256.
     fn mask(rows: i32, cols: i32, density: u8, seed: u32) -> Mat {
@@ -629,6 +654,48 @@ mod tests {
             };
         }
         m
+    }
+
+    #[test]
+    fn the_erosion_is_opencvs() {
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            Size::new(3, 3),
+            Point::new(-1, -1),
+        )
+        .unwrap();
+        let (mut row_min, mut ours) = (Vec::new(), Vec::new());
+        for seed in 0..60 {
+            // Down to one row or column, and images narrower than the square.
+            let (rows, cols) = (1 + seed as i32 % 13, 1 + (seed as i32 * 7) % 17);
+            let density = [128, 200, 240, 255][seed as usize % 4];
+            let image = mask(rows, cols, density, seed);
+            for iterations in 0..=3 {
+                let mut want = Mat::default();
+                imgproc::erode(
+                    &image,
+                    &mut want,
+                    &kernel,
+                    Point::new(-1, -1),
+                    iterations,
+                    core::BORDER_CONSTANT,
+                    imgproc::morphology_default_border_value().unwrap(),
+                )
+                .unwrap();
+                erode(
+                    image.data_bytes().unwrap(),
+                    cols as usize,
+                    iterations,
+                    &mut row_min,
+                    &mut ours,
+                );
+                assert_eq!(
+                    ours,
+                    want.data_bytes().unwrap(),
+                    "seed {seed}, {rows}x{cols}, {iterations} iterations"
+                );
+            }
+        }
     }
 
     #[test]
@@ -728,11 +795,7 @@ mod tests {
             let mut finder = PlayerFinder::new(5.0).unwrap();
             finder.blob = blob.data_bytes().unwrap().to_vec();
             finder.part_from_blob(&white, rect).unwrap();
-            assert_eq!(
-                finder.part.data_bytes().unwrap(),
-                part.data_bytes().unwrap(),
-                "seed {seed}"
-            );
+            assert_eq!(finder.part, part.data_bytes().unwrap(), "seed {seed}");
         }
     }
 }
