@@ -119,7 +119,7 @@ impl Profile {
 
     /// The camera to cut to from `from` as play enters `area`, and the chance of a cut to it:
     /// when play entering cut `from` (on air for `on_air_s`) more often than not (at least
-    /// [`AREA_MIN_ENTRIES`] entries seen), the camera most cut to (the first of equals).
+    /// `AREA_MIN_ENTRIES` entries seen), the camera most cut to (the first of equals).
     /// The chance play entering cuts is what the entries' cuts show beyond those the shots'
     /// lengths would have made anyway: with `c` cuts seen at `n` entries where `e` were
     /// expected by length alone, `(c - e) / (n - e)`.
@@ -465,7 +465,7 @@ impl DirectorModel {
 
     /// The chance of each camera being cut to from `from` with the ball in `zone` (`None`:
     /// not seen): the zone's cuts counted, with the cuts pooled over every zone weighing
-    /// [`POOLED_WEIGHT`] cuts. A camera is never cut to itself.
+    /// `POOLED_WEIGHT` cuts. A camera is never cut to itself.
     pub fn transition(&self, from: usize, zone: Option<usize>) -> Vec<f64> {
         let n = self.states.len();
         let Some(by_zone) = self.transition_counts.get(from) else {
