@@ -638,7 +638,9 @@ fn to_blob(r: Rect) -> Blob {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{MatExprTraitConst, MatTraitManual, Scalar, Vector};
+    use opencv::core::{MatTraitManual, Scalar};
+
+    use crate::regions::tests::opencv_regions;
 
     /// A seeded binary image (0 or 255), set where a draw falls under `density` of 256.
     fn mask(rows: i32, cols: i32, density: u8, seed: u32) -> Mat {
@@ -727,33 +729,9 @@ mod tests {
             assert!(regions.len() > 0, "seed {seed}");
             // The region's pixels as OpenCV gave them: its external contour filled, and
             // the set pixels under it.
-            let mut contours = Vector::<Vector<Point>>::new();
-            imgproc::find_contours(
-                &opened,
-                &mut contours,
-                imgproc::RETR_EXTERNAL,
-                imgproc::CHAIN_APPROX_SIMPLE,
-                Point::new(0, 0),
-            )
-            .unwrap();
             let i = seed as usize % regions.len();
-            let mut filled_contour = Mat::zeros(rows, cols, core::CV_8UC1)
-                .unwrap()
-                .to_mat()
-                .unwrap();
-            imgproc::draw_contours(
-                &mut filled_contour,
-                &contours,
-                i as i32,
-                Scalar::all(255.0),
-                imgproc::FILLED,
-                imgproc::LINE_8,
-                &core::no_array(),
-                0,
-                Point::new(0, 0),
-            )
-            .unwrap();
-            let rect = imgproc::bounding_rect(&contours.get(i).unwrap()).unwrap();
+            let (rect, filled_contour) = &opencv_regions(&opened)[i];
+            let rect = *rect;
             assert_eq!(regions.bounds(i), rect, "seed {seed}");
             let mut own = Vec::new();
             let (filled, white_px) = own_pixels(
@@ -764,15 +742,8 @@ mod tests {
                 rect,
                 &mut own,
             );
-            let (mut blob, mut and_white, mut part) =
-                (Mat::default(), Mat::default(), Mat::default());
-            core::bitwise_and(
-                &Mat::roi(&opened, rect).unwrap(),
-                &Mat::roi(&filled_contour, rect).unwrap(),
-                &mut blob,
-                &core::no_array(),
-            )
-            .unwrap();
+            let (mut and_white, mut part) = (Mat::default(), Mat::default());
+            let blob = Mat::roi(filled_contour, rect).unwrap().try_clone().unwrap();
             core::bitwise_and(
                 &blob,
                 &Mat::roi(&white, rect).unwrap(),

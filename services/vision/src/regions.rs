@@ -253,7 +253,7 @@ impl Regions {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use opencv::core::{self, Mat, Point, Scalar, Vector};
     use opencv::imgproc;
@@ -280,9 +280,9 @@ mod tests {
         m
     }
 
-    /// Each region's pixels as OpenCV counts them: its external contour filled, and the set
-    /// pixels under it.
-    fn opencv_regions(image: &Mat) -> Vec<(Rect, Vec<u8>)> {
+    /// Each region's box and pixels as OpenCV gives them: its external contour's bounding
+    /// box, and the set pixels under the contour filled (an image of `image`'s size).
+    pub(crate) fn opencv_regions(image: &Mat) -> Vec<(Rect, Mat)> {
         let mut contours = Vector::<Vector<Point>>::new();
         imgproc::find_contours(
             image,
@@ -313,7 +313,7 @@ mod tests {
                 .unwrap();
                 let mut own = Mat::default();
                 core::bitwise_and(image, &filled, &mut own, &core::no_array()).unwrap();
-                (rect, own.data_bytes().unwrap().to_vec())
+                (rect, own)
             })
             .collect()
     }
@@ -367,12 +367,15 @@ mod tests {
             assert_eq!(got.len(), want.len(), "seed {seed}: the count of regions");
             for (k, (g, w)) in got.iter().zip(&want).enumerate() {
                 assert_eq!(g.0, w.0, "seed {seed}, region {k}: bounds");
-                assert!(g.1 == w.1, "seed {seed}, region {k}: pixels");
+                assert!(
+                    g.1 == w.1.data_bytes().unwrap(),
+                    "seed {seed}, region {k}: pixels"
+                );
             }
             // Regions in holes: set pixels that are no region's own outer component.
             let total: i32 = want
                 .iter()
-                .map(|(_, own)| own.iter().filter(|&&p| p != 0).count() as i32)
+                .map(|(_, own)| core::count_non_zero(own).unwrap())
                 .sum();
             assert_eq!(total, core::count_non_zero(&image).unwrap(), "seed {seed}");
             let mut components = Mat::default();

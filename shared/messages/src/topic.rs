@@ -253,7 +253,7 @@ fn open_made_small_topic<P: Debug + ZeroCopySend + 'static>(
 }
 
 /// A camera's features topic as its pipeline made it, `None` until it has
-/// ([`open_made_small_topic`]).
+/// (`open_made_small_topic`).
 pub fn open_made_features_topic(
     node: &Node<ipc::Service>,
     camera: &CameraId,
