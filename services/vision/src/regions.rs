@@ -38,7 +38,8 @@ pub struct Regions {
     /// For an outer region's root: its index among the regions.
     slot: Vec<u32>,
     regions: Vec<Region>,
-    /// Runs of each region, region by region (`Region::members`).
+    /// The set runs of each region, region by region (a region's are
+    /// `members[start..end]`), in raster order.
     members: Vec<u32>,
 }
 
