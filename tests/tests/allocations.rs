@@ -298,18 +298,19 @@ fn main() -> anyhow::Result<()> {
         counts.vision_receive
     );
     // Vision allocates on every frame (the target is zero, missed): the OpenCV binding boxes
-    // each array argument of each call (one `_InputArray` or `_OutputArray` per argument),
-    // and the pitch region's contours still go through OpenCV. About 285 a frame from BGR and
-    // 309 from NV12 since the player finder labels and erodes its regions itself (830 and 786
-    // before, 403 and 392 with the regions alone); more than 380 is that work undone.
+    // each array argument of each call (one `_InputArray` or `_OutputArray` per argument).
+    // About 176 a frame from BGR and 175 from NV12 since the player finder labels and erodes
+    // its regions and the pitch region's borders are followed in Rust (830 and 786 before;
+    // 285 and 309 with the pitch region's contours from OpenCV); more than 250 is that work
+    // undone.
     anyhow::ensure!(
         counts.vision > 0,
         "vision allocated nothing: the count is broken"
     );
     for (format, count) in [("BGR", counts.vision), ("NV12", counts.vision_nv12)] {
         anyhow::ensure!(
-            per_frame(count) <= 380.0,
-            "vision allocated {:.1} times a frame from {format}, more than 380",
+            per_frame(count) <= 250.0,
+            "vision allocated {:.1} times a frame from {format}, more than 250",
             per_frame(count)
         );
     }

@@ -14,13 +14,15 @@
 //! allocate inside).
 
 use opencv::core::{
-    self, Mat, MatTrait, MatTraitConst, MatTraitManual, Point, Rect, Scalar, Size, Vector,
+    self, Mat, MatTrait, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Rect, Scalar,
+    Size, Vector,
 };
 use opencv::imgproc;
 use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::VisionConfig;
 
 use crate::ball::{BallDetection, BallFinder};
+use crate::borders::Borders;
 use crate::colour::ColourModel;
 use crate::field::{FieldRegistration, FixedCamera, HeadMount, Pose, Registration};
 use crate::hs::{self, ColourCounts, HsBins, Likelihoods, Verdicts};
@@ -153,7 +155,8 @@ pub struct Vision {
     /// another format.
     full_bgr: Mat,
     flow_mask: Mat,
-    contours: Vector<Vector<Point>>,
+    /// The pitch colour's outer regions' borders.
+    borders: Borders,
     learn_mask: Mat,
     frame_hist: Mat,
     prev_hist: Mat,
@@ -234,7 +237,7 @@ impl Vision {
             yuv: YuvPicker::default(),
             full_bgr: Mat::default(),
             flow_mask: Mat::default(),
-            contours: Vector::new(),
+            borders: Borders::default(),
             learn_mask: Mat::default(),
             frame_hist: Mat::default(),
             prev_hist: Mat::default(),
@@ -765,17 +768,14 @@ impl Vision {
             self.region.set_to(&Scalar::all(0.0), &core::no_array())?;
         }
         self.hull_poly.clear();
-        imgproc::find_contours(
-            &self.pitch_mask,
-            &mut self.contours,
-            imgproc::RETR_EXTERNAL,
-            imgproc::CHAIN_APPROX_SIMPLE,
-            Point::new(0, 0),
-        )?;
+        self.borders.find(
+            self.pitch_mask.data_bytes()?,
+            self.pitch_mask.cols() as usize,
+        );
         let min_area = PITCH_REGION_MIN * (work.width * work.height) as f64;
         self.edge_points.clear();
-        for contour in &self.contours {
-            let points = contour.as_slice();
+        for i in 0..self.borders.len() {
+            let points = self.borders.border(i);
             if contour_area(points) >= min_area {
                 for &p in points {
                     self.edge_points.push(p);

@@ -4,6 +4,7 @@
 
 mod analysis;
 pub mod ball;
+mod borders;
 mod colour;
 pub mod eval;
 pub mod field;
