@@ -158,41 +158,10 @@ impl Borders {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{self, Mat, MatTraitConstManual, Rect, Scalar, Vector};
+    use crate::regions::tests::mask;
+    use opencv::core::{MatTraitConstManual, Vector};
     use opencv::imgproc;
     use opencv::prelude::*;
-
-    /// A seeded binary image (0 or 255): blocks of `block` pixels set where a draw falls
-    /// under `density` of 256, and rings with dots inside.
-    fn mask(rows: i32, cols: i32, density: u8, block: i32, seed: u32) -> Mat {
-        let mut m =
-            Mat::new_rows_cols_with_default(rows, cols, core::CV_8UC1, Scalar::all(0.0)).unwrap();
-        let mut state = seed;
-        for y in (0..rows).step_by(block as usize) {
-            for x in (0..cols).step_by(block as usize) {
-                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                if ((state >> 24) as u8) < density {
-                    let r = Rect::new(x, y, block.min(cols - x), block.min(rows - y));
-                    Mat::roi_mut(&mut m, r)
-                        .unwrap()
-                        .set_to(&Scalar::all(255.0), &core::no_array())
-                        .unwrap();
-                }
-            }
-        }
-        for k in 0..(seed as i32 % 4) {
-            let (x, y) = (
-                (seed as i32 * 7 + k * 5) % cols,
-                (seed as i32 * 3 + k * 4) % rows,
-            );
-            let r = Rect::new(x, y, 5 + k % 3, 5 + k % 2);
-            imgproc::rectangle(&mut m, r, Scalar::all(255.0), 1, imgproc::LINE_8, 0).unwrap();
-            let dot = Rect::new(x + 2, y + 2, 1 + k % 2, 1);
-            let value = Scalar::all(255.0 * f64::from(k != 2));
-            imgproc::rectangle(&mut m, dot, value, -1, imgproc::LINE_8, 0).unwrap();
-        }
-        m
-    }
 
     /// Whether `a` is `b` gone round from another start, either way.
     fn same_cycle(a: &[Point], b: &[Point]) -> bool {

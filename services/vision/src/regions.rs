@@ -261,8 +261,9 @@ pub(crate) mod tests {
     use opencv::prelude::*;
 
     /// A seeded binary image (0 or 255): blocks of `block` pixels set where a draw falls
-    /// under `density` of 256.
-    fn mask(rows: i32, cols: i32, density: u8, block: i32, seed: u32) -> Mat {
+    /// under `density` of 256, and rings, each with a dot inside
+    /// (or a ring inside a ring).
+    pub(crate) fn mask(rows: i32, cols: i32, density: u8, block: i32, seed: u32) -> Mat {
         let mut m =
             Mat::new_rows_cols_with_default(rows, cols, core::CV_8UC1, Scalar::all(0.0)).unwrap();
         let mut state = seed;
@@ -277,6 +278,17 @@ pub(crate) mod tests {
                         .unwrap();
                 }
             }
+        }
+        for k in 0..(seed as i32 % 4) {
+            let (x, y) = (
+                (seed as i32 * 7 + k * 5) % cols,
+                (seed as i32 * 3 + k * 4) % rows,
+            );
+            let r = Rect::new(x, y, 5 + k % 3, 5 + k % 2);
+            imgproc::rectangle(&mut m, r, Scalar::all(255.0), 1, imgproc::LINE_8, 0).unwrap();
+            let dot = Rect::new(x + 2, y + 2, 1 + k % 2, 1);
+            let value = Scalar::all(255.0 * f64::from(k != 2));
+            imgproc::rectangle(&mut m, dot, value, -1, imgproc::LINE_8, 0).unwrap();
         }
         m
     }
@@ -341,27 +353,7 @@ pub(crate) mod tests {
             let density = [0, 1, 3, 40, 100, 128, 160, 250][seed as usize % 8];
             let block = [1, 2, 3][seed as usize % 3];
             let (rows, cols) = (7 + seed as i32 % 23, 5 + seed as i32 % 31);
-            let mut image = mask(rows, cols, density, block, seed);
-            // Rings, each with a dot inside (or a ring inside a ring).
-            for k in 0..(seed as i32 % 4) {
-                let (x, y) = (
-                    (seed as i32 * 7 + k * 5) % cols,
-                    (seed as i32 * 3 + k * 4) % rows,
-                );
-                let r = Rect::new(x, y, 5 + k % 3, 5 + k % 2);
-                imgproc::rectangle(&mut image, r, Scalar::all(255.0), 1, imgproc::LINE_8, 0)
-                    .unwrap();
-                let dot = Rect::new(x + 2, y + 2, 1 + k % 2, 1);
-                imgproc::rectangle(
-                    &mut image,
-                    dot,
-                    Scalar::all(255.0 * f64::from(k != 2)),
-                    -1,
-                    imgproc::LINE_8,
-                    0,
-                )
-                .unwrap();
-            }
+            let image = mask(rows, cols, density, block, seed);
             regions.find(image.data_bytes().unwrap(), cols as usize);
             let want = opencv_regions(&image);
             let got = ours(&regions, rows, cols);
