@@ -307,6 +307,17 @@ impl Vision {
     /// Step one for a BGR frame: decimated to the working size and made HSV; gray for the
     /// flow.
     fn take_bgr(&mut self, frame: &Mat, work: Size, flow_factor: i32) -> opencv::Result<()> {
+        // A frame whose working size divides it by 2, 3 or 4 (720p, 1080p): the decimated
+        // image and the area-reduced gray in one pass (below, the same images in three).
+        if (2..=4).contains(&flow_factor)
+            && work.width * flow_factor == frame.cols()
+            && work.height * flow_factor == frame.rows()
+            && frame.is_continuous()
+        {
+            self.area_mean
+                .reduce_bgr(frame, flow_factor, &mut self.gray, &mut self.small)?;
+            return imgproc::cvt_color(&self.small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0);
+        }
         // A frame already at the working size is read where it lies.
         let small = if work == frame.size()? {
             frame

@@ -3,6 +3,11 @@
 //! whole factors do not (a 1080p frame divided by three took 2.7 ms where halving took 1.7 ms
 //! with the colour conversion). Here the rows are summed first (vectorised by the compiler),
 //! then each block's columns.
+//!
+//! A BGR frame is made gray and reduced in the same pass ([`AreaMean::reduce_bgr`]), a row at
+//! a time, so its gray is never written whole: OpenCV's `BGR2GRAY` to the bit, then the same
+//! block means; the same pass picks each block's top-left pixel, the working image that
+//! `INTER_NEAREST` decimation by the factor gives.
 
 use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar};
 
@@ -81,6 +86,122 @@ impl AreaMean {
             }
         }
         Ok(())
+    }
+}
+
+impl AreaMean {
+    /// A BGR frame (8-bit, continuous) made gray as OpenCV's `COLOR_BGR2GRAY` makes it and
+    /// area-reduced by `factor` (2-4) into `gray`, as [`Self::reduce`] reduces that gray;
+    /// and each block's top-left pixel into `picked` (BGR), the frame decimated by `factor`
+    /// as `resize` with `INTER_NEAREST` decimates it. One pass over the frame; `gray` and
+    /// `picked` are made anew only when their size differs. Rows and columns beyond a whole
+    /// block are left out.
+    pub fn reduce_bgr(
+        &mut self,
+        frame: &impl MatTraitConst,
+        factor: i32,
+        gray: &mut Mat,
+        picked: &mut Mat,
+    ) -> opencv::Result<()> {
+        if frame.typ() != core::CV_8UC3 || !frame.is_continuous() || !(2..=4).contains(&factor) {
+            return Err(opencv::Error::new(
+                core::StsBadArg,
+                format!(
+                    "the gray area mean of a BGR frame wants a continuous 8-bit image of three \
+                     channels and a factor 2-4, got type {} (continuous: {}) and {factor}",
+                    frame.typ(),
+                    frame.is_continuous()
+                ),
+            ));
+        }
+        let f = factor as usize;
+        let (w, h) = (frame.cols() / factor, frame.rows() / factor);
+        for (out, typ) in [(&mut *gray, core::CV_8UC1), (&mut *picked, core::CV_8UC3)] {
+            if out.rows() != h || out.cols() != w || out.typ() != typ {
+                *out = Mat::new_rows_cols_with_default(h, w, typ, Scalar::all(0.0))?;
+            }
+        }
+        if w == 0 || h == 0 {
+            return Ok(());
+        }
+        let rows = GrayRows {
+            frame: frame.data_bytes()?,
+            stride: frame.cols() as usize * 3,
+            width: w as usize,
+        };
+        self.sums.resize(w as usize * f, 0);
+        let (gray, picked) = (gray.data_bytes_mut()?, picked.data_bytes_mut()?);
+        match f {
+            2 => rows.reduce::<2>(&mut self.sums, gray, picked),
+            3 => rows.reduce::<3>(&mut self.sums, gray, picked),
+            _ => rows.reduce::<4>(&mut self.sums, gray, picked),
+        }
+        Ok(())
+    }
+}
+
+/// OpenCV's `COLOR_BGR2GRAY` for 8-bit pixels: BT.601's weights of blue, green and red in
+/// 15-bit fixed point, rounded (`0.114, 0.587, 0.299` times `2^15`).
+const GRAY_WEIGHTS: [u32; 3] = [3735, 19235, 9798];
+const GRAY_SHIFT: u32 = 15;
+
+/// One BGR pixel's gray level, as OpenCV's `COLOR_BGR2GRAY` gives it.
+#[inline(always)]
+fn gray_of(p: &[u8]) -> u16 {
+    let [b, g, r] = GRAY_WEIGHTS;
+    ((u32::from(p[0]) * b + u32::from(p[1]) * g + u32::from(p[2]) * r + (1 << (GRAY_SHIFT - 1)))
+        >> GRAY_SHIFT) as u16
+}
+
+/// A continuous BGR frame's rows (`stride` bytes each) and the reduced image's width.
+struct GrayRows<'a> {
+    frame: &'a [u8],
+    stride: usize,
+    width: usize,
+}
+
+impl GrayRows<'_> {
+    /// The block means of the gray into `gray` and the blocks' top-left pixels into
+    /// `picked`, by the compiler's AVX2 code where the processor has it (the same
+    /// arithmetic: only the instructions differ).
+    fn reduce<const F: usize>(&self, sums: &mut [u16], gray: &mut [u8], picked: &mut [u8]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor has AVX2, checked just above.
+            return unsafe { self.reduce_avx2::<F>(sums, gray, picked) };
+        }
+        self.reduce_plain::<F>(sums, gray, picked)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn reduce_avx2<const F: usize>(&self, sums: &mut [u16], gray: &mut [u8], picked: &mut [u8]) {
+        self.reduce_plain::<F>(sums, gray, picked)
+    }
+
+    #[inline(always)]
+    fn reduce_plain<const F: usize>(&self, sums: &mut [u16], gray: &mut [u8], picked: &mut [u8]) {
+        let w = self.width;
+        let used = w * F * 3;
+        for (y, (gray_row, picked_row)) in gray
+            .chunks_exact_mut(w)
+            .zip(picked.chunks_exact_mut(w * 3))
+            .enumerate()
+        {
+            sums.fill(0);
+            for k in 0..F {
+                let row = &self.frame[(y * F + k) * self.stride..][..used];
+                for (s, p) in sums.iter_mut().zip(row.chunks_exact(3)) {
+                    *s += gray_of(p);
+                }
+                if k == 0 {
+                    for (d, block) in picked_row.chunks_exact_mut(3).zip(row.chunks_exact(3 * F)) {
+                        d.copy_from_slice(&block[..3]);
+                    }
+                }
+            }
+            means_narrow::<F, 1>(sums, 0, gray_row);
+        }
     }
 }
 
@@ -229,6 +350,154 @@ mod tests {
                 .reduce_channel(&pairs, 2, 2, &mut Mat::default())
                 .is_err()
         );
+    }
+
+    /// A BGR image of seeded noise over gradients, each channel its own.
+    fn colour_image(w: i32, h: i32) -> Mat {
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+        let mut state = 54321u32;
+        for (k, b) in m.data_bytes_mut().unwrap().iter_mut().enumerate() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let (x, y) = ((k / 3) as u32 % w as u32, (k / 3) as u32 / w as u32);
+            *b = ((x * (k as u32 % 3 + 1) + 2 * y + (state >> 25)) % 256) as u8;
+        }
+        m
+    }
+
+    #[test]
+    fn every_colour_is_made_gray_as_opencv_makes_it() {
+        let mut colours =
+            Mat::new_rows_cols_with_default(1, 4096, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+        let mut want = Mat::default();
+        for first in (0..1u32 << 24).step_by(4096) {
+            for (i, p) in colours
+                .data_bytes_mut()
+                .unwrap()
+                .chunks_exact_mut(3)
+                .enumerate()
+            {
+                p.copy_from_slice(&(first + i as u32).to_le_bytes()[..3]);
+            }
+            imgproc::cvt_color(&colours, &mut want, imgproc::COLOR_BGR2GRAY, 0).unwrap();
+            let got = colours.data_bytes().unwrap().chunks_exact(3).map(gray_of);
+            for (i, (g, w)) in got.zip(want.data_bytes().unwrap()).enumerate() {
+                assert_eq!(g, u16::from(*w), "colour {:06x}", first + i as u32);
+            }
+        }
+    }
+
+    #[test]
+    fn a_bgr_frame_is_reduced_as_its_opencv_gray_and_picked_as_inter_nearest_picks() {
+        for (w, h) in [(240, 120), (96, 48), (12, 12)] {
+            let frame = colour_image(w, h);
+            let mut gray_full = Mat::default();
+            imgproc::cvt_color(&frame, &mut gray_full, imgproc::COLOR_BGR2GRAY, 0).unwrap();
+            for factor in [2, 3, 4] {
+                let size = core::Size::new(w / factor, h / factor);
+                let mut want_gray = Mat::default();
+                if factor == 2 {
+                    // OpenCV's own halving, which the BGR path used for factor 2.
+                    imgproc::resize(
+                        &gray_full,
+                        &mut want_gray,
+                        size,
+                        0.0,
+                        0.0,
+                        imgproc::INTER_AREA,
+                    )
+                    .unwrap();
+                } else {
+                    AreaMean::default()
+                        .reduce(&gray_full, factor, &mut want_gray)
+                        .unwrap();
+                }
+                let mut want_picked = Mat::default();
+                imgproc::resize(
+                    &frame,
+                    &mut want_picked,
+                    size,
+                    0.0,
+                    0.0,
+                    imgproc::INTER_NEAREST,
+                )
+                .unwrap();
+                let (mut gray, mut picked) = (Mat::default(), Mat::default());
+                AreaMean::default()
+                    .reduce_bgr(&frame, factor, &mut gray, &mut picked)
+                    .unwrap();
+                assert_eq!(gray.size().unwrap(), size);
+                assert_eq!(
+                    gray.data_bytes().unwrap(),
+                    want_gray.data_bytes().unwrap(),
+                    "{w}x{h} by {factor}"
+                );
+                assert_eq!(
+                    picked.data_bytes().unwrap(),
+                    want_picked.data_bytes().unwrap(),
+                    "{w}x{h} by {factor}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_bgr_frame_past_whole_blocks_is_left_out_and_each_code_path_agrees() {
+        // 14x11 by 3: 4x3 blocks from the top-left 12x9 pixels; the rest is white.
+        let mut frame = colour_image(14, 11);
+        for y in 0..11 {
+            for x in 0..14 {
+                if x >= 12 || y >= 9 {
+                    *frame.at_2d_mut::<core::Vec3b>(y, x).unwrap() = core::Vec3b::all(255);
+                }
+            }
+        }
+        let inner = Mat::roi(&frame, core::Rect::new(0, 0, 12, 9))
+            .unwrap()
+            .try_clone()
+            .unwrap();
+        let (mut want_gray, mut want_picked) = (Mat::default(), Mat::default());
+        AreaMean::default()
+            .reduce_bgr(&inner, 3, &mut want_gray, &mut want_picked)
+            .unwrap();
+        let (mut gray, mut picked) = (Mat::default(), Mat::default());
+        let mut mean = AreaMean::default();
+        mean.reduce_bgr(&frame, 3, &mut gray, &mut picked).unwrap();
+        assert_eq!((gray.cols(), gray.rows()), (4, 3));
+        assert_eq!(gray.data_bytes().unwrap(), want_gray.data_bytes().unwrap());
+        assert_eq!(
+            picked.data_bytes().unwrap(),
+            want_picked.data_bytes().unwrap()
+        );
+        // The code without AVX2 gives the same bytes as the code the processor ran.
+        let rows = GrayRows {
+            frame: frame.data_bytes().unwrap(),
+            stride: 14 * 3,
+            width: 4,
+        };
+        let (mut plain_gray, mut plain_picked) = (vec![0u8; 12], vec![0u8; 36]);
+        rows.reduce_plain::<3>(&mut mean.sums, &mut plain_gray, &mut plain_picked);
+        assert_eq!(plain_gray, gray.data_bytes().unwrap());
+        assert_eq!(plain_picked, picked.data_bytes().unwrap());
+    }
+
+    #[test]
+    fn a_bgr_reduction_refuses_other_formats_views_and_factors() {
+        let (mut gray, mut picked) = (Mat::default(), Mat::default());
+        let frame = colour_image(24, 24);
+        for factor in [0, -1, 1, 5, i32::MAX] {
+            let e = AreaMean::default().reduce_bgr(&frame, factor, &mut gray, &mut picked);
+            assert!(e.is_err(), "factor {factor}");
+        }
+        let view = Mat::roi(&frame, core::Rect::new(0, 0, 12, 12)).unwrap();
+        assert!(
+            AreaMean::default()
+                .reduce_bgr(&view, 2, &mut gray, &mut picked)
+                .is_err()
+        );
+        let err = AreaMean::default()
+            .reduce_bgr(&image(24, 24), 2, &mut gray, &mut picked)
+            .unwrap_err();
+        assert!(err.message.contains("three channels"), "{}", err.message);
     }
 
     #[test]
