@@ -162,25 +162,34 @@ struct GrayRows<'a> {
 
 impl GrayRows<'_> {
     /// The block means of the gray into `gray` and the blocks' top-left pixels into
-    /// `picked`, by the compiler's AVX2 code where the processor has it (the same
-    /// arithmetic: only the instructions differ).
+    /// `picked`; each row's gray by AVX2 instructions where the processor has them (the same
+    /// arithmetic, sixteen pixels at a time).
     fn reduce<const F: usize>(&self, sums: &mut [u16], gray: &mut [u8], picked: &mut [u8]) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor has AVX2, checked just above.
             return unsafe { self.reduce_avx2::<F>(sums, gray, picked) };
         }
-        self.reduce_plain::<F>(sums, gray, picked)
+        self.reduce_with::<F>(sums, gray, picked, add_gray)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn reduce_avx2<const F: usize>(&self, sums: &mut [u16], gray: &mut [u8], picked: &mut [u8]) {
-        self.reduce_plain::<F>(sums, gray, picked)
+        // The closure runs with this function's AVX2.
+        self.reduce_with::<F>(sums, gray, picked, |row, sums| avx2::add_gray(row, sums))
     }
 
+    /// Each output row: its `F` frame rows' gray added up by `add_row`, the blocks' means,
+    /// and the first row's blocks' top-left pixels.
     #[inline(always)]
-    fn reduce_plain<const F: usize>(&self, sums: &mut [u16], gray: &mut [u8], picked: &mut [u8]) {
+    fn reduce_with<const F: usize>(
+        &self,
+        sums: &mut [u16],
+        gray: &mut [u8],
+        picked: &mut [u8],
+        add_row: impl Fn(&[u8], &mut [u16]),
+    ) {
         let w = self.width;
         let used = w * F * 3;
         for (y, (gray_row, picked_row)) in gray
@@ -191,9 +200,7 @@ impl GrayRows<'_> {
             sums.fill(0);
             for k in 0..F {
                 let row = &self.frame[(y * F + k) * self.stride..][..used];
-                for (s, p) in sums.iter_mut().zip(row.chunks_exact(3)) {
-                    *s += gray_of(p);
-                }
+                add_row(row, sums);
                 if k == 0 {
                     for (d, block) in picked_row.chunks_exact_mut(3).zip(row.chunks_exact(3 * F)) {
                         d.copy_from_slice(&block[..3]);
@@ -201,6 +208,76 @@ impl GrayRows<'_> {
                 }
             }
             means_narrow::<F, 1>(sums, 0, gray_row);
+        }
+    }
+}
+
+/// Each BGR pixel's gray of `row` added to its sum.
+fn add_gray(row: &[u8], sums: &mut [u16]) {
+    for (s, p) in sums.iter_mut().zip(row.chunks_exact(3)) {
+        *s += gray_of(p);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{GRAY_SHIFT, GRAY_WEIGHTS, gray_of};
+
+    /// [`super::add_gray`] sixteen pixels at a time: each group of four pixels (12 bytes)
+    /// loaded into a 128-bit half, its blue and green laid out as 16-bit pairs and its red
+    /// beside a 1, so that two multiply-adds by (blue, green) and (red, rounding half)
+    /// weights give each pixel's 32-bit sum; shifted, packed to 16 bits in pixel order and
+    /// added to the sums. The pixels left over take the plain path.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn add_gray(row: &[u8], sums: &mut [u16]) {
+        let [wb, wg, wr] = GRAY_WEIGHTS.map(|w| w as i32);
+        let blue_green = _mm256_set1_epi32(wb | (wg << 16));
+        let red_half = _mm256_set1_epi32(wr | (1 << (GRAY_SHIFT - 1) << 16));
+        let one_beside_red = _mm256_set1_epi32(1 << 16);
+        const Z: i8 = -128;
+        let lane_bg = _mm_setr_epi8(0, Z, 1, Z, 3, Z, 4, Z, 6, Z, 7, Z, 9, Z, 10, Z);
+        let lane_r = _mm_setr_epi8(2, Z, Z, Z, 5, Z, Z, Z, 8, Z, Z, Z, 11, Z, Z, Z);
+        let to_bg = _mm256_set_m128i(lane_bg, lane_bg);
+        let to_r = _mm256_set_m128i(lane_r, lane_r);
+        let pixels = sums.len().min(row.len() / 3);
+        // Each step reads 16 bytes at byte 36 of its 48: 4 past its pixels.
+        let steps = (row.len().saturating_sub(4) / 48).min(pixels / 16);
+        let load = |bytes: &[u8]| -> __m128i {
+            let bytes = &bytes[..16];
+            // SAFETY: reads the 16 bytes of `bytes`, unaligned loads allowed.
+            unsafe { _mm_loadu_si128(bytes.as_ptr().cast()) }
+        };
+        for i in 0..steps {
+            let bytes = &row[i * 48..];
+            let gray_of_eight = |lo: __m128i, hi: __m128i| -> __m256i {
+                let v = _mm256_set_m128i(hi, lo);
+                let bg = _mm256_shuffle_epi8(v, to_bg);
+                let r1 = _mm256_or_si256(_mm256_shuffle_epi8(v, to_r), one_beside_red);
+                let sum = _mm256_add_epi32(
+                    _mm256_madd_epi16(bg, blue_green),
+                    _mm256_madd_epi16(r1, red_half),
+                );
+                _mm256_srli_epi32::<{ GRAY_SHIFT as i32 }>(sum)
+            };
+            let first = gray_of_eight(load(&bytes[0..]), load(&bytes[12..]));
+            let second = gray_of_eight(load(&bytes[24..]), load(&bytes[36..]));
+            // Packed within each half: pixels 0-3, 8-11 | 4-7, 12-15; put back in order.
+            let packed =
+                _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(first, second));
+            let out = &mut sums[i * 16..i * 16 + 16];
+            // SAFETY: reads and writes the 16 u16 (32 bytes) of `out`, unaligned allowed.
+            unsafe {
+                let before = _mm256_loadu_si256(out.as_ptr().cast());
+                _mm256_storeu_si256(out.as_mut_ptr().cast(), _mm256_add_epi16(before, packed));
+            }
+        }
+        for (s, p) in sums[steps * 16..pixels]
+            .iter_mut()
+            .zip(row[steps * 48..].chunks_exact(3))
+        {
+            *s += gray_of(p);
         }
     }
 }
@@ -383,6 +460,24 @@ mod tests {
             for (i, (g, w)) in got.zip(want.data_bytes().unwrap()).enumerate() {
                 assert_eq!(g, u16::from(*w), "colour {:06x}", first + i as u32);
             }
+            // The AVX2 code too, on rows of every length from 0 to 64 pixels and the whole.
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                let bytes = colours.data_bytes().unwrap();
+                for pixels in (0..=64).chain([4096]) {
+                    let mut sums = vec![7u16; pixels];
+                    // SAFETY: the processor has AVX2, checked just above.
+                    unsafe { avx2::add_gray(&bytes[..pixels * 3], &mut sums) };
+                    for (i, (g, w)) in sums.iter().zip(want.data_bytes().unwrap()).enumerate() {
+                        assert_eq!(
+                            *g,
+                            u16::from(*w) + 7,
+                            "colour {:06x} of {pixels}",
+                            first + i as u32
+                        );
+                    }
+                }
+            }
         }
     }
 
@@ -442,16 +537,16 @@ mod tests {
 
     #[test]
     fn a_bgr_frame_past_whole_blocks_is_left_out_and_each_code_path_agrees() {
-        // 14x11 by 3: 4x3 blocks from the top-left 12x9 pixels; the rest is white.
-        let mut frame = colour_image(14, 11);
+        // 110x11 by 3: 36x3 blocks from the top-left 108x9 pixels; the rest is white.
+        let mut frame = colour_image(110, 11);
         for y in 0..11 {
-            for x in 0..14 {
-                if x >= 12 || y >= 9 {
+            for x in 0..110 {
+                if x >= 108 || y >= 9 {
                     *frame.at_2d_mut::<core::Vec3b>(y, x).unwrap() = core::Vec3b::all(255);
                 }
             }
         }
-        let inner = Mat::roi(&frame, core::Rect::new(0, 0, 12, 9))
+        let inner = Mat::roi(&frame, core::Rect::new(0, 0, 108, 9))
             .unwrap()
             .try_clone()
             .unwrap();
@@ -462,7 +557,7 @@ mod tests {
         let (mut gray, mut picked) = (Mat::default(), Mat::default());
         let mut mean = AreaMean::default();
         mean.reduce_bgr(&frame, 3, &mut gray, &mut picked).unwrap();
-        assert_eq!((gray.cols(), gray.rows()), (4, 3));
+        assert_eq!((gray.cols(), gray.rows()), (36, 3));
         assert_eq!(gray.data_bytes().unwrap(), want_gray.data_bytes().unwrap());
         assert_eq!(
             picked.data_bytes().unwrap(),
@@ -471,11 +566,11 @@ mod tests {
         // The code without AVX2 gives the same bytes as the code the processor ran.
         let rows = GrayRows {
             frame: frame.data_bytes().unwrap(),
-            stride: 14 * 3,
-            width: 4,
+            stride: 110 * 3,
+            width: 36,
         };
-        let (mut plain_gray, mut plain_picked) = (vec![0u8; 12], vec![0u8; 36]);
-        rows.reduce_plain::<3>(&mut mean.sums, &mut plain_gray, &mut plain_picked);
+        let (mut plain_gray, mut plain_picked) = (vec![0u8; 36 * 3], vec![0u8; 36 * 3 * 3]);
+        rows.reduce_with::<3>(&mut mean.sums, &mut plain_gray, &mut plain_picked, add_gray);
         assert_eq!(plain_gray, gray.data_bytes().unwrap());
         assert_eq!(plain_picked, picked.data_bytes().unwrap());
     }
