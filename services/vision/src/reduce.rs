@@ -70,6 +70,13 @@ impl AreaMean {
         let data = image.data_bytes()?;
         let stride = image.cols() as usize * channels;
         self.sums.resize(w as usize * f * channels, 0);
+        #[cfg(target_arch = "x86_64")]
+        if (f, channels) == (3, 1) && std::arch::is_x86_feature_detected!("avx2") {
+            let sums = &mut self.sums[..w as usize];
+            // SAFETY: the processor has AVX2, checked just above.
+            unsafe { avx2::reduce_by_three(data, stride, sums, out.data_bytes_mut()?) };
+            return Ok(());
+        }
         // `out` is made here, continuous: its rows one after another.
         let out_rows = out.data_bytes_mut()?.chunks_exact_mut(w as usize);
         for (y, out_row) in out_rows.enumerate() {
@@ -148,9 +155,15 @@ const GRAY_SHIFT: u32 = 15;
 /// One BGR pixel's gray level, as OpenCV's `COLOR_BGR2GRAY` gives it.
 #[inline(always)]
 fn gray_of(p: &[u8]) -> u16 {
-    let [b, g, r] = GRAY_WEIGHTS;
-    ((u32::from(p[0]) * b + u32::from(p[1]) * g + u32::from(p[2]) * r + (1 << (GRAY_SHIFT - 1)))
-        >> GRAY_SHIFT) as u16
+    weighted(p, GRAY_WEIGHTS, GRAY_SHIFT)
+}
+
+/// A triple of bytes' sum by `weights`, rounded to `shift` bits fewer (the first three bytes
+/// of `p`; the weighted sum plus the rounding half fits 32 bits).
+#[inline(always)]
+fn weighted(p: &[u8], [a, b, c]: [u32; 3], shift: u32) -> u16 {
+    let half = (1 << shift) >> 1;
+    ((u32::from(p[0]) * a + u32::from(p[1]) * b + u32::from(p[2]) * c + half) >> shift) as u16
 }
 
 /// A continuous BGR frame's rows (`stride` bytes each) and the reduced image's width.
@@ -223,61 +236,122 @@ fn add_gray(row: &[u8], sums: &mut [u16]) {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{GRAY_SHIFT, GRAY_WEIGHTS, gray_of};
+    use super::{GRAY_SHIFT, GRAY_WEIGHTS, rounded_mean, weighted};
 
-    /// [`super::add_gray`] sixteen pixels at a time: each group of four pixels (12 bytes)
-    /// loaded into a 128-bit half, its blue and green laid out as 16-bit pairs and its red
-    /// beside a 1, so that two multiply-adds by (blue, green) and (red, rounding half)
-    /// weights give each pixel's 32-bit sum; shifted, packed to 16 bits in pixel order and
-    /// added to the sums. The pixels left over take the plain path.
+    /// [`super::add_gray`] sixteen pixels at a time.
     #[target_feature(enable = "avx2")]
     pub(super) fn add_gray(row: &[u8], sums: &mut [u16]) {
-        let [wb, wg, wr] = GRAY_WEIGHTS.map(|w| w as i32);
-        let blue_green = _mm256_set1_epi32(wb | (wg << 16));
-        let red_half = _mm256_set1_epi32(wr | (1 << (GRAY_SHIFT - 1) << 16));
-        let one_beside_red = _mm256_set1_epi32(1 << 16);
-        const Z: i8 = -128;
-        let lane_bg = _mm_setr_epi8(0, Z, 1, Z, 3, Z, 4, Z, 6, Z, 7, Z, 9, Z, 10, Z);
-        let lane_r = _mm_setr_epi8(2, Z, Z, Z, 5, Z, Z, Z, 8, Z, Z, Z, 11, Z, Z, Z);
-        let to_bg = _mm256_set_m128i(lane_bg, lane_bg);
-        let to_r = _mm256_set_m128i(lane_r, lane_r);
-        let pixels = sums.len().min(row.len() / 3);
-        // Each step reads 16 bytes at byte 36 of its 48: 4 past its pixels.
-        let steps = (row.len().saturating_sub(4) / 48).min(pixels / 16);
-        let load = |bytes: &[u8]| -> __m128i {
-            let bytes = &bytes[..16];
-            // SAFETY: reads the 16 bytes of `bytes`, unaligned loads allowed.
-            unsafe { _mm_loadu_si128(bytes.as_ptr().cast()) }
-        };
+        add_weighted::<{ GRAY_SHIFT as i32 }>(row, sums, GRAY_WEIGHTS);
+    }
+
+    /// [`super::AreaMean::reduce`] by three of a continuous gray image (`stride` bytes a row)
+    /// into `out`, `sums` as wide as `out`'s rows: each row's triples of bytes summed sixteen
+    /// at a time, three rows into each block's sum, then each block's rounded mean.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn reduce_by_three(data: &[u8], stride: usize, sums: &mut [u16], out: &mut [u8]) {
+        let width = sums.len();
+        for (y, out_row) in out.chunks_exact_mut(width).enumerate() {
+            sums.fill(0);
+            for k in 0..3 {
+                add_triples(&data[(y * 3 + k) * stride..][..width * 3], sums);
+            }
+            for (o, s) in out_row.iter_mut().zip(sums.iter()) {
+                *o = rounded_mean::<3>(*s);
+            }
+        }
+    }
+
+    /// Each triple of bytes' sum added to its sum, sixteen at a time.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn add_triples(row: &[u8], sums: &mut [u16]) {
+        add_weighted::<0>(row, sums, [1, 1, 1]);
+    }
+
+    /// Each triple of bytes' [`weighted`] sum (`SHIFT` and `weights` as there) added to its
+    /// sum, sixteen triples at a time ([`Triples`]); the triples left over take the plain
+    /// path.
+    #[target_feature(enable = "avx2")]
+    fn add_weighted<const SHIFT: i32>(row: &[u8], sums: &mut [u16], weights: [u32; 3]) {
+        let triples = Triples::<SHIFT>::new(weights);
+        let steps = Triples::<SHIFT>::steps(row, sums.len());
         for i in 0..steps {
-            let bytes = &row[i * 48..];
-            let gray_of_eight = |lo: __m128i, hi: __m128i| -> __m256i {
-                let v = _mm256_set_m128i(hi, lo);
-                let bg = _mm256_shuffle_epi8(v, to_bg);
-                let r1 = _mm256_or_si256(_mm256_shuffle_epi8(v, to_r), one_beside_red);
-                let sum = _mm256_add_epi32(
-                    _mm256_madd_epi16(bg, blue_green),
-                    _mm256_madd_epi16(r1, red_half),
-                );
-                _mm256_srli_epi32::<{ GRAY_SHIFT as i32 }>(sum)
-            };
-            let first = gray_of_eight(load(&bytes[0..]), load(&bytes[12..]));
-            let second = gray_of_eight(load(&bytes[24..]), load(&bytes[36..]));
-            // Packed within each half: pixels 0-3, 8-11 | 4-7, 12-15; put back in order.
-            let packed =
-                _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(first, second));
             let out = &mut sums[i * 16..i * 16 + 16];
+            let sixteen = triples.sixteen(&row[i * 48..]);
             // SAFETY: reads and writes the 16 u16 (32 bytes) of `out`, unaligned allowed.
             unsafe {
                 let before = _mm256_loadu_si256(out.as_ptr().cast());
-                _mm256_storeu_si256(out.as_mut_ptr().cast(), _mm256_add_epi16(before, packed));
+                _mm256_storeu_si256(out.as_mut_ptr().cast(), _mm256_add_epi16(before, sixteen));
             }
         }
-        for (s, p) in sums[steps * 16..pixels]
+        let left = (row.len() / 3).min(sums.len());
+        for (s, p) in sums[steps * 16..left]
             .iter_mut()
             .zip(row[steps * 48..].chunks_exact(3))
         {
-            *s += gray_of(p);
+            *s += weighted(p, weights, SHIFT as u32);
+        }
+    }
+
+    /// Sixteen triples of bytes' weighted sums at once: each group of four triples (12
+    /// bytes) loaded into a 128-bit half, its first and second bytes laid out as 16-bit
+    /// pairs and its third beside a 1, so that two multiply-adds by (first, second) and
+    /// (third, rounding half) weights give each triple's 32-bit sum; shifted by `SHIFT` and
+    /// packed to sixteen 16-bit lanes in order.
+    struct Triples<const SHIFT: i32> {
+        first_second: __m256i,
+        third_half: __m256i,
+        one_beside_third: __m256i,
+        to_first_second: __m256i,
+        to_third: __m256i,
+    }
+
+    impl<const SHIFT: i32> Triples<SHIFT> {
+        #[target_feature(enable = "avx2")]
+        fn new(weights: [u32; 3]) -> Self {
+            const { assert!(SHIFT >= 0 && SHIFT <= 15) };
+            let [a, b, c] = weights.map(|w| w as i32);
+            let half = if SHIFT > 0 { 1 << (SHIFT - 1) } else { 0 };
+            const Z: i8 = -128;
+            let first_second = _mm_setr_epi8(0, Z, 1, Z, 3, Z, 4, Z, 6, Z, 7, Z, 9, Z, 10, Z);
+            let third = _mm_setr_epi8(2, Z, Z, Z, 5, Z, Z, Z, 8, Z, Z, Z, 11, Z, Z, Z);
+            Self {
+                first_second: _mm256_set1_epi32(a | (b << 16)),
+                third_half: _mm256_set1_epi32(c | (half << 16)),
+                one_beside_third: _mm256_set1_epi32(1 << 16),
+                to_first_second: _mm256_set_m128i(first_second, first_second),
+                to_third: _mm256_set_m128i(third, third),
+            }
+        }
+
+        /// How many sixteens of `row` fit `lanes` outputs: each reads 16 bytes at byte 36
+        /// of its 48, 4 past its triples.
+        fn steps(row: &[u8], lanes: usize) -> usize {
+            (row.len().saturating_sub(4) / 48).min(lanes.min(row.len() / 3) / 16)
+        }
+
+        /// The sixteen triples at the start of `bytes` (at least 52 bytes).
+        #[target_feature(enable = "avx2")]
+        fn sixteen(&self, bytes: &[u8]) -> __m256i {
+            let load = |at: usize| -> __m128i {
+                let bytes = &bytes[at..at + 16];
+                // SAFETY: reads the 16 bytes of `bytes`, unaligned loads allowed.
+                unsafe { _mm_loadu_si128(bytes.as_ptr().cast()) }
+            };
+            let eight = |lo: __m128i, hi: __m128i| -> __m256i {
+                let v = _mm256_set_m128i(hi, lo);
+                let ab = _mm256_shuffle_epi8(v, self.to_first_second);
+                let c1 =
+                    _mm256_or_si256(_mm256_shuffle_epi8(v, self.to_third), self.one_beside_third);
+                let sum = _mm256_add_epi32(
+                    _mm256_madd_epi16(ab, self.first_second),
+                    _mm256_madd_epi16(c1, self.third_half),
+                );
+                _mm256_srli_epi32::<SHIFT>(sum)
+            };
+            let first = eight(load(0), load(12));
+            let second = eight(load(24), load(36));
+            // Packed within each half: triples 0-3, 8-11 | 4-7, 12-15; put back in order.
+            _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(first, second))
         }
     }
 }
@@ -301,12 +375,16 @@ fn sum_rows(rows: &[u8], stride: usize, f: usize, sums: &mut [u16]) {
 /// the largest `n` stays under 2^16; unrolled by the compiler.
 fn means_narrow<const F: usize, const C: usize>(sums: &[u16], channel: usize, out: &mut [u8]) {
     const { assert!(F >= 2 && F <= 4 && C >= 1) };
-    let m = 65536u32.div_ceil((F * F) as u32);
-    let half = (F * F / 2) as u16;
     for (o, block) in out.iter_mut().zip(sums.chunks_exact(F * C)) {
-        let n = (0..F).fold(half, |a, k| a + block[k * C + channel]);
-        *o = ((u32::from(n) * m) >> 16) as u8;
+        *o = rounded_mean::<F>((0..F).map(|k| block[k * C + channel]).sum());
     }
+}
+
+/// A `F x F` block's rounded mean from its sum, by [`means_narrow`]'s multiply.
+#[inline(always)]
+fn rounded_mean<const F: usize>(sum: u16) -> u8 {
+    let m = 65536u32.div_ceil((F * F) as u32);
+    (((u32::from(sum) + (F * F / 2) as u32) * m) >> 16) as u8
 }
 
 /// Each block of `f` pixels' column sums to its rounded mean, for any factor: a multiply by
@@ -477,6 +555,24 @@ mod tests {
                         );
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn by_three_each_pixel_is_its_blocks_rounded_mean_at_every_width() {
+        for (w, h) in (1..=70).map(|w| (w, 7)).chain([(1920, 9), (641, 6)]) {
+            let g = image(w, h);
+            let mut got = Mat::default();
+            AreaMean::default().reduce(&g, 3, &mut got).unwrap();
+            let (bytes, cols) = (g.data_bytes().unwrap(), w as usize);
+            assert_eq!((got.cols(), got.rows()), (w / 3, h / 3));
+            for (i, mean) in got.data_bytes().unwrap().iter().enumerate() {
+                let (x, y) = (i % (cols / 3), i / (cols / 3));
+                let sum: u32 = (0..9)
+                    .map(|k| u32::from(bytes[(3 * y + k / 3) * cols + 3 * x + k % 3]))
+                    .sum();
+                assert_eq!(u32::from(*mean), (sum + 4) / 9, "{w}x{h}, block {x}, {y}");
             }
         }
     }
