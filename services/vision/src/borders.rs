@@ -41,6 +41,29 @@ const WEST: usize = 4;
 /// The mark of a pixel on a border followed.
 const ON_BORDER: i8 = 2;
 
+/// The first place from `at` (before `end`) whose mark is not `value`, or `end`: eight marks
+/// at a time while all eight are `value`.
+#[inline(always)]
+fn run_end(marks: &[i8], mut at: usize, end: usize, value: i8) -> usize {
+    let eight = u64::from_ne_bytes([value as u8; 8]);
+    while at + 8 <= end {
+        let mut word = [0u8; 8];
+        for (w, m) in word.iter_mut().zip(&marks[at..at + 8]) {
+            *w = *m as u8;
+        }
+        // The lowest byte that differs is the first mark that is not `value`.
+        let differ = u64::from_le_bytes(word) ^ eight;
+        if differ != 0 {
+            return at + (differ.trailing_zeros() / 8) as usize;
+        }
+        at += 8;
+    }
+    while at < end && marks[at] == value {
+        at += 1;
+    }
+    at
+}
+
 impl Borders {
     /// Follows the borders of `image` (continuous, one byte a pixel, set when not 0, `cols`
     /// wide).
@@ -70,10 +93,7 @@ impl Borders {
                 let here = self.marks[at];
                 // Runs of unset pixels and of set ones not on a border ask nothing.
                 if here == 0 || here == 1 && self.marks[at - 1] != 0 {
-                    at += 1;
-                    while at < end && self.marks[at] == here {
-                        at += 1;
-                    }
+                    at = run_end(&self.marks, at + 1, end, here);
                     continue;
                 }
                 // Where an outer border begins outside every region, as OpenCV's external

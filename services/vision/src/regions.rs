@@ -52,6 +52,30 @@ struct Region {
     end: u32,
 }
 
+/// The first pixel of `row` from `x` that is not `set` (set: not 0), or the row's end; eight
+/// pixels at a time while none differs (unset: the word is 0; set: no byte of it is 0, by the
+/// borrow of each byte less one, whose lowest flag is always a 0 byte's).
+fn run_end(row: &[u8], mut x: usize, set: bool) -> usize {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    const HIGHS: u64 = 0x8080_8080_8080_8080;
+    while let Some(eight) = row.get(x..).and_then(|r| r.first_chunk::<8>()) {
+        let word = u64::from_le_bytes(*eight);
+        let differ = if set {
+            word.wrapping_sub(ONES) & !word & HIGHS
+        } else {
+            word
+        };
+        if differ != 0 {
+            return x + (differ.trailing_zeros() / 8) as usize;
+        }
+        x += 8;
+    }
+    x + row[x.min(row.len())..]
+        .iter()
+        .position(|&p| (p != 0) != set)
+        .unwrap_or(row.len().saturating_sub(x))
+}
+
 /// The stand-in run for the unset pixels around the image.
 const OUTSIDE: u32 = 0;
 
@@ -78,11 +102,7 @@ impl Regions {
             let mut x0 = 0;
             while x0 < cols {
                 let set = row[x0] != 0;
-                let x1 = x0
-                    + row[x0..]
-                        .iter()
-                        .position(|&p| (p != 0) != set)
-                        .unwrap_or(cols - x0);
+                let x1 = run_end(row, x0 + 1, set);
                 self.runs.push(Run {
                     y: y as u32,
                     x0: x0 as u32,
