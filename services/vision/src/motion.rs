@@ -56,6 +56,7 @@ pub struct MotionTracker {
     kept: Vector<Point2f>,
     new_points: Vector<Point2f>,
     status: Vector<u8>,
+    errors: Vector<f32>,
     seed_mask: Mat,
     /// OpenCV's filled disc of [`SEED_GAP_PX`], row by row, stamped around each tracked
     /// point into the seed mask (learnt from `imgproc::circle` at the first seeding).
@@ -86,6 +87,7 @@ impl MotionTracker {
             kept: Vector::new(),
             new_points: Vector::new(),
             status: Vector::new(),
+            errors: Vector::new(),
             seed_mask: Mat::default(),
             disc: Vec::new(),
             band: 0,
@@ -143,8 +145,7 @@ impl MotionTracker {
             &self.points,
             &mut self.next_points,
             &mut self.status,
-            // No error measure asked for: OpenCV then skips its pass over each window.
-            &mut core::no_array(),
+            &mut self.errors,
             Size::new(WINDOW, WINDOW),
             LEVELS,
             TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 20, 0.01)?,
