@@ -419,26 +419,64 @@ pub fn line_colour_mask(
         [0.0, 0.0, (value + brighter).min(250.0)],
         [HUE_RANGE, max_saturation, 255.0],
     );
-    // Per channel, a bit for each range the value lies in (bit 0 the grass hue's, bit 1 the
-    // grey's): a pixel is in a range when all three channels have its bit.
-    let mut channels = [[0u8; 256]; 3];
-    for (k, table) in channels.iter_mut().enumerate() {
-        for (value, bits) in table.iter_mut().enumerate() {
-            let value = value as i32;
-            let within = |lo: &[i32; 3], hi: &[i32; 3]| u8::from((lo[k]..=hi[k]).contains(&value));
-            *bits = within(&hue_lo, &hue_hi) | (within(&grey_lo, &grey_hi) << 1);
+    let ranges = [
+        ByteRanges::new(hue_lo, hue_hi),
+        ByteRanges::new(grey_lo, grey_hi),
+    ];
+    ensure(out, hsv.rows(), hsv.cols(), core::CV_8UC1)?;
+    let (hsv, out) = (hsv_bytes(hsv)?, out.data_bytes_mut()?);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor has AVX2, checked just above.
+        unsafe { in_either_avx2(hsv, &ranges, out) };
+        return Ok(());
+    }
+    in_either(hsv, &ranges, out);
+    Ok(())
+}
+
+/// A pixel's three channels each within a range of bytes: `value - low <= span` (wrapping),
+/// and nothing within when a channel's range is empty.
+#[derive(Debug, Clone, Copy)]
+struct ByteRanges {
+    low: [u8; 3],
+    span: [u8; 3],
+    /// 1, or 0 for an empty range.
+    any: u8,
+}
+
+impl ByteRanges {
+    /// From [`range_bounds`]: each bound 0..=255, or `(1, 0)` for an empty range.
+    fn new(lo: [i32; 3], hi: [i32; 3]) -> Self {
+        let any = (0..3).all(|k| lo[k] <= hi[k]);
+        let byte = |v: i32| v.clamp(0, 255) as u8;
+        Self {
+            low: lo.map(byte),
+            span: std::array::from_fn(|k| byte(hi[k]).wrapping_sub(byte(lo[k]))),
+            any: u8::from(any),
         }
     }
-    let [hue_bits, sat_bits, value_bits] = &channels;
-    ensure(out, hsv.rows(), hsv.cols(), core::CV_8UC1)?;
-    for (px, o) in hsv_bytes(hsv)?
-        .chunks_exact(3)
-        .zip(out.data_bytes_mut()?.iter_mut())
-    {
-        let bits = hue_bits[px[0] as usize] & sat_bits[px[1] as usize] & value_bits[px[2] as usize];
-        *o = 0u8.wrapping_sub(u8::from(bits != 0));
+
+    #[inline(always)]
+    fn holds(&self, px: &[u8]) -> u8 {
+        let within = |k: usize| u8::from(px[k].wrapping_sub(self.low[k]) <= self.span[k]);
+        within(0) & within(1) & within(2) & self.any
     }
-    Ok(())
+}
+
+/// Each pixel of `hsv` 255 in `out` when within either range, else 0.
+#[inline(always)]
+fn in_either(hsv: &[u8], ranges: &[ByteRanges; 2], out: &mut [u8]) {
+    for (px, o) in hsv.chunks_exact(3).zip(out.iter_mut()) {
+        *o = 0u8.wrapping_sub(ranges[0].holds(px) | ranges[1].holds(px));
+    }
+}
+
+/// [`in_either`] in the compiler's AVX2 code (the same comparisons).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn in_either_avx2(hsv: &[u8], ranges: &[ByteRanges; 2], out: &mut [u8]) {
+    in_either(hsv, ranges, out)
 }
 
 #[cfg(test)]
@@ -597,9 +635,31 @@ mod tests {
             [4.5, 0.0, 0.0],
             [178.0, 255.0, 255.0],
             [0.0, 0.0, 0.0],
+            // A hue past the range: its hue range is empty (190..180).
+            [200.0, 50.0, 240.0],
         ] {
             let mut got = Mat::default();
             line_colour_mask(&hsv, grass, 10.0, 40.0, 20.0, &mut got).unwrap();
+            // The plain code gives the bytes the processor's code gave.
+            let mut plain = got.clone();
+            let (hue_lo, hue_hi) = range_bounds(
+                [(grass[0] - 10.0).max(0.0), 0.0, 0.0],
+                [(grass[0] + 10.0).min(HUE_RANGE), 255.0, 255.0],
+            );
+            let (grey_lo, grey_hi) = range_bounds(
+                [0.0, 0.0, (grass[2] + 20.0).min(250.0)],
+                [HUE_RANGE, 40.0, 255.0],
+            );
+            let ranges = [
+                ByteRanges::new(hue_lo, hue_hi),
+                ByteRanges::new(grey_lo, grey_hi),
+            ];
+            in_either(
+                hsv.data_bytes().unwrap(),
+                &ranges,
+                plain.data_bytes_mut().unwrap(),
+            );
+            same_bytes(&plain, &got, &format!("plain line mask for {grass:?}"));
             let (hue, value) = (grass[0], grass[2]);
             let (mut a, mut b, mut want) = (Mat::default(), Mat::default(), Mat::default());
             core::in_range(
