@@ -308,8 +308,10 @@ impl Vision {
     /// flow.
     fn take_bgr(&mut self, frame: &Mat, work: Size, flow_factor: i32) -> opencv::Result<()> {
         // A frame whose working size divides it by 2, 3 or 4 (720p, 1080p): the decimated
-        // image and the area-reduced gray in one pass (below, the same images in three).
-        if (2..=4).contains(&flow_factor)
+        // image and the area-reduced gray in one pass (below, the same images in three), where
+        // the processor's AVX2 makes the one pass the faster.
+        if AreaMean::reduce_bgr_is_vectorised()
+            && (2..=4).contains(&flow_factor)
             && work.width * flow_factor == frame.cols()
             && work.height * flow_factor == frame.rows()
             && frame.is_continuous()

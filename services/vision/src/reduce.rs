@@ -97,6 +97,20 @@ impl AreaMean {
 }
 
 impl AreaMean {
+    /// Whether [`Self::reduce_bgr`] runs AVX2 code here. Without it the one pass is slower
+    /// than OpenCV's three (resize, gray, area mean): 2.1 ms against 1.25 ms for a 1080p
+    /// frame in a throwaway timing loop of 2026-12-23.
+    pub fn reduce_bgr_is_vectorised() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx2")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+
     /// A BGR frame (8-bit, continuous) made gray as OpenCV's `COLOR_BGR2GRAY` makes it and
     /// area-reduced by `factor` (2-4) into `gray`, as [`Self::reduce`] reduces that gray;
     /// and each block's top-left pixel into `picked` (BGR), the frame decimated by `factor`
