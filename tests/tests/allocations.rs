@@ -299,10 +299,10 @@ fn main() -> anyhow::Result<()> {
     );
     // Vision allocates on every frame (the target is zero, missed): the OpenCV binding boxes
     // each array argument of each call (one `_InputArray` or `_OutputArray` per argument).
-    // About 176 a frame from BGR and 175 from NV12 since the player finder labels and erodes
+    // About 171 a frame from BGR and 175 from NV12 since the player finder labels and erodes
     // its regions and the pitch region's borders are followed in Rust (830 and 786 before;
-    // 285 and 309 with the pitch region's contours from OpenCV); more than 250 is that work
-    // undone.
+    // 285 and 309 with the pitch region's contours from OpenCV; 176 from BGR before its one
+    // pass); more than 250 is that work undone.
     anyhow::ensure!(
         counts.vision > 0,
         "vision allocated nothing: the count is broken"

@@ -94,9 +94,7 @@ impl AreaMean {
         }
         Ok(())
     }
-}
 
-impl AreaMean {
     /// Whether [`Self::reduce_bgr`] runs AVX2 code here. Without it the one pass is slower
     /// than OpenCV's three (resize, gray, area mean): 2.1 ms against 1.25 ms for a 1080p
     /// frame in a throwaway timing loop of 2026-12-23.
