@@ -96,6 +96,58 @@ fn a_raw_file_that_is_not_what_it_says_is_refused_naming_it() {
     );
 }
 
+/// `source.frame_phase_us`: a raw source's frames come on CLOCK_MONOTONIC's grid of the frame
+/// interval at the phase asked for (two phases: a source off the grid would be within 4 ms
+/// of both by chance once in 25 runs), and a phase the y4m file's own rate leaves no room for
+/// is refused by the grabber, naming the key and the interval.
+#[test]
+fn raw_frames_come_at_their_phase_of_the_clocks_grid() {
+    let _one = exclusive();
+    let iso = Isolation::new("rawphase");
+    let y4m = iso.path("clip.y4m");
+    ffmpeg(&y4m, &["-pix_fmt", "yuv420p"]);
+    let uri = format!("raw:{}", y4m.display());
+    const INTERVAL_NS: u64 = 40_000_000;
+    for phase_us in [7_300u64, 29_100] {
+        let name = format!("rawphase{phase_us}");
+        let text = config(&name, &uri, false).replace(
+            "frames = 60\n",
+            &format!("frames = 30\nframe_phase_us = {phase_us}\n"),
+        );
+        let cfg = iso.config(&format!("{name}.toml"), &text);
+        let (mut command, report, csv) = iso.pipeline(&cfg);
+        let out = command.output().unwrap();
+        assert!(out.status.success(), "{name}: {}", stderr(&out));
+        assert_eq!(json(&report)["frames"]["published"], 30, "{name}");
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let mut after: Vec<u64> = text
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(1).unwrap().parse::<u64>().unwrap())
+            .map(|c| (c % INTERVAL_NS + INTERVAL_NS - phase_us * 1000) % INTERVAL_NS)
+            .collect();
+        assert!(after.len() >= 25, "{name}: {} commands", after.len());
+        after.sort_unstable();
+        let median_ms = after[after.len() / 2] as f64 / 1e6;
+        assert!(
+            median_ms < 4.0,
+            "{name}: frames {median_ms} ms after their instants"
+        );
+    }
+    // 25 fps from the file's header: 40 ms, no room for a phase of 40 ms.
+    let text = config("rawphasebad", &uri, false)
+        .replace("frames = 60\n", "frames = 30\nframe_phase_us = 40000\n");
+    let cfg = iso.config("rawphasebad.toml", &text);
+    let (mut command, _, _) = iso.pipeline(&cfg);
+    let out = command.output().unwrap();
+    let err = stderr(&out);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("source.frame_phase_us") && err.contains("40000 us at 25 fps"),
+        "{err}"
+    );
+}
+
 /// A simulated match's frames as NV12 and as UYVY (`from_bgr`), `count` frames at `w` x `h`.
 fn match_as_yuv(w: u32, h: u32, count: u64) -> (Vec<u8>, Vec<u8>) {
     use opencv::core::{CV_8UC3, Mat, MatTraitConstManual, Scalar};

@@ -14,7 +14,7 @@ use pitchcam_messages::{FrameHeader, FrameStamp, TopicError, frames_topic};
 use pitchcam_runtime::config::{ConfigError, Pace};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{EXIT_SOURCE_FAILED, ExitKind, ServiceContext};
-use pitchcam_runtime::worker::{Ended, Flow, WaitError, paced};
+use pitchcam_runtime::worker::{Ended, Flow, WaitError, paced_on_grid};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
 use crate::live::LiveReader;
@@ -97,6 +97,10 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
     let pace = source_config.pace();
     tracing::info!(source = %source_config.uri, width, height, fps, pixel_format = format.name(), pace = pace.name(), service = topic.name(), "grabbing");
 
+    let phase = source_config
+        .frame_phase_us
+        .map(|us| pitchcam_runtime::config::frame_phase(us, fps))
+        .transpose()?;
     let live = (pace == Pace::Source).then(|| LiveReader::new((1e9 / fps) as u64));
     let mut grabber = Grabber {
         source: &mut source,
@@ -121,7 +125,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
     let grabbed = match pace {
         Pace::Timer => {
             let interval = Duration::from_secs_f64(1.0 / fps);
-            paced(interval, || grabber.grab_one()).map(|ended| {
+            paced_on_grid(interval, phase, || grabber.grab_one()).map(|ended| {
                 if ended == Ended::Terminated {
                     tracing::info!("termination requested");
                 }

@@ -134,13 +134,128 @@ fn run<E: From<WaitError>>(
 /// Calls `on_tick` every `interval` (the grabber's and the benchmarks' pacing).
 pub fn paced<E: From<WaitError>>(
     interval: Duration,
+    on_tick: impl FnMut() -> Result<Flow, E>,
+) -> Result<Ended, E> {
+    paced_on_grid(interval, None, on_tick)
+}
+
+/// [`paced`] with the ticks on CLOCK_MONOTONIC's grid of `interval`, `phase` after each of
+/// its instants (`None`: from now on, as [`paced`]): one wait to the grid's next instant,
+/// then the interval attached there. iceoryx2's interval keeps to the instant it was
+/// attached at (its deadlines are that instant plus whole intervals), so the ticks stay on
+/// the grid but for the first wake-up's lateness (logged) and iceoryx2's own: measured here,
+/// its 20 ms ticks come 0.1 to 1 ms after their instants, later by some 90 us each tick
+/// and then back.
+pub fn paced_on_grid<E: From<WaitError>>(
+    interval: Duration,
+    phase: Option<Duration>,
     mut on_tick: impl FnMut() -> Result<Flow, E>,
 ) -> Result<Ended, E> {
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(WaitError::Create)?;
+    if let Some(phase) = phase {
+        let first = waitset
+            .attach_interval(until_grid(crate::monotonic_ns(), interval, phase))
+            .map_err(WaitError::Attach)?;
+        loop {
+            match waitset.wait_and_process_once(|_| CallbackProgression::Stop) {
+                // A signal that is not a termination: the deadline stands, wait on.
+                Ok(WaitSetRunResult::Interrupt) => {}
+                Ok(WaitSetRunResult::TerminationRequest) => return Ok(Ended::Terminated),
+                Ok(_) => break,
+                Err(e) => return Err(WaitError::Run(e).into()),
+            }
+        }
+        drop(first);
+        let late_ns = grid_offset_ns(crate::monotonic_ns(), interval, phase);
+        tracing::info!(
+            interval_us = interval.as_micros() as u64,
+            phase_us = phase.as_micros() as u64,
+            late_us = late_ns / 1000,
+            "ticks on the clock's grid"
+        );
+    }
     let _tick = waitset
         .attach_interval(interval)
         .map_err(WaitError::Attach)?;
     run(&waitset, |_| on_tick())
+}
+
+/// How long from `now_ns` (CLOCK_MONOTONIC) to the next instant `phase` after a whole
+/// `interval`, never under 100 us (a nearer instant is let go for the one after).
+fn until_grid(now_ns: u64, interval: Duration, phase: Duration) -> Duration {
+    let period = (interval.as_nanos() as u64).max(1);
+    let into = grid_offset_ns(now_ns, interval, phase);
+    let mut wait = (period - into) % period;
+    if wait < 100_000 {
+        wait += period;
+    }
+    Duration::from_nanos(wait)
+}
+
+/// How far `now_ns` is past the grid's last instant (`phase` after a whole `interval`).
+fn grid_offset_ns(now_ns: u64, interval: Duration, phase: Duration) -> u64 {
+    let period = (interval.as_nanos() as u64).max(1);
+    let phase = phase.as_nanos() as u64 % period;
+    (now_ns % period + period - phase) % period
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn the_grid_is_the_phase_after_whole_intervals() {
+        let (i, p) = (Duration::from_millis(20), Duration::from_millis(5));
+        assert_eq!(grid_offset_ns(1_000 * MS + 5 * MS, i, p), 0);
+        assert_eq!(grid_offset_ns(1_000 * MS + 7 * MS, i, p), 2 * MS);
+        assert_eq!(grid_offset_ns(1_000 * MS + 4 * MS, i, p), 19 * MS);
+        // The wait reaches the next instant...
+        for now in [1_000 * MS, 1_000 * MS + 6 * MS, 1_000 * MS + 4 * MS + 123] {
+            let wait = until_grid(now, i, p).as_nanos() as u64;
+            assert_eq!(grid_offset_ns(now + wait, i, p), 0, "from {now}");
+            assert!(wait <= 20 * MS + 100_000, "from {now}: {wait}");
+        }
+        // ...and lets one go that is nearer than 100 us.
+        assert_eq!(
+            until_grid(1_000 * MS + 5 * MS - 50_000, i, p).as_nanos() as u64,
+            20 * MS + 50_000
+        );
+        // A phase of a whole interval or more wraps; a zero interval divides by nothing.
+        assert_eq!(
+            grid_offset_ns(1_000 * MS + 5 * MS, i, Duration::from_millis(25)),
+            0
+        );
+        let _ = until_grid(123, Duration::ZERO, Duration::ZERO);
+    }
+
+    #[test]
+    fn paced_ticks_fall_on_the_grid() {
+        // Two phases of a 20 ms grid: ticks off the grid would fall anywhere in it, and come
+        // within 2 ms of both phases' instants by chance once in a hundred runs.
+        let interval = Duration::from_millis(20);
+        for phase in [Duration::from_micros(3_700), Duration::from_micros(13_100)] {
+            let mut offsets = Vec::new();
+            let ended = paced_on_grid::<WaitError>(interval, Some(phase), || {
+                offsets.push(grid_offset_ns(crate::monotonic_ns(), interval, phase));
+                Ok(if offsets.len() == 10 {
+                    Flow::Stop
+                } else {
+                    Flow::Continue
+                })
+            })
+            .unwrap();
+            assert_eq!(ended, Ended::Stopped);
+            // Each tick comes a little after its instant; the median, against a loaded machine.
+            offsets.sort_unstable();
+            assert!(
+                offsets[5] < 2 * MS,
+                "{phase:?}: the median tick {} us after the grid: {offsets:?}",
+                offsets[5] / 1000
+            );
+        }
+    }
 }

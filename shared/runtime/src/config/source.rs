@@ -114,6 +114,12 @@ pub struct SourceConfig {
     /// published as it lies).
     #[serde(default)]
     pub pixel_format: FramePixels,
+    /// A source paced by the grabber's timer delivers its frames on CLOCK_MONOTONIC's grid
+    /// of the frame interval, this many microseconds after each of its instants (below the
+    /// interval): pipelines of one rate and phase deliver together, as genlocked cameras
+    /// do, and different phases spread them. Unset: the frames start when the source opens.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_phase_us: Option<u64>,
 }
 
 fn default_open_timeout() -> f64 {
@@ -390,6 +396,35 @@ impl SourceConfig {
                 "must be positive (leave it out for no limit)",
             ));
         }
+        if let Some(phase) = self.frame_phase_us {
+            if self.pace() != Pace::Timer {
+                return Err(invalid(
+                    "source.frame_phase_us",
+                    phase,
+                    &format!(
+                        "only a source paced by the grabber's timer (pace = \"timer\") has a phase; this one's pace is \"{}\"",
+                        self.pace().name()
+                    ),
+                ));
+            }
+            if let Some(fps) = self.fps {
+                frame_phase(phase, fps)?;
+            }
+        }
         Ok(())
     }
+}
+
+/// The frame phase `phase_us` as a duration, checked against the frame interval of `fps`
+/// (the grabber checks it again with the rate a file gives): the phase must be below it.
+pub fn frame_phase(phase_us: u64, fps: f64) -> Result<std::time::Duration, ConfigError> {
+    let interval_us = 1e6 / fps;
+    if (phase_us as f64) >= interval_us {
+        return Err(invalid(
+            "source.frame_phase_us",
+            phase_us,
+            &format!("must be below the frame interval ({interval_us:.0} us at {fps} fps)"),
+        ));
+    }
+    Ok(std::time::Duration::from_micros(phase_us))
 }

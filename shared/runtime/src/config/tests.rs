@@ -598,3 +598,56 @@ fn the_source_pixel_format_is_published_by_raw_sources_only() {
     let err = with("raw:a.nv12", "yuv").unwrap_err().to_string();
     assert!(err.contains("pixel_format") || err.contains("yuv"), "{err}");
 }
+
+#[test]
+fn the_frame_phase_is_checked_against_the_frame_interval_and_the_pace() {
+    // Through the whole configuration's parse; the simulator here runs at 50 fps (20 ms).
+    let with = |fragment: &str| {
+        parse(&DEMO.replace("uri = \"sim\"\n", &format!("uri = \"sim\"\n{fragment}\n")))
+    };
+    assert_eq!(
+        with("frame_phase_us = 0").unwrap().source.frame_phase_us,
+        Some(0)
+    );
+    assert_eq!(
+        with("frame_phase_us = 19999")
+            .unwrap()
+            .source
+            .frame_phase_us,
+        Some(19_999)
+    );
+    assert_eq!(parse(DEMO).unwrap().source.frame_phase_us, None);
+    for fragment in [
+        "frame_phase_us = 20000",
+        "frame_phase_us = 9223372036854775807",
+        "frame_phase_us = 100\npace = \"unpaced\"",
+    ] {
+        let err = with(fragment).unwrap_err().to_string();
+        assert!(err.contains("source.frame_phase_us"), "{fragment}: {err}");
+    }
+    // Beyond TOML's integers, or not a count of microseconds.
+    for fragment in [
+        "frame_phase_us = 18446744073709551615",
+        "frame_phase_us = -1",
+        "frame_phase_us = nan",
+        "frame_phase_us = inf",
+        "frame_phase_us = 1.5",
+    ] {
+        let err = with(fragment).unwrap_err().to_string();
+        assert!(err.contains("frame_phase_us"), "{fragment}: {err}");
+    }
+    // A live source keeps its own pace: it has no phase of the grabber's.
+    let live = DEMO.replace(
+        "uri = \"sim\"\n",
+        "uri = \"rtsp://cam/s\"\nframe_phase_us = 0\n",
+    );
+    let err = parse(&live).unwrap_err().to_string();
+    assert!(
+        err.contains("source.frame_phase_us") && err.contains("\"source\""),
+        "{err}"
+    );
+    // The check the grabber makes with a file's own rate.
+    assert!(super::frame_phase(19_999, 50.0).is_ok());
+    let err = super::frame_phase(20_000, 50.0).unwrap_err().to_string();
+    assert!(err.contains("20000 us at 50 fps"), "{err}");
+}
