@@ -42,6 +42,16 @@ pub struct CamerasArgs {
     /// (source.pixel_format = "source").
     #[arg(long, default_value = "bgr", value_parser = PixelFormat::from_name)]
     pub pixel_format: PixelFormat,
+    /// Runs each pipeline's command path (grabber, vision, control, camera) under
+    /// SCHED_FIFO at this priority (1..=99; `priority.command_path_fifo`, which needs
+    /// CAP_SYS_NICE or RLIMIT_RTPRIO); 0 keeps the shipped nice levels.
+    #[arg(long, default_value_t = 0)]
+    pub command_path_fifo: u32,
+    /// When each camera's frames arrive in the frame interval: `aligned` (all at once, as
+    /// genlocked cameras deliver: the worst case), `spread` (camera i at i/N of the
+    /// interval) or `free` (wherever each source happens to start; `source.frame_phase_us`).
+    #[arg(long, default_value = "aligned", value_parser = ["aligned", "spread", "free"])]
+    pub phase: String,
     /// Write the results as JSON to this file (before anything is printed).
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -57,6 +67,8 @@ pub struct Percentiles {
 #[derive(Debug, Serialize)]
 pub struct CameraResult {
     pub camera: String,
+    /// Where in the frame interval its frames arrive, microseconds (none: `free`).
+    pub frame_phase_us: Option<u64>,
     pub capture_to_command_us: Percentiles,
     /// Frames whose command came within the budget, of those published.
     pub within_budget_share: f64,
@@ -85,6 +97,10 @@ pub struct CamerasResult {
     pub fps: f64,
     pub seconds: f64,
     pub budget_us: u64,
+    /// The command path's SCHED_FIFO priority asked for (0: none, the shipped nice levels).
+    pub command_path_fifo: u32,
+    /// `aligned`, `spread` or `free` (`--phase`).
+    pub phase: String,
     pub cameras: Vec<CameraResult>,
     /// A BGR frame copied on the bench's thread at the frame rate, during the run.
     pub frame_copy_us: CopyPercentiles,
@@ -125,6 +141,12 @@ fn check(args: &CamerasArgs) -> anyhow::Result<()> {
             args.budget_us
         );
     }
+    if args.command_path_fifo > 99 {
+        bail!(
+            "--command-path-fifo {}: must be 0 (none) or within 1..=99",
+            args.command_path_fifo
+        );
+    }
     Ok(())
 }
 
@@ -152,8 +174,26 @@ fn write_clip(
     Ok(())
 }
 
-fn pipeline_config(camera: &str, clip: &Path, w: u32, h: u32, args: &CamerasArgs) -> String {
+/// Camera `i`'s frame phase (`--phase`), microseconds into the frame interval.
+fn frame_phase_us(i: u32, args: &CamerasArgs) -> Option<u64> {
+    let interval_us = 1e6 / args.fps;
+    match args.phase.as_str() {
+        "aligned" => Some(0),
+        "spread" => Some((interval_us * f64::from(i) / f64::from(args.count)).floor() as u64),
+        _ => None,
+    }
+}
+
+fn pipeline_config(
+    camera: &str,
+    clip: &Path,
+    w: u32,
+    h: u32,
+    phase_us: Option<u64>,
+    args: &CamerasArgs,
+) -> String {
     let frames = (args.seconds * args.fps).round() as u64;
+    let phase = phase_us.map_or(String::new(), |us| format!("frame_phase_us = {us}\n"));
     format!(
         r#"# pitchcam bench cameras: one camera's pipeline (the command path only: no tracking).
 camera = "{camera}"
@@ -165,14 +205,17 @@ height = {h}
 fps = {fps}
 frames = {frames}
 pixel_format = "{pixels}"
-[control]
+{phase}[control]
 inverse_model = "hand"
 mode = "flow"
 [tracking]
 enabled = false
 [camera_head]
 report_interval_secs = 0.0
+[priority]
+command_path_fifo = {fifo}
 "#,
+        fifo = args.command_path_fifo,
         budget = args.budget_us,
         clip = clip.display(),
         fps = args.fps,
@@ -203,9 +246,10 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
     for i in 0..args.count {
         let camera = format!("bench{id}cam{i}");
         let config = dir.path().join(format!("{camera}.toml"));
-        std::fs::write(&config, pipeline_config(&camera, &clip, w, h, args))?;
+        let phase = frame_phase_us(i, args);
+        std::fs::write(&config, pipeline_config(&camera, &clip, w, h, phase, args))?;
         command.arg("--config").arg(&config);
-        names.push(camera);
+        names.push((camera, phase));
     }
     let report = dir.path().join("report.json");
     let log_path = dir.path().join("run.log");
@@ -237,15 +281,17 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
     }
     let copy_summary = copy.summary();
     let status = child.wait()?;
-    let text = std::fs::read_to_string(&report).with_context(|| {
-        format!(
+    let Ok(text) = std::fs::read_to_string(&report) else {
+        // The run's folder is kept for its log.
+        let kept = dir.keep();
+        bail!(
             "no report ({status}); the run's log is {}",
-            log_path.display()
-        )
-    })?;
+            kept.join("run.log").display()
+        );
+    };
     let all: serde_json::Value = serde_json::from_str(&text)?;
     let mut cameras = Vec::new();
-    for camera in names {
+    for (camera, frame_phase_us) in names {
         // One camera's run reports it alone; several runs' report has a section each.
         let r = if all["cameras"].is_null() {
             &all
@@ -272,6 +318,7 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
             .unwrap_or_default();
         cameras.push(CameraResult {
             camera,
+            frame_phase_us,
             capture_to_command_us: Percentiles {
                 p50: f(&latency["p50"]),
                 p99: f(&latency["p99"]),
@@ -294,6 +341,8 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
         fps: args.fps,
         seconds: args.seconds,
         budget_us: args.budget_us,
+        command_path_fifo: args.command_path_fifo,
+        phase: args.phase.clone(),
         p99_over_copy_p50: cameras
             .iter()
             .map(|c| ((c.capture_to_command_us.p99 / copy_summary.p50) * 10.0).round() / 10.0)

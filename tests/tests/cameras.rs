@@ -141,13 +141,14 @@ fn one_cameras_options_are_refused_with_several_and_a_camera_id_twice() {
 fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
     let _one = exclusive();
     let iso = Isolation::new("benchcameras");
-    // BGR, and NV12 published as it lies.
-    for (pixels, count) in [("bgr", 2), ("nv12", 1)] {
+    // BGR, and NV12 published as it lies; the phases spread, and left to the sources.
+    for (pixels, count, phase) in [("bgr", 2, "spread"), ("nv12", 1, "free")] {
         let out_path = iso.path(&format!("cameras-{pixels}.json"));
         let out = iso
             .command(&bin("pitchcam"))
             .args(["bench", "cameras", "--count", &count.to_string()])
             .args(["--size", "320x180", "--fps", "25", "--pixel-format", pixels])
+            .args(["--phase", phase])
             .args([
                 "--seconds",
                 "2",
@@ -165,6 +166,20 @@ fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
         assert_eq!(r["pixel_format"], pixels, "{r}");
         let cameras = r["cameras"].as_array().unwrap();
         assert_eq!(cameras.len(), count, "{r}");
+        assert_eq!(
+            (r["phase"].as_str(), r["command_path_fifo"].as_u64()),
+            (Some(phase), Some(0))
+        );
+        let phases: Vec<_> = cameras
+            .iter()
+            .map(|c| c["frame_phase_us"].as_u64())
+            .collect();
+        if phase == "spread" {
+            // Two cameras at 25 fps: at 0 and half the 40 ms interval.
+            assert_eq!(phases, [Some(0), Some(20_000)], "{r}");
+        } else {
+            assert_eq!(phases, [None], "{r}");
+        }
         for c in cameras {
             for key in ["p50", "p99", "p999"] {
                 assert!(
@@ -188,6 +203,27 @@ fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
         }
         assert!(r["frame_copy_us"]["p50"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["frame_copy_us"]["p99"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    for (args, named) in [
+        (["--command-path-fifo", "100"], "--command-path-fifo 100"),
+        (
+            ["--command-path-fifo", "4294967295"],
+            "--command-path-fifo 4294967295",
+        ),
+        (["--command-path-fifo", "-1"], "'-1'"),
+        (["--phase", "genlock"], "--phase"),
+    ] {
+        let out = iso
+            .command(&bin("pitchcam"))
+            .args(["bench", "cameras"])
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            !out.status.success() && stderr(&out).contains(named),
+            "{args:?}: {}",
+            stderr(&out)
+        );
     }
 }
 
