@@ -119,13 +119,18 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         ctx,
         live,
         queue_warned_ns: 0,
+        due_ns: None,
     };
     ctx.announce_ready();
 
     let grabbed = match pace {
         Pace::Timer => {
             let interval = Duration::from_secs_f64(1.0 / fps);
-            paced_on_grid(interval, phase, || grabber.grab_one()).map(|ended| {
+            paced_on_grid(interval, phase, |due_ns| {
+                grabber.due_ns = Some(due_ns);
+                grabber.grab_one()
+            })
+            .map(|ended| {
                 if ended == Ended::Terminated {
                     tracing::info!("termination requested");
                 }
@@ -187,6 +192,8 @@ struct Grabber<'a> {
     live: Option<LiveReader>,
     /// When the growing source queue was last warned of (CLOCK_MONOTONIC ns).
     queue_warned_ns: u64,
+    /// The instant the timer's tick for this frame was due (CLOCK_MONOTONIC ns).
+    due_ns: Option<u64>,
 }
 
 impl Grabber<'_> {
@@ -267,8 +274,14 @@ impl Grabber<'_> {
         let sequence = self.next;
         // A decoded file's capture is when the grabber starts decoding (decode is on the
         // latency path); a simulated frame's is when its rendering is done, like a sensor
-        // read-out: the simulation itself is not pipeline work.
+        // read-out: the simulation itself is not pipeline work. A raw frame's is the instant
+        // its tick was due, when a card's DMA would have finished: the time the grabber then
+        // waited for a core counts in its latency.
         let decode_start_ns = monotonic_ns();
+        let delivered_ns = self
+            .due_ns
+            .filter(|_| self.source.is_raw())
+            .unwrap_or(decode_start_ns);
         let (w, h) = (self.source.width(), self.source.height());
         let source = &mut *self.source;
         let simulated = source.is_simulated();
@@ -283,11 +296,7 @@ impl Grabber<'_> {
                 FrameHeader {
                     stamp: FrameStamp {
                         sequence,
-                        capture_ns: if simulated {
-                            produced_ns
-                        } else {
-                            decode_start_ns
-                        },
+                        capture_ns: if simulated { produced_ns } else { delivered_ns },
                     },
                     produce_us: (produced_ns.saturating_sub(decode_start_ns) / 1000) as u32,
                     fps_millihertz,

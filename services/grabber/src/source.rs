@@ -232,6 +232,11 @@ impl FrameSource {
         matches!(self, Self::Sim { .. })
     }
 
+    /// Raw frames in memory, delivered as a capture card would.
+    pub fn is_raw(&self) -> bool {
+        matches!(self, Self::Raw(_))
+    }
+
     pub fn width(&self) -> u32 {
         match self {
             Self::Sim { width, .. } => *width,

@@ -134,52 +134,48 @@ fn run<E: From<WaitError>>(
 /// Calls `on_tick` every `interval` (the grabber's and the benchmarks' pacing).
 pub fn paced<E: From<WaitError>>(
     interval: Duration,
-    on_tick: impl FnMut() -> Result<Flow, E>,
+    mut on_tick: impl FnMut() -> Result<Flow, E>,
 ) -> Result<Ended, E> {
-    paced_on_grid(interval, None, on_tick)
+    paced_on_grid(interval, None, |_| on_tick())
 }
 
-/// [`paced`] with the ticks on CLOCK_MONOTONIC's grid of `interval`, `phase` after each of
-/// its instants (`None`: from now on, as [`paced`]): one wait to the grid's next instant,
-/// then the interval attached there. iceoryx2's interval keeps to the instant it was
-/// attached at (its deadlines are that instant plus whole intervals), so the ticks stay on
-/// the grid but for the first wake-up's lateness (logged) and iceoryx2's own: measured here,
-/// its 20 ms ticks come 0.1 to 1 ms after their instants, later by some 90 us each tick
-/// and then back.
+/// Calls `on_tick` at each instant of CLOCK_MONOTONIC's grid of `interval`, `phase` after a
+/// whole number of intervals (`None`: the grid starts now), with that instant (ns): the time
+/// the tick was due, however late the process got to run. Each tick waits for its own
+/// instant, so the ticks keep to the grid whatever the lateness of a wake-up (iceoryx2's own
+/// interval keeps to the time it was attached at, which a busy start-up makes late, and
+/// ticks 0.1 to 1 ms late, later by some 90 us each tick and then back: measured). A tick
+/// missed (the handler ran past the next instant) is not made up: the next is the grid's
+/// next instant.
 pub fn paced_on_grid<E: From<WaitError>>(
     interval: Duration,
     phase: Option<Duration>,
-    mut on_tick: impl FnMut() -> Result<Flow, E>,
+    mut on_tick: impl FnMut(u64) -> Result<Flow, E>,
 ) -> Result<Ended, E> {
+    let period = (interval.as_nanos() as u64).max(1);
+    let phase = phase.unwrap_or(Duration::from_nanos(crate::monotonic_ns() % period));
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(WaitError::Create)?;
-    if let Some(phase) = phase {
-        let first = waitset
-            .attach_interval(until_grid(crate::monotonic_ns(), interval, phase))
-            .map_err(WaitError::Attach)?;
+    loop {
+        let wait = until_grid(crate::monotonic_ns(), interval, phase);
+        let due_ns = crate::monotonic_ns() + wait.as_nanos() as u64;
+        let due_ns = due_ns - grid_offset_ns(due_ns, interval, phase).min(due_ns);
+        let tick = waitset.attach_interval(wait).map_err(WaitError::Attach)?;
         loop {
             match waitset.wait_and_process_once(|_| CallbackProgression::Stop) {
-                // A signal that is not a termination: the deadline stands, wait on.
+                // A signal that is not a termination: the instant stands, wait on.
                 Ok(WaitSetRunResult::Interrupt) => {}
                 Ok(WaitSetRunResult::TerminationRequest) => return Ok(Ended::Terminated),
                 Ok(_) => break,
                 Err(e) => return Err(WaitError::Run(e).into()),
             }
         }
-        drop(first);
-        let late_ns = grid_offset_ns(crate::monotonic_ns(), interval, phase);
-        tracing::info!(
-            interval_us = interval.as_micros() as u64,
-            phase_us = phase.as_micros() as u64,
-            late_us = late_ns / 1000,
-            "ticks on the clock's grid"
-        );
+        drop(tick);
+        if on_tick(due_ns)? == Flow::Stop {
+            return Ok(Ended::Stopped);
+        }
     }
-    let _tick = waitset
-        .attach_interval(interval)
-        .map_err(WaitError::Attach)?;
-    run(&waitset, |_| on_tick())
 }
 
 /// How long from `now_ns` (CLOCK_MONOTONIC) to the next instant `phase` after a whole
@@ -238,9 +234,10 @@ mod tests {
         // within 2 ms of both phases' instants by chance once in a hundred runs.
         let interval = Duration::from_millis(20);
         for phase in [Duration::from_micros(3_700), Duration::from_micros(13_100)] {
-            let mut offsets = Vec::new();
-            let ended = paced_on_grid::<WaitError>(interval, Some(phase), || {
+            let (mut offsets, mut due) = (Vec::new(), Vec::new());
+            let ended = paced_on_grid::<WaitError>(interval, Some(phase), |due_ns| {
                 offsets.push(grid_offset_ns(crate::monotonic_ns(), interval, phase));
+                due.push(due_ns);
                 Ok(if offsets.len() == 10 {
                     Flow::Stop
                 } else {
@@ -249,6 +246,13 @@ mod tests {
             })
             .unwrap();
             assert_eq!(ended, Ended::Stopped);
+            // Each tick is handed its instant: on the grid, one interval after the last.
+            for (k, d) in due.iter().enumerate() {
+                assert_eq!(grid_offset_ns(*d, interval, phase), 0, "tick {k}");
+            }
+            for w in due.windows(2) {
+                assert!(w[1] > w[0] && (w[1] - w[0]) % (20 * MS) == 0, "{due:?}");
+            }
             // Each tick comes a little after its instant; the median, against a loaded machine.
             offsets.sort_unstable();
             assert!(
@@ -257,5 +261,26 @@ mod tests {
                 offsets[5] / 1000
             );
         }
+    }
+
+    #[test]
+    fn a_late_handler_misses_its_next_tick_and_keeps_to_the_grid() {
+        let interval = Duration::from_millis(10);
+        let mut due = Vec::new();
+        paced_on_grid::<WaitError>(interval, None, |due_ns| {
+            due.push(due_ns);
+            if due.len() == 2 {
+                // Past the next instant: that tick is not made up.
+                std::thread::sleep(Duration::from_millis(15));
+            }
+            Ok(if due.len() == 4 {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            })
+        })
+        .unwrap();
+        let steps: Vec<u64> = due.windows(2).map(|w| (w[1] - w[0]) / MS).collect();
+        assert_eq!(steps, [10, 20, 10], "{due:?}");
     }
 }
