@@ -57,6 +57,10 @@ fn raw_frames_from_ffmpeg_are_delivered_at_the_frame_rate_looping_and_counted() 
         // 60 frames of a 25-frame clip: it loops, as a card's input goes on.
         assert_eq!(r["frames"]["published"], 60, "{name}: {r}");
         assert_eq!(r["frames"]["unaccounted"], 0, "{name}: {r}");
+        assert!(
+            r["frames"]["dropped_at_source"].as_u64().unwrap() <= 2,
+            "{name}: {r}"
+        );
         assert_eq!(
             (r["width"].as_u64(), r["height"].as_u64()),
             (Some(320), Some(180))
@@ -145,6 +149,81 @@ fn raw_frames_come_at_their_phase_of_the_clocks_grid() {
     assert!(
         err.contains("source.frame_phase_us") && err.contains("40000 us at 25 fps"),
         "{err}"
+    );
+}
+
+/// A raw source is a card: its frames come at every tick whether the grabber runs or not.
+/// The grabber stopped for 1 s (SIGSTOP) at 25 fps misses some 25 of them: counted as
+/// dropped at the source (the report's `source` row and the frame counts), none published
+/// late or twice, every published frame accounted for; a run left alone drops none.
+#[test]
+fn a_cards_frames_missed_by_a_stopped_grabber_are_dropped_at_the_source() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    let _one = exclusive();
+    let iso = Isolation::new("rawdrop");
+    let y4m = iso.path("clip.y4m");
+    ffmpeg(&y4m, &["-pix_fmt", "yuv420p"]);
+    let uri = format!("raw:{}", y4m.display());
+    let text = config("rawdrop", &uri, false).replace("frames = 60\n", "frames = 150\n");
+    let cfg = iso.config("rawdrop.toml", &text);
+    let (mut command, report, csv) = iso.pipeline(&cfg);
+    let run = command
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let grabber = iso
+        .find_process(
+            "pitchcam-grabber",
+            Some("--config"),
+            std::time::Duration::from_secs(20),
+        )
+        .expect("the grabber runs");
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    kill(Pid::from_raw(grabber), Signal::SIGSTOP).unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    kill(Pid::from_raw(grabber), Signal::SIGCONT).unwrap();
+    let out = run.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&report);
+    let f = &r["frames"];
+    let dropped = f["dropped_at_source"].as_u64().unwrap();
+    assert!((20..=30).contains(&dropped), "dropped {dropped}: {r}");
+    assert_eq!(f["published"], 150, "{r}");
+    assert_eq!(f["unaccounted"], 0, "{r}");
+    let stages = r["stages"].as_array().unwrap();
+    let source = stages
+        .iter()
+        .find(|s| s["stage"] == "source")
+        .expect("a source row");
+    assert_eq!(source["input"].as_u64(), Some(150 + dropped), "{r}");
+    assert_eq!(source["skipped"].as_u64(), Some(dropped), "{r}");
+    // Across the stop, the capture times jump by the frames that went, each on the grid.
+    let captures: Vec<u64> = std::fs::read_to_string(&csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    let widest = captures.windows(2).map(|w| w[1] - w[0]).max().unwrap();
+    let frames_apart = (widest as f64 / 40e6).round() as u64;
+    assert!(
+        frames_apart >= dropped.min(20),
+        "widest gap {widest} ns: {r}"
+    );
+    assert_eq!(widest % 40_000_000, 0, "a gap off the grid: {widest} ns");
+    // The first frame after the stop is the card's newest, not one from its start: no
+    // command is a stop's length after its capture.
+    let slowest = std::fs::read_to_string(&csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().parse::<f64>().unwrap())
+        .fold(0.0, f64::max);
+    assert!(
+        slowest < 500_000.0,
+        "a command {slowest} us after its capture"
     );
 }
 

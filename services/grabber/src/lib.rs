@@ -126,8 +126,9 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
     let grabbed = match pace {
         Pace::Timer => {
             let interval = Duration::from_secs_f64(1.0 / fps);
+            let period_ns = interval.as_nanos() as u64;
             paced_on_grid(interval, phase, |due_ns| {
-                grabber.due_ns = Some(due_ns);
+                grabber.tick(due_ns, period_ns);
                 grabber.grab_one()
             })
             .map(|ended| {
@@ -197,6 +198,27 @@ struct Grabber<'a> {
 }
 
 impl Grabber<'_> {
+    /// The timer's tick for the next frame, due at `due_ns`. A raw source is a card, whose
+    /// frames come at every tick whether or not the grabber runs: the ticks it did not get
+    /// to since the last (it ran past them, or was stopped) are the card's frames dropped,
+    /// counted at the source and logged with the instants they went at.
+    fn tick(&mut self, due_ns: u64, period_ns: u64) {
+        if let Some(last) = self.due_ns.filter(|_| self.source.is_raw()) {
+            let missed = (due_ns.saturating_sub(last) / period_ns.max(1)).saturating_sub(1);
+            if missed > 0 {
+                self.stats.dropped_at_source += missed;
+                tracing::debug!(
+                    after_frame = self.next,
+                    missed,
+                    from_ns = last + period_ns,
+                    to_ns = due_ns - period_ns,
+                    "the card's frames went while the grabber did not run"
+                );
+            }
+        }
+        self.due_ns = Some(due_ns);
+    }
+
     /// Grabs and publishes one frame, unless the source or the frame limit has ended.
     fn grab_one(&mut self) -> Result<Flow, GrabberError> {
         if self.limit.is_some_and(|limit| self.next >= limit) {

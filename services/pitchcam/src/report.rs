@@ -497,10 +497,16 @@ impl Report {
         ];
         let lost: u64 = stages.iter().map(|s| s.lost).sum();
         let overflowed: u64 = stages.iter().map(|s| s.overflowed).sum();
-        // A live source's row: what it delivered, what the grabber published, and what it
-        // dropped to keep up (outside `published`, so outside every sum below).
+        // A live source's row, and a raw source's (a card's): what it delivered, what the
+        // grabber published, and what it dropped (outside `published`, so outside every
+        // sum below).
         let mut stages = stages;
-        if config.source.pace() == pitchcam_runtime::config::Pace::Source {
+        if config.source.pace() == pitchcam_runtime::config::Pace::Source
+            || matches!(
+                config.source.kind(),
+                Ok(pitchcam_runtime::config::SourceKind::Raw(_))
+            )
+        {
             stages.insert(
                 0,
                 StageCounts {
@@ -785,7 +791,7 @@ impl Report {
         if f.dropped_at_source > 0 || f.missing_in_stream > 0 {
             let _ = writeln!(
                 out,
-                "source: {} frames dropped to keep up with it, {} missing from its stream (lost before the grabber)",
+                "source: {} frames dropped at the source (a live stream's to keep up with it, a card's while the grabber did not run), {} missing from its stream (lost before the grabber)",
                 f.dropped_at_source, f.missing_in_stream
             );
         }

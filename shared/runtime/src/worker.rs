@@ -144,9 +144,10 @@ pub fn paced<E: From<WaitError>>(
 /// the tick was due, however late the process got to run. Each tick waits for its own
 /// instant, so the ticks keep to the grid whatever the lateness of a wake-up (iceoryx2's own
 /// interval keeps to the time it was attached at, which a busy start-up makes late, and
-/// ticks 0.1 to 1 ms late, later by some 90 us each tick and then back: measured). A tick
-/// missed (the handler ran past the next instant) is not made up: the next is the grid's
-/// next instant.
+/// ticks 0.1 to 1 ms late, later by some 90 us each tick and then back: measured). Ticks
+/// missed are not made up: a handler that ran past the next instant waits for the one
+/// after, and a wake-up later than a whole interval (the process stopped, or waiting for a
+/// core) is handed the newest instant; the caller tells what went by the instants' gap.
 pub fn paced_on_grid<E: From<WaitError>>(
     interval: Duration,
     phase: Option<Duration>,
@@ -157,10 +158,10 @@ pub fn paced_on_grid<E: From<WaitError>>(
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(WaitError::Create)?;
+    let latest = |at_ns: u64| at_ns - grid_offset_ns(at_ns, interval, phase).min(at_ns);
     loop {
         let wait = until_grid(crate::monotonic_ns(), interval, phase);
-        let due_ns = crate::monotonic_ns() + wait.as_nanos() as u64;
-        let due_ns = due_ns - grid_offset_ns(due_ns, interval, phase).min(due_ns);
+        let target_ns = latest(crate::monotonic_ns() + wait.as_nanos() as u64);
         let tick = waitset.attach_interval(wait).map_err(WaitError::Attach)?;
         loop {
             match waitset.wait_and_process_once(|_| CallbackProgression::Stop) {
@@ -172,6 +173,8 @@ pub fn paced_on_grid<E: From<WaitError>>(
             }
         }
         drop(tick);
+        // Woken late (stopped, or waiting for a core past more instants): the newest.
+        let due_ns = target_ns.max(latest(crate::monotonic_ns()));
         if on_tick(due_ns)? == Flow::Stop {
             return Ok(Ended::Stopped);
         }
