@@ -70,11 +70,15 @@ pub struct CameraResult {
     /// Where in the frame interval its frames arrive, microseconds (none: `free`).
     pub frame_phase_us: Option<u64>,
     pub capture_to_command_us: Percentiles,
-    /// Frames whose command came within the budget, of those published.
+    /// Frames whose command came within the budget, of those the card delivered (published,
+    /// and dropped at the source).
     pub within_budget_share: f64,
     /// Frames vision skipped for a newer one, and frames never commanded for any reason.
     pub skipped: u64,
     pub never_commanded: u64,
+    /// Frames the card delivered that its grabber did not get to (stopped, or starved of a
+    /// core): never published.
+    pub dropped_at_source: u64,
     /// CPU time of the camera's processes over the run's length (1.0: one core).
     pub cpu_share: f64,
     pub cpu_share_by_process: std::collections::BTreeMap<String, f64>,
@@ -324,9 +328,18 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
                 p99: f(&latency["p99"]),
                 p999: f(&latency["p999"]),
             },
-            within_budget_share: f(&r["frames"]["within_budget_share"]),
+            within_budget_share: {
+                // The run's share is of the frames published; a frame dropped at the source
+                // got no command either.
+                let published = f(&r["frames"]["published"]);
+                let dropped = f(&r["frames"]["dropped_at_source"]).max(0.0);
+                let share = f(&r["frames"]["within_budget_share"]) * published
+                    / (published + dropped).max(1.0);
+                (share * 10_000.0).round() / 10_000.0
+            },
             skipped: r["frames"]["skipped"].as_u64().unwrap_or(0),
             never_commanded: r["frames"]["never_commanded"].as_u64().unwrap_or(0),
+            dropped_at_source: r["frames"]["dropped_at_source"].as_u64().unwrap_or(0),
             cpu_share: (cpu.values().sum::<f64>() * 1000.0).round() / 1000.0,
             cpu_share_by_process: cpu,
             published: r["frames"]["published"].as_u64().unwrap_or(0),

@@ -192,7 +192,10 @@ fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
                 (0.0..=1.0).contains(&c["within_budget_share"].as_f64().unwrap()),
                 "{c}"
             );
-            assert!(c["skipped"].is_u64(), "{c}");
+            assert!(
+                c["skipped"].is_u64() && c["dropped_at_source"].is_u64(),
+                "{c}"
+            );
             // Vision, control, the camera and the grabber each used some CPU.
             assert_eq!(
                 c["cpu_share_by_process"].as_object().unwrap().len(),
