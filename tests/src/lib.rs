@@ -275,6 +275,23 @@ pub fn csv_sequences(path: &Path) -> Vec<u64> {
         .collect()
 }
 
+/// Column `column` (0 first) of each line after the header of the CSV at `path`; a value that
+/// does not parse fails the test.
+pub fn csv_column<T: std::str::FromStr>(path: &Path, column: usize) -> Vec<T> {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let value = l.split(',').nth(column);
+            match value.map(str::parse) {
+                Some(Ok(v)) => v,
+                _ => panic!("{}: column {column} of {l:?}", path.display()),
+            }
+        })
+        .collect()
+}
+
 /// The Python of the project's virtual environment (made by `scripts/python-env`, with the
 /// peers the tests drive: visca-over-ip, trackeval...).
 pub fn python() -> PathBuf {

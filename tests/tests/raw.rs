@@ -69,12 +69,7 @@ fn raw_frames_from_ffmpeg_are_delivered_at_the_frame_rate_looping_and_counted() 
         // At the frame rate: 60 frames at 25 fps take 2.4 s, not the instant a copy takes.
         assert!(took > 2.3, "{name}: {took} s");
         // Each frame's capture is its delivery: 40 ms apart, at the median.
-        let text = std::fs::read_to_string(&csv).unwrap();
-        let captures: Vec<u64> = text
-            .lines()
-            .skip(1)
-            .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
-            .collect();
+        let captures: Vec<u64> = csv_column(&csv, 1);
         assert!(captures.len() >= 55, "{name}: {} commands", captures.len());
         let mut gaps: Vec<u64> = captures.windows(2).map(|w| w[1] - w[0]).collect();
         gaps.sort_unstable();
@@ -123,11 +118,8 @@ fn raw_frames_come_at_their_phase_of_the_clocks_grid() {
         let out = command.output().unwrap();
         assert!(out.status.success(), "{name}: {}", stderr(&out));
         assert_eq!(json(&report)["frames"]["published"], 30, "{name}");
-        let text = std::fs::read_to_string(&csv).unwrap();
-        let mut after: Vec<u64> = text
-            .lines()
-            .skip(1)
-            .map(|l| l.split(',').nth(1).unwrap().parse::<u64>().unwrap())
+        let mut after: Vec<u64> = csv_column::<u64>(&csv, 1)
+            .into_iter()
             .map(|c| (c % INTERVAL_NS + INTERVAL_NS - phase_us * 1000) % INTERVAL_NS)
             .collect();
         assert!(after.len() >= 25, "{name}: {} commands", after.len());
@@ -200,12 +192,7 @@ fn a_cards_frames_missed_by_a_stopped_grabber_are_dropped_at_the_source() {
     assert_eq!(source["input"].as_u64(), Some(150 + dropped), "{r}");
     assert_eq!(source["skipped"].as_u64(), Some(dropped), "{r}");
     // Across the stop, the capture times jump by the frames that went, each on the grid.
-    let captures: Vec<u64> = std::fs::read_to_string(&csv)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
+    let captures: Vec<u64> = csv_column(&csv, 1);
     let widest = captures.windows(2).map(|w| w[1] - w[0]).max().unwrap();
     let frames_apart = (widest as f64 / 40e6).round() as u64;
     assert!(
@@ -215,12 +202,7 @@ fn a_cards_frames_missed_by_a_stopped_grabber_are_dropped_at_the_source() {
     assert_eq!(widest % 40_000_000, 0, "a gap off the grid: {widest} ns");
     // The first frame after the stop is the card's newest, not one from its start: no
     // command is a stop's length after its capture.
-    let slowest = std::fs::read_to_string(&csv)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(3).unwrap().parse::<f64>().unwrap())
-        .fold(0.0, f64::max);
+    let slowest = csv_column::<f64>(&csv, 3).into_iter().fold(0.0, f64::max);
     assert!(
         slowest < 500_000.0,
         "a command {slowest} us after its capture"

@@ -193,7 +193,8 @@ struct Grabber<'a> {
     live: Option<LiveReader>,
     /// When the growing source queue was last warned of (CLOCK_MONOTONIC ns).
     queue_warned_ns: u64,
-    /// The instant the timer's tick for this frame was due (CLOCK_MONOTONIC ns).
+    /// A raw source's: the instant the timer's tick for this frame was due (CLOCK_MONOTONIC
+    /// ns).
     due_ns: Option<u64>,
 }
 
@@ -203,7 +204,10 @@ impl Grabber<'_> {
     /// to since the last (it ran past them, or was stopped) are the card's frames dropped,
     /// counted at the source and logged with the instants they went at.
     fn tick(&mut self, due_ns: u64, period_ns: u64) {
-        if let Some(last) = self.due_ns.filter(|_| self.source.is_raw()) {
+        if !self.source.is_raw() {
+            return;
+        }
+        if let Some(last) = self.due_ns {
             let missed = (due_ns.saturating_sub(last) / period_ns.max(1)).saturating_sub(1);
             if missed > 0 {
                 self.stats.dropped_at_source += missed;
@@ -300,10 +304,7 @@ impl Grabber<'_> {
         // its tick was due, when a card's DMA would have finished: the time the grabber then
         // waited for a core counts in its latency.
         let decode_start_ns = monotonic_ns();
-        let delivered_ns = self
-            .due_ns
-            .filter(|_| self.source.is_raw())
-            .unwrap_or(decode_start_ns);
+        let delivered_ns = self.due_ns.unwrap_or(decode_start_ns);
         let (w, h) = (self.source.width(), self.source.height());
         let source = &mut *self.source;
         let simulated = source.is_simulated();

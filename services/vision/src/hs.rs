@@ -410,19 +410,7 @@ pub fn line_colour_mask(
     brighter: f64,
     out: &mut Mat,
 ) -> opencv::Result<()> {
-    let (hue, value) = (grass[0], grass[2]);
-    let (hue_lo, hue_hi) = range_bounds(
-        [(hue - hue_spread).max(0.0), 0.0, 0.0],
-        [(hue + hue_spread).min(HUE_RANGE), 255.0, 255.0],
-    );
-    let (grey_lo, grey_hi) = range_bounds(
-        [0.0, 0.0, (value + brighter).min(250.0)],
-        [HUE_RANGE, max_saturation, 255.0],
-    );
-    let ranges = [
-        ByteRanges::new(hue_lo, hue_hi),
-        ByteRanges::new(grey_lo, grey_hi),
-    ];
+    let ranges = line_ranges(grass, hue_spread, max_saturation, brighter);
     ensure(out, hsv.rows(), hsv.cols(), core::CV_8UC1)?;
     let (hsv, out) = (hsv_bytes(hsv)?, out.data_bytes_mut()?);
     #[cfg(target_arch = "x86_64")]
@@ -433,6 +421,28 @@ pub fn line_colour_mask(
     }
     in_either(hsv, &ranges, out);
     Ok(())
+}
+
+/// [`line_colour_mask`]'s two ranges: the grass's hue, and the bright grey.
+fn line_ranges(
+    grass: [f64; 3],
+    hue_spread: f64,
+    max_saturation: f64,
+    brighter: f64,
+) -> [ByteRanges; 2] {
+    let (hue, value) = (grass[0], grass[2]);
+    let (hue_lo, hue_hi) = range_bounds(
+        [(hue - hue_spread).max(0.0), 0.0, 0.0],
+        [(hue + hue_spread).min(HUE_RANGE), 255.0, 255.0],
+    );
+    let (grey_lo, grey_hi) = range_bounds(
+        [0.0, 0.0, (value + brighter).min(250.0)],
+        [HUE_RANGE, max_saturation, 255.0],
+    );
+    [
+        ByteRanges::new(hue_lo, hue_hi),
+        ByteRanges::new(grey_lo, grey_hi),
+    ]
 }
 
 /// A pixel's three channels each within a range of bytes: `value - low <= span` (wrapping),
@@ -642,18 +652,7 @@ mod tests {
             line_colour_mask(&hsv, grass, 10.0, 40.0, 20.0, &mut got).unwrap();
             // The plain code gives the bytes the processor's code gave.
             let mut plain = got.clone();
-            let (hue_lo, hue_hi) = range_bounds(
-                [(grass[0] - 10.0).max(0.0), 0.0, 0.0],
-                [(grass[0] + 10.0).min(HUE_RANGE), 255.0, 255.0],
-            );
-            let (grey_lo, grey_hi) = range_bounds(
-                [0.0, 0.0, (grass[2] + 20.0).min(250.0)],
-                [HUE_RANGE, 40.0, 255.0],
-            );
-            let ranges = [
-                ByteRanges::new(hue_lo, hue_hi),
-                ByteRanges::new(grey_lo, grey_hi),
-            ];
+            let ranges = line_ranges(grass, 10.0, 40.0, 20.0);
             in_either(
                 hsv.data_bytes().unwrap(),
                 &ranges,

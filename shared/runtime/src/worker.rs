@@ -160,8 +160,10 @@ pub fn paced_on_grid<E: From<WaitError>>(
         .map_err(WaitError::Create)?;
     let latest = |at_ns: u64| at_ns - grid_offset_ns(at_ns, interval, phase).min(at_ns);
     loop {
-        let wait = until_grid(crate::monotonic_ns(), interval, phase);
-        let target_ns = latest(crate::monotonic_ns() + wait.as_nanos() as u64);
+        let now_ns = crate::monotonic_ns();
+        let wait = until_grid(now_ns, interval, phase);
+        // On the grid by construction.
+        let target_ns = now_ns + wait.as_nanos() as u64;
         let tick = waitset.attach_interval(wait).map_err(WaitError::Attach)?;
         loop {
             match waitset.wait_and_process_once(|_| CallbackProgression::Stop) {

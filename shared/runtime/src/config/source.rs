@@ -397,13 +397,14 @@ impl SourceConfig {
             ));
         }
         if let Some(phase) = self.frame_phase_us {
-            if self.pace() != Pace::Timer {
+            let pace = self.pace();
+            if pace != Pace::Timer {
                 return Err(invalid(
                     "source.frame_phase_us",
                     phase,
                     &format!(
                         "only a source paced by the grabber's timer (pace = \"timer\") has a phase; this one's pace is \"{}\"",
-                        self.pace().name()
+                        pace.name()
                     ),
                 ));
             }
