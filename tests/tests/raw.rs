@@ -146,8 +146,10 @@ fn raw_frames_come_at_their_phase_of_the_clocks_grid() {
 
 /// A raw source is a card: its frames come at every tick whether the grabber runs or not.
 /// The grabber stopped for 1 s (SIGSTOP) at 25 fps misses some 25 of them: counted as
-/// dropped at the source (the report's `source` row and the frame counts), none published
-/// late or twice, every published frame accounted for; a run left alone drops none.
+/// dropped at the source (the report's `source` row and the frame counts), the capture times
+/// jumping over them on the grid, no command a stop's length after its capture (the grabber
+/// takes the newest), every published frame accounted for. (The first test's runs, left
+/// alone, drop 2 at most.)
 #[test]
 fn a_cards_frames_missed_by_a_stopped_grabber_are_dropped_at_the_source() {
     use nix::sys::signal::{Signal, kill};
