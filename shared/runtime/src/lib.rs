@@ -5,6 +5,7 @@
 pub mod clock;
 pub mod config;
 pub mod files;
+pub mod instant_timer;
 pub mod ipc;
 pub mod latency;
 pub mod ratelimit;

@@ -5,6 +5,8 @@
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
+
+use crate::instant_timer::InstantTimer;
 use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
 use iceoryx2::waitset::{
     WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError, WaitSetRunResult,
@@ -44,6 +46,8 @@ pub enum WaitError {
     Attach(WaitSetAttachmentError),
     #[error("WaitSet failed: {0:?}")]
     Run(WaitSetRunError),
+    #[error("the pacing timer (timerfd) failed: {0}")]
+    Timer(std::io::Error),
 }
 
 fn ended(result: WaitSetRunResult) -> Ended {
@@ -142,9 +146,10 @@ pub fn paced<E: From<WaitError>>(
 /// Calls `on_tick` at each instant of CLOCK_MONOTONIC's grid of `interval`, `phase` after a
 /// whole number of intervals (`None`: the grid starts now), with that instant (ns): the time
 /// the tick was due, however late the process got to run. Each tick waits for its own
-/// instant, so the ticks keep to the grid whatever the lateness of a wake-up (iceoryx2's own
-/// interval keeps to the time it was attached at, which a busy start-up makes late, and
-/// ticks 0.1 to 1 ms late, later by some 90 us each tick and then back: measured). Ticks
+/// instant on an [`InstantTimer`], so the ticks keep to the grid whatever the lateness of a
+/// wake-up (iceoryx2's own interval keeps to the time it was attached at, which a busy
+/// start-up makes late, and waits in whole milliseconds: its ticks came 0.1 to 1 ms late,
+/// later by some 90 us each tick and then back, measured). Ticks
 /// missed are not made up: a handler that ran past the next instant waits for the one
 /// after, and a wake-up later than a whole interval (the process stopped, or waiting for a
 /// core) is handed the newest instant; the caller tells what went by the instants' gap.
@@ -158,23 +163,25 @@ pub fn paced_on_grid<E: From<WaitError>>(
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(WaitError::Create)?;
+    let timer = InstantTimer::new().map_err(WaitError::Timer)?;
+    let _attached = waitset
+        .attach_notification(&timer)
+        .map_err(WaitError::Attach)?;
     let latest = |at_ns: u64| at_ns - grid_offset_ns(at_ns, interval, phase).min(at_ns);
     loop {
         let now_ns = crate::monotonic_ns();
-        let wait = until_grid(now_ns, interval, phase);
         // On the grid by construction.
-        let target_ns = now_ns + wait.as_nanos() as u64;
-        let tick = waitset.attach_interval(wait).map_err(WaitError::Attach)?;
-        loop {
+        let target_ns = now_ns + until_grid(now_ns, interval, phase).as_nanos() as u64;
+        timer.fire_at(target_ns).map_err(WaitError::Timer)?;
+        // Until the timer has fired: a signal that is not a termination leaves the instant
+        // standing.
+        while !timer.take_expiry().map_err(WaitError::Timer)? {
             match waitset.wait_and_process_once(|_| CallbackProgression::Stop) {
-                // A signal that is not a termination: the instant stands, wait on.
-                Ok(WaitSetRunResult::Interrupt) => {}
                 Ok(WaitSetRunResult::TerminationRequest) => return Ok(Ended::Terminated),
-                Ok(_) => break,
+                Ok(_) => {}
                 Err(e) => return Err(WaitError::Run(e).into()),
             }
         }
-        drop(tick);
         // Woken late (stopped, or waiting for a core past more instants): the newest.
         let due_ns = target_ns.max(latest(crate::monotonic_ns()));
         if on_tick(due_ns)? == Flow::Stop {
