@@ -1,5 +1,6 @@
 //! `raw:` sources, as a capture card delivers: raw frames written by ffmpeg (y4m, UYVY, NV12)
-//! go through a real pipeline at the frame rate, looping, each frame accounted for; a file
+//! go through a real pipeline at the frame rate, looping, each frame accounted for and
+//! written into its sample before its tick; a file
 //! that is not what it says is refused naming the problem, and the run fails as a source
 //! failure; published in their own format (`source.pixel_format = "source"`), NV12 and UYVY
 //! go through vision, tracking and the monitor as they lie.
@@ -57,6 +58,9 @@ fn raw_frames_from_ffmpeg_are_delivered_at_the_frame_rate_looping_and_counted() 
         // 60 frames of a 25-frame clip: it loops, as a card's input goes on.
         assert_eq!(r["frames"]["published"], 60, "{name}: {r}");
         assert_eq!(r["frames"]["unaccounted"], 0, "{name}: {r}");
+        // Each frame but the first was in its sample before its tick, as a card's DMA
+        // fills a buffer: at the tick it was only stamped and sent.
+        assert_eq!(r["frames"]["written_ahead"], 59, "{name}: {r}");
         assert!(
             r["frames"]["dropped_at_source"].as_u64().unwrap() <= 2,
             "{name}: {r}"

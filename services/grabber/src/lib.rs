@@ -120,6 +120,8 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         live,
         queue_warned_ns: 0,
         due_ns: None,
+        ahead: None,
+        written_ahead: 0,
     };
     ctx.announce_ready();
 
@@ -154,6 +156,12 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
             result
         }
     };
+    if grabber.written_ahead > 0 {
+        grabber
+            .stats
+            .extra
+            .insert("written_ahead".into(), grabber.written_ahead as f64);
+    }
     // The workers end with the stream, whether it ended or failed for good; a grabber that
     // fails otherwise is started again and carries on, so it sends nothing.
     match &grabbed {
@@ -196,6 +204,19 @@ struct Grabber<'a> {
     /// A raw source's: the instant the timer's tick for this frame was due (CLOCK_MONOTONIC
     /// ns).
     due_ns: Option<u64>,
+    /// A raw source's next frame, already in its sample (see [`Grabber::write_ahead`]).
+    ahead: Option<Ahead>,
+    /// Frames sent that were written ahead (the report's `frames.written_ahead`).
+    written_ahead: u64,
+}
+
+/// A raw frame written into its sample before its tick, as a card's DMA fills a buffer while
+/// the frame comes in: at the tick it is only stamped and sent.
+struct Ahead {
+    sequence: u64,
+    frame: pitchcam_messages::WrittenFrame,
+    /// How long the write took, microseconds (the frame header's `produce_us`).
+    write_us: u32,
 }
 
 impl Grabber<'_> {
@@ -302,7 +323,28 @@ impl Grabber<'_> {
         // latency path); a simulated frame's is when its rendering is done, like a sensor
         // read-out: the simulation itself is not pipeline work. A raw frame's is the instant
         // its tick was due, when a card's DMA would have finished: the time the grabber then
-        // waited for a core counts in its latency.
+        // waited for a core counts in its latency. The raw frame itself was written before
+        // its tick, after the last frame's send (the first one's, and the first after a
+        // restart, at its tick).
+        if let Some(ahead) = self.ahead.take()
+            && ahead.sequence == sequence
+        {
+            let header = FrameHeader {
+                stamp: FrameStamp {
+                    sequence,
+                    capture_ns: self.due_ns.unwrap_or_else(monotonic_ns),
+                },
+                produce_us: ahead.write_us,
+                fps_millihertz: self.fps_millihertz,
+                camera: self.camera,
+                ..FrameHeader::default()
+            };
+            self.publisher.send_frame(ahead.frame, header)?;
+            self.written_ahead += 1;
+            self.published(sequence);
+            self.write_ahead()?;
+            return Ok(true);
+        }
         let decode_start_ns = monotonic_ns();
         let delivered_ns = self.due_ns.unwrap_or(decode_start_ns);
         let (w, h) = (self.source.width(), self.source.height());
@@ -332,7 +374,33 @@ impl Grabber<'_> {
             return Ok(false);
         }
         self.published(sequence);
+        self.write_ahead()?;
         Ok(true)
+    }
+
+    /// A raw source's next frame written into its sample now, to be sent at its tick: the
+    /// copy a card's DMA makes while the frame comes in, off the frame's latency path. None
+    /// past the frame limit, and none for other sources.
+    fn write_ahead(&mut self) -> Result<(), GrabberError> {
+        let sequence = self.next;
+        if !self.source.is_raw() || self.limit.is_some_and(|limit| sequence >= limit) {
+            return Ok(());
+        }
+        let (w, h) = (self.source.width(), self.source.height());
+        let source = &mut *self.source;
+        let started_ns = monotonic_ns();
+        let frame = self.publisher.write_frame(
+            source.pixel_format(),
+            w,
+            h,
+            |image| -> Result<bool, GrabberError> { Ok(source.produce(sequence, image)?) },
+        )?;
+        self.ahead = frame.map(|frame| Ahead {
+            sequence,
+            frame,
+            write_us: ((monotonic_ns() - started_ns) / 1000) as u32,
+        });
+        Ok(())
     }
 
     /// A live source's next frame, read when it delivers it and stamped with its own clock
@@ -440,6 +508,8 @@ impl Grabber<'_> {
 
     /// Tells the subscribers that no frame will follow, so that they finish and stop.
     fn send_end_of_stream(&mut self) -> Result<(), GrabberError> {
+        // A frame written ahead is never sent (its loan, the publisher's one, is returned).
+        self.ahead = None;
         let stamp = FrameStamp {
             sequence: self.next,
             capture_ns: monotonic_ns(),

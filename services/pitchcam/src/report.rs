@@ -64,6 +64,11 @@ pub struct FrameCounts {
     pub dropped_at_source: u64,
     #[serde(default)]
     pub missing_in_stream: u64,
+    /// A raw source's frames written into their sample before their tick, as a card's DMA
+    /// fills its buffer (the rest were written at their tick: the first, and the first after
+    /// a restart).
+    #[serde(default)]
+    pub written_ahead: u64,
     /// Frames that vanished in a crash or a restart (in every stage).
     pub lost: u64,
     /// Messages a stage's own buffer overflowed with while it was slow or paused, in every
@@ -607,6 +612,9 @@ impl Report {
                 rejected: v_rejected,
                 dropped_at_source,
                 missing_in_stream,
+                written_ahead: sum(grabber, |s| {
+                    s.extra.get("written_ahead").copied().unwrap_or(0.0) as u64
+                }),
                 lost,
                 overflowed,
                 duplicates: sum(vision, |s| s.duplicates)

@@ -397,7 +397,7 @@ pub(crate) use bgr::SlotHeaders;
 /// Frames written and read in place through OpenCV: the one way a frame gets into shared
 /// memory, and the one way a worker looks at it.
 #[cfg(feature = "opencv")]
-pub use bgr::{FrameView, from_bgr, mat_type, to_bgr};
+pub use bgr::{FrameView, WrittenFrame, from_bgr, mat_type, to_bgr};
 
 #[cfg(feature = "opencv")]
 mod bgr {
@@ -412,6 +412,7 @@ mod bgr {
 
     use iceoryx2::prelude::ipc;
     use iceoryx2::sample::Sample;
+    use iceoryx2::sample_mut::SampleMut;
 
     use super::{FrameLayoutError, TopicError, TopicPublisher, TopicSubscriber};
     use crate::{FrameHeader, PixelFormat};
@@ -521,6 +522,26 @@ mod bgr {
             write: impl FnOnce(&mut Mat) -> Result<bool, E>,
             header: impl FnOnce() -> FrameHeader,
         ) -> Result<bool, E> {
+            let Some(frame) = self.write_frame(format, width, height, write)? else {
+                return Ok(false);
+            };
+            // The caller's header after the write: it takes the capture time, before the send.
+            self.send_frame(frame, header())?;
+            Ok(true)
+        }
+
+        /// The first half of [`Self::publish_frame`]: loans the frame's sample and lets `write`
+        /// fill it, but does not send it. The frame is held (it counts as this publisher's one
+        /// loan) until [`Self::send_frame`] sends it or it is dropped (the loan returned): a
+        /// card's buffer, filled before the instant it is delivered at. `None` when `write`
+        /// returns false.
+        pub fn write_frame<E: From<TopicError> + From<opencv::Error>>(
+            &self,
+            format: PixelFormat,
+            width: u32,
+            height: u32,
+            write: impl FnOnce(&mut Mat) -> Result<bool, E>,
+        ) -> Result<Option<WrittenFrame>, E> {
             if !format.fits(width, height) {
                 return Err(E::from(opencv::Error::new(
                     opencv::core::StsBadSize,
@@ -562,7 +583,7 @@ mod bgr {
                 if HeaderKey::of(&headers.kept[at].1)? != key {
                     headers.kept.remove(at);
                     if !written {
-                        return Ok(false);
+                        return Ok(None);
                     }
                     return Err(E::from(opencv::Error::new(
                         opencv::core::StsAssert,
@@ -577,23 +598,54 @@ mod bgr {
                 written
             };
             if !written {
-                return Ok(false);
+                return Ok(None);
             }
-            // SAFETY: `write` returned true: every byte of the frame was written.
-            let mut sample = unsafe { sample.assume_init() };
-            // The caller's header first: it takes the capture time, before the send.
-            let base = header();
+            Ok(Some(WrittenFrame {
+                // SAFETY: `write` returned true: every byte of the frame was written.
+                sample: unsafe { sample.assume_init() },
+                width,
+                height,
+                row,
+                format,
+            }))
+        }
+
+        /// Sends a frame [`Self::write_frame`] of this publisher wrote, with `header` (its size,
+        /// stride, pixel format and publish time set here), and wakes the readers.
+        pub fn send_frame(
+            &self,
+            frame: WrittenFrame,
+            header: FrameHeader,
+        ) -> Result<(), TopicError> {
+            let WrittenFrame {
+                mut sample,
+                width,
+                height,
+                row,
+                format,
+            } = frame;
             *sample.user_header_mut() = FrameHeader {
                 width,
                 height,
                 stride_bytes: row as u32,
                 pixel_format: format as u32,
                 published_ns: crate::clock::monotonic_ns(),
-                ..base
+                ..header
             };
             self.send(sample)?;
-            Ok(true)
+            Ok(())
         }
+    }
+
+    /// A frame in its loaned shared-memory sample, written and not sent yet (see
+    /// [`TopicPublisher::write_frame`]).
+    #[derive(Debug)]
+    pub struct WrittenFrame {
+        sample: SampleMut<ipc::Service, [u8], FrameHeader>,
+        width: u32,
+        height: u32,
+        row: usize,
+        format: PixelFormat,
     }
 
     /// The OpenCV type of a frame's `Mat` in `format` (see [`PixelFormat`]).
@@ -846,26 +898,98 @@ mod tests {
     /// frame of another size in a slot gets a header of its size; a second view held at
     /// once gets its own; and a writer that replaces the `Mat` is refused by name, its
     /// header made again for the next frame.
+    /// A frame writer's error in these tests.
+    #[cfg(feature = "opencv")]
+    #[derive(Debug)]
+    enum Failed {
+        Topic(#[allow(dead_code)] TopicError),
+        OpenCv(opencv::Error),
+    }
+    #[cfg(feature = "opencv")]
+    impl From<TopicError> for Failed {
+        fn from(e: TopicError) -> Self {
+            Self::Topic(e)
+        }
+    }
+    #[cfg(feature = "opencv")]
+    impl From<opencv::Error> for Failed {
+        fn from(e: opencv::Error) -> Self {
+            Self::OpenCv(e)
+        }
+    }
+
+    /// A frame written ahead ([`TopicPublisher::write_frame`]) reaches no reader until it is
+    /// sent, then with its own bytes and the header given at the send; it is the publisher's
+    /// one loan (a second is refused, naming the topic, until it is sent or dropped), and
+    /// one can be written while a reader holds a frame and another waits for it.
+    #[cfg(feature = "opencv")]
+    #[test]
+    fn a_frame_written_ahead_is_sent_later_with_its_own_bytes() {
+        use opencv::core::{MatTrait, MatTraitConstManual, Scalar};
+
+        let prefix = format!("pcm_ahead_{}_", std::process::id());
+        let camera: CameraId = "ahead".parse().unwrap();
+        let node = node(&prefix, "both");
+        let topic = frames_topic(&node, &camera).unwrap();
+        let subscriber = topic.subscriber().unwrap();
+        let publisher = topic.publisher(8 * 6 * 3).unwrap();
+        let write = |value: u8| {
+            publisher.write_frame::<Failed>(PixelFormat::Bgr8, 8, 6, |image| {
+                image.set_to(&Scalar::all(f64::from(value)), &opencv::core::no_array())?;
+                Ok(true)
+            })
+        };
+        let header = |sequence: u64| FrameHeader {
+            stamp: FrameStamp {
+                sequence,
+                capture_ns: 1_000 + sequence,
+            },
+            produce_us: 17,
+            ..FrameHeader::default()
+        };
+        let frame = write(7).unwrap().unwrap();
+        assert!(subscriber.receive_newest().unwrap().is_none());
+        match write(8) {
+            Err(Failed::Topic(TopicError::Loan { name, .. })) => {
+                assert!(name.contains("ahead"), "{name}")
+            }
+            other => panic!("a second loan while one is held: {other:?}"),
+        }
+        let before = crate::clock::monotonic_ns();
+        publisher.send_frame(frame, header(3)).unwrap();
+        let held = subscriber.receive_newest().unwrap().unwrap();
+        let got = *held.user_header();
+        assert_eq!(
+            (got.stamp, got.produce_us, got.width, got.height),
+            (header(3).stamp, 17, 8, 6)
+        );
+        assert_eq!(got.pixel_format, PixelFormat::Bgr8 as u32);
+        assert!(got.published_ns >= before);
+        {
+            let view = subscriber.view(&held).unwrap().unwrap();
+            assert!(view.image().data_bytes().unwrap().iter().all(|&b| b == 7));
+        }
+        // The reader holds frame 3; frame 4 waits for it; frame 5 is written ahead.
+        let waiting = write(4).unwrap().unwrap();
+        publisher.send_frame(waiting, header(4)).unwrap();
+        let ahead = write(5).unwrap().unwrap();
+        // Dropped unsent: the loan goes back, and nothing reaches the reader.
+        drop(ahead);
+        let again = write(6).unwrap().unwrap();
+        drop(held);
+        let next = subscriber.receive_newest().unwrap().unwrap();
+        assert_eq!(next.user_header().stamp.sequence, 4);
+        drop(next);
+        publisher.send_frame(again, header(6)).unwrap();
+        let last = subscriber.receive_newest().unwrap().unwrap();
+        assert_eq!(last.user_header().stamp.sequence, 6);
+        assert!(subscriber.receive_newest().unwrap().is_none());
+    }
+
     #[cfg(feature = "opencv")]
     #[test]
     fn kept_headers_show_each_frame_where_it_lies() {
         use opencv::core::{CV_8UC3, Mat, MatTrait, MatTraitConst, MatTraitConstManual, Scalar};
-
-        #[derive(Debug)]
-        enum Failed {
-            Topic(#[allow(dead_code)] TopicError),
-            OpenCv(opencv::Error),
-        }
-        impl From<TopicError> for Failed {
-            fn from(e: TopicError) -> Self {
-                Self::Topic(e)
-            }
-        }
-        impl From<opencv::Error> for Failed {
-            fn from(e: opencv::Error) -> Self {
-                Self::OpenCv(e)
-            }
-        }
 
         let prefix = format!("pcm_headers_{}_", std::process::id());
         let camera: CameraId = "headers".parse().unwrap();

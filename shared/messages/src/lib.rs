@@ -17,7 +17,7 @@ pub use frames::{
     frames_in_shared_memory, frames_service_name, frames_topic, set_frame_readers,
 };
 #[cfg(feature = "opencv")]
-pub use frames::{FrameView, from_bgr, mat_type, to_bgr};
+pub use frames::{FrameView, WrittenFrame, from_bgr, mat_type, to_bgr};
 pub use live::{LiveBoard, LiveCounters, LiveError, LiveWriter, live_service_name};
 pub use topic::{
     MAX_MESSAGE_BUFFER, MIN_MESSAGE_BUFFER, PROGRAMME_SERVICE_NAME, Topic, TopicError,
