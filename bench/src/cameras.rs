@@ -70,6 +70,10 @@ pub struct CameraResult {
     /// Where in the frame interval its frames arrive, microseconds (none: `free`).
     pub frame_phase_us: Option<u64>,
     pub capture_to_command_us: Percentiles,
+    /// Where that time went: each stage of the run's report (`grab`: the card's delivery
+    /// instant to the frame's send; `produce`: the frame's write into its sample, within
+    /// `grab`), p50 and p99.
+    pub stages_us: std::collections::BTreeMap<String, MedianAndP99>,
     /// Frames whose command came within the budget, of those the card delivered (published,
     /// and dropped at the source).
     pub within_budget_share: f64,
@@ -87,7 +91,7 @@ pub struct CameraResult {
 }
 
 #[derive(Debug, Serialize)]
-pub struct CopyPercentiles {
+pub struct MedianAndP99 {
     pub p50: f64,
     pub p99: f64,
 }
@@ -107,7 +111,7 @@ pub struct CamerasResult {
     pub phase: String,
     pub cameras: Vec<CameraResult>,
     /// A BGR frame copied on the bench's thread at the frame rate, during the run.
-    pub frame_copy_us: CopyPercentiles,
+    pub frame_copy_us: MedianAndP99,
     /// Each camera's capture to command p99 over the copy's p50.
     pub p99_over_copy_p50: Vec<f64>,
 }
@@ -328,6 +332,18 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
                 p99: f(&latency["p99"]),
                 p999: f(&latency["p999"]),
             },
+            stages_us: r["latency_us"]["stages"]
+                .as_object()
+                .map(|m| {
+                    m.iter()
+                        .filter(|(stage, _)| *stage != "source_queue")
+                        .map(|(stage, v)| {
+                            let (p50, p99) = (f(&v["p50"]), f(&v["p99"]));
+                            (stage.clone(), MedianAndP99 { p50, p99 })
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
             within_budget_share: {
                 // The run's share is of the frames published; a frame dropped at the source
                 // got no command either.
@@ -361,7 +377,7 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
             .map(|c| ((c.capture_to_command_us.p99 / copy_summary.p50) * 10.0).round() / 10.0)
             .collect(),
         cameras,
-        frame_copy_us: CopyPercentiles {
+        frame_copy_us: MedianAndP99 {
             p50: copy_summary.p50,
             p99: copy_summary.p99,
         },

@@ -203,6 +203,28 @@ fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
                 "{c}"
             );
             assert!(c["cpu_share"].as_f64().unwrap() > 0.0, "{c}");
+            // Where the time went: every stage of the pipeline, each frame's vision inside its
+            // capture to command (so its median too).
+            let stages = c["stages_us"].as_object().unwrap();
+            let names: Vec<&str> = stages.keys().map(String::as_str).collect();
+            assert_eq!(
+                names,
+                [
+                    "command_transport",
+                    "control",
+                    "frame_transport",
+                    "grab",
+                    "produce",
+                    "vision"
+                ],
+                "{c}"
+            );
+            let vision = stages["vision"]["p50"].as_f64().unwrap();
+            assert!(vision > 0.0, "{c}");
+            assert!(
+                vision <= c["capture_to_command_us"]["p50"].as_f64().unwrap(),
+                "{c}"
+            );
         }
         assert!(r["frame_copy_us"]["p50"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["frame_copy_us"]["p99"].as_f64().unwrap() > 0.0, "{r}");
