@@ -294,3 +294,76 @@ fn bench_decode_splits_a_read_into_decode_and_retrieve() {
         assert!(stderr(&out).contains("--frames"), "{}", stderr(&out));
     }
 }
+
+/// `bench vision --idle-ms`: every other frame after an idle, timed apart; bad arguments
+/// refused naming them.
+#[test]
+fn bench_vision_times_the_frames_after_an_idle_apart() {
+    let iso = Isolation::new("benchvision");
+    let out_path = iso.path("vision.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args([
+            "bench",
+            "vision",
+            "--size",
+            "320x180",
+            "--frames",
+            "20",
+            "--idle-ms",
+            "3",
+            "--json",
+        ])
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&out_path);
+    // 25 warm-up frames, then 20: the odd ones after the idle.
+    assert_eq!(r["vision_ms"]["count"], 10, "{r}");
+    assert_eq!(r["after_idle"]["idle_ms"], 3, "{r}");
+    assert_eq!(r["after_idle"]["vision_ms"]["count"], 10, "{r}");
+    let steps = |v: &serde_json::Value| -> Vec<String> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["step"].as_str().unwrap().to_owned())
+            .collect()
+    };
+    assert_eq!(steps(&r["after_idle"]["steps"]), steps(&r["steps"]), "{r}");
+    assert!(
+        r["after_idle"]["vision_ms"]["p50"].as_f64().unwrap() > 0.0,
+        "{r}"
+    );
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args([
+            "bench", "vision", "--size", "320x180", "--frames", "4", "--json",
+        ])
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(json(&out_path)["after_idle"].is_null());
+    for (flag, bad) in [
+        ("--idle-ms", "1001"),
+        ("--idle-ms", "-1"),
+        ("--frames", "0"),
+        ("--frames", "18446744073709551615"),
+        ("--target-ms", "NaN"),
+        ("--target-ms", "inf"),
+        ("--target-ms", "0"),
+    ] {
+        let out = iso
+            .command(&bin("pitchcam"))
+            .args(["bench", "vision", &format!("{flag}={bad}")])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{flag} {bad}");
+        assert!(
+            stderr(&out).contains(flag),
+            "{flag} {bad}: {}",
+            stderr(&out)
+        );
+    }
+}
