@@ -13,6 +13,7 @@ fn run(iso: &Isolation, name: &str, priority: &str) -> (serde_json::Value, Strin
     let config = iso.config(&format!("{name}.toml"), &text);
     let (mut command, report, _) = iso.pipeline(&config);
     let out = command
+        .env("PITCHCAM_LOG", "info,pitchcam::priority=debug")
         .arg("--record")
         .arg(iso.path(&format!("{name}.mp4")))
         .output()
@@ -68,6 +69,13 @@ fn the_command_path_runs_ahead_of_the_work_that_can_wait_and_the_monitor_runs_id
     if s["pitchcam-vision"].starts_with("fifo") {
         assert_eq!(s["pitchcam-vision"], "fifo 5 on cpus 0", "{s:?}");
         assert_eq!(s["pitchcam-tracking"], "nice 10", "{s:?}");
+        // Each started at its nice level and was given SCHED_FIFO once ready: its start-up
+        // took no core from a pipeline already running.
+        let promoted = err
+            .lines()
+            .filter(|l| l.contains("ready: promoted") && l.contains("fifo 5"))
+            .count();
+        assert_eq!(promoted, 4, "{err}");
     } else {
         assert!(err.contains("SCHED_FIFO needs CAP_SYS_NICE"), "{err}");
     }

@@ -1,6 +1,6 @@
 //! The command path first (`[priority]`): which processes of a pipeline a frame's command
-//! goes through, how each is scheduled (set in the child before it runs its program), and
-//! what the kernel granted, read back and reported.
+//! goes through, how each is scheduled (set in the child before it runs its program; a
+//! real-time policy once it is ready), and what the kernel granted, read back and reported.
 
 use std::process::Command;
 
@@ -22,11 +22,12 @@ pub fn role_of(label: &str, config: &PipelineConfig) -> Role {
     }
 }
 
-/// Makes the child start its program placed so (each part the kernel refuses is left as it
+/// Makes the child start its program placed as `placement` starts ([`sched::at_start`]: a
+/// real-time policy at `nice` until [`once_ready`]; each part the kernel refuses is left as it
 /// was; [`granted`] tells).
-pub fn place(command: &mut Command, placement: &Placement) {
+pub fn place(command: &mut Command, placement: &Placement, nice: i32) {
     use std::os::unix::process::CommandExt;
-    let placement = placement.clone();
+    let placement = sched::at_start(placement, nice);
     // SAFETY: the closure runs in the forked child before exec; `apply_to_self` only makes
     // system calls and allocates nothing (the placement was cloned before the fork).
     unsafe {
@@ -35,6 +36,23 @@ pub fn place(command: &mut Command, placement: &Placement) {
             Ok(())
         });
     }
+}
+
+/// Process `pid` (`name`), started by [`place`], is ready: its threads still as they started
+/// get the real-time policy asked for (a thread that demoted itself is left). Returns what it
+/// then runs as ([`granted`]).
+pub fn once_ready(name: &str, pid: u32, asked: &Placement, nice: i32) -> String {
+    let start = sched::at_start(asked, nice);
+    if start.scheduling != asked.scheduling {
+        match sched::promote(pid, start.scheduling, asked.scheduling) {
+            Ok(threads) => {
+                tracing::debug!(process = name, pid, threads, to = %asked.scheduling, "ready: promoted")
+            }
+            // Refused (no privilege) or gone: `granted` tells which.
+            Err(e) => tracing::debug!(process = name, pid, error = %e, "ready: not promoted"),
+        }
+    }
+    granted(name, pid, asked)
 }
 
 /// What process `pid` (`name`) runs as, as the kernel says; a warning when it is not what was

@@ -548,7 +548,11 @@ impl Supervisor {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
         die_with_parent(&mut command);
-        crate::priority::place(&mut command, &self.slots[slot].placement);
+        crate::priority::place(
+            &mut command,
+            &self.slots[slot].placement,
+            self.config.priority.command_path_nice,
+        );
         let mut child = command.spawn().map_err(|source| SuperviseError::Spawn {
             name: name.clone(),
             source,
@@ -559,9 +563,13 @@ impl Supervisor {
         tracing::debug!(name, pid, generation, "started");
         self.slots[slot].pid = pid;
         self.slots[slot].running = true;
-        // Set before its program started: what the kernel granted is there already.
-        self.slots[slot].granted =
-            crate::priority::granted(&name, pid, &self.slots[slot].placement);
+        // Set before its program started: what the kernel granted is there already (a
+        // real-time policy comes once it is ready, `on_ready`).
+        let start = pitchcam_runtime::sched::at_start(
+            &self.slots[slot].placement,
+            self.config.priority.command_path_nice,
+        );
+        self.slots[slot].granted = crate::priority::granted(&name, pid, &start);
         forward_output(
             &mut child,
             slot,
@@ -595,6 +603,7 @@ impl Supervisor {
                     slot: s,
                     generation,
                 }) if s == slot && generation == self.slots[slot].generation => {
+                    self.on_ready(slot);
                     return Ok(());
                 }
                 Ok(Event::Exited {
@@ -620,6 +629,10 @@ impl Supervisor {
                 }
                 Ok(Event::Scrape(reply)) => self.answer_scrape(&reply),
                 Ok(Event::Status(reply)) => self.answer_status(&reply),
+                Ok(Event::Ready {
+                    slot: s,
+                    generation,
+                }) if generation == self.slots[s].generation => self.on_ready(s),
                 Ok(Event::Ready { .. } | Event::DriverDone) => {}
                 Err(_) => {
                     return Err(SuperviseError::NotReady {
@@ -629,6 +642,22 @@ impl Supervisor {
                 }
             }
         }
+    }
+
+    /// A process said it is ready: the real-time policy asked for, which its start-up ran
+    /// without, and what it then runs as.
+    fn on_ready(&mut self, slot: usize) {
+        let s = &self.slots[slot];
+        if !s.running {
+            return;
+        }
+        let granted = crate::priority::once_ready(
+            &s.name,
+            s.pid,
+            &s.placement,
+            self.config.priority.command_path_nice,
+        );
+        self.slots[slot].granted = granted;
     }
 
     /// Records a process exit; returns its description.
@@ -752,6 +781,11 @@ impl Supervisor {
                         }
                         _ => {}
                     }
+                }
+                Some(Event::Ready { slot, generation })
+                    if generation == self.slots[slot].generation =>
+                {
+                    self.on_ready(slot)
                 }
                 Some(Event::Ready { .. }) => {}
                 Some(Event::Scrape(reply)) => self.answer_scrape(&reply),

@@ -1,7 +1,8 @@
 //! How a process is scheduled (`[priority]`): what the supervisor asks for each process it
 //! starts (set in the child between fork and exec, so every thread the process then makes
-//! inherits it), what a thread that can wait sets for itself, and what the kernel says a
-//! process actually got (from `/proc`), which the report shows.
+//! inherits it; a real-time policy only once the process is ready, [`at_start`]), what a
+//! thread that can wait sets for itself, and what the kernel says a process actually got
+//! (from `/proc`), which the report shows.
 
 use crate::config::PriorityConfig;
 
@@ -134,28 +135,72 @@ pub fn demote_this_thread(nice: i32) -> std::io::Result<()> {
     set(tid, Scheduling::Nice(nice))
 }
 
-/// What the kernel says a process runs as.
-pub fn observe(pid: u32) -> std::io::Result<Placement> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
+/// How a process of `placement` starts, until it is ready: a real-time policy waits for its
+/// steady loop ([`promote`]), at `nice` meanwhile. Its start-up (libraries loaded, the source
+/// opened, first allocations: a second and more of a core) under SCHED_FIFO would take the
+/// cores from pipelines already running, whose grabbers then miss their cards' frames.
+pub fn at_start(placement: &Placement, nice: i32) -> Placement {
+    match placement.scheduling {
+        Scheduling::Fifo(_) => Placement {
+            scheduling: Scheduling::Nice(nice),
+            cpus: placement.cpus.clone(),
+        },
+        _ => placement.clone(),
+    }
+}
+
+/// Gives every thread of process `pid` still scheduled `from` the scheduling `to`; a thread
+/// that put itself among the work that can wait ([`demote_this_thread`]) is left. Returns the
+/// threads changed; the first refusal is returned (the rest left as they were).
+pub fn promote(pid: u32, from: Scheduling, to: Scheduling) -> std::io::Result<usize> {
+    let mut changed = 0;
+    for task in std::fs::read_dir(format!("/proc/{pid}/task"))? {
+        let Some(tid) = task?
+            .file_name()
+            .to_str()
+            .and_then(|t| t.parse::<libc::pid_t>().ok())
+        else {
+            continue;
+        };
+        // A thread gone meanwhile is no matter.
+        match scheduling_in(&format!("/proc/{pid}/task/{tid}/stat")) {
+            Ok(now) if now == from => {
+                set(tid, to)?;
+                changed += 1;
+            }
+            _ => {}
+        }
+    }
+    Ok(changed)
+}
+
+/// The scheduling a `/proc/.../stat` file tells.
+fn scheduling_in(path: &str) -> std::io::Result<Scheduling> {
+    let stat = std::fs::read_to_string(path)?;
     // The command name (field 2) is in parentheses and may hold spaces: count from after it.
     let after = stat
         .rsplit_once(')')
         .map(|(_, rest)| rest)
-        .ok_or_else(|| std::io::Error::other("no command name in /proc/PID/stat"))?;
+        .ok_or_else(|| std::io::Error::other(format!("{path}: no command name")))?;
     // Fields 3.. follow; nice is field 19, rt_priority 40, policy 41.
     let fields: Vec<&str> = after.split_whitespace().collect();
     let field = |n: usize| -> std::io::Result<i64> {
         fields
             .get(n - 3)
             .and_then(|f| f.parse().ok())
-            .ok_or_else(|| std::io::Error::other(format!("/proc/{pid}/stat: no field {n}")))
+            .ok_or_else(|| std::io::Error::other(format!("{path}: no field {n}")))
     };
     let (nice, rt_priority, policy) = (field(19)?, field(40)?, field(41)?);
-    let scheduling = match policy as libc::c_int {
+    Ok(match policy as libc::c_int {
         libc::SCHED_FIFO | libc::SCHED_RR => Scheduling::Fifo(rt_priority as u32),
         libc::SCHED_IDLE => Scheduling::Idle,
         _ => Scheduling::Nice(nice as i32),
-    };
+    })
+}
+
+/// What the kernel says a process (its main thread) runs as.
+pub fn observe(pid: u32) -> std::io::Result<Placement> {
+    let scheduling = scheduling_in(&format!("/proc/{pid}/stat"))?;
     let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
     let online = std::thread::available_parallelism().map_or(1, |n| n.get());
     let cpus = status
@@ -208,6 +253,50 @@ mod tests {
         assert_eq!(parse_cpu_list("0-2,5"), vec![0, 1, 2, 5]);
         assert_eq!(parse_cpu_list("1"), vec![1]);
         assert_eq!(parse_cpu_list(""), Vec::<usize>::new());
+    }
+
+    /// A process started at its nice level gets the scheduling asked for once ready, and
+    /// only its threads still as they started; a real-time policy waits for it.
+    #[test]
+    fn promotion_moves_the_threads_still_as_they_started() {
+        let fifo = Placement {
+            scheduling: Scheduling::Fifo(5),
+            cpus: vec![0],
+        };
+        assert_eq!(
+            at_start(&fifo, 3),
+            Placement {
+                scheduling: Scheduling::Nice(3),
+                cpus: vec![0]
+            }
+        );
+        let nice = Placement {
+            scheduling: Scheduling::Nice(2),
+            cpus: Vec::new(),
+        };
+        assert_eq!(at_start(&nice, 3), nice);
+        // A child at this process's nice level, one thread; raising a nice level needs no
+        // privilege (a real-time policy might not be granted here).
+        let own = match observe(std::process::id()).unwrap().scheduling {
+            Scheduling::Nice(n) => n,
+            other => panic!("the test runs as {other}"),
+        };
+        let mut child = std::process::Command::new("sleep").arg("5").spawn().unwrap();
+        let pid = child.id();
+        // Not as it started: left.
+        assert_eq!(
+            promote(pid, Scheduling::Nice(own + 1), Scheduling::Nice(own + 4)).unwrap(),
+            0
+        );
+        assert_eq!(observe(pid).unwrap().scheduling, Scheduling::Nice(own));
+        assert_eq!(
+            promote(pid, Scheduling::Nice(own), Scheduling::Nice(own + 4)).unwrap(),
+            1
+        );
+        assert_eq!(observe(pid).unwrap().scheduling, Scheduling::Nice(own + 4));
+        child.kill().unwrap();
+        child.wait().unwrap();
+        assert!(promote(pid, Scheduling::Nice(own), Scheduling::Nice(own + 4)).is_err());
     }
 
     #[test]
