@@ -281,7 +281,10 @@ mod tests {
             Scheduling::Nice(n) => n,
             other => panic!("the test runs as {other}"),
         };
-        let mut child = std::process::Command::new("sleep").arg("5").spawn().unwrap();
+        let mut child = std::process::Command::new("sleep")
+            .arg("5")
+            .spawn()
+            .unwrap();
         let pid = child.id();
         // Not as it started: left.
         assert_eq!(
