@@ -210,6 +210,23 @@ struct Grabber<'a> {
     written_ahead: u64,
 }
 
+/// The header of a frame the grabber paced (not a live one): its stamp, how long making it
+/// took, and the rate it is paced at.
+fn paced_header(
+    stamp: FrameStamp,
+    produce_us: u32,
+    fps_millihertz: u32,
+    camera: pitchcam_messages::CameraId,
+) -> FrameHeader {
+    FrameHeader {
+        stamp,
+        produce_us,
+        fps_millihertz,
+        camera,
+        ..FrameHeader::default()
+    }
+}
+
 /// A raw frame written into its sample before its tick, as a card's DMA fills a buffer while
 /// the frame comes in: at the tick it is only stamped and sent.
 struct Ahead {
@@ -329,16 +346,15 @@ impl Grabber<'_> {
         if let Some(ahead) = self.ahead.take()
             && ahead.sequence == sequence
         {
-            let header = FrameHeader {
-                stamp: FrameStamp {
+            let header = paced_header(
+                FrameStamp {
                     sequence,
                     capture_ns: self.due_ns.unwrap_or_else(monotonic_ns),
                 },
-                produce_us: ahead.write_us,
-                fps_millihertz: self.fps_millihertz,
-                camera: self.camera,
-                ..FrameHeader::default()
-            };
+                ahead.write_us,
+                self.fps_millihertz,
+                self.camera,
+            );
             self.publisher.send_frame(ahead.frame, header)?;
             self.written_ahead += 1;
             self.published(sequence);
@@ -358,16 +374,15 @@ impl Grabber<'_> {
             |image| -> Result<bool, GrabberError> { Ok(source.produce(sequence, image)?) },
             || {
                 let produced_ns = monotonic_ns();
-                FrameHeader {
-                    stamp: FrameStamp {
+                paced_header(
+                    FrameStamp {
                         sequence,
                         capture_ns: if simulated { produced_ns } else { delivered_ns },
                     },
-                    produce_us: (produced_ns.saturating_sub(decode_start_ns) / 1000) as u32,
+                    (produced_ns.saturating_sub(decode_start_ns) / 1000) as u32,
                     fps_millihertz,
                     camera,
-                    ..FrameHeader::default()
-                }
+                )
             },
         )?;
         if !sent {

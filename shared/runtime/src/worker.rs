@@ -5,12 +5,12 @@
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
-
-use crate::instant_timer::InstantTimer;
 use iceoryx2::prelude::{CallbackProgression, WaitSetBuilder, ipc};
 use iceoryx2::waitset::{
     WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError, WaitSetRunResult,
 };
+
+use crate::instant_timer::InstantTimer;
 
 /// What a handler wants next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
