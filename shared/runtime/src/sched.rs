@@ -137,8 +137,9 @@ pub fn demote_this_thread(nice: i32) -> std::io::Result<()> {
 
 /// How a process of `placement` starts, until it is ready: a real-time policy waits for its
 /// steady loop ([`promote`]), at `nice` meanwhile. Its start-up (libraries loaded, the source
-/// opened, first allocations: a second and more of a core) under SCHED_FIFO would take the
-/// cores from pipelines already running, whose grabbers then miss their cards' frames.
+/// opened, first allocations) under SCHED_FIFO took the cores from pipelines already running,
+/// whose grabbers then missed their cards' frames (stalls of 160-180 ms, measured with four
+/// pipelines).
 pub fn at_start(placement: &Placement, nice: i32) -> Placement {
     match placement.scheduling {
         Scheduling::Fifo(_) => Placement {
