@@ -6,6 +6,7 @@ mod analysis;
 pub mod ball;
 mod borders;
 mod colour;
+mod corners;
 pub mod eval;
 pub mod field;
 mod hs;

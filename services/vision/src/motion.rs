@@ -12,6 +12,8 @@ use opencv::core::{
 };
 use opencv::{imgproc, video};
 
+use crate::corners::{CornerFinder, Wanted};
+
 /// Similarity `x' = s R(theta) (x - c) + c + t` about the image centre `c`, in the pixels it
 /// was fitted in.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -58,6 +60,7 @@ pub struct MotionTracker {
     status: Vector<u8>,
     errors: Vector<f32>,
     seed_mask: Mat,
+    corners: CornerFinder,
     /// OpenCV's filled disc of [`SEED_GAP_PX`], row by row, stamped around each tracked
     /// point into the seed mask (learnt from `imgproc::circle` at the first seeding).
     disc: Vec<(i32, i32, i32)>,
@@ -89,6 +92,7 @@ impl MotionTracker {
             status: Vector::new(),
             errors: Vector::new(),
             seed_mask: Mat::default(),
+            corners: CornerFinder::default(),
             disc: Vec::new(),
             band: 0,
             pairs: Vec::new(),
@@ -320,23 +324,23 @@ impl MotionTracker {
         for p in &self.points {
             clear_disc(mask, cols, rows, &self.disc, p.x as i32, p.y as i32);
         }
-        let gray_roi = Mat::roi(gray, roi)?;
-        let mask_roi = Mat::roi(&self.seed_mask, roi)?;
         let per_band = if whole {
             wanted
         } else {
             (wanted / 2).max(8).min(wanted)
         };
-        imgproc::good_features_to_track(
-            &gray_roi,
+        // OpenCV's `goodFeaturesToTrack(gray(roi), .., per_band, 0.01, 6, seed_mask(roi), 3)`,
+        // point for point.
+        self.corners.find(
+            gray,
+            roi,
+            &self.seed_mask,
+            Wanted {
+                max: per_band as usize,
+                quality: 0.01,
+                min_distance: 6.0,
+            },
             &mut self.new_points,
-            per_band,
-            0.01,
-            6.0,
-            &mask_roi,
-            3,
-            false,
-            0.04,
         )?;
         for p in &self.new_points {
             self.points
