@@ -478,10 +478,20 @@ fn erode(image: &[u8], cols: usize, iterations: i32, row_min: &mut Vec<u8>, out:
     out.resize(image.len(), 0);
     row_min.clear();
     row_min.resize(image.len(), 0);
-    for (src, dst) in image.chunks_exact(cols).zip(row_min.chunks_exact_mut(cols)) {
-        for (x, d) in dst.iter_mut().enumerate() {
-            let span = &src[x.saturating_sub(r)..(x + r + 1).min(cols)];
-            *d = span.iter().copied().min().unwrap_or(0);
+    // Along the rows: the least of `2r + 1` clipped at the ends is the least of three,
+    // clipped, taken `r` times (each pass one the compiler vectorises; `out`, filled below,
+    // is the scratch row).
+    for (y, src) in image.chunks_exact(cols).enumerate() {
+        let at = y * cols..(y + 1) * cols;
+        let (mut from, mut to) = (&mut row_min[at.clone()], &mut out[at]);
+        from.copy_from_slice(src);
+        for _ in 0..r {
+            least_of_three(from, to);
+            std::mem::swap(&mut from, &mut to);
+        }
+        if r % 2 == 1 {
+            // The last pass landed in the scratch row.
+            to.copy_from_slice(from);
         }
     }
     for y in 0..rows {
@@ -493,6 +503,22 @@ fn erode(image: &[u8], cols: usize, iterations: i32, row_min: &mut Vec<u8>, out:
                 *d = (*d).min(p);
             }
         }
+    }
+}
+
+/// Each pixel of `src` the least of itself and its two neighbours (one at the ends), into
+/// `out` (as long).
+fn least_of_three(src: &[u8], out: &mut [u8]) {
+    let n = src.len();
+    if n < 2 {
+        out.copy_from_slice(src);
+        return;
+    }
+    out[0] = src[0].min(src[1]);
+    out[n - 1] = src[n - 2].min(src[n - 1]);
+    let (inner, left, mid, right) = (&mut out[1..n - 1], &src[..n - 2], &src[1..n - 1], &src[2..]);
+    for x in 0..inner.len() {
+        inner[x] = left[x].min(mid[x]).min(right[x]);
     }
 }
 
