@@ -34,6 +34,15 @@ pub struct Wanted {
     pub min_distance: f64,
 }
 
+/// The image [`CornerFinder::find`] was given, checked: its gray and its mask, continuous,
+/// one byte a pixel, both `size` (width, height).
+#[derive(Clone, Copy)]
+struct Image<'a> {
+    gray: &'a [u8],
+    mask: &'a [u8],
+    size: (usize, usize),
+}
+
 /// Reused buffers of [`CornerFinder::find`].
 #[derive(Debug, Default)]
 pub struct CornerFinder {
@@ -93,9 +102,8 @@ impl CornerFinder {
         let fits = band.x == 0
             && band.width == w
             && band.y >= 0
-            && band.height >= 2
-            && band.y + band.height <= h
-            && w >= 2;
+            && band.height >= 0
+            && band.y + band.height <= h;
         if !fits
             || !gray.is_continuous()
             || !mask.is_continuous()
@@ -107,49 +115,46 @@ impl CornerFinder {
                 opencv::core::StsBadArg,
                 format!(
                     "corners: want a continuous one-byte image and mask of one size and a band of \
-                     whole rows (at least 2) inside them; got {w}x{h} and band {band:?}"
+                     whole rows inside them; got {w}x{h} and band {band:?}"
                 ),
             ));
         }
         out.clear();
-        let (gray, mask) = (gray.data_bytes()?, mask.data_bytes()?);
-        let (w, h) = (w as usize, h as usize);
+        // OpenCV takes no corner from a band's border rows and columns: a band of fewer than
+        // three rows or columns has none.
+        if band.height < 3 || w < 3 {
+            return Ok(());
+        }
+        let image = Image {
+            gray: gray.data_bytes()?,
+            mask: mask.data_bytes()?,
+            size: (w as usize, h as usize),
+        };
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("fma") && std::arch::is_x86_feature_detected!("avx2")
         {
             // SAFETY: the processor has FMA and AVX2, checked just above.
-            unsafe { self.find_fma(gray, (w, h), band, mask, wanted, out) };
+            unsafe { self.find_fma(&image, band, wanted, out) };
             return Ok(());
         }
-        self.find_with(gray, (w, h), band, mask, wanted, out);
+        self.find_with(&image, band, wanted, out);
         Ok(())
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "fma,avx2")]
-    fn find_fma(
-        &mut self,
-        gray: &[u8],
-        (w, h): (usize, usize),
-        band: Rect,
-        mask: &[u8],
-        wanted: Wanted,
-        out: &mut Vector<Point2f>,
-    ) {
-        self.find_with(gray, (w, h), band, mask, wanted, out);
+    fn find_fma(&mut self, image: &Image, band: Rect, wanted: Wanted, out: &mut Vector<Point2f>) {
+        self.find_with(image, band, wanted, out);
     }
 
-    /// [`Self::find`] on checked slices: `gray` and `mask` `w` x `h`, `band` whole rows.
+    /// [`Self::find`] on a checked image, `band` whole rows of it.
     #[inline(always)]
-    fn find_with(
-        &mut self,
-        gray: &[u8],
-        (w, h): (usize, usize),
-        band: Rect,
-        mask: &[u8],
-        wanted: Wanted,
-        out: &mut Vector<Point2f>,
-    ) {
+    fn find_with(&mut self, image: &Image, band: Rect, wanted: Wanted, out: &mut Vector<Point2f>) {
+        let Image {
+            gray,
+            mask,
+            size: (w, h),
+        } = *image;
         let Wanted {
             max,
             quality,
@@ -556,6 +561,26 @@ mod tests {
         out.iter().map(|p| (p.x, p.y)).collect()
     }
 
+    /// The corners of [`CornerFinder::find`] with KLT's quality, as [`opencv_corners`] lists
+    /// them.
+    fn our_corners(
+        finder: &mut CornerFinder,
+        gray: &Mat,
+        band: Rect,
+        mask: &Mat,
+        max: usize,
+        min_distance: f64,
+    ) -> Vec<(f32, f32)> {
+        let mut out = Vector::new();
+        let wanted = Wanted {
+            max,
+            quality: 0.01,
+            min_distance,
+        };
+        finder.find(gray, band, mask, wanted, &mut out).unwrap();
+        out.iter().map(|p| (p.x, p.y)).collect()
+    }
+
     #[test]
     fn the_corners_are_opencvs_in_its_order() {
         let mut finder = CornerFinder::default();
@@ -571,21 +596,8 @@ mod tests {
             ] {
                 for (max, min_distance) in [(150, 6.0), (8, 6.0), (40, 2.5), (1000, 0.5)] {
                     let want = opencv_corners(&gray, band, &mask, max, min_distance);
-                    let mut got = Vector::new();
-                    finder
-                        .find(
-                            &gray,
-                            band,
-                            &mask,
-                            Wanted {
-                                max: max as usize,
-                                quality: 0.01,
-                                min_distance,
-                            },
-                            &mut got,
-                        )
-                        .unwrap();
-                    let got: Vec<(f32, f32)> = got.iter().map(|p| (p.x, p.y)).collect();
+                    let got =
+                        our_corners(&mut finder, &gray, band, &mask, max as usize, min_distance);
                     assert_eq!(
                         got, want,
                         "{w}x{h} band {band:?} max {max} distance {min_distance}"
@@ -599,20 +611,7 @@ mod tests {
         let gray = image(64, 48, 9);
         let none =
             Mat::new_rows_cols_with_default(48, 64, core::CV_8UC1, Scalar::all(0.0)).unwrap();
-        let mut got = Vector::new();
-        finder
-            .find(
-                &gray,
-                Rect::new(0, 0, 64, 48),
-                &none,
-                Wanted {
-                    max: 10,
-                    quality: 0.01,
-                    min_distance: 6.0,
-                },
-                &mut got,
-            )
-            .unwrap();
+        let got = our_corners(&mut finder, &gray, Rect::new(0, 0, 64, 48), &none, 10, 6.0);
         assert!(got.is_empty());
         assert!(opencv_corners(&gray, Rect::new(0, 0, 64, 48), &none, 10, 6.0).is_empty());
     }
@@ -623,41 +622,55 @@ mod tests {
         let mask = mask(64, 48, 1);
         let mut out = Vector::new();
         let mut finder = CornerFinder::default();
+        let wanted = Wanted {
+            max: 10,
+            quality: 0.01,
+            min_distance: 6.0,
+        };
         for band in [
             Rect::new(1, 0, 63, 10),
             Rect::new(0, 40, 64, 10),
-            Rect::new(0, 0, 64, 1),
+            Rect::new(0, -1, 64, 10),
         ] {
             let e = finder
-                .find(
-                    &gray,
-                    band,
-                    &mask,
-                    Wanted {
-                        max: 10,
-                        quality: 0.01,
-                        min_distance: 6.0,
-                    },
-                    &mut out,
-                )
+                .find(&gray, band, &mask, wanted, &mut out)
                 .unwrap_err();
             assert!(e.message.contains("band"), "{}", e.message);
         }
         let small = image(32, 48, 1);
         assert!(
             finder
-                .find(
-                    &small,
-                    Rect::new(0, 0, 32, 10),
-                    &mask,
-                    Wanted {
-                        max: 10,
-                        quality: 0.01,
-                        min_distance: 6.0
-                    },
-                    &mut out
-                )
+                .find(&small, Rect::new(0, 0, 32, 10), &mask, wanted, &mut out)
                 .is_err()
+        );
+    }
+
+    /// Bands of one or two rows (the last of a small flow image's bands), and images two
+    /// pixels wide, have no corners, as OpenCV finds none in them.
+    #[test]
+    fn bands_too_thin_for_a_corner_have_none() {
+        let mut finder = CornerFinder::default();
+        for (w, h, band) in [
+            (64, 16, Rect::new(0, 15, 64, 1)),
+            (64, 16, Rect::new(0, 14, 64, 2)),
+            (64, 16, Rect::new(0, 16, 64, 0)),
+            (2, 16, Rect::new(0, 0, 2, 16)),
+        ] {
+            let gray = image(w, h, 4);
+            let mask = mask(w, h, 4);
+            let ours = our_corners(&mut finder, &gray, band, &mask, 10, 6.0);
+            assert!(ours.is_empty(), "{w}x{h} band {band:?}: {ours:?}");
+            if band.height > 0 {
+                assert_eq!(ours, opencv_corners(&gray, band, &mask, 10, 6.0));
+            }
+        }
+        // Three rows: the middle one can hold a corner.
+        let gray = image(64, 16, 4);
+        let mask = mask(64, 16, 4);
+        let band = Rect::new(0, 5, 64, 3);
+        assert_eq!(
+            our_corners(&mut finder, &gray, band, &mask, 10, 6.0),
+            opencv_corners(&gray, band, &mask, 10, 6.0)
         );
     }
 
@@ -683,45 +696,14 @@ mod tests {
             for k in 0..6 {
                 let band = Rect::new(0, k * 60, w, 60);
                 let want = opencv_corners(&gray, band, &mask, 75, 6.0);
-                let mut got = Vector::new();
-                finder
-                    .find(
-                        &gray,
-                        band,
-                        &mask,
-                        Wanted {
-                            max: 75,
-                            quality: 0.01,
-                            min_distance: 6.0,
-                        },
-                        &mut got,
-                    )
-                    .unwrap();
-                let got: Vec<(f32, f32)> = got.iter().map(|p| (p.x, p.y)).collect();
+                let got = our_corners(&mut finder, &gray, band, &mask, 75, 6.0);
                 assert_eq!(got, want, "frame {frame} band {k}");
                 compared += want.len();
             }
             let whole = Rect::new(0, 0, w, h);
             let want = opencv_corners(&gray, whole, &mask, 150, 6.0);
-            let mut got = Vector::new();
-            finder
-                .find(
-                    &gray,
-                    whole,
-                    &mask,
-                    Wanted {
-                        max: 150,
-                        quality: 0.01,
-                        min_distance: 6.0,
-                    },
-                    &mut got,
-                )
-                .unwrap();
-            assert_eq!(
-                got.iter().map(|p| (p.x, p.y)).collect::<Vec<_>>(),
-                want,
-                "frame {frame}"
-            );
+            let got = our_corners(&mut finder, &gray, whole, &mask, 150, 6.0);
+            assert_eq!(got, want, "frame {frame}");
             compared += want.len();
         }
         assert!(compared > 600, "{compared} corners compared");
