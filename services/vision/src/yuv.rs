@@ -132,7 +132,7 @@ impl YuvPicker {
                     let chroma = &data[(h + y / 2) * w..(h + y / 2 + 1) * w];
                     match step {
                         2 => nv12_pairs::<2>(tables, luma, chroma, pairs),
-                        3 => nv12_pairs::<3>(tables, luma, chroma, pairs),
+                        3 => nv12_thirds(tables, luma, chroma, pairs),
                         _ => {}
                     }
                     for (px, &x) in rest.chunks_exact_mut(3).zip(columns) {
@@ -171,6 +171,150 @@ fn nv12_pairs<const STEP: usize>(tables: &Tables, luma: &[u8], chroma: &[u8], ou
     {
         o[..3].copy_from_slice(&tables.bgr(l[0], c[0], c[1]));
         o[3..].copy_from_slice(&tables.bgr(l[STEP], c[second], c[second + 1]));
+    }
+}
+
+/// [`nv12_pairs`] for every third column (1920 to 640): sixteen working pixels at a time by
+/// SSE4.1 where the processor has it (the same fixed-point arithmetic on four pixels a lane
+/// group: the picked bytes shuffled out of 48, the sums in 32 bits, the clamp by saturating
+/// packs), the rest by the tables.
+fn nv12_thirds(tables: &Tables, luma: &[u8], chroma: &[u8], out: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("sse4.1") {
+        let pixels = out.len() / 3;
+        let done = pixels / 16 * 16;
+        // SAFETY: the processor has SSE4.1, checked just above.
+        unsafe { sse41::nv12_thirds(&luma[..done * 3], &chroma[..done * 3], &mut out[..done * 3]) };
+        nv12_pairs::<3>(
+            tables,
+            &luma[done * 3..],
+            &chroma[done * 3..],
+            &mut out[done * 3..],
+        );
+        return;
+    }
+    nv12_pairs::<3>(tables, luma, chroma, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+mod sse41 {
+    use std::arch::x86_64::*;
+
+    use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
+
+    /// The shuffles that pick every third byte of 48 (three registers) into 16: luma at
+    /// columns `3k` (`CHROMA` false), or (true) the chroma pair's first byte of that column,
+    /// `3k & !1`, plus `offset` (U 0, V 1).
+    const fn picks(chroma: bool, offset: usize) -> [[i8; 16]; 3] {
+        let mut out = [[-1i8; 16]; 3];
+        let mut k = 0;
+        while k < 16 {
+            let at = if chroma { (3 * k) & !1 } else { 3 * k } + offset;
+            out[at / 16][k] = (at % 16) as i8;
+            k += 1;
+        }
+        out
+    }
+    const LUMA: [[i8; 16]; 3] = picks(false, 0);
+    const U: [[i8; 16]; 3] = picks(true, 0);
+    const V: [[i8; 16]; 3] = picks(true, 1);
+
+    /// The shuffles that interleave three registers of sixteen (B, G, R) into 48 bytes.
+    const fn interleave() -> [[[i8; 16]; 3]; 3] {
+        // [output register][source channel][byte]
+        let mut out = [[[-1i8; 16]; 3]; 3];
+        let mut i = 0;
+        while i < 48 {
+            let (pixel, channel) = (i / 3, i % 3);
+            out[i / 16][channel][i % 16] = pixel as i8;
+            i += 1;
+        }
+        out
+    }
+    const INTERLEAVE: [[[i8; 16]; 3]; 3] = interleave();
+
+    #[target_feature(enable = "sse4.1")]
+    fn load(bytes: &[u8]) -> __m128i {
+        let bytes = &bytes[..16];
+        // SAFETY: reads the 16 bytes of `bytes`, unaligned loads allowed.
+        unsafe { _mm_loadu_si128(bytes.as_ptr().cast()) }
+    }
+
+    #[target_feature(enable = "sse4.1")]
+    fn table(t: &[i8; 16]) -> __m128i {
+        // SAFETY: an unaligned load of 16 bytes from a 16-byte array.
+        unsafe { _mm_loadu_si128(t.as_ptr().cast()) }
+    }
+
+    /// Sixteen bytes picked out of three registers by three shuffles.
+    #[target_feature(enable = "sse4.1")]
+    fn pick(regs: [__m128i; 3], shuffles: &[[i8; 16]; 3]) -> __m128i {
+        let a = _mm_shuffle_epi8(regs[0], table(&shuffles[0]));
+        let b = _mm_shuffle_epi8(regs[1], table(&shuffles[1]));
+        let c = _mm_shuffle_epi8(regs[2], table(&shuffles[2]));
+        _mm_or_si128(_mm_or_si128(a, b), c)
+    }
+
+    /// Four pixels' B, G and R in 32 bits from their Y, U and V (the low four bytes of each).
+    #[target_feature(enable = "sse4.1")]
+    fn four(y: __m128i, u: __m128i, v: __m128i) -> [__m128i; 3] {
+        let y = _mm_cvtepu8_epi32(y);
+        let u = _mm_sub_epi32(_mm_cvtepu8_epi32(u), _mm_set1_epi32(128));
+        let v = _mm_sub_epi32(_mm_cvtepu8_epi32(v), _mm_set1_epi32(128));
+        let y = _mm_add_epi32(
+            _mm_mullo_epi32(
+                _mm_max_epi32(_mm_sub_epi32(y, _mm_set1_epi32(16)), _mm_setzero_si128()),
+                _mm_set1_epi32(CY),
+            ),
+            _mm_set1_epi32(1 << (SHIFT - 1)),
+        );
+        let mul = |a: __m128i, c: i32| _mm_mullo_epi32(a, _mm_set1_epi32(c));
+        let shift = |a: __m128i| _mm_srai_epi32::<{ SHIFT as i32 }>(a);
+        [
+            shift(_mm_add_epi32(y, mul(u, CUB))),
+            shift(_mm_add_epi32(y, _mm_add_epi32(mul(v, CVG), mul(u, CUG)))),
+            shift(_mm_add_epi32(y, mul(v, CVR))),
+        ]
+    }
+
+    /// Every third luma byte of `luma` and its chroma pair from `chroma` (the row's
+    /// interleaved U and V) made BGR into `out`, 16 working pixels (48 bytes of each row) at a
+    /// time; all three a whole number of 48 bytes.
+    #[target_feature(enable = "sse4.1")]
+    pub(super) fn nv12_thirds(luma: &[u8], chroma: &[u8], out: &mut [u8]) {
+        for ((l, c), o) in luma
+            .chunks_exact(48)
+            .zip(chroma.chunks_exact(48))
+            .zip(out.chunks_exact_mut(48))
+        {
+            let l = [load(&l[..16]), load(&l[16..32]), load(&l[32..])];
+            let c = [load(&c[..16]), load(&c[16..32]), load(&c[32..])];
+            let (y, u, v) = (pick(l, &LUMA), pick(c, &U), pick(c, &V));
+            // Sixteen pixels as four groups of four, each channel packed back to bytes with
+            // the saturation that is OpenCV's clamp to 0..=255.
+            let mut channels = [[_mm_setzero_si128(); 4]; 3];
+            for (g, group) in (0..4).map(|g| (g, g * 4)) {
+                let at = |r: __m128i| match group {
+                    0 => r,
+                    4 => _mm_srli_si128::<4>(r),
+                    8 => _mm_srli_si128::<8>(r),
+                    _ => _mm_srli_si128::<12>(r),
+                };
+                let [b, gr, r] = four(at(y), at(u), at(v));
+                channels[0][g] = b;
+                channels[1][g] = gr;
+                channels[2][g] = r;
+            }
+            let bytes = channels.map(|c| {
+                _mm_packus_epi16(_mm_packs_epi32(c[0], c[1]), _mm_packs_epi32(c[2], c[3]))
+            });
+            for (k, dst) in o.chunks_exact_mut(16).enumerate() {
+                let word = pick(bytes, &INTERLEAVE[k]);
+                let dst = &mut dst[..16];
+                // SAFETY: writes the 16 bytes of `dst`, unaligned stores allowed.
+                unsafe { _mm_storeu_si128(dst.as_mut_ptr().cast(), word) };
+            }
+        }
     }
 }
 
@@ -234,6 +378,31 @@ mod tests {
                     "{format:?} {w}x{h} -> {ww}x{wh}: {worst} levels apart"
                 );
             }
+        }
+    }
+
+    /// Every third column's pixels by SSE4.1 and by the tables: the same bytes, for rows of
+    /// seeded noise (the processor's path is the one the test above holds to OpenCV).
+    #[test]
+    fn thirds_by_sse41_are_the_tables() {
+        let n = 48 * 40;
+        let mut state = 7u32;
+        let mut row = || -> Vec<u8> {
+            (0..n)
+                .map(|_| {
+                    state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    (state >> 24) as u8
+                })
+                .collect()
+        };
+        let tables = Tables::default();
+        for _ in 0..8 {
+            let (luma, chroma) = (row(), row());
+            let mut plain = vec![0u8; n];
+            nv12_pairs::<3>(&tables, &luma, &chroma, &mut plain);
+            let mut fast = vec![0u8; n];
+            nv12_thirds(&tables, &luma, &chroma, &mut fast);
+            assert_eq!(plain, fast);
         }
     }
 
