@@ -1,9 +1,10 @@
 //! Shi-Tomasi corners (OpenCV's `goodFeaturesToTrack` with a 3x3 block and a 3x3 Sobel, no
 //! Harris), for KLT's seeding on one band of the flow image: the same points, in the same
-//! order, as OpenCV finds. On a 640x60 band of seeded noise (one run, one thread) OpenCV 4.6
-//! took 456 us, 240 of them in `cornerMinEigenVal`; this takes 201, 106 of them for the
-//! eigenvalues (written for the compiler to vectorise, with FMA where OpenCV's own
-//! vectorised filters use it).
+//! order, as OpenCV finds. Timed once each in a throwaway test: a 640x60 band of seeded noise
+//! (1,450 local maxima) 201 us against OpenCV 4.6's 456 (its `cornerMinEigenVal` 240, these
+//! eigenvalues 106); a band of a simulated frame on one OpenCV thread 187 against 338, and the
+//! whole 640x360 frame 1.25 against 2.47 ms. The loops are written for the compiler to
+//! vectorise, with FMA where OpenCV's own vectorised filters use it.
 //!
 //! The minimum eigenvalue is worked out in the order of OpenCV's own arithmetic (its Sobel's
 //! row and column filters, the box filter's sums in double with its running column sums,
