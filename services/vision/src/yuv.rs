@@ -144,7 +144,7 @@ impl YuvPicker {
                     let row = &data[y * 2 * w..(y + 1) * 2 * w];
                     match step {
                         2 => uyvy_pairs::<2>(tables, row, pairs),
-                        3 => uyvy_pairs::<3>(tables, row, pairs),
+                        3 => uyvy_thirds(tables, row, pairs),
                         _ => {}
                     }
                     for (px, &x) in rest.chunks_exact_mut(3).zip(columns) {
@@ -215,6 +215,28 @@ mod sse41 {
         }
         out
     }
+    /// The shuffles that pick every third pixel's Y, U or V (`channel` 0, 1, 2) of a UYVY
+    /// row's 96 bytes (six registers) into 16: pixel `x = 3k` has its Y at `2x + 1`, its
+    /// pair's U at `4 (x / 2)` and V two after.
+    const fn uyvy_picks(channel: usize) -> [[i8; 16]; 6] {
+        let mut out = [[-1i8; 16]; 6];
+        let mut k = 0;
+        while k < 16 {
+            let x = 3 * k;
+            let at = match channel {
+                0 => 2 * x + 1,
+                1 => 4 * (x / 2),
+                _ => 4 * (x / 2) + 2,
+            };
+            out[at / 16][k] = (at % 16) as i8;
+            k += 1;
+        }
+        out
+    }
+    const UYVY_Y: [[i8; 16]; 6] = uyvy_picks(0);
+    const UYVY_U: [[i8; 16]; 6] = uyvy_picks(1);
+    const UYVY_V: [[i8; 16]; 6] = uyvy_picks(2);
+
     const LUMA: [[i8; 16]; 3] = picks(false, 0);
     const U: [[i8; 16]; 3] = picks(true, 0);
     const V: [[i8; 16]; 3] = picks(true, 1);
@@ -255,6 +277,16 @@ mod sse41 {
         _mm_or_si128(_mm_or_si128(a, b), c)
     }
 
+    /// Sixteen bytes picked out of six registers by six shuffles.
+    #[target_feature(enable = "sse4.1")]
+    fn pick6(regs: [__m128i; 6], shuffles: &[[i8; 16]; 6]) -> __m128i {
+        let mut out = _mm_setzero_si128();
+        for (r, t) in regs.iter().zip(shuffles) {
+            out = _mm_or_si128(out, _mm_shuffle_epi8(*r, table(t)));
+        }
+        out
+    }
+
     /// Four pixels' B, G and R in 32 bits from their Y, U and V (the low four bytes of each).
     #[target_feature(enable = "sse4.1")]
     fn four(y: __m128i, u: __m128i, v: __m128i) -> [__m128i; 3] {
@@ -289,33 +321,66 @@ mod sse41 {
         {
             let l = [load(&l[..16]), load(&l[16..32]), load(&l[32..])];
             let c = [load(&c[..16]), load(&c[16..32]), load(&c[32..])];
-            let (y, u, v) = (pick(l, &LUMA), pick(c, &U), pick(c, &V));
-            // Sixteen pixels as four groups of four, each channel packed back to bytes with
-            // the saturation that is OpenCV's clamp to 0..=255.
-            let mut channels = [[_mm_setzero_si128(); 4]; 3];
-            for (g, group) in (0..4).map(|g| (g, g * 4)) {
-                let at = |r: __m128i| match group {
-                    0 => r,
-                    4 => _mm_srli_si128::<4>(r),
-                    8 => _mm_srli_si128::<8>(r),
-                    _ => _mm_srli_si128::<12>(r),
-                };
-                let [b, gr, r] = four(at(y), at(u), at(v));
-                channels[0][g] = b;
-                channels[1][g] = gr;
-                channels[2][g] = r;
-            }
-            let bytes = channels.map(|c| {
-                _mm_packus_epi16(_mm_packs_epi32(c[0], c[1]), _mm_packs_epi32(c[2], c[3]))
-            });
-            for (k, dst) in o.chunks_exact_mut(16).enumerate() {
-                let word = pick(bytes, &INTERLEAVE[k]);
-                let dst = &mut dst[..16];
-                // SAFETY: writes the 16 bytes of `dst`, unaligned stores allowed.
-                unsafe { _mm_storeu_si128(dst.as_mut_ptr().cast(), word) };
-            }
+            sixteen(pick(l, &LUMA), pick(c, &U), pick(c, &V), o);
         }
     }
+
+    /// Every third pixel of a UYVY row (`U Y0 V Y1` for each two columns) made BGR into
+    /// `out`, 16 working pixels (96 bytes of the row) at a time; `row` a whole number of 96
+    /// bytes, `out` of 48.
+    #[target_feature(enable = "sse4.1")]
+    pub(super) fn uyvy_thirds(row: &[u8], out: &mut [u8]) {
+        for (q, o) in row.chunks_exact(96).zip(out.chunks_exact_mut(48)) {
+            let regs: [__m128i; 6] = std::array::from_fn(|i| load(&q[16 * i..]));
+            sixteen(
+                pick6(regs, &UYVY_Y),
+                pick6(regs, &UYVY_U),
+                pick6(regs, &UYVY_V),
+                o,
+            );
+        }
+    }
+
+    /// Sixteen pixels' Y, U and V (a byte each) made BGR into the 48 bytes of `out`: four
+    /// groups of four, each channel packed back to bytes with the saturation that is
+    /// OpenCV's clamp to 0..=255, then interleaved.
+    #[target_feature(enable = "sse4.1")]
+    fn sixteen(y: __m128i, u: __m128i, v: __m128i, out: &mut [u8]) {
+        let mut channels = [[_mm_setzero_si128(); 4]; 3];
+        for (g, group) in (0..4).map(|g| (g, g * 4)) {
+            let at = |r: __m128i| match group {
+                0 => r,
+                4 => _mm_srli_si128::<4>(r),
+                8 => _mm_srli_si128::<8>(r),
+                _ => _mm_srli_si128::<12>(r),
+            };
+            let [b, gr, r] = four(at(y), at(u), at(v));
+            channels[0][g] = b;
+            channels[1][g] = gr;
+            channels[2][g] = r;
+        }
+        let bytes = channels
+            .map(|c| _mm_packus_epi16(_mm_packs_epi32(c[0], c[1]), _mm_packs_epi32(c[2], c[3])));
+        for (k, dst) in out[..48].chunks_exact_mut(16).enumerate() {
+            let word = pick(bytes, &INTERLEAVE[k]);
+            // SAFETY: writes the 16 bytes of `dst`, unaligned stores allowed.
+            unsafe { _mm_storeu_si128(dst.as_mut_ptr().cast(), word) };
+        }
+    }
+}
+
+/// [`uyvy_pairs`] for every third column (1920 to 640): sixteen working pixels at a time by
+/// SSE4.1 where the processor has it, as [`nv12_thirds`]; the rest by the tables.
+fn uyvy_thirds(tables: &Tables, row: &[u8], out: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("sse4.1") {
+        let done = out.len() / 3 / 16 * 16;
+        // SAFETY: the processor has SSE4.1, checked just above.
+        unsafe { sse41::uyvy_thirds(&row[..done * 6], &mut out[..done * 3]) };
+        uyvy_pairs::<3>(tables, &row[done * 6..], &mut out[done * 3..]);
+        return;
+    }
+    uyvy_pairs::<3>(tables, row, out);
 }
 
 /// Working pixels two at a time from a UYVY row (`U Y0 V Y1` for each two columns), every
@@ -381,8 +446,8 @@ mod tests {
         }
     }
 
-    /// Every third column's pixels by SSE4.1 and by the tables: the same bytes, for rows of
-    /// seeded noise (the processor's path is the one the test above holds to OpenCV).
+    /// Every third column's pixels by SSE4.1 and by the tables, NV12 and UYVY: the same bytes,
+    /// for rows of seeded noise (the processor's path is the one the test above holds to OpenCV).
     #[test]
     fn thirds_by_sse41_are_the_tables() {
         let n = 48 * 40;
@@ -402,6 +467,13 @@ mod tests {
             nv12_pairs::<3>(&tables, &luma, &chroma, &mut plain);
             let mut fast = vec![0u8; n];
             nv12_thirds(&tables, &luma, &chroma, &mut fast);
+            assert_eq!(plain, fast);
+            // A UYVY row of twice the bytes for as many pixels.
+            let uyvy = [luma, chroma].concat();
+            let mut plain = vec![0u8; n];
+            uyvy_pairs::<3>(&tables, &uyvy, &mut plain);
+            let mut fast = vec![0u8; n];
+            uyvy_thirds(&tables, &uyvy, &mut fast);
             assert_eq!(plain, fast);
         }
     }
