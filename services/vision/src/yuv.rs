@@ -203,7 +203,7 @@ mod sse41 {
     use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
 
     /// The shuffles that pick every third byte of 48 (three registers) into 16: luma at
-    /// columns `3k` (`CHROMA` false), or (true) the chroma pair's first byte of that column,
+    /// columns `3k` (`chroma` false), or (true) the chroma pair's first byte of that column,
     /// `3k & !1`, plus `offset` (U 0, V 1).
     const fn picks(chroma: bool, offset: usize) -> [[i8; 16]; 3] {
         let mut out = [[-1i8; 16]; 3];
@@ -268,18 +268,9 @@ mod sse41 {
         unsafe { _mm_loadu_si128(t.as_ptr().cast()) }
     }
 
-    /// Sixteen bytes picked out of three registers by three shuffles.
+    /// Sixteen bytes picked out of `N` registers by `N` shuffles.
     #[target_feature(enable = "sse4.1")]
-    fn pick(regs: [__m128i; 3], shuffles: &[[i8; 16]; 3]) -> __m128i {
-        let a = _mm_shuffle_epi8(regs[0], table(&shuffles[0]));
-        let b = _mm_shuffle_epi8(regs[1], table(&shuffles[1]));
-        let c = _mm_shuffle_epi8(regs[2], table(&shuffles[2]));
-        _mm_or_si128(_mm_or_si128(a, b), c)
-    }
-
-    /// Sixteen bytes picked out of six registers by six shuffles.
-    #[target_feature(enable = "sse4.1")]
-    fn pick6(regs: [__m128i; 6], shuffles: &[[i8; 16]; 6]) -> __m128i {
+    fn pick<const N: usize>(regs: [__m128i; N], shuffles: &[[i8; 16]; N]) -> __m128i {
         let mut out = _mm_setzero_si128();
         for (r, t) in regs.iter().zip(shuffles) {
             out = _mm_or_si128(out, _mm_shuffle_epi8(*r, table(t)));
@@ -333,9 +324,9 @@ mod sse41 {
         for (q, o) in row.chunks_exact(96).zip(out.chunks_exact_mut(48)) {
             let regs: [__m128i; 6] = std::array::from_fn(|i| load(&q[16 * i..]));
             sixteen(
-                pick6(regs, &UYVY_Y),
-                pick6(regs, &UYVY_U),
-                pick6(regs, &UYVY_V),
+                pick(regs, &UYVY_Y),
+                pick(regs, &UYVY_U),
+                pick(regs, &UYVY_V),
                 o,
             );
         }
