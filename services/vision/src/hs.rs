@@ -61,6 +61,11 @@ impl<const HUE: usize, const SAT: usize> BinIndex<HUE, SAT> {
     fn of(&self, h: u8, s: u8) -> usize {
         usize::from(self.hue[h as usize] + self.sat[s as usize])
     }
+
+    /// Every saturation value of a group (`s >> SAT_SHIFT`) in the same bin.
+    fn sat_is_grouped(&self) -> bool {
+        (0..256).all(|s| self.sat[s] == self.sat[s & !((1 << SAT_SHIFT) - 1)])
+    }
 }
 
 type FineIndex = BinIndex<HUE_BINS, SAT_BINS>;
@@ -101,19 +106,26 @@ impl Likelihoods {
     }
 }
 
-/// A byte for each (hue, saturation) value pair, at `h << 8 | s`: one load a pixel where
-/// two bin lookups and their sum were.
+/// The saturation values that share every bin of both histograms: the fine histogram's
+/// saturation bins are 8 values wide (32 over 0..256) and the coarse one's 32 (8 bins), so a
+/// pixel's bins in either depend on its saturation only through `s >> SAT_SHIFT`.
+const SAT_SHIFT: u32 = 3;
+const SAT_GROUPS: usize = 256 >> SAT_SHIFT;
+
+/// A byte for each hue value and group of saturation values, at `h << 5 | s >> 3`: one load
+/// a pixel where two bin lookups and their sum were, from a table of 8 KB (the 64 KB of one
+/// byte for each (hue, saturation) pair left the first-level cache).
 #[derive(Clone)]
-struct ByValue(Box<[u8; 1 << 16]>);
+struct ByValue(Box<[u8; 256 * SAT_GROUPS]>);
 
 impl ByValue {
     fn zeroed() -> Self {
-        Self(Box::new([0; 1 << 16]))
+        Self(Box::new([0; 256 * SAT_GROUPS]))
     }
 
     #[inline(always)]
     fn at(&self, h: u8, s: u8) -> u8 {
-        self.0[usize::from(h) << 8 | usize::from(s)]
+        self.0[usize::from(h) * SAT_GROUPS + usize::from(s >> SAT_SHIFT)]
     }
 
     /// Fills each hue value's row from `of(hue bin slot + saturation bin slot)` of `index`,
@@ -123,15 +135,17 @@ impl ByValue {
         index: &BinIndex<H, S>,
         of: impl Fn(usize) -> u8,
     ) {
+        debug_assert!(index.sat_is_grouped(), "a saturation bin splits a group");
         let mut previous = None;
         for h in 0..256usize {
             let base = index.hue[h];
-            let start = h << 8;
+            let start = h * SAT_GROUPS;
             match previous {
-                Some((b, row)) if b == base => self.0.copy_within(row..row + 256, start),
+                Some((b, row)) if b == base => self.0.copy_within(row..row + SAT_GROUPS, start),
                 _ => {
-                    for (slot, &sat) in self.0[start..start + 256].iter_mut().zip(&index.sat) {
-                        *slot = of(usize::from(base + sat));
+                    let row = &mut self.0[start..start + SAT_GROUPS];
+                    for (group, slot) in row.iter_mut().enumerate() {
+                        *slot = of(usize::from(base + index.sat[group << SAT_SHIFT]));
                     }
                 }
             }
@@ -506,6 +520,32 @@ mod tests {
             *b = if i % 3 == 0 && r < 250 { r % 180 } else { r };
         }
         m
+    }
+
+    /// The tables by hue and saturation group give every (hue, saturation) pair its own bin's
+    /// entry: both histograms' saturation bins are whole groups.
+    #[test]
+    fn tables_by_group_hold_every_value_pair() {
+        let (fine, coarse) = (FineIndex::new(), CoarseIndex::new());
+        assert!(fine.sat_is_grouped() && coarse.sat_is_grouped());
+        let mut by_fine = ByValue::zeroed();
+        // Each fine slot by its number mod 251 (the slots of a row of hue bins all differ).
+        by_fine.fill(&fine, |slot| (slot % 251) as u8);
+        let bins = HsBins::default();
+        for h in 0..=255u8 {
+            for s in 0..=255u8 {
+                assert_eq!(by_fine.at(h, s), (fine.of(h, s) % 251) as u8, "h {h} s {s}");
+                assert_eq!(
+                    usize::from(bins.coarse.at(h, s)),
+                    coarse.of(h, s).min(COARSE_NONE),
+                    "h {h} s {s}"
+                );
+            }
+        }
+        // A saturation table that splits a group is seen.
+        let mut split = FineIndex::new();
+        split.sat[9] = split.sat[8] + 1;
+        assert!(!split.sat_is_grouped());
     }
 
     /// A histogram with fractional, tied-half, negative and saturating bins.
