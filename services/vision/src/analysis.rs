@@ -26,6 +26,7 @@ use crate::borders::Borders;
 use crate::colour::ColourModel;
 use crate::field::{FieldRegistration, FixedCamera, HeadMount, Pose, Registration};
 use crate::hs::{self, ColourCounts, HsBins, Likelihoods, Verdicts};
+use crate::hsv;
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
 use crate::reduce::{self, AreaMean};
@@ -318,7 +319,7 @@ impl Vision {
         {
             self.area_mean
                 .reduce_bgr(frame, flow_factor, &mut self.gray, &mut self.small)?;
-            return imgproc::cvt_color(&self.small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0);
+            return hsv::bgr_to_hsv(&self.small, &mut self.hsv);
         }
         // A frame already at the working size is read where it lies.
         let small = if work == frame.size()? {
@@ -334,7 +335,7 @@ impl Vision {
             )?;
             &self.small
         };
-        imgproc::cvt_color(small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        hsv::bgr_to_hsv(small, &mut self.hsv)?;
         // Optical flow wants averaged pixels: a decimated pixel keeps the full compression
         // and sensor noise of the one it was taken from, which moved the estimate by 0.15 px
         // on a still camera. The gray image is area-reduced by a whole factor instead, to
@@ -366,7 +367,7 @@ impl Vision {
         flow_factor: i32,
     ) -> opencv::Result<()> {
         self.yuv.pick(frame, format, full, work, &mut self.small)?;
-        imgproc::cvt_color(&self.small, &mut self.hsv, imgproc::COLOR_BGR2HSV, 0)?;
+        hsv::bgr_to_hsv(&self.small, &mut self.hsv)?;
         match format {
             PixelFormat::Nv12 => {
                 let luma = Mat::roi(frame, Rect::new(0, 0, full.width, full.height))?;

@@ -10,10 +10,13 @@ mod corners;
 pub mod eval;
 pub mod field;
 mod hs;
+mod hsv;
 mod motion;
 mod players;
 mod reduce;
 mod regions;
+#[cfg(target_arch = "x86_64")]
+mod shuffle;
 mod yuv;
 
 use pitchcam_messages::{

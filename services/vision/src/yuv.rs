@@ -202,6 +202,8 @@ mod sse41 {
 
     use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
 
+    use crate::shuffle::{interleaved, load, pick};
+
     /// The shuffles that pick every third byte of 48 (three registers) into 16: luma at
     /// columns `3k` (`chroma` false), or (true) the chroma pair's first byte of that column,
     /// `3k & !1`, plus `offset` (U 0, V 1).
@@ -240,43 +242,6 @@ mod sse41 {
     const LUMA: [[i8; 16]; 3] = picks(false, 0);
     const U: [[i8; 16]; 3] = picks(true, 0);
     const V: [[i8; 16]; 3] = picks(true, 1);
-
-    /// The shuffles that interleave three registers of sixteen (B, G, R) into 48 bytes.
-    const fn interleave() -> [[[i8; 16]; 3]; 3] {
-        // [output register][source channel][byte]
-        let mut out = [[[-1i8; 16]; 3]; 3];
-        let mut i = 0;
-        while i < 48 {
-            let (pixel, channel) = (i / 3, i % 3);
-            out[i / 16][channel][i % 16] = pixel as i8;
-            i += 1;
-        }
-        out
-    }
-    const INTERLEAVE: [[[i8; 16]; 3]; 3] = interleave();
-
-    #[target_feature(enable = "sse4.1")]
-    fn load(bytes: &[u8]) -> __m128i {
-        let bytes = &bytes[..16];
-        // SAFETY: reads the 16 bytes of `bytes`, unaligned loads allowed.
-        unsafe { _mm_loadu_si128(bytes.as_ptr().cast()) }
-    }
-
-    #[target_feature(enable = "sse4.1")]
-    fn table(t: &[i8; 16]) -> __m128i {
-        // SAFETY: an unaligned load of 16 bytes from a 16-byte array.
-        unsafe { _mm_loadu_si128(t.as_ptr().cast()) }
-    }
-
-    /// Sixteen bytes picked out of `N` registers by `N` shuffles.
-    #[target_feature(enable = "sse4.1")]
-    fn pick<const N: usize>(regs: [__m128i; N], shuffles: &[[i8; 16]; N]) -> __m128i {
-        let mut out = _mm_setzero_si128();
-        for (r, t) in regs.iter().zip(shuffles) {
-            out = _mm_or_si128(out, _mm_shuffle_epi8(*r, table(t)));
-        }
-        out
-    }
 
     /// Four pixels' B, G and R in 32 bits from their Y, U and V (the low four bytes of each).
     #[target_feature(enable = "sse4.1")]
@@ -352,11 +317,7 @@ mod sse41 {
         }
         let bytes = channels
             .map(|c| _mm_packus_epi16(_mm_packs_epi32(c[0], c[1]), _mm_packs_epi32(c[2], c[3])));
-        for (k, dst) in out[..48].chunks_exact_mut(16).enumerate() {
-            let word = pick(bytes, &INTERLEAVE[k]);
-            // SAFETY: writes the 16 bytes of `dst`, unaligned stores allowed.
-            unsafe { _mm_storeu_si128(dst.as_mut_ptr().cast(), word) };
-        }
+        interleaved(bytes, out);
     }
 }
 
