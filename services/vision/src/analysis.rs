@@ -366,8 +366,8 @@ impl Vision {
         work: Size,
         flow_factor: i32,
     ) -> opencv::Result<()> {
-        self.yuv.pick(frame, format, full, work, &mut self.small)?;
-        hsv::bgr_to_hsv(&self.small, &mut self.hsv)?;
+        self.yuv
+            .pick_hsv(frame, format, full, work, &mut self.small, &mut self.hsv)?;
         match format {
             PixelFormat::Nv12 => {
                 let luma = Mat::roi(frame, Rect::new(0, 0, full.width, full.height))?;

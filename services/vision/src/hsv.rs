@@ -37,18 +37,31 @@ pub fn bgr_to_hsv(bgr: &Mat, out: &mut Mat) -> opencv::Result<()> {
         let done = bytes.len() / 48 * 48;
         // SAFETY: the processor has AVX2, checked just above.
         unsafe { avx2::convert(&bytes[..done], &mut hsv[..done]) };
-        if done < bytes.len() {
-            let tables = Tables::new();
-            for (px, o) in bytes[done..]
-                .chunks_exact(3)
-                .zip(hsv[done..].chunks_exact_mut(3))
-            {
-                tables.pixel(px, o);
-            }
+        let tables = tables();
+        for (px, o) in bytes[done..]
+            .chunks_exact(3)
+            .zip(hsv[done..].chunks_exact_mut(3))
+        {
+            tables.pixel(px, o);
         }
         return Ok(());
     }
     imgproc::cvt_color(bgr, out, imgproc::COLOR_BGR2HSV, 0)
+}
+
+/// Each BGR pixel of `pixels` made HSV where it lies, by OpenCV's scalar code (the pixels a
+/// vector path leaves).
+pub fn in_place(pixels: &mut [u8]) {
+    let tables = tables();
+    for px in pixels.chunks_exact_mut(3) {
+        let bgr = [px[0], px[1], px[2]];
+        tables.pixel(&bgr, px);
+    }
+}
+
+fn tables() -> &'static Tables {
+    static TABLES: std::sync::OnceLock<Tables> = std::sync::OnceLock::new();
+    TABLES.get_or_init(Tables::new)
 }
 
 /// OpenCV's two division tables and its scalar code, for the pixels after the last sixteen.
@@ -97,7 +110,7 @@ impl Tables {
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
+pub(crate) mod avx2 {
     use std::arch::x86_64::*;
 
     use super::{H_NUMERATOR, HUE_RANGE, S_NUMERATOR, SHIFT};
@@ -108,16 +121,21 @@ mod avx2 {
     #[target_feature(enable = "avx2")]
     pub(super) fn convert(bgr: &[u8], out: &mut [u8]) {
         for (px, o) in bgr.chunks_exact(48).zip(out.chunks_exact_mut(48)) {
-            let [b, g, r] = channels(px);
-            let v = _mm_max_epu8(b, _mm_max_epu8(g, r));
-            let low = eight(b, g, r);
-            let high = eight(
-                _mm_srli_si128::<8>(b),
-                _mm_srli_si128::<8>(g),
-                _mm_srli_si128::<8>(r),
-            );
-            interleaved([bytes(low[0], high[0]), bytes(low[1], high[1]), v], o);
+            interleaved(sixteen(channels(px)), o);
         }
+    }
+
+    /// Sixteen pixels' B, G and R (a byte each) made H, S and V.
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn sixteen([b, g, r]: [__m128i; 3]) -> [__m128i; 3] {
+        let v = _mm_max_epu8(b, _mm_max_epu8(g, r));
+        let low = eight(b, g, r);
+        let high = eight(
+            _mm_srli_si128::<8>(b),
+            _mm_srli_si128::<8>(g),
+            _mm_srli_si128::<8>(r),
+        );
+        [bytes(low[0], high[0]), bytes(low[1], high[1]), v]
     }
 
     /// The table entry `round(numerator / i)` of each lane's `i`, 0 for 0 (where OpenCV's

@@ -9,6 +9,8 @@
 use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar, Size};
 use pitchcam_messages::PixelFormat;
 
+use crate::hsv;
+
 use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
 
 /// OpenCV's `YUV2BGR_NV12` / `YUV2BGR_UYVY` of one pixel, as tables of each term: luma
@@ -77,7 +79,9 @@ pub struct YuvPicker {
 
 impl YuvPicker {
     /// `frame` (the `Mat` a frame view shows for `format`, `full` its picture size) picked to
-    /// `work` as BGR into `out` (made anew only when its size differs).
+    /// `work` as BGR into `out` (made anew only when its size differs). Vision takes
+    /// [`Self::pick_hsv`]; the tests hold this to OpenCV.
+    #[cfg(test)]
     pub fn pick(
         &mut self,
         frame: &Mat,
@@ -85,6 +89,40 @@ impl YuvPicker {
         full: Size,
         work: Size,
         out: &mut Mat,
+    ) -> opencv::Result<()> {
+        self.pick_as(frame, format, full, work, out, false)
+    }
+
+    /// [`Self::pick`] made HSV into `out`, as `cvtColor(COLOR_BGR2HSV)` makes the picked BGR:
+    /// on the way out of the vector code where the frame's width is three times the working
+    /// width and the processor has AVX2, else picked into `bgr` and converted.
+    pub fn pick_hsv(
+        &mut self,
+        frame: &Mat,
+        format: PixelFormat,
+        full: Size,
+        work: Size,
+        bgr: &mut Mat,
+        out: &mut Mat,
+    ) -> opencv::Result<()> {
+        #[cfg(target_arch = "x86_64")]
+        if full.width == 3 * work.width && std::arch::is_x86_feature_detected!("avx2") {
+            return self.pick_as(frame, format, full, work, out, true);
+        }
+        self.pick_as(frame, format, full, work, bgr, false)?;
+        hsv::bgr_to_hsv(bgr, out)
+    }
+
+    /// [`Self::pick`], or (`as_hsv`, only for a factor of three where the processor has AVX2)
+    /// [`Self::pick_hsv`].
+    fn pick_as(
+        &mut self,
+        frame: &Mat,
+        format: PixelFormat,
+        full: Size,
+        work: Size,
+        out: &mut Mat,
+        as_hsv: bool,
     ) -> opencv::Result<()> {
         if format == PixelFormat::Bgr8 || !frame.is_continuous() {
             return Err(opencv::Error::new(
@@ -132,7 +170,7 @@ impl YuvPicker {
                     let chroma = &data[(h + y / 2) * w..(h + y / 2 + 1) * w];
                     match step {
                         2 => nv12_pairs::<2>(tables, luma, chroma, pairs),
-                        3 => nv12_thirds(tables, luma, chroma, pairs),
+                        3 => nv12_thirds(tables, luma, chroma, pairs, as_hsv),
                         _ => {}
                     }
                     for (px, &x) in rest.chunks_exact_mut(3).zip(columns) {
@@ -144,7 +182,7 @@ impl YuvPicker {
                     let row = &data[y * 2 * w..(y + 1) * 2 * w];
                     match step {
                         2 => uyvy_pairs::<2>(tables, row, pairs),
-                        3 => uyvy_thirds(tables, row, pairs),
+                        3 => uyvy_thirds(tables, row, pairs, as_hsv),
                         _ => {}
                     }
                     for (px, &x) in rest.chunks_exact_mut(3).zip(columns) {
@@ -153,6 +191,9 @@ impl YuvPicker {
                     }
                 }
                 PixelFormat::Bgr8 => unreachable!("refused above"),
+            }
+            if as_hsv {
+                hsv::in_place(rest);
             }
         }
         Ok(())
@@ -177,23 +218,31 @@ fn nv12_pairs<const STEP: usize>(tables: &Tables, luma: &[u8], chroma: &[u8], ou
 /// [`nv12_pairs`] for every third column (1920 to 640): sixteen working pixels at a time by
 /// SSE4.1 where the processor has it (the same fixed-point arithmetic on four pixels a lane
 /// group: the picked bytes shuffled out of 48, the sums in 32 bits, the clamp by saturating
-/// packs), the rest by the tables.
-fn nv12_thirds(tables: &Tables, luma: &[u8], chroma: &[u8], out: &mut [u8]) {
+/// packs), the rest by the tables. With `as_hsv` (where the processor has AVX2) made HSV.
+fn nv12_thirds(tables: &Tables, luma: &[u8], chroma: &[u8], out: &mut [u8], as_hsv: bool) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("sse4.1") {
         let pixels = out.len() / 3;
         let done = pixels / 16 * 16;
-        // SAFETY: the processor has SSE4.1, checked just above.
-        unsafe { sse41::nv12_thirds(&luma[..done * 3], &chroma[..done * 3], &mut out[..done * 3]) };
-        nv12_pairs::<3>(
-            tables,
-            &luma[done * 3..],
-            &chroma[done * 3..],
-            &mut out[done * 3..],
-        );
+        let (l, c, o) = (&luma[..done * 3], &chroma[..done * 3], &mut out[..done * 3]);
+        if as_hsv && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor has AVX2, checked just above.
+            unsafe { sse41::nv12_thirds_hsv(l, c, o) };
+        } else {
+            // SAFETY: the processor has SSE4.1, checked above.
+            unsafe { sse41::nv12_thirds(l, c, o) };
+        }
+        let rest = &mut out[done * 3..];
+        nv12_pairs::<3>(tables, &luma[done * 3..], &chroma[done * 3..], rest);
+        if as_hsv {
+            hsv::in_place(rest);
+        }
         return;
     }
     nv12_pairs::<3>(tables, luma, chroma, out);
+    if as_hsv {
+        hsv::in_place(out);
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -202,6 +251,7 @@ mod sse41 {
 
     use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
 
+    use crate::hsv;
     use crate::shuffle::{interleaved, load, pick};
 
     /// The shuffles that pick every third byte of 48 (three registers) into 16: luma at
@@ -275,10 +325,29 @@ mod sse41 {
             .zip(chroma.chunks_exact(48))
             .zip(out.chunks_exact_mut(48))
         {
-            let l = [load(&l[..16]), load(&l[16..32]), load(&l[32..])];
-            let c = [load(&c[..16]), load(&c[16..32]), load(&c[32..])];
-            sixteen(pick(l, &LUMA), pick(c, &U), pick(c, &V), o);
+            interleaved(nv12_sixteen(l, c), o);
         }
+    }
+
+    /// [`nv12_thirds`] made HSV (as `cvtColor(COLOR_BGR2HSV)` makes the BGR) on the way out.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn nv12_thirds_hsv(luma: &[u8], chroma: &[u8], out: &mut [u8]) {
+        for ((l, c), o) in luma
+            .chunks_exact(48)
+            .zip(chroma.chunks_exact(48))
+            .zip(out.chunks_exact_mut(48))
+        {
+            interleaved(hsv::avx2::sixteen(nv12_sixteen(l, c)), o);
+        }
+    }
+
+    /// The B, G and R of sixteen working pixels: every third luma byte of 48 and its chroma
+    /// pair.
+    #[target_feature(enable = "sse4.1")]
+    fn nv12_sixteen(l: &[u8], c: &[u8]) -> [__m128i; 3] {
+        let l = [load(&l[..16]), load(&l[16..32]), load(&l[32..])];
+        let c = [load(&c[..16]), load(&c[16..32]), load(&c[32..])];
+        sixteen(pick(l, &LUMA), pick(c, &U), pick(c, &V))
     }
 
     /// Every third pixel of a UYVY row (`U Y0 V Y1` for each two columns) made BGR into
@@ -287,21 +356,33 @@ mod sse41 {
     #[target_feature(enable = "sse4.1")]
     pub(super) fn uyvy_thirds(row: &[u8], out: &mut [u8]) {
         for (q, o) in row.chunks_exact(96).zip(out.chunks_exact_mut(48)) {
-            let regs: [__m128i; 6] = std::array::from_fn(|i| load(&q[16 * i..]));
-            sixteen(
-                pick(regs, &UYVY_Y),
-                pick(regs, &UYVY_U),
-                pick(regs, &UYVY_V),
-                o,
-            );
+            interleaved(uyvy_sixteen(q), o);
         }
     }
 
-    /// Sixteen pixels' Y, U and V (a byte each) made BGR into the 48 bytes of `out`: four
-    /// groups of four, each channel packed back to bytes with the saturation that is
-    /// OpenCV's clamp to 0..=255, then interleaved.
+    /// [`uyvy_thirds`] made HSV on the way out.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn uyvy_thirds_hsv(row: &[u8], out: &mut [u8]) {
+        for (q, o) in row.chunks_exact(96).zip(out.chunks_exact_mut(48)) {
+            interleaved(hsv::avx2::sixteen(uyvy_sixteen(q)), o);
+        }
+    }
+
+    /// The B, G and R of sixteen working pixels: every third pixel of 96 bytes of a UYVY row.
     #[target_feature(enable = "sse4.1")]
-    fn sixteen(y: __m128i, u: __m128i, v: __m128i, out: &mut [u8]) {
+    fn uyvy_sixteen(q: &[u8]) -> [__m128i; 3] {
+        let regs: [__m128i; 6] = std::array::from_fn(|i| load(&q[16 * i..]));
+        sixteen(
+            pick(regs, &UYVY_Y),
+            pick(regs, &UYVY_U),
+            pick(regs, &UYVY_V),
+        )
+    }
+
+    /// Sixteen pixels' Y, U and V (a byte each) made B, G and R: four groups of four, each
+    /// channel packed back to bytes with the saturation that is OpenCV's clamp to 0..=255.
+    #[target_feature(enable = "sse4.1")]
+    fn sixteen(y: __m128i, u: __m128i, v: __m128i) -> [__m128i; 3] {
         let mut channels = [[_mm_setzero_si128(); 4]; 3];
         for (g, group) in (0..4).map(|g| (g, g * 4)) {
             let at = |r: __m128i| match group {
@@ -315,24 +396,36 @@ mod sse41 {
             channels[1][g] = gr;
             channels[2][g] = r;
         }
-        let bytes = channels
-            .map(|c| _mm_packus_epi16(_mm_packs_epi32(c[0], c[1]), _mm_packs_epi32(c[2], c[3])));
-        interleaved(bytes, out);
+        channels.map(|c| _mm_packus_epi16(_mm_packs_epi32(c[0], c[1]), _mm_packs_epi32(c[2], c[3])))
     }
 }
 
 /// [`uyvy_pairs`] for every third column (1920 to 640): sixteen working pixels at a time by
-/// SSE4.1 where the processor has it, as [`nv12_thirds`]; the rest by the tables.
-fn uyvy_thirds(tables: &Tables, row: &[u8], out: &mut [u8]) {
+/// SSE4.1 where the processor has it, as [`nv12_thirds`]; the rest by the tables. With
+/// `as_hsv` (where the processor has AVX2) made HSV.
+fn uyvy_thirds(tables: &Tables, row: &[u8], out: &mut [u8], as_hsv: bool) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("sse4.1") {
         let done = out.len() / 3 / 16 * 16;
-        // SAFETY: the processor has SSE4.1, checked just above.
-        unsafe { sse41::uyvy_thirds(&row[..done * 6], &mut out[..done * 3]) };
-        uyvy_pairs::<3>(tables, &row[done * 6..], &mut out[done * 3..]);
+        let (r, o) = (&row[..done * 6], &mut out[..done * 3]);
+        if as_hsv && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor has AVX2, checked just above.
+            unsafe { sse41::uyvy_thirds_hsv(r, o) };
+        } else {
+            // SAFETY: the processor has SSE4.1, checked above.
+            unsafe { sse41::uyvy_thirds(r, o) };
+        }
+        let rest = &mut out[done * 3..];
+        uyvy_pairs::<3>(tables, &row[done * 6..], rest);
+        if as_hsv {
+            hsv::in_place(rest);
+        }
         return;
     }
     uyvy_pairs::<3>(tables, row, out);
+    if as_hsv {
+        hsv::in_place(out);
+    }
 }
 
 /// Working pixels two at a time from a UYVY row (`U Y0 V Y1` for each two columns), every
@@ -398,6 +491,42 @@ mod tests {
         }
     }
 
+    /// Picked as HSV, the bytes OpenCV's `cvtColor(COLOR_BGR2HSV)` makes of the picked BGR: at
+    /// a factor of three (made HSV in the vector code, the last sixteen's remainder by the
+    /// scalar code) and at others (converted after).
+    #[test]
+    fn picking_as_hsv_is_converting_the_picked_pixels() {
+        for (w, h, ww, wh) in [
+            (1920, 1080, 640, 360),
+            (1926, 1080, 642, 360),
+            (96, 54, 32, 18),
+            (1280, 720, 640, 360),
+            (100, 60, 64, 38),
+        ] {
+            let bgr = frame(w, h);
+            for format in [PixelFormat::Nv12, PixelFormat::Uyvy] {
+                let mut yuv = Mat::default();
+                pitchcam_messages::from_bgr(&bgr, format, &mut yuv).unwrap();
+                let (full, work) = (Size::new(w, h), Size::new(ww, wh));
+                let mut picked = Mat::default();
+                YuvPicker::default()
+                    .pick(&yuv, format, full, work, &mut picked)
+                    .unwrap();
+                let mut want = Mat::default();
+                imgproc::cvt_color(&picked, &mut want, imgproc::COLOR_BGR2HSV, 0).unwrap();
+                let (mut scratch, mut got) = (Mat::default(), Mat::default());
+                YuvPicker::default()
+                    .pick_hsv(&yuv, format, full, work, &mut scratch, &mut got)
+                    .unwrap();
+                assert_eq!(
+                    got.data_bytes().unwrap(),
+                    want.data_bytes().unwrap(),
+                    "{format:?} {w}x{h} -> {ww}x{wh}"
+                );
+            }
+        }
+    }
+
     /// Every third column's pixels by SSE4.1 and by the tables, NV12 and UYVY: the same bytes,
     /// for rows of seeded noise (the processor's path is the one the test above holds to OpenCV).
     #[test]
@@ -418,14 +547,14 @@ mod tests {
             let mut plain = vec![0u8; n];
             nv12_pairs::<3>(&tables, &luma, &chroma, &mut plain);
             let mut fast = vec![0u8; n];
-            nv12_thirds(&tables, &luma, &chroma, &mut fast);
+            nv12_thirds(&tables, &luma, &chroma, &mut fast, false);
             assert_eq!(plain, fast);
             // A UYVY row of twice the bytes for as many pixels.
             let uyvy = [luma, chroma].concat();
             let mut plain = vec![0u8; n];
             uyvy_pairs::<3>(&tables, &uyvy, &mut plain);
             let mut fast = vec![0u8; n];
-            uyvy_thirds(&tables, &uyvy, &mut fast);
+            uyvy_thirds(&tables, &uyvy, &mut fast, false);
             assert_eq!(plain, fast);
         }
     }
