@@ -371,14 +371,32 @@ impl HsBins {
             ));
         }
         let mut counts = [0u32; FINE_SLOTS];
-        for (px, &m) in hsv_bytes(hsv)?.chunks_exact(3).zip(mask.data_bytes()?) {
-            // Masked-out pixels go to a slot past every bin.
-            let slot = if m != 0 {
-                self.fine.of(px[0], px[1])
-            } else {
-                FINE_SLOTS - 1
-            };
-            counts[slot] += 1;
+        let (pixels, mask) = (hsv_bytes(hsv)?, mask.data_bytes()?);
+        // Eight mask bytes at a time: none set (off the pitch, under the players) skipped
+        // whole, all set counted without a test.
+        let words = pixels.chunks_exact(24).zip(mask.chunks_exact(8));
+        for (px, m) in words {
+            match u64::from_ne_bytes([m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7]]) {
+                0 => {}
+                u64::MAX => {
+                    for p in px.chunks_exact(3) {
+                        counts[self.fine.of(p[0], p[1])] += 1;
+                    }
+                }
+                _ => {
+                    for (p, &m) in px.chunks_exact(3).zip(m) {
+                        if m != 0 {
+                            counts[self.fine.of(p[0], p[1])] += 1;
+                        }
+                    }
+                }
+            }
+        }
+        let done = mask.len() / 8 * 8;
+        for (p, &m) in pixels[done * 3..].chunks_exact(3).zip(&mask[done..]) {
+            if m != 0 {
+                counts[self.fine.of(p[0], p[1])] += 1;
+            }
         }
         ensure(out, HUE_BINS as i32, SAT_BINS as i32, core::CV_32FC1)?;
         for (slot, n) in out.data_typed_mut::<f32>()?.iter_mut().zip(counts) {
@@ -671,6 +689,26 @@ mod tests {
                 &masked,
                 &opencv_histogram(&hsv, &want_pitch, [30, 32]),
                 "masked histogram",
+            );
+            // A mask of runs as the track mask's (words all set, all clear, and mixed; set
+            // bytes other than 255).
+            let mut runs =
+                Mat::new_rows_cols_with_default(rows, cols, core::CV_8UC1, Scalar::all(0.0))
+                    .unwrap();
+            for (i, m) in runs.data_bytes_mut().unwrap().iter_mut().enumerate() {
+                let (y, x) = (i / cols as usize, i % cols as usize);
+                *m = match (x * 7 / cols as usize, y % 5) {
+                    (0, _) | (6, _) => 0,
+                    (3, 0) => (x % 3) as u8,
+                    (2, _) => 1,
+                    _ => 255,
+                };
+            }
+            bins.histogram(&hsv, &runs, &mut masked).unwrap();
+            same_bytes(
+                &masked,
+                &opencv_histogram(&hsv, &runs, [30, 32]),
+                "histogram under runs",
             );
         }
     }
