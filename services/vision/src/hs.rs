@@ -268,11 +268,20 @@ fn hsv_bytes(hsv: &Mat) -> opencv::Result<&[u8]> {
 /// skin colour (each model's likelihood above its threshold, as `cv::threshold(THRESH_BINARY)`
 /// applies it: above its floor). Refilled each frame, never made anew.
 #[derive(Debug, Clone)]
-pub struct Verdicts(ByValue);
+pub struct Verdicts {
+    by_value: ByValue,
+    /// For the vector pass: each entry's verdict with its coarse bin above it (`verdict |
+    /// coarse << 2`), one gather for both, and a slot past the end (a gather reads four
+    /// bytes at the last entry's two).
+    with_coarse: Box<[u16; 256 * SAT_GROUPS + 1]>,
+}
 
 impl Default for Verdicts {
     fn default() -> Self {
-        Self(ByValue::zeroed())
+        Self {
+            by_value: ByValue::zeroed(),
+            with_coarse: Box::new([0; 256 * SAT_GROUPS + 1]),
+        }
     }
 }
 
@@ -290,7 +299,15 @@ impl Verdicts {
         for (bin, v) in by_bin.iter_mut().enumerate().take(HUE_BINS * SAT_BINS) {
             *v = u8::from(pitch.0[bin] > pitch_level) | (u8::from(skin.0[bin] > skin_level) << 1);
         }
-        self.0.fill(&bins.fine, |slot| by_bin[slot]);
+        self.by_value.fill(&bins.fine, |slot| by_bin[slot]);
+        for ((both, &verdict), &coarse) in self
+            .with_coarse
+            .iter_mut()
+            .zip(self.by_value.0.iter())
+            .zip(bins.coarse.0.iter())
+        {
+            *both = u16::from(verdict) | u16::from(coarse) << 2;
+        }
     }
 }
 
@@ -309,16 +326,36 @@ impl HsBins {
         ensure(pitch_mask, rows, cols, core::CV_8UC1)?;
         ensure(skin_mask, rows, cols, core::CV_8UC1)?;
         let mut coarse = [0u32; COARSE_NONE + 1];
+        let (hsv, pitch_mask, skin_mask) = (
+            hsv_bytes(hsv)?,
+            pitch_mask.data_bytes_mut()?,
+            skin_mask.data_bytes_mut()?,
+        );
+        let mut done = 0;
+        let mut sums = [0u64; 4];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            done = pitch_mask.len() / 16 * 16;
+            // SAFETY: the processor has AVX2, checked just above.
+            sums = unsafe {
+                colour_pass_avx2(
+                    &hsv[..done * 3],
+                    verdicts,
+                    &mut pitch_mask[..done],
+                    &mut skin_mask[..done],
+                    &mut coarse,
+                )
+            };
+        }
         // Sums kept in registers (an array of them was kept in memory, a chain of stores).
-        let (mut pitch_pixels, mut sum_h, mut sum_s, mut sum_v) = (0u64, 0u64, 0u64, 0u64);
-        let pixels = hsv_bytes(hsv)?.chunks_exact(3);
-        let masks = pitch_mask
-            .data_bytes_mut()?
+        let [mut pitch_pixels, mut sum_h, mut sum_s, mut sum_v] = sums;
+        let pixels = hsv[done * 3..].chunks_exact(3);
+        let masks = pitch_mask[done..]
             .iter_mut()
-            .zip(skin_mask.data_bytes_mut()?.iter_mut());
+            .zip(skin_mask[done..].iter_mut());
         for (px, (pitch_out, skin_out)) in pixels.zip(masks) {
             let (h, s, v) = (px[0], px[1], px[2]);
-            let verdict = verdicts.0.at(h, s);
+            let verdict = verdicts.by_value.at(h, s);
             let pitch = 0u8.wrapping_sub(verdict & 1);
             *pitch_out = pitch;
             *skin_out = 0u8.wrapping_sub(verdict >> 1);
@@ -504,6 +541,74 @@ impl ByteRanges {
         let within = |k: usize| u8::from(px[k].wrapping_sub(self.low[k]) <= self.span[k]);
         within(0) & within(1) & within(2) & self.any
     }
+}
+
+/// The colour pass sixteen pixels at a time: each pixel's verdict and coarse bin gathered
+/// from [`Verdicts`]' combined table, the masks made and the sums taken in vector registers,
+/// the coarse bins counted one by one. Returns the pitch pixels and the pitch pixels' sums
+/// of hue, saturation and value. `hsv` is a whole number of 48 bytes, the masks of 16.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn colour_pass_avx2(
+    hsv: &[u8],
+    verdicts: &Verdicts,
+    pitch_mask: &mut [u8],
+    skin_mask: &mut [u8],
+    coarse: &mut [u32; COARSE_NONE + 1],
+) -> [u64; 4] {
+    use crate::shuffle::{channels, store};
+    use std::arch::x86_64::*;
+
+    let table = verdicts.with_coarse.as_ptr().cast::<i32>();
+    let (mut pitch_pixels, mut sums) = (0u64, [_mm_setzero_si128(); 3]);
+    let mut bins = [0u8; 16];
+    let pixels = hsv.chunks_exact(48);
+    let masks = pitch_mask
+        .chunks_exact_mut(16)
+        .zip(skin_mask.chunks_exact_mut(16));
+    for (px, (pitch_out, skin_out)) in pixels.zip(masks) {
+        let [h, s, v] = channels(px);
+        // h << 5 | s >> 3, below 8192.
+        let index = _mm256_or_si256(
+            _mm256_slli_epi16::<5>(_mm256_cvtepu8_epi16(h)),
+            _mm256_srli_epi16::<{ SAT_SHIFT as i32 }>(_mm256_cvtepu8_epi16(s)),
+        );
+        let gather = |half: __m128i| {
+            // SAFETY: each index is below 8192, and the table holds 8193 entries of two
+            // bytes: the four bytes read at an entry's two lie inside it.
+            let both = unsafe { _mm256_i32gather_epi32::<2>(table, _mm256_cvtepu16_epi32(half)) };
+            _mm256_and_si256(both, _mm256_set1_epi32(0xffff))
+        };
+        let low = gather(_mm256_castsi256_si128(index));
+        let high = gather(_mm256_extracti128_si256::<1>(index));
+        // Sixteen entries back in order (the pack works within each 128-bit half).
+        let entries = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packus_epi32(low, high));
+        let to_bytes = |x: __m256i| {
+            _mm_packus_epi16(_mm256_castsi256_si128(x), _mm256_extracti128_si256::<1>(x))
+        };
+        let verdict = to_bytes(_mm256_and_si256(entries, _mm256_set1_epi16(3)));
+        let one = _mm_set1_epi8(1);
+        let pitch = _mm_cmpeq_epi8(_mm_and_si128(verdict, one), one);
+        let skin = _mm_cmpeq_epi8(_mm_and_si128(verdict, _mm_set1_epi8(2)), _mm_set1_epi8(2));
+        store(pitch, pitch_out);
+        store(skin, skin_out);
+        pitch_pixels += u64::from((_mm_movemask_epi8(pitch) as u32).count_ones());
+        for (sum, channel) in sums.iter_mut().zip([h, s, v]) {
+            let kept = _mm_and_si128(channel, pitch);
+            *sum = _mm_add_epi64(*sum, _mm_sad_epu8(kept, _mm_setzero_si128()));
+        }
+        store(to_bytes(_mm256_srli_epi16::<2>(entries)), &mut bins);
+        for &bin in &bins {
+            coarse[usize::from(bin)] += 1;
+        }
+    }
+    let total = |sum: __m128i| {
+        let mut lanes = [0u64; 2];
+        // SAFETY: an unaligned store of 16 bytes into a 16-byte array.
+        unsafe { _mm_storeu_si128(lanes.as_mut_ptr().cast(), sum) };
+        lanes[0] + lanes[1]
+    };
+    [pitch_pixels, total(sums[0]), total(sums[1]), total(sums[2])]
 }
 
 /// Each pixel of `hsv` 255 in `out` when within either range, else 0.
