@@ -78,21 +78,6 @@ pub struct YuvPicker {
 }
 
 impl YuvPicker {
-    /// `frame` (the `Mat` a frame view shows for `format`, `full` its picture size) picked to
-    /// `work` as BGR into `out` (made anew only when its size differs). Vision takes
-    /// [`Self::pick_hsv`]; the tests hold this to OpenCV.
-    #[cfg(test)]
-    pub fn pick(
-        &mut self,
-        frame: &Mat,
-        format: PixelFormat,
-        full: Size,
-        work: Size,
-        out: &mut Mat,
-    ) -> opencv::Result<()> {
-        self.pick_as(frame, format, full, work, out, false)
-    }
-
     /// [`Self::pick`] made HSV into `out`, as `cvtColor(COLOR_BGR2HSV)` makes the picked BGR:
     /// on the way out of the vector code where the frame's width is three times the working
     /// width and the processor has AVX2, else picked into `bgr` and converted.
@@ -107,15 +92,16 @@ impl YuvPicker {
     ) -> opencv::Result<()> {
         #[cfg(target_arch = "x86_64")]
         if full.width == 3 * work.width && std::arch::is_x86_feature_detected!("avx2") {
-            return self.pick_as(frame, format, full, work, out, true);
+            return self.pick(frame, format, full, work, out, true);
         }
-        self.pick_as(frame, format, full, work, bgr, false)?;
+        self.pick(frame, format, full, work, bgr, false)?;
         hsv::bgr_to_hsv(bgr, out)
     }
 
-    /// [`Self::pick`], or (`as_hsv`, only for a factor of three where the processor has AVX2)
-    /// [`Self::pick_hsv`].
-    fn pick_as(
+    /// `frame` (the `Mat` a frame view shows for `format`, `full` its picture size) picked to
+    /// `work` as BGR into `out` (made anew only when its size differs), or, with `as_hsv`
+    /// (only for a factor of three where the processor has AVX2), made HSV.
+    fn pick(
         &mut self,
         frame: &Mat,
         format: PixelFormat,
@@ -455,7 +441,10 @@ mod tests {
         m
     }
 
-    /// The picked image is exactly OpenCV's whole-frame conversion, then nearest decimation.
+    /// The picked image is exactly OpenCV's whole-frame conversion, then nearest decimation;
+    /// picked as HSV, the bytes OpenCV's `cvtColor(COLOR_BGR2HSV)` makes of it (at a factor of
+    /// three made HSV in the vector code, the last sixteen's remainder by the scalar code; at
+    /// others converted after).
     #[test]
     fn picking_equals_converting_whole_then_decimating() {
         for (w, h, ww, wh) in [
@@ -475,11 +464,11 @@ mod tests {
                 let mut whole = Mat::default();
                 pitchcam_messages::to_bgr(&yuv, format, &mut whole).unwrap();
                 let mut want = Mat::default();
-                let work = Size::new(ww, wh);
+                let (full, work) = (Size::new(w, h), Size::new(ww, wh));
                 imgproc::resize(&whole, &mut want, work, 0.0, 0.0, imgproc::INTER_NEAREST).unwrap();
                 let mut got = Mat::default();
                 YuvPicker::default()
-                    .pick(&yuv, format, Size::new(w, h), work, &mut got)
+                    .pick(&yuv, format, full, work, &mut got, false)
                     .unwrap();
                 let (a, b) = (got.data_bytes().unwrap(), want.data_bytes().unwrap());
                 let worst = a.iter().zip(b).map(|(x, y)| x.abs_diff(*y)).max().unwrap();
@@ -487,41 +476,16 @@ mod tests {
                     worst, 0,
                     "{format:?} {w}x{h} -> {ww}x{wh}: {worst} levels apart"
                 );
-            }
-        }
-    }
-
-    /// Picked as HSV, the bytes OpenCV's `cvtColor(COLOR_BGR2HSV)` makes of the picked BGR: at
-    /// a factor of three (made HSV in the vector code, the last sixteen's remainder by the
-    /// scalar code) and at others (converted after).
-    #[test]
-    fn picking_as_hsv_is_converting_the_picked_pixels() {
-        for (w, h, ww, wh) in [
-            (1920, 1080, 640, 360),
-            (1926, 1080, 642, 360),
-            (96, 54, 32, 18),
-            (1280, 720, 640, 360),
-            (100, 60, 64, 38),
-        ] {
-            let bgr = frame(w, h);
-            for format in [PixelFormat::Nv12, PixelFormat::Uyvy] {
-                let mut yuv = Mat::default();
-                pitchcam_messages::from_bgr(&bgr, format, &mut yuv).unwrap();
-                let (full, work) = (Size::new(w, h), Size::new(ww, wh));
-                let mut picked = Mat::default();
+                let mut want_hsv = Mat::default();
+                imgproc::cvt_color(&want, &mut want_hsv, imgproc::COLOR_BGR2HSV, 0).unwrap();
+                let (mut scratch, mut hsv) = (Mat::default(), Mat::default());
                 YuvPicker::default()
-                    .pick(&yuv, format, full, work, &mut picked)
-                    .unwrap();
-                let mut want = Mat::default();
-                imgproc::cvt_color(&picked, &mut want, imgproc::COLOR_BGR2HSV, 0).unwrap();
-                let (mut scratch, mut got) = (Mat::default(), Mat::default());
-                YuvPicker::default()
-                    .pick_hsv(&yuv, format, full, work, &mut scratch, &mut got)
+                    .pick_hsv(&yuv, format, full, work, &mut scratch, &mut hsv)
                     .unwrap();
                 assert_eq!(
-                    got.data_bytes().unwrap(),
-                    want.data_bytes().unwrap(),
-                    "{format:?} {w}x{h} -> {ww}x{wh}"
+                    hsv.data_bytes().unwrap(),
+                    want_hsv.data_bytes().unwrap(),
+                    "{format:?} {w}x{h} -> {ww}x{wh} as HSV"
                 );
             }
         }
@@ -566,7 +530,13 @@ mod tests {
         let size = Size::new(16, 16);
         assert!(
             YuvPicker::default()
-                .pick(&bgr, PixelFormat::Bgr8, size, size, &mut out)
+                .pick(&bgr, PixelFormat::Bgr8, size, size, &mut out, false)
+                .is_err()
+        );
+        let mut scratch = Mat::default();
+        assert!(
+            YuvPicker::default()
+                .pick_hsv(&bgr, PixelFormat::Bgr8, size, size, &mut scratch, &mut out)
                 .is_err()
         );
     }
