@@ -62,6 +62,18 @@ impl Default for Tables {
     }
 }
 
+/// The whole factor (2 or 3) by which `full` is `work` wide, 0 for any other: a whole factor
+/// (1920 to 640: every third column) is read in pairs of working pixels at fixed offsets,
+/// without a column table; the last column of an odd working width, and other factors, by the
+/// table.
+fn paired_step(full: Size, work: Size) -> usize {
+    let (w, work) = (full.width as usize, work.width as usize);
+    match w.checked_div(work) {
+        Some(f @ (2 | 3)) if f * work == w => f,
+        _ => 0,
+    }
+}
+
 /// The source index `INTER_NEAREST` takes for each of `dst` indices from `src`.
 fn nearest(src: i32, dst: i32, out: &mut Vec<usize>) {
     let scale = f64::from(src) / f64::from(dst);
@@ -79,8 +91,8 @@ pub struct YuvPicker {
 
 impl YuvPicker {
     /// [`Self::pick`] made HSV into `out`, as `cvtColor(COLOR_BGR2HSV)` makes the picked BGR:
-    /// on the way out of the vector code where the frame's width is three times the working
-    /// width and the processor has AVX2, else picked into `bgr` and converted.
+    /// on the way out of the vector code where the frame is three times the working width
+    /// ([`paired_step`]) and the processor has AVX2, else picked into `bgr` and converted.
     pub fn pick_hsv(
         &mut self,
         frame: &Mat,
@@ -91,7 +103,7 @@ impl YuvPicker {
         out: &mut Mat,
     ) -> opencv::Result<()> {
         #[cfg(target_arch = "x86_64")]
-        if full.width == 3 * work.width && std::arch::is_x86_feature_detected!("avx2") {
+        if paired_step(full, work) == 3 && std::arch::is_x86_feature_detected!("avx2") {
             return self.pick(frame, format, full, work, out, true);
         }
         self.pick(frame, format, full, work, bgr, false)?;
@@ -132,13 +144,8 @@ impl YuvPicker {
         let data = frame.data_bytes()?;
         let tables = &self.tables;
         let (w, h) = (full.width as usize, full.height as usize);
-        // A whole factor (1920 to 640: every third column) is read in pairs of working
-        // pixels at fixed offsets, without a column table; the last column of an odd working
-        // width, and other factors, by the table.
-        let step = match w / work.width as usize {
-            f @ (2 | 3) if f * work.width as usize == w => f,
-            _ => 0,
-        };
+        let step = paired_step(full, work);
+        debug_assert!(!as_hsv || step == 3, "made HSV only at a factor of three");
         let paired = if step == 0 {
             0
         } else {
