@@ -11,6 +11,7 @@ pub mod eval;
 pub mod field;
 mod hs;
 mod hsv;
+mod lk;
 mod motion;
 mod players;
 mod reduce;

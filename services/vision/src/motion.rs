@@ -4,15 +4,17 @@
 //!
 //! Seeding runs on one horizontal band of the image per frame, in turn, so that corner
 //! detection (the costliest step at full size) is spread over frames. The previous frame's
-//! pyramid is kept, so each frame's pyramid is built once.
+//! pyramid is kept, so each frame's pyramid is built once; the points are tracked by
+//! [`LucasKanade`], OpenCV's pyramidal KLT to the bit.
 
 use opencv::core::{
     self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Point2f, Rect, Scalar,
-    Size, TermCriteria, Vector,
+    Vector,
 };
-use opencv::{imgproc, video};
+use opencv::imgproc;
 
 use crate::corners::{CornerFinder, Wanted};
+use crate::lk::{Criteria, LucasKanade, Pyramid};
 
 /// Similarity `x' = s R(theta) (x - c) + c + t` about the image centre `c`, in the pixels it
 /// was fitted in.
@@ -51,14 +53,14 @@ pub struct MotionSettings {
 #[derive(Debug)]
 pub struct MotionTracker {
     settings: MotionSettings,
-    prev_pyramid: Vector<Mat>,
-    pyramid: Vector<Mat>,
+    prev_pyramid: Pyramid,
+    pyramid: Pyramid,
+    lk: LucasKanade,
     points: Vector<Point2f>,
     next_points: Vector<Point2f>,
     kept: Vector<Point2f>,
     new_points: Vector<Point2f>,
-    status: Vector<u8>,
-    errors: Vector<f32>,
+    status: Vec<u8>,
     seed_mask: Mat,
     corners: CornerFinder,
     /// OpenCV's filled disc of [`SEED_GAP_PX`], row by row, stamped around each tracked
@@ -74,23 +76,31 @@ pub struct MotionTracker {
     rng: u64,
 }
 
-/// An 11 px window over 4 pyramid levels follows some 40 working pixels a frame; the
-/// previous frame's motion is each point's first guess, so a steady pan costs no range.
-const WINDOW: i32 = 11;
+/// An 11 px window ([`crate::lk::WINDOW`]) over 4 pyramid levels follows some 40 working
+/// pixels a frame; the previous frame's motion is each point's first guess, so a steady pan
+/// costs no range.
 const LEVELS: i32 = 3;
+/// At most 20 iterations a level, or until a step is 0.01 px or less.
+const CRITERIA: Criteria = Criteria {
+    max_count: 20,
+    epsilon: 0.01,
+};
+/// Windows flatter than this (the smaller eigenvalue of the gradient matrix, per pixel) lose
+/// their point.
+const MIN_EIGEN: f32 = 1e-4;
 
 impl MotionTracker {
     pub fn new(settings: MotionSettings) -> Self {
         Self {
             settings,
-            prev_pyramid: Vector::new(),
-            pyramid: Vector::new(),
+            prev_pyramid: Pyramid::default(),
+            pyramid: Pyramid::default(),
+            lk: LucasKanade::default(),
             points: Vector::new(),
             next_points: Vector::new(),
             kept: Vector::new(),
             new_points: Vector::new(),
-            status: Vector::new(),
-            errors: Vector::new(),
+            status: Vec::new(),
             seed_mask: Mat::default(),
             corners: CornerFinder::default(),
             disc: Vec::new(),
@@ -114,18 +124,8 @@ impl MotionTracker {
     /// and off the players (`track_mask` nonzero), estimates the motion, and seeds new points
     /// where `track_mask` allows. `None` when there was no previous frame to compare with.
     pub fn step(&mut self, gray: &Mat, track_mask: &Mat) -> opencv::Result<Option<Motion>> {
-        video::build_optical_flow_pyramid(
-            gray,
-            &mut self.pyramid,
-            Size::new(WINDOW, WINDOW),
-            LEVELS,
-            true,
-            core::BORDER_REFLECT_101,
-            core::BORDER_CONSTANT,
-            true,
-        )?;
-        let comparable =
-            !self.prev_pyramid.is_empty() && self.prev_pyramid.get(0)?.size()? == gray.size()?;
+        self.pyramid.build(gray, LEVELS)?;
+        let comparable = self.prev_pyramid.size() == self.pyramid.size();
         let mut motion = None;
         if comparable && !self.points.is_empty() {
             motion = Some(self.track(gray, track_mask)?);
@@ -143,18 +143,15 @@ impl MotionTracker {
             self.next_points
                 .push(Point2f::new(p.x + self.guess[0], p.y + self.guess[1]));
         }
-        video::calc_optical_flow_pyr_lk(
+        self.lk.track(
             &self.prev_pyramid,
             &self.pyramid,
-            &self.points,
-            &mut self.next_points,
+            self.points.as_slice(),
+            self.next_points.as_mut_slice(),
             &mut self.status,
-            &mut self.errors,
-            Size::new(WINDOW, WINDOW),
             LEVELS,
-            TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 20, 0.01)?,
-            video::OPTFLOW_USE_INITIAL_FLOW,
-            1e-4,
+            CRITERIA,
+            MIN_EIGEN,
         )?;
         let (cols, rows) = (gray.cols() as f32, gray.rows() as f32);
         if track_mask.size()? != gray.size()? || track_mask.typ() != core::CV_8UC1 {
@@ -172,7 +169,7 @@ impl MotionTracker {
         self.pairs.clear();
         self.kept.clear();
         for i in 0..self.points.len() {
-            if self.status.get(i)? == 0 {
+            if self.status[i] == 0 {
                 continue;
             }
             let (p, q) = (self.points.get(i)?, self.next_points.get(i)?);

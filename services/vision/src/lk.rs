@@ -1,0 +1,1148 @@
+//! Pyramidal Lucas-Kanade: OpenCV 4.6's `calcOpticalFlowPyrLK` on pyramids that
+//! `buildOpticalFlowPyramid` built with their derivatives, point for point and bit for bit
+//! (each point's window, its gradient matrix, each iteration's step, where it stops and
+//! whether it is lost), for an 11 x 11 window.
+//!
+//! OpenCV adds the window's products in `float`: four SSE lanes for the first eight columns
+//! of each row, one running sum for the last three, so where a sum passes 2^24 its rounding
+//! depends on that order. Here each sum is first taken exactly in integers, with the sum of
+//! its terms' magnitudes: below 2^24, every partial sum in any order is an exact float, so
+//! the exact total is OpenCV's; otherwise the sum is taken again in OpenCV's order. OpenCV's
+//! error measure (the mean difference over the window) is not worked out, as it is not when
+//! no error array is asked for.
+
+use opencv::core::{self, Mat, MatTraitConst, Point, Point2f, Size, Vector};
+use opencv::video;
+
+/// The window's side, pixels.
+pub const WINDOW: i32 = 11;
+const W: usize = WINDOW as usize;
+/// OpenCV's bilinear weights are fixed point with 14 bits; the image window keeps five
+/// fractional bits of its values, the derivatives none.
+const W_BITS: u32 = 14;
+const I_SHIFT: u32 = W_BITS - 5;
+const FLT_SCALE: f32 = 1.0 / (1u32 << 20) as f32;
+/// The columns of a row OpenCV adds in SSE lanes (the rest one at a time).
+const LANES_END: usize = W / 8 * 8;
+
+/// Where a point's iterations stop, as OpenCV's `TermCriteria::COUNT + EPS`: after
+/// `max_count`, or once a step is `epsilon` long or less (pixels).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Criteria {
+    pub max_count: u32,
+    pub epsilon: f64,
+}
+
+/// One level of a pyramid: its image, and its Scharr derivatives (x and y interleaved), each
+/// at least [`WINDOW`] pixels of border on every side.
+#[derive(Debug, Clone, Copy)]
+struct Level {
+    image: *const u8,
+    image_step: isize,
+    deriv: *const i16,
+    deriv_step: isize,
+    cols: i32,
+    rows: i32,
+}
+
+/// A pyramid of one gray image with its derivatives, as `buildOpticalFlowPyramid` builds it
+/// for an 11 px window (reflected borders on the images, zero on the derivatives).
+#[derive(Debug, Default)]
+pub struct Pyramid {
+    mats: Vector<Mat>,
+    levels: Vec<Level>,
+}
+
+// The levels point into `mats`, which the pyramid owns and changes only in `build`.
+unsafe impl Send for Pyramid {}
+
+impl Pyramid {
+    /// Builds the pyramid of `gray` (one byte a pixel) with up to `max_level` halvings.
+    pub fn build(&mut self, gray: &Mat, max_level: i32) -> opencv::Result<()> {
+        self.levels.clear();
+        video::build_optical_flow_pyramid(
+            gray,
+            &mut self.mats,
+            Size::new(WINDOW, WINDOW),
+            max_level,
+            true,
+            core::BORDER_REFLECT_101,
+            core::BORDER_CONSTANT,
+            true,
+        )?;
+        if !self.mats.len().is_multiple_of(2) {
+            return Err(unexpected(format!(
+                "a pyramid of {} images, not image and derivative pairs",
+                self.mats.len()
+            )));
+        }
+        for k in 0..self.mats.len() / 2 {
+            let (image, deriv) = (self.mats.get(2 * k)?, self.mats.get(2 * k + 1)?);
+            if image.typ() != core::CV_8UC1 || deriv.typ() != core::CV_16SC2 {
+                return Err(unexpected(format!(
+                    "level {k} is of types {} and {}, not one byte and two shorts a pixel",
+                    image.typ(),
+                    deriv.typ()
+                )));
+            }
+            let size = image.size()?;
+            if deriv.size()? != size {
+                return Err(unexpected(format!(
+                    "level {k}'s derivatives are {:?}, its image {size:?}",
+                    deriv.size()?
+                )));
+            }
+            bordered(&image, k)?;
+            bordered(&deriv, k)?;
+            self.levels.push(Level {
+                image: image.data(),
+                image_step: image.step1(0)? as isize,
+                deriv: deriv.data().cast::<i16>(),
+                deriv_step: deriv.step1(0)? as isize,
+                cols: size.width,
+                rows: size.height,
+            });
+        }
+        Ok(())
+    }
+
+    pub fn clear(&mut self) {
+        self.levels.clear();
+        self.mats.clear();
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.levels.is_empty()
+    }
+
+    /// The size of level 0 (the image itself), if built.
+    pub fn size(&self) -> Option<(i32, i32)> {
+        self.levels.first().map(|l| (l.cols, l.rows))
+    }
+}
+
+fn unexpected(message: String) -> opencv::Error {
+    opencv::Error::new(core::StsInternal, message)
+}
+
+/// Refuses a level without [`WINDOW`] pixels of its buffer on every side.
+fn bordered(mat: &Mat, level: usize) -> opencv::Result<()> {
+    let (mut whole, mut offset) = (Size::default(), Point::default());
+    mat.locate_roi(&mut whole, &mut offset)?;
+    let ok = offset.x >= WINDOW
+        && offset.y >= WINDOW
+        && offset.x + mat.cols() + WINDOW <= whole.width
+        && offset.y + mat.rows() + WINDOW <= whole.height;
+    if ok {
+        Ok(())
+    } else {
+        Err(unexpected(format!(
+            "level {level} ({}x{} at {offset:?} in {whole:?}) has less than {WINDOW} px of border",
+            mat.cols(),
+            mat.rows()
+        )))
+    }
+}
+
+/// OpenCV's `cvRound` of a float: to nearest, ties to even (the processor's rounding, as
+/// OpenCV's `_mm_cvtss_si32`).
+#[inline(always)]
+fn round(v: f32) -> i32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_cvtss_si32, _mm_set_ss};
+        // SAFETY: SSE is baseline on x86_64.
+        unsafe { _mm_cvtss_si32(_mm_set_ss(v)) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        v.round_ties_even() as i32
+    }
+}
+
+/// OpenCV's `cvFloor` of a float (truncated, one less where that is above).
+#[inline(always)]
+fn floor(v: f32) -> i32 {
+    let i = v as i32;
+    i - ((i as f32) > v) as i32
+}
+
+/// Bilinear weights for the fractions `a` (x) and `b` (y), OpenCV's fixed point.
+#[inline(always)]
+fn weights(a: f32, b: f32) -> [i32; 4] {
+    let one = (1u32 << W_BITS) as f32;
+    let w00 = round((1.0 - a) * (1.0 - b) * one);
+    let w01 = round(a * (1.0 - b) * one);
+    let w10 = round((1.0 - a) * b * one);
+    [w00, w01, w10, (1 << W_BITS) - w00 - w01 - w10]
+}
+
+#[inline(always)]
+fn descale(v: i32, n: u32) -> i32 {
+    (v + (1 << (n - 1))) >> n
+}
+
+/// A row of the window, padded to 16 columns (zero beyond [`W`] in the derivatives).
+type Row = [i16; 16];
+
+/// A point's window in the previous image: its values (five fractional bits) and its
+/// derivatives by row; the derivatives also as the vector code multiplies them
+/// ([`LANE_ORDER`] for the first eight columns, the last three spread one to a 32-bit lane).
+#[derive(Debug, Clone)]
+#[repr(C, align(16))]
+struct Window {
+    values: [Row; W],
+    dx: [Row; W],
+    dy: [Row; W],
+    lane_dx: [Row; W],
+    lane_dy: [Row; W],
+}
+
+impl Default for Window {
+    fn default() -> Self {
+        let zero = [[0; 16]; W];
+        Self {
+            values: zero,
+            dx: zero,
+            dy: zero,
+            lane_dx: zero,
+            lane_dy: zero,
+        }
+    }
+}
+
+/// Columns 0..8 of a row reordered so that each pair of neighbours holds the two columns
+/// one of OpenCV's mismatch lanes adds (`k` and `k + 4`).
+#[cfg(target_arch = "x86_64")]
+const LANE_ORDER: [usize; 8] = [0, 4, 1, 5, 2, 6, 3, 7];
+
+/// OpenCV's `float` sums over a window, as its SSE code adds them: four lanes for the first
+/// eight columns of each row, one running sum for the last three, and at the end the running
+/// sum plus the lanes (0 + 2) + (1 + 3).
+#[derive(Debug, Clone, Copy, Default)]
+struct OpenCvSum {
+    lanes: [f32; 4],
+    tail: f32,
+}
+
+impl OpenCvSum {
+    /// The gradient's lanes take columns `k` and then `k + 4` of a row, one at a time.
+    #[inline(always)]
+    fn add_row(&mut self, terms: &[i32; W]) {
+        for (x, &t) in terms[..LANES_END].iter().enumerate() {
+            self.lanes[x % 4] += t as f32;
+        }
+        for &t in &terms[LANES_END..] {
+            self.tail += t as f32;
+        }
+    }
+
+    /// The mismatch's lanes take columns `k` and `k + 4` of a row added in integers.
+    #[inline(always)]
+    fn add_row_pairs(&mut self, terms: &[i32; W]) {
+        for x in (0..LANES_END).step_by(8) {
+            for k in 0..4 {
+                self.lanes[k] += (terms[x + k] + terms[x + k + 4]) as f32;
+            }
+        }
+        for &t in &terms[LANES_END..] {
+            self.tail += t as f32;
+        }
+    }
+
+    /// (OpenCV's mismatch lanes reach the total through an interleave that adds zeros, which
+    /// change nothing: no sum here is -0.)
+    #[inline(always)]
+    fn total(&self) -> f32 {
+        let l = &self.lanes;
+        self.tail + ((l[0] + l[2]) + (l[1] + l[3]))
+    }
+}
+
+/// The tracker's buffers, kept from frame to frame.
+#[derive(Debug)]
+pub struct LucasKanade {
+    scaled: Vec<[f32; 2]>,
+    window: Box<Window>,
+    /// SSE4.1 for the windows (else the same integers one at a time).
+    vector: bool,
+}
+
+impl Default for LucasKanade {
+    fn default() -> Self {
+        Self {
+            scaled: Vec::new(),
+            window: Box::default(),
+            vector: vector_available(),
+        }
+    }
+}
+
+fn vector_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("sse4.1")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+impl LucasKanade {
+    /// Tracks `prev_points` of `prev` into `next`, from the first guesses in `next_points`
+    /// (at full scale; OpenCV's `OPTFLOW_USE_INITIAL_FLOW`), over up to `max_level` levels.
+    /// `status` is set per point: 0 where the point was lost at the finest level.
+    #[allow(clippy::too_many_arguments)]
+    pub fn track(
+        &mut self,
+        prev: &Pyramid,
+        next: &Pyramid,
+        prev_points: &[Point2f],
+        next_points: &mut [Point2f],
+        status: &mut Vec<u8>,
+        max_level: i32,
+        criteria: Criteria,
+        min_eigen: f32,
+    ) -> opencv::Result<()> {
+        if prev_points.len() != next_points.len() {
+            return Err(opencv::Error::new(
+                core::StsUnmatchedSizes,
+                format!(
+                    "{} points to track but {} first guesses",
+                    prev_points.len(),
+                    next_points.len()
+                ),
+            ));
+        }
+        if prev.size() != next.size() || prev.is_empty() {
+            return Err(opencv::Error::new(
+                core::StsUnmatchedSizes,
+                format!(
+                    "pyramids of {:?} and {:?}: not the same size",
+                    prev.size(),
+                    next.size()
+                ),
+            ));
+        }
+        status.clear();
+        status.resize(prev_points.len(), 1);
+        let top = max_level
+            .min(prev.levels.len() as i32 - 1)
+            .min(next.levels.len() as i32 - 1)
+            .max(0);
+        let criteria = Criteria {
+            max_count: criteria.max_count.min(100),
+            epsilon: criteria.epsilon.clamp(0.0, 10.0).powi(2),
+        };
+        for level in (0..=top).rev() {
+            let (i, j) = (prev.levels[level as usize], next.levels[level as usize]);
+            self.track_level(
+                &i,
+                &j,
+                level,
+                top,
+                prev_points,
+                next_points,
+                status,
+                criteria,
+                min_eigen,
+            );
+        }
+        Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn track_level(
+        &mut self,
+        i: &Level,
+        j: &Level,
+        level: i32,
+        top: i32,
+        prev_points: &[Point2f],
+        next_points: &mut [Point2f],
+        status: &mut [u8],
+        criteria: Criteria,
+        min_eigen: f32,
+    ) {
+        let scale = (1.0 / (1u32 << level) as f64) as f32;
+        self.scaled.clear();
+        for (p, q) in prev_points.iter().zip(next_points.iter_mut()) {
+            self.scaled.push([p.x * scale, p.y * scale]);
+            *q = if level == top {
+                Point2f::new(q.x * scale, q.y * scale)
+            } else {
+                Point2f::new(q.x * 2.0, q.y * 2.0)
+            };
+        }
+        let half = (W as f32 - 1.0) * 0.5;
+        let vector = self.vector;
+        for (k, &[px, py]) in self.scaled.iter().enumerate() {
+            let (px, py) = (px - half, py - half);
+            let (ix0, iy0) = (floor(px), floor(py));
+            if ix0 < -WINDOW || ix0 >= i.cols || iy0 < -WINDOW || iy0 >= i.rows {
+                if level == 0 {
+                    status[k] = 0;
+                }
+                continue;
+            }
+            let win = &mut *self.window;
+            let w = weights(px - ix0 as f32, py - iy0 as f32);
+            // SAFETY: the window and its one extra row and column lie within the level's
+            // border (checked when the pyramid was built; the corner is inside the bounds
+            // above).
+            let sums = unsafe { extract(vector, i, ix0, iy0, w, win) };
+            let Some(gradient) = Gradient::of(sums, min_eigen) else {
+                if level == 0 {
+                    status[k] = 0;
+                }
+                continue;
+            };
+            let mut at = [next_points[k].x - half, next_points[k].y - half];
+            let mut prev_delta = [0f32; 2];
+            for iteration in 0..criteria.max_count {
+                let (jx0, jy0) = (floor(at[0]), floor(at[1]));
+                if jx0 < -WINDOW || jx0 >= j.cols || jy0 < -WINDOW || jy0 >= j.rows {
+                    if level == 0 {
+                        status[k] = 0;
+                    }
+                    break;
+                }
+                let w = weights(at[0] - jx0 as f32, at[1] - jy0 as f32);
+                // SAFETY: as for the window above, in the next image.
+                let sums = unsafe { mismatch(vector, j, jx0, jy0, w, win) };
+                let delta = gradient.step(sums);
+                at[0] += delta[0];
+                at[1] += delta[1];
+                next_points[k] = Point2f::new(at[0] + half, at[1] + half);
+                let length2 = delta[0] as f64 * delta[0] as f64 + delta[1] as f64 * delta[1] as f64;
+                if length2 <= criteria.epsilon {
+                    break;
+                }
+                // A step back over the last one: the point oscillates, and stops midway.
+                if iteration > 0
+                    && ((delta[0] + prev_delta[0]).abs() as f64) < 0.01
+                    && ((delta[1] + prev_delta[1]).abs() as f64) < 0.01
+                {
+                    next_points[k].x -= delta[0] * 0.5;
+                    next_points[k].y -= delta[1] * 0.5;
+                    break;
+                }
+                prev_delta = delta;
+            }
+        }
+    }
+}
+
+/// A window's gradient matrix (OpenCV's `A11`, `A12`, `A22`) and its inverse determinant.
+struct Gradient {
+    a11: f32,
+    a12: f32,
+    a22: f32,
+    inv_det: f32,
+}
+
+impl Gradient {
+    /// From the window's sums of `dx dx`, `dx dy`, `dy dy`; `None` where the window is too
+    /// flat to track: its smaller eigenvalue (per pixel) below `min_eigen`, or its
+    /// determinant below `f32::EPSILON`.
+    fn of(sums: [f32; 3], min_eigen: f32) -> Option<Self> {
+        let [a11, a12, a22] = sums.map(|s| s * FLT_SCALE);
+        let det = a11 * a22 - a12 * a12;
+        let min_eig =
+            (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2 * W * W) as f32;
+        if min_eig < min_eigen || det < f32::EPSILON {
+            return None;
+        }
+        Some(Self {
+            a11,
+            a12,
+            a22,
+            inv_det: 1.0 / det,
+        })
+    }
+
+    /// The step for the mismatch sums `b1`, `b2` (the differences times each derivative).
+    #[inline]
+    fn step(&self, [b1, b2]: [f32; 2]) -> [f32; 2] {
+        let (b1, b2) = (b1 * FLT_SCALE, b2 * FLT_SCALE);
+        [
+            (self.a12 * b2 - self.a22 * b1) * self.inv_det,
+            (self.a12 * b1 - self.a11 * b2) * self.inv_det,
+        ]
+    }
+}
+
+/// Reads the window at (`x0`, `y0`) of `level` with the bilinear weights `w`, and sums its
+/// products (`dx dx`, `dx dy`, `dy dy`) as OpenCV does.
+///
+/// # Safety
+/// `x0` in `-WINDOW..level.cols` and `y0` in `-WINDOW..level.rows`, and the level's buffers
+/// extend [`WINDOW`] pixels beyond it on every side.
+unsafe fn extract(
+    vector: bool,
+    level: &Level,
+    x0: i32,
+    y0: i32,
+    w: [i32; 4],
+    win: &mut Window,
+) -> [f32; 3] {
+    #[cfg(target_arch = "x86_64")]
+    if vector {
+        // SAFETY: SSE4.1 is there (`vector`); the bounds are the caller's.
+        return unsafe { sse41::extract(level, x0, y0, w, win) };
+    }
+    let _ = vector;
+    let mut sums = [OpenCvSum::default(); 3];
+    let (mut xx, mut xy, mut yy) = ([0i32; W], [0i32; W], [0i32; W]);
+    for y in 0..W {
+        // SAFETY: rows y0 + y and y0 + y + 1 and columns x0 .. x0 + W + 1 lie within the
+        // border (the caller's bounds).
+        unsafe {
+            let src = level
+                .image
+                .offset((y0 + y as i32) as isize * level.image_step + x0 as isize);
+            let below = src.offset(level.image_step);
+            let d = level
+                .deriv
+                .offset((y0 + y as i32) as isize * level.deriv_step + 2 * x0 as isize);
+            let d_below = d.offset(level.deriv_step);
+            for x in 0..W {
+                let v = *src.add(x) as i32 * w[0]
+                    + *src.add(x + 1) as i32 * w[1]
+                    + *below.add(x) as i32 * w[2]
+                    + *below.add(x + 1) as i32 * w[3];
+                win.values[y][x] = descale(v, I_SHIFT) as i16;
+                let (at, next) = (2 * x, 2 * x + 2);
+                let dx = *d.add(at) as i32 * w[0]
+                    + *d.add(next) as i32 * w[1]
+                    + *d_below.add(at) as i32 * w[2]
+                    + *d_below.add(next) as i32 * w[3];
+                let dy = *d.add(at + 1) as i32 * w[0]
+                    + *d.add(next + 1) as i32 * w[1]
+                    + *d_below.add(at + 1) as i32 * w[2]
+                    + *d_below.add(next + 1) as i32 * w[3];
+                let (dx, dy) = (descale(dx, W_BITS), descale(dy, W_BITS));
+                win.dx[y][x] = dx as i16;
+                win.dy[y][x] = dy as i16;
+                (xx[x], xy[x], yy[x]) = (dx * dx, dx * dy, dy * dy);
+            }
+        }
+        sums[0].add_row(&xx);
+        sums[1].add_row(&xy);
+        sums[2].add_row(&yy);
+    }
+    sums.map(|s| s.total())
+}
+
+/// The window's mismatch against the next image at (`x0`, `y0`) with the weights `w`: the
+/// differences' sums times each derivative, as OpenCV adds them.
+///
+/// # Safety
+/// As for [`extract`], in the next image.
+unsafe fn mismatch(
+    vector: bool,
+    level: &Level,
+    x0: i32,
+    y0: i32,
+    w: [i32; 4],
+    win: &Window,
+) -> [f32; 2] {
+    #[cfg(target_arch = "x86_64")]
+    if vector {
+        // SAFETY: SSE4.1 is there (`vector`); the bounds are the caller's.
+        return unsafe { sse41::mismatch(level, x0, y0, w, win) };
+    }
+    let _ = vector;
+    let mut sums = [OpenCvSum::default(); 2];
+    let (mut tx, mut ty) = ([0i32; W], [0i32; W]);
+    for y in 0..W {
+        // SAFETY: rows y0 + y and y0 + y + 1 and columns x0 .. x0 + W + 1 lie within the
+        // border (the caller's bounds).
+        unsafe {
+            let src = level
+                .image
+                .offset((y0 + y as i32) as isize * level.image_step + x0 as isize);
+            let below = src.offset(level.image_step);
+            for x in 0..W {
+                let v = *src.add(x) as i32 * w[0]
+                    + *src.add(x + 1) as i32 * w[1]
+                    + *below.add(x) as i32 * w[2]
+                    + *below.add(x + 1) as i32 * w[3];
+                let d = descale(v, I_SHIFT) - win.values[y][x] as i32;
+                (tx[x], ty[x]) = (d * win.dx[y][x] as i32, d * win.dy[y][x] as i32);
+            }
+        }
+        sums[0].add_row_pairs(&tx);
+        sums[1].add_row_pairs(&ty);
+    }
+    sums.map(|s| s.total())
+}
+
+#[cfg(target_arch = "x86_64")]
+mod sse41 {
+    //! The windows eight and four columns at a time: the same integers as the scalar code,
+    //! and the same `float` additions in the same order.
+
+    use super::{I_SHIFT, LANE_ORDER, Level, W, W_BITS, Window};
+    use std::arch::x86_64::*;
+
+    /// Columns 0..=11 of a row of bytes in a register's low twelve bytes (no read beyond).
+    #[inline(always)]
+    unsafe fn load12(p: *const u8) -> __m128i {
+        // SAFETY: the caller's row has twelve bytes at `p`.
+        unsafe {
+            let lo = _mm_loadl_epi64(p.cast());
+            let hi = _mm_cvtsi32_si128(std::ptr::read_unaligned(p.add(8).cast::<i32>()));
+            _mm_unpacklo_epi64(lo, hi)
+        }
+    }
+
+    /// Weights for `_mm_madd_epi16` over (column, next column) pairs.
+    #[inline(always)]
+    fn pair(a: i32, b: i32) -> __m128i {
+        // SAFETY: SSE2 is baseline on x86_64.
+        unsafe { _mm_set1_epi32((b << 16) | (a & 0xffff)) }
+    }
+
+    /// The shuffle that puts eight shorts in [`LANE_ORDER`].
+    #[inline(always)]
+    fn lane_order() -> __m128i {
+        let mut bytes = [0i8; 16];
+        for (i, &c) in LANE_ORDER.iter().enumerate() {
+            bytes[2 * i] = 2 * c as i8;
+            bytes[2 * i + 1] = 2 * c as i8 + 1;
+        }
+        // SAFETY: 16 bytes from an array of 16.
+        unsafe { _mm_loadu_si128(bytes.as_ptr().cast()) }
+    }
+
+    /// Bilinear sums (not yet descaled) of twelve columns given each row's columns (`a`: 0..7,
+    /// `a1`: 1..8, `t`: 8..11, `t1`: 9..12) for a row and the row below: columns 0-3, 4-7,
+    /// 8-11 in 32 bits.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn bilinear(
+        a: __m128i,
+        a1: __m128i,
+        t: __m128i,
+        t1: __m128i,
+        b: __m128i,
+        b1: __m128i,
+        u: __m128i,
+        u1: __m128i,
+        w0: __m128i,
+        w1: __m128i,
+    ) -> [__m128i; 3] {
+        // SAFETY: SSE2 (the caller's target feature covers it).
+        unsafe {
+            [
+                _mm_add_epi32(
+                    _mm_madd_epi16(_mm_unpacklo_epi16(a, a1), w0),
+                    _mm_madd_epi16(_mm_unpacklo_epi16(b, b1), w1),
+                ),
+                _mm_add_epi32(
+                    _mm_madd_epi16(_mm_unpackhi_epi16(a, a1), w0),
+                    _mm_madd_epi16(_mm_unpackhi_epi16(b, b1), w1),
+                ),
+                _mm_add_epi32(
+                    _mm_madd_epi16(_mm_unpacklo_epi16(t, t1), w0),
+                    _mm_madd_epi16(_mm_unpacklo_epi16(u, u1), w1),
+                ),
+            ]
+        }
+    }
+
+    /// A row's image values (five fractional bits), columns 0..7 and 8..11.
+    #[inline(always)]
+    unsafe fn values(
+        row: *const u8,
+        below: *const u8,
+        w0: __m128i,
+        w1: __m128i,
+    ) -> (__m128i, __m128i) {
+        // SAFETY: the caller's rows have twelve bytes; SSE4.1 is the caller's.
+        unsafe {
+            let (r, s) = (load12(row), load12(below));
+            let sums = bilinear(
+                _mm_cvtepu8_epi16(r),
+                _mm_cvtepu8_epi16(_mm_srli_si128(r, 1)),
+                _mm_cvtepu8_epi16(_mm_srli_si128(r, 8)),
+                _mm_cvtepu8_epi16(_mm_srli_si128(r, 9)),
+                _mm_cvtepu8_epi16(s),
+                _mm_cvtepu8_epi16(_mm_srli_si128(s, 1)),
+                _mm_cvtepu8_epi16(_mm_srli_si128(s, 8)),
+                _mm_cvtepu8_epi16(_mm_srli_si128(s, 9)),
+                w0,
+                w1,
+            );
+            let delta = _mm_set1_epi32(1 << (I_SHIFT - 1));
+            let v = |x: __m128i| _mm_srai_epi32::<{ I_SHIFT as i32 }>(_mm_add_epi32(x, delta));
+            (
+                _mm_packs_epi32(v(sums[0]), v(sums[1])),
+                _mm_packs_epi32(v(sums[2]), _mm_setzero_si128()),
+            )
+        }
+    }
+
+    /// A row of interleaved derivatives (twelve pixels) as x and y apart: (x 0..7, x 8..11,
+    /// y 0..7, y 8..11), the rest zero.
+    #[inline(always)]
+    unsafe fn planar(p: *const i16) -> [__m128i; 4] {
+        // SAFETY: the caller's row has twelve pixels of two shorts at `p`.
+        unsafe {
+            let apart = _mm_setr_epi8(0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15);
+            let d0 = _mm_shuffle_epi8(_mm_loadu_si128(p.cast()), apart);
+            let d1 = _mm_shuffle_epi8(_mm_loadu_si128(p.add(8).cast()), apart);
+            let d2 = _mm_shuffle_epi8(_mm_loadu_si128(p.add(16).cast()), apart);
+            [
+                _mm_unpacklo_epi64(d0, d1),
+                _mm_move_epi64(d2),
+                _mm_unpackhi_epi64(d0, d1),
+                _mm_srli_si128(d2, 8),
+            ]
+        }
+    }
+
+    /// One derivative's row (x or y), columns 0..7 and 8..11, from both rows' planes.
+    #[inline(always)]
+    unsafe fn derivative(
+        a: __m128i,
+        t: __m128i,
+        b: __m128i,
+        u: __m128i,
+        w0: __m128i,
+        w1: __m128i,
+    ) -> (__m128i, __m128i) {
+        // SAFETY: SSSE3/SSE2 (the caller's target feature covers them).
+        unsafe {
+            let sums = bilinear(
+                a,
+                _mm_alignr_epi8(t, a, 2),
+                t,
+                _mm_srli_si128(t, 2),
+                b,
+                _mm_alignr_epi8(u, b, 2),
+                u,
+                _mm_srli_si128(u, 2),
+                w0,
+                w1,
+            );
+            let delta = _mm_set1_epi32(1 << (W_BITS - 1));
+            let v = |x: __m128i| _mm_srai_epi32::<{ W_BITS as i32 }>(_mm_add_epi32(x, delta));
+            // Column 11 is outside the window: zero, so that it adds nothing to any sum.
+            let keep = _mm_setr_epi16(-1, -1, -1, 0, 0, 0, 0, 0);
+            (
+                _mm_packs_epi32(v(sums[0]), v(sums[1])),
+                _mm_and_si128(_mm_packs_epi32(v(sums[2]), _mm_setzero_si128()), keep),
+            )
+        }
+    }
+
+    /// `sum + p[0] + p[1] + p[2]`, one after the other (OpenCV's running sum of a row's last
+    /// three columns).
+    #[inline(always)]
+    unsafe fn add3(sum: __m128, p: __m128) -> __m128 {
+        // SAFETY: SSE (the caller's target feature covers it).
+        unsafe {
+            let s = _mm_add_ss(sum, p);
+            let s = _mm_add_ss(s, _mm_shuffle_ps::<0b01>(p, p));
+            _mm_add_ss(s, _mm_shuffle_ps::<0b10>(p, p))
+        }
+    }
+
+    /// The lanes' (0 + 2) + (1 + 3) added to the running sum, as OpenCV's `v_reduce_sum`.
+    #[inline(always)]
+    unsafe fn total(lanes: __m128, tail: __m128) -> f32 {
+        // SAFETY: SSE2 (the caller's target feature covers it).
+        unsafe {
+            let v = _mm_add_ps(
+                lanes,
+                _mm_castsi128_ps(_mm_srli_si128(_mm_castps_si128(lanes), 8)),
+            );
+            let v = _mm_add_ps(v, _mm_castsi128_ps(_mm_srli_si128(_mm_castps_si128(v), 4)));
+            _mm_cvtss_f32(_mm_add_ss(tail, v))
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn store(row: &mut [i16; 16], lo: __m128i, hi: __m128i) {
+        // SAFETY: 32 bytes into a row of 16 shorts.
+        unsafe {
+            _mm_storeu_si128(row.as_mut_ptr().cast(), lo);
+            _mm_storeu_si128(row.as_mut_ptr().add(8).cast(), hi);
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn load(row: &[i16; 16]) -> (__m128i, __m128i) {
+        // SAFETY: 32 bytes from a row of 16 shorts.
+        unsafe {
+            (
+                _mm_loadu_si128(row.as_ptr().cast()),
+                _mm_loadu_si128(row.as_ptr().add(8).cast()),
+            )
+        }
+    }
+
+    /// [`super::extract`], eight and four columns at a time.
+    ///
+    /// # Safety
+    /// SSE4.1, and [`super::extract`]'s bounds.
+    #[target_feature(enable = "sse4.1")]
+    pub(super) unsafe fn extract(
+        level: &Level,
+        x0: i32,
+        y0: i32,
+        w: [i32; 4],
+        win: &mut Window,
+    ) -> [f32; 3] {
+        let (w0, w1) = (pair(w[0], w[1]), pair(w[2], w[3]));
+        let order = lane_order();
+        let zero = _mm_setzero_ps();
+        let (mut l11, mut l12, mut l22) = (zero, zero, zero);
+        let (mut t11, mut t12, mut t22) = (zero, zero, zero);
+        // SAFETY: rows y0 .. y0 + W + 1, columns x0 .. x0 + W + 1 are within the border.
+        unsafe {
+            let mut src = level
+                .image
+                .offset(y0 as isize * level.image_step + x0 as isize);
+            let mut d = level
+                .deriv
+                .offset(y0 as isize * level.deriv_step + 2 * x0 as isize);
+            let mut here = planar(d);
+            for y in 0..W {
+                let (v0, v1) = values(src, src.offset(level.image_step), w0, w1);
+                store(&mut win.values[y], v0, v1);
+                let below = planar(d.offset(level.deriv_step));
+                let (x0_7, x8_11) = derivative(here[0], here[1], below[0], below[1], w0, w1);
+                let (y0_7, y8_11) = derivative(here[2], here[3], below[2], below[3], w0, w1);
+                store(&mut win.dx[y], x0_7, x8_11);
+                store(&mut win.dy[y], y0_7, y8_11);
+                // For the mismatch: the first eight in lane order, the last three one to a
+                // 32-bit lane.
+                let z = _mm_setzero_si128();
+                store(
+                    &mut win.lane_dx[y],
+                    _mm_shuffle_epi8(x0_7, order),
+                    _mm_unpacklo_epi16(x8_11, z),
+                );
+                store(
+                    &mut win.lane_dy[y],
+                    _mm_shuffle_epi8(y0_7, order),
+                    _mm_unpacklo_epi16(y8_11, z),
+                );
+                // OpenCV's lanes: columns 0..3, then 4..7, multiplied in float.
+                let f = |v: __m128i| _mm_cvtepi32_ps(_mm_cvtepi16_epi32(v));
+                let (fx0, fx1, fx2) = (f(x0_7), f(_mm_srli_si128(x0_7, 8)), f(x8_11));
+                let (fy0, fy1, fy2) = (f(y0_7), f(_mm_srli_si128(y0_7, 8)), f(y8_11));
+                l22 = _mm_add_ps(_mm_mul_ps(fy0, fy0), l22);
+                l12 = _mm_add_ps(_mm_mul_ps(fx0, fy0), l12);
+                l11 = _mm_add_ps(_mm_mul_ps(fx0, fx0), l11);
+                l22 = _mm_add_ps(_mm_mul_ps(fy1, fy1), l22);
+                l12 = _mm_add_ps(_mm_mul_ps(fx1, fy1), l12);
+                l11 = _mm_add_ps(_mm_mul_ps(fx1, fx1), l11);
+                t11 = add3(t11, _mm_mul_ps(fx2, fx2));
+                t12 = add3(t12, _mm_mul_ps(fx2, fy2));
+                t22 = add3(t22, _mm_mul_ps(fy2, fy2));
+                here = below;
+                src = src.offset(level.image_step);
+                d = d.offset(level.deriv_step);
+            }
+            [total(l11, t11), total(l12, t12), total(l22, t22)]
+        }
+    }
+
+    /// [`super::mismatch`], eight and four columns at a time.
+    ///
+    /// # Safety
+    /// SSE4.1, and [`super::mismatch`]'s bounds.
+    #[target_feature(enable = "sse4.1")]
+    pub(super) unsafe fn mismatch(
+        level: &Level,
+        x0: i32,
+        y0: i32,
+        w: [i32; 4],
+        win: &Window,
+    ) -> [f32; 2] {
+        let (w0, w1) = (pair(w[0], w[1]), pair(w[2], w[3]));
+        let order = lane_order();
+        let zero = _mm_setzero_ps();
+        let (mut l1, mut l2, mut t1, mut t2) = (zero, zero, zero, zero);
+        // SAFETY: rows y0 .. y0 + W + 1, columns x0 .. x0 + W + 1 are within the border.
+        unsafe {
+            let mut src = level
+                .image
+                .offset(y0 as isize * level.image_step + x0 as isize);
+            for y in 0..W {
+                let (v0, v1) = values(src, src.offset(level.image_step), w0, w1);
+                let (i0, i1) = load(&win.values[y]);
+                let d0 = _mm_shuffle_epi8(_mm_sub_epi16(v0, i0), order);
+                let d1 = _mm_sub_epi16(v1, i1);
+                let d1 = _mm_unpacklo_epi16(d1, d1);
+                let (x0_7, x8_11) = load(&win.lane_dx[y]);
+                let (y0_7, y8_11) = load(&win.lane_dy[y]);
+                // Each lane: columns k and k + 4 in integers, then in float.
+                l1 = _mm_add_ps(l1, _mm_cvtepi32_ps(_mm_madd_epi16(d0, x0_7)));
+                l2 = _mm_add_ps(l2, _mm_cvtepi32_ps(_mm_madd_epi16(d0, y0_7)));
+                t1 = add3(t1, _mm_cvtepi32_ps(_mm_madd_epi16(d1, x8_11)));
+                t2 = add3(t2, _mm_cvtepi32_ps(_mm_madd_epi16(d1, y8_11)));
+                src = src.offset(level.image_step);
+            }
+            [total(l1, t1), total(l2, t2)]
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{MatTraitManual, Scalar, TermCriteria};
+    use opencv::imgproc;
+
+    /// Seeded texture: smooth noise with hard-edged blocks (derivative sums far past 2^24).
+    fn texture(w: i32, h: i32, seed: u32, dx: f32, dy: f32, contrast: u8) -> Mat {
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        let cols = w as usize;
+        let noise = |x: i32, y: i32| -> u32 {
+            let mut s =
+                (x as u32).wrapping_mul(73_856_093) ^ (y as u32).wrapping_mul(19_349_663) ^ seed;
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            s >> 28
+        };
+        for (i, b) in m.data_bytes_mut().unwrap().iter_mut().enumerate() {
+            let (x, y) = ((i % cols) as f32 - dx, (i / cols) as f32 - dy);
+            let (xi, yi) = (x.floor() as i32, y.floor() as i32);
+            let block = ((xi.div_euclid(9) + yi.div_euclid(7)) % 3 == 0) as u32;
+            let smooth = (60.0 + 40.0 * (x * 0.11).sin() * (y * 0.07).cos()) as u32;
+            *b = (smooth + noise(xi, yi) + block * contrast as u32).min(255) as u8;
+        }
+        m
+    }
+
+    fn pyramid(gray: &Mat) -> Pyramid {
+        let mut p = Pyramid::default();
+        p.build(gray, 3).unwrap();
+        p
+    }
+
+    /// Points over the whole image and beyond its edges, each with a first guess.
+    fn points(
+        w: i32,
+        h: i32,
+        seed: u64,
+        count: usize,
+        guess: [f32; 2],
+        spread: f32,
+    ) -> (Vec<Point2f>, Vec<Point2f>) {
+        let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        let mut next = move || {
+            s ^= s >> 12;
+            s ^= s << 25;
+            s ^= s >> 27;
+            (s.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut prev = Vec::new();
+        let mut first = Vec::new();
+        for _ in 0..count {
+            let p = Point2f::new(
+                next() * (w + 30) as f32 - 15.0,
+                next() * (h + 30) as f32 - 15.0,
+            );
+            prev.push(p);
+            first.push(Point2f::new(
+                p.x + guess[0] + (next() - 0.5) * spread,
+                p.y + guess[1] + (next() - 0.5) * spread,
+            ));
+        }
+        (prev, first)
+    }
+
+    fn opencv_track(
+        prev: &Pyramid,
+        next: &Pyramid,
+        points: &[Point2f],
+        first: &[Point2f],
+    ) -> (Vec<Point2f>, Vec<u8>) {
+        let prev_points = Vector::<Point2f>::from_slice(points);
+        let mut next_points = Vector::<Point2f>::from_slice(first);
+        let mut status = Vector::<u8>::new();
+        video::calc_optical_flow_pyr_lk(
+            &prev.mats,
+            &next.mats,
+            &prev_points,
+            &mut next_points,
+            &mut status,
+            &mut core::no_array(),
+            Size::new(WINDOW, WINDOW),
+            3,
+            TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 20, 0.01).unwrap(),
+            video::OPTFLOW_USE_INITIAL_FLOW,
+            1e-4,
+        )
+        .unwrap();
+        (next_points.as_slice().to_vec(), status.as_slice().to_vec())
+    }
+
+    fn our_track(
+        lk: &mut LucasKanade,
+        prev: &Pyramid,
+        next: &Pyramid,
+        points: &[Point2f],
+        first: &[Point2f],
+    ) -> (Vec<Point2f>, Vec<u8>) {
+        let mut next_points = first.to_vec();
+        let mut status = Vec::new();
+        let criteria = Criteria {
+            max_count: 20,
+            epsilon: 0.01,
+        };
+        lk.track(
+            prev,
+            next,
+            points,
+            &mut next_points,
+            &mut status,
+            3,
+            criteria,
+            1e-4,
+        )
+        .unwrap();
+        (next_points, status)
+    }
+
+    /// Compares bit for bit; returns (points compared, points OpenCV kept).
+    fn compare(
+        lk: &mut LucasKanade,
+        a: &Mat,
+        b: &Mat,
+        points: &[Point2f],
+        first: &[Point2f],
+        what: &str,
+    ) -> (usize, usize) {
+        let (prev, next) = (pyramid(a), pyramid(b));
+        let (want, want_status) = opencv_track(&prev, &next, points, first);
+        for vector in [false, vector_available()] {
+            lk.vector = vector;
+            let (got, got_status) = our_track(lk, &prev, &next, points, first);
+            same(
+                &got,
+                &got_status,
+                &want,
+                &want_status,
+                points,
+                first,
+                &format!("{what} (vector {vector})"),
+            );
+        }
+        (
+            points.len(),
+            want_status.iter().filter(|&&s| s != 0).count(),
+        )
+    }
+
+    fn same(
+        got: &[Point2f],
+        got_status: &[u8],
+        want: &[Point2f],
+        want_status: &[u8],
+        points: &[Point2f],
+        first: &[Point2f],
+        what: &str,
+    ) {
+        for k in 0..points.len() {
+            assert_eq!(
+                (got[k].x.to_bits(), got[k].y.to_bits(), got_status[k]),
+                (want[k].x.to_bits(), want[k].y.to_bits(), want_status[k]),
+                "{what}: point {k} at {:?} from {:?}: ours {:?} {}, OpenCV's {:?} {}",
+                points[k],
+                first[k],
+                got[k],
+                got_status[k],
+                want[k],
+                want_status[k]
+            );
+        }
+    }
+
+    #[test]
+    fn the_tracks_are_opencvs_to_the_bit() {
+        let mut lk = LucasKanade::default();
+        let (mut compared, mut kept) = (0, 0);
+        // The first guesses within `spread` px of the shift; far guesses on hard edges
+        // give mismatch products past 2^24.
+        for (w, h, seed, shift, contrast, spread) in [
+            (640, 360, 1, [2.3f32, -1.6f32], 0u8, 3.0f32),
+            (640, 360, 2, [7.8, 3.1], 120, 3.0),
+            (320, 180, 3, [-0.4, 0.2], 200, 3.0),
+            (97, 61, 4, [1.0, 1.0], 90, 3.0),
+            (640, 360, 5, [25.0, -9.0], 160, 3.0),
+            (640, 360, 6, [3.0, 2.0], 255, 14.0),
+            (320, 180, 7, [-6.0, 1.5], 220, 10.0),
+        ] {
+            let a = texture(w, h, seed, 0.0, 0.0, contrast);
+            let b = texture(w, h, seed, shift[0], shift[1], contrast);
+            let (points, first) = points(w, h, seed as u64, 600, shift, spread);
+            let (c, k) = compare(
+                &mut lk,
+                &a,
+                &b,
+                &points,
+                &first,
+                &format!("{w}x{h} seed {seed}"),
+            );
+            compared += c;
+            kept += k;
+        }
+        assert!(kept > 1500 && kept < compared, "{kept} of {compared} kept");
+    }
+
+    /// Frames of the simulator's main camera as KLT sees them (gray, 640x360), the points
+    /// its own corners, the guess the last frame's motion.
+    #[test]
+    fn the_tracks_of_simulated_frames_are_opencvs() {
+        let (w, h) = (640, 360);
+        let mut feed =
+            pitchcam_sim::SimFeed::new(&pitchcam_sim::SimConfig::new(w as u32, h as u32, 25.0, 3))
+                .unwrap();
+        let mut bgr =
+            Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+        let mut lk = LucasKanade::default();
+        let mut grays = Vec::new();
+        for frame in [0, 1, 40, 41, 42, 90, 91] {
+            feed.render(frame, &mut bgr).unwrap();
+            let mut gray = Mat::default();
+            imgproc::cvt_color(&bgr, &mut gray, imgproc::COLOR_BGR2GRAY, 0).unwrap();
+            grays.push(gray);
+        }
+        let mut kept = 0;
+        for pair in [(0, 1), (2, 3), (3, 4), (5, 6), (1, 2)] {
+            let a = &grays[pair.0];
+            let mut corners = Vector::<Point2f>::new();
+            imgproc::good_features_to_track(
+                a,
+                &mut corners,
+                300,
+                0.01,
+                6.0,
+                &core::no_array(),
+                3,
+                false,
+                0.04,
+            )
+            .unwrap();
+            let points = corners.as_slice().to_vec();
+            let first = points.clone();
+            let (_, k) = compare(
+                &mut lk,
+                a,
+                &grays[pair.1],
+                &points,
+                &first,
+                &format!("frames {pair:?}"),
+            );
+            kept += k;
+        }
+        assert!(kept > 400, "{kept} kept");
+    }
+}
