@@ -378,6 +378,14 @@ impl LucasKanade {
         let half = (W as f32 - 1.0) * 0.5;
         let vector = self.vector;
         for (k, &[px, py]) in self.scaled.iter().enumerate() {
+            // The next point's windows are fetched while this one is worked out: the finest
+            // level's image and derivatives are larger than the cache, and the windows lie
+            // apart.
+            if let Some(&[nx, ny]) = self.scaled.get(k + 1) {
+                prefetch(i, floor(nx - half), floor(ny - half), true);
+                let guess = next_points[k + 1];
+                prefetch(j, floor(guess.x - half), floor(guess.y - half), false);
+            }
             let (px, py) = (px - half, py - half);
             let (ix0, iy0) = (floor(px), floor(py));
             if ix0 < -WINDOW || ix0 >= i.cols || iy0 < -WINDOW || iy0 >= i.rows {
@@ -432,6 +440,38 @@ impl LucasKanade {
             }
         }
     }
+}
+
+/// Asks the processor to fetch the rows of the window at (`x0`, `y0`) of `level` (with its
+/// derivatives when `deriv`) into the cache; nothing where the window is out of bounds.
+#[inline(always)]
+fn prefetch(level: &Level, x0: i32, y0: i32, deriv: bool) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        if x0 < -WINDOW || x0 >= level.cols || y0 < -WINDOW || y0 >= level.rows {
+            return;
+        }
+        for y in 0..=W as isize {
+            let row = (y0 as isize + y) * level.image_step + x0 as isize;
+            // SAFETY: a prefetch does not fault; the address lies within the level's
+            // border all the same (the bounds above).
+            unsafe {
+                let image = level.image.offset(row);
+                _mm_prefetch::<_MM_HINT_T0>(image.cast());
+                _mm_prefetch::<_MM_HINT_T0>(image.add(W).cast());
+                if deriv {
+                    let d = level
+                        .deriv
+                        .offset((y0 as isize + y) * level.deriv_step + 2 * x0 as isize);
+                    _mm_prefetch::<_MM_HINT_T0>(d.cast());
+                    _mm_prefetch::<_MM_HINT_T0>(d.add(2 * W).cast());
+                }
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (level, x0, y0, deriv);
 }
 
 /// A window's gradient matrix (OpenCV's `A11`, `A12`, `A22`) and its inverse determinant.
