@@ -1,15 +1,16 @@
 //! Pyramidal Lucas-Kanade: OpenCV 4.6's `calcOpticalFlowPyrLK` on pyramids that
-//! `buildOpticalFlowPyramid` built with their derivatives, point for point and bit for bit
+//! `buildOpticalFlowPyramid` builds with their derivatives, point for point and bit for bit
 //! (each point's window, its gradient matrix, each iteration's step, where it stops and
 //! whether it is lost), for an 11 x 11 window.
 //!
 //! OpenCV adds the window's products in `float`: four SSE lanes for the first eight columns
-//! of each row, one running sum for the last three, so where a sum passes 2^24 its rounding
-//! depends on that order. Here each sum is first taken exactly in integers, with the sum of
-//! its terms' magnitudes: below 2^24, every partial sum in any order is an exact float, so
-//! the exact total is OpenCV's; otherwise the sum is taken again in OpenCV's order. OpenCV's
-//! error measure (the mean difference over the window) is not worked out, as it is not when
-//! no error array is asked for.
+//! of each row, one running sum for the last three, and at the end the running sum plus the
+//! lanes; where a sum passes 2^24 its rounding depends on that order, so the same additions
+//! are made here in the same order. The pyramid's Scharr derivatives are not built for the
+//! whole of each level: they are worked out where a window reads them, as OpenCV's
+//! `calcScharrDeriv` would (zero outside the image, as its border). OpenCV's error measure
+//! (the mean difference over the window) is not worked out, as it is not when no error
+//! array is asked for.
 
 use opencv::core::{self, Mat, MatTraitConst, Point, Point2f, Size, Vector};
 use opencv::video;
@@ -33,20 +34,18 @@ pub struct Criteria {
     pub epsilon: f64,
 }
 
-/// One level of a pyramid: its image, and its Scharr derivatives (x and y interleaved), each
-/// at least [`WINDOW`] pixels of border on every side.
+/// One level of a pyramid: its image, with at least [`WINDOW`] pixels of border on every
+/// side.
 #[derive(Debug, Clone, Copy)]
 struct Level {
     image: *const u8,
     image_step: isize,
-    deriv: *const i16,
-    deriv_step: isize,
     cols: i32,
     rows: i32,
 }
 
-/// A pyramid of one gray image with its derivatives, as `buildOpticalFlowPyramid` builds it
-/// for an 11 px window (reflected borders on the images, zero on the derivatives).
+/// A pyramid of one gray image, as `buildOpticalFlowPyramid` builds it for an 11 px window
+/// (reflected borders), without its derivatives.
 #[derive(Debug, Default)]
 pub struct Pyramid {
     mats: Vector<Mat>,
@@ -65,42 +64,24 @@ impl Pyramid {
             &mut self.mats,
             Size::new(WINDOW, WINDOW),
             max_level,
-            true,
+            false,
             core::BORDER_REFLECT_101,
             core::BORDER_CONSTANT,
             true,
         )?;
-        if !self.mats.len().is_multiple_of(2) {
-            return Err(unexpected(format!(
-                "a pyramid of {} images, not image and derivative pairs",
-                self.mats.len()
-            )));
-        }
-        for k in 0..self.mats.len() / 2 {
-            let (image, deriv) = (self.mats.get(2 * k)?, self.mats.get(2 * k + 1)?);
-            if image.typ() != core::CV_8UC1 || deriv.typ() != core::CV_16SC2 {
+        for (k, image) in self.mats.iter().enumerate() {
+            if image.typ() != core::CV_8UC1 {
                 return Err(unexpected(format!(
-                    "level {k} is of types {} and {}, not one byte and two shorts a pixel",
-                    image.typ(),
-                    deriv.typ()
-                )));
-            }
-            let size = image.size()?;
-            if deriv.size()? != size {
-                return Err(unexpected(format!(
-                    "level {k}'s derivatives are {:?}, its image {size:?}",
-                    deriv.size()?
+                    "level {k} is of type {}, not one byte a pixel",
+                    image.typ()
                 )));
             }
             bordered(&image, k)?;
-            bordered(&deriv, k)?;
             self.levels.push(Level {
                 image: image.data(),
                 image_step: image.step1(0)? as isize,
-                deriv: deriv.data().cast::<i16>(),
-                deriv_step: deriv.step1(0)? as isize,
-                cols: size.width,
-                rows: size.height,
+                cols: image.cols(),
+                rows: image.rows(),
             });
         }
         Ok(())
@@ -185,12 +166,15 @@ fn descale(v: i32, n: u32) -> i32 {
 /// A row of the window, padded to 16 columns (zero beyond [`W`] in the derivatives).
 type Row = [i16; 16];
 
-/// A point's window in the previous image: its values (five fractional bits) and its
-/// derivatives by row; the derivatives also as the vector code multiplies them
-/// ([`LANE_ORDER`] for the first eight columns, the last three spread one to a 32-bit lane).
+/// A point's window in the previous image: the Scharr derivatives at its pixels and one
+/// more row and column, then its values (five fractional bits) and derivatives by row; the
+/// derivatives also as the vector code multiplies them ([`LANE_ORDER`] for the first eight
+/// columns, the last three spread one to a 32-bit lane).
 #[derive(Debug, Clone)]
 #[repr(C, align(16))]
 struct Window {
+    scharr_x: [Row; W + 1],
+    scharr_y: [Row; W + 1],
     values: [Row; W],
     dx: [Row; W],
     dy: [Row; W],
@@ -202,6 +186,8 @@ impl Default for Window {
     fn default() -> Self {
         let zero = [[0; 16]; W];
         Self {
+            scharr_x: [[0; 16]; W + 1],
+            scharr_y: [[0; 16]; W + 1],
             values: zero,
             dx: zero,
             dy: zero,
@@ -399,7 +385,10 @@ impl LucasKanade {
             // SAFETY: the window and its one extra row and column lie within the level's
             // border (checked when the pyramid was built; the corner is inside the bounds
             // above).
-            let sums = unsafe { extract(vector, i, ix0, iy0, w, win) };
+            let sums = unsafe {
+                scharr(vector, i, ix0, iy0, win);
+                extract(vector, i, ix0, iy0, w, win)
+            };
             let Some(gradient) = Gradient::of(sums, min_eigen) else {
                 if level == 0 {
                     status[k] = 0;
@@ -442,36 +431,85 @@ impl LucasKanade {
     }
 }
 
-/// Asks the processor to fetch the rows of the window at (`x0`, `y0`) of `level` (with its
-/// derivatives when `deriv`) into the cache; nothing where the window is out of bounds.
+/// Asks the processor to fetch the rows of the window at (`x0`, `y0`) of `level` into the
+/// cache (with the row and column about it that its derivatives read when `around`); nothing
+/// where the window is out of bounds.
 #[inline(always)]
-fn prefetch(level: &Level, x0: i32, y0: i32, deriv: bool) {
+fn prefetch(level: &Level, x0: i32, y0: i32, around: bool) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
         if x0 < -WINDOW || x0 >= level.cols || y0 < -WINDOW || y0 >= level.rows {
             return;
         }
-        for y in 0..=W as isize {
-            let row = (y0 as isize + y) * level.image_step + x0 as isize;
+        let (x0, y0, rows) = if around {
+            ((x0 - 1).max(-WINDOW), (y0 - 1).max(-WINDOW), W as i32 + 3)
+        } else {
+            (x0, y0, W as i32 + 1)
+        };
+        let last = level.rows + WINDOW - 1;
+        for y in y0..(y0 + rows).min(last + 1) {
             // SAFETY: a prefetch does not fault; the address lies within the level's
             // border all the same (the bounds above).
             unsafe {
-                let image = level.image.offset(row);
+                let image = level
+                    .image
+                    .offset(y as isize * level.image_step + x0 as isize);
                 _mm_prefetch::<_MM_HINT_T0>(image.cast());
-                _mm_prefetch::<_MM_HINT_T0>(image.add(W).cast());
-                if deriv {
-                    let d = level
-                        .deriv
-                        .offset((y0 as isize + y) * level.deriv_step + 2 * x0 as isize);
-                    _mm_prefetch::<_MM_HINT_T0>(d.cast());
-                    _mm_prefetch::<_MM_HINT_T0>(d.add(2 * W).cast());
-                }
+                _mm_prefetch::<_MM_HINT_T0>(image.add(W + 2).cast());
             }
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (level, x0, y0, deriv);
+    let _ = (level, x0, y0, around);
+}
+
+/// The Scharr derivatives of `level` at (`u`, `v`), inside its image, as OpenCV's
+/// `calcScharrDeriv` (its rows and columns reflected at the edges, as the image's border is).
+///
+/// # Safety
+/// `u` in `0..level.cols`, `v` in `0..level.rows`, and a border about the image.
+#[inline(always)]
+unsafe fn scharr_at(level: &Level, u: i32, v: i32) -> (i16, i16) {
+    // SAFETY: one pixel about (u, v) lies within the image or its border.
+    let p = |du: i32, dv: i32| unsafe {
+        *level
+            .image
+            .offset((v + dv) as isize * level.image_step + (u + du) as isize) as i32
+    };
+    let t0 = |du: i32| 3 * (p(du, -1) + p(du, 1)) + 10 * p(du, 0);
+    let t1 = |du: i32| p(du, 1) - p(du, -1);
+    (
+        (t0(1) - t0(-1)) as i16,
+        (3 * (t1(-1) + t1(1)) + 10 * t1(0)) as i16,
+    )
+}
+
+/// The derivatives at the window at (`x0`, `y0`) and one more row and column, zero outside
+/// the image.
+///
+/// # Safety
+/// `x0` in `-WINDOW..level.cols` and `y0` in `-WINDOW..level.rows`, and the level's border.
+unsafe fn scharr(vector: bool, level: &Level, x0: i32, y0: i32, win: &mut Window) {
+    #[cfg(target_arch = "x86_64")]
+    if vector && sse41::scharr_fits(level, x0, y0) {
+        // SAFETY: SSE4.1 is there (`vector`); the window fits (checked).
+        return unsafe { sse41::scharr(level, x0, y0, win) };
+    }
+    let _ = vector;
+    for r in 0..=W {
+        for c in 0..=W {
+            let (u, v) = (x0 + c as i32, y0 + r as i32);
+            let (gx, gy) = if u < 0 || u >= level.cols || v < 0 || v >= level.rows {
+                (0, 0)
+            } else {
+                // SAFETY: (u, v) is inside the image.
+                unsafe { scharr_at(level, u, v) }
+            };
+            win.scharr_x[r][c] = gx;
+            win.scharr_y[r][c] = gy;
+        }
+    }
 }
 
 /// A window's gradient matrix (OpenCV's `A11`, `A12`, `A22`) and its inverse determinant.
@@ -543,25 +581,19 @@ unsafe fn extract(
                 .image
                 .offset((y0 + y as i32) as isize * level.image_step + x0 as isize);
             let below = src.offset(level.image_step);
-            let d = level
-                .deriv
-                .offset((y0 + y as i32) as isize * level.deriv_step + 2 * x0 as isize);
-            let d_below = d.offset(level.deriv_step);
             for x in 0..W {
                 let v = *src.add(x) as i32 * w[0]
                     + *src.add(x + 1) as i32 * w[1]
                     + *below.add(x) as i32 * w[2]
                     + *below.add(x + 1) as i32 * w[3];
                 win.values[y][x] = descale(v, I_SHIFT) as i16;
-                let (at, next) = (2 * x, 2 * x + 2);
-                let dx = *d.add(at) as i32 * w[0]
-                    + *d.add(next) as i32 * w[1]
-                    + *d_below.add(at) as i32 * w[2]
-                    + *d_below.add(next) as i32 * w[3];
-                let dy = *d.add(at + 1) as i32 * w[0]
-                    + *d.add(next + 1) as i32 * w[1]
-                    + *d_below.add(at + 1) as i32 * w[2]
-                    + *d_below.add(next + 1) as i32 * w[3];
+                let bilinear = |d: &[Row; W + 1]| {
+                    d[y][x] as i32 * w[0]
+                        + d[y][x + 1] as i32 * w[1]
+                        + d[y + 1][x] as i32 * w[2]
+                        + d[y + 1][x + 1] as i32 * w[3]
+                };
+                let (dx, dy) = (bilinear(&win.scharr_x), bilinear(&win.scharr_y));
                 let (dx, dy) = (descale(dx, W_BITS), descale(dy, W_BITS));
                 win.dx[y][x] = dx as i16;
                 win.dy[y][x] = dy as i16;
@@ -725,22 +757,97 @@ mod sse41 {
         }
     }
 
-    /// A row of interleaved derivatives (twelve pixels) as x and y apart: (x 0..7, x 8..11,
-    /// y 0..7, y 8..11), the rest zero.
+    /// Whether [`scharr`] reads within the level's border for the window at (`x0`, `y0`):
+    /// one pixel about it.
     #[inline(always)]
-    unsafe fn planar(p: *const i16) -> [__m128i; 4] {
-        // SAFETY: the caller's row has twelve pixels of two shorts at `p`.
+    pub(super) fn scharr_fits(level: &Level, x0: i32, y0: i32) -> bool {
+        x0 > -super::WINDOW
+            && x0 <= level.cols - 2
+            && y0 > -super::WINDOW
+            && y0 <= level.rows - 2
+            && level.cols < i16::MAX as i32
+    }
+
+    /// [`super::scharr`], a row of twelve at a time.
+    ///
+    /// # Safety
+    /// SSE4.1, [`scharr_fits`], and [`super::scharr`]'s bounds.
+    #[target_feature(enable = "sse4.1")]
+    pub(super) unsafe fn scharr(level: &Level, x0: i32, y0: i32, win: &mut Window) {
+        let step = level.image_step;
+        // SAFETY: rows y0 - 1 ..= y0 + W + 1 and columns x0 - 1 ..= x0 + W + 1 lie within
+        // the border (`scharr_fits`).
         unsafe {
-            let apart = _mm_setr_epi8(0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15);
-            let d0 = _mm_shuffle_epi8(_mm_loadu_si128(p.cast()), apart);
-            let d1 = _mm_shuffle_epi8(_mm_loadu_si128(p.add(8).cast()), apart);
-            let d2 = _mm_shuffle_epi8(_mm_loadu_si128(p.add(16).cast()), apart);
-            [
-                _mm_unpacklo_epi64(d0, d1),
-                _mm_move_epi64(d2),
-                _mm_unpackhi_epi64(d0, d1),
-                _mm_srli_si128(d2, 8),
-            ]
+            let base = level
+                .image
+                .offset((y0 - 1) as isize * step + (x0 - 1) as isize);
+            // Columns x0 - 1 ..= x0 + 6 and x0 + 7 ..= x0 + 12 of a row, widened.
+            let load = |k: usize| {
+                let p = base.offset(k as isize * step);
+                let a = _mm_loadl_epi64(p.cast());
+                let b = _mm_loadl_epi64(p.add(6).cast());
+                (
+                    _mm_cvtepu8_epi16(a),
+                    _mm_cvtepu8_epi16(_mm_srli_si128::<2>(b)),
+                )
+            };
+            let (three, ten) = (_mm_set1_epi16(3), _mm_set1_epi16(10));
+            let vertical = |a: __m128i, b: __m128i, c: __m128i| {
+                _mm_add_epi16(
+                    _mm_mullo_epi16(_mm_add_epi16(a, c), three),
+                    _mm_mullo_epi16(b, ten),
+                )
+            };
+            let mut keep_lo = _mm_set1_epi16(-1);
+            let mut keep_hi = _mm_setr_epi16(-1, -1, -1, -1, 0, 0, 0, 0);
+            if x0 < 0 || x0 + W as i32 >= level.cols {
+                let u = _mm_set1_epi16(x0 as i16);
+                let inside = |u: __m128i| {
+                    _mm_and_si128(
+                        _mm_cmpgt_epi16(u, _mm_set1_epi16(-1)),
+                        _mm_cmpgt_epi16(_mm_set1_epi16(level.cols as i16), u),
+                    )
+                };
+                keep_lo = inside(_mm_add_epi16(u, _mm_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7)));
+                keep_hi = _mm_and_si128(
+                    keep_hi,
+                    inside(_mm_add_epi16(
+                        u,
+                        _mm_setr_epi16(8, 9, 10, 11, 12, 13, 14, 15),
+                    )),
+                );
+            }
+            // Each output column's left, own and right neighbours in a widened row.
+            let own =
+                |t: (__m128i, __m128i)| (_mm_alignr_epi8::<2>(t.1, t.0), _mm_srli_si128::<2>(t.1));
+            let right =
+                |t: (__m128i, __m128i)| (_mm_alignr_epi8::<4>(t.1, t.0), _mm_srli_si128::<4>(t.1));
+            let (mut above, mut here) = (load(0), load(1));
+            for r in 0..=W {
+                let below = load(r + 2);
+                let v = y0 + r as i32;
+                let zero = _mm_setzero_si128();
+                let (mut x, mut y) = ((zero, zero), (zero, zero));
+                if v >= 0 && v < level.rows {
+                    let t0 = (
+                        vertical(above.0, here.0, below.0),
+                        vertical(above.1, here.1, below.1),
+                    );
+                    let t1 = (
+                        _mm_sub_epi16(below.0, above.0),
+                        _mm_sub_epi16(below.1, above.1),
+                    );
+                    let r0 = right(t0);
+                    x = (_mm_sub_epi16(r0.0, t0.0), _mm_sub_epi16(r0.1, t0.1));
+                    let (o1, r1) = (own(t1), right(t1));
+                    y = (vertical(t1.0, o1.0, r1.0), vertical(t1.1, o1.1, r1.1));
+                    x = (_mm_and_si128(x.0, keep_lo), _mm_and_si128(x.1, keep_hi));
+                    y = (_mm_and_si128(y.0, keep_lo), _mm_and_si128(y.1, keep_hi));
+                }
+                store(&mut win.scharr_x[r], x.0, x.1);
+                store(&mut win.scharr_y[r], y.0, y.1);
+                (above, here) = (here, below);
+            }
         }
     }
 
@@ -847,14 +954,15 @@ mod sse41 {
             let mut src = level
                 .image
                 .offset(y0 as isize * level.image_step + x0 as isize);
-            let mut d = level
-                .deriv
-                .offset(y0 as isize * level.deriv_step + 2 * x0 as isize);
-            let mut here = planar(d);
+            let planar = |r: usize| {
+                let (x, y) = (load(&win.scharr_x[r]), load(&win.scharr_y[r]));
+                [x.0, x.1, y.0, y.1]
+            };
+            let mut here = planar(0);
             for y in 0..W {
                 let (v0, v1) = values(src, src.offset(level.image_step), w0, w1);
                 store(&mut win.values[y], v0, v1);
-                let below = planar(d.offset(level.deriv_step));
+                let below = planar(y + 1);
                 let (x0_7, x8_11) = derivative(here[0], here[1], below[0], below[1], w0, w1);
                 let (y0_7, y8_11) = derivative(here[2], here[3], below[2], below[3], w0, w1);
                 store(&mut win.dx[y], x0_7, x8_11);
@@ -887,7 +995,6 @@ mod sse41 {
                 t22 = add3(t22, _mm_mul_ps(fy2, fy2));
                 here = below;
                 src = src.offset(level.image_step);
-                d = d.offset(level.deriv_step);
             }
             [total(l11, t11), total(l12, t12), total(l22, t22)]
         }
@@ -1135,6 +1242,84 @@ mod tests {
             kept += k;
         }
         assert!(kept > 1500 && kept < compared, "{kept} of {compared} kept");
+    }
+
+    /// The derivatives a window reads are OpenCV's pyramid's (zero on its border), at every
+    /// level, for windows inside, across the edges and out to the border's end.
+    #[test]
+    fn the_window_derivatives_are_opencvs() {
+        let mut lk = LucasKanade::default();
+        for (w, h, seed) in [(97, 61, 1), (640, 360, 2), (40, 23, 3)] {
+            let gray = texture(w, h, seed, 0.3, 0.0, 200);
+            let ours = pyramid(&gray);
+            let mut theirs = Vector::<Mat>::new();
+            video::build_optical_flow_pyramid(
+                &gray,
+                &mut theirs,
+                Size::new(WINDOW, WINDOW),
+                3,
+                true,
+                core::BORDER_REFLECT_101,
+                core::BORDER_CONSTANT,
+                true,
+            )
+            .unwrap();
+            assert_eq!(theirs.len(), 2 * ours.levels.len());
+            let mut compared = 0;
+            for (k, level) in ours.levels.iter().enumerate() {
+                let deriv = theirs.get(2 * k + 1).unwrap();
+                let (base, step) = (deriv.data().cast::<i16>(), deriv.step1(0).unwrap() as isize);
+                let mut corners: Vec<(i32, i32)> = Vec::new();
+                for x0 in (-WINDOW..level.cols).step_by(3) {
+                    for y0 in [
+                        -WINDOW,
+                        -10,
+                        -1,
+                        0,
+                        1,
+                        level.rows / 2,
+                        level.rows - 12,
+                        level.rows - 2,
+                        level.rows - 1,
+                    ] {
+                        corners.push((x0, y0));
+                    }
+                }
+                for y0 in -WINDOW..level.rows {
+                    corners.push((-WINDOW, y0));
+                    corners.push((level.cols - 1, y0));
+                }
+                for vector in [false, vector_available()] {
+                    lk.vector = vector;
+                    for &(x0, y0) in &corners {
+                        if y0 < -WINDOW || y0 >= level.rows {
+                            continue;
+                        }
+                        let win = &mut *lk.window;
+                        // SAFETY: the corner is within the bounds `scharr` asks.
+                        unsafe { scharr(vector, level, x0, y0, win) };
+                        for r in 0..=W {
+                            for c in 0..=W {
+                                let (u, v) = (x0 + c as i32, y0 + r as i32);
+                                // SAFETY: within OpenCV's border of the derivatives.
+                                let want = unsafe {
+                                    let at = base.offset(v as isize * step + 2 * u as isize);
+                                    (*at, *at.add(1))
+                                };
+                                let got = (win.scharr_x[r][c], win.scharr_y[r][c]);
+                                assert_eq!(
+                                    got, want,
+                                    "{w}x{h} level {k} window at ({x0}, {y0}), pixel ({u}, {v}), vector {vector}"
+                                );
+                                compared += 1;
+                            }
+                            assert!(win.scharr_x[r][W + 1..].iter().all(|&d| d == 0));
+                        }
+                    }
+                }
+            }
+            assert!(compared > 100_000, "{compared} derivatives compared");
+        }
     }
 
     /// Frames of the simulator's main camera as KLT sees them (gray, 640x360), the points
