@@ -299,19 +299,19 @@ fn main() -> anyhow::Result<()> {
     );
     // Vision allocates on every frame (the target is zero, missed): the OpenCV binding boxes
     // each array argument of each call (one `_InputArray` or `_OutputArray` per argument).
-    // About 115 a frame from BGR and 116 from NV12 since KLT's corners are found in Rust (171
-    // and 175 with OpenCV's `goodFeaturesToTrack`; 830 and 786 before the player finder
-    // labelled and eroded its regions and the pitch region's borders were followed in Rust;
-    // 285 and 309 with the pitch region's contours from OpenCV); more than 150 is that work
-    // undone.
+    // About 103 a frame from BGR and 104 from NV12 since KLT's Lucas-Kanade is ours (113 and
+    // 114 with OpenCV's `calcOpticalFlowPyrLK`; 171 and 175 with OpenCV's
+    // `goodFeaturesToTrack`; 830 and 786 before the player finder labelled and eroded its
+    // regions and the pitch region's borders were followed in Rust); more than 130 is that
+    // work undone.
     anyhow::ensure!(
         counts.vision > 0,
         "vision allocated nothing: the count is broken"
     );
     for (format, count) in [("BGR", counts.vision), ("NV12", counts.vision_nv12)] {
         anyhow::ensure!(
-            per_frame(count) <= 150.0,
-            "vision allocated {:.1} times a frame from {format}, more than 150",
+            per_frame(count) <= 130.0,
+            "vision allocated {:.1} times a frame from {format}, more than 130",
             per_frame(count)
         );
     }
