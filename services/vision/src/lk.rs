@@ -175,11 +175,40 @@ type Row = [i16; 16];
 struct Window {
     scharr_x: [Row; W + 1],
     scharr_y: [Row; W + 1],
-    values: [Row; W],
+    values: Halves,
     dx: [Row; W],
     dy: [Row; W],
-    lane_dx: [Row; W],
-    lane_dy: [Row; W],
+    lane_dx: Halves,
+    lane_dy: Halves,
+}
+
+/// Rows of sixteen shorts kept as two planes of eight columns, so that two rows' halves lie
+/// together (for AVX2, two rows at a time).
+#[derive(Debug, Clone, Default)]
+#[repr(C, align(32))]
+struct Halves {
+    lo: [[i16; 8]; W],
+    hi: [[i16; 8]; W],
+}
+
+impl Halves {
+    #[inline(always)]
+    fn get(&self, y: usize, x: usize) -> i16 {
+        if x < 8 {
+            self.lo[y][x]
+        } else {
+            self.hi[y][x - 8]
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, y: usize, x: usize, v: i16) {
+        if x < 8 {
+            self.lo[y][x] = v;
+        } else {
+            self.hi[y][x - 8] = v;
+        }
+    }
 }
 
 impl Default for Window {
@@ -188,11 +217,11 @@ impl Default for Window {
         Self {
             scharr_x: [[0; 16]; W + 1],
             scharr_y: [[0; 16]; W + 1],
-            values: zero,
+            values: Halves::default(),
             dx: zero,
             dy: zero,
-            lane_dx: zero,
-            lane_dy: zero,
+            lane_dx: Halves::default(),
+            lane_dy: Halves::default(),
         }
     }
 }
@@ -252,6 +281,8 @@ pub struct LucasKanade {
     window: Box<Window>,
     /// SSE4.1 for the windows (else the same integers one at a time).
     vector: bool,
+    /// AVX2 for the mismatch, two rows at a time (with `vector`).
+    wide: bool,
 }
 
 impl Default for LucasKanade {
@@ -260,7 +291,19 @@ impl Default for LucasKanade {
             scaled: Vec::new(),
             window: Box::default(),
             vector: vector_available(),
+            wide: wide_available(),
         }
+    }
+}
+
+fn wide_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        vector_available() && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -362,7 +405,7 @@ impl LucasKanade {
             };
         }
         let half = (W as f32 - 1.0) * 0.5;
-        let vector = self.vector;
+        let (vector, wide) = (self.vector, self.wide);
         for (k, &[px, py]) in self.scaled.iter().enumerate() {
             // The next point's windows are fetched while this one is worked out: the finest
             // level's image and derivatives are larger than the cache, and the windows lie
@@ -407,7 +450,7 @@ impl LucasKanade {
                 }
                 let w = weights(at[0] - jx0 as f32, at[1] - jy0 as f32);
                 // SAFETY: as for the window above, in the next image.
-                let sums = unsafe { mismatch(vector, j, jx0, jy0, w, win) };
+                let sums = unsafe { mismatch(vector, wide, j, jx0, jy0, w, win) };
                 let delta = gradient.step(sums);
                 at[0] += delta[0];
                 at[1] += delta[1];
@@ -586,7 +629,7 @@ unsafe fn extract(
                     + *src.add(x + 1) as i32 * w[1]
                     + *below.add(x) as i32 * w[2]
                     + *below.add(x + 1) as i32 * w[3];
-                win.values[y][x] = descale(v, I_SHIFT) as i16;
+                win.values.set(y, x, descale(v, I_SHIFT) as i16);
                 let bilinear = |d: &[Row; W + 1]| {
                     d[y][x] as i32 * w[0]
                         + d[y][x + 1] as i32 * w[1]
@@ -614,6 +657,7 @@ unsafe fn extract(
 /// As for [`extract`], in the next image.
 unsafe fn mismatch(
     vector: bool,
+    wide: bool,
     level: &Level,
     x0: i32,
     y0: i32,
@@ -621,11 +665,16 @@ unsafe fn mismatch(
     win: &Window,
 ) -> [f32; 2] {
     #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: AVX2 is there (`wide`); the bounds are the caller's.
+        return unsafe { avx2::mismatch(level, x0, y0, w, win) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if vector {
         // SAFETY: SSE4.1 is there (`vector`); the bounds are the caller's.
         return unsafe { sse41::mismatch(level, x0, y0, w, win) };
     }
-    let _ = vector;
+    let _ = (vector, wide);
     let mut sums = [OpenCvSum::default(); 2];
     let (mut tx, mut ty) = ([0i32; W], [0i32; W]);
     for y in 0..W {
@@ -641,7 +690,7 @@ unsafe fn mismatch(
                     + *src.add(x + 1) as i32 * w[1]
                     + *below.add(x) as i32 * w[2]
                     + *below.add(x + 1) as i32 * w[3];
-                let d = descale(v, I_SHIFT) - win.values[y][x] as i32;
+                let d = descale(v, I_SHIFT) - win.values.get(y, x) as i32;
                 (tx[x], ty[x]) = (d * win.dx[y][x] as i32, d * win.dy[y][x] as i32);
             }
         }
@@ -656,7 +705,7 @@ mod sse41 {
     //! The windows eight and four columns at a time: the same integers as the scalar code,
     //! and the same `float` additions in the same order.
 
-    use super::{I_SHIFT, LANE_ORDER, Level, W, W_BITS, Window};
+    use super::{Halves, I_SHIFT, LANE_ORDER, Level, W, W_BITS, Window};
     use std::arch::x86_64::*;
 
     /// Columns 0..=11 of a row of bytes in a register's low twelve bytes (no read beyond).
@@ -922,6 +971,26 @@ mod sse41 {
     }
 
     #[inline(always)]
+    unsafe fn store_halves(h: &mut Halves, y: usize, lo: __m128i, hi: __m128i) {
+        // SAFETY: 16 bytes into each half-row of eight shorts.
+        unsafe {
+            _mm_storeu_si128(h.lo[y].as_mut_ptr().cast(), lo);
+            _mm_storeu_si128(h.hi[y].as_mut_ptr().cast(), hi);
+        }
+    }
+
+    #[inline(always)]
+    pub(super) unsafe fn load_halves(h: &Halves, y: usize) -> (__m128i, __m128i) {
+        // SAFETY: 16 bytes from each half-row of eight shorts.
+        unsafe {
+            (
+                _mm_loadu_si128(h.lo[y].as_ptr().cast()),
+                _mm_loadu_si128(h.hi[y].as_ptr().cast()),
+            )
+        }
+    }
+
+    #[inline(always)]
     unsafe fn load(row: &[i16; 16]) -> (__m128i, __m128i) {
         // SAFETY: 32 bytes from a row of 16 shorts.
         unsafe {
@@ -961,7 +1030,7 @@ mod sse41 {
             let mut here = planar(0);
             for y in 0..W {
                 let (v0, v1) = values(src, src.offset(level.image_step), w0, w1);
-                store(&mut win.values[y], v0, v1);
+                store_halves(&mut win.values, y, v0, v1);
                 let below = planar(y + 1);
                 let (x0_7, x8_11) = derivative(here[0], here[1], below[0], below[1], w0, w1);
                 let (y0_7, y8_11) = derivative(here[2], here[3], below[2], below[3], w0, w1);
@@ -970,13 +1039,15 @@ mod sse41 {
                 // For the mismatch: the first eight in lane order, the last three one to a
                 // 32-bit lane.
                 let z = _mm_setzero_si128();
-                store(
-                    &mut win.lane_dx[y],
+                store_halves(
+                    &mut win.lane_dx,
+                    y,
                     _mm_shuffle_epi8(x0_7, order),
                     _mm_unpacklo_epi16(x8_11, z),
                 );
-                store(
-                    &mut win.lane_dy[y],
+                store_halves(
+                    &mut win.lane_dy,
+                    y,
                     _mm_shuffle_epi8(y0_7, order),
                     _mm_unpacklo_epi16(y8_11, z),
                 );
@@ -1012,23 +1083,47 @@ mod sse41 {
         w: [i32; 4],
         win: &Window,
     ) -> [f32; 2] {
+        let zero = _mm_setzero_ps();
+        let mut sums = [zero; 4];
+        // SAFETY: the caller's bounds.
+        // SAFETY: the caller's bounds; SSE2 for the totals.
+        unsafe {
+            mismatch_rows(level, x0, y0, w, win, 0..W, &mut sums);
+            [total(sums[0], sums[2]), total(sums[1], sums[3])]
+        }
+    }
+
+    /// The mismatch of window `rows`, into OpenCV's lanes and running sums (b1's lanes, b2's
+    /// lanes, b1's running sum, b2's).
+    ///
+    /// # Safety
+    /// SSE4.1, and [`super::mismatch`]'s bounds.
+    #[target_feature(enable = "sse4.1")]
+    pub(super) unsafe fn mismatch_rows(
+        level: &Level,
+        x0: i32,
+        y0: i32,
+        w: [i32; 4],
+        win: &Window,
+        rows: std::ops::Range<usize>,
+        sums: &mut [__m128; 4],
+    ) {
         let (w0, w1) = (pair(w[0], w[1]), pair(w[2], w[3]));
         let order = lane_order();
-        let zero = _mm_setzero_ps();
-        let (mut l1, mut l2, mut t1, mut t2) = (zero, zero, zero, zero);
+        let [mut l1, mut l2, mut t1, mut t2] = *sums;
         // SAFETY: rows y0 .. y0 + W + 1, columns x0 .. x0 + W + 1 are within the border.
         unsafe {
             let mut src = level
                 .image
-                .offset(y0 as isize * level.image_step + x0 as isize);
-            for y in 0..W {
+                .offset((y0 as isize + rows.start as isize) * level.image_step + x0 as isize);
+            for y in rows {
                 let (v0, v1) = values(src, src.offset(level.image_step), w0, w1);
-                let (i0, i1) = load(&win.values[y]);
+                let (i0, i1) = load_halves(&win.values, y);
                 let d0 = _mm_shuffle_epi8(_mm_sub_epi16(v0, i0), order);
                 let d1 = _mm_sub_epi16(v1, i1);
                 let d1 = _mm_unpacklo_epi16(d1, d1);
-                let (x0_7, x8_11) = load(&win.lane_dx[y]);
-                let (y0_7, y8_11) = load(&win.lane_dy[y]);
+                let (x0_7, x8_11) = load_halves(&win.lane_dx, y);
+                let (y0_7, y8_11) = load_halves(&win.lane_dy, y);
                 // Each lane: columns k and k + 4 in integers, then in float.
                 l1 = _mm_add_ps(l1, _mm_cvtepi32_ps(_mm_madd_epi16(d0, x0_7)));
                 l2 = _mm_add_ps(l2, _mm_cvtepi32_ps(_mm_madd_epi16(d0, y0_7)));
@@ -1036,7 +1131,134 @@ mod sse41 {
                 t2 = add3(t2, _mm_cvtepi32_ps(_mm_madd_epi16(d1, y8_11)));
                 src = src.offset(level.image_step);
             }
-            [total(l1, t1), total(l2, t2)]
+        }
+        *sums = [l1, l2, t1, t2];
+    }
+
+    /// `sum + p[0] + p[1] + p[2]` for the AVX2 code.
+    #[inline(always)]
+    pub(super) unsafe fn add3_of(sum: __m128, p: __m128) -> __m128 {
+        // SAFETY: SSE (the caller's target feature covers it).
+        unsafe { add3(sum, p) }
+    }
+
+    /// OpenCV's total for the AVX2 code.
+    #[inline(always)]
+    pub(super) unsafe fn total_of(lanes: __m128, tail: __m128) -> f32 {
+        // SAFETY: SSE2 (the caller's target feature covers it).
+        unsafe { total(lanes, tail) }
+    }
+
+    /// [`lane_order`] for the AVX2 code.
+    #[inline(always)]
+    pub(super) fn lane_order_of() -> __m128i {
+        lane_order()
+    }
+
+    /// [`load12`] for the AVX2 code.
+    #[inline(always)]
+    pub(super) unsafe fn load12_of(p: *const u8) -> __m128i {
+        // SAFETY: the caller's.
+        unsafe { load12(p) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    //! The mismatch two rows at a time: each 128-bit half of a register one row, as the SSE4.1
+    //! code; the rows' sums then added one row after the other, in OpenCV's order.
+
+    use super::sse41::{add3_of, lane_order_of, load12_of, mismatch_rows, total_of};
+    use super::{I_SHIFT, Level, W, Window};
+    use std::arch::x86_64::*;
+
+    /// [`super::mismatch`], rows 0..10 two at a time, row 10 by the SSE4.1 code.
+    ///
+    /// # Safety
+    /// AVX2, and [`super::mismatch`]'s bounds.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn mismatch(
+        level: &Level,
+        x0: i32,
+        y0: i32,
+        w: [i32; 4],
+        win: &Window,
+    ) -> [f32; 2] {
+        let w0 = _mm256_set1_epi32((w[1] << 16) | (w[0] & 0xffff));
+        let w1 = _mm256_set1_epi32((w[3] << 16) | (w[2] & 0xffff));
+        let order = {
+            let o = lane_order_of();
+            _mm256_set_m128i(o, o)
+        };
+        let delta = _mm256_set1_epi32(1 << (I_SHIFT - 1));
+        let z = _mm256_setzero_si256();
+        let zero = _mm_setzero_ps();
+        let (mut l1, mut l2, mut t1, mut t2) = (zero, zero, zero, zero);
+        let step = level.image_step;
+        // SAFETY: rows y0 .. y0 + W + 1, columns x0 .. x0 + W + 1 are within the border.
+        unsafe {
+            let src = level.image.offset(y0 as isize * step + x0 as isize);
+            let mut upper = load12_of(src);
+            for y in (0..W - 1).step_by(2) {
+                let (middle, lower) = (
+                    load12_of(src.offset((y as isize + 1) * step)),
+                    load12_of(src.offset((y as isize + 2) * step)),
+                );
+                // Each half a window row: its image row and the one below.
+                let top = _mm256_set_m128i(middle, upper);
+                let bottom = _mm256_set_m128i(lower, middle);
+                let widen = |r: __m256i| {
+                    let r1 = _mm256_srli_si256::<1>(r);
+                    (
+                        _mm256_unpacklo_epi8(r, z),
+                        _mm256_unpacklo_epi8(r1, z),
+                        _mm256_unpackhi_epi8(r, z),
+                        _mm256_unpackhi_epi8(r1, z),
+                    )
+                };
+                let (a, a1, t, t_1) = widen(top);
+                let (b, b1, u, u1) = widen(bottom);
+                let sum = |p: __m256i, q: __m256i| {
+                    _mm256_srai_epi32::<{ I_SHIFT as i32 }>(_mm256_add_epi32(
+                        _mm256_add_epi32(_mm256_madd_epi16(p, w0), _mm256_madd_epi16(q, w1)),
+                        delta,
+                    ))
+                };
+                let c0 = sum(_mm256_unpacklo_epi16(a, a1), _mm256_unpacklo_epi16(b, b1));
+                let c4 = sum(_mm256_unpackhi_epi16(a, a1), _mm256_unpackhi_epi16(b, b1));
+                let c8 = sum(_mm256_unpacklo_epi16(t, t_1), _mm256_unpacklo_epi16(u, u1));
+                let v0 = _mm256_packs_epi32(c0, c4);
+                let v1 = _mm256_packs_epi32(c8, z);
+                let load2 = |h: &[[i16; 8]; W]| _mm256_loadu_si256(h[y].as_ptr().cast());
+                let d0 = _mm256_shuffle_epi8(_mm256_sub_epi16(v0, load2(&win.values.lo)), order);
+                let d1 = _mm256_sub_epi16(v1, load2(&win.values.hi));
+                let d1 = _mm256_unpacklo_epi16(d1, d1);
+                let p1 = _mm256_cvtepi32_ps(_mm256_madd_epi16(d0, load2(&win.lane_dx.lo)));
+                let p2 = _mm256_cvtepi32_ps(_mm256_madd_epi16(d0, load2(&win.lane_dy.lo)));
+                let q1 = _mm256_cvtepi32_ps(_mm256_madd_epi16(d1, load2(&win.lane_dx.hi)));
+                let q2 = _mm256_cvtepi32_ps(_mm256_madd_epi16(d1, load2(&win.lane_dy.hi)));
+                // Row y, then row y + 1.
+                l1 = _mm_add_ps(
+                    _mm_add_ps(l1, _mm256_castps256_ps128(p1)),
+                    _mm256_extractf128_ps::<1>(p1),
+                );
+                l2 = _mm_add_ps(
+                    _mm_add_ps(l2, _mm256_castps256_ps128(p2)),
+                    _mm256_extractf128_ps::<1>(p2),
+                );
+                t1 = add3_of(
+                    add3_of(t1, _mm256_castps256_ps128(q1)),
+                    _mm256_extractf128_ps::<1>(q1),
+                );
+                t2 = add3_of(
+                    add3_of(t2, _mm256_castps256_ps128(q2)),
+                    _mm256_extractf128_ps::<1>(q2),
+                );
+                upper = lower;
+            }
+            let mut sums = [l1, l2, t1, t2];
+            mismatch_rows(level, x0, y0, w, win, W - 1..W, &mut sums);
+            [total_of(sums[0], sums[2]), total_of(sums[1], sums[3])]
         }
     }
 }
@@ -1169,8 +1391,12 @@ mod tests {
     ) -> (usize, usize) {
         let (prev, next) = (pyramid(a), pyramid(b));
         let (want, want_status) = opencv_track(&prev, &next, points, first);
-        for vector in [false, vector_available()] {
-            lk.vector = vector;
+        for (vector, wide) in [
+            (false, false),
+            (vector_available(), false),
+            (vector_available(), wide_available()),
+        ] {
+            (lk.vector, lk.wide) = (vector, wide);
             let (got, got_status) = our_track(lk, &prev, &next, points, first);
             same(
                 &got,
@@ -1179,7 +1405,7 @@ mod tests {
                 &want_status,
                 points,
                 first,
-                &format!("{what} (vector {vector})"),
+                &format!("{what} (vector {vector}, wide {wide})"),
             );
         }
         (
