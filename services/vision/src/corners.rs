@@ -680,17 +680,12 @@ mod tests {
     #[test]
     fn the_corners_of_simulated_frames_are_opencvs() {
         let (w, h) = (640, 360);
-        let mut feed =
-            pitchcam_sim::SimFeed::new(&pitchcam_sim::SimConfig::new(w as u32, h as u32, 25.0, 3))
-                .unwrap();
-        let mut bgr =
-            Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0)).unwrap();
-        let mut gray = Mat::default();
         let mut finder = CornerFinder::default();
         let mut compared = 0;
-        for frame in [0, 40, 80] {
-            feed.render(frame, &mut bgr).unwrap();
-            imgproc::cvt_color(&bgr, &mut gray, imgproc::COLOR_BGR2GRAY, 0).unwrap();
+        for (frame, gray) in [0u64, 40, 80]
+            .into_iter()
+            .zip(crate::simulated_grays(&[0, 40, 80]))
+        {
             let mut mask = mask(w, h, frame as u32 + 1);
             let cols = w as usize;
             mask.data_bytes_mut().unwrap()[..cols * 70].fill(0);

@@ -20,6 +20,27 @@ mod regions;
 mod shuffle;
 mod yuv;
 
+/// Frames of the simulator's main camera (seed 3) as KLT sees them: gray, 640x360.
+#[cfg(test)]
+fn simulated_grays(frames: &[u64]) -> Vec<opencv::core::Mat> {
+    use opencv::core::{CV_8UC3, Mat, Scalar};
+    use opencv::imgproc;
+    let (w, h) = (640, 360);
+    let mut feed = pitchcam_sim::SimFeed::new(&pitchcam_sim::SimConfig::new(w, h, 25.0, 3))
+        .expect("the simulator");
+    let mut bgr = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))
+        .expect("a frame");
+    frames
+        .iter()
+        .map(|&frame| {
+            feed.render(frame, &mut bgr).expect("a rendered frame");
+            let mut gray = Mat::default();
+            imgproc::cvt_color(&bgr, &mut gray, imgproc::COLOR_BGR2GRAY, 0).expect("gray");
+            gray
+        })
+        .collect()
+}
+
 use pitchcam_messages::{
     Features, FrameHeader, PlayerBox, TopicError, features_topic, flags, frames_topic, pose_topic,
 };

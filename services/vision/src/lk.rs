@@ -594,6 +594,31 @@ impl Gradient {
     }
 }
 
+/// A window row's image values (five fractional bits): row `y` of `level` from column `x0`,
+/// with the bilinear weights `w`.
+///
+/// # Safety
+/// Rows `y` and `y + 1` and columns `x0 ..= x0 + W` lie within the level's border.
+#[inline(always)]
+unsafe fn image_row(level: &Level, x0: i32, y: i32, w: [i32; 4]) -> [i32; W] {
+    let mut out = [0; W];
+    // SAFETY: the caller's bounds.
+    unsafe {
+        let src = level
+            .image
+            .offset(y as isize * level.image_step + x0 as isize);
+        let below = src.offset(level.image_step);
+        for (x, v) in out.iter_mut().enumerate() {
+            let sum = *src.add(x) as i32 * w[0]
+                + *src.add(x + 1) as i32 * w[1]
+                + *below.add(x) as i32 * w[2]
+                + *below.add(x + 1) as i32 * w[3];
+            *v = descale(sum, I_SHIFT);
+        }
+    }
+    out
+}
+
 /// Reads the window at (`x0`, `y0`) of `level` with the bilinear weights `w`, and sums its
 /// products (`dx dx`, `dx dy`, `dy dy`) as OpenCV does.
 ///
@@ -617,31 +642,21 @@ unsafe fn extract(
     let mut sums = [OpenCvSum::default(); 3];
     let (mut xx, mut xy, mut yy) = ([0i32; W], [0i32; W], [0i32; W]);
     for y in 0..W {
-        // SAFETY: rows y0 + y and y0 + y + 1 and columns x0 .. x0 + W + 1 lie within the
-        // border (the caller's bounds).
-        unsafe {
-            let src = level
-                .image
-                .offset((y0 + y as i32) as isize * level.image_step + x0 as isize);
-            let below = src.offset(level.image_step);
-            for x in 0..W {
-                let v = *src.add(x) as i32 * w[0]
-                    + *src.add(x + 1) as i32 * w[1]
-                    + *below.add(x) as i32 * w[2]
-                    + *below.add(x + 1) as i32 * w[3];
-                win.values.set(y, x, descale(v, I_SHIFT) as i16);
-                let bilinear = |d: &[Row; W + 1]| {
-                    d[y][x] as i32 * w[0]
-                        + d[y][x + 1] as i32 * w[1]
-                        + d[y + 1][x] as i32 * w[2]
-                        + d[y + 1][x + 1] as i32 * w[3]
-                };
-                let (dx, dy) = (bilinear(&win.scharr_x), bilinear(&win.scharr_y));
-                let (dx, dy) = (descale(dx, W_BITS), descale(dy, W_BITS));
-                win.dx[y][x] = dx as i16;
-                win.dy[y][x] = dy as i16;
-                (xx[x], xy[x], yy[x]) = (dx * dx, dx * dy, dy * dy);
-            }
+        // SAFETY: the caller's bounds.
+        let values = unsafe { image_row(level, x0, y0 + y as i32, w) };
+        for (x, &v) in values.iter().enumerate() {
+            win.values.set(y, x, v as i16);
+            let bilinear = |d: &[Row; W + 1]| {
+                d[y][x] as i32 * w[0]
+                    + d[y][x + 1] as i32 * w[1]
+                    + d[y + 1][x] as i32 * w[2]
+                    + d[y + 1][x + 1] as i32 * w[3]
+            };
+            let (dx, dy) = (bilinear(&win.scharr_x), bilinear(&win.scharr_y));
+            let (dx, dy) = (descale(dx, W_BITS), descale(dy, W_BITS));
+            win.dx[y][x] = dx as i16;
+            win.dy[y][x] = dy as i16;
+            (xx[x], xy[x], yy[x]) = (dx * dx, dx * dy, dy * dy);
         }
         sums[0].add_row(&xx);
         sums[1].add_row(&xy);
@@ -678,21 +693,11 @@ unsafe fn mismatch(
     let mut sums = [OpenCvSum::default(); 2];
     let (mut tx, mut ty) = ([0i32; W], [0i32; W]);
     for y in 0..W {
-        // SAFETY: rows y0 + y and y0 + y + 1 and columns x0 .. x0 + W + 1 lie within the
-        // border (the caller's bounds).
-        unsafe {
-            let src = level
-                .image
-                .offset((y0 + y as i32) as isize * level.image_step + x0 as isize);
-            let below = src.offset(level.image_step);
-            for x in 0..W {
-                let v = *src.add(x) as i32 * w[0]
-                    + *src.add(x + 1) as i32 * w[1]
-                    + *below.add(x) as i32 * w[2]
-                    + *below.add(x + 1) as i32 * w[3];
-                let d = descale(v, I_SHIFT) - win.values.get(y, x) as i32;
-                (tx[x], ty[x]) = (d * win.dx[y][x] as i32, d * win.dy[y][x] as i32);
-            }
+        // SAFETY: the caller's bounds.
+        let values = unsafe { image_row(level, x0, y0 + y as i32, w) };
+        for (x, &v) in values.iter().enumerate() {
+            let d = v - win.values.get(y, x) as i32;
+            (tx[x], ty[x]) = (d * win.dx[y][x] as i32, d * win.dy[y][x] as i32);
         }
         sums[0].add_row_pairs(&tx);
         sums[1].add_row_pairs(&ty);
@@ -1085,7 +1090,6 @@ mod sse41 {
     ) -> [f32; 2] {
         let zero = _mm_setzero_ps();
         let mut sums = [zero; 4];
-        // SAFETY: the caller's bounds.
         // SAFETY: the caller's bounds; SSE2 for the totals.
         unsafe {
             mismatch_rows(level, x0, y0, w, win, 0..W, &mut sums);
@@ -1552,20 +1556,8 @@ mod tests {
     /// its own corners, the guess the last frame's motion.
     #[test]
     fn the_tracks_of_simulated_frames_are_opencvs() {
-        let (w, h) = (640, 360);
-        let mut feed =
-            pitchcam_sim::SimFeed::new(&pitchcam_sim::SimConfig::new(w as u32, h as u32, 25.0, 3))
-                .unwrap();
-        let mut bgr =
-            Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0)).unwrap();
         let mut lk = LucasKanade::default();
-        let mut grays = Vec::new();
-        for frame in [0, 1, 40, 41, 42, 90, 91] {
-            feed.render(frame, &mut bgr).unwrap();
-            let mut gray = Mat::default();
-            imgproc::cvt_color(&bgr, &mut gray, imgproc::COLOR_BGR2GRAY, 0).unwrap();
-            grays.push(gray);
-        }
+        let grays = crate::simulated_grays(&[0, 1, 40, 41, 42, 90, 91]);
         let mut kept = 0;
         for pair in [(0, 1), (2, 3), (3, 4), (5, 6), (1, 2)] {
             let a = &grays[pair.0];
