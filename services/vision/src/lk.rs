@@ -715,7 +715,7 @@ mod sse41 {
 
     /// Columns 0..=11 of a row of bytes in a register's low twelve bytes (no read beyond).
     #[inline(always)]
-    unsafe fn load12(p: *const u8) -> __m128i {
+    pub(super) unsafe fn load12(p: *const u8) -> __m128i {
         // SAFETY: the caller's row has twelve bytes at `p`.
         unsafe {
             let lo = _mm_loadl_epi64(p.cast());
@@ -733,7 +733,7 @@ mod sse41 {
 
     /// The shuffle that puts eight shorts in [`LANE_ORDER`].
     #[inline(always)]
-    fn lane_order() -> __m128i {
+    pub(super) fn lane_order() -> __m128i {
         let mut bytes = [0i8; 16];
         for (i, &c) in LANE_ORDER.iter().enumerate() {
             bytes[2 * i] = 2 * c as i8;
@@ -943,7 +943,7 @@ mod sse41 {
     /// `sum + p[0] + p[1] + p[2]`, one after the other (OpenCV's running sum of a row's last
     /// three columns).
     #[inline(always)]
-    unsafe fn add3(sum: __m128, p: __m128) -> __m128 {
+    pub(super) unsafe fn add3(sum: __m128, p: __m128) -> __m128 {
         // SAFETY: SSE (the caller's target feature covers it).
         unsafe {
             let s = _mm_add_ss(sum, p);
@@ -954,7 +954,7 @@ mod sse41 {
 
     /// The lanes' (0 + 2) + (1 + 3) added to the running sum, as OpenCV's `v_reduce_sum`.
     #[inline(always)]
-    unsafe fn total(lanes: __m128, tail: __m128) -> f32 {
+    pub(super) unsafe fn total(lanes: __m128, tail: __m128) -> f32 {
         // SAFETY: SSE2 (the caller's target feature covers it).
         unsafe {
             let v = _mm_add_ps(
@@ -1138,33 +1138,6 @@ mod sse41 {
         }
         *sums = [l1, l2, t1, t2];
     }
-
-    /// `sum + p[0] + p[1] + p[2]` for the AVX2 code.
-    #[inline(always)]
-    pub(super) unsafe fn add3_of(sum: __m128, p: __m128) -> __m128 {
-        // SAFETY: SSE (the caller's target feature covers it).
-        unsafe { add3(sum, p) }
-    }
-
-    /// OpenCV's total for the AVX2 code.
-    #[inline(always)]
-    pub(super) unsafe fn total_of(lanes: __m128, tail: __m128) -> f32 {
-        // SAFETY: SSE2 (the caller's target feature covers it).
-        unsafe { total(lanes, tail) }
-    }
-
-    /// [`lane_order`] for the AVX2 code.
-    #[inline(always)]
-    pub(super) fn lane_order_of() -> __m128i {
-        lane_order()
-    }
-
-    /// [`load12`] for the AVX2 code.
-    #[inline(always)]
-    pub(super) unsafe fn load12_of(p: *const u8) -> __m128i {
-        // SAFETY: the caller's.
-        unsafe { load12(p) }
-    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1172,7 +1145,7 @@ mod avx2 {
     //! The mismatch two rows at a time: each 128-bit half of a register one row, as the SSE4.1
     //! code; the rows' sums then added one row after the other, in OpenCV's order.
 
-    use super::sse41::{add3_of, lane_order_of, load12_of, mismatch_rows, total_of};
+    use super::sse41::{add3, lane_order, load12, mismatch_rows, total};
     use super::{I_SHIFT, Level, W, Window};
     use std::arch::x86_64::*;
 
@@ -1191,7 +1164,7 @@ mod avx2 {
         let w0 = _mm256_set1_epi32((w[1] << 16) | (w[0] & 0xffff));
         let w1 = _mm256_set1_epi32((w[3] << 16) | (w[2] & 0xffff));
         let order = {
-            let o = lane_order_of();
+            let o = lane_order();
             _mm256_set_m128i(o, o)
         };
         let delta = _mm256_set1_epi32(1 << (I_SHIFT - 1));
@@ -1202,11 +1175,11 @@ mod avx2 {
         // SAFETY: rows y0 .. y0 + W + 1, columns x0 .. x0 + W + 1 are within the border.
         unsafe {
             let src = level.image.offset(y0 as isize * step + x0 as isize);
-            let mut upper = load12_of(src);
+            let mut upper = load12(src);
             for y in (0..W - 1).step_by(2) {
                 let (middle, lower) = (
-                    load12_of(src.offset((y as isize + 1) * step)),
-                    load12_of(src.offset((y as isize + 2) * step)),
+                    load12(src.offset((y as isize + 1) * step)),
+                    load12(src.offset((y as isize + 2) * step)),
                 );
                 // Each half a window row: its image row and the one below.
                 let top = _mm256_set_m128i(middle, upper);
@@ -1250,19 +1223,19 @@ mod avx2 {
                     _mm_add_ps(l2, _mm256_castps256_ps128(p2)),
                     _mm256_extractf128_ps::<1>(p2),
                 );
-                t1 = add3_of(
-                    add3_of(t1, _mm256_castps256_ps128(q1)),
+                t1 = add3(
+                    add3(t1, _mm256_castps256_ps128(q1)),
                     _mm256_extractf128_ps::<1>(q1),
                 );
-                t2 = add3_of(
-                    add3_of(t2, _mm256_castps256_ps128(q2)),
+                t2 = add3(
+                    add3(t2, _mm256_castps256_ps128(q2)),
                     _mm256_extractf128_ps::<1>(q2),
                 );
                 upper = lower;
             }
             let mut sums = [l1, l2, t1, t2];
             mismatch_rows(level, x0, y0, w, win, W - 1..W, &mut sums);
-            [total_of(sums[0], sums[2]), total_of(sums[1], sums[3])]
+            [total(sums[0], sums[2]), total(sums[1], sums[3])]
         }
     }
 }
