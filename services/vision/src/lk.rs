@@ -67,7 +67,9 @@ impl Pyramid {
             false,
             core::BORDER_REFLECT_101,
             core::BORDER_CONSTANT,
-            true,
+            // Never the caller's image in place: its border would hold the caller's pixels
+            // where the derivatives at the image's edge read the reflection.
+            false,
         )?;
         for (k, image) in self.mats.iter().enumerate() {
             if image.typ() != core::CV_8UC1 {
