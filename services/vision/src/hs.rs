@@ -160,6 +160,9 @@ impl std::fmt::Debug for ByValue {
     }
 }
 
+/// Copies of a histogram counted at once, pixel `k` into copy `k % COPIES`.
+const COPIES: usize = 4;
+
 /// The frame's coarse histogram has a slot more than its bins, for pixels in none.
 const COARSE_NONE: usize = COARSE_HUE_BINS * COARSE_SAT_BINS;
 
@@ -407,7 +410,9 @@ impl HsBins {
                 "a histogram's mask must be a continuous 8-bit image of the HSV image's size",
             ));
         }
-        let mut counts = [0u32; FINE_SLOTS];
+        // Neighbouring pixels fall in one bin (the grass's): pixel `k` of each eight counted in
+        // copy `k % COPIES`, so that the increments do not wait on one another.
+        let mut counts = [[0u32; FINE_SLOTS]; COPIES];
         let (pixels, mask) = (hsv_bytes(hsv)?, mask.data_bytes()?);
         // Eight mask bytes at a time: none set (off the pitch, under the players) skipped
         // whole, all set counted without a test.
@@ -416,14 +421,14 @@ impl HsBins {
             match u64::from_ne_bytes([m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7]]) {
                 0 => {}
                 u64::MAX => {
-                    for p in px.chunks_exact(3) {
-                        counts[self.fine.of(p[0], p[1])] += 1;
+                    for (k, p) in px.chunks_exact(3).enumerate() {
+                        counts[k % COPIES][self.fine.of(p[0], p[1])] += 1;
                     }
                 }
                 _ => {
-                    for (p, &m) in px.chunks_exact(3).zip(m) {
+                    for (k, (p, &m)) in px.chunks_exact(3).zip(m).enumerate() {
                         if m != 0 {
-                            counts[self.fine.of(p[0], p[1])] += 1;
+                            counts[k % COPIES][self.fine.of(p[0], p[1])] += 1;
                         }
                     }
                 }
@@ -432,12 +437,12 @@ impl HsBins {
         let done = mask.len() / 8 * 8;
         for (p, &m) in pixels[done * 3..].chunks_exact(3).zip(&mask[done..]) {
             if m != 0 {
-                counts[self.fine.of(p[0], p[1])] += 1;
+                counts[0][self.fine.of(p[0], p[1])] += 1;
             }
         }
         ensure(out, HUE_BINS as i32, SAT_BINS as i32, core::CV_32FC1)?;
-        for (slot, n) in out.data_typed_mut::<f32>()?.iter_mut().zip(counts) {
-            *slot = n as f32;
+        for (i, slot) in out.data_typed_mut::<f32>()?.iter_mut().enumerate() {
+            *slot = counts.iter().map(|copy| copy[i]).sum::<u32>() as f32;
         }
         Ok(())
     }
@@ -562,6 +567,9 @@ fn colour_pass_avx2(
     let table = verdicts.with_coarse.as_ptr().cast::<i32>();
     let (mut pitch_pixels, mut sums) = (0u64, [_mm_setzero_si128(); 3]);
     let mut bins = [0u8; 16];
+    // Neighbouring pixels fall in one bin (the grass's): each counted in its own copy of
+    // the histogram, added at the end, so that the increments do not wait on one another.
+    let mut counts = [[0u32; COARSE_NONE + 1]; COPIES];
     let pixels = hsv.chunks_exact(48);
     let masks = pitch_mask
         .chunks_exact_mut(16)
@@ -598,8 +606,13 @@ fn colour_pass_avx2(
             *sum = _mm_add_epi64(*sum, _mm_sad_epu8(kept, _mm_setzero_si128()));
         }
         store(to_bytes(_mm256_srli_epi16::<2>(entries)), &mut bins);
-        for &bin in &bins {
-            coarse[usize::from(bin)] += 1;
+        for (k, &bin) in bins.iter().enumerate() {
+            counts[k % COPIES][usize::from(bin)] += 1;
+        }
+    }
+    for copy in &counts {
+        for (slot, n) in coarse.iter_mut().zip(copy) {
+            *slot += n;
         }
     }
     let total = |sum: __m128i| {
