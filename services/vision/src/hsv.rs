@@ -126,6 +126,7 @@ pub(crate) mod avx2 {
     }
 
     /// Sixteen pixels' B, G and R (a byte each) made H, S and V.
+    #[inline]
     #[target_feature(enable = "avx2")]
     pub(crate) fn sixteen([b, g, r]: [__m128i; 3]) -> [__m128i; 3] {
         let v = _mm_max_epu8(b, _mm_max_epu8(g, r));
@@ -141,6 +142,7 @@ pub(crate) mod avx2 {
     /// The table entry `round(numerator / i)` of each lane's `i`, 0 for 0 (where OpenCV's
     /// table holds 0 and every product with it is 0: here the division by 0 gives the
     /// integer indefinite, and its products are 0 too, the other factor being 0).
+    #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) fn entries(numerator: f32, i: __m256i) -> __m256i {
         // Rounded to the nearest, halves to even: the processor's default rounding.
@@ -152,13 +154,21 @@ pub(crate) mod avx2 {
 
     /// Eight pixels' hue and saturation (in 32 bits) from their B, G and R (the low eight
     /// bytes of each).
+    #[inline]
     #[target_feature(enable = "avx2")]
     fn eight(b: __m128i, g: __m128i, r: __m128i) -> [__m256i; 2] {
-        let (b, g, r) = (
+        hue_saturation(
             _mm256_cvtepu8_epi32(b),
             _mm256_cvtepu8_epi32(g),
             _mm256_cvtepu8_epi32(r),
-        );
+        )
+    }
+
+    /// Eight pixels' hue and saturation from their B, G and R, all in 32-bit lanes (each
+    /// 0..=255).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn hue_saturation(b: __m256i, g: __m256i, r: __m256i) -> [__m256i; 2] {
         let v = _mm256_max_epi32(b, _mm256_max_epi32(g, r));
         let diff = _mm256_sub_epi32(v, _mm256_min_epi32(b, _mm256_min_epi32(g, r)));
         let half = _mm256_set1_epi32(1 << (SHIFT - 1));
@@ -187,8 +197,9 @@ pub(crate) mod avx2 {
     }
 
     /// Sixteen 32-bit lanes (`low` the first eight) saturated to bytes, in order.
+    #[inline]
     #[target_feature(enable = "avx2")]
-    fn bytes(low: __m256i, high: __m256i) -> __m128i {
+    pub(crate) fn bytes(low: __m256i, high: __m256i) -> __m128i {
         // The packs work within each 128-bit half: put the quarters back in order.
         let words = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(low, high));
         _mm_packus_epi16(

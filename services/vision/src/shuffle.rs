@@ -1,6 +1,8 @@
 //! SSE4.1 byte shuffles shared by the NV12 and UYVY pickers and the HSV conversion: sixteen
 //! bytes picked out of registers at fixed places, three-channel pixels' channels taken apart
-//! (48 bytes into three registers of sixteen) and put back together.
+//! (48 bytes into three registers of sixteen) and put back together. Each is `#[inline]`:
+//! called rather than inlined, `interleaved` alone took a tenth of the NV12 picker's time
+//! (a profile of it, 2026-12-24).
 
 use std::arch::x86_64::*;
 
@@ -33,6 +35,7 @@ const fn deinterleave() -> [[[i8; 16]; 3]; 3] {
 pub const DEINTERLEAVE: [[[i8; 16]; 3]; 3] = deinterleave();
 
 /// The 16 bytes at the start of `bytes`.
+#[inline]
 #[target_feature(enable = "sse4.1")]
 pub fn load(bytes: &[u8]) -> __m128i {
     let bytes = &bytes[..16];
@@ -41,6 +44,7 @@ pub fn load(bytes: &[u8]) -> __m128i {
 }
 
 /// `word` into the 16 bytes at the start of `out`.
+#[inline]
 #[target_feature(enable = "sse4.1")]
 pub fn store(word: __m128i, out: &mut [u8]) {
     let out = &mut out[..16];
@@ -48,6 +52,7 @@ pub fn store(word: __m128i, out: &mut [u8]) {
     unsafe { _mm_storeu_si128(out.as_mut_ptr().cast(), word) };
 }
 
+#[inline]
 #[target_feature(enable = "sse4.1")]
 fn table(t: &[i8; 16]) -> __m128i {
     // SAFETY: an unaligned load of 16 bytes from a 16-byte array.
@@ -55,6 +60,7 @@ fn table(t: &[i8; 16]) -> __m128i {
 }
 
 /// Sixteen bytes picked out of `N` registers by `N` shuffles.
+#[inline]
 #[target_feature(enable = "sse4.1")]
 pub fn pick<const N: usize>(regs: [__m128i; N], shuffles: &[[i8; 16]; N]) -> __m128i {
     let mut out = _mm_setzero_si128();
@@ -65,6 +71,7 @@ pub fn pick<const N: usize>(regs: [__m128i; N], shuffles: &[[i8; 16]; N]) -> __m
 }
 
 /// The three channels of the sixteen pixels in the first 48 bytes of `bytes`.
+#[inline]
 #[target_feature(enable = "sse4.1")]
 pub fn channels(bytes: &[u8]) -> [__m128i; 3] {
     let regs = [load(bytes), load(&bytes[16..]), load(&bytes[32..])];
@@ -76,6 +83,7 @@ pub fn channels(bytes: &[u8]) -> [__m128i; 3] {
 }
 
 /// Three channels of sixteen pixels interleaved into the first 48 bytes of `out`.
+#[inline]
 #[target_feature(enable = "sse4.1")]
 pub fn interleaved(channels: [__m128i; 3], out: &mut [u8]) {
     for (k, dst) in out[..48].chunks_exact_mut(16).enumerate() {

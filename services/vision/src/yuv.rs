@@ -220,7 +220,7 @@ fn nv12_thirds(tables: &Tables, luma: &[u8], chroma: &[u8], out: &mut [u8], as_h
         let (l, c, o) = (&luma[..done * 3], &chroma[..done * 3], &mut out[..done * 3]);
         if as_hsv && std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor has AVX2, checked just above.
-            unsafe { sse41::nv12_thirds_hsv(l, c, o) };
+            unsafe { avx2::nv12_thirds_hsv(l, c, o) };
         } else {
             // SAFETY: the processor has SSE4.1, checked above.
             unsafe { sse41::nv12_thirds(l, c, o) };
@@ -244,7 +244,6 @@ mod sse41 {
 
     use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
 
-    use crate::hsv;
     use crate::shuffle::{interleaved, load, pick};
 
     /// The shuffles that pick every third byte of 48 (three registers) into 16: luma at
@@ -278,15 +277,16 @@ mod sse41 {
         }
         out
     }
-    const UYVY_Y: [[i8; 16]; 6] = uyvy_picks(0);
-    const UYVY_U: [[i8; 16]; 6] = uyvy_picks(1);
-    const UYVY_V: [[i8; 16]; 6] = uyvy_picks(2);
+    pub(super) const UYVY_Y: [[i8; 16]; 6] = uyvy_picks(0);
+    pub(super) const UYVY_U: [[i8; 16]; 6] = uyvy_picks(1);
+    pub(super) const UYVY_V: [[i8; 16]; 6] = uyvy_picks(2);
 
-    const LUMA: [[i8; 16]; 3] = picks(false, 0);
-    const U: [[i8; 16]; 3] = picks(true, 0);
-    const V: [[i8; 16]; 3] = picks(true, 1);
+    pub(super) const LUMA: [[i8; 16]; 3] = picks(false, 0);
+    pub(super) const U: [[i8; 16]; 3] = picks(true, 0);
+    pub(super) const V: [[i8; 16]; 3] = picks(true, 1);
 
     /// Four pixels' B, G and R in 32 bits from their Y, U and V (the low four bytes of each).
+    #[inline]
     #[target_feature(enable = "sse4.1")]
     fn four(y: __m128i, u: __m128i, v: __m128i) -> [__m128i; 3] {
         let y = _mm_cvtepu8_epi32(y);
@@ -322,20 +322,9 @@ mod sse41 {
         }
     }
 
-    /// [`nv12_thirds`] made HSV (as `cvtColor(COLOR_BGR2HSV)` makes the BGR) on the way out.
-    #[target_feature(enable = "avx2")]
-    pub(super) fn nv12_thirds_hsv(luma: &[u8], chroma: &[u8], out: &mut [u8]) {
-        for ((l, c), o) in luma
-            .chunks_exact(48)
-            .zip(chroma.chunks_exact(48))
-            .zip(out.chunks_exact_mut(48))
-        {
-            interleaved(hsv::avx2::sixteen(nv12_sixteen(l, c)), o);
-        }
-    }
-
     /// The B, G and R of sixteen working pixels: every third luma byte of 48 and its chroma
     /// pair.
+    #[inline]
     #[target_feature(enable = "sse4.1")]
     fn nv12_sixteen(l: &[u8], c: &[u8]) -> [__m128i; 3] {
         let l = [load(&l[..16]), load(&l[16..32]), load(&l[32..])];
@@ -353,15 +342,8 @@ mod sse41 {
         }
     }
 
-    /// [`uyvy_thirds`] made HSV on the way out.
-    #[target_feature(enable = "avx2")]
-    pub(super) fn uyvy_thirds_hsv(row: &[u8], out: &mut [u8]) {
-        for (q, o) in row.chunks_exact(96).zip(out.chunks_exact_mut(48)) {
-            interleaved(hsv::avx2::sixteen(uyvy_sixteen(q)), o);
-        }
-    }
-
     /// The B, G and R of sixteen working pixels: every third pixel of 96 bytes of a UYVY row.
+    #[inline]
     #[target_feature(enable = "sse4.1")]
     fn uyvy_sixteen(q: &[u8]) -> [__m128i; 3] {
         let regs: [__m128i; 6] = std::array::from_fn(|i| load(&q[16 * i..]));
@@ -374,6 +356,7 @@ mod sse41 {
 
     /// Sixteen pixels' Y, U and V (a byte each) made B, G and R: four groups of four, each
     /// channel packed back to bytes with the saturation that is OpenCV's clamp to 0..=255.
+    #[inline]
     #[target_feature(enable = "sse4.1")]
     fn sixteen(y: __m128i, u: __m128i, v: __m128i) -> [__m128i; 3] {
         let mut channels = [[_mm_setzero_si128(); 4]; 3];
@@ -393,6 +376,96 @@ mod sse41 {
     }
 }
 
+/// The picked pixels made HSV without their BGR bytes: eight pixels to a register, the
+/// BT.601 sums in 32 bits as [`sse41`] takes them, clamped to 0..=255 (its saturating packs'
+/// clamp) and made hue and saturation in the same lanes.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use pitchcam_messages::bt601::{CUB, CUG, CVG, CVR, CY, SHIFT};
+
+    use super::sse41::{LUMA, U, UYVY_U, UYVY_V, UYVY_Y, V};
+    use crate::hsv::avx2::{bytes, hue_saturation};
+    use crate::shuffle::{interleaved, load, pick};
+
+    /// [`super::sse41::nv12_thirds`] made HSV (as `cvtColor(COLOR_BGR2HSV)` makes the BGR).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn nv12_thirds_hsv(luma: &[u8], chroma: &[u8], out: &mut [u8]) {
+        for ((l, c), o) in luma
+            .chunks_exact(48)
+            .zip(chroma.chunks_exact(48))
+            .zip(out.chunks_exact_mut(48))
+        {
+            let l = [load(&l[..16]), load(&l[16..32]), load(&l[32..])];
+            let c = [load(&c[..16]), load(&c[16..32]), load(&c[32..])];
+            interleaved(sixteen(pick(l, &LUMA), pick(c, &U), pick(c, &V)), o);
+        }
+    }
+
+    /// [`super::sse41::uyvy_thirds`] made HSV.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn uyvy_thirds_hsv(row: &[u8], out: &mut [u8]) {
+        for (q, o) in row.chunks_exact(96).zip(out.chunks_exact_mut(48)) {
+            let regs: [__m128i; 6] = std::array::from_fn(|i| load(&q[16 * i..]));
+            let (y, u, v) = (
+                pick(regs, &UYVY_Y),
+                pick(regs, &UYVY_U),
+                pick(regs, &UYVY_V),
+            );
+            interleaved(sixteen(y, u, v), o);
+        }
+    }
+
+    /// Sixteen pixels' Y, U and V (a byte each) made H, S and V.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn sixteen(y: __m128i, u: __m128i, v: __m128i) -> [__m128i; 3] {
+        let high = |x: __m128i| _mm_srli_si128::<8>(x);
+        let [b0, g0, r0] = eight(y, u, v);
+        let [b1, g1, r1] = eight(high(y), high(u), high(v));
+        let [h0, s0] = hue_saturation(b0, g0, r0);
+        let [h1, s1] = hue_saturation(b1, g1, r1);
+        let value = |b, g, r| _mm256_max_epi32(b, _mm256_max_epi32(g, r));
+        [
+            bytes(h0, h1),
+            bytes(s0, s1),
+            bytes(value(b0, g0, r0), value(b1, g1, r1)),
+        ]
+    }
+
+    /// Eight pixels' B, G and R in 32 bits, each 0..=255, from their Y, U and V (the low
+    /// eight bytes of each).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn eight(y: __m128i, u: __m128i, v: __m128i) -> [__m256i; 3] {
+        let zero = _mm256_setzero_si256();
+        let y = _mm256_cvtepu8_epi32(y);
+        let u = _mm256_sub_epi32(_mm256_cvtepu8_epi32(u), _mm256_set1_epi32(128));
+        let v = _mm256_sub_epi32(_mm256_cvtepu8_epi32(v), _mm256_set1_epi32(128));
+        let y = _mm256_add_epi32(
+            _mm256_mullo_epi32(
+                _mm256_max_epi32(_mm256_sub_epi32(y, _mm256_set1_epi32(16)), zero),
+                _mm256_set1_epi32(CY),
+            ),
+            _mm256_set1_epi32(1 << (SHIFT - 1)),
+        );
+        let mul = |a: __m256i, c: i32| _mm256_mullo_epi32(a, _mm256_set1_epi32(c));
+        let channel = |sum: __m256i| {
+            let shifted = _mm256_srai_epi32::<{ SHIFT as i32 }>(sum);
+            _mm256_min_epi32(_mm256_max_epi32(shifted, zero), _mm256_set1_epi32(255))
+        };
+        [
+            channel(_mm256_add_epi32(y, mul(u, CUB))),
+            channel(_mm256_add_epi32(
+                y,
+                _mm256_add_epi32(mul(v, CVG), mul(u, CUG)),
+            )),
+            channel(_mm256_add_epi32(y, mul(v, CVR))),
+        ]
+    }
+}
+
 /// [`uyvy_pairs`] for every third column (1920 to 640): sixteen working pixels at a time by
 /// SSE4.1 where the processor has it, as [`nv12_thirds`]; the rest by the tables. With
 /// `as_hsv` (where the processor has AVX2) made HSV.
@@ -403,7 +476,7 @@ fn uyvy_thirds(tables: &Tables, row: &[u8], out: &mut [u8], as_hsv: bool) {
         let (r, o) = (&row[..done * 6], &mut out[..done * 3]);
         if as_hsv && std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the processor has AVX2, checked just above.
-            unsafe { sse41::uyvy_thirds_hsv(r, o) };
+            unsafe { avx2::uyvy_thirds_hsv(r, o) };
         } else {
             // SAFETY: the processor has SSE4.1, checked above.
             unsafe { sse41::uyvy_thirds(r, o) };
@@ -498,10 +571,12 @@ mod tests {
         }
     }
 
-    /// Every third column's pixels by SSE4.1 and by the tables, NV12 and UYVY: the same bytes,
-    /// for rows of seeded noise (the processor's path is the one the test above holds to OpenCV).
+    /// Every third column's pixels by the vector code and by the tables, NV12 and UYVY, as BGR
+    /// and as HSV: the same bytes, for rows of seeded noise (colours past 0..=255 among them,
+    /// which the vector code clamps as OpenCV does; the processor's path is the one the test
+    /// above holds to OpenCV).
     #[test]
-    fn thirds_by_sse41_are_the_tables() {
+    fn thirds_by_vector_code_are_the_tables() {
         let n = 48 * 40;
         let mut state = 7u32;
         let mut row = || -> Vec<u8> {
@@ -520,6 +595,9 @@ mod tests {
             let mut fast = vec![0u8; n];
             nv12_thirds(&tables, &luma, &chroma, &mut fast, false);
             assert_eq!(plain, fast);
+            hsv::in_place(&mut plain);
+            nv12_thirds(&tables, &luma, &chroma, &mut fast, true);
+            assert_eq!(plain, fast, "NV12 made HSV");
             // A UYVY row of twice the bytes for as many pixels.
             let uyvy = [luma, chroma].concat();
             let mut plain = vec![0u8; n];
@@ -527,6 +605,9 @@ mod tests {
             let mut fast = vec![0u8; n];
             uyvy_thirds(&tables, &uyvy, &mut fast, false);
             assert_eq!(plain, fast);
+            hsv::in_place(&mut plain);
+            uyvy_thirds(&tables, &uyvy, &mut fast, true);
+            assert_eq!(plain, fast, "UYVY made HSV");
         }
     }
 
