@@ -410,25 +410,25 @@ impl HsBins {
                 "a histogram's mask must be a continuous 8-bit image of the HSV image's size",
             ));
         }
-        // Neighbouring pixels fall in one bin (the grass's): pixel `k` of each eight counted in
-        // copy `k % COPIES`, so that the increments do not wait on one another.
-        let mut counts = [[0u32; FINE_SLOTS]; COPIES];
+        let mut counts = [0u32; FINE_SLOTS];
         let (pixels, mask) = (hsv_bytes(hsv)?, mask.data_bytes()?);
         // Eight mask bytes at a time: none set (off the pitch, under the players) skipped
-        // whole, all set counted without a test.
+        // whole, all set counted without a test. (Counted into four copies, as the colour
+        // pass counts its coarse bins, it took no less time: 0.50-0.61 ms either way in three
+        // interleaved pairs, a 640x360 image all counted; 2026-12-24.)
         let words = pixels.chunks_exact(24).zip(mask.chunks_exact(8));
         for (px, m) in words {
             match u64::from_ne_bytes([m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7]]) {
                 0 => {}
                 u64::MAX => {
-                    for (k, p) in px.chunks_exact(3).enumerate() {
-                        counts[k % COPIES][self.fine.of(p[0], p[1])] += 1;
+                    for p in px.chunks_exact(3) {
+                        counts[self.fine.of(p[0], p[1])] += 1;
                     }
                 }
                 _ => {
-                    for (k, (p, &m)) in px.chunks_exact(3).zip(m).enumerate() {
+                    for (p, &m) in px.chunks_exact(3).zip(m) {
                         if m != 0 {
-                            counts[k % COPIES][self.fine.of(p[0], p[1])] += 1;
+                            counts[self.fine.of(p[0], p[1])] += 1;
                         }
                     }
                 }
@@ -437,12 +437,12 @@ impl HsBins {
         let done = mask.len() / 8 * 8;
         for (p, &m) in pixels[done * 3..].chunks_exact(3).zip(&mask[done..]) {
             if m != 0 {
-                counts[0][self.fine.of(p[0], p[1])] += 1;
+                counts[self.fine.of(p[0], p[1])] += 1;
             }
         }
         ensure(out, HUE_BINS as i32, SAT_BINS as i32, core::CV_32FC1)?;
-        for (i, slot) in out.data_typed_mut::<f32>()?.iter_mut().enumerate() {
-            *slot = counts.iter().map(|copy| copy[i]).sum::<u32>() as f32;
+        for (slot, n) in out.data_typed_mut::<f32>()?.iter_mut().zip(counts) {
+            *slot = n as f32;
         }
         Ok(())
     }
@@ -568,7 +568,9 @@ fn colour_pass_avx2(
     let (mut pitch_pixels, mut sums) = (0u64, [_mm_setzero_si128(); 3]);
     let mut bins = [0u8; 16];
     // Neighbouring pixels fall in one bin (the grass's): each counted in its own copy of
-    // the histogram, added at the end, so that the increments do not wait on one another.
+    // the histogram, added at the end, so that the increments do not wait on one another
+    // (0.19-0.21 ms less than with one copy in each of three interleaved pairs of timings of
+    // the pass over a 640x360 image: 0.43-0.68 ms against 0.62-0.89; 2026-12-24).
     let mut counts = [[0u32; COARSE_NONE + 1]; COPIES];
     let pixels = hsv.chunks_exact(48);
     let masks = pitch_mask
