@@ -79,6 +79,9 @@ pub struct CameraResult {
     pub within_budget_share: f64,
     /// Frames vision skipped for a newer one, and frames never commanded for any reason.
     pub skipped: u64,
+    /// Which frames vision skipped: the first and last sequence of each run (as the run's
+    /// report lists them).
+    pub skipped_runs: Vec<[u64; 2]>,
     pub never_commanded: u64,
     /// Frames the card delivered that its grabber did not get to (stopped, or starved of a
     /// core): never published.
@@ -354,6 +357,8 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
                 (share * 10_000.0).round() / 10_000.0
             },
             skipped: r["frames"]["skipped"].as_u64().unwrap_or(0),
+            skipped_runs: serde_json::from_value(r["frames"]["skipped_runs"].clone())
+                .unwrap_or_default(),
             never_commanded: r["frames"]["never_commanded"].as_u64().unwrap_or(0),
             dropped_at_source: r["frames"]["dropped_at_source"].as_u64().unwrap_or(0),
             cpu_share: (cpu.values().sum::<f64>() * 1000.0).round() / 1000.0,

@@ -39,7 +39,7 @@ fn a_paused_and_continued_vision_worker_runs_to_the_end_and_counts_what_it_misse
     );
     let (mut command, report_path, csv) = iso.pipeline(&config);
     let run = command
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -81,5 +81,23 @@ fn a_paused_and_continued_vision_worker_runs_to_the_end_and_counts_what_it_misse
         sequences.last().is_some_and(|&s| s + 5 >= frames),
         "commands until the last frames: {:?}",
         sequences.last()
+    );
+    // Which frames went: a run at least for each pause, every skipped frame in one, and none
+    // of them commanded.
+    let runs: Vec<[u64; 2]> = serde_json::from_value(f["skipped_runs"].clone()).unwrap();
+    assert!(runs.len() >= 3, "a run for each pause: {runs:?}");
+    let listed: u64 = runs.iter().map(|[first, last]| last - first + 1).sum();
+    assert_eq!(listed, skipped, "every skipped frame listed: {runs:?}");
+    let commanded: std::collections::HashSet<u64> = sequences.iter().copied().collect();
+    for &[first, last] in &runs {
+        assert!(
+            first <= last && (first..=last).all(|s| !commanded.contains(&s)),
+            "a frame of {first}-{last} was listed as skipped but commanded"
+        );
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        text.contains("skipped by vision for a newer frame: "),
+        "the report says which frames went: {text}"
     );
 }

@@ -54,6 +54,11 @@ pub struct FrameCounts {
     pub commands: u64,
     /// Frames a worker never processed because a newer one had arrived.
     pub skipped: u64,
+    /// Which: the first and last sequence of each run of them, in order, the first
+    /// [`pitchcam_runtime::stats::MAX_SKIPPED_RUNS`] runs of each vision process (`skipped`
+    /// counts them all).
+    #[serde(default)]
+    pub skipped_runs: Vec<[u64; 2]>,
     /// Frames vision refused as malformed (wrong size, unknown pixel format): with `features`
     /// and `skipped`, every frame vision saw.
     pub rejected: u64,
@@ -609,6 +614,15 @@ impl Report {
                 // Vision is the one worker that takes the newest frame and drops older ones; a
                 // gap downstream of it is the same frame again, not a second skip.
                 skipped: v_skipped,
+                skipped_runs: {
+                    let mut runs: Vec<[u64; 2]> = vision
+                        .into_iter()
+                        .flat_map(|v| &v.incarnations)
+                        .flat_map(|s| s.skipped_runs.iter().copied())
+                        .collect();
+                    runs.sort_unstable();
+                    runs
+                },
                 rejected: v_rejected,
                 dropped_at_source,
                 missing_in_stream,
@@ -787,6 +801,35 @@ impl Report {
                 out,
                 "{:<10} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9}",
                 st.stage, st.input, st.processed, st.skipped, st.rejected, st.overflowed, st.lost
+            );
+        }
+        if f.skipped > 0 {
+            let runs: Vec<String> = f
+                .skipped_runs
+                .iter()
+                .map(|&[first, last]| {
+                    if first == last {
+                        first.to_string()
+                    } else {
+                        format!("{first}-{last}")
+                    }
+                })
+                .collect();
+            let listed: u64 = f.skipped_runs.iter().map(|[a, b]| b - a + 1).sum();
+            let rest = f.skipped.saturating_sub(listed);
+            let _ = writeln!(
+                out,
+                "skipped by vision for a newer frame: {}{}",
+                if runs.is_empty() {
+                    "(which not known)".to_owned()
+                } else {
+                    runs.join(", ")
+                },
+                if rest > 0 && !runs.is_empty() {
+                    format!(" and {rest} more")
+                } else {
+                    String::new()
+                }
             );
         }
         if f.overflowed > 0 {

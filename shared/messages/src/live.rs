@@ -22,7 +22,7 @@ pub const NO_SEQUENCE: u64 = u64::MAX;
 /// One process incarnation's counters, as it keeps them in shared memory.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("pitchcam::LiveCounters/v4")]
+#[type_name("pitchcam::LiveCounters/v5")]
 pub struct LiveCounters {
     /// Messages received, published, skipped for a newer one, refused as malformed.
     pub received: u64,
@@ -81,7 +81,16 @@ pub struct LiveCounters {
     pub framing_iou_sum: f64,
     pub framing_abs_pan_error_sum_deg: f64,
     pub framing_last_iou: f64,
+    /// Which inputs were skipped for a newer one: the first and last sequence of each run,
+    /// the first `skipped_runs_kept` entries valid (at most [`MAX_SKIPPED_RUNS`]; `skipped`
+    /// counts them all).
+    pub skipped_runs: [[u64; 2]; MAX_SKIPPED_RUNS],
+    pub skipped_runs_kept: u32,
 }
+
+/// Runs of skipped inputs a process keeps, first and last sequence each; later runs are
+/// counted only.
+pub const MAX_SKIPPED_RUNS: usize = 32;
 
 impl Default for LiveCounters {
     fn default() -> Self {
@@ -120,6 +129,8 @@ impl Default for LiveCounters {
             framing_iou_sum: 0.0,
             framing_abs_pan_error_sum_deg: 0.0,
             framing_last_iou: f64::NAN,
+            skipped_runs: [[0; 2]; MAX_SKIPPED_RUNS],
+            skipped_runs_kept: 0,
         }
     }
 }
@@ -128,6 +139,12 @@ impl LiveCounters {
     /// The first and last sequence processed, if any.
     pub fn sequences(&self) -> Option<(u64, u64)> {
         (self.last_sequence != NO_SEQUENCE).then_some((self.first_sequence, self.last_sequence))
+    }
+
+    /// The runs of skipped inputs kept.
+    pub fn skipped_runs(&self) -> &[[u64; 2]] {
+        let kept = (self.skipped_runs_kept as usize).min(MAX_SKIPPED_RUNS);
+        &self.skipped_runs[..kept]
     }
 }
 

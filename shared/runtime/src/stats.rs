@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use pitchcam_messages::LiveCounters;
+pub use pitchcam_messages::live::MAX_SKIPPED_RUNS;
 use pitchcam_messages::live::NO_SEQUENCE;
 
 use crate::latency::{LatencyHistogram, LatencySummary};
@@ -21,6 +22,10 @@ pub struct ServiceStats {
     pub published: u64,
     /// Inputs never processed because a newer one had arrived.
     pub skipped: u64,
+    /// Which: the first and last sequence of each run of them, the first
+    /// [`MAX_SKIPPED_RUNS`] runs (`skipped` counts them all).
+    #[serde(default)]
+    pub skipped_runs: Vec<[u64; 2]>,
     /// Inputs refused as malformed (wrong frame size, unknown format...).
     pub rejected: u64,
     /// Sequence numbers of the first and last input processed.
@@ -131,6 +136,8 @@ impl ServiceStats {
     pub fn new(service: &str) -> Self {
         Self {
             service: service.to_owned(),
+            // Made once: a skip on the frame path allocates nothing.
+            skipped_runs: Vec::with_capacity(MAX_SKIPPED_RUNS),
             ..Self::default()
         }
     }
@@ -138,7 +145,7 @@ impl ServiceStats {
     /// Notes that the input with `sequence` was processed, counting the skipped ones in between.
     pub fn note_sequence(&mut self, sequence: u64) {
         if let Some(last) = self.last_sequence {
-            self.skipped += sequence.saturating_sub(last).saturating_sub(1);
+            self.note_skipped(last, sequence);
         } else {
             self.first_sequence = Some(sequence);
         }
@@ -163,8 +170,26 @@ impl ServiceStats {
     /// overwritten by the end-of-stream marker would be lost without being counted.
     pub fn note_end(&mut self, end_sequence: u64) {
         if let Some(last) = self.last_sequence {
-            self.skipped += end_sequence.saturating_sub(last).saturating_sub(1);
+            self.note_skipped(last, end_sequence);
         }
+    }
+
+    /// The inputs strictly between `last` and `next`, skipped: counted, and their run kept
+    /// while fewer than [`MAX_SKIPPED_RUNS`] are.
+    fn note_skipped(&mut self, last: u64, next: u64) {
+        let gap = next.saturating_sub(last).saturating_sub(1);
+        if gap == 0 {
+            return;
+        }
+        self.skipped += gap;
+        if self.skipped_runs.len() < MAX_SKIPPED_RUNS {
+            self.skipped_runs.push([last + 1, next - 1]);
+        }
+        tracing::debug!(
+            first = last + 1,
+            last = next - 1,
+            "inputs skipped for a newer one"
+        );
     }
 
     /// Notes that an output left at `now_ns`.
@@ -215,6 +240,10 @@ impl ServiceStats {
             framing_iou_sum: self.framing.iou_sum,
             framing_abs_pan_error_sum_deg: self.framing.abs_pan_error_sum_deg,
             framing_last_iou: self.framing.last_iou.unwrap_or(f64::NAN),
+            skipped_runs: std::array::from_fn(|i| {
+                self.skipped_runs.get(i).copied().unwrap_or_default()
+            }),
+            skipped_runs_kept: self.skipped_runs.len().min(MAX_SKIPPED_RUNS) as u32,
         }
     }
 
@@ -224,6 +253,8 @@ impl ServiceStats {
         self.received = live.received;
         self.published = live.published;
         self.skipped = live.skipped;
+        self.skipped_runs.clear();
+        self.skipped_runs.extend_from_slice(live.skipped_runs());
         self.rejected = live.rejected;
         self.over_budget = live.over_budget;
         let sequences = live.sequences();
@@ -359,6 +390,26 @@ mod tests {
         assert_eq!(s.first_sequence, Some(3));
         assert_eq!(s.last_sequence, Some(12));
         assert_eq!(s.skipped, 2 + 3);
+        assert_eq!(s.skipped_runs, [[5, 6], [9, 11]]);
+    }
+
+    #[test]
+    fn the_first_runs_are_kept_and_every_skip_counted() {
+        let mut s = ServiceStats::new("x");
+        let capacity = s.skipped_runs.capacity();
+        for seq in 0..100u64 {
+            s.note_sequence(3 * seq);
+        }
+        assert_eq!(s.skipped, 2 * 99);
+        assert_eq!(s.skipped_runs.len(), MAX_SKIPPED_RUNS);
+        assert_eq!(s.skipped_runs[0], [1, 2]);
+        assert_eq!(s.skipped_runs[MAX_SKIPPED_RUNS - 1], [94, 95]);
+        // Kept in the room made at the start: no allocation on a skip.
+        assert_eq!(s.skipped_runs.capacity(), capacity);
+        // And through the live board, as a killed process leaves them.
+        let back = ServiceStats::new("x").with_live(&s.live());
+        assert_eq!(back.skipped_runs, s.skipped_runs);
+        assert_eq!(back.skipped, s.skipped);
     }
 
     #[test]
@@ -370,6 +421,7 @@ mod tests {
         // Frames 98 and 99 were published, then the end of stream (sequence 100) overwrote them.
         s.note_end(100);
         assert_eq!(s.skipped, 2);
+        assert_eq!(s.skipped_runs, [[98, 99]]);
         let mut t = ServiceStats::new("y");
         t.note_sequence(99);
         t.note_end(100);
