@@ -55,6 +55,10 @@ pub struct CamerasArgs {
     /// Write the results as JSON to this file (before anything is printed).
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Keep the run's folder (the clip, each camera's configuration, the run's report and
+    /// log) and say where it is, instead of removing it.
+    #[arg(long)]
+    pub keep_run: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -389,5 +393,9 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
     };
     let text = serde_json::to_string_pretty(&result)?;
     crate::write_then_print(args.json.as_deref(), &text)?;
+    if args.keep_run {
+        let kept = dir.keep();
+        tracing::info!(folder = %kept.display(), "the run's folder is kept");
+    }
     Ok(())
 }
