@@ -410,25 +410,27 @@ impl HsBins {
                 "a histogram's mask must be a continuous 8-bit image of the HSV image's size",
             ));
         }
-        let mut counts = [0u32; FINE_SLOTS];
+        // Counted by each pixel's hue and saturation group (`h << 5 | s >> SAT_SHIFT`, no
+        // table read a pixel), the groups then added into their bins: every saturation of a
+        // group falls in one bin.
+        let mut by_group = [0u32; 256 * SAT_GROUPS];
+        let group = |p: &[u8]| (usize::from(p[0]) * SAT_GROUPS) | usize::from(p[1] >> SAT_SHIFT);
         let (pixels, mask) = (hsv_bytes(hsv)?, mask.data_bytes()?);
         // Eight mask bytes at a time: none set (off the pitch, under the players) skipped
-        // whole, all set counted without a test. (Counted into four copies, as the colour
-        // pass counts its coarse bins, it took no less time: 0.50-0.61 ms either way in three
-        // interleaved pairs, a 640x360 image all counted; 2026-12-24.)
+        // whole, all set counted without a test.
         let words = pixels.chunks_exact(24).zip(mask.chunks_exact(8));
         for (px, m) in words {
             match u64::from_ne_bytes([m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7]]) {
                 0 => {}
                 u64::MAX => {
                     for p in px.chunks_exact(3) {
-                        counts[self.fine.of(p[0], p[1])] += 1;
+                        by_group[group(p)] += 1;
                     }
                 }
                 _ => {
                     for (p, &m) in px.chunks_exact(3).zip(m) {
                         if m != 0 {
-                            counts[self.fine.of(p[0], p[1])] += 1;
+                            by_group[group(p)] += 1;
                         }
                     }
                 }
@@ -437,8 +439,16 @@ impl HsBins {
         let done = mask.len() / 8 * 8;
         for (p, &m) in pixels[done * 3..].chunks_exact(3).zip(&mask[done..]) {
             if m != 0 {
-                counts[self.fine.of(p[0], p[1])] += 1;
+                by_group[group(p)] += 1;
             }
+        }
+        let mut counts = [0u32; FINE_SLOTS];
+        for (i, &n) in by_group.iter().enumerate() {
+            let (h, s) = (
+                (i / SAT_GROUPS) as u8,
+                ((i % SAT_GROUPS) << SAT_SHIFT) as u8,
+            );
+            counts[self.fine.of(h, s)] += n;
         }
         ensure(out, HUE_BINS as i32, SAT_BINS as i32, core::CV_32FC1)?;
         for (slot, n) in out.data_typed_mut::<f32>()?.iter_mut().zip(counts) {
