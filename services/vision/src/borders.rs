@@ -199,10 +199,16 @@ mod tests {
     fn the_outer_borders_are_opencvs_simple_external_contours() {
         let mut borders = Borders::default();
         let mut checked = 0;
-        for seed in 0..400 {
+        for seed in 0..440 {
             let density = [0, 1, 3, 40, 100, 128, 160, 200, 250][seed as usize % 9];
             let block = [1, 2, 3, 1][seed as usize % 4];
-            let (rows, cols) = (1 + seed as i32 % 29, 1 + (seed as i32 * 7) % 37);
+            // Small images of every shape, then rows as wide as the working image's (the scan
+            // eight marks at a time, runs across its words).
+            let (rows, cols) = if seed < 400 {
+                (1 + seed as i32 % 29, 1 + (seed as i32 * 7) % 37)
+            } else {
+                (1 + seed as i32 % 7, 600 + (seed as i32 * 13) % 41)
+            };
             let image = mask(rows, cols, density, block, seed);
             borders.find(image.data_bytes().unwrap(), cols as usize);
             let mut contours = Vector::<Vector<Point>>::new();
