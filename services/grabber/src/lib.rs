@@ -153,6 +153,7 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
                     }
                 }
             }
+            pitchcam_runtime::worker::leave_real_time_at_the_end();
             result
         }
     };

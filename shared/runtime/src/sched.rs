@@ -135,6 +135,30 @@ pub fn demote_this_thread(nice: i32) -> std::io::Result<()> {
     set(tid, Scheduling::Nice(nice))
 }
 
+/// Gives up a real-time policy (SCHED_FIFO, SCHED_RR) for SCHED_OTHER, for the calling
+/// thread: its nice level is the one it had before (the kernel keeps it under a real-time
+/// policy). Nothing for a thread under no real-time policy. Returns whether it was under one;
+/// needs no privilege.
+pub fn leave_real_time() -> std::io::Result<bool> {
+    // SAFETY: gettid has no preconditions.
+    let tid = unsafe { libc::gettid() };
+    // SAFETY: a plain system call.
+    let policy = unsafe { libc::sched_getscheduler(tid) };
+    if policy < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let policy = policy & !libc::SCHED_RESET_ON_FORK;
+    if policy != libc::SCHED_FIFO && policy != libc::SCHED_RR {
+        return Ok(false);
+    }
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a plain system call on a valid sched_param.
+    if unsafe { libc::sched_setscheduler(tid, libc::SCHED_OTHER, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(true)
+}
+
 /// How a process of `placement` starts, until it is ready: a real-time policy waits for its
 /// steady loop ([`promote`]), at `nice` meanwhile. Its start-up (libraries loaded, the source
 /// opened, first allocations) under SCHED_FIFO took the cores from pipelines already running,
@@ -301,6 +325,37 @@ mod tests {
         child.kill().unwrap();
         child.wait().unwrap();
         assert!(promote(pid, Scheduling::Nice(own), Scheduling::Nice(own + 4)).is_err());
+    }
+
+    /// A thread under SCHED_FIFO leaves it for SCHED_OTHER at the nice level it had; one
+    /// under no real-time policy is left as it is.
+    #[test]
+    fn a_thread_leaves_its_real_time_policy_for_its_nice_level() {
+        let seen = std::thread::spawn(|| {
+            set(0, Scheduling::Nice(4)).unwrap();
+            assert!(!leave_real_time().unwrap(), "not under a real-time policy");
+            if set(0, Scheduling::Fifo(1)).is_err() {
+                // No privilege for SCHED_FIFO here: nothing to leave.
+                return None;
+            }
+            assert!(leave_real_time().unwrap());
+            // SAFETY: gettid has no preconditions.
+            let tid = unsafe { libc::gettid() };
+            // SAFETY: plain system calls.
+            let (policy, nice) = unsafe {
+                (
+                    libc::sched_getscheduler(tid),
+                    libc::getpriority(libc::PRIO_PROCESS, tid as libc::id_t),
+                )
+            };
+            Some((policy, nice))
+        })
+        .join()
+        .unwrap();
+        if let Some((policy, nice)) = seen {
+            assert_eq!(policy, libc::SCHED_OTHER);
+            assert_eq!(nice, 4);
+        }
     }
 
     #[test]

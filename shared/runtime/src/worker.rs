@@ -110,6 +110,28 @@ pub fn on_any_wakeup<E: From<WaitError>>(
 /// at the start of each wait, so a real termination is seen on the next turn.
 fn run<E: From<WaitError>>(
     waitset: &iceoryx2::waitset::WaitSet<ipc::Service>,
+    on_event: impl FnMut(iceoryx2::waitset::WaitSetAttachmentId<ipc::Service>) -> Result<Flow, E>,
+) -> Result<Ended, E> {
+    let ended = run_until_stopped(waitset, on_event);
+    leave_real_time_at_the_end();
+    ended
+}
+
+/// A service's loop ends with its stream, a termination or an error, and the process then
+/// ends: its teardown (shared memory unmapped, buffers freed, its record written, the exit
+/// itself) leaves a real-time policy first, so that it takes no core from the pipelines still
+/// running, as a process's start waits for its steady loop before taking one
+/// ([`crate::sched::at_start`]). For a loop of a service's own (a source's blocking reads).
+pub fn leave_real_time_at_the_end() {
+    match crate::sched::leave_real_time() {
+        Ok(true) => tracing::debug!("the loop ended: SCHED_OTHER from here"),
+        Ok(false) => {}
+        Err(e) => tracing::debug!(error = %e, "the loop ended: cannot leave the real-time policy"),
+    }
+}
+
+fn run_until_stopped<E: From<WaitError>>(
+    waitset: &iceoryx2::waitset::WaitSet<ipc::Service>,
     mut on_event: impl FnMut(iceoryx2::waitset::WaitSetAttachmentId<ipc::Service>) -> Result<Flow, E>,
 ) -> Result<Ended, E> {
     let mut failure = None;
@@ -154,6 +176,16 @@ pub fn paced<E: From<WaitError>>(
 /// after, and a wake-up later than a whole interval (the process stopped, or waiting for a
 /// core) is handed the newest instant; the caller tells what went by the instants' gap.
 pub fn paced_on_grid<E: From<WaitError>>(
+    interval: Duration,
+    phase: Option<Duration>,
+    on_tick: impl FnMut(u64) -> Result<Flow, E>,
+) -> Result<Ended, E> {
+    let ended = ticks_on_grid(interval, phase, on_tick);
+    leave_real_time_at_the_end();
+    ended
+}
+
+fn ticks_on_grid<E: From<WaitError>>(
     interval: Duration,
     phase: Option<Duration>,
     mut on_tick: impl FnMut(u64) -> Result<Flow, E>,
