@@ -13,7 +13,10 @@ fn run(iso: &Isolation, name: &str, priority: &str) -> (serde_json::Value, Strin
     let config = iso.config(&format!("{name}.toml"), &text);
     let (mut command, report, _) = iso.pipeline(&config);
     let out = command
-        .env("PITCHCAM_LOG", "info,pitchcam::priority=debug")
+        .env(
+            "PITCHCAM_LOG",
+            "info,pitchcam::priority=debug,pitchcam_runtime::worker=debug",
+        )
         .arg("--record")
         .arg(iso.path(&format!("{name}.mp4")))
         .output()
@@ -76,6 +79,13 @@ fn the_command_path_runs_ahead_of_the_work_that_can_wait_and_the_monitor_runs_id
             .filter(|l| l.contains("ready: promoted") && l.contains("fifo 5"))
             .count();
         assert_eq!(promoted, 4, "{err}");
+        // And each left it when its loop ended: its teardown took no core from a pipeline
+        // still running.
+        let left = err
+            .lines()
+            .filter(|l| l.contains("the loop ended: SCHED_OTHER from here"))
+            .count();
+        assert!(left >= 4, "{left} left SCHED_FIFO at the end: {err}");
     } else {
         assert!(err.contains("SCHED_FIFO needs CAP_SYS_NICE"), "{err}");
     }
