@@ -367,3 +367,85 @@ fn bench_vision_times_the_frames_after_an_idle_apart() {
         );
     }
 }
+
+/// The first capture time in a camera process's latency CSV.
+fn first_capture_ns(csv: &std::path::Path) -> u64 {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let row = text
+        .lines()
+        .nth(1)
+        .unwrap_or_else(|| panic!("{}: no row", csv.display()));
+    row.split(',').nth(1).unwrap().parse().unwrap()
+}
+
+/// Several cameras start together: each grabber, once ready, holds at the run's start gate
+/// until every camera's pipeline is ready, so their first frames come within a frame
+/// interval of each other although one pipeline takes longer to start (it tracks, and its
+/// grabber loads a bigger clip). The camera ready first is the one held longest.
+#[test]
+fn several_cameras_first_frames_come_together_after_the_slowest_start() {
+    let _one = exclusive();
+    let iso = Isolation::new("gate");
+    let clip = |name: &str, w: usize, h: usize, frames: usize| {
+        let path = iso.path(name);
+        let bytes: Vec<u8> = (0..w * h * 3 * frames).map(|i| (i % 251) as u8).collect();
+        std::fs::write(&path, bytes).unwrap();
+        path
+    };
+    let quick = clip("quick.bgr", 320, 180, 5);
+    let slow = clip("slow.bgr", 1280, 720, 60);
+    const FRAMES: u64 = 40;
+    let config = |camera: &str, path: &std::path::Path, (w, h): (u32, u32), tracking: bool| {
+        let csv = iso.path(&format!("{camera}.csv"));
+        let text = format!(
+            "camera = \"{camera}\"\nbudget_us = 40000\n[source]\nuri = \"raw:{}\"\nwidth = {w}\nheight = {h}\nfps = 25\nframes = {FRAMES}\n[control]\ninverse_model = \"hand\"\nmode = \"flow\"\n[tracking]\nenabled = {tracking}\n[camera_head]\nreport_interval_secs = 0.0\nlatency_csv = \"{}\"\n",
+            path.display(),
+            csv.display()
+        );
+        (iso.config(&format!("{camera}.toml"), &text), csv)
+    };
+    let (a, a_csv) = config("gatea", &quick, (320, 180), false);
+    let (b, b_csv) = config("gateb", &slow, (1280, 720), true);
+    let report = iso.path("report.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), a.as_os_str()])
+        .args(["--config".as_ref(), b.as_os_str()])
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&report);
+    let held = |camera: &str| {
+        let c = r["cameras"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["camera"] == camera)
+            .unwrap_or_else(|| panic!("no camera {camera}: {r}"));
+        let report = &c["report"];
+        assert_eq!(report["frames"]["published"], FRAMES, "{camera}: {report}");
+        assert_eq!(report["frames"]["unaccounted"], 0, "{camera}: {report}");
+        report["held_at_start_ms"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{camera}: not held at the start gate: {report}"))
+    };
+    let (held_a, held_b) = (held("gatea"), held("gateb"));
+    let apart_ms = first_capture_ns(&a_csv).abs_diff(first_capture_ns(&b_csv)) as f64 / 1e6;
+    eprintln!("first frames {apart_ms:.1} ms apart; held {held_a:.1} and {held_b:.1} ms");
+    assert!(
+        apart_ms < 40.0,
+        "first frames {apart_ms:.1} ms apart (held {held_a:.1} and {held_b:.1} ms)"
+    );
+    assert!(
+        held_a > held_b + 20.0,
+        "the quicker camera waits for the slower one: held {held_a:.1} and {held_b:.1} ms"
+    );
+    assert!(
+        stderr(&out).contains("every camera is ready: go"),
+        "{}",
+        stderr(&out)
+    );
+}

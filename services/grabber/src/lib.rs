@@ -14,6 +14,7 @@ use pitchcam_messages::{FrameHeader, FrameStamp, TopicError, frames_topic};
 use pitchcam_runtime::config::{ConfigError, Pace};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{EXIT_SOURCE_FAILED, ExitKind, ServiceContext};
+use pitchcam_runtime::start_gate::{GateListener, Opened};
 use pitchcam_runtime::worker::{Ended, Flow, WaitError, paced_on_grid};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
@@ -38,6 +39,8 @@ pub enum GrabberError {
     Wait(#[from] WaitError),
     #[error(transparent)]
     SharedMemory(#[from] pitchcam_runtime::ipc::ShmShortfall),
+    #[error(transparent)]
+    Gate(#[from] pitchcam_runtime::start_gate::GateError),
 }
 
 impl ExitKind for GrabberError {
@@ -123,7 +126,38 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, GrabberError> {
         ahead: None,
         written_ahead: 0,
     };
+    // Opened before the ready line, so that the run's go cannot come before it listens.
+    let gate = ctx
+        .start_gate
+        .as_deref()
+        .map(|name| GateListener::open(&ctx.node, name))
+        .transpose()?;
     ctx.announce_ready();
+    if let Some(gate) = &gate {
+        tracing::info!(
+            gate = gate.name(),
+            "ready: holding until the run's other cameras are"
+        );
+        match gate.wait()? {
+            Opened::Go(waited) => {
+                tracing::info!(
+                    waited_ms = waited.as_secs_f64() * 1e3,
+                    "let go with the run's other cameras"
+                );
+                grabber
+                    .stats
+                    .extra
+                    .insert("held_at_start_ms".into(), waited.as_secs_f64() * 1e3);
+            }
+            Opened::Terminated => {
+                tracing::info!("termination requested at the start gate");
+                pitchcam_runtime::worker::leave_real_time_at_the_end();
+                grabber.send_end_of_stream()?;
+                grabber.stats.ended = true;
+                return Ok(grabber.stats);
+            }
+        }
+    }
 
     let grabbed = match pace {
         Pace::Timer => {

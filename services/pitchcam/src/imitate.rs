@@ -338,13 +338,7 @@ pub fn run(args: &ImitateArgs) -> anyhow::Result<ImitateReport> {
         config.control.mode = mode;
         config.validate()?;
         tracing::info!(mode = mode_name(mode), demo = %args.demo.display(), "imitating");
-        let report = Supervisor::new(
-            config,
-            RunOptions {
-                bin_dir: bin_dir.clone(),
-            },
-        )?
-        .run()?;
+        let report = Supervisor::new(config, RunOptions::new(bin_dir.clone()))?.run()?;
         if !report.all_ok() {
             bail!(
                 "the {} run failed: {}",

@@ -179,7 +179,7 @@ pub fn run(args: &LearnArgs) -> anyhow::Result<LearnReport> {
         ServiceSpec::new("pitchcam-camera"),
         ServiceSpec::robot_vision(&config),
     ];
-    let supervisor = Supervisor::with_services(config.clone(), RunOptions { bin_dir }, services)?;
+    let supervisor = Supervisor::with_services(config.clone(), RunOptions::new(bin_dir), services)?;
     let started = Instant::now();
     let (report, babbled) = supervisor.run_driven(|| babble(args, &config))?;
     let (measured, unmeasured) = babbled?;

@@ -484,12 +484,12 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     let bin_dir = pitchcam::bin_dir(args.bin_dir.clone())?;
     if several {
-        return run_several(&args, configs, RunOptions { bin_dir });
+        return run_several(&args, configs, RunOptions::new(bin_dir));
     }
     let Some(config) = configs.pop() else {
         return Ok(ExitCode::from(2));
     };
-    let report = match Supervisor::new(config, RunOptions { bin_dir }).and_then(|s| s.run()) {
+    let report = match Supervisor::new(config, RunOptions::new(bin_dir)).and_then(|s| s.run()) {
         Ok(report) => report,
         Err(e) => {
             eprintln!("pitchcam: error: {e}");

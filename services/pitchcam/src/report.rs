@@ -358,6 +358,11 @@ pub struct Report {
     pub fps: f64,
     pub camera: String,
     pub source: String,
+    /// How long the grabber held its first frame at the run's start gate, until every
+    /// camera of the run was ready (several cameras started together; see
+    /// `pitchcam_runtime::start_gate`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_at_start_ms: Option<f64>,
     /// When the run started, UTC (CLOCK_REALTIME), to line the report and the latency log's
     /// `capture_utc_ns` up with a broadcast's as-run log: as text, and in ns since the Unix
     /// epoch.
@@ -705,6 +710,7 @@ impl Report {
             fps: extra("fps").or(config.source.fps).unwrap_or(0.0),
             camera: config.camera.clone(),
             source: config.source.uri.clone(),
+            held_at_start_ms: extra("held_at_start_ms").map(|ms| round(ms, 1)),
             started_utc: String::new(),
             started_unix_ns: 0,
             duration_secs: round(elapsed.as_secs_f64(), 3),
@@ -781,6 +787,12 @@ impl Report {
             self.duration_secs,
             self.budget_us
         );
+        if let Some(ms) = self.held_at_start_ms {
+            let _ = writeln!(
+                out,
+                "started with the run's other cameras: its source held {ms:.1} ms at the start gate until every one was ready"
+            );
+        }
         let _ = writeln!(
             out,
             "frames: {} published, {} commanded, {} never commanded; {} within budget ({:.1} %), {} over budget (late or never commanded)",

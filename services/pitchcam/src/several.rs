@@ -15,6 +15,7 @@ use crate::status_line::StatusLine;
 use crate::supervise::{RunOptions, Scraper, SuperviseError, Supervisor};
 use crate::supervise_director::{DirectorRun, RecordingRun};
 use pitchcam_runtime::PipelineConfig;
+use pitchcam_runtime::start_gate::StartGate;
 
 /// One camera's part of the run.
 #[derive(Debug, Serialize)]
@@ -93,6 +94,14 @@ pub fn run(
     let (stop_director, director_stop) = crossbeam::channel::bounded::<()>(1);
     let (stop_recorder, recorder_stop) = crossbeam::channel::bounded::<()>(1);
     let recording = director.and_then(|d| d.record.clone());
+    // Their frames begin together, once every pipeline is ready (each grabber holds until
+    // then), rather than each as soon as it is: a camera's first frames do not meet the next
+    // cameras' start-up on the cores.
+    let mut options = options.clone();
+    if configs.len() > 1 {
+        options.start_gate = Some(Arc::new(StartGate::new(configs.len())));
+    }
+    let options = &options;
     type Results = Vec<(String, Result<Report, SuperviseError>)>;
     let (results, server, (director_run, recording_run)): (Results, _, _) = std::thread::scope(
         |scope| {
@@ -137,6 +146,12 @@ pub fn run(
                         let supervisor = match Supervisor::new(config, options.clone()) {
                             Ok(s) => s.without_status_line(),
                             Err(e) => {
+                                // The others are not held for a camera that cannot start.
+                                if let Some(gate) = &options.start_gate
+                                    && let Err(e) = gate.arrived()
+                                {
+                                    tracing::error!(error = %e, "cannot let the run's cameras go");
+                                }
                                 let _ = ready_tx.send(None);
                                 return Err(e);
                             }
@@ -152,6 +167,12 @@ pub fn run(
                         }
                         result
                     });
+                if spawned.is_err()
+                    && let Some(gate) = &options.start_gate
+                    && let Err(e) = gate.arrived()
+                {
+                    tracing::error!(error = %e, "cannot let the run's cameras go");
+                }
                 handles.push((camera, spawned));
             }
             drop(ready_tx);

@@ -22,6 +22,7 @@ use pitchcam_messages::{CameraId, LiveBoard, LiveError, live_service_name};
 use pitchcam_runtime::ipc::{Claim, ClaimError};
 use pitchcam_runtime::sched::Placement;
 use pitchcam_runtime::service::EXIT_SOURCE_FAILED;
+use pitchcam_runtime::start_gate::StartGate;
 use pitchcam_runtime::{PipelineConfig, ServiceStats, monotonic_ns};
 
 use crate::report::{ProcessRecord, Report, ServiceRun};
@@ -113,6 +114,8 @@ pub enum SuperviseError {
     },
     #[error("{name} did not become ready: {reason}")]
     NotReady { name: String, reason: String },
+    #[error(transparent)]
+    Gate(#[from] pitchcam_runtime::start_gate::GateError),
     #[error("cannot prepare the run directory: {0}")]
     RunDir(std::io::Error),
     #[error("cannot install signal handlers: {0}")]
@@ -207,6 +210,19 @@ impl Scraper {
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     pub bin_dir: PathBuf,
+    /// The gate several cameras of one run start at: each grabber whose frames its own
+    /// clock paces holds, ready, until every camera's pipeline has started (or failed to).
+    pub start_gate: Option<Arc<StartGate>>,
+}
+
+impl RunOptions {
+    /// A run of one pipeline (or of several not started together).
+    pub fn new(bin_dir: PathBuf) -> Self {
+        Self {
+            bin_dir,
+            start_gate: None,
+        }
+    }
 }
 
 #[derive(Debug)]
@@ -483,7 +499,36 @@ impl Supervisor {
         }
     }
 
+    /// Starts the services, and then arrives at the run's start gate if it has one, started
+    /// or not, so that the other cameras are let go all the same.
     fn start_all(&mut self) -> Result<(), SuperviseError> {
+        let started = self.start_services();
+        if let Some(gate) = &self.options.start_gate {
+            match gate.arrived() {
+                Ok(Some(reached)) => {
+                    tracing::info!(
+                        gate = gate.name(),
+                        grabbers = reached,
+                        "every camera is ready: go"
+                    )
+                }
+                Ok(None) => tracing::debug!(
+                    camera = %self.config.camera,
+                    waiting_for = gate.remaining(),
+                    "ready; waiting for the run's other cameras"
+                ),
+                // The held grabbers would wait until the run ends: this camera stops (the
+                // others' supervisors see their grabbers never start).
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot let the run's cameras go");
+                    return started.and(Err(SuperviseError::Gate(e)));
+                }
+            }
+        }
+        started
+    }
+
+    fn start_services(&mut self) -> Result<(), SuperviseError> {
         let timeout = Duration::from_millis(self.config.supervisor.ready_timeout_ms);
         for spec in self.services.clone() {
             let slot = self.slots.len();
@@ -535,6 +580,15 @@ impl Supervisor {
             .arg("--live")
             .arg(&board_name)
             .arg("--announce-ready");
+        // The first grabber of a camera started with others holds at their gate; one
+        // started again goes at once, and a live source is paced by its own clock, not held.
+        if let Some(gate) = &self.options.start_gate
+            && generation == 0
+            && self.slots[slot].name == GRABBER
+            && self.config.source.pace() == pitchcam_runtime::config::Pace::Timer
+        {
+            command.arg("--start-gate").arg(gate.name());
+        }
         // A restarted process carries on from the last incarnation that got somewhere (one
         // that died at start has nothing to hand on).
         if let Some(previous) = self.slots[slot].boards.iter().rev().find(|b| {

@@ -11,6 +11,7 @@ pub mod latency;
 pub mod ratelimit;
 pub mod sched;
 pub mod service;
+pub mod start_gate;
 pub mod stats;
 pub mod worker;
 

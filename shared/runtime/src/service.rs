@@ -43,6 +43,11 @@ pub struct ServiceArgs {
     /// grabber continues with the next frame, the camera finds the head where it was.
     #[arg(long, value_name = "SERVICE")]
     pub resume_from: Option<String>,
+    /// Once ready, hold until this iceoryx2 event says go (`pitchcam run` gives it to each
+    /// camera's grabber when it starts several cameras, so that their frames begin
+    /// together; see `pitchcam_runtime::start_gate`). Only the grabber holds.
+    #[arg(long, value_name = "SERVICE")]
+    pub start_gate: Option<String>,
 }
 
 /// What a stage's `run` gets.
@@ -61,6 +66,9 @@ pub struct ServiceContext {
     pub resumed: Option<LiveCounters>,
     /// Where the counters go at the end (`--stats`).
     pub stats_path: Option<PathBuf>,
+    /// The run's start gate, when it holds its cameras until every one is ready
+    /// (`--start-gate`).
+    pub start_gate: Option<String>,
     announce_ready: bool,
     live: Option<LiveWriter>,
 }
@@ -92,6 +100,7 @@ impl ServiceContext {
             node,
             resumed: None,
             stats_path: None,
+            start_gate: None,
             announce_ready: false,
             live: None,
         })
@@ -275,6 +284,7 @@ fn load(
     context.head_camera = head_camera;
     context.announce_ready = args.announce_ready;
     context.stats_path = args.stats.clone();
+    context.start_gate = args.start_gate.clone();
     if let Some(board) = &args.resume_from {
         let resumed = pitchcam_messages::live::read_board(&context.node, board)?;
         tracing::info!(
