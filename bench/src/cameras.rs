@@ -56,7 +56,8 @@ pub struct CamerasArgs {
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Keep the run's folder (the clip, each camera's configuration, the run's report and
-    /// log) and say where it is, instead of removing it.
+    /// log, and each camera's latency CSV, a line per frame) and say where it is, instead of
+    /// removing it.
     #[arg(long)]
     pub keep_run: bool,
 }
@@ -90,6 +91,9 @@ pub struct CameraResult {
     /// Frames the card delivered that its grabber did not get to (stopped, or starved of a
     /// core): never published.
     pub dropped_at_source: u64,
+    /// How long its grabber held, ready, at the run's start gate until every camera was
+    /// (none with one camera).
+    pub held_at_start_ms: Option<f64>,
     /// CPU time of the camera's processes over the run's length (1.0: one core).
     pub cpu_share: f64,
     pub cpu_share_by_process: std::collections::BTreeMap<String, f64>,
@@ -205,10 +209,14 @@ fn pipeline_config(
     w: u32,
     h: u32,
     phase_us: Option<u64>,
+    latency_csv: Option<&Path>,
     args: &CamerasArgs,
 ) -> String {
     let frames = (args.seconds * args.fps).round() as u64;
     let phase = phase_us.map_or(String::new(), |us| format!("frame_phase_us = {us}\n"));
+    let latency_csv = latency_csv.map_or(String::new(), |p| {
+        format!("latency_csv = \"{}\"\n", p.display())
+    });
     format!(
         r#"# pitchcam bench cameras: one camera's pipeline (the command path only: no tracking).
 camera = "{camera}"
@@ -227,7 +235,7 @@ mode = "flow"
 enabled = false
 [camera_head]
 report_interval_secs = 0.0
-[priority]
+{latency_csv}[priority]
 command_path_fifo = {fifo}
 "#,
         fifo = args.command_path_fifo,
@@ -262,7 +270,14 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
         let camera = format!("bench{id}cam{i}");
         let config = dir.path().join(format!("{camera}.toml"));
         let phase = frame_phase_us(i, args);
-        std::fs::write(&config, pipeline_config(&camera, &clip, w, h, phase, args))?;
+        // A kept run keeps each frame's latencies too (the camera process's recorder thread
+        // writes them, off the command path).
+        let csv = dir.path().join(format!("{camera}-latency.csv"));
+        let csv = args.keep_run.then_some(csv.as_path());
+        std::fs::write(
+            &config,
+            pipeline_config(&camera, &clip, w, h, phase, csv, args),
+        )?;
         command.arg("--config").arg(&config);
         names.push((camera, phase));
     }
@@ -365,6 +380,7 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
                 .unwrap_or_default(),
             never_commanded: r["frames"]["never_commanded"].as_u64().unwrap_or(0),
             dropped_at_source: r["frames"]["dropped_at_source"].as_u64().unwrap_or(0),
+            held_at_start_ms: r["held_at_start_ms"].as_f64(),
             cpu_share: (cpu.values().sum::<f64>() * 1000.0).round() / 1000.0,
             cpu_share_by_process: cpu,
             published: r["frames"]["published"].as_u64().unwrap_or(0),

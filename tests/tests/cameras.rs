@@ -196,6 +196,8 @@ fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
                 c["skipped"].is_u64() && c["dropped_at_source"].is_u64(),
                 "{c}"
             );
+            // Two cameras start together (each held at the run's gate); one alone is not held.
+            assert_eq!(c["held_at_start_ms"].is_f64(), count > 1, "{c}");
             // Vision, control, the camera and the grabber each used some CPU.
             assert_eq!(
                 c["cpu_share_by_process"].as_object().unwrap().len(),
