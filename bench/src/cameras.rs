@@ -47,6 +47,11 @@ pub struct CamerasArgs {
     /// CAP_SYS_NICE or RLIMIT_RTPRIO); 0 keeps the shipped nice levels.
     #[arg(long, default_value_t = 0)]
     pub command_path_fifo: u32,
+    /// Keeps every core out of idle states slower than this to wake from, microseconds,
+    /// while the run lasts (0..=1000000; `priority.cpu_dma_latency_us`, which needs root);
+    /// unset: the cores as they are.
+    #[arg(long)]
+    pub cpu_dma_latency_us: Option<u32>,
     /// When each camera's frames arrive in the frame interval: `aligned` (all at once, as
     /// genlocked cameras deliver: the worst case), `spread` (camera i at i/N of the
     /// interval) or `free` (wherever each source happens to start; `source.frame_phase_us`).
@@ -118,6 +123,9 @@ pub struct CamerasResult {
     pub budget_us: u64,
     /// The command path's SCHED_FIFO priority asked for (0: none, the shipped nice levels).
     pub command_path_fifo: u32,
+    /// The cores' idle states held to this wake-up latency, microseconds (none: as they
+    /// are; whether the kernel granted it is in each camera's run report).
+    pub cpu_dma_latency_us: Option<u32>,
     /// `aligned`, `spread` or `free` (`--phase`).
     pub phase: String,
     pub cameras: Vec<CameraResult>,
@@ -158,6 +166,14 @@ fn check(args: &CamerasArgs) -> anyhow::Result<()> {
         bail!(
             "--budget-us {}: must be within 1..=10000000",
             args.budget_us
+        );
+    }
+    if let Some(us) = args.cpu_dma_latency_us
+        && us > pitchcam_runtime::config::MAX_CPU_DMA_LATENCY_US
+    {
+        bail!(
+            "--cpu-dma-latency-us {us}: must be within 0..={}",
+            pitchcam_runtime::config::MAX_CPU_DMA_LATENCY_US
         );
     }
     if args.command_path_fifo > 99 {
@@ -237,8 +253,11 @@ enabled = false
 report_interval_secs = 0.0
 {latency_csv}[priority]
 command_path_fifo = {fifo}
-"#,
+{wake}"#,
         fifo = args.command_path_fifo,
+        wake = args
+            .cpu_dma_latency_us
+            .map_or(String::new(), |us| format!("cpu_dma_latency_us = {us}\n")),
         budget = args.budget_us,
         clip = clip.display(),
         fps = args.fps,
@@ -396,6 +415,7 @@ pub fn run(args: &CamerasArgs) -> anyhow::Result<()> {
         seconds: args.seconds,
         budget_us: args.budget_us,
         command_path_fifo: args.command_path_fifo,
+        cpu_dma_latency_us: args.cpu_dma_latency_us,
         phase: args.phase.clone(),
         p99_over_copy_p50: cameras
             .iter()

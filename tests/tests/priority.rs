@@ -90,3 +90,77 @@ fn the_command_path_runs_ahead_of_the_work_that_can_wait_and_the_monitor_runs_id
         assert!(err.contains("SCHED_FIFO needs CAP_SYS_NICE"), "{err}");
     }
 }
+
+/// The kernel's limit on the cores' idle states, microseconds (`None`: not readable, not root).
+fn wake_limit() -> Option<i32> {
+    use std::io::Read;
+    let mut now = [0u8; 4];
+    std::fs::File::open("/dev/cpu_dma_latency")
+        .and_then(|mut f| f.read_exact(&mut now))
+        .ok()?;
+    Some(i32::from_ne_bytes(now))
+}
+
+/// `priority.cpu_dma_latency_us`: the supervisor holds the request for the run (the report
+/// says what the kernel held the cores to) and lets it go at the end. Without root it is
+/// refused with the reason, and the run goes on.
+#[test]
+fn the_cores_are_kept_awake_for_the_run_and_let_go_after() {
+    let _one = exclusive();
+    let iso = Isolation::new("wake");
+    let before = wake_limit();
+    let text = format!(
+        "{}\n[priority]\ncpu_dma_latency_us = 0\n",
+        sim_config("wake", 320, 180, 25.0, 100)
+    );
+    let config = iso.config("wake.toml", &text);
+    let (mut command, report, _) = iso.pipeline(&config);
+    let mut child = command
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let said = watch_log(
+        child.stderr.take().unwrap(),
+        &[
+            "cores kept out of idle states",
+            "not granted",
+            "pipeline running",
+        ],
+    );
+    let mut log = String::new();
+    while !log.contains("pipeline running") {
+        log.push_str(
+            &said
+                .recv_timeout(std::time::Duration::from_secs(30))
+                .unwrap(),
+        );
+    }
+    // While the run goes (100 frames at 25 fps: 4 s), its request holds.
+    let during = wake_limit();
+    assert!(child.wait().unwrap().success());
+    let report = json(&report);
+    let asked = &report["cpu_dma_latency"];
+    assert_eq!(asked["asked_us"], 0, "{report}");
+    match before {
+        Some(before) => {
+            assert_eq!(asked["effective_us"], 0, "{asked}");
+            assert!(log.contains("cores kept out of idle states"), "{log}");
+            assert_eq!(during, Some(0), "not held while the run went");
+            assert_eq!(wake_limit(), Some(before), "the request outlived the run");
+        }
+        None => {
+            assert!(asked["effective_us"].is_null(), "{asked}");
+            assert!(
+                asked["error"]
+                    .as_str()
+                    .unwrap()
+                    .contains("/dev/cpu_dma_latency")
+            );
+            assert!(log.contains("not granted"), "{log}");
+        }
+    }
+    // A run without it leaves the cores alone, and says nothing of them.
+    let (report, _) = run(&iso, "nowake", "");
+    assert!(report.get("cpu_dma_latency").is_none(), "{report}");
+}

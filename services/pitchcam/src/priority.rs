@@ -78,3 +78,126 @@ pub fn granted(name: &str, pid: u32, asked: &Placement) -> String {
         }
     }
 }
+
+/// The kernel's PM QoS device: while a process holds it open with a value written, no core
+/// enters an idle state slower to leave than that many microseconds (the lowest request on
+/// the machine wins).
+pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
+
+/// A run's request against deep idle states (`priority.cpu_dma_latency_us`), held open for
+/// as long as the supervisor keeps it; dropping it lets the request go.
+#[derive(Debug)]
+pub struct WakeLatency {
+    _device: std::fs::File,
+}
+
+/// What a run asked of the cores' idle states, and what the kernel then held them to.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WakeLatencyRecord {
+    pub asked_us: u32,
+    /// The machine's limit once the request was in (the lowest of every process's
+    /// requests), as the kernel reads it back; none when the request was refused.
+    pub effective_us: Option<i64>,
+    /// Why it was refused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// Asks, through `device`, that no core sleeps deeper than `us` microseconds, and reads the
+/// machine's limit back. Refused (the device is root's, or missing): a warning naming what it
+/// needs, and the run goes on with the cores as they were.
+pub fn hold_wake_latency(
+    device: &std::path::Path,
+    us: u32,
+) -> (Option<WakeLatency>, WakeLatencyRecord) {
+    use std::io::{Read, Write};
+    let held = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(device)
+        .and_then(|mut file| {
+            // The kernel takes a native s32; the configuration keeps `us` far below its max.
+            let value = i32::try_from(us).map_err(std::io::Error::other)?;
+            file.write_all(&value.to_ne_bytes())?;
+            let mut now = [0u8; 4];
+            file.read_exact(&mut now)?;
+            Ok((file, i32::from_ne_bytes(now)))
+        });
+    match held {
+        Ok((file, effective)) => {
+            tracing::info!(
+                asked_us = us,
+                effective_us = effective,
+                "cores kept out of idle states slower to wake from (until the run ends)"
+            );
+            (
+                Some(WakeLatency { _device: file }),
+                WakeLatencyRecord {
+                    asked_us: us,
+                    effective_us: Some(i64::from(effective)),
+                    error: None,
+                },
+            )
+        }
+        Err(e) => {
+            let error = format!(
+                "cannot hold {}: {e} (it needs root, or write access to the device)",
+                device.display()
+            );
+            tracing::warn!(
+                asked_us = us,
+                "priority.cpu_dma_latency_us not granted: {error}; the cores sleep as they did"
+            );
+            (
+                None,
+                WakeLatencyRecord {
+                    asked_us: us,
+                    effective_us: None,
+                    error: Some(error),
+                },
+            )
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_device_is_named_and_the_request_refused() {
+        let (held, record) = hold_wake_latency(std::path::Path::new("/nonexistent/qos"), 0);
+        assert!(held.is_none());
+        assert_eq!((record.asked_us, record.effective_us), (0, None));
+        let error = record.error.unwrap();
+        assert!(
+            error.contains("/nonexistent/qos") && error.contains("root"),
+            "{error}"
+        );
+    }
+
+    /// As root, the request holds the machine's limit while it lives, and lets it go when
+    /// dropped (another process's request, or the kernel's default, comes back).
+    #[test]
+    fn the_request_holds_the_cores_while_it_lives() {
+        let device = std::path::Path::new(CPU_DMA_LATENCY);
+        let read = || -> Option<i32> {
+            use std::io::Read;
+            let mut now = [0u8; 4];
+            std::fs::File::open(device)
+                .and_then(|mut f| f.read_exact(&mut now))
+                .ok()?;
+            Some(i32::from_ne_bytes(now))
+        };
+        let Some(before) = read() else {
+            eprintln!("{CPU_DMA_LATENCY} cannot be read here (not root): skipped");
+            return;
+        };
+        let (held, record) = hold_wake_latency(device, 0);
+        assert!(held.is_some(), "{record:?}");
+        assert_eq!(record.effective_us, Some(0));
+        assert_eq!(read(), Some(0));
+        drop(held);
+        assert_eq!(read(), Some(before), "the request is let go");
+    }
+}

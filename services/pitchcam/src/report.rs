@@ -363,6 +363,10 @@ pub struct Report {
     /// `pitchcam_runtime::start_gate`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub held_at_start_ms: Option<f64>,
+    /// What the run asked of the cores' idle states (`priority.cpu_dma_latency_us`) and
+    /// what the kernel held them to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_dma_latency: Option<crate::priority::WakeLatencyRecord>,
     /// When the run started, UTC (CLOCK_REALTIME), to line the report and the latency log's
     /// `capture_utc_ns` up with a broadcast's as-run log: as text, and in ns since the Unix
     /// epoch.
@@ -711,6 +715,7 @@ impl Report {
             camera: config.camera.clone(),
             source: config.source.uri.clone(),
             held_at_start_ms: extra("held_at_start_ms").map(|ms| round(ms, 1)),
+            cpu_dma_latency: None,
             started_utc: String::new(),
             started_unix_ns: 0,
             duration_secs: round(elapsed.as_secs_f64(), 3),
@@ -787,6 +792,28 @@ impl Report {
             self.duration_secs,
             self.budget_us
         );
+        match &self.cpu_dma_latency {
+            Some(crate::priority::WakeLatencyRecord {
+                asked_us,
+                effective_us: Some(effective),
+                ..
+            }) => {
+                let _ = writeln!(
+                    out,
+                    "cores kept out of idle states slower than {effective} us to wake from (asked {asked_us} us, priority.cpu_dma_latency_us)"
+                );
+            }
+            Some(crate::priority::WakeLatencyRecord {
+                asked_us, error, ..
+            }) => {
+                let _ = writeln!(
+                    out,
+                    "priority.cpu_dma_latency_us = {asked_us} not granted: {}",
+                    error.as_deref().unwrap_or("refused")
+                );
+            }
+            None => {}
+        }
         if let Some(ms) = self.held_at_start_ms {
             let _ = writeln!(
                 out,

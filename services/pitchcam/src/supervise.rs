@@ -247,6 +247,10 @@ pub struct Supervisor {
     stats_cache: Mutex<std::collections::HashMap<PathBuf, (std::time::SystemTime, ServiceStats)>>,
     /// Whether it keeps a status line on the terminal.
     status_line: bool,
+    /// The run's request against deep idle states (`priority.cpu_dma_latency_us`), held
+    /// until the supervisor ends, and what the kernel made of it.
+    wake_latency: Option<crate::priority::WakeLatency>,
+    wake_latency_record: Option<crate::priority::WakeLatencyRecord>,
 }
 
 /// The run folders live here, one per supervisor: `pitchcam-run-*`.
@@ -363,6 +367,8 @@ impl Supervisor {
             started_unix_ns: realtime_ns(),
             stats_cache: Mutex::default(),
             status_line: true,
+            wake_latency: None,
+            wake_latency_record: None,
         })
     }
 
@@ -502,6 +508,12 @@ impl Supervisor {
     /// Starts the services, and then arrives at the run's start gate if it has one, started
     /// or not, so that the other cameras are let go all the same.
     fn start_all(&mut self) -> Result<(), SuperviseError> {
+        if let Some(us) = self.config.priority.cpu_dma_latency_us {
+            let (held, record) =
+                crate::priority::hold_wake_latency(Path::new(crate::priority::CPU_DMA_LATENCY), us);
+            self.wake_latency = held;
+            self.wake_latency_record = Some(record);
+        }
         let started = self.start_services();
         if let Some(gate) = &self.options.start_gate {
             match gate.arrived() {
@@ -1030,8 +1042,10 @@ impl Supervisor {
                 }
             })
             .collect();
-        Report::build(&self.config, &services, self.records.clone(), elapsed)
-            .started_at(self.started_unix_ns)
+        let mut report = Report::build(&self.config, &services, self.records.clone(), elapsed)
+            .started_at(self.started_unix_ns);
+        report.cpu_dma_latency = self.wake_latency_record.clone();
+        report
     }
 }
 

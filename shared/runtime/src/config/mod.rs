@@ -21,7 +21,7 @@ use check::invalid;
 pub use check::{check_count, check_range};
 pub use control::{ControlConfig, Fallback, FramingPolicyKind, ImitationMode, InverseModelKind};
 pub use monitor::{MetricsConfig, MonitorConfig};
-pub use priority::PriorityConfig;
+pub use priority::{MAX_CPU_DMA_LATENCY_US, PriorityConfig};
 pub use source::{FramePixels, LookConfig, Pace, SIM_FEEDS, SourceConfig, SourceKind, frame_phase};
 pub use supervisor::SupervisorConfig;
 pub use tracking::TrackingConfig;

@@ -28,7 +28,17 @@ pub struct PriorityConfig {
     pub command_path_fifo: u32,
     /// The CPUs the command path runs on (none: any). Each must exist on this machine.
     pub command_path_cpus: Vec<usize>,
+    /// While the run lasts, no core sleeps in an idle state slower to wake from than this,
+    /// microseconds, 0..=1000000 (0: idle cores poll): the supervisor holds the kernel's PM
+    /// QoS request (`/dev/cpu_dma_latency`, root's: without, a warning) and lets it go at
+    /// the end. Unset: as the machine is. A core that sleeps between one camera's frames
+    /// wakes slower to the next.
+    pub cpu_dma_latency_us: Option<u32>,
 }
+
+/// The longest `priority.cpu_dma_latency_us` taken, microseconds (the kernel's own default
+/// is 2000 s: no limit).
+pub const MAX_CPU_DMA_LATENCY_US: u32 = 1_000_000;
 
 impl Default for PriorityConfig {
     fn default() -> Self {
@@ -38,6 +48,7 @@ impl Default for PriorityConfig {
             monitor_idle: true,
             command_path_fifo: 0,
             command_path_cpus: Vec::new(),
+            cpu_dma_latency_us: None,
         }
     }
 }
@@ -68,6 +79,13 @@ impl PriorityConfig {
         }
         if self.command_path_fifo != 0 {
             check_count("priority.command_path_fifo", self.command_path_fifo, 1..=99)?;
+        }
+        if let Some(us) = self.cpu_dma_latency_us {
+            check_count(
+                "priority.cpu_dma_latency_us",
+                us,
+                0..=MAX_CPU_DMA_LATENCY_US,
+            )?;
         }
         let online = cpus_online();
         for &cpu in &self.command_path_cpus {

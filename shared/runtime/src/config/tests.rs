@@ -558,6 +558,17 @@ fn priority_values_are_checked_by_name() {
         ("command_path_cpus = [4096]", "priority.command_path_cpus"),
         ("command_path_cpus = [0, 0]", "priority.command_path_cpus"),
         ("command_path_cpus = [-1]", "command_path_cpus"),
+        (
+            "cpu_dma_latency_us = 1000001",
+            "priority.cpu_dma_latency_us",
+        ),
+        (
+            "cpu_dma_latency_us = 4294967295",
+            "priority.cpu_dma_latency_us",
+        ),
+        ("cpu_dma_latency_us = -1", "cpu_dma_latency_us"),
+        ("cpu_dma_latency_us = nan", "cpu_dma_latency_us"),
+        ("cpu_dma_latency_us = inf", "cpu_dma_latency_us"),
     ] {
         let err = parse(&format!("{DEMO}\n[priority]\n{fragment}\n"))
             .unwrap_err()
@@ -569,7 +580,10 @@ fn priority_values_are_checked_by_name() {
     ))
     .unwrap();
     assert_eq!(c.priority.command_path_fifo, 10);
+    let c = parse(&format!("{DEMO}\n[priority]\ncpu_dma_latency_us = 0\n")).unwrap();
+    assert_eq!(c.priority.cpu_dma_latency_us, Some(0));
     let d = parse(DEMO).unwrap().priority;
+    assert_eq!(d.cpu_dma_latency_us, None);
     assert_eq!(
         (d.command_path_nice, d.background_nice, d.monitor_idle),
         (0, 10, true)
