@@ -131,8 +131,7 @@ fn the_cores_are_kept_awake_for_the_run_and_let_go_after() {
     let mut log = String::new();
     while !log.contains("pipeline running") {
         log.push_str(
-            &said
-                .recv_timeout(std::time::Duration::from_secs(30))
+            said.recv_timeout(std::time::Duration::from_secs(30))
                 .unwrap(),
         );
     }
