@@ -505,8 +505,10 @@ impl Supervisor {
         }
     }
 
-    /// Starts the services, and then arrives at the run's start gate if it has one, started
-    /// or not, so that the other cameras are let go all the same.
+    /// Holds the cores awake if the configuration asks (`priority.cpu_dma_latency_us`, for
+    /// as long as the supervisor lives), starts the services, and then arrives at the run's
+    /// start gate if it has one, started or not, so that the other cameras are let go all the
+    /// same.
     fn start_all(&mut self) -> Result<(), SuperviseError> {
         if let Some(us) = self.config.priority.cpu_dma_latency_us {
             let (held, record) =
@@ -529,8 +531,8 @@ impl Supervisor {
                     waiting_for = gate.remaining(),
                     "ready; waiting for the run's other cameras"
                 ),
-                // The held grabbers would wait until the run ends: this camera stops (the
-                // others' supervisors see their grabbers never start).
+                // This camera stops; the grabbers held would wait until the run is stopped
+                // (SIGTERM ends a wait at the gate).
                 Err(e) => {
                     tracing::error!(error = %e, "cannot let the run's cameras go");
                     return started.and(Err(SuperviseError::Gate(e)));

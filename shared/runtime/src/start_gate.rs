@@ -43,8 +43,8 @@ pub enum GateError {
     Wait { name: String, source: WaitError },
 }
 
-/// How many cameras may hold at one gate (and `pitchcam run`'s limit on cameras at once is
-/// below it).
+/// How many grabbers may hold at one gate: the event service's listeners (a grabber past it
+/// cannot open its listener: it fails naming the gate, and is started again without one).
 pub const MAX_HELD: usize = 64;
 
 fn service(node: &Node<ipc::Service>, name: &str) -> Result<PortFactory<ipc::Service>, GateError> {
