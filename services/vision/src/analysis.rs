@@ -27,6 +27,7 @@ use crate::colour::ColourModel;
 use crate::field::{FieldRegistration, FixedCamera, HeadMount, Pose, Registration};
 use crate::hs::{self, ColourCounts, HsBins, Likelihoods, Verdicts};
 use crate::hsv;
+use crate::masks;
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
 use crate::reduce::{self, AreaMean};
@@ -156,6 +157,8 @@ pub struct Vision {
     /// another format.
     full_bgr: Mat,
     flow_mask: Mat,
+    /// The track mask's columns the flow's mask takes.
+    flow_columns: Vec<usize>,
     /// The pitch colour's outer regions' borders.
     borders: Borders,
     learn_mask: Mat,
@@ -238,6 +241,7 @@ impl Vision {
             yuv: YuvPicker::default(),
             full_bgr: Mat::default(),
             flow_mask: Mat::default(),
+            flow_columns: Vec::new(),
             borders: Borders::default(),
             learn_mask: Mat::default(),
             frame_hist: Mat::default(),
@@ -485,7 +489,7 @@ impl Vision {
         )?;
         out.pitch_colour_fraction = self.colour_counts.pitch_pixels as f32 / pixels;
         self.find_pitch_region(work)?;
-        out.pitch_fraction = core::count_non_zero(&self.region)? as f32 / pixels;
+        out.pitch_fraction = masks::count_set(&self.region)? as f32 / pixels;
         clock.mark(&mut self.step_ns, 1);
 
         // Players, and the track mask: the pitch region without them.
@@ -503,7 +507,7 @@ impl Vision {
         )?;
         self.players
             .find(&self.region, &self.pitch_mask, &self.white_mask, &mut blobs)?;
-        self.region.copy_to(&mut self.track_mask)?;
+        masks::copy(&self.region, &mut self.track_mask)?;
         let (cols, rows) = (self.track_mask.cols(), self.track_mask.rows());
         let track_mask = self.track_mask.data_bytes_mut()?;
         for b in &blobs {
@@ -524,26 +528,23 @@ impl Vision {
         // Skin (masked in the colour pass above), off the pitch colour.
         // Inside the pitch region (the crowd's faces are not a close-up), off the grass: the
         // player finder's candidates.
-        core::bitwise_and(
+        masks::and(
             &self.skin_mask,
             self.players.candidates(),
             &mut self.likelihood,
-            &core::no_array(),
         )?;
-        out.skin_fraction = core::count_non_zero(&self.likelihood)? as f32 / pixels;
+        out.skin_fraction = masks::count_set(&self.likelihood)? as f32 / pixels;
 
         clock.mark(&mut self.step_ns, 3);
         // Motion.
         let motion = if flow_size == work {
             self.motion.step(&self.gray, &self.track_mask)?
         } else {
-            imgproc::resize(
+            masks::resize_nearest(
                 &self.track_mask,
-                &mut self.flow_mask,
                 flow_size,
-                0.0,
-                0.0,
-                imgproc::INTER_NEAREST,
+                &mut self.flow_columns,
+                &mut self.flow_mask,
             )?;
             self.motion.step(&self.gray, &self.flow_mask)?
         };

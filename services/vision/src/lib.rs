@@ -12,6 +12,7 @@ pub mod field;
 mod hs;
 mod hsv;
 mod lk;
+mod masks;
 mod motion;
 mod players;
 mod reduce;

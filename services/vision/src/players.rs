@@ -7,9 +7,9 @@
 //! (foot row, height) of the confident blobs, smoothed over frames, says how tall a player at
 //! any row should be.
 
-use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, Point, Rect, Size};
-use opencv::imgproc;
+use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, Rect};
 
+use crate::masks;
 use crate::regions::Regions;
 
 /// A player region, in working pixels: `[x0, y0, x1, y1]`, feet at the bottom centre.
@@ -45,9 +45,10 @@ impl Scale {
 
 #[derive(Debug)]
 pub struct PlayerFinder {
-    inverse: Mat,
     candidates: Mat,
-    opened: Mat,
+    /// The candidates opened, and the opening's passes between.
+    opened: Vec<u8>,
+    open_scratch: Vec<u8>,
     /// The candidates' outer regions.
     regions: Regions,
     /// The pieces of a region taken apart.
@@ -65,7 +66,6 @@ pub struct PlayerFinder {
     columns: Vec<f32>,
     slopes: Vec<f32>,
     accepted: Vec<Blob>,
-    kernel: Mat,
     pub scale: Option<Scale>,
     /// Minimum player height in working pixels, whatever the scale.
     min_height_px: f32,
@@ -82,9 +82,9 @@ const SINGLE_MAX_TALLNESS: f32 = 4.5;
 impl PlayerFinder {
     pub fn new(min_height_px: f32) -> opencv::Result<Self> {
         Ok(Self {
-            inverse: Mat::default(),
             candidates: Mat::default(),
-            opened: Mat::default(),
+            opened: Vec::new(),
+            open_scratch: Vec::new(),
             regions: Regions::default(),
             parts: Regions::default(),
             part: Vec::new(),
@@ -97,11 +97,6 @@ impl PlayerFinder {
             columns: Vec::new(),
             slopes: Vec::new(),
             accepted: Vec::new(),
-            kernel: imgproc::get_structuring_element(
-                imgproc::MORPH_RECT,
-                Size::new(3, 3),
-                Point::new(-1, -1),
-            )?,
             scale: None,
             min_height_px,
         })
@@ -131,26 +126,16 @@ impl PlayerFinder {
         out: &mut Vec<Blob>,
     ) -> opencv::Result<()> {
         out.clear();
-        core::bitwise_not(pitch, &mut self.inverse, &core::no_array())?;
-        core::bitwise_and(
-            region,
-            &self.inverse,
-            &mut self.candidates,
-            &core::no_array(),
-        )?;
+        masks::and_not(region, pitch, &mut self.candidates)?;
         // An opening removes line markings a pixel or two wide and speckle.
-        imgproc::morphology_ex(
-            &self.candidates,
+        let cols = self.candidates.cols() as usize;
+        masks::open3x3(
+            self.candidates.data_bytes()?,
+            cols,
+            &mut self.open_scratch,
             &mut self.opened,
-            imgproc::MORPH_OPEN,
-            &self.kernel,
-            Point::new(-1, -1),
-            1,
-            core::BORDER_CONSTANT,
-            imgproc::morphology_default_border_value()?,
-        )?;
-        let cols = self.opened.cols() as usize;
-        self.regions.find(self.opened.data_bytes()?, cols);
+        );
+        self.regions.find(&self.opened, cols);
         self.accepted.clear();
         for i in 0..self.regions.len() {
             let rect = self.regions.bounds(i);
@@ -664,7 +649,8 @@ fn to_blob(r: Rect) -> Blob {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{MatTraitManual, Scalar};
+    use opencv::core::{self, MatTraitManual, Point, Scalar, Size};
+    use opencv::imgproc;
 
     use crate::regions::tests::opencv_regions;
 
