@@ -4,10 +4,10 @@
 //! skin-colour prior.
 
 use opencv::core::{
-    self, Mat, MatTrait, MatTraitConst, MatTraitConstManual, MatTraitManual, Point, Scalar, Size,
+    self, Mat, MatTrait, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar,
 };
-use opencv::imgproc;
 
+use crate::hist;
 use crate::hs::{HsBins, Likelihoods};
 
 /// Histogram bins: hue (OpenCV's 0..180) and saturation (0..256).
@@ -19,8 +19,16 @@ const SAT_BINS: i32 = crate::hs::SAT_BINS as i32;
 #[derive(Debug)]
 pub struct ColourModel {
     hist: Mat,
-    fresh: Mat,
-    scratch: Mat,
+    /// The masked pixels' histogram.
+    counts: Mat,
+    /// Its dominant mode, peak 1 (by way of `kept` and the blur's passes, `rows_pass` and
+    /// `blurred`), and the model blended with it (`blend`, `scaled`).
+    fresh: Vec<f32>,
+    kept: Vec<f32>,
+    rows_pass: Vec<f32>,
+    blurred: Vec<f32>,
+    blend: Vec<f32>,
+    scaled: Vec<f32>,
     learnt: bool,
     /// The mode's bins and the flood fill's stack, reused.
     keep: Vec<bool>,
@@ -31,8 +39,13 @@ impl ColourModel {
     pub fn new() -> Self {
         Self {
             hist: Mat::default(),
-            fresh: Mat::default(),
-            scratch: Mat::default(),
+            counts: Mat::default(),
+            fresh: Vec::new(),
+            kept: Vec::new(),
+            rows_pass: Vec::new(),
+            blurred: Vec::new(),
+            blend: Vec::new(),
+            scaled: Vec::new(),
             learnt: false,
             keep: Vec::with_capacity((HUE_BINS * SAT_BINS) as usize),
             stack: Vec::with_capacity(8 * (HUE_BINS * SAT_BINS) as usize),
@@ -108,20 +121,11 @@ impl ColourModel {
         mask: &Mat,
         floor: f32,
     ) -> opencv::Result<bool> {
-        bins.histogram(hsv, mask, &mut self.scratch)?;
-        let mut peak = 0.0;
-        let mut at = Point::default();
-        core::min_max_loc(
-            &self.scratch,
-            None,
-            Some(&mut peak),
-            None,
-            Some(&mut at),
-            &core::no_array(),
-        )?;
-        if peak <= 0.0 {
+        bins.histogram(hsv, mask, &mut self.counts)?;
+        let counts = self.counts.data_typed::<f32>()?;
+        let Some((peak, at)) = hist::peak(counts).filter(|&(peak, _)| peak > 0.0) else {
             return Ok(false);
-        }
+        };
         // Flood fill from the peak over bins above the floor.
         let (rows, cols) = (HUE_BINS as usize, SAT_BINS as usize);
         let keep = &mut self.keep;
@@ -129,11 +133,10 @@ impl ColourModel {
         keep.resize(rows * cols, false);
         let stack = &mut self.stack;
         stack.clear();
-        stack.push((at.y as usize, at.x as usize));
-        let limit = peak as f32 * floor;
-        let scratch = self.scratch.data_typed::<f32>()?;
+        stack.push((at / cols, at % cols));
+        let limit = peak * floor;
         while let Some((r, c)) = stack.pop() {
-            if keep[r * cols + c] || scratch[r * cols + c] < limit {
+            if keep[r * cols + c] || counts[r * cols + c] < limit {
                 continue;
             }
             keep[r * cols + c] = true;
@@ -155,45 +158,49 @@ impl ColourModel {
                 }
             }
         }
-        if self.fresh.size()? != self.scratch.size()? {
-            self.fresh = Mat::new_rows_cols_with_default(
+        let inv = 1.0 / peak;
+        self.kept.clear();
+        self.kept.extend(
+            counts
+                .iter()
+                .zip(keep.iter())
+                .map(|(&v, &kept)| if kept { v * inv } else { 0.0 }),
+        );
+        // A little blur lets the model accept neighbouring shades the sample did not show.
+        hist::blur3(
+            &self.kept,
+            cols,
+            0.6,
+            &mut self.rows_pass,
+            &mut self.blurred,
+        );
+        hist::scale_to_peak(&self.blurred, 1.0, &mut self.fresh);
+        Ok(true)
+    }
+
+    /// The model made `values` (`HUE_BINS` x `SAT_BINS`, row-major) times `scale`, as
+    /// `Mat::convert_to` to a float image scales them.
+    fn set_hist(&mut self, scale: f32, from_blend: bool) -> opencv::Result<()> {
+        if self.hist.rows() != HUE_BINS
+            || self.hist.cols() != SAT_BINS
+            || self.hist.typ() != core::CV_32FC1
+        {
+            self.hist = Mat::new_rows_cols_with_default(
                 HUE_BINS,
                 SAT_BINS,
                 core::CV_32FC1,
                 Scalar::all(0.0),
             )?;
         }
-        let inv = 1.0 / peak as f32;
-        let scratch = self.scratch.data_typed::<f32>()?;
-        for ((fresh, &v), &kept) in self
-            .fresh
-            .data_typed_mut::<f32>()?
-            .iter_mut()
-            .zip(scratch)
-            .zip(keep.iter())
-        {
-            *fresh = if kept { v * inv } else { 0.0 };
+        let values = if from_blend {
+            &self.scaled
+        } else {
+            &self.fresh
+        };
+        for (h, &v) in self.hist.data_typed_mut::<f32>()?.iter_mut().zip(values) {
+            *h = v * scale;
         }
-        // A little blur lets the model accept neighbouring shades the sample did not show.
-        imgproc::gaussian_blur(
-            &self.fresh,
-            &mut self.scratch,
-            Size::new(3, 3),
-            0.6,
-            0.0,
-            core::BORDER_CONSTANT,
-        )?;
-        core::normalize(
-            &self.scratch,
-            &mut self.fresh,
-            // For NORM_INF, alpha is the norm to scale to (beta is unused).
-            1.0,
-            0.0,
-            core::NORM_INF,
-            -1,
-            &core::no_array(),
-        )?;
-        Ok(true)
+        Ok(())
     }
 
     /// Learns the model from scratch from the masked pixels.
@@ -201,8 +208,7 @@ impl ColourModel {
         if !self.dominant_mode(bins, hsv, mask, 0.03)? {
             return Ok(false);
         }
-        self.fresh
-            .convert_to(&mut self.hist, core::CV_32FC1, 255.0, 0.0)?;
+        self.set_hist(255.0, false)?;
         self.learnt = true;
         Ok(true)
     }
@@ -222,25 +228,15 @@ impl ColourModel {
         if !self.dominant_mode(bins, hsv, mask, 0.03)? {
             return Ok(());
         }
-        core::add_weighted(
-            &self.hist,
+        hist::add_weighted(
+            self.hist.data_typed::<f32>()?,
             1.0 - rate,
             &self.fresh,
             255.0 * rate,
-            0.0,
-            &mut self.scratch,
-            core::CV_32F,
-        )?;
-        core::normalize(
-            &self.scratch,
-            &mut self.hist,
-            255.0,
-            0.0,
-            core::NORM_INF,
-            -1,
-            &core::no_array(),
-        )?;
-        Ok(())
+            &mut self.blend,
+        );
+        hist::scale_to_peak(&self.blend, 255.0, &mut self.scaled);
+        self.set_hist(1.0, true)
     }
 
     /// The model's likelihood of each hue-saturation bin, 0..255.

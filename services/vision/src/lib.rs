@@ -9,6 +9,7 @@ mod colour;
 mod corners;
 pub mod eval;
 pub mod field;
+mod hist;
 mod hs;
 mod hsv;
 mod lk;
