@@ -117,7 +117,7 @@ pub fn add_weighted(a: &[f32], alpha: f64, b: &[f32], beta: f64, out: &mut Vec<f
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{self, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Point};
+    use opencv::core::{self, Mat, MatTraitConstManual, MatTraitManual, Point};
     use opencv::imgproc;
     use rand::{Rng, SeedableRng};
 
@@ -135,7 +135,7 @@ mod tests {
         )
         .unwrap();
         let fill = rng.gen_range(0.02..1.0);
-        let counts = seed % 2 == 0;
+        let counts = seed.is_multiple_of(2);
         for v in m.data_typed_mut::<f32>().unwrap() {
             if rng.gen_bool(fill) {
                 *v = if counts {
