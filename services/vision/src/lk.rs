@@ -12,8 +12,7 @@
 //! (the mean difference over the window) is not worked out, as it is not when no error
 //! array is asked for.
 
-use opencv::core::{self, Mat, MatTraitConst, Point, Point2f, Size, Vector};
-use opencv::video;
+use opencv::core::{self, Mat, MatTraitConst, Point2f};
 
 /// The window's side, pixels.
 pub const WINDOW: i32 = 11;
@@ -45,53 +44,92 @@ struct Level {
 }
 
 /// A pyramid of one gray image, as `buildOpticalFlowPyramid` builds it for an 11 px window
-/// (reflected borders), without its derivatives.
+/// (reflected borders), without its derivatives: each level OpenCV's `pyrDown` of the one
+/// before, each in a buffer of its own with [`WINDOW`] pixels of border on every side
+/// reflected from the level's own pixels (`BORDER_REFLECT_101`), byte for byte. Built in Rust:
+/// OpenCV's allocated some ten times a frame.
 #[derive(Debug, Default)]
 pub struct Pyramid {
-    mats: Vector<Mat>,
+    /// Each level's buffer, border and all, kept from frame to frame.
+    buffers: Vec<Vec<u8>>,
     levels: Vec<Level>,
+    /// `pyrDown`'s rows between its passes.
+    rows: PyrRows,
 }
 
-// The levels point into `mats`, which the pyramid owns and changes only in `build`.
+// The levels point into `buffers`, which the pyramid owns and changes only in `build`.
 unsafe impl Send for Pyramid {}
 
 impl Pyramid {
-    /// Builds the pyramid of `gray` (one byte a pixel) with up to `max_level` halvings.
+    /// Builds the pyramid of `gray` (one byte a pixel) with up to `max_level` halvings: as
+    /// OpenCV, it stops before a level no larger than the window.
     pub fn build(&mut self, gray: &Mat, max_level: i32) -> opencv::Result<()> {
         self.levels.clear();
-        video::build_optical_flow_pyramid(
-            gray,
-            &mut self.mats,
-            Size::new(WINDOW, WINDOW),
-            max_level,
-            false,
-            core::BORDER_REFLECT_101,
-            core::BORDER_CONSTANT,
-            // Never the caller's image in place: its border would hold the caller's pixels
-            // where the derivatives at the image's edge read the reflection.
-            false,
-        )?;
-        for (k, image) in self.mats.iter().enumerate() {
-            if image.typ() != core::CV_8UC1 {
-                return Err(unexpected(format!(
-                    "level {k} is of type {}, not one byte a pixel",
-                    image.typ()
-                )));
+        if gray.typ() != core::CV_8UC1 {
+            return Err(unexpected(format!(
+                "an image of type {}, not one byte a pixel",
+                gray.typ()
+            )));
+        }
+        let (mut cols, mut rows) = (gray.cols(), gray.rows());
+        if cols <= WINDOW || rows <= WINDOW {
+            return Err(unexpected(format!(
+                "an image of {cols}x{rows}, not larger than the {WINDOW} px window"
+            )));
+        }
+        let b = WINDOW as usize;
+        for level in 0..=max_level.max(0) as usize {
+            let (w, h) = (cols as usize, rows as usize);
+            let stride = w + 2 * b;
+            if self.buffers.len() <= level {
+                self.buffers.push(Vec::new());
             }
-            bordered(&image, k)?;
+            let (done, rest) = self.buffers.split_at_mut(level);
+            let buffer = &mut rest[0];
+            buffer.resize(stride * (h + 2 * b), 0);
+            if level == 0 {
+                let step = gray.step1(0)?;
+                // SAFETY: a one-byte `Mat` of `rows` rows `step` apart, each `cols` long.
+                let src = unsafe { std::slice::from_raw_parts(gray.data(), step * (h - 1) + w) };
+                for y in 0..h {
+                    let at = (y + b) * stride + b;
+                    buffer[at..at + w].copy_from_slice(&src[y * step..y * step + w]);
+                }
+            } else {
+                let below = &self.levels[level - 1];
+                let (pw, ph) = (below.cols as usize, below.rows as usize);
+                let pstride = pw + 2 * b;
+                let prev = &done[level - 1][b * pstride + b..];
+                pyr_down(
+                    prev,
+                    pstride,
+                    pw,
+                    ph,
+                    &mut buffer[b * stride + b..],
+                    stride,
+                    w,
+                    h,
+                    &mut self.rows,
+                );
+            }
+            reflect_border(buffer, stride, w, h, b);
             self.levels.push(Level {
-                image: image.data(),
-                image_step: image.step1(0)? as isize,
-                cols: image.cols(),
-                rows: image.rows(),
+                // SAFETY: the level's first pixel, `b` rows and columns into its buffer.
+                image: unsafe { buffer.as_ptr().add(b * stride + b) },
+                image_step: stride as isize,
+                cols,
+                rows,
             });
+            (cols, rows) = ((cols + 1) / 2, (rows + 1) / 2);
+            if cols <= WINDOW || rows <= WINDOW {
+                break;
+            }
         }
         Ok(())
     }
 
     pub fn clear(&mut self) {
         self.levels.clear();
-        self.mats.clear();
     }
 
     pub fn is_empty(&self) -> bool {
@@ -108,22 +146,103 @@ fn unexpected(message: String) -> opencv::Error {
     opencv::Error::new(core::StsInternal, message)
 }
 
-/// Refuses a level without [`WINDOW`] pixels of its buffer on every side.
-fn bordered(mat: &Mat, level: usize) -> opencv::Result<()> {
-    let (mut whole, mut offset) = (Size::default(), Point::default());
-    mat.locate_roi(&mut whole, &mut offset)?;
-    let ok = offset.x >= WINDOW
-        && offset.y >= WINDOW
-        && offset.x + mat.cols() + WINDOW <= whole.width
-        && offset.y + mat.rows() + WINDOW <= whole.height;
-    if ok {
-        Ok(())
-    } else {
-        Err(unexpected(format!(
-            "level {level} ({}x{} at {offset:?} in {whole:?}) has less than {WINDOW} px of border",
-            mat.cols(),
-            mat.rows()
-        )))
+/// `BORDER_REFLECT_101`'s index for `i` in `0..n` and `n - 1` beyond at most (`n` > 1).
+#[inline]
+fn reflect101(i: isize, n: isize) -> usize {
+    let i = if i < 0 { -i } else { i };
+    (if i >= n { 2 * (n - 1) - i } else { i }) as usize
+}
+
+/// The `b` pixels about a `w` x `h` image at (`b`, `b`) of a buffer `stride` wide, reflected
+/// from the image's own pixels, as `copyMakeBorder` with `BORDER_REFLECT_101 |
+/// BORDER_ISOLATED` fills them (the image more than `b` pixels each way).
+fn reflect_border(buffer: &mut [u8], stride: usize, w: usize, h: usize, b: usize) {
+    for y in b..b + h {
+        let row = &mut buffer[y * stride..(y + 1) * stride];
+        for k in 1..=b {
+            row[b - k] = row[b + k];
+            row[b + w - 1 + k] = row[b + w - 1 - k];
+        }
+    }
+    for k in 1..=b {
+        buffer.copy_within((b + k) * stride..(b + k + 1) * stride, (b - k) * stride);
+        let (from, to) = (b + h - 1 - k, b + h - 1 + k);
+        buffer.copy_within(from * stride..(from + 1) * stride, to * stride);
+    }
+}
+
+/// `pyr_down`'s rows between its passes, kept from frame to frame.
+#[derive(Debug, Default)]
+struct PyrRows {
+    /// Five source rows filtered down the columns, full width.
+    column: Vec<u16>,
+    /// Its even and odd columns, from two and one before the first (reflected).
+    even: Vec<u16>,
+    odd: Vec<u16>,
+}
+
+/// OpenCV's `pyrDown` of a one-byte image (`pw` x `ph` at `src`, `src_stride` apart) into
+/// `dst` (`w` x `h`, `dst_stride` apart): each pixel the 5x5 binomial (1 4 6 4 1 each way) of
+/// the pixels about twice its position, `BORDER_REFLECT_101`, `(sum + 128) >> 8`. The sums are
+/// whole numbers (at most 65,280: `u16`), so any order of adding them gives OpenCV's: here
+/// down the columns first (full rows, a loop the compiler vectorises), then along the row's
+/// even and odd columns split apart (contiguous again).
+#[allow(clippy::too_many_arguments)]
+fn pyr_down(
+    src: &[u8],
+    src_stride: usize,
+    pw: usize,
+    ph: usize,
+    dst: &mut [u8],
+    dst_stride: usize,
+    w: usize,
+    h: usize,
+    rows: &mut PyrRows,
+) {
+    let PyrRows { column, even, odd } = rows;
+    column.resize(pw, 0);
+    even.resize(w + 2, 0);
+    odd.resize(w + 1, 0);
+    let row = |y: isize| {
+        let at = reflect101(y, ph as isize) * src_stride;
+        &src[at..at + pw]
+    };
+    for y in 0..h {
+        let c = 2 * y as isize;
+        let (r0, r1, r2, r3, r4) = (row(c - 2), row(c - 1), row(c), row(c + 1), row(c + 2));
+        // One length for all: the loop below without a bounds test.
+        let (r0, r1, r2, r3, r4) = (&r0[..pw], &r1[..pw], &r2[..pw], &r3[..pw], &r4[..pw]);
+        for (x, c) in column[..pw].iter_mut().enumerate() {
+            *c = u16::from(r0[x])
+                + 4 * u16::from(r1[x])
+                + 6 * u16::from(r2[x])
+                + 4 * u16::from(r3[x])
+                + u16::from(r4[x]);
+        }
+        // even[i] is column 2i - 2, odd[i] column 2i - 1: the pairs inside the row as they
+        // lie, the few before and after it reflected.
+        let pairs = pw / 2;
+        for ((e, o), pair) in even[1..]
+            .iter_mut()
+            .zip(odd[1..].iter_mut())
+            .zip(column.chunks_exact(2))
+        {
+            (*e, *o) = (pair[0], pair[1]);
+        }
+        (even[0], odd[0]) = (column[2], column[1]);
+        for (i, e) in even.iter_mut().enumerate().skip(pairs + 1) {
+            *e = column[reflect101(2 * i as isize - 2, pw as isize)];
+        }
+        for (i, o) in odd.iter_mut().enumerate().skip(pairs + 1) {
+            *o = column[reflect101(2 * i as isize - 1, pw as isize)];
+        }
+        let line = &mut dst[y * dst_stride..y * dst_stride + w];
+        let (e0, e1, e2) = (&even[..w], &even[1..w + 1], &even[2..w + 2]);
+        let (o0, o1) = (&odd[..w], &odd[1..w + 1]);
+        for x in 0..w {
+            let sum = e0[x] + 4 * o0[x] + 6 * e1[x] + 4 * o1[x] + e2[x];
+            line[x] = ((sum + 128) >> 8) as u8;
+        }
     }
 }
 
@@ -1245,8 +1364,9 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{MatTraitManual, Scalar, TermCriteria};
+    use opencv::core::{MatTraitManual, Point, Scalar, Size, TermCriteria, Vector};
     use opencv::imgproc;
+    use opencv::video;
 
     /// Seeded texture: smooth noise with hard-edged blocks (derivative sums far past 2^24).
     fn texture(w: i32, h: i32, seed: u32, dx: f32, dy: f32, contrast: u8) -> Mat {
@@ -1272,6 +1392,50 @@ mod tests {
         let mut p = Pyramid::default();
         p.build(gray, 3).unwrap();
         p
+    }
+
+    #[test]
+    fn the_pyramid_is_opencvs_byte_for_byte_borders_and_all() {
+        // The flow's sizes at 1080p and 720p, odd sizes, and sizes where the levels stop
+        // early; one pyramid built again at another size, as after a cut.
+        let mut ours = Pyramid::default();
+        let sizes = [
+            (640, 360),
+            (427, 240),
+            (641, 359),
+            (97, 53),
+            (25, 24),
+            (23, 100),
+            (12, 12),
+        ];
+        for (seed, &(w, h)) in sizes.iter().enumerate() {
+            let gray = texture(w, h, seed as u32, 0.3, 0.0, 200);
+            ours.build(&gray, 3).unwrap();
+            let theirs = opencv_pyramid(&gray, false);
+            assert_eq!(ours.levels.len(), theirs.len(), "{w}x{h}");
+            for (k, level) in ours.levels.iter().enumerate() {
+                let want = theirs.get(k).unwrap();
+                let (mut whole, mut offset) = (Size::default(), Point::default());
+                want.locate_roi(&mut whole, &mut offset).unwrap();
+                assert_eq!((offset.x, offset.y), (WINDOW, WINDOW));
+                assert_eq!((level.cols, level.rows), (want.cols(), want.rows()));
+                let step = want.step1(0).unwrap() as isize;
+                for y in -WINDOW..level.rows + WINDOW {
+                    for x in -WINDOW..level.cols + WINDOW {
+                        let at = y as isize * step + x as isize;
+                        let ours_at = y as isize * level.image_step + x as isize;
+                        // SAFETY: inside each buffer, border and all.
+                        let (a, b) =
+                            unsafe { (*level.image.offset(ours_at), *want.data().offset(at)) };
+                        assert_eq!(a, b, "{w}x{h}, level {k}, at ({x}, {y})");
+                    }
+                }
+            }
+        }
+        let err = ours
+            .build(&texture(11, 40, 1, 0.3, 0.0, 200), 3)
+            .unwrap_err();
+        assert!(err.message.contains("window"), "{}", err.message);
     }
 
     /// Points over the whole image and beyond its edges, each with a first guess.
@@ -1306,9 +1470,26 @@ mod tests {
         (prev, first)
     }
 
+    /// OpenCV's own pyramid of `gray`, as ours is built.
+    fn opencv_pyramid(gray: &Mat, with_derivatives: bool) -> Vector<Mat> {
+        let mut levels = Vector::<Mat>::new();
+        video::build_optical_flow_pyramid(
+            gray,
+            &mut levels,
+            Size::new(WINDOW, WINDOW),
+            3,
+            with_derivatives,
+            core::BORDER_REFLECT_101,
+            core::BORDER_CONSTANT,
+            with_derivatives,
+        )
+        .unwrap();
+        levels
+    }
+
     fn opencv_track(
-        prev: &Pyramid,
-        next: &Pyramid,
+        prev: &Mat,
+        next: &Mat,
         points: &[Point2f],
         first: &[Point2f],
     ) -> (Vec<Point2f>, Vec<u8>) {
@@ -1316,8 +1497,8 @@ mod tests {
         let mut next_points = Vector::<Point2f>::from_slice(first);
         let mut status = Vector::<u8>::new();
         video::calc_optical_flow_pyr_lk(
-            &prev.mats,
-            &next.mats,
+            &opencv_pyramid(prev, false),
+            &opencv_pyramid(next, false),
             &prev_points,
             &mut next_points,
             &mut status,
@@ -1369,7 +1550,7 @@ mod tests {
         what: &str,
     ) -> (usize, usize) {
         let (prev, next) = (pyramid(a), pyramid(b));
-        let (want, want_status) = opencv_track(&prev, &next, points, first);
+        let (want, want_status) = opencv_track(a, b, points, first);
         for (vector, wide) in [
             (false, false),
             (vector_available(), false),
