@@ -236,10 +236,10 @@ fn main() -> anyhow::Result<()> {
         });
         let header = received?;
         let (features, vision_count) = counted(|| -> anyhow::Result<Features> {
-            let analysis = vision.process(&rendered)?;
+            let analysis = vision.analyse(&rendered, pitchcam_messages::PixelFormat::Bgr8)?;
             Ok(features_message(
                 &header,
-                &analysis,
+                analysis,
                 FeaturesTiming {
                     received_ns: monotonic_ns(),
                     skipped_total: 0,
@@ -249,8 +249,11 @@ fn main() -> anyhow::Result<()> {
         });
         let features = features?;
         pitchcam_messages::from_bgr(&rendered, pitchcam_messages::PixelFormat::Nv12, &mut nv12)?;
-        let (analysed, vision_nv12_count) =
-            counted(|| vision_nv12.process_frame(&nv12, pitchcam_messages::PixelFormat::Nv12));
+        let (analysed, vision_nv12_count) = counted(|| {
+            vision_nv12
+                .analyse(&nv12, pitchcam_messages::PixelFormat::Nv12)
+                .map(|_| ())
+        });
         analysed?;
         let (command, control) = counted(|| controller.command(&features));
         if command.stamp.sequence == sequence {

@@ -185,6 +185,8 @@ pub struct Vision {
     pitch_learnt_on_registration: bool,
     /// Nanoseconds each step took on the last frame, in [`STEPS`] order.
     step_ns: [u64; STEPS.len()],
+    /// The last frame's analysis ([`Self::analyse`]).
+    last: FrameAnalysis,
 }
 
 /// The steps of [`Vision::process`], for the timing breakdown.
@@ -277,6 +279,7 @@ impl Vision {
             people: Vec::new(),
             pitch_learnt_on_registration: false,
             step_ns: [0; STEPS.len()],
+            last: FrameAnalysis::default(),
         })
     }
 
@@ -445,6 +448,39 @@ impl Vision {
         frame: &Mat,
         format: PixelFormat,
     ) -> opencv::Result<FrameAnalysis> {
+        let mut out = FrameAnalysis::default();
+        self.analyse_into(frame, format, &mut out)?;
+        Ok(out)
+    }
+
+    /// As [`Self::process_frame`], into the analysis this vision keeps: its lists of players
+    /// and hull points keep their room from frame to frame (the worker's frame path, which
+    /// allocates nothing of its own).
+    pub fn analyse(&mut self, frame: &Mat, format: PixelFormat) -> opencv::Result<&FrameAnalysis> {
+        let mut out = std::mem::take(&mut self.last);
+        let result = self.analyse_into(frame, format, &mut out);
+        self.last = out;
+        result.map(|()| &self.last)
+    }
+
+    /// Analyses `frame` into `out`, whose lists are cleared and filled again.
+    fn analyse_into(
+        &mut self,
+        frame: &Mat,
+        format: PixelFormat,
+        out: &mut FrameAnalysis,
+    ) -> opencv::Result<()> {
+        let (mut players, mut hull) = (
+            std::mem::take(&mut out.players),
+            std::mem::take(&mut out.hull),
+        );
+        players.clear();
+        hull.clear();
+        *out = FrameAnalysis {
+            players,
+            hull,
+            ..FrameAnalysis::default()
+        };
         let mut clock = StepClock::start();
         self.step_ns = [0; STEPS.len()];
         let full = Size::new(frame.cols(), format.height_of_rows(frame.rows()));
@@ -466,7 +502,6 @@ impl Vision {
         if !self.pitch.is_learnt() {
             self.learn_pitch(work)?;
         }
-        let mut out = FrameAnalysis::default();
         // The pitch and skin colours, and the counts of the cut and line tests, in one pass.
         let pitch = if self.pitch.is_learnt() {
             self.pitch.likelihoods()?
@@ -655,19 +690,20 @@ impl Vision {
         out.players_found = blobs.len() as u32;
         // Nearest first (lowest feet) when there are more than the message holds.
         blobs.sort_by(|a, b| b.y1.total_cmp(&a.y1));
-        out.players = blobs
-            .iter()
-            .take(MAX_PLAYERS)
-            .map(|b| [b.x0 * scale, b.y0 * scale, b.x1 * scale, b.y1 * scale])
-            .collect();
+        out.players.extend(
+            blobs
+                .iter()
+                .take(MAX_PLAYERS)
+                .map(|b| [b.x0 * scale, b.y0 * scale, b.x1 * scale, b.y1 * scale]),
+        );
         self.blobs = blobs;
-        out.hull = self
-            .hull_poly
-            .iter()
-            .take(MAX_HULL_POINTS)
-            .map(|p| [p.x as f32 * scale, p.y as f32 * scale])
-            .collect();
-        Ok(out)
+        out.hull.extend(
+            self.hull_poly
+                .iter()
+                .take(MAX_HULL_POINTS)
+                .map(|p| [p.x as f32 * scale, p.y as f32 * scale]),
+        );
+        Ok(())
     }
 
     /// Learns the pitch colour from the lower half of the image: its dominant hue and
@@ -780,7 +816,7 @@ impl Vision {
                 Scalar::all(0.0),
             )?;
         } else {
-            self.region.set_to(&Scalar::all(0.0), &core::no_array())?;
+            self.region.data_bytes_mut()?.fill(0);
         }
         self.hull_poly.clear();
         self.borders.find(

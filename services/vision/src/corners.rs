@@ -223,7 +223,9 @@ impl CornerFinder {
         // grid cells around it.
         let cell = min_distance.round().max(1.0) as usize;
         let (gw, gh) = (w.div_ceil(cell), bh.div_ceil(cell));
-        self.grid.resize_with(gw * gh, Vec::new);
+        // A cell about `min_distance` square holds four accepted points at most: eight of
+        // room, so that none grows on the frame path.
+        self.grid.resize_with(gw * gh, || Vec::with_capacity(8));
         for c in &mut self.grid {
             c.clear();
         }

@@ -216,7 +216,7 @@ fn step(
     {
         vision.note_head_pose(pose);
     }
-    let analysis = vision.process_frame(view.image(), view.format())?;
+    let analysis = vision.analyse(view.image(), view.format())?;
     drop(view);
     drop(sample);
     let span = previous.map_or(1, |p| header.stamp.sequence.saturating_sub(p).max(1));

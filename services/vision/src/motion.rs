@@ -310,7 +310,7 @@ impl MotionTracker {
         if roi.height <= 0 {
             return Ok(());
         }
-        track_mask.copy_to(&mut self.seed_mask)?;
+        crate::masks::copy(track_mask, &mut self.seed_mask)?;
         if self.disc.is_empty() {
             self.disc = disc_rows(SEED_GAP_PX)?;
         }
