@@ -300,21 +300,22 @@ fn main() -> anyhow::Result<()> {
         "vision's receive allocated {} times",
         counts.vision_receive
     );
-    // Vision allocates on every frame (the target is zero, missed): the OpenCV binding boxes
-    // each array argument of each call (one `_InputArray` or `_OutputArray` per argument).
-    // About 103 a frame from BGR and 104 from NV12 since KLT's Lucas-Kanade is ours (113 and
-    // 114 with OpenCV's `calcOpticalFlowPyrLK`; 171 and 175 with OpenCV's
-    // `goodFeaturesToTrack`; 830 and 786 before the player finder labelled and eroded its
-    // regions and the pitch region's borders were followed in Rust); more than 130 is that
-    // work undone.
+    // Vision allocates on every frame (the target is zero, missed): the OpenCV calls left on
+    // its frame path (the pitch region's convex hull, its filling and its simpler outline,
+    // the shot's point-in-polygon test, an NV12 frame's luma view) allocate inside OpenCV and
+    // in the binding, which boxes each array argument. About 11 a frame from BGR and 12 from
+    // NV12 since the masks, the colour model's arithmetic, the cut test's distance and KLT's
+    // pyramid are worked out in Rust (103 and 104 before; 113 and 114 with OpenCV's
+    // `calcOpticalFlowPyrLK`; 830 and 786 before the player finder labelled and eroded its
+    // regions in Rust); more than 16 is that work undone.
     anyhow::ensure!(
         counts.vision > 0,
         "vision allocated nothing: the count is broken"
     );
     for (format, count) in [("BGR", counts.vision), ("NV12", counts.vision_nv12)] {
         anyhow::ensure!(
-            per_frame(count) <= 130.0,
-            "vision allocated {:.1} times a frame from {format}, more than 130",
+            per_frame(count) <= 16.0,
+            "vision allocated {:.1} times a frame from {format}, more than 16",
             per_frame(count)
         );
     }

@@ -25,6 +25,7 @@ use crate::ball::{BallDetection, BallFinder};
 use crate::borders::Borders;
 use crate::colour::ColourModel;
 use crate::field::{FieldRegistration, FixedCamera, HeadMount, Pose, Registration};
+use crate::hist;
 use crate::hs::{self, ColourCounts, HsBins, Likelihoods, Verdicts};
 use crate::hsv;
 use crate::masks;
@@ -633,7 +634,7 @@ impl Vision {
         clock.mark(&mut self.step_ns, 6);
         // Shot type.
         out.framed_width_m = self.framed_width_m(&blobs, work);
-        out.shot = self.classify(&out, work)?;
+        out.shot = self.classify(out, work)?;
         clock.mark(&mut self.step_ns, 6);
         // The registration and the ball finder read the whole frame in BGR: a frame in another
         // format is converted once for both.
@@ -861,13 +862,12 @@ impl Vision {
         let distance = if self.prev_hist.empty() {
             0.0
         } else {
-            imgproc::compare_hist(
-                &self.frame_hist,
-                &self.prev_hist,
-                imgproc::HISTCMP_BHATTACHARYYA,
-            )?
+            hist::bhattacharyya(
+                self.frame_hist.data_typed::<f32>()?,
+                self.prev_hist.data_typed::<f32>()?,
+            )
         };
-        core::swap(&mut self.frame_hist, &mut self.prev_hist)?;
+        std::mem::swap(&mut self.frame_hist, &mut self.prev_hist);
         Ok(distance)
     }
 

@@ -114,6 +114,41 @@ pub fn add_weighted(a: &[f32], alpha: f64, b: &[f32], beta: f64, out: &mut Vec<f
     );
 }
 
+/// The Bhattacharyya distance between two histograms of one size, as
+/// `imgproc::compare_hist` with `HISTCMP_BHATTACHARYYA` works it out: in `f64`, the sums of
+/// each four bins added in two lanes (bins 0 and 2 of the four in one, 1 and 3 in the other;
+/// OpenCV's 128-bit vector code), the lanes added, then the bins left over one by one; `0`
+/// the same, `1` disjoint.
+pub fn bhattacharyya(a: &[f32], b: &[f32]) -> f64 {
+    let n = a.len().min(b.len());
+    let (mut sa, mut sb, mut sr) = ([0.0f64; 2], [0.0f64; 2], [0.0f64; 2]);
+    let quads = n / 4 * 4;
+    for j in (0..quads).step_by(4) {
+        for half in [0, 2] {
+            for lane in 0..2 {
+                let (x, y) = (f64::from(a[j + half + lane]), f64::from(b[j + half + lane]));
+                sa[lane] += x;
+                sb[lane] += y;
+                sr[lane] += (x * y).sqrt();
+            }
+        }
+    }
+    let (mut s1, mut s2, mut result) = (sa[0] + sa[1], sb[0] + sb[1], sr[0] + sr[1]);
+    for j in quads..n {
+        let (x, y) = (f64::from(a[j]), f64::from(b[j]));
+        result += (x * y).sqrt();
+        s1 += x;
+        s2 += y;
+    }
+    s1 *= s2;
+    let s1 = if s1.abs() > f64::from(f32::EPSILON) {
+        1.0 / s1.sqrt()
+    } else {
+        1.0
+    };
+    (1.0 - result * s1).max(0.0).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -244,6 +279,46 @@ mod tests {
         // Nothing to scale: zeros, as OpenCV gives.
         scale_to_peak(&[0.0; 4], 1.0, &mut out);
         assert_eq!(out, [0.0; 4]);
+    }
+
+    #[test]
+    fn the_bhattacharyya_distance_is_compare_hists_to_the_bit() {
+        let mut compared = 0;
+        for seed in 0..300 {
+            // The cut test's coarse histograms, and sizes with bins left over past the fours.
+            let (rows, cols) = [(16, 8), (6, 5), (3, 7)][seed as usize % 3];
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut pair = [Mat::default(), Mat::default()];
+            for m in &mut pair {
+                *m = Mat::new_rows_cols_with_default(
+                    rows,
+                    cols,
+                    core::CV_32FC1,
+                    core::Scalar::all(0.0),
+                )
+                .unwrap();
+                for v in m.data_typed_mut::<f32>().unwrap() {
+                    if rng.gen_bool(0.7) {
+                        *v = rng.gen_range(0..5000) as f32;
+                    }
+                }
+            }
+            let want =
+                imgproc::compare_hist(&pair[0], &pair[1], imgproc::HISTCMP_BHATTACHARYYA).unwrap();
+            let got = bhattacharyya(&values(&pair[0]), &values(&pair[1]));
+            assert_eq!(
+                got.to_bits(),
+                want.to_bits(),
+                "seed {seed}: {got} against {want}"
+            );
+            compared += 1;
+        }
+        assert_eq!(compared, 300);
+        assert_eq!(
+            bhattacharyya(&[1.0, 2.0, 3.0, 4.0, 5.0], &[1.0, 2.0, 3.0, 4.0, 5.0]),
+            0.0
+        );
+        assert_eq!(bhattacharyya(&[1.0, 0.0], &[0.0, 1.0]), 1.0);
     }
 
     fn bits(v: &[f32]) -> Vec<u32> {
