@@ -222,7 +222,7 @@ fn step(
     let span = previous.map_or(1, |p| header.stamp.sequence.saturating_sub(p).max(1));
     features.send_value(features_message(
         &header,
-        &analysis,
+        analysis,
         FeaturesTiming {
             received_ns,
             skipped_total: stats.skipped + stats.rejected,
