@@ -302,9 +302,9 @@ fn main() -> anyhow::Result<()> {
     );
     // Vision allocates on every frame (the target is zero, missed): the OpenCV calls left on
     // its frame path (the pitch region's convex hull, its filling and its simpler outline,
-    // the shot's point-in-polygon test, an NV12 frame's luma view) allocate inside OpenCV and
-    // in the binding, which boxes each array argument. About 11 a frame from BGR and 12 from
-    // NV12 since the masks, the colour model's arithmetic, the cut test's distance and KLT's
+    // the shot's point-in-polygon test) allocate inside OpenCV and
+    // in the binding, which boxes each array argument. About 11 a frame from BGR and from NV12
+    // since the masks, the colour model's arithmetic, the cut test's distance and KLT's
     // pyramid are worked out in Rust (103 and 104 before; 113 and 114 with OpenCV's
     // `calcOpticalFlowPyrLK`; 830 and 786 before the player finder labelled and eroded its
     // regions in Rust); more than 16 is that work undone.

@@ -377,6 +377,12 @@ impl Vision {
         self.yuv
             .pick_hsv(frame, format, full, work, &mut self.small, &mut self.hsv)?;
         match format {
+            // The luma plane read where it lies, above the chroma: by the area mean without a
+            // view of it (a `Mat` header, allocated) for factors over 2.
+            PixelFormat::Nv12 if flow_factor > 2 => {
+                self.area_mean
+                    .reduce_top(frame, full.height, 0, flow_factor, &mut self.gray)?
+            }
             PixelFormat::Nv12 => {
                 let luma = Mat::roi(frame, Rect::new(0, 0, full.width, full.height))?;
                 if flow_factor == 1 {

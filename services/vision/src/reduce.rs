@@ -41,6 +41,25 @@ impl AreaMean {
         factor: i32,
         out: &mut Mat,
     ) -> opencv::Result<()> {
+        self.reduce_top(image, image.rows(), channel, factor, out)
+    }
+
+    /// [`Self::reduce_channel`] of the first `rows` rows of `image` alone (an NV12 frame's
+    /// luma plane, above its chroma), without a view of them (a `Mat` header, allocated).
+    pub fn reduce_top(
+        &mut self,
+        image: &impl MatTraitConst,
+        rows: i32,
+        channel: usize,
+        factor: i32,
+        out: &mut Mat,
+    ) -> opencv::Result<()> {
+        if !(0..=image.rows()).contains(&rows) {
+            return Err(opencv::Error::new(
+                core::StsBadArg,
+                format!("the first {rows} rows of an image of {}", image.rows()),
+            ));
+        }
         let channels = image.channels() as usize;
         if image.depth() != core::CV_8U
             || !(1..=2).contains(&channels)
@@ -60,7 +79,7 @@ impl AreaMean {
             ));
         }
         let f = factor as usize;
-        let (w, h) = (image.cols() / factor, image.rows() / factor);
+        let (w, h) = (image.cols() / factor, rows / factor);
         if out.rows() != h || out.cols() != w || out.typ() != core::CV_8UC1 {
             *out = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
         }
@@ -517,6 +536,34 @@ mod tests {
                 .reduce_channel(&pairs, 2, 2, &mut Mat::default())
                 .is_err()
         );
+    }
+
+    #[test]
+    fn the_top_rows_are_reduced_as_their_view_alone() {
+        // NV12-like: the luma's 120 rows above 60 of chroma noise that must not leak in.
+        let frame = image(240, 180);
+        let luma = Mat::roi(&frame, core::Rect::new(0, 0, 240, 120)).unwrap();
+        for factor in [1, 2, 3, 4, 5] {
+            let (mut want, mut got) = (Mat::default(), Mat::default());
+            AreaMean::default()
+                .reduce(&luma.try_clone().unwrap(), factor, &mut want)
+                .unwrap();
+            AreaMean::default()
+                .reduce_top(&frame, 120, 0, factor, &mut got)
+                .unwrap();
+            assert_eq!(got.rows(), 120 / factor, "factor {factor}");
+            assert_eq!(
+                got.data_bytes().unwrap(),
+                want.data_bytes().unwrap(),
+                "factor {factor}"
+            );
+        }
+        for rows in [-1, 181, i32::MAX] {
+            let err = AreaMean::default()
+                .reduce_top(&frame, rows, 0, 3, &mut Mat::default())
+                .unwrap_err();
+            assert!(err.message.contains("rows"), "{}", err.message);
+        }
     }
 
     /// A BGR image of seeded noise over gradients, each channel its own.
