@@ -247,10 +247,13 @@ pub struct Supervisor {
     stats_cache: Mutex<std::collections::HashMap<PathBuf, (std::time::SystemTime, ServiceStats)>>,
     /// Whether it keeps a status line on the terminal.
     status_line: bool,
-    /// The run's request against deep idle states (`priority.cpu_dma_latency_us`), held
-    /// until the supervisor ends, and what the kernel made of it.
-    wake_latency: Option<crate::priority::WakeLatency>,
-    wake_latency_record: Option<crate::priority::WakeLatencyRecord>,
+    /// The run's request against deep idle states (`priority.cpu_dma_latency_us`), when the
+    /// configuration asks: held until the supervisor ends (none when refused), and what the
+    /// kernel made of it.
+    wake_latency: Option<(
+        Option<crate::priority::WakeLatency>,
+        crate::priority::WakeLatencyRecord,
+    )>,
 }
 
 /// The run folders live here, one per supervisor: `pitchcam-run-*`.
@@ -368,7 +371,6 @@ impl Supervisor {
             stats_cache: Mutex::default(),
             status_line: true,
             wake_latency: None,
-            wake_latency_record: None,
         })
     }
 
@@ -511,10 +513,10 @@ impl Supervisor {
     /// same.
     fn start_all(&mut self) -> Result<(), SuperviseError> {
         if let Some(us) = self.config.priority.cpu_dma_latency_us {
-            let (held, record) =
-                crate::priority::hold_wake_latency(Path::new(crate::priority::CPU_DMA_LATENCY), us);
-            self.wake_latency = held;
-            self.wake_latency_record = Some(record);
+            self.wake_latency = Some(crate::priority::hold_wake_latency(
+                Path::new(crate::priority::CPU_DMA_LATENCY),
+                us,
+            ));
         }
         let started = self.start_services();
         if let Some(gate) = &self.options.start_gate {
@@ -1046,7 +1048,7 @@ impl Supervisor {
             .collect();
         let mut report = Report::build(&self.config, &services, self.records.clone(), elapsed)
             .started_at(self.started_unix_ns);
-        report.cpu_dma_latency = self.wake_latency_record.clone();
+        report.cpu_dma_latency = self.wake_latency.as_ref().map(|(_, record)| record.clone());
         report
     }
 }
