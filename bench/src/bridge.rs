@@ -241,6 +241,12 @@ pub fn run(args: &BridgeArgs) -> anyhow::Result<()> {
     });
     let _ = bridge_a.kill();
     let _ = bridge_a.wait();
+    // Killed, the bridges leave what they held under each prefix (their ports' segments and
+    // event files, a node each): removed now that no node lives under either.
+    for prefix in [&a, &b] {
+        let removed = pitchcam_runtime::ipc::remove_leftovers_if_unused(prefix);
+        tracing::debug!(prefix = %prefix, files = removed, "removed the bridges' leftovers");
+    }
     let ((direct, direct_lost), (bridged, bridged_lost)) = (direct?, bridged?);
     let (d, br) = (direct.summary(), bridged.summary());
     let added_p99 = br.p99 - d.p99;

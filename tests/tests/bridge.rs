@@ -745,7 +745,7 @@ fn the_bridge_benchmark_times_commands_both_ways_and_loses_none() {
     let _one = exclusive();
     let iso = Isolation::new("bbench");
     let json_path = iso.path("bridge.json");
-    let out = iso
+    let bench = iso
         .command(&bin("pitchcam"))
         .args([
             "bench",
@@ -757,13 +757,26 @@ fn the_bridge_benchmark_times_commands_both_ways_and_loses_none() {
             "--json",
         ])
         .arg(&json_path)
-        .output()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
+    // The benchmark's two sites live under prefixes named after its pid.
+    let prefix = format!("pcbench_{}_", bench.id());
+    let out = bench.wait_with_output().unwrap();
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // Nothing of either site is left in shared memory (the bridges are killed at the end).
+    let left: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
     let r = json(&json_path);
     for way in ["direct_us", "bridged_us"] {
         assert_eq!(r[way]["count"], 200, "{r}");
