@@ -3,9 +3,7 @@
 //! without players (so it follows lighting drift and a cut to another camera), and a fixed
 //! skin-colour prior.
 
-use opencv::core::{
-    self, Mat, MatTrait, MatTraitConst, MatTraitConstManual, MatTraitManual, Scalar,
-};
+use opencv::core::{self, Mat, MatTrait, MatTraitConstManual, MatTraitManual, Scalar};
 
 use crate::hist;
 use crate::hs::{HsBins, Likelihoods};
@@ -180,24 +178,9 @@ impl ColourModel {
 
     /// The model made `values` (`HUE_BINS` x `SAT_BINS`, row-major) times `scale`, as
     /// `Mat::convert_to` to a float image scales them.
-    fn set_hist(&mut self, scale: f32, from_blend: bool) -> opencv::Result<()> {
-        if self.hist.rows() != HUE_BINS
-            || self.hist.cols() != SAT_BINS
-            || self.hist.typ() != core::CV_32FC1
-        {
-            self.hist = Mat::new_rows_cols_with_default(
-                HUE_BINS,
-                SAT_BINS,
-                core::CV_32FC1,
-                Scalar::all(0.0),
-            )?;
-        }
-        let values = if from_blend {
-            &self.scaled
-        } else {
-            &self.fresh
-        };
-        for (h, &v) in self.hist.data_typed_mut::<f32>()?.iter_mut().zip(values) {
+    fn set_hist(hist: &mut Mat, values: &[f32], scale: f32) -> opencv::Result<()> {
+        crate::hs::ensure(hist, HUE_BINS, SAT_BINS, core::CV_32FC1)?;
+        for (h, &v) in hist.data_typed_mut::<f32>()?.iter_mut().zip(values) {
             *h = v * scale;
         }
         Ok(())
@@ -208,7 +191,7 @@ impl ColourModel {
         if !self.dominant_mode(bins, hsv, mask, 0.03)? {
             return Ok(false);
         }
-        self.set_hist(255.0, false)?;
+        Self::set_hist(&mut self.hist, &self.fresh, 255.0)?;
         self.learnt = true;
         Ok(true)
     }
@@ -236,7 +219,7 @@ impl ColourModel {
             &mut self.blend,
         );
         hist::scale_to_peak(&self.blend, 255.0, &mut self.scaled);
-        self.set_hist(1.0, true)
+        Self::set_hist(&mut self.hist, &self.scaled, 1.0)
     }
 
     /// The model's likelihood of each hue-saturation bin, 0..255.

@@ -4,14 +4,10 @@
 
 use opencv::core::{self, CV_8UC1, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual, Size};
 
-/// `out` made a continuous one-byte image of `size`; allocated only when it is not one
-/// already (its bytes are then left as they were).
+/// `out` made a continuous one-byte image of `size` ([`crate::hs::ensure`]: allocated only
+/// when it is not one already).
 pub fn ensure(out: &mut Mat, size: Size) -> opencv::Result<()> {
-    if out.size()? != size || out.typ() != CV_8UC1 || !out.is_continuous() {
-        // SAFETY: every caller writes each byte before reading any.
-        *out = unsafe { Mat::new_size(size, CV_8UC1)? };
-    }
-    Ok(())
+    crate::hs::ensure(out, size.height, size.width, CV_8UC1)
 }
 
 /// The bytes of a continuous one-byte image, refused by name otherwise.
