@@ -476,9 +476,18 @@ fn the_director_live_never_puts_a_camera_that_is_down_on_air() {
     assert!(cuts.len() >= 3, "{text}\n{d}");
     let times: Vec<u64> = cuts.iter().map(|c| c[0].parse().unwrap()).collect();
     assert!(times.windows(2).all(|w| w[0] < w[1]), "{text}");
-    // The tight camera is never cut to after its stream ended (25 s after the main
-    // camera's first frame, which the first cut follows by less than a second).
-    let tight_end_ns = times[0] + (TIGHT_SECS + 1) * 1_000_000_000;
+    // The tight camera is never cut to after its stream ended: 25 s after its first frame,
+    // which came before the first step the director had it up (`up_mask` bit 1), with the
+    // director's `up_timeout_secs` (0.5 s) and as much again to spare. (The first line is no
+    // bound: it is the director's start, which on a slow machine came 1.4 s before the
+    // cameras' first frames.)
+    let tight_up_ns = cuts
+        .iter()
+        .zip(&times)
+        .find(|(c, _)| c[6].parse::<u64>().unwrap() & 2 != 0)
+        .map(|(_, t)| *t)
+        .unwrap_or_else(|| panic!("dtight never up: {text}"));
+    let tight_end_ns = tight_up_ns + (TIGHT_SECS + 1) * 1_000_000_000;
     for (c, t) in cuts.iter().zip(&times) {
         if c[2] == "dtight" {
             assert!(*t < tight_end_ns, "cut to dtight after its end: {text}");
