@@ -31,6 +31,7 @@ use crate::hsv;
 use crate::masks;
 use crate::motion::{MotionSettings, MotionTracker};
 use crate::players::{Blob, PlayerFinder};
+use crate::polygon;
 use crate::reduce::{self, AreaMean};
 use crate::yuv::YuvPicker;
 
@@ -171,9 +172,11 @@ pub struct Vision {
     players: PlayerFinder,
     motion: MotionTracker,
     blobs: Vec<Blob>,
-    edge_points: Vector<Point>,
-    hull_points: Vector<Point>,
-    hull_poly: Vector<Point>,
+    edge_points: Vec<Point>,
+    hull_points: Vec<Point>,
+    hull_poly: Vec<Point>,
+    hull: polygon::Hull,
+    simplify: polygon::Simplify,
     prev_pitch_fraction: Option<f32>,
     /// The field registration, when the camera's mount is configured (`vision.mount_m`).
     field: Option<Field>,
@@ -259,9 +262,11 @@ impl Vision {
                 inlier_px: 0.75,
             }),
             blobs: Vec::with_capacity(64),
-            edge_points: Vector::new(),
-            hull_points: Vector::new(),
-            hull_poly: Vector::new(),
+            edge_points: Vec::new(),
+            hull_points: Vec::new(),
+            hull_poly: Vec::new(),
+            hull: polygon::Hull::default(),
+            simplify: polygon::Simplify::default(),
             prev_pitch_fraction: None,
             field: config
                 .mount_m
@@ -835,28 +840,27 @@ impl Vision {
         for i in 0..self.borders.len() {
             let points = self.borders.border(i);
             if contour_area(points) >= min_area {
-                for &p in points {
-                    self.edge_points.push(p);
-                }
+                self.edge_points.extend_from_slice(points);
             }
         }
         if self.edge_points.len() < 3 {
             return Ok(());
         }
-        imgproc::convex_hull(&self.edge_points, &mut self.hull_points, true, true)?;
-        imgproc::fill_convex_poly(
-            &mut self.region,
+        self.hull.of(&self.edge_points, &mut self.hull_points);
+        polygon::fill_convex(
+            self.region.data_bytes_mut()?,
+            work.width as usize,
+            work.height as usize,
             &self.hull_points,
-            Scalar::all(255.0),
-            imgproc::LINE_8,
-            0,
-        )?;
+        );
         // A simpler outline for the message: within a pixel or two of the hull.
         let mut eps = 1.5;
-        imgproc::approx_poly_dp(&self.hull_points, &mut self.hull_poly, eps, true)?;
+        self.simplify
+            .closed(&self.hull_points, eps, &mut self.hull_poly);
         while self.hull_poly.len() > MAX_HULL_POINTS {
             eps *= 1.5;
-            imgproc::approx_poly_dp(&self.hull_points, &mut self.hull_poly, eps, true)?;
+            self.simplify
+                .closed(&self.hull_points, eps, &mut self.hull_poly);
         }
         Ok(())
     }
@@ -893,9 +897,8 @@ impl Vision {
     }
 
     fn classify(&self, out: &FrameAnalysis, work: Size) -> opencv::Result<Shot> {
-        let centre = core::Point2f::new(work.width as f32 / 2.0, work.height as f32 / 2.0);
-        let centre_on_pitch = !self.hull_poly.is_empty()
-            && imgproc::point_polygon_test(&self.hull_poly, centre, false)? >= 0.0;
+        let centre = [work.width as f32 / 2.0, work.height as f32 / 2.0];
+        let centre_on_pitch = polygon::contains(&self.hull_poly, centre);
         Ok(if out.pitch_fraction < 0.2 || !centre_on_pitch {
             Shot::OutOfField
         } else if out.skin_fraction as f64 > self.config.close_up_skin_fraction {

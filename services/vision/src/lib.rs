@@ -16,6 +16,7 @@ mod lk;
 mod masks;
 mod motion;
 mod players;
+mod polygon;
 mod reduce;
 mod regions;
 #[cfg(target_arch = "x86_64")]
