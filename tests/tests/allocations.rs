@@ -269,7 +269,7 @@ fn main() -> anyhow::Result<()> {
     }
     let per_frame = |n: u64| n as f64 / FRAMES as f64;
     println!(
-        "allocations per frame over {FRAMES} frames of {WIDTH}x{HEIGHT} after {WARMUP} of warm-up: grabber {:.2}, vision receive {:.2}, vision {:.1} (from NV12 {:.1}), control {:.2} ({commands} commands)",
+        "allocations per frame over {FRAMES} frames of {WIDTH}x{HEIGHT} after {WARMUP} of warm-up: grabber {:.2}, vision receive {:.2}, vision {:.2} (from NV12 {:.2}), control {:.2} ({commands} commands)",
         per_frame(counts.grabber),
         per_frame(counts.vision_receive),
         per_frame(counts.vision),
@@ -300,22 +300,18 @@ fn main() -> anyhow::Result<()> {
         "vision's receive allocated {} times",
         counts.vision_receive
     );
-    // Vision allocates on every frame (the target is zero, missed): the OpenCV calls left on
-    // its frame path (the pitch region's convex hull, its filling and its simpler outline,
-    // the shot's point-in-polygon test) allocate inside OpenCV and
-    // in the binding, which boxes each array argument. About 11 a frame from BGR and from NV12
-    // since the masks, the colour model's arithmetic, the cut test's distance and KLT's
-    // pyramid are worked out in Rust (103 and 104 before; 113 and 114 with OpenCV's
-    // `calcOpticalFlowPyrLK`; 830 and 786 before the player finder labelled and eroded its
-    // regions in Rust); more than 16 is that work undone.
-    anyhow::ensure!(
-        counts.vision > 0,
-        "vision allocated nothing: the count is broken"
-    );
+    // Vision: no call allocates on every frame any more. What is left is its buffers
+    // growing to the largest scene so far (a `Vec` doubling when a frame has more border
+    // points, regions or players than any before: 0.03 a frame over these 500, fewer the
+    // longer the run). 0.1 a frame at most: one allocation every tenth frame on top of that
+    // growth fails, and so does any on every frame (11 a frame before the pitch region's
+    // hull, fill, outline and shot test were worked out in Rust, 103 and 104 before the
+    // masks, the colour model's arithmetic, the cut test's distance and KLT's pyramid; 830
+    // and 786 before the player finder labelled and eroded its regions in Rust).
     for (format, count) in [("BGR", counts.vision), ("NV12", counts.vision_nv12)] {
         anyhow::ensure!(
-            per_frame(count) <= 16.0,
-            "vision allocated {:.1} times a frame from {format}, more than 16",
+            per_frame(count) <= 0.1,
+            "vision allocated {:.2} times a frame from {format}, more than 0.1",
             per_frame(count)
         );
     }

@@ -224,9 +224,12 @@ impl CornerFinder {
         let cell = min_distance.round().max(1.0) as usize;
         let (gw, gh) = (w.div_ceil(cell), bh.div_ceil(cell));
         // A cell about `min_distance` square holds four accepted points at most: eight of
-        // room, so that none grows on the frame path.
-        self.grid.resize_with(gw * gh, || Vec::with_capacity(8));
-        for c in &mut self.grid {
+        // room, so that none grows on the frame path. The grid only grows (bands of other
+        // heights take fewer cells): a cell dropped would be made again at the next band.
+        if self.grid.len() < gw * gh {
+            self.grid.resize_with(gw * gh, || Vec::with_capacity(8));
+        }
+        for c in &mut self.grid[..gw * gh] {
             c.clear();
         }
         let min_d2 = min_distance * min_distance;

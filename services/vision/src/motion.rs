@@ -91,23 +91,26 @@ const MIN_EIGEN: f32 = 1e-4;
 
 impl MotionTracker {
     pub fn new(settings: MotionSettings) -> Self {
+        // The point lists never hold more than `max_points`: made that large at once, none
+        // grows on the frame path when a frame first needs them all (after a cut, say).
+        let most = settings.max_points as usize;
         Self {
             settings,
             prev_pyramid: Pyramid::default(),
             pyramid: Pyramid::default(),
             lk: LucasKanade::default(),
-            points: Vector::new(),
-            next_points: Vector::new(),
-            kept: Vector::new(),
-            new_points: Vector::new(),
-            status: Vec::new(),
+            points: Vector::with_capacity(most),
+            next_points: Vector::with_capacity(most),
+            kept: Vector::with_capacity(most),
+            new_points: Vector::with_capacity(most),
+            status: Vec::with_capacity(most),
             seed_mask: Mat::default(),
             corners: CornerFinder::default(),
             disc: Vec::new(),
             band: 0,
-            pairs: Vec::new(),
-            inlier_flags: Vec::new(),
-            best_flags: Vec::new(),
+            pairs: Vec::with_capacity(most),
+            inlier_flags: Vec::with_capacity(most),
+            best_flags: Vec::with_capacity(most),
             guess: [0.0, 0.0],
             rng: 0x9e37_79b9_7f4a_7c15,
         }

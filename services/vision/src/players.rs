@@ -332,20 +332,32 @@ impl PlayerFinder {
                 *count += f32::from(u8::from(p != 0));
             }
         }
-        let mut cuts = vec![0usize, self.columns.len()];
+        // The cuts, in place: two passes make five at most (the ends and three valleys).
+        let mut cuts = [0usize; 5];
+        cuts[1] = self.columns.len();
+        let mut n = 2;
         for _ in 0..2 {
-            let mut next = cuts.clone();
-            for span in cuts.windows(2) {
+            let mut next = cuts;
+            let mut m = n;
+            for span in cuts[..n].windows(2) {
                 if let Some(c) = valley(&self.columns[span[0]..span[1]]) {
-                    next.push(span[0] + c);
+                    next[m] = span[0] + c;
+                    m += 1;
                 }
             }
-            next.sort_unstable();
-            next.dedup();
+            next[..m].sort_unstable();
+            // Equal cuts once, as `Vec::dedup` keeps them.
+            n = 1;
+            for k in 1..m {
+                if next[k] != next[n - 1] {
+                    next[n] = next[k];
+                    n += 1;
+                }
+            }
             cuts = next;
         }
         self.pieces.clear();
-        for span in cuts.windows(2) {
+        for span in cuts[..n].windows(2) {
             if span[1] > span[0] {
                 self.pieces.push(Blob {
                     x0: (rect.x + span[0] as i32) as f32,
