@@ -631,6 +631,21 @@ mod tests {
         }
     }
 
+    /// Seed `seed`'s image size and polygon in it: the hull of [`points`] (what vision
+    /// works on) or, every third seed, the first `take` of them as they come (not convex,
+    /// repeated, collinear).
+    fn polygon(seed: u64, take: usize, hull: &mut Hull, out: &mut Vec<Point>) -> (i32, i32) {
+        let (w, h) = (1 + (seed % 97) as i32, 1 + (seed * 7 % 71) as i32);
+        let pts = points(seed, w, h);
+        if seed % 3 == 0 {
+            out.clear();
+            out.extend(pts.iter().take(take));
+        } else {
+            hull.of(&pts, out);
+        }
+        (w, h)
+    }
+
     fn opencv_hull(points: &[Point]) -> Vec<Point> {
         let mut hull = Vector::<Point>::new();
         imgproc::convex_hull(&Vector::from_slice(points), &mut hull, true, true).unwrap();
@@ -656,16 +671,8 @@ mod tests {
         let mut hull = Hull::default();
         let mut poly = Vec::new();
         for seed in 0..3000u64 {
-            let (w, h) = (1 + (seed % 97) as i32, 1 + (seed * 7 % 71) as i32);
-            let pts = points(seed, w, h);
-            // The hull (what vision fills), and every third time the points as they come
-            // (not convex, repeated, collinear: the same steps must give the same pixels).
-            if seed % 3 == 0 {
-                poly.clear();
-                poly.extend(pts.iter().take(12));
-            } else {
-                hull.of(&pts, &mut poly);
-            }
+            // Not only hulls: the same steps must give the same pixels on any polygon.
+            let (w, h) = polygon(seed, 12, &mut hull, &mut poly);
             let mut want =
                 Mat::new_rows_cols_with_default(h, w, CV_8UC1, Scalar::all(0.0)).unwrap();
             imgproc::fill_convex_poly(
@@ -717,14 +724,7 @@ mod tests {
         let mut poly = Vec::new();
         let mut inside = [0usize; 2];
         for seed in 0..1500u64 {
-            let (w, h) = (1 + (seed % 97) as i32, 1 + (seed * 7 % 71) as i32);
-            let pts = points(seed, w, h);
-            if seed % 3 == 0 {
-                poly.clear();
-                poly.extend(pts.iter().take(9));
-            } else {
-                hull.of(&pts, &mut poly);
-            }
+            let (w, h) = polygon(seed, 9, &mut hull, &mut poly);
             let contour = Vector::from_slice(&poly);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0xface);
             for k in 0..40 {
