@@ -637,7 +637,7 @@ mod tests {
     fn polygon(seed: u64, take: usize, hull: &mut Hull, out: &mut Vec<Point>) -> (i32, i32) {
         let (w, h) = (1 + (seed % 97) as i32, 1 + (seed * 7 % 71) as i32);
         let pts = points(seed, w, h);
-        if seed % 3 == 0 {
+        if seed.is_multiple_of(3) {
             out.clear();
             out.extend(pts.iter().take(take));
         } else {
@@ -699,7 +699,7 @@ mod tests {
             let (w, h) = (1 + (seed % 197) as i32, 1 + (seed * 7 % 171) as i32);
             let pts = points(seed, w, h);
             // Hulls (what vision simplifies) and, every other time, a region's own border.
-            if seed % 2 == 0 {
+            if seed.is_multiple_of(2) {
                 curve.clear();
                 curve.extend_from_slice(&pts);
             } else {
