@@ -137,6 +137,23 @@ fn a_learnt_director_cuts_shots_of_the_lengths_it_saw_on_matches_it_never_saw() 
         f(&r["baselines"]["always_main"]["area_cuts_within_1s"]),
         0.0
     );
+    // Each miss put down to what the programme had on air at the entry: the main camera
+    // throughout misses every one on main; the learnt director's misses and matches add up.
+    let always = &r["baselines"]["always_main"];
+    assert_eq!(
+        always["area_cuts_missed_on_main"], always["area_cuts"],
+        "{r}"
+    );
+    assert_eq!(always["area_cuts_missed_elsewhere"], 0, "{r}");
+    let sim = &learnt["simulator"];
+    let n = sim["area_cuts"].as_u64().unwrap();
+    let missed = sim["area_cuts_missed_on_main"].as_u64().unwrap()
+        + sim["area_cuts_missed_elsewhere"].as_u64().unwrap();
+    assert_eq!(
+        missed,
+        n - (f(&sim["area_cuts_within_1s"]) * n as f64).round() as u64,
+        "{r}"
+    );
     assert!(
         learnt["broadcast"]["own_area_cuts"].as_u64().unwrap()
             < learnt["simulator"]["own_area_cuts"].as_u64().unwrap(),

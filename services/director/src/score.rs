@@ -64,9 +64,19 @@ pub fn cuts_matched(reference: &[usize], ours: &[usize], window: usize) -> Optio
     if reference.is_empty() {
         return None;
     }
+    let missed = unmatched(reference, ours, window).count();
+    Some((reference.len() - missed) as f64 / reference.len() as f64)
+}
+
+/// The cuts of `reference` that [`cuts_matched`] leaves unmatched: each reference cut, in
+/// order, takes the nearest of `ours` within `window` not taken yet.
+pub fn unmatched<'a>(
+    reference: &'a [usize],
+    ours: &'a [usize],
+    window: usize,
+) -> impl Iterator<Item = usize> + 'a {
     let mut used = vec![false; ours.len()];
-    let mut matched = 0usize;
-    for &r in reference {
+    reference.iter().copied().filter(move |&r| {
         let best = ours
             .iter()
             .enumerate()
@@ -75,10 +85,9 @@ pub fn cuts_matched(reference: &[usize], ours: &[usize], window: usize) -> Optio
             .map(|(i, _)| i);
         if let Some(i) = best {
             used[i] = true;
-            matched += 1;
         }
-    }
-    Some(matched as f64 / reference.len() as f64)
+        best.is_none()
+    })
 }
 
 /// The two-sample Kolmogorov-Smirnov distance: the largest gap between the two empirical
@@ -135,6 +144,9 @@ mod tests {
         assert_eq!(cuts_matched(&[10, 12], &[11], 2), Some(0.5));
         assert_eq!(cuts_matched(&[10, 40], &[11, 39], 2), Some(1.0));
         assert_eq!(cuts_matched(&[10], &[13], 2), Some(0.0));
+        // One of ours serves one reference cut: the second of two near it is missed.
+        assert_eq!(unmatched(&[10, 12], &[11], 2).collect::<Vec<_>>(), [12]);
+        assert_eq!(unmatched(&[10, 40], &[13, 39], 2).collect::<Vec<_>>(), [10]);
         assert_eq!(cuts_matched(&[], &[13], 2), None);
     }
 

@@ -5,7 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail};
 use pitchcam_director::broadcast::{self, BroadcastRuns};
-use pitchcam_director::score::{agreement, complete_lengths, cuts, cuts_matched, ks_distance};
+use pitchcam_director::score::{
+    agreement, complete_lengths, cuts, cuts_matched, ks_distance, unmatched,
+};
 use pitchcam_director::{
     AREA_CUT_WINDOW_S, AreaWatch, Director, DirectorModel, LEFT_AREA, Labelled, Provenance, zone_of,
 };
@@ -499,6 +501,11 @@ pub struct Figures {
     /// programme cuts behind the goal within 1 s of.
     pub area_cuts: u64,
     pub area_cuts_within_1s: Option<f64>,
+    /// Those this programme missed, by what it had on air as play entered the area: the
+    /// main camera (it did not cut from it), or another (the simulator's director cuts
+    /// behind the goal only from a wide shot).
+    pub area_cuts_missed_on_main: u64,
+    pub area_cuts_missed_elsewhere: u64,
     /// This programme's cuts behind the goal as play entered the area (within
     /// [`AREA_CUT_WINDOW_S`]), and of them the share the simulator's director made within
     /// 1 s of.
@@ -624,6 +631,7 @@ fn figures(
     let (mut matched, mut ref_cuts, mut bg_matched, mut bg_cuts) = (0.0, 0usize, 0.0, 0usize);
     let (mut area_matched, mut area_cuts) = (0.0, 0usize);
     let (mut own_matched, mut own_area_cuts) = (0.0, 0usize);
+    let (mut missed_on_main, mut missed_elsewhere) = (0u64, 0u64);
     let area_window = (AREA_CUT_WINDOW_S * FPS).round() as usize;
     let (mut lengths, mut ref_lengths, mut main_runs) = (Vec::new(), Vec::new(), Vec::new());
     for (prog, rec) in ours.iter().zip(refs) {
@@ -656,6 +664,13 @@ fn figures(
             area_matched += share * ra.len() as f64;
             area_cuts += ra.len();
         }
+        for f in unmatched(&ra, &ob, window) {
+            let entry = entries.iter().rev().find(|&&e| e <= f).copied();
+            match entry.and_then(|e| prog.get(e)) {
+                Some(&on_air) if on_air == main => missed_on_main += 1,
+                _ => missed_elsewhere += 1,
+            }
+        }
         if let Some(share) = cuts_matched(&oa, &rb, window) {
             own_matched += share * oa.len() as f64;
             own_area_cuts += oa.len();
@@ -677,6 +692,8 @@ fn figures(
         behind_goal_cuts_within_1s: share(bg_matched, bg_cuts),
         area_cuts: area_cuts as u64,
         area_cuts_within_1s: share(area_matched, area_cuts),
+        area_cuts_missed_on_main: missed_on_main,
+        area_cuts_missed_elsewhere: missed_elsewhere,
         own_area_cuts: own_area_cuts as u64,
         own_area_cuts_matched: share(own_matched, own_area_cuts),
         shortest_shot_s: lengths.iter().copied().reduce(f64::min),
