@@ -54,57 +54,82 @@ impl Hull {
             let order = &self.order;
             let stack = &mut self.stack;
             let out = &mut self.indices;
-            let original = |k: i32| order[k as usize] as i32;
-            // The upper half: from the leftmost point and from the rightmost to the lowest
-            // in the image (the largest y).
-            let tl_count = sklansky(points, order, 0, maxy as i32, stack, -1, 1);
-            let tl = 0usize;
-            let tr = tl_count as usize;
-            let tr_count = sklansky(points, order, last, maxy as i32, &mut stack[tr..], -1, -1);
-            for i in 0..(tl_count - 1).max(0) as usize {
-                out.push(original(stack[tl + i]));
-            }
-            for i in (1..tr_count.max(1) as usize).rev() {
-                out.push(original(stack[tr + i]));
-            }
-            let stop = if tr_count > 2 {
-                stack[tr + 1]
-            } else if tl_count > 2 {
-                stack[tl + tl_count as usize - 2]
+            // Each half-hull is a stack (its start in `stack`, its length), scanned from the
+            // leftmost or the rightmost point.
+            // The upper half: to the lowest point in the image (the largest y).
+            let left = sklansky(points, order, 0, maxy as i32, stack, -1, 1);
+            let upper_left = (0, left as usize);
+            let right = sklansky(
+                points,
+                order,
+                last,
+                maxy as i32,
+                &mut stack[left as usize..],
+                -1,
+                -1,
+            );
+            let upper_right = (left as usize, right as usize);
+            gather(out, order, stack, upper_left, upper_right);
+            let stop = if upper_right.1 > 2 {
+                stack[upper_right.0 + 1]
+            } else if upper_left.1 > 2 {
+                stack[upper_left.1 - 2]
             } else {
                 -1
             };
-            // The lower half, taken the other way round for a clockwise hull.
-            let br_count_first = sklansky(points, order, 0, miny as i32, stack, 1, -1);
-            let second = br_count_first as usize;
-            let bl_count_second =
-                sklansky(points, order, last, miny as i32, &mut stack[second..], 1, 1);
-            // Clockwise: the stacks swapped, so "bl" is the one from the rightmost point.
-            let (bl, mut bl_count, br, mut br_count) =
-                (second, bl_count_second, 0usize, br_count_first);
+            // The lower half, the other way round for a clockwise hull: from the rightmost.
+            let left = sklansky(points, order, 0, miny as i32, stack, 1, -1);
+            let mut lower_left = (0, left as usize);
+            let right = sklansky(
+                points,
+                order,
+                last,
+                miny as i32,
+                &mut stack[left as usize..],
+                1,
+                1,
+            );
+            let mut lower_right = (left as usize, right as usize);
             if stop >= 0 {
-                let check = if bl_count > 2 {
-                    stack[bl + 1]
-                } else if bl_count + br_count > 2 {
-                    stack[br + (2 - bl_count) as usize]
+                let check = if lower_right.1 > 2 {
+                    stack[lower_right.0 + 1]
+                } else if lower_right.1 + lower_left.1 > 2 {
+                    stack[lower_left.0 + 2 - lower_right.1]
                 } else {
                     -1
                 };
                 if check == stop || (check >= 0 && at(check) == at(stop)) {
                     // Every point on one line: the lower half is the upper one mirrored.
-                    bl_count = bl_count.min(2);
-                    br_count = br_count.min(2);
+                    lower_right.1 = lower_right.1.min(2);
+                    lower_left.1 = lower_left.1.min(2);
                 }
             }
-            for i in 0..(bl_count - 1).max(0) as usize {
-                out.push(original(stack[bl + i]));
-            }
-            for i in (1..br_count.max(1) as usize).rev() {
-                out.push(original(stack[br + i]));
-            }
+            gather(out, order, stack, lower_right, lower_left);
             turn_to_run(out, stack);
         }
         hull.extend(self.indices.iter().map(|&i| points[i as usize]));
+    }
+}
+
+/// Appends a hull's half as OpenCV joins its two scans: `first`'s points but its last (the
+/// turning point, which `second` ends at too), then `second`'s backwards but its first
+/// (`first`'s start); each `(start in stack, length)`, as points' original indices.
+fn gather(
+    out: &mut Vec<i32>,
+    order: &[u32],
+    stack: &[i32],
+    first: (usize, usize),
+    second: (usize, usize),
+) {
+    let original = |k: i32| order[k as usize] as i32;
+    for &k in &stack[first.0..first.0 + first.1.saturating_sub(1)] {
+        out.push(original(k));
+    }
+    for &k in stack[second.0 + 1.min(second.1)..second.0 + second.1]
+        .iter()
+        .rev()
+    {
+        out.push(original(k));
     }
 }
 

@@ -80,9 +80,7 @@ impl AreaMean {
         }
         let f = factor as usize;
         let (w, h) = (image.cols() / factor, rows / factor);
-        if out.rows() != h || out.cols() != w || out.typ() != core::CV_8UC1 {
-            *out = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
-        }
+        crate::hs::ensure(out, h, w, core::CV_8UC1)?;
         if w == 0 || h == 0 {
             return Ok(());
         }
