@@ -54,11 +54,16 @@ impl Drop for ChildGuard {
     }
 }
 
-/// One test's isolation: its own iceoryx2 prefix and a scratch directory.
+/// One test's isolation: its own iceoryx2 prefix and a scratch directory. Nothing of the
+/// prefix outlives it once no node lives under it: a test that failed midway leaves no
+/// segment behind, and none leaves iceoryx2's node counter (one 16-byte file a prefix, kept
+/// by iceoryx2 on purpose and never reused by a unique prefix: some forty a run of the
+/// tests piled up in `/dev/shm`).
 #[derive(Debug)]
 pub struct Isolation {
     pub prefix: String,
     pub dir: tempfile::TempDir,
+    _leftovers: pitchcam_runtime::ipc::LeftoversRemoved,
 }
 
 impl Isolation {
@@ -68,7 +73,12 @@ impl Isolation {
             .prefix(&format!("pitchcam-{test}-"))
             .tempdir()
             .unwrap_or_else(|e| panic!("tempdir: {e}"));
-        Self { prefix, dir }
+        let _leftovers = pitchcam_runtime::ipc::LeftoversRemoved::on_drop(&prefix);
+        Self {
+            prefix,
+            dir,
+            _leftovers,
+        }
     }
 
     pub fn path(&self, name: &str) -> PathBuf {

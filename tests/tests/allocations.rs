@@ -179,6 +179,8 @@ fn main() -> anyhow::Result<()> {
     )?;
 
     let prefix = format!("pct_{}_alloc_", std::process::id());
+    // Declared before the node, so dropped after it: nothing of the prefix is left.
+    let _leftovers = pitchcam_runtime::ipc::LeftoversRemoved::on_drop(&prefix);
     let node = pitchcam_runtime::ipc::node_with_prefix("allocations", &prefix)?;
     let camera = CameraId::new("alloc")?;
     let topic = frames_topic(&node, &camera)?;

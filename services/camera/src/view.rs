@@ -256,6 +256,7 @@ mod tests {
     fn the_robot_sees_the_demonstrators_world_from_where_its_head_points() {
         let config = PipelineConfig::parse(CONFIG, std::path::Path::new("test.toml")).unwrap();
         let prefix = format!("pct_view_{}_", std::process::id());
+        let _leftovers = pitchcam_runtime::ipc::LeftoversRemoved::on_drop(&prefix);
         let node = pitchcam_runtime::ipc::node_with_prefix("view-test", &prefix).unwrap();
         let camera_id = CameraId::new("viewtest-robot").unwrap();
         let subscriber = frames_topic(&node, &camera_id)

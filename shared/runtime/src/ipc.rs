@@ -332,6 +332,25 @@ pub fn remove_leftovers_if_unused(prefix: &str) -> usize {
     removed
 }
 
+/// Removes every iceoryx2 file of its prefix when dropped, once no node lives under it
+/// ([`remove_leftovers_if_unused`]): for a prefix of one's own (a test's, say), declared
+/// before the prefix's first node so that it is dropped after the last.
+#[derive(Debug)]
+#[must_use = "the files are removed when this is dropped"]
+pub struct LeftoversRemoved(String);
+
+impl LeftoversRemoved {
+    pub fn on_drop(prefix: &str) -> Self {
+        Self(prefix.to_owned())
+    }
+}
+
+impl Drop for LeftoversRemoved {
+    fn drop(&mut self) {
+        remove_leftovers_if_unused(&self.0);
+    }
+}
+
 /// An iceoryx2 path as the standard library's.
 fn std_path(path: &iceoryx2::prelude::Path) -> PathBuf {
     PathBuf::from(std::ffi::OsStr::from_bytes(path.as_bytes()))
