@@ -44,13 +44,19 @@ fn run_with_fault(test: &str, binary: &str, fault: Fault) -> Outcome {
     run_source_with_fault(test, binary, fault, None)
 }
 
-/// [`run_with_fault`] on a video file instead of the simulator.
-fn run_source_with_fault(test: &str, binary: &str, fault: Fault, video: Option<u32>) -> Outcome {
+/// [`run_with_fault`] on a video file of `seconds` instead of the simulator, read by
+/// `decoder` (`source.decoder`).
+fn run_source_with_fault(
+    test: &str,
+    binary: &str,
+    fault: Fault,
+    video: Option<(u32, &str)>,
+) -> Outcome {
     let _one = pitchcam_tests::exclusive();
     let iso = Isolation::new(test);
     let mut text =
         sim_config(test, 320, 180, FPS, FRAMES).replace("budget_us = 20000", "budget_us = 40000");
-    if let Some(seconds) = video {
+    if let Some((seconds, decoder)) = video {
         // An ffmpeg clip of exactly FRAMES frames, and no frame limit: the run ends with the
         // file, so a grabber that started the file again instead of seeking would publish
         // more than FRAMES.
@@ -74,7 +80,7 @@ fn run_source_with_fault(test: &str, binary: &str, fault: Fault, video: Option<u
         text = text
             .replace(
                 "uri = \"sim\"",
-                &format!("uri = \"file:{}\"", clip.display()),
+                &format!("uri = \"file:{}\"\ndecoder = \"{decoder}\"", clip.display()),
             )
             .replace(&format!("frames = {FRAMES}\n"), "");
     }
@@ -256,7 +262,17 @@ fn a_killed_grabber_carries_on_with_the_next_frame() {
 
 #[test]
 fn a_killed_grabber_on_a_file_seeks_to_the_next_frame() {
-    let o = run_source_with_fault("kfile", "pitchcam-grabber", Fault::Kill, Some(8));
+    killed_grabber_on_a_file("opencv");
+}
+
+#[test]
+fn a_killed_grabber_on_a_file_decoded_directly_seeks_to_the_next_frame() {
+    killed_grabber_on_a_file("direct");
+}
+
+fn killed_grabber_on_a_file(decoder: &str) {
+    let test = format!("kfile{decoder}");
+    let o = run_source_with_fault(&test, "pitchcam-grabber", Fault::Kill, Some((8, decoder)));
     check_killed("pitchcam-grabber", &o);
     assert_eq!(o.report["frames"]["lost"], 0, "{}", o.report);
     assert!(

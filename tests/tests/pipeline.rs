@@ -200,13 +200,23 @@ fn ffmpeg_clip(iso: &Isolation, seconds: u32) -> std::path::PathBuf {
 
 #[test]
 fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
+    file_pipeline("opencv");
+}
+
+#[test]
+fn a_file_decoded_straight_into_the_sample_turns_every_frame_into_a_command() {
+    file_pipeline("direct");
+}
+
+/// A 100-frame clip through a whole pipeline with `source.decoder = decoder`.
+fn file_pipeline(decoder: &str) {
     let _one_at_a_time = pitchcam_tests::exclusive();
-    let iso = Isolation::new("file");
+    let iso = Isolation::new(&format!("file{decoder}"));
     // 4 s at 25 fps: exactly 100 frames.
     let clip = ffmpeg_clip(&iso, 4);
     let config = iso.config(
         "file.toml",
-        &format!("camera = \"filetest\"\nbudget_us = 20000\n[source]\nuri = \"file:{}\"\n[camera_head]\nreport_interval_secs = 0.0\n", clip.display()),
+        &format!("camera = \"filetest\"\nbudget_us = 20000\n[source]\nuri = \"file:{}\"\ndecoder = \"{decoder}\"\n[camera_head]\nreport_interval_secs = 0.0\n", clip.display()),
     );
     let (mut command, report_path, csv) = iso.pipeline(&config);
     let output = command.output().unwrap();
@@ -214,6 +224,10 @@ fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
     let report = json(&report_path);
     assert_report_shape(&report);
     assert_eq!(report["fps"], 25.0);
+    assert_eq!(
+        (report["width"].as_u64(), report["height"].as_u64()),
+        (Some(640), Some(360))
+    );
     assert_every_frame_reached_the_camera(&report, &csv, 100);
     assert_eq!(
         iso.all_leftovers(),

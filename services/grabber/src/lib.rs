@@ -4,6 +4,7 @@
 //! waits for a subscriber: a slow one loses old frames.
 
 pub mod clock;
+pub mod direct;
 pub mod live;
 pub mod raw;
 mod source;

@@ -11,11 +11,12 @@ use opencv::imgproc;
 use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
 use opencv::videoio::{self, VideoCapture};
 use pitchcam_messages::PixelFormat;
-use pitchcam_runtime::config::{SourceConfig, SourceKind};
+use pitchcam_runtime::config::{Decoder, SourceConfig, SourceKind};
 use pitchcam_runtime::monotonic_ns;
 use pitchcam_sim::{SimConfig, SimError, SimFeed};
 
 use crate::clock::Stamp;
+use crate::direct::DirectVideo;
 use crate::live::{LiveReader, Verdict};
 use crate::raw::RawFrames;
 
@@ -93,13 +94,18 @@ pub enum SourceError {
     Raw(#[from] crate::raw::RawError),
     #[error("OpenCV error on {uri}: {source}")]
     OpenCv { uri: String, source: opencv::Error },
+    #[error("video {uri}: FFmpeg (source.decoder = \"direct\"): {reason}")]
+    Decode { uri: String, reason: String },
 }
 
 impl SourceError {
     /// Whether starting the grabber again would meet the same failure (a missing, truncated,
     /// refused or silent source): the run then ends, failed, instead of restarting it.
     pub fn is_permanent(&self) -> bool {
-        !matches!(self, SourceError::OpenCv { .. })
+        !matches!(
+            self,
+            SourceError::OpenCv { .. } | SourceError::Decode { .. }
+        )
     }
 }
 
@@ -113,6 +119,8 @@ pub enum FrameSource {
         fps: f64,
     },
     Video(Box<Video>),
+    /// A file decoded straight into the sample (`source.decoder = "direct"`).
+    Direct(Box<DirectVideo>),
     Raw(Box<RawFrames>),
 }
 
@@ -168,11 +176,11 @@ impl FrameSource {
                 if !path.is_file() {
                     return Err(SourceError::NotFound(path));
                 }
-                Ok(Self::Video(Box::new(Video::open(
-                    &path.to_string_lossy(),
-                    config,
-                    false,
-                )?)))
+                let path = path.to_string_lossy();
+                Ok(match config.decoder {
+                    Decoder::Opencv => Self::Video(Box::new(Video::open(&path, config, false)?)),
+                    Decoder::Direct => Self::Direct(Box::new(DirectVideo::open(&path, config)?)),
+                })
             }
             SourceKind::Url(url) => {
                 check_reachable(&url, Duration::from_secs_f64(config.open_timeout_secs))?;
@@ -203,6 +211,7 @@ impl FrameSource {
         match self {
             Self::Sim { .. } | Self::Raw(_) => Ok(()),
             Self::Video(v) => v.seek(frame),
+            Self::Direct(d) => d.seek(frame),
         }
     }
 
@@ -214,7 +223,7 @@ impl FrameSource {
     /// Opens a stalled stream again.
     pub fn reopen(&mut self, config: &SourceConfig) -> Result<(), SourceError> {
         match self {
-            Self::Sim { .. } | Self::Raw(_) => Ok(()),
+            Self::Sim { .. } | Self::Raw(_) | Self::Direct(_) => Ok(()),
             Self::Video(v) => v.reopen(config),
         }
     }
@@ -224,6 +233,7 @@ impl FrameSource {
         match self {
             Self::Sim { .. } => "sim",
             Self::Video(v) => &v.uri,
+            Self::Direct(d) => &d.uri,
             Self::Raw(r) => &r.uri,
         }
     }
@@ -241,6 +251,7 @@ impl FrameSource {
         match self {
             Self::Sim { width, .. } => *width,
             Self::Video(v) => v.width,
+            Self::Direct(d) => d.width,
             Self::Raw(r) => r.width,
         }
     }
@@ -249,6 +260,7 @@ impl FrameSource {
         match self {
             Self::Sim { height, .. } => *height,
             Self::Video(v) => v.height,
+            Self::Direct(d) => d.height,
             Self::Raw(r) => r.height,
         }
     }
@@ -257,6 +269,7 @@ impl FrameSource {
         match self {
             Self::Sim { fps, .. } => *fps,
             Self::Video(v) => v.fps,
+            Self::Direct(d) => d.fps,
             Self::Raw(r) => r.fps,
         }
     }
@@ -264,7 +277,7 @@ impl FrameSource {
     /// The pixel format the frames are published in: BGR, or a raw source's own.
     pub fn pixel_format(&self) -> PixelFormat {
         match self {
-            Self::Sim { .. } | Self::Video(_) => PixelFormat::Bgr8,
+            Self::Sim { .. } | Self::Video(_) | Self::Direct(_) => PixelFormat::Bgr8,
             Self::Raw(r) => r.format,
         }
     }
@@ -279,7 +292,7 @@ impl FrameSource {
         dst: &mut Mat,
     ) -> Result<Option<Stamp>, SourceError> {
         match self {
-            Self::Sim { .. } | Self::Raw(_) => Ok(None),
+            Self::Sim { .. } | Self::Raw(_) | Self::Direct(_) => Ok(None),
             Self::Video(v) => v.produce_live(reader, config, dst),
         }
     }
@@ -288,7 +301,7 @@ impl FrameSource {
     /// presentation times (a new stream, perhaps of another size).
     pub fn discontinuity_reopens(&self) -> u64 {
         match self {
-            Self::Sim { .. } | Self::Raw(_) => 0,
+            Self::Sim { .. } | Self::Raw(_) | Self::Direct(_) => 0,
             Self::Video(v) => v.discontinuity_reopens,
         }
     }
@@ -297,7 +310,7 @@ impl FrameSource {
     /// rescaled to the published size).
     pub fn format_changes(&self) -> u64 {
         match self {
-            Self::Sim { .. } | Self::Raw(_) => 0,
+            Self::Sim { .. } | Self::Raw(_) | Self::Direct(_) => 0,
             Self::Video(v) => v.format_changes,
         }
     }
@@ -310,6 +323,7 @@ impl FrameSource {
                 Ok(true)
             }
             Self::Video(v) => v.produce(sequence, dst),
+            Self::Direct(d) => d.produce(sequence, dst),
             Self::Raw(r) => {
                 r.produce(sequence, dst)
                     .map_err(|source| SourceError::OpenCv {

@@ -22,7 +22,9 @@ pub use check::{check_count, check_range};
 pub use control::{ControlConfig, Fallback, FramingPolicyKind, ImitationMode, InverseModelKind};
 pub use monitor::{MetricsConfig, MonitorConfig};
 pub use priority::{MAX_CPU_DMA_LATENCY_US, PriorityConfig};
-pub use source::{FramePixels, LookConfig, Pace, SIM_FEEDS, SourceConfig, SourceKind, frame_phase};
+pub use source::{
+    Decoder, FramePixels, LookConfig, Pace, SIM_FEEDS, SourceConfig, SourceKind, frame_phase,
+};
 pub use supervisor::SupervisorConfig;
 pub use tracking::TrackingConfig;
 pub use vision::VisionConfig;

@@ -48,6 +48,19 @@ pub enum FramePixels {
     Source,
 }
 
+/// What decodes a video file.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Decoder {
+    /// OpenCV's FFmpeg backend, which converts each picture into a buffer of its own and
+    /// copies that into the frame.
+    #[default]
+    Opencv,
+    /// FFmpeg driven by the grabber, each picture converted (and scaled) by swscale straight
+    /// into the loaned sample: no copy beside the conversion. Files only.
+    Direct,
+}
+
 /// The grabber's source of frames.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -114,6 +127,9 @@ pub struct SourceConfig {
     /// published as it lies).
     #[serde(default)]
     pub pixel_format: FramePixels,
+    /// A file's decoder: `opencv` (the default) or `direct` ([`Decoder`]).
+    #[serde(default)]
+    pub decoder: Decoder,
     /// A source paced by the grabber's timer delivers its frames on CLOCK_MONOTONIC's grid
     /// of the frame interval, this many microseconds after each of its instants (below the
     /// interval): pipelines of one rate and phase deliver together, as genlocked cameras
@@ -369,6 +385,13 @@ impl SourceConfig {
                 "source.pixel_format",
                 "\"source\"",
                 "only a raw: source publishes its own pixel format (files, streams, GStreamer and the simulator decode to BGR): use \"bgr\"",
+            ));
+        }
+        if self.decoder == Decoder::Direct && !matches!(kind, SourceKind::File(_)) {
+            return Err(invalid(
+                "source.decoder",
+                "\"direct\"",
+                "only a file (file:PATH) is decoded directly; streams and GStreamer pipelines go through OpenCV's backends, raw: and the simulator are not decoded: use \"opencv\"",
             ));
         }
         if self.pace == Some(Pace::Source) && !self.is_live() {

@@ -614,6 +614,37 @@ fn the_source_pixel_format_is_published_by_raw_sources_only() {
 }
 
 #[test]
+fn only_a_file_is_decoded_directly() {
+    // Through the whole configuration's parse, as a file gives it.
+    let with = |uri: &str, decoder: &str| {
+        let text = DEMO.replace(
+            "uri = \"sim\"\n",
+            &format!("uri = \"{uri}\"\ndecoder = \"{decoder}\"\n"),
+        );
+        parse(&text).map(|c| c.source.decoder)
+    };
+    assert_eq!(with("file:a.mp4", "direct").unwrap(), Decoder::Direct);
+    assert_eq!(with("file:a.mp4", "opencv").unwrap(), Decoder::Opencv);
+    assert_eq!(parse(DEMO).unwrap().source.decoder, Decoder::Opencv);
+    for uri in [
+        "sim",
+        "raw:a.nv12",
+        "rtsp://cam/s",
+        "udp://0.0.0.0:5000",
+        "gst:videotestsrc",
+    ] {
+        assert_eq!(with(uri, "opencv").unwrap(), Decoder::Opencv, "{uri}");
+        let err = with(uri, "direct").unwrap_err().to_string();
+        assert!(
+            err.contains("source.decoder") && err.contains("file:"),
+            "{uri}: {err}"
+        );
+    }
+    let err = with("file:a.mp4", "ffmpeg").unwrap_err().to_string();
+    assert!(err.contains("decoder") || err.contains("ffmpeg"), "{err}");
+}
+
+#[test]
 fn the_frame_phase_is_checked_against_the_frame_interval_and_the_pace() {
     // Through the whole configuration's parse; the simulator here runs at 50 fps (20 ms).
     let with = |fragment: &str| {

@@ -1,0 +1,576 @@
+//! A video file decoded by FFmpeg driven from here, each picture converted (and scaled, when
+//! the published size is not the video's) by swscale straight into the loaned sample: the
+//! frame's one write. OpenCV's FFmpeg backend converts into a buffer of its own and copies
+//! that into ours (`CvCapture_FFMPEG_proxy::retrieveFrame`), a copy the grabber cannot see;
+//! this path has none. It decodes as that backend does (libavcodec with a thread per core)
+//! and converts as it does (swscale, bicubic, to BGR), so the frames are the same.
+
+use std::ffi::c_int;
+
+use ffmpeg::format::Pixel;
+use ffmpeg::software::scaling;
+use ffmpeg_next as ffmpeg;
+use opencv::core::{CV_8UC3, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual};
+use pitchcam_runtime::config::SourceConfig;
+
+use crate::source::SourceError;
+
+/// A file, decoded straight into the frame.
+pub struct DirectVideo {
+    pub uri: String,
+    input: ffmpeg::format::context::Input,
+    stream: usize,
+    decoder: ffmpeg::decoder::Video,
+    scaler: scaling::Context,
+    /// The picture decoded last; `pending` when it is not delivered yet.
+    picture: ffmpeg::frame::Video,
+    pending: bool,
+    /// The decoder has been told the file ended.
+    draining: bool,
+    native: (u32, u32),
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    loop_video: bool,
+    /// The frame count the container declares, else its duration times the rate (as
+    /// OpenCV's backend counts; 0 when neither is known).
+    declared_frames: u64,
+    /// Frames delivered so far (the file's position).
+    position: u64,
+    /// The stream's time base, seconds, and its first presentation time.
+    time_base: f64,
+    start_pts: i64,
+}
+
+impl std::fmt::Debug for DirectVideo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DirectVideo")
+            .field("uri", &self.uri)
+            .field("native", &self.native)
+            .field("published", &(self.width, self.height))
+            .field("fps", &self.fps)
+            .field("position", &self.position)
+            .finish_non_exhaustive()
+    }
+}
+
+fn failed(uri: &str, what: &str, e: ffmpeg::Error) -> SourceError {
+    SourceError::Decode {
+        uri: uri.to_owned(),
+        reason: format!("{what}: {e}"),
+    }
+}
+
+impl DirectVideo {
+    /// Opens `path` and decodes its first picture (a corrupt file fails here, named).
+    pub fn open(path: &str, config: &SourceConfig) -> Result<Self, SourceError> {
+        let uri = path.to_owned();
+        ffmpeg::init().map_err(|e| failed(&uri, "FFmpeg would not start", e))?;
+        let input = ffmpeg::format::input(&path)
+            .map_err(|_| SourceError::CannotOpen { uri: uri.clone() })?;
+        let video = input
+            .streams()
+            .best(ffmpeg::media::Type::Video)
+            .ok_or_else(|| SourceError::NoFrame { uri: uri.clone() })?;
+        let stream = video.index();
+        let time_base = f64::from(video.time_base());
+        let start_pts = match video.start_time() {
+            t if t == ffmpeg::ffi::AV_NOPTS_VALUE => 0,
+            t => t,
+        };
+        let rate = f64::from(video.avg_frame_rate());
+        let stream_rate = (rate.is_finite() && rate > 0.0 && rate <= 1000.0).then_some(rate);
+        let fps = config.fps.or(stream_rate).unwrap_or(25.0);
+        let declared_frames = match video.frames() {
+            n if n > 0 => n as u64,
+            _ if video.duration() > 0 && time_base > 0.0 => {
+                (video.duration() as f64 * time_base * fps).round() as u64
+            }
+            _ => 0,
+        };
+        let mut context = ffmpeg::codec::context::Context::from_parameters(video.parameters())
+            .map_err(|e| failed(&uri, "no decoder for its codec", e))?;
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        context.set_threading(ffmpeg::threading::Config {
+            kind: ffmpeg::threading::Type::Frame,
+            count: threads,
+            ..Default::default()
+        });
+        let decoder = context
+            .decoder()
+            .video()
+            .map_err(|e| failed(&uri, "its decoder would not open", e))?;
+        // The scaler is made for the first picture's size and format; a placeholder until then.
+        let scaler = scaling::Context::get(
+            Pixel::YUV420P,
+            2,
+            2,
+            Pixel::BGR24,
+            2,
+            2,
+            scaling::Flags::BICUBIC,
+        )
+        .map_err(|e| failed(&uri, "swscale would not start", e))?;
+        let mut this = Self {
+            uri,
+            input,
+            stream,
+            decoder,
+            scaler,
+            picture: ffmpeg::frame::Video::empty(),
+            pending: false,
+            draining: false,
+            native: (0, 0),
+            width: 0,
+            height: 0,
+            fps,
+            loop_video: config.loop_video,
+            declared_frames,
+            position: 0,
+            time_base,
+            start_pts,
+        };
+        if !this.decode_next()? {
+            return Err(SourceError::NoFrame { uri: this.uri });
+        }
+        this.pending = true;
+        let native = (this.picture.width(), this.picture.height());
+        if native.0 == 0 || native.1 == 0 {
+            return Err(SourceError::NoSize {
+                uri: this.uri,
+                width: native.0 as f64,
+                height: native.1 as f64,
+            });
+        }
+        this.native = native;
+        (this.width, this.height) = match (config.width, config.height) {
+            (Some(w), Some(h)) => (w, h),
+            _ => native,
+        };
+        // Bicubic as OpenCV's backend asks (at the same size swscale converts by its
+        // unscaled path whatever the flags: the same bytes, by test); area averaging with the
+        // chroma interpolated at full width when the size changes, nearest to OpenCV's path,
+        // which converts and then scales with INTER_AREA (0.7 levels apart on average on a
+        // test pattern; without the full-width chroma 3.2, bicubic 4.0).
+        let flags = if (this.width, this.height) == native {
+            scaling::Flags::BICUBIC
+        } else {
+            scaling::Flags::AREA | scaling::Flags::FULL_CHR_H_INT
+        };
+        this.scaler = scaling::Context::get(
+            this.picture.format(),
+            native.0,
+            native.1,
+            Pixel::BGR24,
+            this.width,
+            this.height,
+            flags,
+        )
+        .map_err(|e| failed(&this.uri, "swscale cannot convert its pictures", e))?;
+        Ok(this)
+    }
+
+    /// Decodes the next picture into `picture`; false at the file's end.
+    fn decode_next(&mut self) -> Result<bool, SourceError> {
+        loop {
+            match self.decoder.receive_frame(&mut self.picture) {
+                Ok(()) => return Ok(true),
+                Err(ffmpeg::Error::Eof) => return Ok(false),
+                Err(ffmpeg::Error::Other { errno }) if errno == ffmpeg::util::error::EAGAIN => {}
+                Err(e) => return Err(failed(&self.uri, "decoding", e)),
+            }
+            if self.draining {
+                return Ok(false);
+            }
+            let next = self
+                .input
+                .packets()
+                .find(|(stream, _)| stream.index() == self.stream)
+                .map(|(_, packet)| packet);
+            match next {
+                Some(packet) => match self.decoder.send_packet(&packet) {
+                    // A damaged packet: the decoder goes on with the next one, as players do.
+                    Ok(()) | Err(ffmpeg::Error::InvalidData) => {}
+                    Err(e) => return Err(failed(&self.uri, "decoding", e)),
+                },
+                None => {
+                    self.decoder
+                        .send_eof()
+                        .map_err(|e| failed(&self.uri, "draining the decoder", e))?;
+                    self.draining = true;
+                }
+            }
+        }
+    }
+
+    /// The frame index of the picture decoded last, from its presentation time.
+    fn picture_index(&self) -> Option<u64> {
+        let pts = self.picture.timestamp().or(self.picture.pts())?;
+        let secs = (pts - self.start_pts) as f64 * self.time_base;
+        Some((secs * self.fps).round().max(0.0) as u64)
+    }
+
+    /// Goes back to the nearest key frame at or before frame `target` and decodes up to it.
+    fn rewind_to(&mut self, target: u64) -> Result<(), SourceError> {
+        // In AV_TIME_BASE units from the file's clock, which starts at the stream's start.
+        let secs = self.start_pts as f64 * self.time_base + target as f64 / self.fps;
+        let ts = (secs * f64::from(ffmpeg::ffi::AV_TIME_BASE)).round() as i64;
+        self.input
+            .seek(ts, ..ts)
+            .map_err(|e| failed(&self.uri, &format!("seeking to frame {target}"), e))?;
+        self.decoder.flush();
+        self.draining = false;
+        self.pending = false;
+        loop {
+            if !self.decode_next()? {
+                return Err(SourceError::Truncated {
+                    uri: self.uri.clone(),
+                    frame: target,
+                    declared: self.declared_frames,
+                });
+            }
+            if self.picture_index().is_none_or(|i| i >= target) {
+                break;
+            }
+        }
+        self.pending = true;
+        self.position = target;
+        Ok(())
+    }
+
+    /// Makes `frame` the next one delivered (a restarted grabber carrying on).
+    pub fn seek(&mut self, frame: u64) -> Result<(), SourceError> {
+        if frame == 0 {
+            return Ok(());
+        }
+        let target = match (self.loop_video, self.declared_frames) {
+            (true, n) if n > 0 => frame % n,
+            _ => frame,
+        };
+        if self.declared_frames > 0 && target >= self.declared_frames {
+            return Err(SourceError::Truncated {
+                uri: self.uri.clone(),
+                frame: target,
+                declared: self.declared_frames,
+            });
+        }
+        self.rewind_to(target)
+    }
+
+    /// Writes the next frame into `dst` (the frame's sample, of the published size, BGR);
+    /// false when the file ended (and does not loop).
+    pub fn produce(&mut self, sequence: u64, dst: &mut Mat) -> Result<bool, SourceError> {
+        if !std::mem::take(&mut self.pending) && !self.decode_next()? {
+            // One frame of slack: some containers declare a count rounded from their duration.
+            if self.declared_frames > 0 && self.position + 1 < self.declared_frames {
+                return Err(SourceError::Truncated {
+                    uri: self.uri.clone(),
+                    frame: self.position,
+                    declared: self.declared_frames,
+                });
+            }
+            if !self.loop_video {
+                return Ok(false);
+            }
+            tracing::debug!(uri = self.uri, "looping to the start");
+            self.rewind_to(0)?;
+            self.pending = false;
+        }
+        self.convert_into(sequence, dst)?;
+        self.position += 1;
+        Ok(true)
+    }
+
+    /// swscale from the decoded picture into `dst`'s memory.
+    fn convert_into(&mut self, sequence: u64, dst: &mut Mat) -> Result<(), SourceError> {
+        let (w, h) = (self.picture.width(), self.picture.height());
+        if self.picture.format() != self.scaler.input().format {
+            return Err(SourceError::Decode {
+                uri: self.uri.clone(),
+                reason: format!(
+                    "frame {sequence} is in {:?}, the file started in {:?}",
+                    self.picture.format(),
+                    self.scaler.input().format
+                ),
+            });
+        }
+        if (w, h) != self.native {
+            return Err(SourceError::SizeChanged {
+                uri: self.uri.clone(),
+                sequence,
+                width: self.native.0 as i32,
+                height: self.native.1 as i32,
+                got_width: w as i32,
+                got_height: h as i32,
+            });
+        }
+        let step = self.width as usize * 3;
+        let fits = dst.typ() == CV_8UC3
+            && dst.cols() == self.width as i32
+            && dst.rows() == self.height as i32
+            && dst.is_continuous()
+            && dst
+                .data_bytes()
+                .is_ok_and(|b| b.len() == step * self.height as usize);
+        if !fits {
+            return Err(SourceError::SizeChanged {
+                uri: self.uri.clone(),
+                sequence,
+                width: self.width as i32,
+                height: self.height as i32,
+                got_width: dst.cols(),
+                got_height: dst.rows(),
+            });
+        }
+        let out = dst
+            .data_bytes_mut()
+            .map_err(|source| SourceError::OpenCv {
+                uri: self.uri.clone(),
+                source,
+            })?
+            .as_mut_ptr();
+        let planes: [*mut u8; 4] = [
+            out,
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+        ];
+        let strides: [c_int; 4] = [step as c_int, 0, 0, 0];
+        // SAFETY: the scaler was made for pictures of this size and format (checked above:
+        // the size; the format is the stream's), reading the picture's own planes and
+        // strides; it writes `height` rows of `step` bytes from `out`, which is the start of
+        // `dst`'s continuous `step * height` bytes (checked above).
+        let rows = unsafe {
+            let picture = self.picture.as_ptr();
+            ffmpeg::ffi::sws_scale(
+                self.scaler.as_mut_ptr(),
+                (*picture).data.as_ptr() as *const *const u8,
+                (*picture).linesize.as_ptr(),
+                0,
+                h as c_int,
+                planes.as_ptr(),
+                strides.as_ptr(),
+            )
+        };
+        if rows != self.height as c_int {
+            return Err(SourceError::Decode {
+                uri: self.uri.clone(),
+                reason: format!(
+                    "swscale wrote {rows} rows of frame {sequence}, not {}",
+                    self.height
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::{Path, PathBuf};
+
+    use opencv::core::{Scalar, Size};
+    use opencv::imgproc;
+    use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
+    use opencv::videoio::{self, VideoCapture};
+    use pitchcam_runtime::config::{Decoder, PipelineConfig};
+
+    use super::*;
+
+    const FRAMES: u64 = 50;
+
+    /// An H.264 clip of 50 frames at 320x180, 25 fps, a key frame every 12.
+    fn clip(dir: &Path) -> PathBuf {
+        let path = dir.join("clip.mp4");
+        let out = std::process::Command::new("ffmpeg")
+            .args(["-loglevel", "error", "-f", "lavfi", "-i"])
+            .arg("testsrc2=size=320x180:rate=25")
+            .args([
+                "-frames:v",
+                &FRAMES.to_string(),
+                "-c:v",
+                "libx264",
+                "-g",
+                "12",
+            ])
+            .args(["-pix_fmt", "yuv420p", "-y"])
+            .arg(&path)
+            .output()
+            .expect("ffmpeg");
+        assert!(
+            out.status.success(),
+            "ffmpeg: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        path
+    }
+
+    fn config(path: &Path, extra: &str) -> SourceConfig {
+        let text = format!(
+            "camera = \"direct\"\n[source]\nuri = \"file:{}\"\ndecoder = \"direct\"\n{extra}",
+            path.display()
+        );
+        PipelineConfig::parse(&text, Path::new("test.toml"))
+            .unwrap()
+            .source
+    }
+
+    fn frame(w: u32, h: u32) -> Mat {
+        Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0)).unwrap()
+    }
+
+    fn direct_frames(video: &mut DirectVideo, n: u64) -> Vec<Vec<u8>> {
+        (0..n)
+            .map(|i| {
+                let mut f = frame(video.width, video.height);
+                assert!(video.produce(i, &mut f).unwrap(), "frame {i}");
+                f.data_bytes().unwrap().to_vec()
+            })
+            .collect()
+    }
+
+    fn opencv_frames(path: &Path, size: Option<(i32, i32)>) -> Vec<Vec<u8>> {
+        let mut capture =
+            VideoCapture::from_file(path.to_str().unwrap(), videoio::CAP_FFMPEG).unwrap();
+        assert!(capture.is_opened().unwrap());
+        let mut out = Vec::new();
+        let mut picture = Mat::default();
+        while capture.read(&mut picture).unwrap() {
+            let bytes = match size {
+                Some((w, h)) => {
+                    let mut scaled = Mat::default();
+                    imgproc::resize(
+                        &picture,
+                        &mut scaled,
+                        Size::new(w, h),
+                        0.0,
+                        0.0,
+                        imgproc::INTER_AREA,
+                    )
+                    .unwrap();
+                    scaled.data_bytes().unwrap().to_vec()
+                }
+                None => picture.data_bytes().unwrap().to_vec(),
+            };
+            out.push(bytes);
+        }
+        out
+    }
+
+    fn differing(a: &[u8], b: &[u8]) -> usize {
+        a.iter().zip(b).filter(|(x, y)| x != y).count()
+    }
+
+    #[test]
+    fn the_frames_are_opencvs_to_the_byte() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = clip(dir.path());
+        let mut video = DirectVideo::open(&path.to_string_lossy(), &config(&path, "")).unwrap();
+        assert_eq!((video.width, video.height, video.fps), (320, 180, 25.0));
+        assert_eq!(video.declared_frames, FRAMES);
+        let ours = direct_frames(&mut video, FRAMES);
+        let mut past = frame(320, 180);
+        assert!(
+            !video.produce(FRAMES, &mut past).unwrap(),
+            "the clip ends after its frames"
+        );
+        let theirs = opencv_frames(&path, None);
+        assert_eq!(theirs.len() as u64, FRAMES);
+        for (i, (a, b)) in ours.iter().zip(&theirs).enumerate() {
+            assert_eq!(differing(a, b), 0, "frame {i} differs from OpenCV's");
+        }
+        // Frames of a moving picture differ from one another: a decoder stuck on one fails.
+        assert!(differing(&ours[0], &ours[1]) > 0);
+    }
+
+    #[test]
+    fn a_seek_lands_on_the_frame_asked_for() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = clip(dir.path());
+        let source = config(&path, "");
+        let mut video = DirectVideo::open(&path.to_string_lossy(), &source).unwrap();
+        let all = direct_frames(&mut video, FRAMES);
+        // Key frames at 0, 12, 24, 36, 48; the rest need the frames before them decoded.
+        for target in [1u64, 11, 12, 13, 30, 47, 49] {
+            let mut video = DirectVideo::open(&path.to_string_lossy(), &source).unwrap();
+            video.seek(target).unwrap();
+            let mut f = frame(320, 180);
+            assert!(video.produce(target, &mut f).unwrap());
+            assert_eq!(
+                differing(f.data_bytes().unwrap(), &all[target as usize]),
+                0,
+                "seek to {target}"
+            );
+            assert!(video.produce(target + 1, &mut f).unwrap() || target + 1 == FRAMES);
+        }
+        let mut video = DirectVideo::open(&path.to_string_lossy(), &source).unwrap();
+        let err = video.seek(FRAMES).unwrap_err().to_string();
+        assert!(err.contains("truncated") && err.contains("50"), "{err}");
+    }
+
+    #[test]
+    fn a_looping_file_starts_again_at_its_first_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = clip(dir.path());
+        let mut video =
+            DirectVideo::open(&path.to_string_lossy(), &config(&path, "loop = true\n")).unwrap();
+        let twice = direct_frames(&mut video, 2 * FRAMES + 1);
+        for i in 0..=FRAMES as usize {
+            assert_eq!(
+                differing(&twice[i], &twice[i + FRAMES as usize]),
+                0,
+                "frame {i} again"
+            );
+        }
+        // A restarted grabber of a looping file carries on inside the loop.
+        let mut video =
+            DirectVideo::open(&path.to_string_lossy(), &config(&path, "loop = true\n")).unwrap();
+        video.seek(FRAMES + 3).unwrap();
+        let mut f = frame(320, 180);
+        assert!(video.produce(FRAMES + 3, &mut f).unwrap());
+        assert_eq!(differing(f.data_bytes().unwrap(), &twice[3]), 0);
+    }
+
+    #[test]
+    fn a_scaled_frame_is_near_opencvs_area_scaling() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = clip(dir.path());
+        let mut video = DirectVideo::open(
+            &path.to_string_lossy(),
+            &config(&path, "width = 160\nheight = 90\n"),
+        )
+        .unwrap();
+        assert_eq!((video.width, video.height), (160, 90));
+        let ours = direct_frames(&mut video, FRAMES);
+        let theirs = opencv_frames(&path, Some((160, 90)));
+        for (i, (a, b)) in ours.iter().zip(&theirs).enumerate() {
+            let mean = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (*x as f64 - *y as f64).abs())
+                .sum::<f64>()
+                / a.len() as f64;
+            assert!(
+                mean < 1.0,
+                "frame {i}: {mean:.2} levels from OpenCV's INTER_AREA on average"
+            );
+        }
+    }
+
+    #[test]
+    fn a_frame_of_another_size_or_a_file_that_is_not_video_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = clip(dir.path());
+        let mut video = DirectVideo::open(&path.to_string_lossy(), &config(&path, "")).unwrap();
+        let mut small = frame(160, 90);
+        let err = video.produce(0, &mut small).unwrap_err().to_string();
+        assert!(err.contains("320x180") && err.contains("160x90"), "{err}");
+        let junk = dir.path().join("junk.mp4");
+        std::fs::write(&junk, b"not a video at all, only bytes").unwrap();
+        let err = DirectVideo::open(&junk.to_string_lossy(), &config(&junk, ""))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("junk.mp4"), "{err}");
+        assert_eq!(config(&path, "").decoder, Decoder::Direct);
+    }
+}
