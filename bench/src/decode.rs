@@ -5,6 +5,11 @@
 //! copy). Measured in the same run on the same frames: a plain frame copy (what the hidden
 //! copy costs, if that is all it is) and a YUV 4:2:0 to BGR conversion (about what the
 //! conversion costs). No OpenCV API lets its FFmpeg backend convert into a buffer of ours.
+//!
+//! Then the grabber's direct decoder (`source.decoder = "direct"`: FFmpeg driven by the
+//! grabber, swscale converting straight into the sample) reads the same clip, alternating
+//! frame by frame with OpenCV's whole read into a second sample: the saving, measured, and
+//! the frames compared byte for byte.
 
 use std::time::Instant;
 
@@ -53,6 +58,15 @@ pub struct DecodeResult {
     pub copy_share_of_retrieve_p50: f64,
     /// The frame copy's p50 over grab's and retrieve's together: the share of the whole read.
     pub copy_share_of_read_p50: f64,
+    /// The whole read through OpenCV (`VideoCapture::read` into the sample), alternating
+    /// with the direct decoder's.
+    pub opencv_read_ms: LatencySummary,
+    /// The grabber's direct decoder: decode, then swscale straight into the sample.
+    pub direct_read_ms: LatencySummary,
+    /// OpenCV's read p50 less the direct decoder's: the time a frame saves.
+    pub direct_saving_p50_ms: f64,
+    /// Frames the two gave byte for byte the same, of those measured.
+    pub direct_frames_identical: u64,
 }
 
 pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
@@ -133,6 +147,8 @@ pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
         copy.record_ns(ns(t2, t3));
         convert.record_ns(ns(t4, t5));
     }
+    let (opencv_read, direct_read, identical) = alternate(&clip_name, &sample, total)?;
+    let (opencv_read_ms, direct_read_ms) = (opencv_read.summary_ms(), direct_read.summary_ms());
     let (grab_ms, retrieve_ms, frame_copy_ms) =
         (grab.summary_ms(), retrieve.summary_ms(), copy.summary_ms());
     let share = |part: f64, whole: f64| {
@@ -153,8 +169,51 @@ pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
         retrieve_ms,
         frame_copy_ms,
         yuv420_to_bgr_ms: convert.summary_ms(),
+        direct_saving_p50_ms: ((opencv_read_ms.p50 - direct_read_ms.p50) * 1000.0).round() / 1000.0,
+        opencv_read_ms,
+        direct_read_ms,
+        direct_frames_identical: identical,
     };
     let text = serde_json::to_string_pretty(&result)?;
     crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
+}
+
+/// OpenCV's whole read and the direct decoder's, frame by frame in turn, each into its own
+/// sample of `like`'s size; returns their times and how many measured frames were the same.
+fn alternate(
+    clip: &str,
+    like: &Mat,
+    total: u64,
+) -> anyhow::Result<(LatencyHistogram, LatencyHistogram, u64)> {
+    let mut capture = VideoCapture::from_file(clip, videoio::CAP_FFMPEG)?;
+    if !capture.is_opened()? {
+        bail!("cannot open {clip} with OpenCV's FFmpeg backend");
+    }
+    let text =
+        format!("camera = \"decode\"\n[source]\nuri = \"file:{clip}\"\ndecoder = \"direct\"\n");
+    let config =
+        pitchcam_runtime::PipelineConfig::parse(&text, std::path::Path::new("decode.toml"))?;
+    let mut direct = pitchcam_grabber::direct::DirectVideo::open(clip, &config.source)?;
+    let (mut theirs, mut ours) = (like.clone(), like.clone());
+    let (mut opencv, mut direct_ns) = (LatencyHistogram::new(), LatencyHistogram::new());
+    let mut identical = 0;
+    for index in 0..total {
+        let t0 = Instant::now();
+        if !capture.read(&mut theirs)? {
+            bail!("{clip}: OpenCV read no frame {index}");
+        }
+        let t1 = Instant::now();
+        if !direct.produce(index, &mut ours)? {
+            bail!("{clip}: the direct decoder read no frame {index}");
+        }
+        let t2 = Instant::now();
+        if index < WARMUP_FRAMES {
+            continue;
+        }
+        opencv.record_ns((t1 - t0).as_nanos() as u64);
+        direct_ns.record_ns((t2 - t1).as_nanos() as u64);
+        identical += u64::from(theirs.data_bytes()? == ours.data_bytes()?);
+    }
+    Ok((opencv, direct_ns, identical))
 }
