@@ -255,8 +255,9 @@ fn bench_cameras_writes_every_cameras_figures_and_the_frame_copy() {
 }
 
 /// `bench decode` decodes a clip it encodes into a sample-sized frame and splits the read
-/// into decode and retrieve, beside a frame copy and a YUV conversion (no speed judged);
-/// bad frame counts are refused.
+/// into decode and retrieve, beside a frame copy and a YUV conversion, then reads it through
+/// OpenCV and the direct decoder in turn (no speed judged; the frames must agree); bad frame
+/// counts are refused.
 #[test]
 fn bench_decode_splits_a_read_into_decode_and_retrieve() {
     let iso = Isolation::new("benchdecode");
@@ -279,6 +280,8 @@ fn bench_decode_splits_a_read_into_decode_and_retrieve() {
         "retrieve_ms",
         "frame_copy_ms",
         "yuv420_to_bgr_ms",
+        "opencv_read_ms",
+        "direct_read_ms",
     ] {
         assert_eq!(r[key]["count"], 20, "{key}: {r}");
         assert!(r[key]["p50"].as_f64().unwrap() >= 0.0, "{key}: {r}");
@@ -286,6 +289,12 @@ fn bench_decode_splits_a_read_into_decode_and_retrieve() {
     assert!(r["grab_ms"]["p50"].as_f64().unwrap() > 0.0, "{r}");
     let share = r["copy_share_of_retrieve_p50"].as_f64().unwrap();
     assert!(share >= 0.0 && share.is_finite(), "{r}");
+    // The direct decoder read the same frames as OpenCV, each byte the same.
+    assert_eq!(r["direct_frames_identical"], 20, "{r}");
+    assert!(
+        r["direct_saving_p50_ms"].as_f64().unwrap().is_finite(),
+        "{r}"
+    );
     for bad in ["0", "-1", "10001"] {
         let out = iso
             .command(&bin("pitchcam"))
