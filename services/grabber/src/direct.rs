@@ -21,7 +21,8 @@ pub struct DirectVideo {
     input: ffmpeg::format::context::Input,
     stream: usize,
     decoder: ffmpeg::decoder::Video,
-    scaler: scaling::Context,
+    /// Made for the first picture's size and format, once it is decoded.
+    scaler: Option<scaling::Context>,
     /// The picture decoded last; `pending` when it is not delivered yet.
     picture: ffmpeg::frame::Video,
     pending: bool,
@@ -61,13 +62,21 @@ fn failed(uri: &str, what: &str, e: ffmpeg::Error) -> SourceError {
     }
 }
 
+/// A file that cannot be opened: starting the grabber again would not help.
+fn unopenable(uri: &str, what: &str, e: ffmpeg::Error) -> SourceError {
+    SourceError::CannotOpenDirect {
+        uri: uri.to_owned(),
+        reason: format!("{what} ({e})"),
+    }
+}
+
 impl DirectVideo {
     /// Opens `path` and decodes its first picture (a corrupt file fails here, named).
     pub fn open(path: &str, config: &SourceConfig) -> Result<Self, SourceError> {
         let uri = path.to_owned();
-        ffmpeg::init().map_err(|e| failed(&uri, "FFmpeg would not start", e))?;
+        ffmpeg::init().map_err(|e| unopenable(&uri, "FFmpeg would not start", e))?;
         let input = ffmpeg::format::input(&path)
-            .map_err(|_| SourceError::CannotOpen { uri: uri.clone() })?;
+            .map_err(|e| unopenable(&uri, "not a video, or a container it lacks", e))?;
         let video = input
             .streams()
             .best(ffmpeg::media::Type::Video)
@@ -78,8 +87,10 @@ impl DirectVideo {
             t if t == ffmpeg::ffi::AV_NOPTS_VALUE => 0,
             t => t,
         };
-        let rate = f64::from(video.avg_frame_rate());
-        let stream_rate = (rate.is_finite() && rate > 0.0 && rate <= 1000.0).then_some(rate);
+        // The average rate, else the stream's base rate (as OpenCV's backend reports it).
+        let usable = |r: f64| (r.is_finite() && r > 0.0 && r <= 1000.0).then_some(r);
+        let stream_rate =
+            usable(f64::from(video.avg_frame_rate())).or_else(|| usable(f64::from(video.rate())));
         let fps = config.fps.or(stream_rate).unwrap_or(25.0);
         let declared_frames = match video.frames() {
             n if n > 0 => n as u64,
@@ -89,7 +100,7 @@ impl DirectVideo {
             _ => 0,
         };
         let mut context = ffmpeg::codec::context::Context::from_parameters(video.parameters())
-            .map_err(|e| failed(&uri, "no decoder for its codec", e))?;
+            .map_err(|e| unopenable(&uri, "no decoder for its codec", e))?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         context.set_threading(ffmpeg::threading::Config {
             kind: ffmpeg::threading::Type::Frame,
@@ -99,24 +110,13 @@ impl DirectVideo {
         let decoder = context
             .decoder()
             .video()
-            .map_err(|e| failed(&uri, "its decoder would not open", e))?;
-        // The scaler is made for the first picture's size and format; a placeholder until then.
-        let scaler = scaling::Context::get(
-            Pixel::YUV420P,
-            2,
-            2,
-            Pixel::BGR24,
-            2,
-            2,
-            scaling::Flags::BICUBIC,
-        )
-        .map_err(|e| failed(&uri, "swscale would not start", e))?;
+            .map_err(|e| unopenable(&uri, "its decoder would not open", e))?;
         let mut this = Self {
             uri,
             input,
             stream,
             decoder,
-            scaler,
+            scaler: None,
             picture: ffmpeg::frame::Video::empty(),
             pending: false,
             draining: false,
@@ -157,16 +157,18 @@ impl DirectVideo {
         } else {
             scaling::Flags::AREA | scaling::Flags::FULL_CHR_H_INT
         };
-        this.scaler = scaling::Context::get(
-            this.picture.format(),
-            native.0,
-            native.1,
-            Pixel::BGR24,
-            this.width,
-            this.height,
-            flags,
-        )
-        .map_err(|e| failed(&this.uri, "swscale cannot convert its pictures", e))?;
+        this.scaler = Some(
+            scaling::Context::get(
+                this.picture.format(),
+                native.0,
+                native.1,
+                Pixel::BGR24,
+                this.width,
+                this.height,
+                flags,
+            )
+            .map_err(|e| unopenable(&this.uri, "swscale cannot convert its pictures", e))?,
+        );
         Ok(this)
     }
 
@@ -284,13 +286,16 @@ impl DirectVideo {
     /// swscale from the decoded picture into `dst`'s memory.
     fn convert_into(&mut self, sequence: u64, dst: &mut Mat) -> Result<(), SourceError> {
         let (w, h) = (self.picture.width(), self.picture.height());
-        if self.picture.format() != self.scaler.input().format {
+        let Some(scaler) = self.scaler.as_mut() else {
+            unreachable!("open makes the scaler before it returns");
+        };
+        if self.picture.format() != scaler.input().format {
             return Err(SourceError::Decode {
                 uri: self.uri.clone(),
                 reason: format!(
                     "frame {sequence} is in {:?}, the file started in {:?}",
                     self.picture.format(),
-                    self.scaler.input().format
+                    scaler.input().format
                 ),
             });
         }
@@ -343,7 +348,7 @@ impl DirectVideo {
         let rows = unsafe {
             let picture = self.picture.as_ptr();
             ffmpeg::ffi::sws_scale(
-                self.scaler.as_mut_ptr(),
+                scaler.as_mut_ptr(),
                 (*picture).data.as_ptr() as *const *const u8,
                 (*picture).linesize.as_ptr(),
                 0,
@@ -570,7 +575,15 @@ mod tests {
         let err = DirectVideo::open(&junk.to_string_lossy(), &config(&junk, ""))
             .unwrap_err()
             .to_string();
-        assert!(err.contains("junk.mp4"), "{err}");
+        assert!(
+            err.contains("junk.mp4") && err.contains("FFmpeg refused it"),
+            "{err}"
+        );
+        let refused = DirectVideo::open(&junk.to_string_lossy(), &config(&junk, "")).unwrap_err();
+        assert!(
+            refused.is_permanent(),
+            "a file that is not video is not opened again"
+        );
         assert_eq!(config(&path, "").decoder, Decoder::Direct);
     }
 }

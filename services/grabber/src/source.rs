@@ -96,6 +96,8 @@ pub enum SourceError {
     OpenCv { uri: String, source: opencv::Error },
     #[error("video {uri}: FFmpeg (source.decoder = \"direct\"): {reason}")]
     Decode { uri: String, reason: String },
+    #[error("cannot open video {uri}: FFmpeg refused it (source.decoder = \"direct\"): {reason}")]
+    CannotOpenDirect { uri: String, reason: String },
 }
 
 impl SourceError {
