@@ -9,7 +9,8 @@
 //! Then the grabber's direct decoder (`source.decoder = "direct"`: FFmpeg driven by the
 //! grabber, swscale converting straight into the sample) reads the same clip, alternating
 //! frame by frame with OpenCV's whole read into a second sample: the saving, measured, and
-//! the frames compared byte for byte.
+//! the frames compared byte for byte; and, in the same turns, the direct decoder publishing
+//! the clip's 4:2:0 as NV12 (no colour conversion).
 
 use std::time::Instant;
 
@@ -18,7 +19,9 @@ use opencv::core::{CV_8UC3, Mat, Scalar, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture, VideoWriter};
-use pitchcam_runtime::{LatencyHistogram, LatencySummary};
+use pitchcam_grabber::direct::DirectVideo;
+use pitchcam_messages::PixelFormat;
+use pitchcam_runtime::{LatencyHistogram, LatencySummary, PipelineConfig};
 use pitchcam_sim::{SimConfig, SimFeed};
 use serde::Serialize;
 
@@ -67,6 +70,9 @@ pub struct DecodeResult {
     pub direct_saving_p50_ms: f64,
     /// Frames the two gave byte for byte the same, of those measured.
     pub direct_frames_identical: u64,
+    /// The direct decoder publishing the file's 4:2:0 as NV12 (`source.pixel_format =
+    /// "source"`): decode, then the planes laid out into the sample, no colour conversion.
+    pub direct_nv12_read_ms: LatencySummary,
 }
 
 pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
@@ -147,8 +153,8 @@ pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
         copy.record_ns(ns(t2, t3));
         convert.record_ns(ns(t4, t5));
     }
-    let (opencv_read, direct_read, identical) = alternate(&clip_name, &sample, total)?;
-    let (opencv_read_ms, direct_read_ms) = (opencv_read.summary_ms(), direct_read.summary_ms());
+    let reads = alternate(&clip_name, &sample, total)?;
+    let (opencv_read_ms, direct_read_ms) = (reads.opencv.summary_ms(), reads.direct.summary_ms());
     let (grab_ms, retrieve_ms, frame_copy_ms) =
         (grab.summary_ms(), retrieve.summary_ms(), copy.summary_ms());
     let share = |part: f64, whole: f64| {
@@ -172,32 +178,51 @@ pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
         direct_saving_p50_ms: ((opencv_read_ms.p50 - direct_read_ms.p50) * 1000.0).round() / 1000.0,
         opencv_read_ms,
         direct_read_ms,
-        direct_frames_identical: identical,
+        direct_frames_identical: reads.identical,
+        direct_nv12_read_ms: reads.direct_nv12.summary_ms(),
     };
     let text = serde_json::to_string_pretty(&result)?;
     crate::write_then_print(args.json.as_deref(), &text)?;
     Ok(())
 }
 
-/// OpenCV's whole read and the direct decoder's, frame by frame in turn, each into its own
-/// sample of `like`'s size; returns their times and how many measured frames were the same.
-fn alternate(
-    clip: &str,
-    like: &Mat,
-    total: u64,
-) -> anyhow::Result<(LatencyHistogram, LatencyHistogram, u64)> {
+/// The reads of [`alternate`].
+struct Reads {
+    opencv: LatencyHistogram,
+    direct: LatencyHistogram,
+    direct_nv12: LatencyHistogram,
+    /// Measured frames OpenCV and the direct decoder gave byte for byte the same (BGR).
+    identical: u64,
+}
+
+/// OpenCV's whole read, the direct decoder's into BGR and its read into NV12, frame by frame
+/// in turn, each into its own sample (BGR of `like`'s size, or NV12 of it).
+fn alternate(clip: &str, like: &Mat, total: u64) -> anyhow::Result<Reads> {
     let mut capture = VideoCapture::from_file(clip, videoio::CAP_FFMPEG)?;
     if !capture.is_opened()? {
         bail!("cannot open {clip} with OpenCV's FFmpeg backend");
     }
-    let text =
-        format!("camera = \"decode\"\n[source]\nuri = \"file:{clip}\"\ndecoder = \"direct\"\n");
-    let config =
-        pitchcam_runtime::PipelineConfig::parse(&text, std::path::Path::new("decode.toml"))?;
-    let mut direct = pitchcam_grabber::direct::DirectVideo::open(clip, &config.source)?;
+    let open = |extra: &str| -> anyhow::Result<DirectVideo> {
+        let text = format!(
+            "camera = \"decode\"\n[source]\nuri = \"file:{clip}\"\ndecoder = \"direct\"\n{extra}"
+        );
+        let config = PipelineConfig::parse(&text, std::path::Path::new("decode.toml"))?;
+        Ok(DirectVideo::open(clip, &config.source)?)
+    };
+    let (mut direct, mut direct_nv12) = (open("")?, open("pixel_format = \"source\"\n")?);
     let (mut theirs, mut ours) = (like.clone(), like.clone());
-    let (mut opencv, mut direct_ns) = (LatencyHistogram::new(), LatencyHistogram::new());
-    let mut identical = 0;
+    let mut nv12 = Mat::new_rows_cols_with_default(
+        PixelFormat::Nv12.rows(like.rows() as usize) as i32,
+        like.cols(),
+        pitchcam_messages::mat_type(PixelFormat::Nv12),
+        Scalar::all(0.0),
+    )?;
+    let mut reads = Reads {
+        opencv: LatencyHistogram::new(),
+        direct: LatencyHistogram::new(),
+        direct_nv12: LatencyHistogram::new(),
+        identical: 0,
+    };
     for index in 0..total {
         let t0 = Instant::now();
         if !capture.read(&mut theirs)? {
@@ -208,12 +233,18 @@ fn alternate(
             bail!("{clip}: the direct decoder read no frame {index}");
         }
         let t2 = Instant::now();
+        if !direct_nv12.produce(index, &mut nv12)? {
+            bail!("{clip}: the direct decoder read no NV12 frame {index}");
+        }
+        let t3 = Instant::now();
         if index < WARMUP_FRAMES {
             continue;
         }
-        opencv.record_ns((t1 - t0).as_nanos() as u64);
-        direct_ns.record_ns((t2 - t1).as_nanos() as u64);
-        identical += u64::from(theirs.data_bytes()? == ours.data_bytes()?);
+        let ns = |a: Instant, b: Instant| (b - a).as_nanos() as u64;
+        reads.opencv.record_ns(ns(t0, t1));
+        reads.direct.record_ns(ns(t1, t2));
+        reads.direct_nv12.record_ns(ns(t2, t3));
+        reads.identical += u64::from(theirs.data_bytes()? == ours.data_bytes()?);
     }
-    Ok((opencv, direct_ns, identical))
+    Ok(reads)
 }

@@ -282,6 +282,7 @@ fn bench_decode_splits_a_read_into_decode_and_retrieve() {
         "yuv420_to_bgr_ms",
         "opencv_read_ms",
         "direct_read_ms",
+        "direct_nv12_read_ms",
     ] {
         assert_eq!(r[key]["count"], 20, "{key}: {r}");
         assert!(r[key]["p50"].as_f64().unwrap() >= 0.0, "{key}: {r}");

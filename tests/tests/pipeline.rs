@@ -200,23 +200,31 @@ fn ffmpeg_clip(iso: &Isolation, seconds: u32) -> std::path::PathBuf {
 
 #[test]
 fn file_pipeline_turns_every_frame_of_an_ffmpeg_clip_into_a_command() {
-    file_pipeline("opencv");
+    file_pipeline("opencv", "decoder = \"opencv\"");
 }
 
 #[test]
 fn a_file_decoded_straight_into_the_sample_turns_every_frame_into_a_command() {
-    file_pipeline("direct");
+    file_pipeline("direct", "decoder = \"direct\"");
 }
 
-/// A 100-frame clip through a whole pipeline with `source.decoder = decoder`.
-fn file_pipeline(decoder: &str) {
+#[test]
+fn a_file_decoded_straight_into_nv12_turns_every_frame_into_a_command() {
+    file_pipeline(
+        "directnv12",
+        "decoder = \"direct\"\npixel_format = \"source\"",
+    );
+}
+
+/// A 100-frame clip through a whole pipeline with `source` lines added (its decoder).
+fn file_pipeline(name: &str, source: &str) {
     let _one_at_a_time = pitchcam_tests::exclusive();
-    let iso = Isolation::new(&format!("file{decoder}"));
+    let iso = Isolation::new(&format!("file{name}"));
     // 4 s at 25 fps: exactly 100 frames.
     let clip = ffmpeg_clip(&iso, 4);
     let config = iso.config(
         "file.toml",
-        &format!("camera = \"filetest\"\nbudget_us = 20000\n[source]\nuri = \"file:{}\"\ndecoder = \"{decoder}\"\n[camera_head]\nreport_interval_secs = 0.0\n", clip.display()),
+        &format!("camera = \"filetest\"\nbudget_us = 20000\n[source]\nuri = \"file:{}\"\n{source}\n[camera_head]\nreport_interval_secs = 0.0\n", clip.display()),
     );
     let (mut command, report_path, csv) = iso.pipeline(&config);
     let output = command.output().unwrap();

@@ -3,15 +3,18 @@
 //! frame's one write. OpenCV's FFmpeg backend converts into a buffer of its own and copies
 //! that into ours (`CvCapture_FFMPEG_proxy::retrieveFrame`), a copy the grabber cannot see;
 //! this path has none. It decodes as that backend does (libavcodec with a thread per core)
-//! and converts as it does (swscale, bicubic, to BGR), so the frames are the same.
+//! and converts as it does (swscale, bicubic, to BGR), so the frames are the same. With
+//! `source.pixel_format = "source"` a 4:2:0 file is published as NV12 instead, its planes
+//! laid out by swscale into the sample with no colour conversion at all.
 
 use std::ffi::c_int;
 
 use ffmpeg::format::Pixel;
 use ffmpeg::software::scaling;
 use ffmpeg_next as ffmpeg;
-use opencv::core::{CV_8UC3, Mat, MatTraitConst, MatTraitConstManual, MatTraitManual};
-use pitchcam_runtime::config::SourceConfig;
+use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, MatTraitManual};
+use pitchcam_messages::PixelFormat;
+use pitchcam_runtime::config::{FramePixels, SourceConfig};
 
 use crate::source::SourceError;
 
@@ -32,6 +35,8 @@ pub struct DirectVideo {
     pub width: u32,
     pub height: u32,
     pub fps: f64,
+    /// BGR, or NV12 for a 4:2:0 file published as it lies.
+    pub format: PixelFormat,
     loop_video: bool,
     /// The frame count the container declares, else its duration times the rate (as
     /// OpenCV's backend counts; 0 when neither is known).
@@ -75,6 +80,9 @@ impl DirectVideo {
     pub fn open(path: &str, config: &SourceConfig) -> Result<Self, SourceError> {
         let uri = path.to_owned();
         ffmpeg::init().map_err(|e| unopenable(&uri, "FFmpeg would not start", e))?;
+        // FFmpeg's own log would go to stderr past tracing: its failures come back as errors,
+        // each named with the file.
+        ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Quiet);
         let input = ffmpeg::format::input(&path)
             .map_err(|e| unopenable(&uri, "not a video, or a container it lacks", e))?;
         let video = input
@@ -124,6 +132,7 @@ impl DirectVideo {
             width: 0,
             height: 0,
             fps,
+            format: PixelFormat::Bgr8,
             loop_video: config.loop_video,
             declared_frames,
             position: 0,
@@ -152,6 +161,31 @@ impl DirectVideo {
         // chroma interpolated at full width when the size changes, nearest to OpenCV's path,
         // which converts and then scales with INTER_AREA (0.7 levels apart on average on a
         // test pattern; without the full-width chroma 3.2, bicubic 4.0).
+        let (format, out) = match config.pixel_format {
+            FramePixels::Bgr => (PixelFormat::Bgr8, Pixel::BGR24),
+            FramePixels::Source => {
+                let decoded = this.picture.format();
+                if !matches!(decoded, Pixel::YUV420P | Pixel::YUVJ420P | Pixel::NV12) {
+                    return Err(SourceError::CannotOpenDirect {
+                        uri: this.uri,
+                        reason: format!(
+                            "its pictures are {decoded:?}, not 4:2:0, so they cannot be published as NV12 (source.pixel_format = \"source\"): use \"bgr\""
+                        ),
+                    });
+                }
+                if !PixelFormat::Nv12.fits(this.width, this.height) {
+                    return Err(SourceError::CannotOpenDirect {
+                        uri: this.uri,
+                        reason: format!(
+                            "NV12 needs even sides, and the frames would be {}x{}",
+                            this.width, this.height
+                        ),
+                    });
+                }
+                (PixelFormat::Nv12, Pixel::NV12)
+            }
+        };
+        this.format = format;
         let flags = if (this.width, this.height) == native {
             scaling::Flags::BICUBIC
         } else {
@@ -162,7 +196,7 @@ impl DirectVideo {
                 this.picture.format(),
                 native.0,
                 native.1,
-                Pixel::BGR24,
+                out,
                 this.width,
                 this.height,
                 flags,
@@ -309,14 +343,15 @@ impl DirectVideo {
                 got_height: h as i32,
             });
         }
-        let step = self.width as usize * 3;
-        let fits = dst.typ() == CV_8UC3
-            && dst.cols() == self.width as i32
-            && dst.rows() == self.height as i32
+        let (w_out, h_out) = (self.width as usize, self.height as usize);
+        let step = self.format.row_bytes(w_out);
+        let fits = dst.typ() == pitchcam_messages::mat_type(self.format)
+            && dst.cols() as usize == w_out
+            && dst.rows() as usize == self.format.rows(h_out)
             && dst.is_continuous()
             && dst
                 .data_bytes()
-                .is_ok_and(|b| b.len() == step * self.height as usize);
+                .is_ok_and(|b| b.len() == self.format.frame_bytes(w_out, h_out));
         if !fits {
             return Err(SourceError::SizeChanged {
                 uri: self.uri.clone(),
@@ -334,17 +369,18 @@ impl DirectVideo {
                 source,
             })?
             .as_mut_ptr();
-        let planes: [*mut u8; 4] = [
-            out,
-            std::ptr::null_mut(),
-            std::ptr::null_mut(),
-            std::ptr::null_mut(),
-        ];
-        let strides: [c_int; 4] = [step as c_int, 0, 0, 0];
-        // SAFETY: the scaler was made for pictures of this size and format (checked above:
-        // the size; the format is the stream's), reading the picture's own planes and
-        // strides; it writes `height` rows of `step` bytes from `out`, which is the start of
-        // `dst`'s continuous `step * height` bytes (checked above).
+        // BGR: one plane. NV12: the luma's rows, then the interleaved chroma's, each row the
+        // width's bytes.
+        let (chroma, chroma_step) = match self.format {
+            PixelFormat::Nv12 => (out.wrapping_add(w_out * h_out), step as c_int),
+            _ => (std::ptr::null_mut(), 0),
+        };
+        let planes: [*mut u8; 4] = [out, chroma, std::ptr::null_mut(), std::ptr::null_mut()];
+        let strides: [c_int; 4] = [step as c_int, chroma_step, 0, 0];
+        // SAFETY: the scaler was made for pictures of this size and format (both checked
+        // above), reading the picture's own planes and strides; it writes `height` rows of
+        // `step` bytes from `out` and, for NV12, `height / 2` rows of chroma from `chroma`,
+        // `step * height` bytes on: all inside `dst`'s continuous `frame_bytes` (checked).
         let rows = unsafe {
             let picture = self.picture.as_ptr();
             ffmpeg::ffi::sws_scale(
@@ -374,7 +410,7 @@ impl DirectVideo {
 mod tests {
     use std::path::{Path, PathBuf};
 
-    use opencv::core::{Scalar, Size};
+    use opencv::core::{CV_8UC3, Scalar, Size};
     use opencv::imgproc;
     use opencv::prelude::{VideoCaptureTrait, VideoCaptureTraitConst};
     use opencv::videoio::{self, VideoCapture};
@@ -386,7 +422,12 @@ mod tests {
 
     /// An H.264 clip of 50 frames at 320x180, 25 fps, a key frame every 12.
     fn clip(dir: &Path) -> PathBuf {
-        let path = dir.join("clip.mp4");
+        clip_of(dir, "yuv420p")
+    }
+
+    /// [`clip`] with its pictures in `pix_fmt`.
+    fn clip_of(dir: &Path, pix_fmt: &str) -> PathBuf {
+        let path = dir.join(format!("clip-{pix_fmt}.mp4"));
         let out = std::process::Command::new("ffmpeg")
             .args(["-loglevel", "error", "-f", "lavfi", "-i"])
             .arg("testsrc2=size=320x180:rate=25")
@@ -398,7 +439,7 @@ mod tests {
                 "-g",
                 "12",
             ])
-            .args(["-pix_fmt", "yuv420p", "-y"])
+            .args(["-pix_fmt", pix_fmt, "-y"])
             .arg(&path)
             .output()
             .expect("ffmpeg");
@@ -585,5 +626,66 @@ mod tests {
             "a file that is not video is not opened again"
         );
         assert_eq!(config(&path, "").decoder, Decoder::Direct);
+    }
+
+    /// The clip's pictures as ffmpeg itself lays them out in NV12.
+    fn ffmpeg_nv12(path: &Path) -> Vec<u8> {
+        let out = std::process::Command::new("ffmpeg")
+            .args(["-loglevel", "error", "-i"])
+            .arg(path)
+            .args(["-f", "rawvideo", "-pix_fmt", "nv12", "-"])
+            .output()
+            .expect("ffmpeg");
+        assert!(
+            out.status.success(),
+            "ffmpeg: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stdout
+    }
+
+    #[test]
+    fn a_4_2_0_file_is_published_as_nv12_as_ffmpeg_lays_it_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = clip(dir.path());
+        let source = config(&path, "pixel_format = \"source\"\n");
+        let mut video = DirectVideo::open(&path.to_string_lossy(), &source).unwrap();
+        assert_eq!(video.format, PixelFormat::Nv12);
+        let theirs = ffmpeg_nv12(&path);
+        let n = PixelFormat::Nv12.frame_bytes(320, 180);
+        assert_eq!(theirs.len(), n * FRAMES as usize);
+        for i in 0..FRAMES {
+            let mut f = Mat::new_rows_cols_with_default(
+                PixelFormat::Nv12.rows(180) as i32,
+                320,
+                pitchcam_messages::mat_type(PixelFormat::Nv12),
+                Scalar::all(0.0),
+            )
+            .unwrap();
+            assert!(video.produce(i, &mut f).unwrap());
+            let want = &theirs[i as usize * n..(i as usize + 1) * n];
+            assert_eq!(differing(f.data_bytes().unwrap(), want), 0, "frame {i}");
+        }
+        // A BGR sample is not an NV12 frame: refused, not written.
+        let mut video = DirectVideo::open(&path.to_string_lossy(), &source).unwrap();
+        let mut bgr = frame(320, 180);
+        let err = video.produce(0, &mut bgr).unwrap_err().to_string();
+        assert!(err.contains("320x180"), "{err}");
+    }
+
+    #[test]
+    fn a_file_not_4_2_0_is_not_published_as_nv12() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = clip_of(dir.path(), "yuv444p");
+        let source = config(&path, "pixel_format = \"source\"\n");
+        let err = DirectVideo::open(&path.to_string_lossy(), &source)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("not 4:2:0") && err.contains("pixel_format"),
+            "{err}"
+        );
+        // As BGR it is read.
+        assert!(DirectVideo::open(&path.to_string_lossy(), &config(&path, "")).is_ok());
     }
 }

@@ -276,10 +276,12 @@ impl FrameSource {
         }
     }
 
-    /// The pixel format the frames are published in: BGR, or a raw source's own.
+    /// The pixel format the frames are published in: BGR, or a raw source's own, or a
+    /// directly decoded file's 4:2:0 as NV12.
     pub fn pixel_format(&self) -> PixelFormat {
         match self {
-            Self::Sim { .. } | Self::Video(_) | Self::Direct(_) => PixelFormat::Bgr8,
+            Self::Sim { .. } | Self::Video(_) => PixelFormat::Bgr8,
+            Self::Direct(d) => d.format,
             Self::Raw(r) => r.format,
         }
     }

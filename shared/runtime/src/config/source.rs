@@ -43,8 +43,8 @@ pub enum FramePixels {
     #[default]
     Bgr,
     /// The source's own format, as it lies (a `raw:` NV12 or UYVY file; a y4m's 4:2:0 is laid
-    /// out as NV12 once at load): no whole-frame conversion on the frame path; readers that
-    /// want BGR convert.
+    /// out as NV12 once at load; a file decoded directly, 4:2:0, as NV12): no whole-frame
+    /// conversion on the frame path; readers that want BGR convert.
     Source,
 }
 
@@ -124,7 +124,7 @@ pub struct SourceConfig {
     #[serde(default)]
     pub extra_frame_readers: u32,
     /// `bgr` (the default) or `source` ([`FramePixels`]: a `raw:` source's NV12 or UYVY
-    /// published as it lies).
+    /// published as it lies, or a directly decoded file's 4:2:0 as NV12).
     #[serde(default)]
     pub pixel_format: FramePixels,
     /// A file's decoder: `opencv` (the default) or `direct` ([`Decoder`]).
@@ -380,11 +380,16 @@ impl SourceConfig {
             self.extra_frame_readers,
             0..=8,
         )?;
-        if self.pixel_format == FramePixels::Source && !matches!(kind, SourceKind::Raw(_)) {
+        let own_pixels = match kind {
+            SourceKind::Raw(_) => true,
+            SourceKind::File(_) => self.decoder == Decoder::Direct,
+            _ => false,
+        };
+        if self.pixel_format == FramePixels::Source && !own_pixels {
             return Err(invalid(
                 "source.pixel_format",
                 "\"source\"",
-                "only a raw: source publishes its own pixel format (files, streams, GStreamer and the simulator decode to BGR): use \"bgr\"",
+                "only a raw: source, or a file decoded with decoder = \"direct\", publishes its own pixel format (other files, streams, GStreamer and the simulator decode to BGR): use \"bgr\"",
             ));
         }
         if self.decoder == Decoder::Direct && !matches!(kind, SourceKind::File(_)) {

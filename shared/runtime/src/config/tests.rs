@@ -604,6 +604,7 @@ fn the_source_pixel_format_is_published_by_raw_sources_only() {
     assert_eq!(with("raw:a.nv12", "bgr").unwrap(), FramePixels::Bgr);
     for uri in ["sim", "file:a.mp4", "rtsp://cam/s", "gst:videotestsrc"] {
         let err = with(uri, "source").unwrap_err().to_string();
+        assert!(err.contains("direct"), "{uri}: {err}");
         assert!(
             err.contains("source.pixel_format") && err.contains("raw:"),
             "{uri}: {err}"
@@ -611,6 +612,15 @@ fn the_source_pixel_format_is_published_by_raw_sources_only() {
     }
     let err = with("raw:a.nv12", "yuv").unwrap_err().to_string();
     assert!(err.contains("pixel_format") || err.contains("yuv"), "{err}");
+    // A file decoded directly publishes its 4:2:0 as NV12.
+    let direct = DEMO.replace(
+        "uri = \"sim\"\n",
+        "uri = \"file:a.mp4\"\ndecoder = \"direct\"\npixel_format = \"source\"\n",
+    );
+    assert_eq!(
+        parse(&direct).unwrap().source.pixel_format,
+        FramePixels::Source
+    );
 }
 
 #[test]
