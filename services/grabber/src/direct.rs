@@ -16,7 +16,7 @@ use opencv::core::{Mat, MatTraitConst, MatTraitConstManual, MatTraitManual};
 use pitchcam_messages::PixelFormat;
 use pitchcam_runtime::config::{FramePixels, SourceConfig};
 
-use crate::source::SourceError;
+use crate::source::{SourceError, ended_early, file_frame};
 
 /// A file, decoded straight into the frame.
 pub struct DirectVideo {
@@ -279,17 +279,7 @@ impl DirectVideo {
         if frame == 0 {
             return Ok(());
         }
-        let target = match (self.loop_video, self.declared_frames) {
-            (true, n) if n > 0 => frame % n,
-            _ => frame,
-        };
-        if self.declared_frames > 0 && target >= self.declared_frames {
-            return Err(SourceError::Truncated {
-                uri: self.uri.clone(),
-                frame: target,
-                declared: self.declared_frames,
-            });
-        }
+        let target = file_frame(&self.uri, frame, self.loop_video, self.declared_frames)?;
         self.rewind_to(target)
     }
 
@@ -297,14 +287,7 @@ impl DirectVideo {
     /// false when the file ended (and does not loop).
     pub fn produce(&mut self, sequence: u64, dst: &mut Mat) -> Result<bool, SourceError> {
         if !std::mem::take(&mut self.pending) && !self.decode_next()? {
-            // One frame of slack: some containers declare a count rounded from their duration.
-            if self.declared_frames > 0 && self.position + 1 < self.declared_frames {
-                return Err(SourceError::Truncated {
-                    uri: self.uri.clone(),
-                    frame: self.position,
-                    declared: self.declared_frames,
-                });
-            }
+            ended_early(&self.uri, self.position, self.declared_frames)?;
             if !self.loop_video {
                 return Ok(false);
             }
@@ -428,27 +411,33 @@ mod tests {
     /// [`clip`] with its pictures in `pix_fmt`.
     fn clip_of(dir: &Path, pix_fmt: &str) -> PathBuf {
         let path = dir.join(format!("clip-{pix_fmt}.mp4"));
-        let out = std::process::Command::new("ffmpeg")
-            .args(["-loglevel", "error", "-f", "lavfi", "-i"])
-            .arg("testsrc2=size=320x180:rate=25")
-            .args([
-                "-frames:v",
-                &FRAMES.to_string(),
-                "-c:v",
-                "libx264",
-                "-g",
-                "12",
-            ])
-            .args(["-pix_fmt", pix_fmt, "-y"])
-            .arg(&path)
-            .output()
-            .expect("ffmpeg");
+        ffmpeg(
+            std::process::Command::new("ffmpeg")
+                .args(["-loglevel", "error", "-f", "lavfi", "-i"])
+                .arg("testsrc2=size=320x180:rate=25")
+                .args([
+                    "-frames:v",
+                    &FRAMES.to_string(),
+                    "-c:v",
+                    "libx264",
+                    "-g",
+                    "12",
+                ])
+                .args(["-pix_fmt", pix_fmt, "-y"])
+                .arg(&path),
+        );
+        path
+    }
+
+    /// Runs ffmpeg and returns what it wrote to stdout; its failure fails the test.
+    fn ffmpeg(command: &mut std::process::Command) -> Vec<u8> {
+        let out = command.output().expect("ffmpeg");
         assert!(
             out.status.success(),
             "ffmpeg: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        path
+        out.stdout
     }
 
     fn config(path: &Path, extra: &str) -> SourceConfig {
@@ -630,18 +619,12 @@ mod tests {
 
     /// The clip's pictures as ffmpeg itself lays them out in NV12.
     fn ffmpeg_nv12(path: &Path) -> Vec<u8> {
-        let out = std::process::Command::new("ffmpeg")
-            .args(["-loglevel", "error", "-i"])
-            .arg(path)
-            .args(["-f", "rawvideo", "-pix_fmt", "nv12", "-"])
-            .output()
-            .expect("ffmpeg");
-        assert!(
-            out.status.success(),
-            "ffmpeg: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        out.stdout
+        ffmpeg(
+            std::process::Command::new("ffmpeg")
+                .args(["-loglevel", "error", "-i"])
+                .arg(path)
+                .args(["-f", "rawvideo", "-pix_fmt", "nv12", "-"]),
+        )
     }
 
     #[test]

@@ -340,6 +340,41 @@ impl FrameSource {
     }
 }
 
+/// The frame of a file to seek to for the stream's frame `frame`: within the file when it
+/// loops and declares its count; past a declared count, the file is truncated.
+pub(crate) fn file_frame(
+    uri: &str,
+    frame: u64,
+    loops: bool,
+    declared: u64,
+) -> Result<u64, SourceError> {
+    let target = match (loops, declared) {
+        (true, n) if n > 0 => frame % n,
+        _ => frame,
+    };
+    if declared > 0 && target >= declared {
+        return Err(SourceError::Truncated {
+            uri: uri.to_owned(),
+            frame: target,
+            declared,
+        });
+    }
+    Ok(target)
+}
+
+/// A file that ended after `position` frames, short of the count it declares, is truncated
+/// (one frame of slack: some containers declare a count rounded from their duration).
+pub(crate) fn ended_early(uri: &str, position: u64, declared: u64) -> Result<(), SourceError> {
+    if declared > 0 && position + 1 < declared {
+        return Err(SourceError::Truncated {
+            uri: uri.to_owned(),
+            frame: position,
+            declared,
+        });
+    }
+    Ok(())
+}
+
 /// For a stream over TCP, whose host and port the URL names: connects once before OpenCV
 /// opens it, so that a refused or unreachable camera is told as such (OpenCV only says it
 /// could not open the stream).
@@ -588,17 +623,7 @@ impl Video {
         if self.stream || self.gst || frame == 0 {
             return Ok(());
         }
-        let target = match (self.loop_video, self.declared_frames) {
-            (true, n) if n > 0 => frame % n,
-            _ => frame,
-        };
-        if self.declared_frames > 0 && target >= self.declared_frames {
-            return Err(SourceError::Truncated {
-                uri: self.uri.clone(),
-                frame: target,
-                declared: self.declared_frames,
-            });
-        }
+        let target = file_frame(&self.uri, frame, self.loop_video, self.declared_frames)?;
         self.capture
             .set(videoio::CAP_PROP_POS_FRAMES, target as f64)
             .map_err(|source| SourceError::OpenCv {
@@ -627,14 +652,7 @@ impl Video {
             self.position += 1;
             return Ok(true);
         }
-        // One frame of slack: some containers declare a count rounded from their duration.
-        if self.declared_frames > 0 && self.position + 1 < self.declared_frames {
-            return Err(SourceError::Truncated {
-                uri: self.uri.clone(),
-                frame: self.position,
-                declared: self.declared_frames,
-            });
-        }
+        ended_early(&self.uri, self.position, self.declared_frames)?;
         if !self.loop_video || self.stream || self.gst {
             return Ok(false);
         }
