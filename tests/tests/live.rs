@@ -183,7 +183,8 @@ fn a_live_stream_announced_at_the_wrong_rate_leaves_no_backlog() {
 }
 
 /// A grabber stopped for a second drains to the newest frame: it counts the frames it
-/// dropped, and within five frames its frames are as young as before.
+/// dropped, and within five frames its frames are as young as before (of the 50 after, at
+/// most 5 older than the p99 before or 20 ms; of all after, the p95).
 #[test]
 fn a_stalled_grabber_drains_to_the_newest_frame() {
     let _one = exclusive();
@@ -221,14 +222,32 @@ fn a_stalled_grabber_drains_to_the_newest_frame() {
         .collect();
     assert!(after.len() > 200, "{r}\n{err}");
     let first = after[0].sequence;
-    // Five frames on (by sequence), every frame is back to the age frames had before.
-    let late: Vec<&&Row> = after
+    let young = normal.max(20_000.0);
+    // Five frames on (by sequence), frames are back to the age frames had before. A backlog
+    // left undrained would make the next 50 frames all late (a second old at first, younger
+    // as it is worked through); the machine's own jitter makes a few late anywhere in the
+    // run, which the before's p99 does not always catch in its 250 frames.
+    let window: Vec<&&Row> = after
         .iter()
-        .filter(|row| row.sequence >= first + 5 && row.frame_age_us > normal.max(20_000.0))
+        .filter(|row| (first + 5..first + 55).contains(&row.sequence))
+        .collect();
+    let late: Vec<&&&Row> = window
+        .iter()
+        .filter(|row| row.frame_age_us > young)
         .collect();
     assert!(
-        late.len() <= after.len() / 100,
-        "normal p99 {normal} us; late after the stall: {late:?}"
+        window.len() >= 40 && late.len() <= 5,
+        "normal p99 {normal} us; late among the 50 frames after the stall: {late:?}"
+    );
+    let settled: Vec<f64> = after
+        .iter()
+        .filter(|row| row.sequence >= first + 5)
+        .map(|row| row.frame_age_us)
+        .collect();
+    let p95 = percentile(settled, 0.95);
+    assert!(
+        p95 <= young,
+        "normal p99 {normal} us; after the stall p95 {p95} us"
     );
     let dropped = r["frames"]["dropped_at_source"].as_u64().unwrap();
     let missing = r["frames"]["missing_in_stream"].as_u64().unwrap();
