@@ -122,31 +122,44 @@ fn half_written_mp4(iso: &Isolation) -> std::path::PathBuf {
     half
 }
 
+/// Either decoder: the damaged samples past the cut are skipped to the file's end, which is
+/// then found short of what the container declares.
 #[test]
 fn a_half_written_video_is_reported_truncated_with_the_frame_it_stopped_at() {
     let _one = pitchcam_tests::exclusive();
     let iso = Isolation::new("halfmp4");
     let half = half_written_mp4(&iso);
     let source = format!("file:{}", half.display());
-    let report = iso.path("report.json");
-    let (code, err) = run_with(
-        &iso,
-        &sim_config("halfmp4", 640, 360, 25.0, 1000).replace("frames = 1000\n", ""),
-        &["--source", &source, "--report", report.to_str().unwrap()],
-    );
-    assert_eq!(code, Some(4), "the source failed: {err}");
-    let frames = pitchcam_tests::json(&report)["frames"]["published"]
-        .as_u64()
-        .unwrap();
-    assert!((20..140).contains(&frames), "published {frames}: {err}");
-    assert!(
-        err.contains(&format!(
-            "video {} is truncated: it ended at frame {frames}, its container declares 150 frames",
-            half.display()
-        )),
-        "{err}"
-    );
-    assert_eq!(pitchcam_tests::json(&report)["outcome"], "failed");
+    for decoder in ["opencv", "direct"] {
+        let report = iso.path(&format!("report-{decoder}.json"));
+        let config = sim_config("halfmp4", 640, 360, 25.0, 1000)
+            .replace("frames = 1000\n", "")
+            .replace(
+                "uri = \"sim\"\n",
+                &format!("uri = \"{source}\"\ndecoder = \"{decoder}\"\n"),
+            );
+        let (code, err) = run_with(&iso, &config, &["--report", report.to_str().unwrap()]);
+        assert_eq!(code, Some(4), "{decoder}: the source failed: {err}");
+        let frames = pitchcam_tests::json(&report)["frames"]["published"]
+            .as_u64()
+            .unwrap();
+        assert!(
+            (20..140).contains(&frames),
+            "{decoder}: published {frames}: {err}"
+        );
+        assert!(
+            err.contains(&format!(
+                "video {} is truncated: it ended at frame {frames}, its container declares 150 frames",
+                half.display()
+            )),
+            "{decoder}: {err}"
+        );
+        assert_eq!(
+            pitchcam_tests::json(&report)["outcome"],
+            "failed",
+            "{decoder}"
+        );
+    }
 }
 
 #[test]

@@ -60,10 +60,35 @@ impl std::fmt::Debug for DirectVideo {
     }
 }
 
+/// Read errors in a row, not a damaged packet, before the file is given up.
+const MAX_READ_ERRORS: u32 = 16;
+/// Damaged packets in a row before the file is given up (a truncated file's every sample
+/// past its end is one, until the demuxer reaches the last).
+const MAX_DAMAGED_IN_A_ROW: u32 = 100_000;
+
 fn failed(uri: &str, what: &str, e: ffmpeg::Error) -> SourceError {
     SourceError::Decode {
         uri: uri.to_owned(),
         reason: format!("{what}: {e}"),
+    }
+}
+
+/// `result`, or a damaged picture skipped (counted in `damaged`, up to
+/// [`MAX_DAMAGED_IN_A_ROW`]).
+fn skip_damaged(
+    uri: &str,
+    damaged: &mut u32,
+    result: Result<(), ffmpeg::Error>,
+    what: &str,
+) -> Result<(), SourceError> {
+    match result {
+        Ok(()) => Ok(()),
+        Err(ffmpeg::Error::InvalidData) if *damaged < MAX_DAMAGED_IN_A_ROW => {
+            *damaged += 1;
+            tracing::debug!(uri, "a damaged picture skipped");
+            Ok(())
+        }
+        Err(e) => Err(failed(uri, what, e)),
     }
 }
 
@@ -208,33 +233,61 @@ impl DirectVideo {
 
     /// Decodes the next picture into `picture`; false at the file's end.
     fn decode_next(&mut self) -> Result<bool, SourceError> {
+        // A damaged picture is skipped, as players do. The decoder's frame threads report
+        // it late, from whichever call comes next: receiving, sending the next packet, or
+        // the end (the packet is taken all the same).
+        let mut damaged = 0u32;
         loop {
             match self.decoder.receive_frame(&mut self.picture) {
                 Ok(()) => return Ok(true),
                 Err(ffmpeg::Error::Eof) => return Ok(false),
                 Err(ffmpeg::Error::Other { errno }) if errno == ffmpeg::util::error::EAGAIN => {}
-                Err(e) => return Err(failed(&self.uri, "decoding", e)),
+                Err(e) => {
+                    skip_damaged(&self.uri, &mut damaged, Err(e), "decoding")?;
+                    continue;
+                }
             }
             if self.draining {
                 return Ok(false);
             }
-            let next = self
-                .input
-                .packets()
-                .find(|(stream, _)| stream.index() == self.stream)
-                .map(|(_, packet)| packet);
-            match next {
-                Some(packet) => match self.decoder.send_packet(&packet) {
-                    // A damaged packet: the decoder goes on with the next one, as players do.
-                    Ok(()) | Err(ffmpeg::Error::InvalidData) => {}
-                    Err(e) => return Err(failed(&self.uri, "decoding", e)),
-                },
+            match self.next_packet()? {
+                Some(packet) => skip_damaged(
+                    &self.uri,
+                    &mut damaged,
+                    self.decoder.send_packet(&packet),
+                    "decoding",
+                )?,
                 None => {
-                    self.decoder
-                        .send_eof()
-                        .map_err(|e| failed(&self.uri, "draining the decoder", e))?;
+                    let sent = self.decoder.send_eof();
+                    skip_damaged(&self.uri, &mut damaged, sent, "draining the decoder")?;
                     self.draining = true;
                 }
+            }
+        }
+    }
+
+    /// The next packet of the video stream; `None` at the file's end. A damaged packet is
+    /// skipped, as players do (the demuxer moves on to the next); any other read error (an
+    /// I/O error, which the demuxer retries at the same place) fails after
+    /// [`MAX_READ_ERRORS`] in a row instead of reading for ever, as ffmpeg-next's packet
+    /// iterator would.
+    fn next_packet(&mut self) -> Result<Option<ffmpeg::Packet>, SourceError> {
+        let (mut damaged, mut failing) = (0u32, 0u32);
+        loop {
+            let mut packet = ffmpeg::Packet::empty();
+            match packet.read(&mut self.input) {
+                Ok(()) if packet.stream() == self.stream => return Ok(Some(packet)),
+                Ok(()) => {}
+                Err(ffmpeg::Error::Eof) => return Ok(None),
+                Err(ffmpeg::Error::InvalidData) if damaged < MAX_DAMAGED_IN_A_ROW => {
+                    damaged += 1;
+                    tracing::debug!(uri = self.uri, "a damaged packet skipped");
+                }
+                Err(e) if e != ffmpeg::Error::InvalidData && failing < MAX_READ_ERRORS => {
+                    failing += 1;
+                    tracing::debug!(uri = self.uri, error = %e, "reading failed: trying again");
+                }
+                Err(e) => return Err(failed(&self.uri, "reading", e)),
             }
         }
     }
@@ -670,5 +723,100 @@ mod tests {
         );
         // As BGR it is read.
         assert!(DirectVideo::open(&path.to_string_lossy(), &config(&path, "")).is_ok());
+    }
+
+    /// A full-range file (`yuvj420p`, as cameras writing JPEG's range make) is published as
+    /// NV12 in the limited range vision reads NV12 in: swscale converts the range, so white
+    /// is 235 and black 16, as ffmpeg's own NV12 has them; as BGR, white is 255.
+    #[test]
+    fn a_full_range_file_is_published_as_nv12_in_limited_range() {
+        let dir = tempfile::tempdir().unwrap();
+        for (colour, luma, bgr) in [("white", 235, 255), ("black", 16, 0)] {
+            let path = dir.path().join(format!("{colour}.mp4"));
+            ffmpeg(
+                std::process::Command::new("ffmpeg")
+                    .args(["-loglevel", "error", "-f", "lavfi", "-i"])
+                    .arg(format!("color={colour}:size=320x180:rate=25"))
+                    .args(["-frames:v", "5", "-c:v", "libx264", "-pix_fmt", "yuvj420p"])
+                    .arg("-y")
+                    .arg(&path),
+            );
+            let uri = path.to_string_lossy();
+            let mut video =
+                DirectVideo::open(&uri, &config(&path, "pixel_format = \"source\"\n")).unwrap();
+            assert_eq!(video.picture.format(), Pixel::YUVJ420P);
+            let mut nv12 = Mat::new_rows_cols_with_default(
+                PixelFormat::Nv12.rows(180) as i32,
+                320,
+                pitchcam_messages::mat_type(PixelFormat::Nv12),
+                Scalar::all(0.0),
+            )
+            .unwrap();
+            assert!(video.produce(0, &mut nv12).unwrap());
+            let ours = nv12.data_bytes().unwrap();
+            let theirs = ffmpeg_nv12(&path);
+            assert_eq!(theirs[0], luma, "{colour}: ffmpeg's own NV12");
+            assert_eq!(differing(ours, &theirs[..ours.len()]), 0, "{colour}");
+            let mut video = DirectVideo::open(&uri, &config(&path, "")).unwrap();
+            let mut f = frame(320, 180);
+            assert!(video.produce(0, &mut f).unwrap());
+            assert!(
+                f.data_bytes().unwrap().iter().all(|&b| b == bgr),
+                "{colour} as BGR"
+            );
+        }
+    }
+
+    /// A read that fails mid-file and goes on failing (a disk or network mount giving
+    /// errors; here the file served over TCP and the connection reset half-way) fails the
+    /// source, named, instead of being tried for ever: ffmpeg-next's packet iterator, used
+    /// before, skipped every error but the end and hung here, spinning.
+    #[test]
+    fn a_read_that_keeps_failing_fails_named_instead_of_for_ever() {
+        use std::io::Write;
+        let dir = tempfile::tempdir().unwrap();
+        let ts = dir.path().join("clip.ts");
+        ffmpeg(
+            std::process::Command::new("ffmpeg")
+                .args(["-loglevel", "error", "-f", "lavfi", "-i"])
+                .arg("testsrc2=size=320x180:rate=25")
+                .args(["-frames:v", "200", "-c:v", "libx264", "-g", "12"])
+                .args(["-f", "mpegts", "-y"])
+                .arg(&ts),
+        );
+        let bytes = std::fs::read(&ts).unwrap();
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let uri = format!("tcp://{}", listener.local_addr().unwrap());
+        std::thread::spawn(move || {
+            let (mut peer, _) = listener.accept().unwrap();
+            peer.write_all(&bytes[..bytes.len() / 2]).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            // Closed with a reset, not a clean end: the reader gets ECONNRESET.
+            socket2::SockRef::from(&peer)
+                .set_linger(Some(std::time::Duration::ZERO))
+                .unwrap();
+        });
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        std::thread::spawn(move || {
+            let mut video = DirectVideo::open(&uri, &config(Path::new("clip.ts"), "")).unwrap();
+            let mut frames = 0;
+            let mut f = frame(320, 180);
+            let end = loop {
+                match video.produce(frames, &mut f) {
+                    Ok(true) => frames += 1,
+                    Ok(false) => break "the end".to_owned(),
+                    Err(e) => break e.to_string(),
+                }
+            };
+            let _ = tx.send((frames, end));
+        });
+        let (frames, end) = rx
+            .recv_timeout(std::time::Duration::from_secs(20))
+            .expect("the reader neither ended nor failed in 20 s");
+        assert!((20..200).contains(&frames), "{frames} frames, then {end}");
+        assert!(
+            end.contains("reading") && end.contains("reset"),
+            "{frames} frames, then {end}"
+        );
     }
 }
