@@ -307,10 +307,10 @@ fn a_director_file_of_another_version_or_corrupt_is_refused_by_name() {
     assert!(!recording.exists());
 }
 
-/// A director learnt from the broadcast feed's pictures alone: vision's cuts, shot types
-/// and the registration's mount tell which camera was on air, and its ball on the pitch the
-/// zone, each scored against the simulator's truth; the file says so, and it is scored like
-/// any other.
+/// A director learnt from the pictures alone: vision's cuts, shot types and the
+/// registration's mount in the broadcast feed tell which camera was on air, and its ball on
+/// the pitch in the master view the zone, each scored against the simulator's truth; the
+/// file says so, and it is scored like any other.
 #[test]
 fn a_director_learns_which_camera_was_on_air_from_the_pictures() {
     let dir = tempfile::tempdir().unwrap();
@@ -337,10 +337,12 @@ fn a_director_learns_which_camera_was_on_air_from_the_pictures() {
         video["cuts_true"].as_u64().unwrap(),
     );
     assert!(true_cuts >= 3 && seen.abs_diff(true_cuts) <= 1, "{report}");
-    // The ball's zone, where vision placed the ball on the pitch, held while unseen.
+    // The ball's zone, where vision placed the ball on the pitch in the master view (the
+    // fixed wide camera beside the broadcast), held while unseen.
+    assert_eq!(video["ball_from"], "master", "{report}");
     assert!(video["zone_known"].as_f64().unwrap() >= 0.9, "{report}");
     assert!(
-        video["zone_agreement_with_truth"].as_f64().unwrap() >= 0.8,
+        video["zone_agreement_with_truth"].as_f64().unwrap() >= 0.9,
         "{report}"
     );
     // Every camera that was on air was told on most of its frames.
@@ -351,7 +353,10 @@ fn a_director_learns_which_camera_was_on_air_from_the_pictures() {
     }
     let file: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
-    assert_eq!(file["provenance"]["labels"], "video 640x360", "{file}");
+    assert_eq!(
+        file["provenance"]["labels"], "video 640x360, the ball from the master view",
+        "{file}"
+    );
     let scored = pitchcam(&[
         "director",
         "eval",

@@ -27,6 +27,9 @@ pub const MIN_SHOT_S: f64 = 1.0;
 const POOLED_WEIGHT: f64 = 2.0;
 /// A cut this soon after play entered a penalty area is put down to the entry, seconds.
 pub const AREA_CUT_WINDOW_S: f64 = 0.2;
+/// The longest a recording's ball may show play entering an area late, seconds
+/// ([`Labelled::entry_lag_s`]).
+pub const MAX_ENTRY_LAG_S: f64 = 1.0;
 /// Entries a camera must have been seen on air at before its cuts there are followed.
 const AREA_MIN_ENTRIES: u64 = 3;
 
@@ -37,6 +40,11 @@ pub struct Labelled {
     pub fps: f64,
     pub on_air: Vec<usize>,
     pub ball: Vec<Option<[f64; 2]>>,
+    /// How late `ball` may show play entering an area, seconds: 0 when it is the truth; a
+    /// ball placed by vision is seen in the area a few frames after it entered, when the
+    /// director may already have cut. A cut this long before an entry seen is put down to
+    /// it too, and the camera on air is the one before that.
+    pub entry_lag_s: f64,
 }
 
 impl Labelled {
@@ -94,9 +102,9 @@ impl Profile {
     }
 
     /// The chance that a shot of `state` on air for `on_air_s` ends within the next
-    /// [`AREA_CUT_WINDOW_S`] by its length alone: of the weight of lengths over `on_air_s`,
-    /// the share not over `on_air_s + AREA_CUT_WINDOW_S` (1 past the longest seen).
-    pub fn ends_by_length_soon(&self, state: usize, on_air_s: f64) -> f64 {
+    /// `window_s` by its length alone: of the weight of lengths over `on_air_s`, the share
+    /// not over `on_air_s + window_s` (1 past the longest seen).
+    pub fn ends_by_length_soon(&self, state: usize, on_air_s: f64, window_s: f64) -> f64 {
         let (Some(lengths), Some(weights)) =
             (self.shot_lengths_s.get(state), self.shot_weights.get(state))
         else {
@@ -114,7 +122,7 @@ impl Profile {
         if alive <= 0.0 {
             return 1.0;
         }
-        ((alive - over(on_air_s + AREA_CUT_WINDOW_S)) / alive).clamp(0.0, 1.0)
+        ((alive - over(on_air_s + window_s)) / alive).clamp(0.0, 1.0)
     }
 
     /// The camera to cut to from `from` as play enters `area`, and the chance of a cut to it:
@@ -254,6 +262,9 @@ pub(crate) struct SeenEntry {
     pub from: usize,
     pub on_air_s: f64,
     pub cut: SeenCut,
+    /// How long after `on_air_s` a cut was looked for: [`AREA_CUT_WINDOW_S`], and the
+    /// recording's [`Labelled::entry_lag_s`] before it.
+    pub window_s: f64,
 }
 
 /// What followed an entry within [`AREA_CUT_WINDOW_S`].
@@ -363,6 +374,12 @@ impl DirectorModel {
                     rec.ball.len()
                 )));
             }
+            if !(0.0..=MAX_ENTRY_LAG_S).contains(&rec.entry_lag_s) {
+                return Err(ModelError::Learn(format!(
+                    "a recording's entries may be seen {} s late: give 0 to {MAX_ENTRY_LAG_S} s",
+                    rec.entry_lag_s
+                )));
+            }
             if let Some(bad) = rec.on_air.iter().find(|s| **s >= n) {
                 return Err(ModelError::Learn(format!(
                     "a recording puts state {bad} on air, of {n}"
@@ -417,6 +434,7 @@ impl DirectorModel {
                 } else {
                     SeenCut::None
                 },
+                window_s: AREA_CUT_WINDOW_S,
             })
             .collect();
         // The broadcast's runs are whole runs, none taken as cut short: what the camera cut
@@ -637,37 +655,42 @@ impl DirectorModel {
 }
 
 /// Every entry of play into a penalty area in `rec`, after its first frame, with the frame of
-/// the cut put down to it (the first within [`AREA_CUT_WINDOW_S`]) if one was.
+/// the cut put down to it (the first within [`AREA_CUT_WINDOW_S`], or up to the recording's
+/// [`Labelled::entry_lag_s`] before) if one was.
 fn area_entries(rec: &Labelled) -> Vec<(SeenEntry, Option<usize>)> {
     let window = (AREA_CUT_WINDOW_S * rec.fps).round() as usize;
+    let lag = (rec.entry_lag_s * rec.fps).round() as usize;
     let mut watch = AreaWatch::default();
-    let mut shot_start = 0usize;
     let mut out = Vec::new();
     for (frame, ball) in rec.ball.iter().enumerate() {
         if let Some(area) = watch.step(*ball).filter(|_| frame > 0) {
-            out.push(entry_at(rec, area, frame, shot_start, window));
-        }
-        if frame > 0 && rec.on_air[frame] != rec.on_air[frame - 1] {
-            shot_start = frame;
+            out.push(entry_at(
+                rec,
+                area,
+                frame.saturating_sub(lag).max(1),
+                frame + window,
+            ));
         }
     }
     out
 }
 
-fn entry_at(
-    rec: &Labelled,
-    area: usize,
-    frame: usize,
-    shot_start: usize,
-    window: usize,
-) -> (SeenEntry, Option<usize>) {
-    let end = (frame + window).min(rec.on_air.len() - 1);
-    let cut_at = (frame..=end).find(|&f| rec.on_air[f] != rec.on_air[f - 1]);
+/// Play entering `area` taken to be at frame `from` (at least 1), with a cut looked for from
+/// it to frame `to`.
+fn entry_at(rec: &Labelled, area: usize, from: usize, to: usize) -> (SeenEntry, Option<usize>) {
+    let end = to.min(rec.on_air.len() - 1);
+    let cut_at = (from..=end).find(|&f| rec.on_air[f] != rec.on_air[f - 1]);
+    let on_air = rec.on_air[from - 1];
+    let shot_start = rec.on_air[..from]
+        .iter()
+        .rposition(|s| *s != on_air)
+        .map_or(0, |i| i + 1);
     let entry = SeenEntry {
         area,
-        from: rec.on_air[frame - 1],
-        on_air_s: (frame - shot_start) as f64 / rec.fps,
+        from: on_air,
+        on_air_s: (from - shot_start) as f64 / rec.fps,
         cut: cut_at.map_or(SeenCut::None, |f| SeenCut::To(rec.on_air[f])),
+        window_s: (to - from) as f64 / rec.fps,
     };
     (entry, cut_at)
 }
@@ -691,7 +714,7 @@ impl AreaCuts {
         let mut by_length = vec![0.0f64; n];
         for e in here().filter(|e| e.on_air_s >= after_s[e.from]) {
             counted[e.from] += 1;
-            by_length[e.from] += lengths.ends_by_length_soon(e.from, e.on_air_s);
+            by_length[e.from] += lengths.ends_by_length_soon(e.from, e.on_air_s, e.window_s);
             match e.cut {
                 SeenCut::None => {}
                 SeenCut::To(to) if to < n => cuts[e.from][to] += 1.0,

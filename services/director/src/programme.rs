@@ -232,7 +232,12 @@ mod tests {
                 ball.push(in_zone(if left { 0 } else { 5 }));
             }
         }
-        learnt(Labelled { fps, on_air, ball })
+        learnt(Labelled {
+            fps,
+            on_air,
+            ball,
+            entry_lag_s: 0.0,
+        })
     }
 
     fn provenance() -> Provenance {
@@ -248,6 +253,10 @@ mod tests {
     }
 
     fn learnt(rec: Labelled) -> DirectorModel {
+        learning(rec).unwrap()
+    }
+
+    fn learning(rec: Labelled) -> Result<DirectorModel, crate::ModelError> {
         DirectorModel::learn(
             vec!["main".into(), "tight".into(), "behind-goal".into()],
             0,
@@ -259,7 +268,6 @@ mod tests {
             },
             provenance(),
         )
-        .unwrap()
     }
 
     #[test]
@@ -324,6 +332,12 @@ mod tests {
     /// it; at three entries of four the director cuts behind the goal (state 2) at once, for
     /// 2 s; the other main shots end at 8 s, cut to tight (state 1) for 2 s.
     fn area_model() -> DirectorModel {
+        learnt(area_recording(0))
+    }
+
+    /// [`area_model`]'s recording, with the ball seen entering `late` frames after it did
+    /// (as vision places it), the recording saying by how much it may be late.
+    fn area_recording(late: usize) -> Labelled {
         let fps = 10.0;
         let (mut on_air, mut ball) = (Vec::new(), Vec::new());
         let outside = Some([-30.0, 0.0]);
@@ -335,14 +349,54 @@ mod tests {
                     break;
                 }
                 on_air.push(0);
-                ball.push(if f < 30 { outside } else { inside });
+                ball.push(if f < 30 + late { outside } else { inside });
             }
             for f in 0..20 {
                 on_air.push(if cut_there { 2 } else { 1 });
-                ball.push(if cut_there && f < 10 { inside } else { outside });
+                let seen_inside = (late..10).contains(&f);
+                ball.push(if cut_there && seen_inside {
+                    inside
+                } else {
+                    outside
+                });
             }
         }
-        learnt(Labelled { fps, on_air, ball })
+        Labelled {
+            fps,
+            on_air,
+            ball,
+            entry_lag_s: late as f64 / fps,
+        }
+    }
+
+    /// Play seen entering 0.2 s late, after the cut it made: put down to the entry all the
+    /// same when the recording says its entries may be that late, and learnt as from the
+    /// truth; taken as an entry on the camera cut to, with no cut, when it does not.
+    #[test]
+    fn a_cut_just_before_play_is_seen_entering_is_put_down_to_the_entry() {
+        let truth = area_model();
+        let late = learnt(area_recording(2));
+        assert_eq!(
+            late.profile("simulator").unwrap().area_cuts,
+            truth.profile("simulator").unwrap().area_cuts
+        );
+        let mut unsaid = area_recording(2);
+        unsaid.entry_lag_s = 0.0;
+        let unsaid = learnt(unsaid);
+        let left = &unsaid.profile("simulator").unwrap().area_cuts[0];
+        assert_eq!(left.entries[0], 25, "{left:?}");
+        assert_eq!(left.cuts[0][2], 0.0, "{left:?}");
+        // The other 75 were seen 0.2 s into behind-goal shots: too young to count.
+        assert_eq!(left.entries[2], 0, "{left:?}");
+        for bad in [-0.1, 1.5, f64::NAN, f64::INFINITY] {
+            let mut rec = area_recording(2);
+            rec.entry_lag_s = bad;
+            let err = learning(rec).unwrap_err().to_string();
+            assert!(
+                err.contains("late") && err.contains("0 to 1"),
+                "{bad}: {err}"
+            );
+        }
     }
 
     #[test]
@@ -401,6 +455,7 @@ mod tests {
                     fps: 10.0,
                     on_air: [1; 20].into_iter().chain([0; 50]).chain([1; 20]).collect(),
                     ball: vec![in_zone(5); 90],
+                    entry_lag_s: 0.0,
                 }],
                 runs,
                 provenance(),
@@ -450,6 +505,7 @@ mod tests {
             fps: 10.0,
             on_air,
             ball,
+            entry_lag_s: 0.0,
         });
         let sim = m.profile("simulator").unwrap();
         let left = &sim.area_cuts[0];

@@ -11,7 +11,7 @@ use pitchcam_director::score::{
 use pitchcam_director::{
     AREA_CUT_WINDOW_S, AreaWatch, Director, DirectorModel, LEFT_AREA, Labelled, Provenance, zone_of,
 };
-use pitchcam_sim::{CameraRole, FeedKind, SimConfig, SimFeed};
+use pitchcam_sim::{CameraRole, FeedKind, PtzCamera, SceneView, SimConfig, SimFeed};
 use serde::Serialize;
 
 /// The simulated broadcasts' frame rate.
@@ -20,6 +20,10 @@ const FPS: f64 = 25.0;
 const SKILLCORNER: &str = "skillcorner_structured_data.json";
 /// SkillCorner's match data beside it: the ball's object.
 const SKILLCORNER_MATCH: &str = "skillcorner_match_data.json";
+/// How late vision's ball may show play entering a penalty area, seconds: in the master
+/// view at 640x360 (seeds 1-2 x 300 s, 11 entries), 0 to 3 frames after the truth's, once 9;
+/// in the broadcast's own pictures later still, the ball seldom found behind the goal.
+const VIDEO_ENTRY_LAG_S: f64 = 0.2;
 /// What makes a learnt director's seed differ from the match's.
 const DIRECTOR_SEED: u64 = 0x5eed_d1ec;
 
@@ -42,14 +46,30 @@ pub struct LearnDirectorArgs {
     #[arg(long, default_value = "data/kloppy")]
     pub data: PathBuf,
     /// What tells which camera was on air: `truth`, the simulator's director's choice as its
-    /// ground truth says, or `video`, the broadcast feed's pictures alone (rendered at
+    /// ground truth says, or `video`, the pictures alone (the broadcast feed rendered at
     /// --video-size and analysed by vision: its cuts, shot types and the registration's
-    /// mount, and the ball's zone where vision places the ball on the pitch).
+    /// mount; the ball where vision places it on the pitch, in the view --ball-from names).
     #[arg(long, value_enum, default_value_t = LabelsFrom::Truth)]
     pub labels: LabelsFrom,
-    /// The broadcast feed's size when --labels video, WIDTHxHEIGHT.
+    /// The broadcast feed's size when --labels video, WIDTHxHEIGHT (the master view's too).
     #[arg(long, default_value = "640x360", value_parser = crate::parse_size)]
     pub video_size: (u32, u32),
+    /// Where the ball's zone comes from when --labels video: `master`, the master view (the
+    /// fixed wide camera that sees the whole pitch, rendered beside the broadcast and
+    /// analysed by vision), or `broadcast`, the broadcast's own pictures (whose camera
+    /// changes at each cut, and may not show the ball at all).
+    #[arg(long, value_enum, default_value_t = BallFrom::Master)]
+    pub ball_from: BallFrom,
+}
+
+/// Which pictures the ball is placed on the pitch from, learning from video.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BallFrom {
+    /// The master view: one fixed wide camera on the whole pitch.
+    Master,
+    /// The broadcast feed itself.
+    Broadcast,
 }
 
 /// Where the learnt cuts and cameras come from.
@@ -132,6 +152,8 @@ fn director_cut(seed: u64, secs: f64) -> anyhow::Result<Labelled> {
         fps: FPS,
         on_air,
         ball,
+        // The truth's ball: play is seen entering the frame it enters.
+        entry_lag_s: 0.0,
     })
 }
 
@@ -226,17 +248,67 @@ fn broadcast_vision(w: u32, h: u32) -> pitchcam_runtime::config::VisionConfig {
     v
 }
 
+/// The master view of a simulated match: the fixed wide camera on the whole pitch
+/// ([`PtzCamera::master`]), rendered from the same match as the broadcast and analysed by
+/// vision as the master pipeline's is (its mount known, a fixed camera, the ball found).
+struct MasterView {
+    scene: SceneView,
+    camera: PtzCamera,
+    vision: pitchcam_vision::Vision,
+    img: opencv::core::Mat,
+}
+
+impl MasterView {
+    fn new(config: &SimConfig) -> anyhow::Result<Self> {
+        use opencv::core::{CV_8UC3, Mat, Scalar};
+        let (w, h) = (config.width, config.height);
+        let camera = PtzCamera::master(w, h);
+        let mut v = pitchcam_runtime::config::VisionConfig::default();
+        let p = camera.position_m;
+        v.mount_m = Some([p.x, p.y, p.z]);
+        let [lo, hi] = v.fov_range_deg;
+        v.fov_range_deg = [lo.min(camera.ptz.fov_deg), hi.max(camera.ptz.fov_deg * 1.1)];
+        v.fixed_camera = true;
+        v.find_ball = true;
+        Ok(Self {
+            scene: SceneView::new(config).context("the simulator's master view")?,
+            vision: pitchcam_vision::Vision::new(&v)?,
+            img: Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?,
+            camera,
+        })
+    }
+
+    /// Where vision places the ball on the pitch in frame `frame`'s master view, if it
+    /// finds it.
+    fn ball_at(&mut self, frame: u64) -> anyhow::Result<Option<[f64; 2]>> {
+        self.scene
+            .render(frame, &self.camera, &mut self.img)
+            .context("the simulator's master view")?;
+        let a = self.vision.process(&self.img)?;
+        Ok(a.ball.as_ref().and_then(|b| b.ground_m))
+    }
+}
+
 /// A simulated broadcast seen as video: each frame rendered and analysed by vision, the
 /// frames between two of vision's cuts one shot, each shot put down to the camera its
 /// pictures point to ([`ShotVotes::camera`]). The simulator's choice is kept beside, to say
 /// how often the pictures told it.
-fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::Result<SeenCut> {
+fn director_cut_from_video(
+    seed: u64,
+    secs: f64,
+    (w, h): (u32, u32),
+    ball_from: BallFrom,
+) -> anyhow::Result<SeenCut> {
     use opencv::core::{CV_8UC3, Mat, Scalar};
     let mut config = SimConfig::new(w, h, FPS, seed);
     config.feed = FeedKind::Broadcast;
     let mut feed = SimFeed::new(&config).context("the simulator")?;
     let mut vision = pitchcam_vision::Vision::new(&broadcast_vision(w, h))?;
     let mut img = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0))?;
+    let mut master = match ball_from {
+        BallFrom::Master => Some(MasterView::new(&config)?),
+        BallFrom::Broadcast => None,
+    };
     let frames = (secs * FPS).round() as usize;
     let (mut truth, mut truth_zone) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
     // The ball where vision places it on the pitch, held while it is not seen.
@@ -249,7 +321,11 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
         truth.push(state_of(feed.on_air()));
         truth_zone.push(zone_of(Some(feed.state().ball_m[0])));
         let a = vision.process(&img)?;
-        if let Some(at) = a.ball.as_ref().and_then(|b| b.ground_m) {
+        let seen_at = match &mut master {
+            Some(m) => m.ball_at(frame as u64)?,
+            None => a.ball.as_ref().and_then(|b| b.ground_m),
+        };
+        if let Some(at) = seen_at {
             last_ball = Some(at);
         }
         ball.push(last_ball);
@@ -273,6 +349,7 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
             fps: FPS,
             on_air,
             ball,
+            entry_lag_s: VIDEO_ENTRY_LAG_S,
         },
         truth,
         truth_zone,
@@ -284,6 +361,8 @@ fn director_cut_from_video(seed: u64, secs: f64, (w, h): (u32, u32)) -> anyhow::
 #[derive(Debug, Serialize)]
 pub struct VideoLabels {
     pub size: String,
+    /// Which pictures the ball was placed from.
+    pub ball_from: BallFrom,
     pub frames: u64,
     /// Of the frames, the share whose camera the pictures told right.
     pub agreement_with_truth: f64,
@@ -304,7 +383,7 @@ pub struct CameraTold {
     pub recall: Option<f64>,
 }
 
-fn video_labels(size: (u32, u32), seen: &[SeenCut]) -> VideoLabels {
+fn video_labels(size: (u32, u32), ball_from: BallFrom, seen: &[SeenCut]) -> VideoLabels {
     let (mut right, mut total) = (0u64, 0u64);
     let mut per = vec![(0u64, 0u64); CameraRole::ALL.len()];
     let mut cuts_true = 0u64;
@@ -327,6 +406,7 @@ fn video_labels(size: (u32, u32), seen: &[SeenCut]) -> VideoLabels {
     let share = |a: u64, b: u64| (b > 0).then(|| (a as f64 / b as f64 * 1000.0).round() / 1000.0);
     VideoLabels {
         size: format!("{}x{}", size.0, size.1),
+        ball_from,
         frames: total,
         agreement_with_truth: share(right, total).unwrap_or(0.0),
         cuts_seen: seen.iter().map(|s| s.cuts_seen).sum(),
@@ -427,9 +507,9 @@ pub fn learn(args: &LearnDirectorArgs) -> anyhow::Result<LearnReport> {
             }
             let seen = seeds
                 .iter()
-                .map(|s| director_cut_from_video(*s, args.secs, args.video_size))
+                .map(|s| director_cut_from_video(*s, args.secs, args.video_size, args.ball_from))
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            let told = video_labels(args.video_size, &seen);
+            let told = video_labels(args.video_size, args.ball_from, &seen);
             (seen.into_iter().map(|s| s.seen).collect(), Some(told))
         }
     };
@@ -446,7 +526,15 @@ pub fn learn(args: &LearnDirectorArgs) -> anyhow::Result<LearnReport> {
         broadcast_runs_off: runs.off_s.len() as u64,
         labels: match args.labels {
             LabelsFrom::Truth => "truth".into(),
-            LabelsFrom::Video => format!("video {}x{}", args.video_size.0, args.video_size.1),
+            LabelsFrom::Video => format!(
+                "video {}x{}, the ball from the {} view",
+                args.video_size.0,
+                args.video_size.1,
+                match args.ball_from {
+                    BallFrom::Master => "master",
+                    BallFrom::Broadcast => "broadcast",
+                }
+            ),
         },
     };
     let model = DirectorModel::learn(
@@ -918,6 +1006,29 @@ fn write_timeline(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The master view places the ball where the match has it: on 10 s of seed 1 at
+    /// 640x360, found on most frames, within a metre and a half at the median.
+    #[test]
+    fn the_master_view_places_the_ball_on_the_pitch() {
+        let config = SimConfig::new(640, 360, FPS, 1);
+        let mut master = MasterView::new(&config).unwrap();
+        let mut truth = SceneView::new(&config).unwrap();
+        let (mut found, mut errors) = (0, Vec::new());
+        let frames = 250;
+        for frame in 0..frames {
+            let Some([x, y]) = master.ball_at(frame).unwrap() else {
+                continue;
+            };
+            found += 1;
+            let b = truth.state_at(frame).ball_m;
+            errors.push((x - b[0]).hypot(y - b[1]));
+        }
+        errors.sort_by(f64::total_cmp);
+        assert!(found >= frames * 8 / 10, "found on {found} of {frames}");
+        let median = errors[errors.len() / 2];
+        assert!(median < 1.5, "median error {median} m");
+    }
 
     #[test]
     fn a_rotation_holds_each_camera_for_its_mean() {
