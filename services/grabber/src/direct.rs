@@ -507,6 +507,17 @@ mod tests {
         Mat::new_rows_cols_with_default(h as i32, w as i32, CV_8UC3, Scalar::all(0.0)).unwrap()
     }
 
+    /// A 320x180 NV12 sample.
+    fn nv12_frame() -> Mat {
+        Mat::new_rows_cols_with_default(
+            PixelFormat::Nv12.rows(180) as i32,
+            320,
+            pitchcam_messages::mat_type(PixelFormat::Nv12),
+            Scalar::all(0.0),
+        )
+        .unwrap()
+    }
+
     fn direct_frames(video: &mut DirectVideo, n: u64) -> Vec<Vec<u8>> {
         (0..n)
             .map(|i| {
@@ -691,13 +702,7 @@ mod tests {
         let n = PixelFormat::Nv12.frame_bytes(320, 180);
         assert_eq!(theirs.len(), n * FRAMES as usize);
         for i in 0..FRAMES {
-            let mut f = Mat::new_rows_cols_with_default(
-                PixelFormat::Nv12.rows(180) as i32,
-                320,
-                pitchcam_messages::mat_type(PixelFormat::Nv12),
-                Scalar::all(0.0),
-            )
-            .unwrap();
+            let mut f = nv12_frame();
             assert!(video.produce(i, &mut f).unwrap());
             let want = &theirs[i as usize * n..(i as usize + 1) * n];
             assert_eq!(differing(f.data_bytes().unwrap(), want), 0, "frame {i}");
@@ -745,13 +750,7 @@ mod tests {
             let mut video =
                 DirectVideo::open(&uri, &config(&path, "pixel_format = \"source\"\n")).unwrap();
             assert_eq!(video.picture.format(), Pixel::YUVJ420P);
-            let mut nv12 = Mat::new_rows_cols_with_default(
-                PixelFormat::Nv12.rows(180) as i32,
-                320,
-                pitchcam_messages::mat_type(PixelFormat::Nv12),
-                Scalar::all(0.0),
-            )
-            .unwrap();
+            let mut nv12 = nv12_frame();
             assert!(video.produce(0, &mut nv12).unwrap());
             let ours = nv12.data_bytes().unwrap();
             let theirs = ffmpeg_nv12(&path);
