@@ -145,10 +145,15 @@ fn a_learnt_director_cuts_shots_of_the_lengths_it_saw_on_matches_it_never_saw() 
         "{r}"
     );
     assert_eq!(always["area_cuts_missed_elsewhere"], 0, "{r}");
+    assert_eq!(always["area_cuts_missed_behind_goal_on_air"], 0, "{r}");
     let sim = &learnt["simulator"];
     let n = sim["area_cuts"].as_u64().unwrap();
-    let missed = sim["area_cuts_missed_on_main"].as_u64().unwrap()
-        + sim["area_cuts_missed_elsewhere"].as_u64().unwrap();
+    let elsewhere = sim["area_cuts_missed_elsewhere"].as_u64().unwrap();
+    assert!(
+        sim["area_cuts_missed_behind_goal_on_air"].as_u64().unwrap() <= elsewhere,
+        "{r}"
+    );
+    let missed = sim["area_cuts_missed_on_main"].as_u64().unwrap() + elsewhere;
     assert_eq!(
         missed,
         n - (f(&sim["area_cuts_within_1s"]) * n as f64).round() as u64,

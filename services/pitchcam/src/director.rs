@@ -594,6 +594,9 @@ pub struct Figures {
     /// behind the goal only from a wide shot).
     pub area_cuts_missed_on_main: u64,
     pub area_cuts_missed_elsewhere: u64,
+    /// Of those missed elsewhere, the ones with the behind-goal camera on air already: the
+    /// camera the simulator's director cut to was on air all the same.
+    pub area_cuts_missed_behind_goal_on_air: u64,
     /// This programme's cuts behind the goal as play entered the area (within
     /// [`AREA_CUT_WINDOW_S`]), and of them the share the simulator's director made within
     /// 1 s of.
@@ -719,7 +722,7 @@ fn figures(
     let (mut matched, mut ref_cuts, mut bg_matched, mut bg_cuts) = (0.0, 0usize, 0.0, 0usize);
     let (mut area_matched, mut area_cuts) = (0.0, 0usize);
     let (mut own_matched, mut own_area_cuts) = (0.0, 0usize);
-    let (mut missed_on_main, mut missed_elsewhere) = (0u64, 0u64);
+    let (mut missed_on_main, mut missed_elsewhere, mut missed_there) = (0u64, 0u64, 0u64);
     let area_window = (AREA_CUT_WINDOW_S * FPS).round() as usize;
     let (mut lengths, mut ref_lengths, mut main_runs) = (Vec::new(), Vec::new(), Vec::new());
     for (prog, rec) in ours.iter().zip(refs) {
@@ -756,7 +759,11 @@ fn figures(
             let entry = entries.iter().rev().find(|&&e| e <= f).copied();
             match entry.and_then(|e| prog.get(e)) {
                 Some(&on_air) if on_air == main => missed_on_main += 1,
-                _ => missed_elsewhere += 1,
+                Some(&on_air) => {
+                    missed_elsewhere += 1;
+                    missed_there += u64::from(on_air == behind_goal);
+                }
+                None => missed_elsewhere += 1,
             }
         }
         if let Some(share) = cuts_matched(&oa, &rb, window) {
@@ -782,6 +789,7 @@ fn figures(
         area_cuts_within_1s: share(area_matched, area_cuts),
         area_cuts_missed_on_main: missed_on_main,
         area_cuts_missed_elsewhere: missed_elsewhere,
+        area_cuts_missed_behind_goal_on_air: missed_there,
         own_area_cuts: own_area_cuts as u64,
         own_area_cuts_matched: share(own_matched, own_area_cuts),
         shortest_shot_s: lengths.iter().copied().reduce(f64::min),
