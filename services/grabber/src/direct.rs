@@ -5,7 +5,8 @@
 //! this path has none. It decodes as that backend does (libavcodec with a thread per core)
 //! and converts as it does (swscale, bicubic, to BGR), so the frames are the same. With
 //! `source.pixel_format = "source"` a 4:2:0 file is published as NV12 instead, its planes
-//! laid out by swscale into the sample with no colour conversion at all.
+//! laid out by swscale into the sample with no colour conversion (a full-range file's
+//! levels brought to the limited range NV12 is read in).
 
 use std::ffi::c_int;
 
