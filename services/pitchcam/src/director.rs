@@ -21,7 +21,7 @@ const SKILLCORNER: &str = "skillcorner_structured_data.json";
 /// SkillCorner's match data beside it: the ball's object.
 const SKILLCORNER_MATCH: &str = "skillcorner_match_data.json";
 /// How late vision's ball may show play entering a penalty area, seconds: in the master
-/// view at 640x360 (seeds 1-2 x 300 s, 11 entries), 0 to 3 frames after the truth's, once 9;
+/// view at 640x360 (seeds 1-2 x 300 s, 12 entries), 0 to 3 frames after the truth's, once 9;
 /// in the broadcast's own pictures later still, the ball seldom found behind the goal.
 const VIDEO_ENTRY_LAG_S: f64 = 0.2;
 /// What makes a learnt director's seed differ from the match's.
