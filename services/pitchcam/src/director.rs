@@ -233,18 +233,24 @@ struct SeenCut {
 /// behind-goal camera's searched after each cut (as `sim render --feed broadcast` writes
 /// them: an installer knows where the cameras stand).
 fn broadcast_vision(w: u32, h: u32) -> pitchcam_runtime::config::VisionConfig {
-    let mut v = pitchcam_runtime::config::VisionConfig::default();
-    let main = pitchcam_sim::Cameraman::Classic.camera(w, h);
-    let p = main.position_m;
-    v.mount_m = Some([p.x, p.y, p.z]);
-    let [lo, hi] = v.fov_range_deg;
-    v.fov_range_deg = [lo.min(main.ptz.fov_deg), hi.max(main.ptz.fov_deg * 1.1)];
-    v.find_ball = true;
+    let mut v = mounted_vision(&pitchcam_sim::Cameraman::Classic.camera(w, h));
     v.other_mounts_m = pitchcam_sim::broadcast_mounts()
         .into_iter()
         .filter(|(role, _)| matches!(role, CameraRole::BehindGoal))
         .map(|(_, p)| [p.x, p.y, p.z])
         .collect();
+    v
+}
+
+/// Vision's settings for `camera`'s pictures: its mount known, its field of view within the
+/// range searched, the ball found.
+fn mounted_vision(camera: &PtzCamera) -> pitchcam_runtime::config::VisionConfig {
+    let mut v = pitchcam_runtime::config::VisionConfig::default();
+    let p = camera.position_m;
+    v.mount_m = Some([p.x, p.y, p.z]);
+    let [lo, hi] = v.fov_range_deg;
+    v.fov_range_deg = [lo.min(camera.ptz.fov_deg), hi.max(camera.ptz.fov_deg * 1.1)];
+    v.find_ball = true;
     v
 }
 
@@ -263,13 +269,8 @@ impl MasterView {
         use opencv::core::{CV_8UC3, Mat, Scalar};
         let (w, h) = (config.width, config.height);
         let camera = PtzCamera::master(w, h);
-        let mut v = pitchcam_runtime::config::VisionConfig::default();
-        let p = camera.position_m;
-        v.mount_m = Some([p.x, p.y, p.z]);
-        let [lo, hi] = v.fov_range_deg;
-        v.fov_range_deg = [lo.min(camera.ptz.fov_deg), hi.max(camera.ptz.fov_deg * 1.1)];
+        let mut v = mounted_vision(&camera);
         v.fixed_camera = true;
-        v.find_ball = true;
         Ok(Self {
             scene: SceneView::new(config).context("the simulator's master view")?,
             vision: pitchcam_vision::Vision::new(&v)?,
