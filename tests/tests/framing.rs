@@ -3,7 +3,9 @@
 //! file byte for byte), run offline on positions at any rate (`pitchcam frame`: a malformed
 //! line names its number, and nothing is written), and live: a pipeline in policy mode films
 //! a simulated match it never learnt from, from the master view's own tracks, and its head's
-//! footprint is scored against the calibrated cameraman's of the same frames.
+//! footprint is scored against the calibrated cameraman's of the same frames. A tight policy
+//! is learnt from the simulator's tight operator and scored against him, offline and live (a
+//! second robot beside the main one, framing from the master pipeline's tracks).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test that cannot set up should fail loudly
 
@@ -221,4 +223,215 @@ fn the_robot_films_a_new_match_on_its_own_from_the_master_views_tracks() {
     let minutes = s["frames"].as_f64().unwrap() / 25.0 / 60.0;
     let reversals = s["robot"]["quick_reversals_per_min"].as_f64().unwrap() * minutes;
     assert!(reversals < 1.5, "{reversals} quick reversals: {s}");
+}
+
+/// Learns a tight policy (the simulator's tight operator alone: no real data is read).
+fn learn_tight(path: &Path, sim_secs: f64) -> serde_json::Value {
+    let out = std::process::Command::new(bin("pitchcam"))
+        .args(["learn-framing", "--style", "tight", "--model"])
+        .arg(path)
+        .args(["--sim-secs", &sim_secs.to_string()])
+        .args(["--data", "/nonexistent"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_tight_policy_learns_the_tight_operators_framing_and_is_scored_against_him() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tight.policy");
+    let learnt = learn_tight(&path, 300.0);
+    assert_eq!(learnt["style"], "tight", "{learnt}");
+    assert_eq!(learnt["real_samples"], 0, "{learnt}");
+    let report = dir.path().join("eval.json");
+    let out = std::process::Command::new(bin("pitchcam"))
+        .args(["framing", "eval", "--policy"])
+        .arg(&path)
+        .args(["--sim-secs", "120", "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&report);
+    assert_eq!(r["style"], "tight", "{r}");
+    // The real match's camera is a main one: nothing of it is scored.
+    assert_eq!(r["real_frames_scored"], 0, "{r}");
+    let row = |name: &str| {
+        r["sim"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|row| row["name"].as_str().unwrap().starts_with(name))
+            .unwrap_or_else(|| panic!("no row {name}: {r}"))
+            .clone()
+    };
+    let policy = row("autoregressive (ball and players)");
+    let aimed = row("ball-aimed");
+    let operator = row("the tight operator");
+    // Measured (learnt from 300 s of seed 1, scored on 120 s of seed 1001): footprint IoU
+    // against the tight operator 0.656, the ball in view 0.821 (the operator's own 0.784:
+    // he frames the carrier, not the ball); pan and tilt at the ball with his median
+    // field of view 0.315.
+    let iou = policy["score"].as_f64().unwrap();
+    assert!(iou > 0.55, "{policy}");
+    assert!(
+        iou > aimed["score"].as_f64().unwrap() + 0.2,
+        "{policy} {aimed}"
+    );
+    assert!(policy["ball_in_view"].as_f64().unwrap() > 0.7, "{policy}");
+    assert!(
+        operator["ball_in_view"].as_f64().unwrap() > 0.7,
+        "{operator}"
+    );
+    // The cameraman's figures are the tight operator's: a tight field of view.
+    assert!(
+        r["cameraman"]["fov_deg"]["p95"].as_f64().unwrap() < 9.5,
+        "{r}"
+    );
+
+    let out = std::process::Command::new(bin("pitchcam"))
+        .args(["learn-framing", "--style", "close", "--model"])
+        .arg(dir.path().join("close.policy"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("\"close\" is not a framing style"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+/// A second robot, tight, beside the main one: it frames the player on the ball from the
+/// master pipeline's tracks (one tracker for both), through a tight policy, from where the
+/// simulator's tight camera stands; judged live and offline against the tight operator.
+/// Its frames are all accounted for, though its commands come of another pipeline's tracks.
+#[test]
+fn a_tight_robot_frames_the_player_on_the_ball_from_the_master_pipelines_tracks() {
+    let _one = exclusive();
+    let iso = Isolation::new("tightrobot");
+    let tight_policy = iso.path("tight.policy");
+    learn_tight(&tight_policy, 300.0);
+    let read = |name: &str| {
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../config")
+                .join(name),
+        )
+        .unwrap()
+    };
+    let master = read("autonomous.toml")
+        .replace("camera = \"master\"", "camera = \"tmaster\"")
+        .replace(
+            "policy_path = \"models/framing.policy\"",
+            &format!("policy_path = {:?}", policy().display().to_string()),
+        )
+        .replace("inverse_model = \"rbf\"", "inverse_model = \"hand\"")
+        .replace("view_camera = \"robot\"", "view_camera = \"tmasterrobot\"");
+    let csv = iso.path("tight.csv");
+    let tight = read("director-tight.toml")
+        .replace("camera = \"tight\"", "camera = \"ttight\"")
+        .replace(
+            "policy_path = \"models/framing-tight.policy\"",
+            &format!("policy_path = {:?}", tight_policy.display().to_string()),
+        )
+        .replace(
+            "policy_tracks_camera = \"master\"",
+            "policy_tracks_camera = \"tmaster\"",
+        )
+        .replace(
+            "view_camera = \"tight-robot\"",
+            &format!(
+                "view_camera = \"ttightrobot\"\nlatency_csv = {:?}",
+                csv.display().to_string()
+            ),
+        );
+    assert!(tight.contains("policy_style = \"tight\"") && tight.contains("ttightrobot"));
+    let (master, tight) = (
+        iso.config("master.toml", &master),
+        iso.config("tight.toml", &tight),
+    );
+    let report = iso.path("report.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .arg("run")
+        .args(["--config".as_ref(), master.as_os_str()])
+        .args(["--config".as_ref(), tight.as_os_str()])
+        .args(["--frames", "500", "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = json(&report);
+    let camera = |id: &str| {
+        r["cameras"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["camera"] == id)
+            .unwrap_or_else(|| panic!("no camera {id}: {r}"))["report"]
+            .clone()
+    };
+    let (m, t) = (camera("tmaster"), camera("ttight"));
+    for c in [&m, &t] {
+        assert_eq!(c["frames"]["unaccounted"], 0, "{c}");
+    }
+    // The frames the master pipeline skipped are the tight one's skipped at control (by
+    // their sequences), not lost.
+    let control = t["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["stage"] == "control")
+        .unwrap()
+        .clone();
+    eprintln!("the tight pipeline's control: {control}");
+    assert_eq!(control["lost"], 0, "{t}");
+    assert_eq!(
+        control["processed"].as_u64().unwrap() + control["skipped"].as_u64().unwrap(),
+        control["input"].as_u64().unwrap(),
+        "{t}"
+    );
+
+    let score_path = iso.path("score.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args(["framing", "score", "--config"])
+        .arg(&tight)
+        .arg("--latency-csv")
+        .arg(&csv)
+        .arg("--report")
+        .arg(&score_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let s = json(&score_path);
+    eprintln!("{s:#}");
+    assert!(s["frames"].as_u64().unwrap() >= 450, "{s}");
+    // Against the tight operator, over these 20 s (the first second the robot catches up
+    // from its start pose): footprint IoU 0.53-0.54 and the ball in view on 0.57-0.58 of the
+    // frames measured here (a policy learnt from 300 s; the operator's own 0.79); the shipped
+    // configuration's (learnt from 1,200 s) 0.62-0.64 and 0.52-0.61 on these 20 s, 0.65 and
+    // 0.76 over 40 s (the operator's 0.77). The head frozen at its start pose scores 0.05
+    // and 0.09.
+    assert!(s["iou_mean"].as_f64().unwrap() > 0.45, "{s}");
+    assert!(s["ball_in_view"].as_f64().unwrap() > 0.4, "{s}");
+    // The robot's field of view is a tight one.
+    assert!(
+        s["fov_error_deg"]["p50"].as_f64().unwrap().abs() < 2.0,
+        "{s}"
+    );
+    // The live judge scored the same frames against the same operator.
+    let live = &t["framing"];
+    assert_eq!(live["frames"], s["frames"], "{live}");
+    let (l, o) = (
+        live["iou_mean"].as_f64().unwrap(),
+        s["iou_mean"].as_f64().unwrap(),
+    );
+    assert!(
+        (l - o).abs() < 0.001,
+        "live {l} against offline {o}: {live}"
+    );
 }

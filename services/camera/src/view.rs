@@ -50,8 +50,7 @@ impl RobotView {
         let publisher = frames_topic(node, &camera_id)?.publisher(frame_bytes)?;
         Ok(Self {
             scene,
-            // The robot's head stands beside the main camera's operator.
-            camera: sim.cameraman.camera(width, height),
+            camera: robot_camera(config, &sim),
             camera_id,
             publisher,
             fps_millihertz: (fps * 1000.0).round() as u32,
@@ -101,6 +100,22 @@ impl RobotView {
         )?;
         Ok(true)
     }
+}
+
+/// The robot's camera, where its head stands: filming on its own (policy mode), at
+/// `control.robot_mount_m`, as control frames for; imitating, beside the main camera's
+/// operator, whose camera it imitates.
+fn robot_camera(config: &PipelineConfig, sim: &SimConfig) -> PtzCamera {
+    let mut camera = sim.cameraman.camera(sim.width, sim.height);
+    if config.control.mode == pitchcam_runtime::config::ImitationMode::Policy {
+        let [x, y, z] = config.control.robot_mount_m;
+        (
+            camera.position_m.x,
+            camera.position_m.y,
+            camera.position_m.z,
+        ) = (x, y, z);
+    }
+    camera
 }
 
 /// A pose to render, for the frame whose command put the head there.
@@ -323,5 +338,62 @@ mod tests {
                 )
                 .unwrap()
         );
+    }
+
+    #[test]
+    fn a_robot_filming_on_its_own_sees_from_its_own_mount() {
+        // The tight robot stands where the simulator's tight camera does: posed as that
+        // camera's operator poses it, it sees that camera's picture, byte for byte.
+        let text = format!(
+            "{}[control]\nmode = \"policy\"\npolicy_path = \"none.policy\"\nrobot_mount_m = [-6.0, -58.0, 9.0]\n",
+            CONFIG.replace("seed = 9\n", "seed = 9\nfeed = \"tight\"\n")
+        );
+        let config = PipelineConfig::parse(&text, std::path::Path::new("test.toml")).unwrap();
+        let prefix = format!("pct_view_mount_{}_", std::process::id());
+        let _leftovers = pitchcam_runtime::ipc::LeftoversRemoved::on_drop(&prefix);
+        let node = pitchcam_runtime::ipc::node_with_prefix("view-test", &prefix).unwrap();
+        let camera_id = CameraId::new("viewtest-robot").unwrap();
+        let subscriber = frames_topic(&node, &camera_id)
+            .unwrap()
+            .subscriber()
+            .unwrap();
+        let mut view = RobotView::new(&node, &config).unwrap();
+        let sim = SimConfig::from_source(&config.source).unwrap();
+        let mut feed = SimFeed::new(&sim).unwrap();
+        let mut tight =
+            Mat::new_rows_cols_with_default(180, 320, CV_8UC3, Scalar::all(0.0)).unwrap();
+        // Frame 0: the operator not moving yet, so no motion blur in his picture.
+        let truth = feed.render(0, &mut tight).unwrap();
+        assert_eq!(truth.camera, "tight");
+        let pose = PtzState {
+            pan_deg: truth.pan_deg,
+            tilt_deg: truth.tilt_deg,
+            fov_deg: truth.fov_deg,
+        };
+        let stamp = FrameStamp {
+            sequence: 0,
+            capture_ns: 42,
+        };
+        assert!(view.publish(stamp, pose).unwrap());
+        let sample = subscriber.receive_newest().unwrap().expect("a view frame");
+        assert!(
+            sample.payload() == tight.data_bytes().unwrap(),
+            "the tight camera's picture from its mount"
+        );
+        drop(sample);
+
+        // Imitating, the same pose is seen from beside the main camera's operator instead.
+        let mut view = RobotView::new(
+            &node,
+            &PipelineConfig::parse(
+                &CONFIG.replace("seed = 9\n", "seed = 9\nfeed = \"tight\"\n"),
+                std::path::Path::new("test.toml"),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        assert!(view.publish(stamp, pose).unwrap());
+        let sample = subscriber.receive_newest().unwrap().expect("a view frame");
+        assert!(sample.payload() != tight.data_bytes().unwrap());
     }
 }

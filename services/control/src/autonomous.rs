@@ -49,6 +49,19 @@ impl Autonomous {
         // load, naming itself.
         let path = config.policy_path.clone().unwrap_or_default();
         let file = PolicyFile::load(&path)?;
+        let style = file.provenance.style;
+        if style != config.policy_style {
+            return Err(PolicyFileError::Invalid {
+                path,
+                reason: format!(
+                    "a {} policy, and control.policy_style is {:?}: learn one with `pitchcam learn-framing --style {}`, or set control.policy_style = {:?}",
+                    style.name(),
+                    config.policy_style.name(),
+                    config.policy_style.name(),
+                    style.name()
+                ),
+            });
+        }
         let kind = match config.policy_kind {
             FramingPolicyKind::Autoregressive => PolicyKind::Autoregressive,
             FramingPolicyKind::Knn => PolicyKind::Knn,
@@ -56,6 +69,7 @@ impl Autonomous {
         tracing::info!(
             policy = %path.display(),
             kind = kind.name(),
+            style = style.name(),
             samples = file.samples.len(),
             "framing policy"
         );
@@ -194,5 +208,72 @@ impl Autonomous {
         command.command_ns = monotonic_ns();
         tracing::trace!(sequence, pan_err_deg = error[0], "command");
         command
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+    use crate::framing::{Provenance, Sample};
+    use pitchcam_runtime::config::FramingStyle;
+
+    /// A small policy file of `style`: a ball crossing the pitch, framed 7 m wide.
+    fn policy_file(dir: &std::path::Path, style: FramingStyle) -> std::path::PathBuf {
+        let samples = (0..200)
+            .map(|i| {
+                let x = -50.0 + f64::from(i) * 0.5;
+                Sample {
+                    run: 0,
+                    t_s: f64::from(i) * 0.1,
+                    features: [x, 0.0, 5.0, 0.0, 0.0, 12.0, 1.0],
+                    target: [x, 0.0, 7.0],
+                }
+            })
+            .collect();
+        let provenance = Provenance {
+            style,
+            seed: 1,
+            sim_secs: 20.0,
+            sim_samples: 200,
+            real_file: "none".into(),
+            real_samples: 0,
+        };
+        let path = dir.join(format!("{}.policy", style.name()));
+        PolicyFile::learn(provenance, samples).save(&path).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_policy_of_another_style_than_configured_is_refused_naming_both() {
+        let dir = tempfile::tempdir().unwrap();
+        let tight = policy_file(dir.path(), FramingStyle::Tight);
+        let mut config = ControlConfig {
+            policy_path: Some(tight.clone()),
+            ..ControlConfig::default()
+        };
+        let start = View {
+            pan_deg: 0.0,
+            tilt_deg: -10.0,
+            fov_deg: 6.0,
+        };
+        let inverse = || Inverse::from_config(&ControlConfig::default()).unwrap();
+        let refused = Autonomous::from_config(&config, inverse(), start).unwrap_err();
+        let text = refused.to_string();
+        assert!(
+            text.contains("a tight policy") && text.contains("control.policy_style is \"wide\""),
+            "{text}"
+        );
+        config.policy_style = FramingStyle::Tight;
+        assert!(Autonomous::from_config(&config, inverse(), start).is_ok());
+        // A file from before styles says nothing, and is a wide one.
+        let text = std::fs::read_to_string(&tight)
+            .unwrap()
+            .replace("\"style\":\"tight\",", "");
+        let old = dir.path().join("old.policy");
+        std::fs::write(&old, text).unwrap();
+        let old_file = PolicyFile::load(&old).unwrap();
+        assert_eq!(old_file.provenance.style, FramingStyle::Wide);
     }
 }

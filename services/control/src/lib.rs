@@ -198,6 +198,11 @@ fn run_autonomous(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
         Some(c) => c.parse().map_err(ControlError::TracksCamera)?,
         None => ctx.camera,
     };
+    // Another pipeline's tracks (one tracker for several robots): the frames that pipeline
+    // skipped (gaps in the tracks' sequences) are this one's frames never commanded, and
+    // are counted as this stage's skipped. Its own tracks' gaps are its vision's skips,
+    // counted there.
+    let foreign_tracks = tracks_camera != ctx.camera;
     let tracks = tracks_topic(node, &tracks_camera)?.subscriber()?;
     let commands = commands_topic(node, &ctx.camera)?.publisher()?;
     let poses = pose_topic(node, &ctx.camera)?.subscriber()?;
@@ -240,6 +245,9 @@ fn run_autonomous(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
                 }
                 stats.received += 1;
                 stats.published += 1;
+                if foreign_tracks {
+                    stats.skipped = autonomous.skipped;
+                }
                 stats.note_sequence(message.stamp.sequence);
                 stats.last_capture_ns = message.stamp.capture_ns;
                 stats.note_output(command.command_ns);

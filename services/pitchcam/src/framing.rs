@@ -10,6 +10,7 @@ use pitchcam_control::framing::real::{self, REAL_FOV_DEG, REAL_MOUNT, RealFrame}
 use pitchcam_control::framing::{
     FeatureState, Framing, Moment, PolicyFile, PolicyKind, Provenance, Sample,
 };
+use pitchcam_runtime::config::FramingStyle;
 use pitchcam_sim::{CameraRole, Cameraman, FeedKind, Side, SimConfig, SimFeed};
 use serde::Serialize;
 
@@ -24,10 +25,16 @@ pub struct LearnFramingArgs {
     /// Where to write the policy file (versioned JSON, written atomically).
     #[arg(long)]
     pub model: PathBuf,
+    /// What the policy frames: "wide" (play, as the calibrated main cameraman and the real
+    /// match's main camera frame it) or "tight" (the player on the ball, as the simulator's
+    /// tight operator frames him, about 7 m across; learnt from the simulator alone, the real
+    /// match's camera being a main one).
+    #[arg(long, default_value = "wide")]
+    pub style: FramingStyle,
     /// Seed of the simulated matches and cameramen learnt from.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Seconds of the calibrated simulated cameraman to learn from.
+    /// Seconds of the simulated cameraman to learn from.
     #[arg(long, default_value_t = 1200.0)]
     pub sim_secs: f64,
     /// The folder holding SkillCorner's Bayern-Dortmund sample
@@ -106,7 +113,7 @@ fn parse_point(text: &str) -> Result<[f64; 3], String> {
     Ok([*x, *y, *z])
 }
 
-/// One simulated moment: what the policy reads, and the calibrated cameraman's view.
+/// One simulated moment: what the policy reads, and the style's cameraman's view.
 struct SimMoment {
     moment: Moment,
     view: View,
@@ -121,16 +128,33 @@ fn sim_feed(seed: u64, fps: f64) -> anyhow::Result<SimFeed> {
     Ok(SimFeed::new(&config)?)
 }
 
-/// `secs` of a seeded synthetic match filmed by the calibrated cameraman (frames at 25 fps),
-/// at 10 Hz.
-fn sim_run(seed: u64, secs: f64) -> anyhow::Result<Vec<SimMoment>> {
+/// The simulator's camera whose operator a style is learnt from and scored against: the
+/// calibrated main cameraman, or the tight operator on the player with the ball.
+fn role_of(style: FramingStyle) -> CameraRole {
+    match style {
+        FramingStyle::Wide => CameraRole::Main,
+        FramingStyle::Tight => CameraRole::Tight,
+    }
+}
+
+/// A camera's mount in the simulator.
+fn mount_of(feed: &SimFeed, role: CameraRole) -> Mount {
+    let p = feed.camera(role).position_m;
+    Mount([p.x, p.y, p.z])
+}
+
+/// `secs` of a seeded synthetic match filmed by the style's cameraman (frames at 25 fps),
+/// at 10 Hz, and where his camera stands.
+fn sim_run(seed: u64, secs: f64, style: FramingStyle) -> anyhow::Result<(Mount, Vec<SimMoment>)> {
     let mut feed = sim_feed(seed, 1.0 / SIM_DT_S)?;
+    let role = role_of(style);
+    let mount = mount_of(&feed, role);
     let steps = (secs / SIM_DT_S).round() as u64;
     let mut out = Vec::with_capacity((steps / SAMPLE_EVERY) as usize + 1);
     for step in (0..steps).step_by(SAMPLE_EVERY as usize) {
         let t = step as f64 * SIM_DT_S;
         feed.advance_to(step)?;
-        let ptz = feed.camera(CameraRole::Main).ptz;
+        let ptz = feed.camera(role).ptz;
         let state = feed.state();
         {
             let players = state
@@ -154,13 +178,7 @@ fn sim_run(seed: u64, secs: f64) -> anyhow::Result<Vec<SimMoment>> {
             });
         }
     }
-    Ok(out)
-}
-
-/// The calibrated cameraman's mount.
-fn sim_mount() -> Mount {
-    let p = Cameraman::Broadcast.camera(16, 9).position_m;
-    Mount([p.x, p.y, p.z])
+    Ok((mount, out))
 }
 
 /// A framing as the target a policy learns: aim point and width.
@@ -169,11 +187,15 @@ fn target_of(mount: &Mount, view: View) -> Option<[f64; 3]> {
     Some([aim[0], aim[1], mount.framed_width_m(view)?])
 }
 
-/// Samples of the simulated cameraman: with the ball and the players, from the ball alone, and
-/// from the players alone.
-fn sim_samples(seed: u64, secs: f64, first_run: u32) -> anyhow::Result<Vec<Sample>> {
-    let mount = sim_mount();
-    let run = sim_run(seed, secs)?;
+/// Samples of the style's simulated cameraman: with the ball and the players, from the ball
+/// alone, and from the players alone.
+fn sim_samples(
+    seed: u64,
+    secs: f64,
+    style: FramingStyle,
+    first_run: u32,
+) -> anyhow::Result<Vec<Sample>> {
+    let (mount, run) = sim_run(seed, secs, style)?;
     let mut out = Vec::new();
     // With the ball and the players; from the ball alone; from the players alone (a master
     // view's ball is often too small to find).
@@ -312,9 +334,12 @@ fn real_samples(data: &RealData, first_run: u32) -> Vec<Sample> {
 #[derive(Debug, Serialize)]
 pub struct LearnFramingReport {
     pub model: PathBuf,
+    pub style: FramingStyle,
     pub sim_samples: u64,
     pub real_samples: u64,
-    pub real_side_mirrored: bool,
+    /// Whether the real match was mirrored to the camera's side (none read for a tight
+    /// policy).
+    pub real_side_mirrored: Option<bool>,
     /// The autoregressive policy's learnt time constants (aim along, aim across, width).
     pub tau_s: [f64; 3],
     pub secs: f64,
@@ -325,18 +350,29 @@ pub fn learn(args: &LearnFramingArgs) -> anyhow::Result<LearnFramingReport> {
         bail!("--sim-secs {} must be within 10..=36000", args.sim_secs);
     }
     let started = std::time::Instant::now();
-    let data = real_data(&args.data)?;
-    let mut samples = sim_samples(args.seed, args.sim_secs, 0)?;
+    // The real match's camera is a main one: only the wide style learns from it.
+    let data = match args.style {
+        FramingStyle::Wide => Some(real_data(&args.data)?),
+        FramingStyle::Tight => None,
+    };
+    let mut samples = sim_samples(args.seed, args.sim_secs, args.style, 0)?;
     let sim_n = samples.len() as u64;
-    let real = real_samples(&data, 3);
+    let real = data
+        .as_ref()
+        .map(|d| real_samples(d, 3))
+        .unwrap_or_default();
     let real_n = real.len() as u64;
     samples.extend(real);
     let file = PolicyFile::learn(
         Provenance {
+            style: args.style,
             seed: args.seed,
             sim_secs: args.sim_secs,
             sim_samples: sim_n,
-            real_file: "skillcorner_structured_data.json (first half)".into(),
+            real_file: match args.style {
+                FramingStyle::Wide => "skillcorner_structured_data.json (first half)".into(),
+                FramingStyle::Tight => "none (the real match's camera is a main one)".into(),
+            },
             real_samples: real_n,
         },
         samples,
@@ -344,9 +380,10 @@ pub fn learn(args: &LearnFramingArgs) -> anyhow::Result<LearnFramingReport> {
     file.save(&args.model)?;
     Ok(LearnFramingReport {
         model: args.model.clone(),
+        style: args.style,
         sim_samples: sim_n,
         real_samples: real_n,
-        real_side_mirrored: data.mirrored,
+        real_side_mirrored: data.map(|d| d.mirrored),
         tau_s: file.tau_s,
         secs: started.elapsed().as_secs_f64(),
     })
@@ -505,6 +542,9 @@ pub struct Row {
     pub score: f64,
     /// The share of moments scoring at least 0.9 (real) or 0.85 (simulator).
     pub share_at_target: f64,
+    /// Simulator: the share of moments with the ball inside the view's footprint (none for
+    /// the real match).
+    pub ball_in_view: Option<f64>,
     pub smoothness: Smoothness,
 }
 
@@ -550,12 +590,15 @@ pub struct CameramanStats {
 
 #[derive(Debug, Serialize)]
 pub struct FramingEvalReport {
+    /// The policy's style, and so the cameraman it is scored against.
+    pub style: FramingStyle,
     pub real_frames_scored: u64,
-    pub real_side_mirrored: bool,
-    /// SkillCorner's second half, from the ball alone, at the real median field of view.
+    pub real_side_mirrored: Option<bool>,
+    /// SkillCorner's second half, from the ball alone, at the real median field of view
+    /// (none for a tight policy: the real match's camera is a main one).
     pub real_held_out: Vec<Row>,
-    /// The simulator (seed `sim_seed`, not learnt from): footprint IoU against the
-    /// calibrated cameraman's.
+    /// The simulator (seed `sim_seed`, not learnt from): footprint IoU against the style's
+    /// cameraman's (the calibrated main one, or the tight operator).
     pub sim_seed: u64,
     pub sim: Vec<Row>,
     pub cameraman: CameramanStats,
@@ -575,8 +618,7 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
     sab / (saa * sbb).sqrt()
 }
 
-fn cameraman_stats(run: &[SimMoment]) -> CameramanStats {
-    let mount = sim_mount();
+fn cameraman_stats(mount: &Mount, run: &[SimMoment]) -> CameramanStats {
     let fov: Vec<f64> = run.iter().map(|m| m.view.fov_deg).collect();
     let tilt: Vec<f64> = run.iter().map(|m| -m.view.tilt_deg).collect();
     let pans: Vec<f64> = run.iter().map(|m| m.view.pan_deg).collect();
@@ -615,20 +657,13 @@ fn cameraman_stats(run: &[SimMoment]) -> CameramanStats {
     }
 }
 
-pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
-    if !(args.sim_secs.is_finite() && (10.0..=36_000.0).contains(&args.sim_secs)) {
-        bail!("--sim-secs {} must be within 10..=36000", args.sim_secs);
-    }
-    let file = PolicyFile::load(&args.policy)?;
-    let data = real_data(&args.data)?;
+/// The policy scored on SkillCorner's second half (from the ball alone, at the real median
+/// field of view) beside the baselines, and the real camera's own smoothness; and the frames
+/// scored.
+fn score_real(file: &PolicyFile, data: &RealData) -> (Vec<Row>, u64) {
     let kinds = [PolicyKind::Knn, PolicyKind::Autoregressive];
-    let name = |k: PolicyKind| match k {
-        PolicyKind::Knn => "knn",
-        PolicyKind::Autoregressive => "autoregressive",
-    };
-
-    // SkillCorner's second half, from the ball alone.
-    let runs = real_moments(&data, 2);
+    let name = |k: PolicyKind| k.name();
+    let runs = real_moments(data, 2);
     let mut real_rows = Vec::new();
     let mut scored = 0u64;
     let real_view = |framing: Framing| {
@@ -696,6 +731,7 @@ pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
             name: label,
             score: sum / n.max(1) as f64,
             share_at_target: at_target as f64 / n.max(1) as f64,
+            ball_in_view: None,
             smoothness: smooth,
         });
     }
@@ -705,7 +741,7 @@ pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
         let run_pans: Vec<Vec<f64>> = runs
             .iter()
             .map(|run| {
-                smoothed_views(&data, run)
+                smoothed_views(data, run)
                     .iter()
                     .map(|v| v.pan_deg)
                     .collect()
@@ -716,13 +752,37 @@ pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
             name: "the real camera (fitted, averaged over 1 s)".into(),
             score: f64::NAN,
             share_at_target: f64::NAN,
+            ball_in_view: None,
             smoothness: smooth,
         });
     }
+    (real_rows, scored)
+}
 
-    // The simulator: against the calibrated cameraman.
-    let mount = sim_mount();
-    let run = sim_run(args.seed, args.sim_secs)?;
+pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
+    if !(args.sim_secs.is_finite() && (10.0..=36_000.0).contains(&args.sim_secs)) {
+        bail!("--sim-secs {} must be within 10..=36000", args.sim_secs);
+    }
+    let file = PolicyFile::load(&args.policy)?;
+    let style = file.provenance.style;
+    // The real match's camera is a main one: a tight policy is scored in the simulator alone.
+    let data = match style {
+        FramingStyle::Wide => Some(real_data(&args.data)?),
+        FramingStyle::Tight => None,
+    };
+    let (real_rows, scored) = data
+        .as_ref()
+        .map(|d| score_real(&file, d))
+        .unwrap_or_default();
+    let kinds = [PolicyKind::Knn, PolicyKind::Autoregressive];
+    let name = |k: PolicyKind| k.name();
+
+    // The simulator: against the style's cameraman.
+    let (mount, run) = sim_run(args.seed, args.sim_secs, style)?;
+    let cameraman = match style {
+        FramingStyle::Wide => "the calibrated cameraman",
+        FramingStyle::Tight => "the tight operator",
+    };
     let truth: Vec<Vec<[f64; 2]>> = run.iter().map(|m| mount.footprint(m.view)).collect();
     let mut sim_rows = Vec::new();
     let mut step_us = Vec::new();
@@ -741,20 +801,27 @@ pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
         "cameraman_fov_deg".into(),
     ];
     let score_views = |label: String, views: &[Option<View>]| {
-        let (mut sum, mut at, mut n) = (0.0, 0u64, 0u64);
+        let (mut sum, mut at, mut n, mut ball_in) = (0.0, 0u64, 0u64, 0u64);
         let mut pans = Vec::new();
-        for (v, t) in views.iter().zip(&truth) {
+        for ((v, t), m) in views.iter().zip(&truth).zip(&run) {
             let Some(v) = v else { continue };
-            let iou = geometry::iou(&mount.footprint(*v), t);
+            let footprint = mount.footprint(*v);
+            let iou = geometry::iou(&footprint, t);
             sum += iou;
             at += u64::from(iou >= 0.85);
             n += 1;
+            ball_in += u64::from(
+                m.moment
+                    .ball
+                    .is_some_and(|b| geometry::contains(&footprint, b)),
+            );
             pans.push(v.pan_deg);
         }
         Row {
             name: label,
             score: sum / n.max(1) as f64,
             share_at_target: at as f64 / n.max(1) as f64,
+            ball_in_view: Some(ball_in as f64 / n.max(1) as f64),
             smoothness: smoothness(&pans, SIM_DT_S * SAMPLE_EVERY as f64),
         }
     };
@@ -834,7 +901,7 @@ pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
         &held,
     ));
     let mut cameraman_row = score_views(
-        "the calibrated cameraman".into(),
+        cameraman.into(),
         &run.iter().map(|m| Some(m.view)).collect::<Vec<_>>(),
     );
     cameraman_row.score = 1.0;
@@ -864,7 +931,7 @@ pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
         };
         let lines = [
             crate::plot::Line {
-                label: "the calibrated cameraman".into(),
+                label: cameraman.into(),
                 colour: RGBColor(0, 0, 0),
                 panels: [
                     points(column("cameraman_pan_deg")),
@@ -888,12 +955,13 @@ pub fn eval(args: &FramingEvalArgs) -> anyhow::Result<FramingEvalReport> {
         crate::plot::framing(path, &lines)?;
     }
     Ok(FramingEvalReport {
+        style,
         real_frames_scored: scored,
-        real_side_mirrored: data.mirrored,
+        real_side_mirrored: data.map(|d| d.mirrored),
         real_held_out: real_rows,
         sim_seed: args.seed,
         sim: sim_rows,
-        cameraman: cameraman_stats(&run),
+        cameraman: cameraman_stats(&mount, &run),
         step_us,
     })
 }
@@ -935,8 +1003,9 @@ mod tests {
 
 #[derive(Debug, clap::Args)]
 pub struct FramingScoreArgs {
-    /// The run's configuration: its simulated [source] (seed, frame rate; the cameraman
-    /// scored against is the calibrated one) and control.robot_mount_m.
+    /// The run's configuration: its simulated [source] (seed, frame rate), control.robot_mount_m
+    /// and control.policy_path (the cameraman scored against is the policy's style's: the
+    /// calibrated main one, or the tight operator).
     #[arg(long)]
     pub config: PathBuf,
     /// The camera's latency log of the run (`pitchcam run --latency-csv`): the head's pose
@@ -948,7 +1017,8 @@ pub struct FramingScoreArgs {
     pub report: Option<PathBuf>,
 }
 
-/// How the robot framed a run, against the calibrated cameraman of the same frames.
+/// How the robot framed a run, against the cameraman of its policy's style (the calibrated
+/// main one, or the tight operator) on the same frames.
 #[derive(Debug, Serialize)]
 pub struct FramingScoreReport {
     pub frames: u64,
@@ -959,6 +1029,10 @@ pub struct FramingScoreReport {
     /// Degrees, the robot's pose less the cameraman's.
     pub pan_error_deg: Spread,
     pub fov_error_deg: Spread,
+    /// The share of frames with the ball inside the view's footprint: the robot's, and the
+    /// cameraman's.
+    pub ball_in_view: f64,
+    pub cameraman_ball_in_view: f64,
     pub robot: Smoothness,
     pub cameraman: Smoothness,
 }
@@ -976,23 +1050,30 @@ pub fn score(args: &FramingScoreArgs) -> anyhow::Result<FramingScoreReport> {
     }
     let fps = source.fps.unwrap_or(25.0);
     let rows = head_poses(&args.latency_csv)?;
-    let cameraman_mount = sim_mount();
+    let style = config.control.policy_style;
+    let role = role_of(style);
     let robot_mount = Mount(config.control.robot_mount_m);
     let mut feed = sim_feed(source.seed, fps)?;
+    let cameraman_mount = mount_of(&feed, role);
     let (mut ious, mut pan_err, mut fov_err) = (Vec::new(), Vec::new(), Vec::new());
     let (mut robot_pans, mut their_pans) = (Vec::new(), Vec::new());
+    let (mut ball_in, mut their_ball_in) = (0u64, 0u64);
     for (sequence, robot) in &rows {
         feed.advance_to(*sequence)?;
-        let ptz = feed.camera(CameraRole::Main).ptz;
+        let ball = feed.state().ball_m;
+        let ptz = feed.camera(role).ptz;
         let theirs = View {
             pan_deg: ptz.pan_deg,
             tilt_deg: ptz.tilt_deg,
             fov_deg: ptz.fov_deg,
         };
-        ious.push(geometry::iou(
-            &robot_mount.footprint(*robot),
-            &cameraman_mount.footprint(theirs),
-        ));
+        let (ours, their_print) = (
+            robot_mount.footprint(*robot),
+            cameraman_mount.footprint(theirs),
+        );
+        ball_in += u64::from(geometry::contains(&ours, [ball[0], ball[1]]));
+        their_ball_in += u64::from(geometry::contains(&their_print, [ball[0], ball[1]]));
+        ious.push(geometry::iou(&ours, &their_print));
         pan_err.push(robot.pan_deg - theirs.pan_deg);
         fov_err.push(robot.fov_deg - theirs.fov_deg);
         robot_pans.push(robot.pan_deg);
@@ -1006,6 +1087,8 @@ pub fn score(args: &FramingScoreArgs) -> anyhow::Result<FramingScoreReport> {
         share_at_least_085: ious.iter().filter(|i| **i >= 0.85).count() as f64 / n,
         pan_error_deg: spread(&pan_err),
         fov_error_deg: spread(&fov_err),
+        ball_in_view: ball_in as f64 / n,
+        cameraman_ball_in_view: their_ball_in as f64 / n,
         robot: smoothness(&robot_pans, 1.0 / fps),
         cameraman: smoothness(&their_pans, 1.0 / fps),
     })
@@ -1070,7 +1153,8 @@ pub struct FramingClipArgs {
     /// Each picture's size, WIDTHxHEIGHT (the clip is twice as wide).
     #[arg(long, default_value = "640x360", value_parser = crate::parse_size)]
     pub size: (u32, u32),
-    /// The clip (H.264 MP4): the calibrated cameraman's picture left, the robot's right.
+    /// The clip (H.264 MP4): the cameraman's picture left (the calibrated main one's, or the
+    /// tight operator's for a tight policy), the robot's right.
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -1085,6 +1169,11 @@ pub fn clip(args: &FramingClipArgs) -> anyhow::Result<u64> {
     let fps = config.source.fps.unwrap_or(25.0);
     let mut sim = SimConfig::new(w, h, fps, config.source.seed);
     sim.cameraman = Cameraman::Broadcast;
+    // The cameraman of the policy's style films the left picture.
+    sim.feed = match config.control.policy_style {
+        FramingStyle::Wide => FeedKind::Main,
+        FramingStyle::Tight => FeedKind::Camera(CameraRole::Tight),
+    };
     sim.look = pitchcam_sim::SceneLook::from_config(&config.source.look, 0.0)?;
     let mut feed = SimFeed::new(&sim)?;
     let mut robot_view = pitchcam_sim::SceneView::new(&sim)?;

@@ -469,6 +469,9 @@ impl Report {
         let v_rejected = sum(vision, |s| s.rejected);
         let mut v_lost = sequence_losses(vision, end).min(published);
         let c_overflowed = sum(control, |s| s.overflowed);
+        // Control skips only when it frames from another pipeline's tracks: the frames that
+        // pipeline skipped.
+        let c_skipped = sum(control, |s| s.skipped);
         // A vision worker killed between sending a frame's features and counting them on its
         // board sent them all the same: control, which takes features one for one (not in
         // policy mode, where it takes tracks), processed them. One frame at most per
@@ -501,8 +504,9 @@ impl Report {
                 stage: "control".into(),
                 input: features,
                 processed: commands,
+                skipped: c_skipped,
                 overflowed: c_overflowed,
-                lost: features.saturating_sub(commands + c_overflowed),
+                lost: features.saturating_sub(commands + c_skipped + c_overflowed),
                 ..StageCounts::default()
             },
             StageCounts {
@@ -538,8 +542,8 @@ impl Report {
             );
         }
         let never_commanded = published.saturating_sub(received);
-        let unaccounted =
-            published as i64 - (received + v_skipped + v_rejected + lost + overflowed) as i64;
+        let unaccounted = published as i64
+            - (received + v_skipped + c_skipped + v_rejected + lost + overflowed) as i64;
         // Tracking is a branch beside control: it takes every features message, in order,
         // and its losses are its own (no command depends on it).
         let tracks = sum(tracking, |s| s.published);
@@ -1051,5 +1055,59 @@ mod tests {
             utc_text(951_782_400_000_000_000),
             "2000-02-29T00:00:00.000Z"
         );
+    }
+
+    /// A pipeline's service that saw frames 0..n, published `published` of them.
+    fn run(label: &str, n: u64, published: u64, skipped: u64) -> ServiceRun {
+        let mut stats = ServiceStats::new(label);
+        stats.received = published;
+        stats.published = published;
+        stats.skipped = skipped;
+        stats.first_sequence = Some(0);
+        stats.last_sequence = Some(n - 1);
+        stats.ended = true;
+        ServiceRun {
+            label: label.into(),
+            incarnations: vec![stats],
+            restart_ms: Vec::new(),
+            failed: false,
+            source_failed: false,
+        }
+    }
+
+    #[test]
+    fn frames_whose_tracks_another_pipeline_skipped_are_skipped_at_control_not_lost() {
+        // A tight robot framing from the master pipeline's tracks: its own 100 frames all
+        // reached its vision; the master skipped 4, so 96 tracks came and 96 commands went.
+        let text = "camera = \"tight\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\n[control]\nmode = \"policy\"\npolicy_path = \"t.policy\"\npolicy_tracks_camera = \"master\"\n";
+        let config = PipelineConfig::parse(text, std::path::Path::new("t.toml")).unwrap();
+        let build = |control_skipped: u64| {
+            let services = [
+                run("pitchcam-grabber", 100, 100, 0),
+                run("pitchcam-vision", 100, 100, 0),
+                run("pitchcam-control", 100, 96, control_skipped),
+                run("pitchcam-camera", 100, 96, 0),
+            ];
+            let processes = services
+                .iter()
+                .map(|s| ProcessRecord {
+                    name: s.label.clone(),
+                    pid: 1,
+                    exit: "ok".into(),
+                    scheduling: String::new(),
+                })
+                .collect();
+            Report::build(&config, &services, processes, Duration::from_secs(4))
+        };
+        let r = build(4);
+        let control = r.stages.iter().find(|s| s.stage == "control").unwrap();
+        assert_eq!((control.skipped, control.lost), (4, 0), "{control:?}");
+        assert_eq!(r.frames.unaccounted, 0, "{:?}", r.frames);
+        assert_eq!(r.outcome, "ok");
+        // Had control not counted them, they would be lost, and the run a recovery.
+        let r = build(0);
+        let control = r.stages.iter().find(|s| s.stage == "control").unwrap();
+        assert_eq!((control.skipped, control.lost), (0, 4), "{control:?}");
+        assert_eq!(r.outcome, "recovered");
     }
 }

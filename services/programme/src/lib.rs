@@ -117,7 +117,7 @@ pub fn run(options: &RecordOptions) -> Result<Recorded, RecordError> {
         // Opened with the pipeline's own settings, so that whichever process comes first
         // makes the service the others expect.
         set_frame_readers(config.frame_readers());
-        let frames = frames_topic(&node, &id)
+        let frames = frames_topic(&node, &config.picture_camera_id()?)
             .and_then(|t| t.subscriber())
             .map_err(|source| RecordError::Frames {
                 camera: config.camera.clone(),

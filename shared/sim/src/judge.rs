@@ -5,7 +5,7 @@
 
 use pitchcam_ptz::ground::{Mount, View, iou};
 use pitchcam_runtime::PipelineConfig;
-use pitchcam_runtime::config::ImitationMode;
+use pitchcam_runtime::config::{FramingStyle, ImitationMode};
 
 use crate::{CameraRole, PtzState, SimConfig, SimError, SimFeed};
 
@@ -23,6 +23,8 @@ pub struct Judged {
 /// Judges a robot's poses against the cameraman of a simulated source.
 pub struct FramingJudge {
     feed: SimFeed,
+    /// The camera whose operator the robot is judged against.
+    role: CameraRole,
     cameraman: Mount,
     robot: Mount,
 }
@@ -38,16 +40,23 @@ impl core::fmt::Debug for FramingJudge {
 
 impl FramingJudge {
     /// A judge for a pipeline whose robot films on its own (`control.mode = "policy"`) from a
-    /// simulated source, whose main camera's cameraman it is judged against; `None` for any
+    /// simulated source, judged against the cameraman of its policy's style
+    /// (`control.policy_style`: the main camera's, or the tight camera's); `None` for any
     /// other pipeline (there is no cameraman to judge against, or the robot copies one).
     pub fn of_pipeline(config: &PipelineConfig) -> Result<Option<Self>, SimError> {
         if config.source.uri != "sim" || config.control.mode != ImitationMode::Policy {
             return Ok(None);
         }
         let sim = SimConfig::from_source(&config.source)?;
-        let p = sim.cameraman.camera(sim.width, sim.height).position_m;
+        let role = match config.control.policy_style {
+            FramingStyle::Wide => CameraRole::Main,
+            FramingStyle::Tight => CameraRole::Tight,
+        };
+        let feed = SimFeed::new(&sim)?;
+        let p = feed.camera(role).position_m;
         Ok(Some(Self {
-            feed: SimFeed::new(&sim)?,
+            feed,
+            role,
             cameraman: Mount([p.x, p.y, p.z]),
             robot: Mount(config.control.robot_mount_m),
         }))
@@ -68,7 +77,7 @@ impl FramingJudge {
             return None;
         }
         self.feed.advance_to(sequence).ok()?;
-        let ptz = self.feed.camera(CameraRole::Main).ptz;
+        let ptz = self.feed.camera(self.role).ptz;
         let theirs = View {
             pan_deg: ptz.pan_deg,
             tilt_deg: ptz.tilt_deg,
@@ -160,5 +169,39 @@ robot_mount_m = [0.0, -101.0, 16.0]
         };
         assert_eq!(judge.judge(600, nan), None);
         assert_eq!(judge.judge(10, truth.camera(CameraRole::Main).ptz), None);
+    }
+
+    #[test]
+    fn a_tight_robot_is_judged_against_the_tight_operator() {
+        let text = format!(
+            "{}policy_style = \"tight\"\n",
+            "camera = \"tight\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\nseed = 4\nfeed = \"master\"\n[control]\nmode = \"policy\"\npolicy_path = \"t.policy\"\nrobot_mount_m = [-6.0, -58.0, 9.0]\n"
+        );
+        let config = PipelineConfig::parse(&text, std::path::Path::new("judge.toml")).unwrap();
+        let sim = SimConfig::from_source(&config.source).unwrap();
+        let mut truth = SimFeed::new(&sim).unwrap();
+        let mut judge = FramingJudge::of_pipeline(&config).unwrap().unwrap();
+        let (mut tight, mut main) = (FramingCounts::default(), FramingCounts::default());
+        let mut as_wide = FramingJudge::of_pipeline(
+            &PipelineConfig::parse(
+                &text.replace("policy_style = \"tight\"\n", ""),
+                std::path::Path::new("judge.toml"),
+            )
+            .unwrap(),
+        )
+        .unwrap()
+        .unwrap();
+        for sequence in (0..500).step_by(5) {
+            truth.advance_to(sequence).unwrap();
+            let ptz = truth.camera(CameraRole::Tight).ptz;
+            let j = judge.judge(sequence, ptz).unwrap();
+            tight.add(j.iou, j.pan_error_deg);
+            let j = as_wide.judge(sequence, ptz).unwrap();
+            main.add(j.iou, j.pan_error_deg);
+        }
+        // The tight operator's own pose from his mount: his footprint.
+        assert!(tight.iou_mean().unwrap() > 0.999, "{tight:?}");
+        // The same pose judged against the main camera's wide view: far from it.
+        assert!(main.iou_mean().unwrap() < 0.5, "{main:?}");
     }
 }

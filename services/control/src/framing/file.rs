@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use pitchcam_runtime::config::FramingStyle;
 use serde::{Deserialize, Serialize};
 
 use super::policy::{Knn, Policy, PolicyKind, Sample, lead_targets, learn_dynamics};
@@ -15,8 +16,11 @@ pub const VERSION: u32 = 1;
 /// Where the samples came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
+    /// What the samples framed (files from before styles say nothing: wide).
+    #[serde(default)]
+    pub style: FramingStyle,
     pub seed: u64,
-    /// Seconds of the calibrated simulated cameraman, and the samples they gave.
+    /// Seconds of the simulated cameraman, and the samples they gave.
     pub sim_secs: f64,
     pub sim_samples: u64,
     /// Frames of the real match's first half, and the samples they gave.

@@ -43,6 +43,40 @@ pub enum FramingPolicyKind {
     Knn,
 }
 
+/// What a framing policy frames: how the cameraman it learnt from filmed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FramingStyle {
+    /// Play, wide: the calibrated main cameraman's framing, and the real main camera's.
+    #[default]
+    Wide,
+    /// The player on the ball, tight: the simulator's tight operator's framing, about 7 m
+    /// across at the player (the simulator alone: the real match's is a main camera).
+    Tight,
+}
+
+impl FramingStyle {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Wide => "wide",
+            Self::Tight => "tight",
+        }
+    }
+}
+
+impl std::str::FromStr for FramingStyle {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "wide" => Ok(Self::Wide),
+            "tight" => Ok(Self::Tight),
+            other => Err(format!(
+                "{other:?} is not a framing style: \"wide\" (play, as the main camera) or \"tight\" (the player on the ball)"
+            )),
+        }
+    }
+}
+
 /// Control: the inverse model that turns image motion into PTZ commands.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -77,6 +111,11 @@ pub struct ControlConfig {
     pub policy_path: Option<PathBuf>,
     /// Policy mode: `autoregressive` or `knn`.
     pub policy_kind: FramingPolicyKind,
+    /// Policy mode: what the robot frames, `wide` (play) or `tight` (the player on the
+    /// ball). The policy file must be of this style (`pitchcam learn-framing --style`); a
+    /// simulated run is judged against that style's cameraman (the main camera's, or the
+    /// tight camera's).
+    pub policy_style: FramingStyle,
     /// Policy mode: the camera whose tracks (with pitch positions) feed the policy; unset:
     /// the pipeline's own.
     pub policy_tracks_camera: Option<String>,
@@ -113,6 +152,7 @@ impl Default for ControlConfig {
             anchor_max_dps: 10.0,
             policy_path: None,
             policy_kind: FramingPolicyKind::Autoregressive,
+            policy_style: FramingStyle::Wide,
             policy_tracks_camera: None,
             robot_mount_m: [0.0, -101.0, 16.0],
             policy_settle_secs: 0.3,

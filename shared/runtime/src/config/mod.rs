@@ -19,7 +19,9 @@ pub use bridge::{BRIDGED_TOPICS, BridgeConfig, BridgeMode, BridgeRoute};
 pub use camera_head::{CameraHeadConfig, ViscaConfig};
 use check::invalid;
 pub use check::{check_count, check_range};
-pub use control::{ControlConfig, Fallback, FramingPolicyKind, ImitationMode, InverseModelKind};
+pub use control::{
+    ControlConfig, Fallback, FramingPolicyKind, FramingStyle, ImitationMode, InverseModelKind,
+};
 pub use monitor::{MetricsConfig, MonitorConfig};
 pub use priority::{MAX_CPU_DMA_LATENCY_US, PriorityConfig};
 pub use source::{
@@ -137,6 +139,22 @@ impl PipelineConfig {
             value: format!("{:?}", self.camera),
             reason: e.to_string(),
         })
+    }
+
+    /// Whose frames are this pipeline's picture when a director puts it on air: a robot
+    /// filming on its own (policy mode) whose head renders its view, that view's
+    /// (`camera_head.view_camera`: the master view it frames from is not what it films);
+    /// any other pipeline, its own camera's.
+    pub fn picture_camera_id(&self) -> Result<CameraId, ConfigError> {
+        if self.camera_head.render_view && self.control.mode == ImitationMode::Policy {
+            CameraId::new(&self.camera_head.view_camera).map_err(|e| ConfigError::Invalid {
+                key: "camera_head.view_camera",
+                value: format!("{:?}", self.camera_head.view_camera),
+                reason: e.to_string(),
+            })
+        } else {
+            self.camera_id()
+        }
     }
 
     /// Checks values that parse but cannot work: each section's, then their combinations.
