@@ -1,7 +1,8 @@
 //! The programme recorder: follows the director's programme (`pitchcam/programme`) and
 //! writes the picture of the camera on air to one video file: the cut the director makes, as
 //! a viewer would see it. Each frame is read where its grabber wrote it (a `Mat` over the
-//! shared-memory sample), scaled to the recording's size and labelled with its camera; the
+//! shared-memory sample; for a robot filming on its own, its rendered view, where its camera
+//! process wrote it), scaled to the recording's size and labelled with its camera; the
 //! other cameras' frames are let go unread. The file keeps the cameras' clock: a frame goes
 //! to the file's frame of its capture time (a faster camera's extra frames are dropped, and
 //! a gap, a slower camera or a frame skipped upstream holds the last picture), so the file

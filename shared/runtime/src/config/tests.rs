@@ -60,19 +60,47 @@ fn the_autonomous_example_films_from_the_master_view_through_the_policy() {
 }
 
 #[test]
-fn the_director_examples_film_the_simulators_tight_and_behind_goal_cameras() {
-    for (file, feed, camera) in [
-        ("director-tight.toml", "tight", "tight"),
-        ("director-behind.toml", "behind-goal", "behind"),
-    ] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../config")
-            .join(file);
-        let c = PipelineConfig::load(&path).unwrap();
-        assert_eq!(c.source.feed, feed, "{file}");
-        assert_eq!(c.camera.to_string(), camera, "{file}");
-        assert_eq!(c.source.extra_frame_readers, 1, "{file}");
+fn the_director_examples_are_a_tight_robot_and_the_simulators_behind_goal_camera() {
+    let load = |file: &str| {
+        PipelineConfig::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../config")
+                .join(file),
+        )
+        .unwrap()
+    };
+    // The tight robot films on its own from the master pipeline's tracks, in a tight style,
+    // from the tight camera's mount; its picture on the programme is its rendered view.
+    let tight = load("director-tight.toml");
+    assert_eq!(tight.camera.to_string(), "tight");
+    assert_eq!(tight.control.mode, ImitationMode::Policy);
+    assert_eq!(tight.control.policy_style, FramingStyle::Tight);
+    assert_eq!(
+        tight.control.policy_tracks_camera.as_deref(),
+        Some("master")
+    );
+    assert!(!tight.tracking.enabled);
+    assert_eq!(
+        tight.picture_camera_id().unwrap().to_string(),
+        "tight-robot"
+    );
+    let behind = load("director-behind.toml");
+    assert_eq!(behind.source.feed, "behind-goal");
+    assert_eq!(behind.picture_camera_id().unwrap().to_string(), "behind");
+    let master = load("autonomous.toml");
+    assert_eq!(master.picture_camera_id().unwrap().to_string(), "robot");
+    for c in [&tight, &behind, &master] {
+        assert_eq!(c.source.extra_frame_readers, 1, "{}", c.camera);
     }
+    // A robot that imitates shows its own camera's picture, though it renders its view.
+    let mut imitating = tight.clone();
+    imitating.control.mode = ImitationMode::Anchored;
+    assert_eq!(imitating.picture_camera_id().unwrap().to_string(), "tight");
+    // A policy style other than the two is refused by name.
+    let e = parse("camera = \"c\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\n[control]\npolicy_style = \"close\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`close`") && e.contains("`tight`"), "{e}");
     // Every simulator feed is taken; another is refused by name.
     for feed in SIM_FEEDS {
         parse(&format!("camera = \"c\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\npace = \"timer\"\nfeed = \"{feed}\"\n"))
