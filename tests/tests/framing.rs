@@ -435,3 +435,42 @@ fn a_tight_robot_frames_the_player_on_the_ball_from_the_master_pipelines_tracks(
         "live {l} against offline {o}: {live}"
     );
 }
+
+/// A robot framing from another pipeline's tracks, started without that pipeline, says so
+/// (its head holds its pose; its frames are never commanded, and counted so).
+#[test]
+fn a_robot_without_the_tracks_it_frames_from_says_so() {
+    let _one = exclusive();
+    let iso = Isolation::new("notracks");
+    let tight_policy = iso.path("tight.policy");
+    learn_tight(&tight_policy, 60.0);
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/director-tight.toml"),
+    )
+    .unwrap()
+    .replace("camera = \"tight\"", "camera = \"lonetight\"")
+    .replace(
+        "policy_path = \"models/framing-tight.policy\"",
+        &format!("policy_path = {:?}", tight_policy.display().to_string()),
+    )
+    .replace(
+        "policy_tracks_camera = \"master\"",
+        "policy_tracks_camera = \"nomaster\"",
+    )
+    .replace(
+        "view_camera = \"tight-robot\"",
+        "view_camera = \"lonetightrobot\"",
+    );
+    let config = iso.config("tight.toml", &text);
+    let (mut command, report, _) = iso.pipeline(&config);
+    let out = command.args(["--frames", "100"]).output().unwrap();
+    let err = stderr(&out);
+    assert!(
+        err.contains("no tracks from camera nomaster for 2 s"),
+        "{err}"
+    );
+    let r = json(&report);
+    assert_eq!(r["frames"]["published"], 100, "{r}");
+    assert_eq!(r["frames"]["never_commanded"], 100, "{r}");
+    assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
+}

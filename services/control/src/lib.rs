@@ -26,7 +26,7 @@ use pitchcam_messages::{
 use pitchcam_runtime::config::{ControlConfig, Fallback, ImitationMode, InverseModelKind};
 use pitchcam_runtime::ipc::NodeSetupError;
 use pitchcam_runtime::service::{ExitKind, ServiceContext};
-use pitchcam_runtime::worker::{Flow, WaitError, on_any_wakeup};
+use pitchcam_runtime::worker::{Flow, WaitError, Wake, on_any_wakeup};
 use pitchcam_runtime::{ServiceStats, monotonic_ns};
 
 pub use inverse::HandInverseModel;
@@ -188,6 +188,10 @@ pub fn run(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
     Ok(stats)
 }
 
+/// How long without tracks before control says so, and how often it looks.
+const TRACKS_SILENT: std::time::Duration = std::time::Duration::from_secs(2);
+const TRACKS_SILENCE_CHECK: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Policy mode: tracks in, commands out, through the framing policy ([`autonomous`]). Every
 /// tracks message is used, in order; the frames the tracks skipped are told the camera as
 /// upstream skips.
@@ -222,14 +226,39 @@ fn run_autonomous(ctx: &ServiceContext) -> Result<ServiceStats, ControlError> {
         tracks = tracks.name(),
         "control attached: filming on its own"
     );
+    // Silence on the tracks is told once per silence (a pipeline framing from another's
+    // tracks, started without it, would otherwise wait without a word).
+    let mut last_tracks = std::time::Instant::now();
+    let mut told_silent = false;
     on_any_wakeup(
         &[tracks.listener(), poses.listener()],
-        None,
-        |_| -> Result<Flow, ControlError> {
+        Some(TRACKS_SILENCE_CHECK),
+        |wake| -> Result<Flow, ControlError> {
+            if wake == Wake::Interval {
+                let silent = last_tracks.elapsed();
+                if silent >= TRACKS_SILENT && !told_silent {
+                    told_silent = true;
+                    tracing::warn!(
+                        tracks = tracks.name(),
+                        silent_s = silent.as_secs(),
+                        "no tracks from camera {tracks_camera} for {} s: the head holds its pose; is that camera's pipeline (or a bridge importing its tracks) running?",
+                        silent.as_secs()
+                    );
+                }
+                return Ok(Flow::Continue);
+            }
             while let Some(pose) = poses.receive_value()? {
                 autonomous.note_pose(&pose);
             }
             while let Some(message) = tracks.receive_value()? {
+                last_tracks = std::time::Instant::now();
+                if told_silent {
+                    told_silent = false;
+                    tracing::info!(
+                        tracks = tracks.name(),
+                        "tracks from camera {tracks_camera} again"
+                    );
+                }
                 let end = message.flags & flags::END_OF_STREAM != 0;
                 if !end && stats.already_seen(message.stamp.sequence) {
                     continue;
