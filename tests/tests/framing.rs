@@ -145,6 +145,25 @@ fn positions_at_any_rate_are_framed_and_a_malformed_line_is_named_and_writes_not
     assert!(!bad_out.exists());
 }
 
+/// `pitchcam framing score` of a run's latency log: its report.
+fn framing_score(iso: &Isolation, config: &Path, csv: &Path) -> serde_json::Value {
+    let score_path = iso.path("score.json");
+    let out = iso
+        .command(&bin("pitchcam"))
+        .args(["framing", "score", "--config"])
+        .arg(config)
+        .arg("--latency-csv")
+        .arg(csv)
+        .arg("--report")
+        .arg(&score_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let s = json(&score_path);
+    eprintln!("{s:#}");
+    s
+}
+
 #[test]
 fn the_robot_films_a_new_match_on_its_own_from_the_master_views_tracks() {
     let _one = exclusive();
@@ -178,20 +197,7 @@ fn the_robot_films_a_new_match_on_its_own_from_the_master_views_tracks() {
     assert!(out.status.success(), "{}", stderr(&out));
     let r = json(&report);
     assert_eq!(r["frames"]["unaccounted"], 0, "{r}");
-    let score_path = iso.path("score.json");
-    let out = iso
-        .command(&bin("pitchcam"))
-        .args(["framing", "score", "--config"])
-        .arg(&config)
-        .arg("--latency-csv")
-        .arg(&csv)
-        .arg("--report")
-        .arg(&score_path)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    let s = json(&score_path);
-    eprintln!("{s:#}");
+    let s = framing_score(&iso, &config, &csv);
     assert!(s["frames"].as_u64().unwrap() >= 350, "{s}");
     // Footprint IoU against the calibrated cameraman: 0.84 measured here (15 s, the
     // hand-written inverse model, a policy learnt from 300 s), 0.85-0.89 over 30 s with the
@@ -395,20 +401,7 @@ fn a_tight_robot_frames_the_player_on_the_ball_from_the_master_pipelines_tracks(
         "{t}"
     );
 
-    let score_path = iso.path("score.json");
-    let out = iso
-        .command(&bin("pitchcam"))
-        .args(["framing", "score", "--config"])
-        .arg(&tight)
-        .arg("--latency-csv")
-        .arg(&csv)
-        .arg("--report")
-        .arg(&score_path)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    let s = json(&score_path);
-    eprintln!("{s:#}");
+    let s = framing_score(&iso, &tight, &csv);
     assert!(s["frames"].as_u64().unwrap() >= 450, "{s}");
     // Against the tight operator, over these 20 s (the first second the robot catches up
     // from its start pose): footprint IoU 0.53-0.54 and the ball in view on 0.57-0.58 of the

@@ -267,17 +267,32 @@ mod tests {
 
     const CONFIG: &str = "camera = \"viewtest\"\n[source]\nuri = \"sim\"\nwidth = 320\nheight = 180\nfps = 25\nseed = 9\n[camera_head]\nrender_view = true\nview_camera = \"viewtest-robot\"\n";
 
-    #[test]
-    fn the_robot_sees_the_demonstrators_world_from_where_its_head_points() {
-        let config = PipelineConfig::parse(CONFIG, std::path::Path::new("test.toml")).unwrap();
-        let prefix = format!("pct_view_{}_", std::process::id());
-        let _leftovers = pitchcam_runtime::ipc::LeftoversRemoved::on_drop(&prefix);
+    type ViewSubscriber = pitchcam_messages::TopicSubscriber<[u8], FrameHeader>;
+
+    /// A node of its own (under a prefix of `name`, removed at the end) and a subscriber to
+    /// the view's frames.
+    fn view_topic(
+        name: &str,
+    ) -> (
+        pitchcam_runtime::ipc::LeftoversRemoved,
+        iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+        ViewSubscriber,
+    ) {
+        let prefix = format!("{name}_{}_", std::process::id());
+        let leftovers = pitchcam_runtime::ipc::LeftoversRemoved::on_drop(&prefix);
         let node = pitchcam_runtime::ipc::node_with_prefix("view-test", &prefix).unwrap();
-        let camera_id = CameraId::new("viewtest-robot").unwrap();
-        let subscriber = frames_topic(&node, &camera_id)
+        let subscriber = frames_topic(&node, &CameraId::new("viewtest-robot").unwrap())
             .unwrap()
             .subscriber()
             .unwrap();
+        (leftovers, node, subscriber)
+    }
+
+    #[test]
+    fn the_robot_sees_the_demonstrators_world_from_where_its_head_points() {
+        let config = PipelineConfig::parse(CONFIG, std::path::Path::new("test.toml")).unwrap();
+        let (_leftovers, node, subscriber) = view_topic("pct_view");
+        let camera_id = CameraId::new("viewtest-robot").unwrap();
         let mut view = RobotView::new(&node, &config).unwrap();
 
         // The head starts where the cameraman starts: frame 0 must be the demonstrator's frame 0.
@@ -349,14 +364,7 @@ mod tests {
             CONFIG.replace("seed = 9\n", "seed = 9\nfeed = \"tight\"\n")
         );
         let config = PipelineConfig::parse(&text, std::path::Path::new("test.toml")).unwrap();
-        let prefix = format!("pct_view_mount_{}_", std::process::id());
-        let _leftovers = pitchcam_runtime::ipc::LeftoversRemoved::on_drop(&prefix);
-        let node = pitchcam_runtime::ipc::node_with_prefix("view-test", &prefix).unwrap();
-        let camera_id = CameraId::new("viewtest-robot").unwrap();
-        let subscriber = frames_topic(&node, &camera_id)
-            .unwrap()
-            .subscriber()
-            .unwrap();
+        let (_leftovers, node, subscriber) = view_topic("pct_view_mount");
         let mut view = RobotView::new(&node, &config).unwrap();
         let sim = SimConfig::from_source(&config.source).unwrap();
         let mut feed = SimFeed::new(&sim).unwrap();
