@@ -39,7 +39,8 @@ pub struct LearnFramingArgs {
     pub sim_secs: f64,
     /// The folder holding SkillCorner's Bayern-Dortmund sample
     /// (skillcorner_structured_data.json and skillcorner_match_data.json; scripts/fetch-data
-    /// puts them in data/kloppy). Its first half is learnt from.
+    /// puts them in data/kloppy). Its first half is learnt from (not by a tight policy, which
+    /// reads none of it).
     #[arg(long, default_value = "data/kloppy")]
     pub data: PathBuf,
 }
@@ -72,7 +73,8 @@ pub struct FramingEvalArgs {
     /// The policy file.
     #[arg(long)]
     pub policy: PathBuf,
-    /// The folder holding SkillCorner's sample; its second half is scored.
+    /// The folder holding SkillCorner's sample; its second half is scored (not for a tight
+    /// policy: the real match's camera is a main one, and nothing of it is read).
     #[arg(long, default_value = "data/kloppy")]
     pub data: PathBuf,
     /// Seed of the simulated match scored (not one learnt from).

@@ -43,8 +43,9 @@ enum Commands {
     /// error and query time.
     Learn(pitchcam::learn::LearnArgs),
     /// Learn the framing policy (KNN and autoregressive) from the calibrated simulated
-    /// cameraman and the first half of SkillCorner's broadcast tracking of a real match, and
-    /// write it to a policy file. The same seed gives the same file, byte for byte.
+    /// cameraman and the first half of SkillCorner's broadcast tracking of a real match (or,
+    /// with --style tight, from the simulator's tight operator alone), and write it to a
+    /// policy file. The same seed gives the same file, byte for byte.
     LearnFraming(pitchcam::framing::LearnFramingArgs),
     /// Frame a match from positions on the pitch with a learnt policy: one camera pose and
     /// footprint per moment.
@@ -97,11 +98,12 @@ enum FramingCommands {
     /// Score a policy file; print (and with --report write) the comparison as JSON.
     Eval(pitchcam::framing::FramingEvalArgs),
     /// Score how a simulated run in policy mode framed the match (from the camera's latency
-    /// log) against the calibrated cameraman of the same frames: footprint IoU, pose error,
+    /// log) against the cameraman of its policy's style on the same frames (the calibrated
+    /// main one, or the tight operator): footprint IoU, pose error, the ball in view,
     /// smoothness.
     Score(pitchcam::framing::FramingScoreArgs),
-    /// A side-by-side clip of a simulated run in policy mode: the calibrated cameraman's
-    /// picture and the robot's, frame by frame.
+    /// A side-by-side clip of a simulated run in policy mode: the cameraman's picture (of the
+    /// policy's style) and the robot's, frame by frame.
     Clip(pitchcam::framing::FramingClipArgs),
 }
 

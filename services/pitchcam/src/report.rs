@@ -469,9 +469,20 @@ impl Report {
         let v_rejected = sum(vision, |s| s.rejected);
         let mut v_lost = sequence_losses(vision, end).min(published);
         let c_overflowed = sum(control, |s| s.overflowed);
-        // Control skips only when it frames from another pipeline's tracks: the frames that
-        // pipeline skipped.
-        let c_skipped = sum(control, |s| s.skipped);
+        // Control framing from another pipeline's tracks skips the frames that pipeline
+        // skipped (the gaps in the tracks' sequences); any other control's skips are its
+        // upstream's, counted there.
+        let foreign_tracks = config.control.mode == pitchcam_runtime::config::ImitationMode::Policy
+            && config
+                .control
+                .policy_tracks_camera
+                .as_deref()
+                .is_some_and(|c| c != config.camera);
+        let c_skipped = if foreign_tracks {
+            sum(control, |s| s.skipped)
+        } else {
+            0
+        };
         // A vision worker killed between sending a frame's features and counting them on its
         // board sent them all the same: control, which takes features one for one (not in
         // policy mode, where it takes tracks), processed them. One frame at most per
@@ -1109,5 +1120,35 @@ mod tests {
         let control = r.stages.iter().find(|s| s.stage == "control").unwrap();
         assert_eq!((control.skipped, control.lost), (0, 4), "{control:?}");
         assert_eq!(r.outcome, "recovered");
+    }
+
+    #[test]
+    fn a_control_on_its_own_pipelines_messages_adds_no_skips_of_its_own() {
+        // Imitating, control counts the gaps its upstream left (vision's losses, its own
+        // buffer's overflow) as skipped on its board: they are counted where they were made.
+        let text =
+            "camera = \"main\"\n[source]\nuri = \"sim\"\nwidth = 64\nheight = 36\nfps = 25\n";
+        let config = PipelineConfig::parse(text, std::path::Path::new("m.toml")).unwrap();
+        let mut vision = run("pitchcam-vision", 100, 98, 0);
+        vision.incarnations[0].received = 100;
+        let services = [
+            run("pitchcam-grabber", 100, 100, 0),
+            vision,
+            run("pitchcam-control", 100, 98, 2),
+            run("pitchcam-camera", 100, 98, 0),
+        ];
+        let processes = services
+            .iter()
+            .map(|s| ProcessRecord {
+                name: s.label.clone(),
+                pid: 1,
+                exit: "ok".into(),
+                scheduling: String::new(),
+            })
+            .collect();
+        let r = Report::build(&config, &services, processes, Duration::from_secs(4));
+        let control = r.stages.iter().find(|s| s.stage == "control").unwrap();
+        assert_eq!((control.skipped, control.lost), (0, 0), "{control:?}");
+        assert_eq!(r.frames.unaccounted, 0, "{:?}", r.frames);
     }
 }
