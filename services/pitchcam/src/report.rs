@@ -1086,6 +1086,20 @@ mod tests {
         }
     }
 
+    /// The report of a 4 s run of `services`, each one process that exited well.
+    fn report(config: &PipelineConfig, services: &[ServiceRun]) -> Report {
+        let processes = services
+            .iter()
+            .map(|s| ProcessRecord {
+                name: s.label.clone(),
+                pid: 1,
+                exit: "ok".into(),
+                scheduling: String::new(),
+            })
+            .collect();
+        Report::build(config, services, processes, Duration::from_secs(4))
+    }
+
     #[test]
     fn frames_whose_tracks_another_pipeline_skipped_are_skipped_at_control_not_lost() {
         // A tight robot framing from the master pipeline's tracks: its own 100 frames all
@@ -1099,16 +1113,7 @@ mod tests {
                 run("pitchcam-control", 100, 96, control_skipped),
                 run("pitchcam-camera", 100, 96, 0),
             ];
-            let processes = services
-                .iter()
-                .map(|s| ProcessRecord {
-                    name: s.label.clone(),
-                    pid: 1,
-                    exit: "ok".into(),
-                    scheduling: String::new(),
-                })
-                .collect();
-            Report::build(&config, &services, processes, Duration::from_secs(4))
+            report(&config, &services)
         };
         let r = build(4);
         let control = r.stages.iter().find(|s| s.stage == "control").unwrap();
@@ -1137,16 +1142,7 @@ mod tests {
             run("pitchcam-control", 100, 98, 2),
             run("pitchcam-camera", 100, 98, 0),
         ];
-        let processes = services
-            .iter()
-            .map(|s| ProcessRecord {
-                name: s.label.clone(),
-                pid: 1,
-                exit: "ok".into(),
-                scheduling: String::new(),
-            })
-            .collect();
-        let r = Report::build(&config, &services, processes, Duration::from_secs(4));
+        let r = report(&config, &services);
         let control = r.stages.iter().find(|s| s.stage == "control").unwrap();
         assert_eq!((control.skipped, control.lost), (0, 0), "{control:?}");
         assert_eq!(r.frames.unaccounted, 0, "{:?}", r.frames);
