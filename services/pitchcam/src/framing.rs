@@ -11,7 +11,7 @@ use pitchcam_control::framing::{
     FeatureState, Framing, Moment, PolicyFile, PolicyKind, Provenance, Sample,
 };
 use pitchcam_runtime::config::FramingStyle;
-use pitchcam_sim::{CameraRole, Cameraman, FeedKind, Side, SimConfig, SimFeed};
+use pitchcam_sim::{CameraRole, Cameraman, FeedKind, Side, SimConfig, SimFeed, role_of_style};
 use serde::Serialize;
 
 /// The simulator's step, seconds, and the policy's sampling of it (10 Hz, the real data's).
@@ -130,15 +130,6 @@ fn sim_feed(seed: u64, fps: f64) -> anyhow::Result<SimFeed> {
     Ok(SimFeed::new(&config)?)
 }
 
-/// The simulator's camera whose operator a style is learnt from and scored against: the
-/// calibrated main cameraman, or the tight operator on the player with the ball.
-fn role_of(style: FramingStyle) -> CameraRole {
-    match style {
-        FramingStyle::Wide => CameraRole::Main,
-        FramingStyle::Tight => CameraRole::Tight,
-    }
-}
-
 /// A camera's mount in the simulator.
 fn mount_of(feed: &SimFeed, role: CameraRole) -> Mount {
     let p = feed.camera(role).position_m;
@@ -149,7 +140,7 @@ fn mount_of(feed: &SimFeed, role: CameraRole) -> Mount {
 /// at 10 Hz, and where his camera stands.
 fn sim_run(seed: u64, secs: f64, style: FramingStyle) -> anyhow::Result<(Mount, Vec<SimMoment>)> {
     let mut feed = sim_feed(seed, 1.0 / SIM_DT_S)?;
-    let role = role_of(style);
+    let role = role_of_style(style);
     let mount = mount_of(&feed, role);
     let steps = (secs / SIM_DT_S).round() as u64;
     let mut out = Vec::with_capacity((steps / SAMPLE_EVERY) as usize + 1);
@@ -1053,7 +1044,7 @@ pub fn score(args: &FramingScoreArgs) -> anyhow::Result<FramingScoreReport> {
     let fps = source.fps.unwrap_or(25.0);
     let rows = head_poses(&args.latency_csv)?;
     let style = config.control.policy_style;
-    let role = role_of(style);
+    let role = role_of_style(style);
     let robot_mount = Mount(config.control.robot_mount_m);
     let mut feed = sim_feed(source.seed, fps)?;
     let cameraman_mount = mount_of(&feed, role);

@@ -20,6 +20,15 @@ pub struct Judged {
     pub fov_error_deg: f64,
 }
 
+/// The simulator's camera whose operator a framing style is learnt from and judged against:
+/// the calibrated main cameraman, or the tight operator on the player with the ball.
+pub fn role_of_style(style: FramingStyle) -> CameraRole {
+    match style {
+        FramingStyle::Wide => CameraRole::Main,
+        FramingStyle::Tight => CameraRole::Tight,
+    }
+}
+
 /// Judges a robot's poses against the cameraman of a simulated source.
 pub struct FramingJudge {
     feed: SimFeed,
@@ -48,10 +57,7 @@ impl FramingJudge {
             return Ok(None);
         }
         let sim = SimConfig::from_source(&config.source)?;
-        let role = match config.control.policy_style {
-            FramingStyle::Wide => CameraRole::Main,
-            FramingStyle::Tight => CameraRole::Tight,
-        };
+        let role = role_of_style(config.control.policy_style);
         let feed = SimFeed::new(&sim)?;
         let p = feed.camera(role).position_m;
         Ok(Some(Self {

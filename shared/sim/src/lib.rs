@@ -19,7 +19,7 @@ pub use camera::{PtzCamera, PtzState, focal_px};
 pub use cameraman::{Operator, Style, Subject};
 pub use director::{CameraRole, Director};
 pub use football::{MatchState, Person, Side, SyntheticMatch};
-pub use judge::{FramingJudge, Judged};
+pub use judge::{FramingJudge, Judged, role_of_style};
 pub use pitch::{PitchLook, PitchTexture};
 pub use pitchcam_ptz::{AxisLimits, MotorLimits, PtzHead};
 pub use render::{
